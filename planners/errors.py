@@ -1,0 +1,33 @@
+"""Error hierarchy of :mod:`planners` (and :mod:`planners.sim`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class CrowdNavError(Exception):
+    """Base of every error raised by the planners and the simulator."""
+
+
+class DataFileError(CrowdNavError):
+    """A dataset or trial file is missing or malformed.
+
+    The message reads ``path:line: what was expected`` (line omitted when unknown).
+    """
+
+    def __init__(self, path: str | Path, message: str, line: int | None = None) -> None:
+        self.path = Path(path)
+        self.line = line
+        where = f"{self.path}:{line}" if line is not None else f"{self.path}"
+        super().__init__(f"{where}: {message}")
+
+
+class ConfigError(CrowdNavError, ValueError):
+    """A configuration value is out of range or inconsistent."""
+
+
+class UnknownPlannerError(CrowdNavError, KeyError):
+    """A planner name that is not in the registry; the message lists the known names."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""

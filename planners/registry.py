@@ -1,0 +1,128 @@
+"""The planner registry: one name per method of the paper.
+
+``PLANNERS`` maps a name to a frozen :class:`PlannerSpec`; :func:`make_planner` builds a fresh
+:class:`~planners.types.Planner` from it. Unknown names raise
+:class:`~planners.errors.UnknownPlannerError` listing the known names.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+from typing import Any
+
+import numpy as np
+
+from planners.errors import UnknownPlannerError
+from planners.types import Action, Kinematics, Observation, Planner, PlanResult
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    """What a registered planner is made of.
+
+    Attributes
+    ----------
+    name : registry name (``edge-mpc``...).
+    perceptions : perception settings the paper runs it in (``perfect``, ``lidar``).
+    build : ``build(spec) -> Planner``; builds a fresh planner from this spec.
+    stages : stage name -> component name (perception, grouping, representation, predictor,
+        controller), for documentation and for the stored benchmark config.
+    config : keyword options; ``make_planner(name, **overrides)`` replaces entries.
+    """
+
+    name: str
+    perceptions: tuple[str, ...]
+    build: Callable[[PlannerSpec], Planner]
+    stages: Mapping[str, str] = field(default_factory=dict)
+    config: Mapping[str, Any] = field(default_factory=dict)
+
+    def describe(self) -> dict[str, Any]:
+        """Resolved configuration as plain values (stored with every benchmark row)."""
+        return {"name": self.name, **dict(self.stages), **dict(self.config)}
+
+
+class StraightPlanner:
+    """Drives straight at the goal at full speed, ignoring everyone (a collision-check baseline).
+
+    Parameters
+    ----------
+    v_max_mps : cruise speed.
+    kinematics : ``holonomic`` (world-frame velocity) or ``unicycle`` (turns towards the goal at
+        up to ``omega_max_radps``, then drives).
+    """
+
+    def __init__(
+        self,
+        *,
+        name: str = "straight",
+        v_max_mps: float = 1.75,
+        kinematics: Kinematics = "holonomic",
+        omega_max_radps: float = np.pi / 4,
+    ) -> None:
+        self.name = name
+        self.kinematics: Kinematics = kinematics
+        self.v_max_mps = v_max_mps
+        self.omega_max_radps = omega_max_radps
+        self._dt_s = 0.1
+
+    def reset(self, *, scene: str, goal_m: np.ndarray, dt_s: float) -> None:
+        self._dt_s = dt_s
+
+    def act(self, obs: Observation) -> PlanResult:
+        t0 = time.perf_counter()
+        delta = np.asarray(obs.goal_m, float) - np.asarray(obs.robot_pos_m, float)
+        dist = float(np.hypot(*delta))
+        speed = min(self.v_max_mps, dist / self._dt_s)
+        if self.kinematics == "holonomic":
+            v = delta / dist * speed if dist > 1e-9 else np.zeros(2)
+            action = Action.holonomic(v[0], v[1])
+        else:
+            err = float(np.arctan2(delta[1], delta[0]) - obs.robot_heading_rad)
+            err = (err + np.pi) % (2 * np.pi) - np.pi
+            omega = float(np.clip(err / self._dt_s, -self.omega_max_radps, self.omega_max_radps))
+            fwd = speed * max(0.0, float(np.cos(err)))
+            action = Action.unicycle(fwd, omega)
+        return PlanResult(action, {"mpc": time.perf_counter() - t0})
+
+
+def _build_straight(spec: PlannerSpec) -> Planner:
+    return StraightPlanner(name=spec.name, **dict(spec.config))
+
+
+_REGISTRY: dict[str, PlannerSpec] = {
+    "straight": PlannerSpec(
+        name="straight",
+        perceptions=("perfect", "lidar"),
+        build=_build_straight,
+        stages={"controller": "straight"},
+        config={"v_max_mps": 1.75, "kinematics": "holonomic"},
+    ),
+}
+
+PLANNERS: Mapping[str, PlannerSpec] = MappingProxyType(_REGISTRY)
+
+
+def register(spec: PlannerSpec) -> PlannerSpec:
+    """Add ``spec`` to the registry (used by the modules that define planners)."""
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+def get_spec(name: str) -> PlannerSpec:
+    """The spec registered as ``name``; raises UnknownPlannerError listing the known names."""
+    try:
+        return PLANNERS[name]
+    except KeyError:
+        known = ", ".join(sorted(PLANNERS))
+        raise UnknownPlannerError(f"unknown planner {name!r}; known planners: {known}") from None
+
+
+def make_planner(name: str, **overrides: Any) -> Planner:
+    """Build a fresh planner ``name`` with config entries replaced by ``overrides``."""
+    spec = get_spec(name)
+    if overrides:
+        spec = replace(spec, config={**dict(spec.config), **overrides})
+    return spec.build(spec)
