@@ -17,7 +17,8 @@ from planners.errors import CrowdNavError
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("analysis.bench_cli", "run the simulation benchmark grid"),
-    "speed": ("analysis.speed_cli", "simulator / LiDAR / planner step speed benchmarks"),
+    "speed": ("analysis.speed_cli", "simulator steps/s and LiDAR scans/s benchmark"),
+    "steptime": ("analysis.steptime_cli", "per-planner step time with stage breakdown"),
     "demo": ("analysis.demo_cli", "the main job: a short benchmark on the embedded default"),
     "train": ("planners.train_cli", "train the project's own models (predictor, ...)"),
     "serve": ("studyapp.cli", "run the study app (uvicorn on 127.0.0.1:8000)"),
