@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("studyapp.cli", "run the study app (uvicorn on 127.0.0.1:8000)"),
     "db": ("studyapp.cli_db", "database migrations (crowdnav db upgrade)"),
     "audit": ("studyapp.cli_audit", "audit log tools (crowdnav audit verify)"),
+    "loadtest": ("studyapp.loadtest", "load benchmark: concurrent rating submissions to uvicorn"),
 }
 
 
