@@ -1,0 +1,299 @@
+"""Sampling MPC: a fixed fan of rollouts scored against predicted group spaces.
+
+Rollouts (REFERENCE §1.6)
+-------------------------
+*Holonomic* (simulation, ``v_max`` 1.75 m/s, horizon K = 8 steps of 0.1 s): 12 headings
+``linspace(-180, 180, 12)`` degrees measured counter-clockwise from the world +y axis (so
+11 distinct directions: -180 and 180 coincide; we keep both to match the paper's count) x
+3 speeds ``{1, 2/3, 1/3} v_max`` x 3 shapes ``{straight, left quarter-arc, right quarter-arc}``
++ standing still = 109 rollouts. A *quarter-arc over the horizon* keeps its speed and turns
+its heading at a constant rate by 90 degrees over the K steps (rate ``(pi/2) / (K dt)``, left =
+counter-clockwise); its points lie exactly on that circular arc. The command executed is the
+velocity of the first step, ``p_1 / dt`` (for an arc the chord of its first 0.1 s), so that
+executing it lands the robot on the rollout's first point.
+
+*Unicycle* (the real robot: 0.8 m/s, 45 deg/s): 9 forward speeds ``linspace(0, v_max, 10)[1:]``
+x 9 yaw rates ``linspace(-omega_max, omega_max, 9)`` held over the horizon (exact arcs from the
+current heading) + stop = 82 rollouts; the command is ``(v, omega)``.
+
+Cost (REFERENCE §1.6, paper eq. 1-4)
+------------------------------------
+``J = 0.65 * sum_{k=1..K} 0.9^k exp(-D_k) + 0.35 * ||goal - p_last_free||``, where ``p_k`` is
+the robot position after ``k`` steps, ``D_k`` the signed distance (negative inside) from
+``p_k`` to the nearest shape predicted for step ``k``, and ``p_last_free`` the last rollout
+point before the first point that is inside a shape; when the first point is already inside,
+``p_last_free`` is the robot's current position (so that entering a space buys no progress).
+With no shapes the collision term is 0. Ties go to the lowest rollout index.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from planners.errors import ConfigError
+from planners.geometry.polygon import signed_distance
+from planners.types import Action, Kinematics, Observation
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Options of the sampling MPC, with the paper's defaults.
+
+    Attributes
+    ----------
+    kinematics : ``holonomic`` (109 rollouts) or ``unicycle`` (82).
+    v_max_mps : top speed (1.75 simulation, 0.8 real robot).
+    omega_max_radps : top yaw rate of the unicycle (pi/4).
+    horizon : rollout length K in steps (8).
+    dt_s : step (0.1 s).
+    collision_weight : weight of the group-proximity term (0.65).
+    goal_weight : weight of the distance-to-goal term (0.35).
+    discount : gamma of the proximity term (0.9).
+    n_headings : holonomic headings over [-180, 180] deg (12).
+    speed_fractions : holonomic speeds as fractions of v_max.
+    n_linear, n_angular : unicycle speed and yaw-rate samples (9 x 9).
+    """
+
+    kinematics: Kinematics = "holonomic"
+    v_max_mps: float = 1.75
+    omega_max_radps: float = math.pi / 4
+    horizon: int = 8
+    dt_s: float = 0.1
+    collision_weight: float = 0.65
+    goal_weight: float = 0.35
+    discount: float = 0.9
+    n_headings: int = 12
+    speed_fractions: tuple[float, ...] = (1.0, 2.0 / 3.0, 1.0 / 3.0)
+    n_linear: int = 9
+    n_angular: int = 9
+
+    def __post_init__(self) -> None:
+        if self.kinematics not in ("holonomic", "unicycle"):
+            raise ConfigError(f"kinematics must be holonomic or unicycle, not {self.kinematics!r}")
+        if self.v_max_mps <= 0 or self.omega_max_radps <= 0:
+            raise ConfigError("v_max_mps and omega_max_radps must be positive")
+        if self.horizon < 1 or self.dt_s <= 0:
+            raise ConfigError(f"need horizon >= 1 and dt_s > 0, got {self.horizon}, {self.dt_s}")
+        if min(self.collision_weight, self.goal_weight) < 0 or not 0 < self.discount <= 1:
+            raise ConfigError("weights must be >= 0 and discount in (0, 1]")
+        if self.n_headings < 1 or self.n_linear < 1 or self.n_angular < 1:
+            raise ConfigError("rollout sample counts must be >= 1")
+        if not self.speed_fractions or not all(0 < f <= 1 for f in self.speed_fractions):
+            raise ConfigError("speed_fractions must be in (0, 1]")
+
+
+class Rollouts(NamedTuple):
+    """A rollout fan relative to the robot.
+
+    Attributes
+    ----------
+    offsets_m : (R, K, 2) positions after steps 1..K minus the current position (world axes).
+    commands : (R, 2) the command of each rollout: first-step world velocity ``(vx, vy)``
+        (holonomic) or ``(v, omega)`` (unicycle).
+    """
+
+    offsets_m: np.ndarray
+    commands: np.ndarray
+
+
+def _arc_offsets(
+    speed: np.ndarray, heading0: np.ndarray, omega: np.ndarray, times: np.ndarray
+) -> np.ndarray:
+    """Exact constant-speed, constant-turn-rate positions.
+
+    speed, heading0, omega : (R,) each (heading counter-clockwise from +x).
+    times : (K,) seconds. Returns (R, K, 2).
+    """
+    th = heading0[:, None] + omega[:, None] * times[None, :]
+    straight = np.abs(omega) < 1e-12
+    w = np.where(straight, 1.0, omega)[:, None]
+    c0 = np.cos(heading0)[:, None]
+    s0 = np.sin(heading0)[:, None]
+    arc_x = speed[:, None] / w * (np.sin(th) - s0)
+    arc_y = speed[:, None] / w * (c0 - np.cos(th))
+    lin_x = speed[:, None] * times[None, :] * c0
+    lin_y = speed[:, None] * times[None, :] * s0
+    x = np.where(straight[:, None], lin_x, arc_x)
+    y = np.where(straight[:, None], lin_y, arc_y)
+    return np.stack([x, y], axis=-1)
+
+
+def holonomic_rollouts(
+    v_max_mps: float = 1.75,
+    horizon: int = 8,
+    dt_s: float = 0.1,
+    *,
+    n_headings: int = 12,
+    speed_fractions: tuple[float, ...] = (1.0, 2.0 / 3.0, 1.0 / 3.0),
+) -> Rollouts:
+    """The holonomic fan: headings x speeds x {straight, left arc, right arc} + standing still.
+
+    Order: heading-major, then speed, then shape (straight, left, right); standing still last.
+
+    Returns
+    -------
+    :class:`Rollouts` with ``offsets_m`` (12 * 3 * 3 + 1 = 109, K, 2) and first-step
+    velocities ``commands`` (109, 2) in m/s.
+    """
+    phi = np.deg2rad(np.linspace(-180.0, 180.0, n_headings))  # from +y, counter-clockwise
+    heading = phi + np.pi / 2  # from +x
+    speeds = v_max_mps * np.asarray(speed_fractions, float)
+    turn = (np.pi / 2) / (horizon * dt_s)
+    h, s, w = np.meshgrid(heading, speeds, np.array([0.0, turn, -turn]), indexing="ij")
+    times = dt_s * np.arange(1, horizon + 1, dtype=float)
+    moving = _arc_offsets(s.ravel(), h.ravel(), w.ravel(), times)
+    offsets = np.concatenate([moving, np.zeros((1, horizon, 2))])
+    return Rollouts(offsets, offsets[:, 0, :] / dt_s)
+
+
+def unicycle_rollouts(
+    v_max_mps: float = 0.8,
+    omega_max_radps: float = math.pi / 4,
+    horizon: int = 8,
+    dt_s: float = 0.1,
+    heading_rad: float = 0.0,
+    *,
+    n_linear: int = 9,
+    n_angular: int = 9,
+) -> Rollouts:
+    """The differential-drive fan: speeds x yaw rates held over the horizon, + stop.
+
+    Order: speed-major, then yaw rate; stop last.
+
+    Returns
+    -------
+    :class:`Rollouts` with ``offsets_m`` (9 * 9 + 1 = 82, K, 2) from heading ``heading_rad``
+    (counter-clockwise from +x) and ``commands`` (82, 2) = ``(v_mps, omega_radps)``.
+    """
+    v = np.linspace(0.0, v_max_mps, n_linear + 1)[1:]
+    om = np.linspace(-omega_max_radps, omega_max_radps, n_angular)
+    vv, ww = np.meshgrid(v, om, indexing="ij")
+    times = dt_s * np.arange(1, horizon + 1, dtype=float)
+    head = np.full(vv.size, float(heading_rad))
+    moving = _arc_offsets(vv.ravel(), head, ww.ravel(), times)
+    offsets = np.concatenate([moving, np.zeros((1, horizon, 2))])
+    commands = np.concatenate([np.stack([vv.ravel(), ww.ravel()], axis=1), np.zeros((1, 2))])
+    return Rollouts(offsets, commands)
+
+
+def rollout_costs(
+    rollouts_world: np.ndarray,
+    shapes: np.ndarray,
+    goal: np.ndarray,
+    config: MpcConfig,
+    *,
+    start_m: np.ndarray | None = None,
+) -> np.ndarray:
+    """The MPC cost of every rollout (see the module docstring).
+
+    Parameters
+    ----------
+    rollouts_world : (R, K, 2) rollout positions after steps 1..K, world frame (m).
+    shapes : (K, S, V, 2) predicted shapes per step (padded polygons, world frame); S may be 0.
+    goal : (2,) goal position (m).
+    config : weights and discount.
+    start_m : (2,) robot position now, the ``p_last_free`` of a rollout whose first point is
+        inside a shape; when omitted, that rollout's first point is used instead.
+
+    Returns
+    -------
+    (R,) costs.
+    """
+    pts = np.asarray(rollouts_world, float)
+    R, K = pts.shape[:2]
+    shp = np.asarray(shapes, float)
+    goal = np.asarray(goal, float)
+    if shp.shape[1] == 0:
+        collision = np.zeros(R)
+        last_free = pts[:, -1]
+    else:
+        d = signed_distance(pts, shp).min(axis=2)  # (R, K)
+        gammas = config.discount ** np.arange(1, K + 1, dtype=float)
+        collision = np.exp(-d) @ gammas
+        inside = d < 0.0
+        entered = inside.any(axis=1)
+        first_in = np.argmax(inside, axis=1)  # first inside step (0 if none)
+        last_idx = np.where(entered, first_in - 1, K - 1)
+        last_free = pts[np.arange(R), np.maximum(last_idx, 0)]
+        start = pts[:, 0] if start_m is None else np.broadcast_to(np.asarray(start_m, float), (2,))
+        last_free = np.where((last_idx < 0)[:, None], start, last_free)
+    goal_term = np.linalg.norm(goal[None, :] - last_free, axis=1)
+    return config.collision_weight * collision + config.goal_weight * goal_term
+
+
+@dataclass(frozen=True)
+class RobotState:
+    """Where the robot is: ``pos_m`` (2,), ``heading_rad`` (from +x; unicycle rollouts)."""
+
+    pos_m: np.ndarray
+    heading_rad: float = 0.0
+
+    @classmethod
+    def from_observation(cls, obs: Observation) -> RobotState:
+        return cls(np.asarray(obs.robot_pos_m, float), float(obs.robot_heading_rad))
+
+
+class SamplingMpc:
+    """The controller stage: picks the cheapest rollout and returns its first command.
+
+    The rollout fan is built once here (for the unicycle, in the robot frame, rotated to the
+    current heading at each call), so :meth:`command` does no option handling.
+
+    Parameters
+    ----------
+    config : :class:`MpcConfig`.
+    """
+
+    def __init__(self, config: MpcConfig | None = None) -> None:
+        self.config = config or MpcConfig()
+        c = self.config
+        if c.kinematics == "holonomic":
+            self.rollouts_ = holonomic_rollouts(
+                c.v_max_mps, c.horizon, c.dt_s, n_headings=c.n_headings,
+                speed_fractions=c.speed_fractions,
+            )
+        else:
+            self.rollouts_ = unicycle_rollouts(
+                c.v_max_mps, c.omega_max_radps, c.horizon, c.dt_s, 0.0,
+                n_linear=c.n_linear, n_angular=c.n_angular,
+            )
+        self.last_costs_: np.ndarray | None = None
+        self.last_index_: int | None = None
+
+    @property
+    def n_rollouts(self) -> int:
+        return int(self.rollouts_.offsets_m.shape[0])
+
+    def rollouts_world(self, robot: RobotState) -> np.ndarray:
+        """(R, K, 2) rollout positions in the world from the robot's pose."""
+        off = self.rollouts_.offsets_m
+        if self.config.kinematics == "unicycle" and robot.heading_rad != 0.0:
+            c, s = math.cos(robot.heading_rad), math.sin(robot.heading_rad)
+            off = off @ np.array([[c, s], [-s, c]])
+        return np.asarray(robot.pos_m, float)[None, None, :] + off
+
+    def command(
+        self, robot_state: RobotState, shapes_over_time: np.ndarray, goal: np.ndarray
+    ) -> Action:
+        """The first command of the cheapest rollout.
+
+        Parameters
+        ----------
+        robot_state : the robot's position (and heading for the unicycle).
+        shapes_over_time : (K, S, V, 2) predicted shapes for steps 1..K (S may be 0).
+        goal : (2,) goal position.
+        """
+        pts = self.rollouts_world(robot_state)
+        costs = rollout_costs(
+            pts, shapes_over_time, goal, self.config, start_m=robot_state.pos_m
+        )
+        best = int(np.argmin(costs))
+        self.last_costs_, self.last_index_ = costs, best
+        a, b = self.rollouts_.commands[best]
+        if self.config.kinematics == "holonomic":
+            return Action.holonomic(a, b)
+        return Action.unicycle(a, b)

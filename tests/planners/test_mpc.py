@@ -1,0 +1,149 @@
+"""Rollout fans, the cost against a hand-computed case, and the controller's choices."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planners.errors import ConfigError
+from planners.mpc import (
+    MpcConfig,
+    RobotState,
+    SamplingMpc,
+    holonomic_rollouts,
+    rollout_costs,
+    unicycle_rollouts,
+)
+
+
+def _square(center, half):
+    cx, cy = center
+    return np.array([[cx - half, cy - half], [cx + half, cy - half], [cx + half, cy + half],
+                     [cx - half, cy + half]])
+
+
+def test_holonomic_count_and_end_points():
+    ro = holonomic_rollouts()
+    assert ro.offsets_m.shape == (109, 8, 2)
+    assert ro.commands.shape == (109, 2)
+    # standing still is last and never moves
+    np.testing.assert_array_equal(ro.offsets_m[-1], 0.0)
+    np.testing.assert_array_equal(ro.commands[-1], 0.0)
+    # index 0 = heading -180 deg from +y (pointing -y), full speed, straight: ends at (0, -1.4)
+    np.testing.assert_allclose(ro.offsets_m[0, -1], [0.0, -1.4], atol=1e-12)
+    np.testing.assert_allclose(ro.commands[0], [0.0, -1.75], atol=1e-12)
+    ends = np.linalg.norm(ro.offsets_m[:-1, -1], axis=1).reshape(12, 3, 3)
+    # every straight rollout ends at 8 * 0.1 * speed
+    np.testing.assert_allclose(ends[:, :, 0], np.broadcast_to([1.4, 1.4 * 2 / 3, 1.4 / 3], (12, 3)))
+    # a quarter arc of length L has radius r = 2L / pi and chord r * sqrt(2)
+    chord = 2 * 1.4 / math.pi * math.sqrt(2)
+    np.testing.assert_allclose(ends[:, 0, 1:], chord)
+    # 11 distinct directions: -180 and +180 coincide
+    straight_dirs = np.round(ro.offsets_m[:-1:9, -1], 9)
+    assert len({tuple(p) for p in straight_dirs}) == 11
+
+
+def test_holonomic_arcs_turn_left_and_right():
+    ro = holonomic_rollouts()
+    # heading index 6 is +16.4 deg from +y; take the one closest to +y ... use index of
+    # heading 0 by construction: find straight full-speed rollout ending nearest (0, 1.4)
+    straight = ro.offsets_m[0:108:9, -1]
+    i = int(np.argmin(np.linalg.norm(straight - [0.0, 1.4], axis=1)))
+    base = 9 * i
+    left_end = ro.offsets_m[base + 1, -1]
+    right_end = ro.offsets_m[base + 2, -1]
+    heading = np.arctan2(straight[i, 1], straight[i, 0])
+    lateral = np.array([-np.sin(heading), np.cos(heading)])  # left of the heading
+    assert left_end @ lateral > 0.5
+    assert right_end @ lateral < -0.5
+    # arc speed is constant: every step's displacement is the same chord
+    steps = np.diff(np.concatenate([np.zeros((1, 2)), ro.offsets_m[base + 1]]), axis=0)
+    np.testing.assert_allclose(np.linalg.norm(steps, axis=1), np.linalg.norm(steps[0]))
+
+
+def test_unicycle_count_and_ends():
+    ro = unicycle_rollouts()
+    assert ro.offsets_m.shape == (82, 8, 2)
+    np.testing.assert_array_equal(ro.commands[-1], [0.0, 0.0])
+    # full speed, zero yaw rate: (0.8, 0) command, ends 0.64 m along +x
+    i = int(np.flatnonzero((ro.commands[:, 0] == 0.8) & (np.abs(ro.commands[:, 1]) < 1e-12))[0])
+    np.testing.assert_allclose(ro.offsets_m[i, -1], [0.64, 0.0], atol=1e-12)
+    # heading pi/2 rotates the fan to +y
+    ro90 = unicycle_rollouts(heading_rad=math.pi / 2)
+    np.testing.assert_allclose(ro90.offsets_m[i, -1], [0.0, 0.64], atol=1e-12)
+
+
+def test_cost_no_shapes_is_goal_distance():
+    cfg = MpcConfig()
+    pts = np.array([[[0.1 * k, 0.0] for k in range(1, 9)]])  # ends at (0.8, 0)
+    c = rollout_costs(pts, np.zeros((8, 0, 4, 2)), np.array([3.8, 4.0]), cfg)
+    assert c[0] == pytest.approx(0.35 * 5.0)
+
+
+def test_cost_by_hand():
+    cfg = MpcConfig()
+    # a rollout along +x at 0.5 m per step; a 1 m square centred at (2.5, 0) every step
+    pts = np.array([[[0.5 * k, 0.0] for k in range(1, 9)]])  # x = 0.5 .. 4.0
+    sq = _square((2.5, 0.0), 0.5)  # x in [2, 3]
+    shapes = np.broadcast_to(sq, (8, 1, 4, 2))
+    # signed distances: x=0.5 ->1.5, 1->1, 1.5->0.5, 2->0, 2.5->-0.5, 3->0, 3.5->0.5, 4->1
+    d = np.array([1.5, 1.0, 0.5, 0.0, -0.5, 0.0, 0.5, 1.0])
+    collision = sum(0.9 ** (k + 1) * math.exp(-d[k]) for k in range(8))
+    # first inside point is k=5 (x = 2.5); last free point x = 2.0; goal at (6, 3)
+    goal = np.array([6.0, 3.0])
+    expected = 0.65 * collision + 0.35 * math.hypot(4.0, 3.0)
+    c = rollout_costs(pts, shapes, goal, cfg, start_m=np.zeros(2))
+    assert c[0] == pytest.approx(expected, rel=1e-12)
+
+
+def test_first_point_inside_uses_start():
+    cfg = MpcConfig(collision_weight=0.0, goal_weight=1.0)
+    pts = np.array([[[0.5 * k, 0.0] for k in range(1, 9)]])
+    shapes = np.broadcast_to(_square((0.5, 0.0), 0.25), (8, 1, 4, 2))
+    c = rollout_costs(pts, shapes, np.array([10.0, 0.0]), cfg, start_m=np.array([-1.0, 0.0]))
+    assert c[0] == pytest.approx(11.0)
+
+
+def test_picks_rollout_towards_goal_without_obstacles():
+    mpc = SamplingMpc()
+    robot = RobotState(np.array([1.0, 2.0]))
+    goal = np.array([1.0, 12.0])  # straight up +y
+    a = mpc.command(robot, np.zeros((8, 0, 4, 2)), goal)
+    assert a.kind == "holonomic"
+    # without shapes the cost is 0.35 * distance of the end point to the goal: the winner is
+    # the rollout ending nearest the goal. (0 deg from +y is not among linspace(-180, 180, 12),
+    # so the winner is an arc starting at -16.4 deg and bending back towards +y.)
+    ends = mpc.rollouts_world(robot)[:, -1]
+    assert mpc.last_index_ == int(np.argmin(np.linalg.norm(ends - goal, axis=1)))
+    assert a.b > 1.6 and abs(a.a) < 0.6  # mostly towards +y at nearly full speed
+
+
+def test_obstacle_in_the_way_makes_it_deviate():
+    mpc = SamplingMpc()
+    robot = RobotState(np.zeros(2))
+    goal = np.array([0.0, 10.0])
+    free = mpc.command(robot, np.zeros((8, 0, 4, 2)), goal)
+    wall = np.broadcast_to(_square((0.0, 1.2), 0.6), (8, 1, 4, 2))
+    blocked = mpc.command(robot, wall, goal)
+    assert (free.a, free.b) != (blocked.a, blocked.b)
+    # the chosen rollout never enters the square
+    best = mpc.rollouts_world(robot)[mpc.last_index_]
+    from planners.geometry.polygon import signed_distance
+
+    assert signed_distance(best[None], wall).min() >= 0.0
+
+
+def test_unicycle_controller_turns_to_goal():
+    mpc = SamplingMpc(MpcConfig(kinematics="unicycle", v_max_mps=0.8))
+    a = mpc.command(RobotState(np.zeros(2), heading_rad=0.0), np.zeros((8, 0, 4, 2)), [0.0, 5.0])
+    assert a.kind == "unicycle"
+    assert a.b == pytest.approx(math.pi / 4)  # full left turn towards +y
+
+
+def test_config_validation():
+    with pytest.raises(ConfigError):
+        MpcConfig(discount=0.0)
+    with pytest.raises(ConfigError):
+        MpcConfig(kinematics="tank")  # type: ignore[arg-type]
