@@ -24,6 +24,7 @@ import numpy as np
 
 from planners.errors import CrowdNavError, DataFileError
 from planners.paths import ENV_DATASET, dataset_root
+from planners.sim.scenes import SceneSpec, scene_spec
 from planners.types import Trajectories
 
 SGAN_DT_S = 0.4
@@ -229,11 +230,250 @@ def load_sgan_split(
     return [_load_sgan_file(f.resolve()) for f in files]
 
 
+# --------------------------------------------------------------------------- raw scenes
+
+UCY_IMAGE_POINTS_PX = np.array([[476.0, 117.0], [562.0, 117.0], [562.0, 311.0], [476.0, 311.0]])
+"""Image control points of the UCY pixel -> metre map (PROVENANCE.md §2)."""
+UCY_WORLD_POINTS_M = np.array([[0.0, 0.0], [1.81, 0.0], [1.81, 4.63], [0.0, 4.63]]) + np.array(
+    [17.5949, 9.665722]
+)
+"""World points matching :data:`UCY_IMAGE_POINTS_PX`, shifted into the benchmark's frame."""
+
+
+def fit_homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Direct linear transform: the 3x3 homography mapping ``src`` to ``dst``.
+
+    Parameters
+    ----------
+    src, dst : (n, 2) corresponding points, n >= 4 (least squares when n > 4).
+
+    Returns
+    -------
+    (3, 3) matrix ``H`` with ``H[2, 2] == 1`` such that ``dst ~ H @ [x, y, 1]``.
+    """
+    src = np.asarray(src, float)
+    dst = np.asarray(dst, float)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 2 or src.shape[0] < 4:
+        raise ValueError("fit_homography needs two (n, 2) arrays with n >= 4")
+    # Normalise both point sets (Hartley) for a well-conditioned system.
+    def _norm(p: np.ndarray) -> np.ndarray:
+        c = p.mean(axis=0)
+        s = np.sqrt(2.0) / np.mean(np.linalg.norm(p - c, axis=1))
+        return np.array([[s, 0.0, -s * c[0]], [0.0, s, -s * c[1]], [0.0, 0.0, 1.0]])
+
+    ts, td = _norm(src), _norm(dst)
+    ps = np.c_[src, np.ones(len(src))] @ ts.T
+    pd = np.c_[dst, np.ones(len(dst))] @ td.T
+    rows = []
+    for (x, y, w), (u, v, z) in zip(ps, pd, strict=True):
+        rows.append([0, 0, 0, -z * x, -z * y, -z * w, v * x, v * y, v * w])
+        rows.append([z * x, z * y, z * w, 0, 0, 0, -u * x, -u * y, -u * w])
+    _, _, vt = np.linalg.svd(np.asarray(rows))
+    hn = vt[-1].reshape(3, 3)
+    h = np.linalg.inv(td) @ hn @ ts
+    return h / h[2, 2]
+
+
+def apply_homography(h: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Map ``(..., 2)`` points through the 3x3 homography ``h``; returns ``(..., 2)``."""
+    pts = np.asarray(pts, float)
+    hom = pts @ h[:, :2].T + h[:, 2]
+    return hom[..., :2] / hom[..., 2:3]
+
+
+UCY_HOMOGRAPHY = fit_homography(UCY_IMAGE_POINTS_PX, UCY_WORLD_POINTS_M)
+"""UCY centred pixels (x right, y up, origin at the image centre) -> world metres."""
+
+
+def ucy_pixels_to_metres(px: np.ndarray) -> np.ndarray:
+    """Convert ``(..., 2)`` UCY ``.vsp`` pixel coordinates to metres."""
+    return apply_homography(UCY_HOMOGRAPHY, px)
+
+
+def _read_obsmat(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """ETH ``obsmat.txt`` -> ``(video_frame (N,), ped_id (N,), pos_m (N, 2))``."""
+    table, linenos = _read_numeric_table(path, 8, sep=None)
+    frame = _as_int(table[:, 0], path, "frame number", linenos)
+    ped = _as_int(table[:, 1], path, "pedestrian id", linenos)
+    return frame, ped, table[:, [2, 4]]
+
+
+def _read_vsp(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """UCY ``.vsp`` -> ``(video_frame (N,), ped_id (N,), pos_px (N, 2))``.
+
+    A spline is a header ``N - Num of control points`` followed by N lines
+    ``x y frame gaze - (2D point, m_id)``; ped ids count the splines from 1. An optional
+    leading ``number of splines`` line is accepted; obstacle sections end the splines.
+    """
+    if not path.is_file():
+        raise DataFileError(path, "file not found")
+    with path.open() as fh:
+        lines = fh.read().splitlines()
+    frames: list[int] = []
+    peds: list[int] = []
+    pts: list[tuple[float, float]] = []
+    i, n_lines, ped = 0, len(lines), 0
+    while i < n_lines:
+        text, _, comment = lines[i].partition(" - ")
+        text = text.strip()
+        if not text:
+            i += 1
+            continue
+        fields = text.split()
+        comment = comment.lower()
+        if len(fields) != 1 or not fields[0].isdigit():
+            raise DataFileError(
+                path, f"expected a control-point count, got {lines[i].strip()!r}", line=i + 1
+            )
+        count = int(fields[0])
+        if "obstacle" in comment:
+            break  # students003 ends with line and cylinder obstacles: not trajectories
+        if "control points" not in comment:
+            i += 1  # the optional "number of splines" header
+            continue
+        ped += 1
+        for j in range(i + 1, i + 1 + count):
+            if j >= n_lines:
+                raise DataFileError(
+                    path, f"expected {count} control points, file ends", line=j + 1
+                )
+            parts = lines[j].partition(" - ")[0].split()
+            if len(parts) != 4:
+                raise DataFileError(
+                    path, f"expected 4 numbers (x y frame gaze), got {len(parts)}", line=j + 1
+                )
+            try:
+                x, y, f = float(parts[0]), float(parts[1]), float(parts[2])
+            except ValueError:
+                raise DataFileError(
+                    path, f"expected 4 numbers (x y frame gaze), got {lines[j]!r}", line=j + 1
+                ) from None
+            if f != int(f):
+                raise DataFileError(path, f"expected an integer frame, got {f}", line=j + 1)
+            frames.append(int(f))
+            peds.append(ped)
+            pts.append((x, y))
+        i += 1 + count
+    if not frames:
+        raise DataFileError(path, "expected at least one spline")
+    return np.asarray(frames, np.int64), np.asarray(peds, np.int64), np.asarray(pts, float)
+
+
+def interpolate_tracks(
+    t_s: np.ndarray, ped_id: np.ndarray, pos_m: np.ndarray, dt_s: float = SIM_DT_S
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linearly interpolate every track onto the grid ``k * dt_s``.
+
+    A track annotated from ``t0`` to ``t1`` gets every grid frame ``k`` with
+    ``t0 <= k * dt_s <= t1`` (gaps between annotations are bridged linearly). Repeated
+    annotation times of one track keep the first sample.
+
+    Parameters
+    ----------
+    t_s : (N,) annotation times in seconds.
+    ped_id : (N,) pedestrian ids.
+    pos_m : (N, 2) annotated positions.
+
+    Returns
+    -------
+    ``(frame (M,), ped_id (M,), pos_m (M, 2))``, grouped by pedestrian.
+    """
+    order = np.lexsort((t_s, ped_id))
+    t_s, ped_id, pos_m = t_s[order], ped_id[order], pos_m[order]
+    starts = np.flatnonzero(np.r_[True, ped_id[1:] != ped_id[:-1]])
+    ends = np.r_[starts[1:], len(ped_id)]
+    out_f, out_p, out_x = [], [], []
+    eps = 1e-9
+    for a, b in zip(starts, ends, strict=True):
+        t, p = t_s[a:b], pos_m[a:b]
+        keep = np.r_[True, np.diff(t) > 0]
+        t, p = t[keep], p[keep]
+        k = np.arange(np.ceil(t[0] / dt_s - eps), np.floor(t[-1] / dt_s + eps) + 1)
+        if k.size == 0:
+            continue
+        tk = k * dt_s
+        out_f.append(k.astype(np.int64))
+        out_p.append(np.full(k.size, ped_id[a], np.int64))
+        out_x.append(np.c_[np.interp(tk, t, p[:, 0]), np.interp(tk, t, p[:, 1])])
+    if not out_f:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2))
+    return np.concatenate(out_f), np.concatenate(out_p), np.concatenate(out_x)
+
+
+@functools.lru_cache(maxsize=32)
+def _load_raw(path: Path, name: str, kind: str, fps: float) -> Trajectories:
+    if kind == "eth":
+        video_frame, ped, pos = _read_obsmat(path)
+    else:
+        video_frame, ped, px = _read_vsp(path)
+        pos = ucy_pixels_to_metres(px)
+    frame, ped, pos = interpolate_tracks(video_frame / fps, ped, pos, SIM_DT_S)
+    return make_trajectories(name, SIM_DT_S, frame, ped, pos)
+
+
+def load_scene(
+    name: str,
+    root: str | Path | None = None,
+    *,
+    seed: int = 0,
+    video_fps: float | None = None,
+) -> Trajectories:
+    """Pedestrian tracks of a benchmark scene at 10 Hz.
+
+    Parameters
+    ----------
+    name : ``eth``, ``hotel``, ``zara1``, ``zara2``, ``univ`` (raw annotations) or
+        ``synthetic`` (:func:`planners.sim.synthetic.synthetic_scene` with ``seed``).
+    root : dataset root (default :func:`planners.paths.dataset_root`).
+    seed : seed of the synthetic scene (ignored for real scenes).
+    video_fps : frame rate used to turn annotation frame numbers into seconds; default the
+        scene's true rate (eth 15, hotel 25, UCY 25). ``video_fps=15`` for hotel reproduces
+        the reference code's stretched time base.
+
+    Returns
+    -------
+    :class:`Trajectories` with ``dt_s = 0.1``: frame ``k`` is ``k * 0.1`` s after video
+    frame 0; every track is linearly interpolated between its annotations; velocities are
+    finite differences of the interpolated positions. The result is cached and read-only.
+
+    Raises
+    ------
+    ConfigError for an unknown scene; CrowdNavError when no dataset root is set;
+    DataFileError for a missing or malformed file (with the line).
+    """
+    spec = scene_spec(name)
+    if spec.kind == "synthetic":
+        from planners.sim.synthetic import synthetic_scene
+
+        return synthetic_scene(seed=seed)
+    return load_spec(spec, root, video_fps=video_fps)
+
+
+def load_spec(
+    spec: SceneSpec, root: str | Path | None = None, *, video_fps: float | None = None
+) -> Trajectories:
+    """:func:`load_scene` for a :class:`SceneSpec` with a raw file (eth or ucy kind)."""
+    if spec.kind == "synthetic":
+        raise CrowdNavError(f"scene {spec.name!r} has no raw file; use load_scene")
+    fps = float(spec.video_fps if video_fps is None else video_fps)
+    if fps <= 0:
+        raise CrowdNavError(f"video_fps must be positive, got {fps}")
+    path = (resolve_root(root) / spec.raw_path).resolve()
+    return _load_raw(path, spec.name, spec.kind, fps)
+
+
 __all__: Sequence[str] = (
     "SGAN_DT_S",
     "SIM_DT_S",
+    "UCY_HOMOGRAPHY",
+    "apply_homography",
     "finite_difference_velocity",
+    "fit_homography",
+    "interpolate_tracks",
+    "load_scene",
+    "load_spec",
     "load_sgan_split",
     "make_trajectories",
     "resolve_root",
+    "ucy_pixels_to_metres",
 )
