@@ -50,7 +50,7 @@ PAPER_CONDITIONS: tuple[str, ...] = ("edge-mpc", "crowdattn-rl")
 
 #: Starting positions per scenario, as named on the run sheet. Cross: two groups cross the
 #: robot's path from one side, one group from the other. Flow: the robot follows one group
-#: while two groups come towards it. Other scenarios get "P1", "P2", ...
+#: while two groups come towards it. Looked up case-insensitively; others get "P1", "P2", ...
 SCENARIO_POSITIONS: Mapping[str, tuple[str, ...]] = {
     "cross": ("left, front", "left, back", "right"),
     "flow": ("ahead (walking away)", "oncoming, left", "oncoming, right"),
@@ -218,7 +218,7 @@ def _codes(conditions: tuple[str, ...], rng: np.random.Generator) -> dict[str, s
 def _labels(scenarios: tuple[str, ...], n_groups: int) -> dict[str, tuple[str, ...]]:
     out = {}
     for s in scenarios:
-        known = SCENARIO_POSITIONS.get(s)
+        known = SCENARIO_POSITIONS.get(s.lower())
         out[s] = known if known and len(known) == n_groups else tuple(
             f"P{i + 1}" for i in range(n_groups)
         )
