@@ -1,0 +1,232 @@
+"""Grouping of entities (pedestrians or scan points) by nested DBSCAN passes.
+
+Three passes of DBSCAN with ``min_samples=1``, each inside the clusters of the previous pass
+(REFERENCE.md §1.2, as in G-MPC):
+
+1. direction: the unit velocity vector, clustered by Euclidean distance with
+   ``eps = radians(angle_deg)`` (30 deg -> 0.5236). Read literally, "30 deg used as a
+   Euclidean distance between unit vectors" is the angle in radians applied to the chord, so
+   two headings join when ``2 sin(dtheta / 2) <= 0.5236``, i.e. ``dtheta <= 30.36 deg``;
+2. speed ``|v|`` with ``eps = speed_mps`` (1.0 m/s);
+3. position with ``eps = pos_m`` (2.0 m).
+
+Entities slower than ``slow_mps`` (0.5 m/s) get zero direction and zero speed, so they
+group only with one another (a zero vector is 1.0 from every unit vector) and then by
+position.
+
+With ``min_samples=1`` every point is a core point, so a DBSCAN pass is exactly the
+connected components of the graph joining points at distance ``<= eps`` (scikit-learn's
+rule), and a pass inside labels ``L`` is the components of that graph restricted to pairs
+with equal ``L``. Direction and speed components are found by sorting (a 1-D or circular
+eps-graph's components are the runs between gaps larger than eps); positions use a k-d tree.
+The tests check the result against scikit-learn's DBSCAN run pass by pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from planners.errors import ConfigError
+
+_UNIV = "univ"
+
+
+@dataclass(frozen=True)
+class GroupingParams:
+    """Thresholds of the three nested DBSCAN passes (G-MPC's defaults).
+
+    Attributes
+    ----------
+    angle_deg : direction threshold; ``radians(angle_deg)`` is the eps between unit vectors.
+    speed_mps : speed eps, m/s.
+    pos_m : position eps, m.
+    slow_mps : entities slower than this get zero direction and speed.
+    """
+
+    angle_deg: float = 30.0
+    speed_mps: float = 1.0
+    pos_m: float = 2.0
+    slow_mps: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name in ("angle_deg", "speed_mps", "pos_m"):
+            value = getattr(self, name)
+            if not np.isfinite(value) or value <= 0:
+                raise ConfigError(f"GroupingParams.{name} must be positive, got {value}")
+        if not np.isfinite(self.slow_mps) or self.slow_mps < 0:
+            raise ConfigError(f"GroupingParams.slow_mps must be >= 0, got {self.slow_mps}")
+
+    @property
+    def direction_eps(self) -> float:
+        """Eps of the direction pass, a Euclidean distance between unit vectors."""
+        return float(np.deg2rad(self.angle_deg))
+
+    @classmethod
+    def for_scene(cls, scene: str, *, lidar: bool = False) -> GroupingParams:
+        """The paper's parameters for ``scene``.
+
+        UNIV uses 15 deg, 0.5 m/s and 1.5 m; every other scene 30 deg, 1.0 m/s, 2.0 m. For
+        LiDAR points the position eps is 0.5 m smaller (1.5 m; UNIV 1.0 m).
+        """
+        univ = scene.lower() == _UNIV
+        angle_deg, speed_mps, pos_m = (15.0, 0.5, 1.5) if univ else (30.0, 1.0, 2.0)
+        if lidar:
+            pos_m -= 0.5
+        return cls(angle_deg=angle_deg, speed_mps=speed_mps, pos_m=pos_m)
+
+
+def direction_speed_features(
+    vel_mps: np.ndarray, slow_mps: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """Features of the direction and speed passes.
+
+    Parameters
+    ----------
+    vel_mps : (n, 2) velocities, m/s.
+    slow_mps : entities with ``|v| < slow_mps`` get zero direction and speed.
+
+    Returns
+    -------
+    direction : (n, 2) unit velocity vectors (zero for slow entities).
+    speed : (n,) speeds in m/s (zero for slow entities).
+    """
+    vel = np.asarray(vel_mps, dtype=float).reshape(-1, 2)
+    speed = np.hypot(vel[:, 0], vel[:, 1])
+    moving = speed >= slow_mps
+    moving &= speed > 0
+    safe = np.where(moving, speed, 1.0)
+    direction = np.where(moving[:, None], vel / safe[:, None], 0.0)
+    return direction, np.where(moving, speed, 0.0)
+
+
+def _relabel(keys: np.ndarray) -> np.ndarray:
+    """Dense labels 0..G-1 numbered in order of each cluster's first member."""
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    rank = np.empty(first.shape[0], dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(first.shape[0])
+    return rank[inverse.reshape(-1)]
+
+
+def _components_1d(values: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray:
+    """Components of the 1-D eps-graph restricted to equal ``within`` labels, (n,) keys."""
+    order = np.lexsort((values, within))
+    v, w = values[order], within[order]
+    new = np.ones(order.shape[0], dtype=bool)
+    new[1:] = (w[1:] != w[:-1]) | (np.abs(v[1:] - v[:-1]) > eps)
+    keys = np.empty(order.shape[0], dtype=np.int64)
+    keys[order] = np.cumsum(new) - 1
+    return keys
+
+
+def _components_direction(direction: np.ndarray, eps: float) -> np.ndarray:
+    """Components of the eps-graph of unit (or zero) vectors, (n,) keys.
+
+    Moving entities lie on the unit circle: sorted by angle, a component is a run whose
+    consecutive chords are ``<= eps``, and the runs at both ends merge when the wrap-around
+    chord is too. Zero vectors are one more component (each is 1.0 from every unit vector;
+    for eps >= 1 the general k-d tree search is used instead).
+    """
+    n = direction.shape[0]
+    if eps >= 1.0:
+        return _components_radius(direction, eps, np.zeros(n, dtype=np.int64))
+    keys = np.full(n, -1, dtype=np.int64)
+    moving = np.flatnonzero(np.any(direction != 0.0, axis=1))
+    still = np.setdiff1d(np.arange(n), moving)
+    if moving.size:
+        d = direction[moving]
+        order = np.argsort(np.arctan2(d[:, 1], d[:, 0]), kind="stable")
+        ds = d[order]
+        nxt = np.roll(ds, -1, axis=0)
+        chord = np.hypot(nxt[:, 0] - ds[:, 0], nxt[:, 1] - ds[:, 1])  # chord[i]: i -> i+1
+        new = np.zeros(order.shape[0], dtype=bool)
+        new[1:] = chord[:-1] > eps
+        run = np.cumsum(new)
+        if run[-1] > 0 and chord[-1] <= eps:  # wrap-around joins the last run to the first
+            run[run == run[-1]] = 0
+        keys[moving[order]] = run
+    if still.size:
+        keys[still] = (keys.max() + 1) if moving.size else 0
+    return keys
+
+
+def _components_radius(points: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray:
+    """Components of the Euclidean eps-graph (``<= eps``) restricted to equal ``within``."""
+    n = points.shape[0]
+    pairs = cKDTree(points).query_pairs(eps, output_type="ndarray")
+    if pairs.size:
+        pairs = pairs[within[pairs[:, 0]] == within[pairs[:, 1]]]
+    graph = coo_matrix((np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    _, keys = connected_components(graph, directed=False)
+    return keys.astype(np.int64)
+
+
+def cluster_points(points_m: np.ndarray, eps_m: float) -> np.ndarray:
+    """DBSCAN with ``min_samples=1`` of a point set: connected components at ``<= eps_m``.
+
+    Parameters
+    ----------
+    points_m : (n, 2) points, metres.
+    eps_m : neighbourhood radius, metres.
+
+    Returns
+    -------
+    (n,) int labels 0..C-1, numbered in order of each cluster's first point.
+    """
+    pts = np.asarray(points_m, dtype=float).reshape(-1, 2)
+    if pts.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    return _relabel(_components_radius(pts, eps_m, np.zeros(pts.shape[0], dtype=np.int64)))
+
+
+def group_labels(
+    pos_m: np.ndarray, vel_mps: np.ndarray, params: GroupingParams | None = None
+) -> np.ndarray:
+    """Group memberships by three nested DBSCAN passes (direction, speed, position).
+
+    Parameters
+    ----------
+    pos_m : (n, 2) positions, metres.
+    vel_mps : (n, 2) velocities, m/s.
+    params : thresholds; default :class:`GroupingParams` ().
+
+    Returns
+    -------
+    (n,) int64 labels 0..G-1, numbered in order of each group's first member.
+    """
+    p = GroupingParams() if params is None else params
+    pos = np.asarray(pos_m, dtype=float).reshape(-1, 2)
+    vel = np.asarray(vel_mps, dtype=float).reshape(-1, 2)
+    if pos.shape != vel.shape:
+        raise ValueError(f"pos_m {pos.shape} and vel_mps {vel.shape} must have the same shape")
+    if pos.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    direction, speed = direction_speed_features(vel, p.slow_mps)
+    by_direction = _components_direction(direction, p.direction_eps)
+    by_speed = _components_1d(speed, p.speed_mps, by_direction)
+    return _relabel(_components_radius(pos, p.pos_m, by_speed))
+
+
+def groups_from_labels(labels: np.ndarray) -> list[np.ndarray]:
+    """Member indices of each group.
+
+    Parameters
+    ----------
+    labels : (n,) int labels 0..G-1.
+
+    Returns
+    -------
+    G int64 arrays of member indices (ascending); group ``g`` is element ``g``.
+    """
+    lab = np.asarray(labels, dtype=np.int64).reshape(-1)
+    if lab.size == 0:
+        return []
+    if lab.min() < 0:
+        raise ValueError("labels must be non-negative")
+    order = np.argsort(lab, kind="stable")
+    counts = np.bincount(lab)
+    return [a.astype(np.int64) for a in np.split(order, np.cumsum(counts)[:-1])]

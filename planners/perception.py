@@ -1,0 +1,340 @@
+"""Perception stage: an observation -> entities (positions and velocities) to be grouped.
+
+:class:`PedestrianPerception` is perfect perception: the entities are the pedestrians.
+:class:`ScanPerception` turns a 2D LiDAR scan into entities, one per scan point
+(REFERENCE.md §1.1): the scan is clustered by DBSCAN (``min_samples=1``, eps 0.5 m), clusters
+larger than a size limit (static obstacles such as walls) are dropped, and each point gets a
+velocity, either the simulator's per-point velocity (``velocity_mode="true"``) or by tracking
+(``"tracking"``): each cluster centroid is matched to the nearest centroid of the previous scan
+within a gate, and the finite difference over the time step is the velocity of all its points.
+
+:func:`benchmark_scan_to_pentagons` times scan -> entities -> groups -> pentagons on a
+synthetic 30-pedestrian scan (``python -m planners.perception`` prints it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from planners.errors import ConfigError
+from planners.grouping import GroupingParams, cluster_points, group_labels
+from planners.representations import visible_edge_pentagons
+from planners.types import Observation
+
+VelocityMode = Literal["true", "tracking"]
+VELOCITY_MODES: tuple[str, ...] = ("true", "tracking")
+
+
+@dataclass(frozen=True, eq=False)
+class Entities:
+    """What the grouping stage works on.
+
+    Attributes
+    ----------
+    pos_m : (n, 2) positions, metres.
+    vel_mps : (n, 2) velocities, m/s.
+    is_scan : True when the entities are LiDAR scan points (their personal space is then
+        shrunk by 0.5 m and the LiDAR grouping eps applies).
+    """
+
+    pos_m: np.ndarray
+    vel_mps: np.ndarray
+    is_scan: bool
+
+    def __post_init__(self) -> None:
+        pos, vel = np.shape(self.pos_m), np.shape(self.vel_mps)
+        if len(pos) != 2 or pos[1] != 2 or pos != vel:
+            raise ValueError(f"Entities need pos_m and vel_mps of shape (n, 2), got {pos}, {vel}")
+
+    @property
+    def n(self) -> int:
+        """Number of entities."""
+        return int(self.pos_m.shape[0])
+
+
+class PedestrianPerception:
+    """Perfect perception: entities are the observed pedestrians."""
+
+    is_scan = False
+
+    def reset(self) -> None:
+        """Nothing to forget."""
+
+    def fit_predict(self, obs: Observation) -> Entities:
+        """Entities from ``obs.ped_pos_m`` and ``obs.ped_vel_mps`` ((n, 2) each)."""
+        pos = np.asarray(obs.ped_pos_m, dtype=float).reshape(-1, 2)
+        vel = np.asarray(obs.ped_vel_mps, dtype=float).reshape(-1, 2)
+        return Entities(pos, vel, is_scan=False)
+
+
+class ScanPerception:
+    """LiDAR scan -> scan-point entities with velocities.
+
+    Parameters
+    ----------
+    eps_m : DBSCAN radius of the low-level clustering (0.5 m, the paper's real-robot value).
+    max_cluster_size_m : clusters whose bounding-box diagonal exceeds this are static
+        obstacles and are dropped (3.0 m: about three pedestrians shoulder to shoulder).
+    max_cluster_points : clusters with more points are dropped too (None: no limit; the
+        number of points on a pedestrian grows as it gets closer, so size is the better test).
+    velocity_mode : ``"true"`` uses ``Observation.scan_vel_mps`` (simulation); ``"tracking"``
+        estimates velocities from cluster centroids.
+    gate_m : tracking only: a centroid further than this from every previous centroid is new
+        and gets zero velocity (1.0 m).
+
+    Attributes
+    ----------
+    labels_ : (M,) cluster label of each point of the last scan (-1 for none yet).
+    kept_ : (M,) bool, the points of the last scan that were kept.
+    centroids_ : (C, 2) centroids of the last scan's clusters (tracking state).
+    """
+
+    is_scan = True
+
+    def __init__(
+        self,
+        *,
+        eps_m: float = 0.5,
+        max_cluster_size_m: float = 3.0,
+        max_cluster_points: int | None = None,
+        velocity_mode: VelocityMode = "true",
+        gate_m: float = 1.0,
+    ) -> None:
+        if not eps_m > 0:
+            raise ConfigError(f"eps_m must be positive, got {eps_m}")
+        if not max_cluster_size_m > 0:
+            raise ConfigError(f"max_cluster_size_m must be positive, got {max_cluster_size_m}")
+        if max_cluster_points is not None and max_cluster_points < 1:
+            raise ConfigError(f"max_cluster_points must be >= 1, got {max_cluster_points}")
+        if velocity_mode not in VELOCITY_MODES:
+            raise ConfigError(
+                f"velocity_mode must be one of {', '.join(VELOCITY_MODES)}, got {velocity_mode!r}"
+            )
+        if not gate_m > 0:
+            raise ConfigError(f"gate_m must be positive, got {gate_m}")
+        self.eps_m = eps_m
+        self.max_cluster_size_m = max_cluster_size_m
+        self.max_cluster_points = max_cluster_points
+        self.velocity_mode = velocity_mode
+        self.gate_m = gate_m
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the tracking state (call at the start of every trial)."""
+        self.labels_ = np.zeros(0, dtype=np.int64)
+        self.kept_ = np.zeros(0, dtype=bool)
+        self.centroids_: np.ndarray | None = None
+        self._t_prev_s: float | None = None
+
+    def fit_predict(self, obs: Observation) -> Entities:
+        """Entities from ``obs.scan_m`` ((M, 2) world points; None or empty gives none).
+
+        Raises
+        ------
+        ValueError
+            In ``"true"`` mode when the observation has no ``scan_vel_mps``.
+        """
+        pts = (
+            np.zeros((0, 2))
+            if obs.scan_m is None
+            else np.asarray(obs.scan_m, dtype=float).reshape(-1, 2)
+        )
+        labels = cluster_points(pts, self.eps_m)
+        n_clusters = int(labels.max()) + 1 if labels.size else 0
+        counts = np.bincount(labels, minlength=n_clusters)
+        centroids = np.zeros((n_clusters, 2))
+        if n_clusters:
+            centroids[:, 0] = np.bincount(labels, pts[:, 0], n_clusters) / counts
+            centroids[:, 1] = np.bincount(labels, pts[:, 1], n_clusters) / counts
+        lo = np.full((n_clusters, 2), np.inf)
+        hi = np.full((n_clusters, 2), -np.inf)
+        np.minimum.at(lo, labels, pts)
+        np.maximum.at(hi, labels, pts)
+        size = np.hypot(*(hi - lo).T) if n_clusters else np.zeros(0)
+        keep_cluster = size <= self.max_cluster_size_m
+        if self.max_cluster_points is not None:
+            keep_cluster &= counts <= self.max_cluster_points
+        kept = keep_cluster[labels] if labels.size else np.zeros(0, dtype=bool)
+
+        if self.velocity_mode == "true":
+            if obs.scan_vel_mps is None:
+                raise ValueError(
+                    "ScanPerception(velocity_mode='true') needs Observation.scan_vel_mps; "
+                    "use velocity_mode='tracking' for scans without per-point velocities"
+                )
+            vel = np.asarray(obs.scan_vel_mps, dtype=float).reshape(-1, 2)
+            if vel.shape != pts.shape:
+                raise ValueError(f"scan_vel_mps {vel.shape} does not match scan_m {pts.shape}")
+        else:
+            vel = self._track(centroids, float(obs.t_s), float(obs.dt_s))[labels]
+            if not labels.size:
+                vel = np.zeros((0, 2))
+        self.labels_, self.kept_, self.centroids_ = labels, kept, centroids
+        self._t_prev_s = float(obs.t_s)
+        return Entities(pts[kept], vel[kept], is_scan=True)
+
+    def _track(self, centroids: np.ndarray, t_s: float, dt_s: float) -> np.ndarray:
+        """(C, 2) velocity of each cluster from its nearest previous centroid within the gate."""
+        vel = np.zeros_like(centroids)
+        prev = self.centroids_
+        if prev is None or prev.shape[0] == 0 or centroids.shape[0] == 0:
+            return vel
+        step = t_s - self._t_prev_s if self._t_prev_s is not None else dt_s
+        if not step > 0:
+            step = dt_s
+        dist, idx = cKDTree(prev).query(centroids, distance_upper_bound=self.gate_m)
+        hit = np.isfinite(dist)
+        vel[hit] = (centroids[hit] - prev[idx[hit]]) / step
+        return vel
+
+
+# --- benchmark -------------------------------------------------------------------------------
+
+
+def synthetic_scan(
+    robot_xy: np.ndarray,
+    ped_pos_m: np.ndarray,
+    ped_vel_mps: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    n_rays: int = 1440,
+    radius_m: float = 0.5,
+    range_m: float = 40.0,
+    noise_m: float = 0.05,
+) -> tuple[np.ndarray, np.ndarray]:
+    """A 360 deg 2D scan of circular pedestrians (first hit along each ray), for benchmarks.
+
+    Parameters
+    ----------
+    robot_xy : (2,) scanner position, metres.
+    ped_pos_m, ped_vel_mps : (n, 2) pedestrian centres (m) and velocities (m/s).
+    rng : noise source (uniform +-``noise_m`` on x and y).
+    n_rays, radius_m, range_m, noise_m : scanner and pedestrian model (REFERENCE.md §2).
+
+    Returns
+    -------
+    scan_m : (M, 2) world hit points. scan_vel_mps : (M, 2) velocity of the pedestrian hit.
+    """
+    robot = np.asarray(robot_xy, dtype=float)
+    angles = 2.0 * np.pi * np.arange(n_rays) / n_rays
+    u = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (R, 2)
+    c = np.asarray(ped_pos_m, dtype=float) - robot  # (n, 2)
+    proj = u @ c.T  # (R, n)
+    disc = proj**2 - np.sum(c**2, axis=1) + radius_m**2
+    t = np.where(disc >= 0, proj - np.sqrt(np.maximum(disc, 0.0)), np.inf)
+    t = np.where(t > 0, t, np.inf)
+    hit = np.argmin(t, axis=1) if c.shape[0] else np.zeros(n_rays, dtype=np.int64)
+    t_hit = t[np.arange(n_rays), hit] if c.shape[0] else np.full(n_rays, np.inf)
+    ok = t_hit <= range_m
+    pts = robot + u[ok] * t_hit[ok, None]
+    pts = pts + rng.uniform(-noise_m, noise_m, size=pts.shape)
+    return pts, np.asarray(ped_vel_mps, dtype=float)[hit[ok]]
+
+
+def _crowd(rng: np.random.Generator, n_peds: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n_peds`` pedestrians in groups of 1-3 around the origin, 2-10 m away."""
+    pos, vel = [], []
+    while len(pos) < n_peds:
+        size = int(rng.integers(1, 4))
+        r, phi = rng.uniform(2.5, 10.0), rng.uniform(-np.pi, np.pi)
+        centre = r * np.array([np.cos(phi), np.sin(phi)])
+        heading = rng.uniform(-np.pi, np.pi)
+        v = rng.uniform(0.0, 1.6) * np.array([np.cos(heading), np.sin(heading)])
+        side = np.array([-np.sin(heading), np.cos(heading)])
+        for k in range(min(size, n_peds - len(pos))):
+            pos.append(centre + (k - (size - 1) / 2) * 1.1 * side)
+            vel.append(v + rng.normal(0.0, 0.05, 2))
+    return np.array(pos), np.array(vel)
+
+
+def benchmark_scan_to_pentagons(
+    n_peds: int = 30,
+    n_steps: int = 200,
+    *,
+    velocity_mode: VelocityMode = "tracking",
+    scene: str = "eth",
+    seed: int = 0,
+) -> dict[str, float]:
+    """Time scan -> entities -> groups -> pentagons per step on a synthetic crowd.
+
+    ``n_peds`` pedestrians walk at constant velocity around a robot at the origin; every step
+    (0.1 s) a 1,440-ray scan is taken (outside the timing) and the stage runs on it:
+    :class:`ScanPerception`, :func:`~planners.grouping.group_labels` with the scene's LiDAR
+    parameters, :func:`~planners.representations.visible_edge_pentagons` (egg offset 0.5 m).
+
+    Returns
+    -------
+    dict with ``median_s`` and ``p90_s`` (seconds per step), ``hz`` (1 / median), and the
+    mean ``points`` (kept scan points) and ``groups`` per step.
+    """
+    rng = np.random.default_rng(seed)
+    pos, vel = _crowd(rng, n_peds)
+    robot = np.zeros(2)
+    dt = 0.1
+    params = GroupingParams.for_scene(scene, lidar=True)
+    size_const = 0.25 if scene.lower() == "univ" else 0.35
+    perception = ScanPerception(velocity_mode=velocity_mode)
+    times, points, groups = [], [], []
+    for step in range(n_steps + 1):
+        scan, scan_vel = synthetic_scan(robot, pos + step * dt * vel, vel, rng)
+        obs = Observation(
+            t_s=step * dt,
+            dt_s=dt,
+            robot_pos_m=robot,
+            robot_vel_mps=np.zeros(2),
+            robot_heading_rad=0.0,
+            goal_m=np.array([10.0, 0.0]),
+            scan_m=scan,
+            scan_vel_mps=scan_vel,
+            scene=scene,
+        )
+        t0 = time.perf_counter()
+        ent = perception.fit_predict(obs)
+        labels = group_labels(ent.pos_m, ent.vel_mps, params)
+        pent, _ = visible_edge_pentagons(
+            robot, ent.pos_m, ent.vel_mps, labels, size_const=size_const, egg_offset_m=0.5
+        )
+        elapsed = time.perf_counter() - t0
+        if step > 0:  # the first step only warms up
+            times.append(elapsed)
+            points.append(ent.n)
+            groups.append(pent.shape[0])
+    median = float(np.median(times))
+    return {
+        "median_s": median,
+        "p90_s": float(np.percentile(times, 90)),
+        "hz": 1.0 / median,
+        "points": float(np.mean(points)),
+        "groups": float(np.mean(groups)),
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m planners.perception``: print the scan -> pentagons benchmark."""
+    parser = argparse.ArgumentParser(description=benchmark_scan_to_pentagons.__doc__.split("\n")[0])
+    parser.add_argument("--peds", type=int, default=30)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--velocity-mode", choices=VELOCITY_MODES, default="tracking")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    res = benchmark_scan_to_pentagons(
+        args.peds, args.steps, velocity_mode=args.velocity_mode, seed=args.seed
+    )
+    print(
+        f"scan -> pentagons, {args.peds} pedestrians, {args.velocity_mode} velocities: "
+        f"median {res['median_s'] * 1e3:.2f} ms ({res['hz']:.0f} Hz), "
+        f"p90 {res['p90_s'] * 1e3:.2f} ms, {res['points']:.0f} points, "
+        f"{res['groups']:.1f} groups"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
