@@ -318,9 +318,20 @@ def expand_jobs(
 
 @functools.lru_cache(maxsize=8)
 def _trajectories(scene: str, root: str | None, seed: int) -> Trajectories:
-    from planners.sim.scenes import load_scene
+    from planners.sim.datasets import load_scene
 
     return load_scene(scene, root, seed=seed)
+
+
+@functools.lru_cache(maxsize=4)
+def _env(
+    scene: str, root: str | None, seed: int, *, mode: str, perception: str, kinematics: str
+) -> Any:
+    """One simulator per scene and setting in each process (``reset`` starts every trial)."""
+    from planners.sim.env import CrowdEnv, SimConfig
+
+    sim = SimConfig(mode=mode, perception=perception, kinematics=kinematics)  # type: ignore[arg-type]
+    return CrowdEnv(_trajectories(scene, root, seed), sim)
 
 
 def _flatten_metrics(metrics: Any) -> dict[str, Any]:
@@ -363,15 +374,12 @@ def trial_fields(t: Trial) -> dict[str, Any]:
 
 def run_job(job: Job) -> dict[str, Any]:
     """Run one episode and return its result row (the planner is built fresh)."""
-    from planners.sim.env import CrowdEnv, SimConfig
+    from planners.registry import make_planner
     from planners.sim.episode import run_episode
 
-    from planners.registry import make_planner
-
     planner = make_planner(job.planner)
-    traj = _trajectories(job.trial.scene, job.dataset_root, job.base_seed)
-    sim = SimConfig(mode=job.mode, perception=job.perception, kinematics=planner.kinematics)
-    env = CrowdEnv(traj, sim)
+    env = _env(job.trial.scene, job.dataset_root, job.base_seed, mode=job.mode,
+               perception=job.perception, kinematics=planner.kinematics)
     result = run_episode(env, planner, job.trial, seed=job.seed)
     row: dict[str, Any] = {
         "planner": job.planner,

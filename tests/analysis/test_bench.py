@@ -1,0 +1,172 @@
+"""Benchmark grid: trial selection, job expansion, seeds, resume, worker-count independence."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from dataclasses import replace
+
+import pandas as pd
+import pytest
+
+from analysis import bench
+from analysis.bench import (
+    BenchConfig,
+    expand_jobs,
+    job_seed,
+    part_path,
+    run_bench,
+    select_trials,
+)
+from planners import registry
+from planners.errors import ConfigError, UnknownPlannerError
+from planners.types import Trial
+
+HAVE_SIM = all(
+    importlib.util.find_spec(m) is not None
+    for m in ("planners.sim.env", "planners.sim.episode", "planners.sim.trials")
+)
+needs_sim = pytest.mark.skipif(not HAVE_SIM, reason="planners.sim env/episode/trials missing")
+
+
+def _trial(i: int, scene: str, task: str) -> Trial:
+    return Trial(i, scene, task, (0.0, float(i)), (10.0, float(i)), 100 + i, 60, "gmpc")
+
+
+@pytest.fixture
+def trials() -> list[Trial]:
+    spec = [("eth", "flow")] * 3 + [("eth", "cross")] * 2 + [("hotel", "flow")] * 2
+    return [_trial(i, s, t) for i, (s, t) in enumerate(spec)]
+
+
+@pytest.fixture
+def perfect_only(monkeypatch) -> str:
+    """A real planner (StraightPlanner) registered as running with perfect perception only."""
+    spec = replace(registry.PLANNERS["straight"], name="straight-perfect",
+                   perceptions=("perfect",))
+    monkeypatch.setitem(registry._REGISTRY, spec.name, spec)
+    return spec.name
+
+
+def test_per_scenario_takes_first_n_in_order(trials):
+    got = select_trials(trials, per_scenario=2)
+    assert [t.trial_id for t in got] == [0, 1, 3, 4, 5, 6]
+    got = select_trials(trials, per_scenario=1, scenes=("eth",), tasks=("cross",))
+    assert [t.trial_id for t in got] == [3]
+
+
+def test_trial_ids_pick_rows_and_unknown_id_is_an_error(trials):
+    got = select_trials(trials, trial_ids=(6, 0, 4))
+    assert [t.trial_id for t in got] == [0, 4, 6]  # list order, not argument order
+    assert [t.trial_id for t in select_trials(trials, trial_ids=(0, 6), scenes=("eth",))] == [0]
+    with pytest.raises(ConfigError, match=r"trial list: 7, 99 \(the list has ids 0..6\)"):
+        select_trials(trials, trial_ids=(99, 7, 1))
+
+
+def test_expand_skips_perceptions_a_planner_does_not_run(trials, perfect_only):
+    cfg = BenchConfig(
+        planners=("straight", perfect_only), scenes=("eth",), modes=("offline", "online"),
+        perceptions=("perfect", "lidar"),
+    )
+    sel = trials[:3]
+    jobs, excluded = expand_jobs(cfg, sel)
+    assert excluded == [f"{perfect_only}/lidar"]
+    assert len(jobs) == 2 * 2 * 3 + 1 * 2 * 3
+    settings = {(j.planner, j.mode, j.perception) for j in jobs}
+    assert (perfect_only, "offline", "lidar") not in settings
+    assert ("straight", "online", "lidar") in settings
+    assert len({j.key for j in jobs}) == len(jobs)
+    # the same trial gets the same seed in every setting, a different one on another trial
+    seeds = {(j.trial.trial_id, j.seed) for j in jobs}
+    assert len(seeds) == 3
+    assert jobs[0].seed == job_seed(0, "eth", 0) != job_seed(0, "eth", 1)
+    assert job_seed(1, "eth", 0) != job_seed(0, "eth", 0)
+    assert json.loads(jobs[0].config_json) == registry.PLANNERS["straight"].describe()
+
+
+def test_key_depends_on_setting_not_on_code_version(trials):
+    cfg = BenchConfig(planners=("straight",), scenes=("eth",))
+    (a,), _ = expand_jobs(cfg, trials[:1], code_version="v1")
+    (b,), _ = expand_jobs(cfg, trials[:1], code_version="v2")
+    (c,), _ = expand_jobs(replace(cfg, time_factor=3.0), trials[:1])
+    (d,), _ = expand_jobs(replace(cfg, seed=1), trials[:1])
+    assert a.key == b.key
+    assert len({a.key, c.key, d.key}) == 3
+
+
+def test_config_validation():
+    with pytest.raises(UnknownPlannerError, match="known planners: .*straight"):
+        BenchConfig(planners=("nope",))
+    with pytest.raises(ConfigError, match="unknown scene 'mars'"):
+        BenchConfig(planners=("straight",), scenes=("mars",))
+    with pytest.raises(ConfigError, match="use --trials generated"):
+        BenchConfig(planners=("straight",), scenes=("synthetic",))
+    with pytest.raises(ConfigError, match="per_scenario"):
+        BenchConfig(planners=("straight",), per_scenario=0)
+    with pytest.raises(ConfigError, match="unknown mode"):
+        BenchConfig(planners=("straight",), modes=("offline", "replay"))
+    cfg = BenchConfig(planners=["straight"], scenes=["eth"], trial_ids=[3, 1])
+    assert cfg.planners == ("straight",) and cfg.trial_ids == (3, 1)
+
+
+def _synthetic(tmp_path, **kw) -> BenchConfig:
+    base = dict(planners=("straight",), scenes=("synthetic",), trials="generated",
+                per_scenario=1, out=str(tmp_path / "b"))
+    return BenchConfig(**{**base, **kw})
+
+
+@needs_sim
+def test_run_writes_rows_and_resumes(tmp_path):
+    cfg = _synthetic(tmp_path)
+    first = run_bench(cfg, progress=False)
+    df = pd.read_parquet(cfg.out_dir / "trials.parquet")
+    assert first.n_run == first.n_jobs == len(df) >= 2  # one trial per task
+    assert set(df.task) == {"flow", "cross"}
+    assert {"success", "collision", "timeout", "min_ped_dist_m", "path_length_m",
+            "planner_time_mean_s", "trial_id", "start_frame", "time_limit_steps",
+            "planner_config", "seed", "code_version"} <= set(df.columns)
+    assert (df.seed == [job_seed(0, s, i) for s, i in zip(df.scene, df.trial_id,
+                                                            strict=True)]).all()
+    assert json.loads(df.planner_config[0])["name"] == "straight"
+    assert df.code_version[0]
+
+    notes: list[str] = []
+    second = run_bench(cfg, progress=False, log=notes.append)
+    assert second.n_run == 0 and second.n_skipped == first.n_jobs
+    assert any("resuming" in n for n in notes)
+    pd.testing.assert_frame_equal(pd.read_parquet(cfg.out_dir / "trials.parquet"), df)
+
+    gone = df.job_key[1]
+    kept = part_path(cfg.out, df.job_key[0])
+    before = kept.stat().st_mtime_ns
+    part_path(cfg.out, gone).unlink()
+    third = run_bench(cfg, progress=False)
+    assert third.n_run == 1
+    assert part_path(cfg.out, gone).exists() and kept.stat().st_mtime_ns == before
+    again = pd.read_parquet(cfg.out_dir / "trials.parquet")
+    timing = ["code_version"] + [c for c in df.columns if c.endswith("_time_mean_s")
+                                 or c.startswith(("planner_time", "act_wall"))]
+    pd.testing.assert_frame_equal(again.drop(columns=timing), df.drop(columns=timing))
+
+
+@needs_sim
+def test_results_do_not_depend_on_worker_count(tmp_path):
+    one = run_bench(_synthetic(tmp_path, out=str(tmp_path / "w1"), modes=("online",)),
+                    progress=False).trials
+    two = run_bench(_synthetic(tmp_path, out=str(tmp_path / "w2"), modes=("online",),
+                               workers=2), progress=False).trials
+    cols = ["job_key", "seed", "success", "collision", "timeout", "min_ped_dist_m",
+            "path_length_m", "steps"]
+    pd.testing.assert_frame_equal(one[cols], two[cols])
+
+
+def test_job_failure_names_the_job(trials, tmp_path, monkeypatch):
+    cfg = BenchConfig(planners=("straight",), scenes=("eth",), out=str(tmp_path / "f"))
+    jobs = expand_jobs(cfg, trials[:1])
+
+    def broken(job):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(bench, "run_job", broken)
+    with pytest.raises(bench.BenchJobError, match="straight offline/perfect on eth flow trial 0"):
+        run_bench(cfg, progress=False, jobs=jobs)
