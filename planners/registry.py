@@ -92,6 +92,15 @@ def _build_straight(spec: PlannerSpec) -> Planner:
     return StraightPlanner(name=spec.name, **dict(spec.config))
 
 
+def _build_pipeline(spec: PlannerSpec) -> Planner:
+    """A :class:`planners.pipeline.PipelinePlanner` from the spec's config (imported lazily)."""
+    from planners.pipeline import PipelineConfig, PipelinePlanner
+
+    return PipelinePlanner(
+        name=spec.name, perceptions=spec.perceptions, config=PipelineConfig(**dict(spec.config))
+    )
+
+
 _REGISTRY: dict[str, PlannerSpec] = {
     "straight": PlannerSpec(
         name="straight",
@@ -101,6 +110,60 @@ _REGISTRY: dict[str, PlannerSpec] = {
         config={"v_max_mps": 1.75, "kinematics": "holonomic"},
     ),
 }
+
+_PERFECT = ("perfect",)
+_LIDAR = ("lidar",)
+_BOTH = ("perfect", "lidar")
+
+# name -> (perceptions the paper runs it in (Tables I, II), representation, predictor)
+_MPC_METHODS: dict[str, tuple[tuple[str, ...], str, str]] = {
+    "ped-nopred": (_PERFECT, "ped", "none"),
+    "ped-linear": (_PERFECT, "ped", "linear"),
+    "ped-sgan": (_PERFECT, "ped", "sgan"),
+    "group-nopred": (_BOTH, "hull", "none"),
+    "group-linear": (_BOTH, "hull", "linear"),
+    "group-sgan": (_PERFECT, "hull", "sgan"),
+    "edge-mpc": (_BOTH, "edge", "sgan"),
+    "lidar-nopred": (_LIDAR, "ped", "none"),
+    "lidar-linear": (_LIDAR, "ped", "linear"),
+}
+# Not yet registered (a later issue): group-conv (G-MPC's 3D-conv image predictor; perfect and
+# lidar) and crowdattn-rl (perfect); they register through ``register`` like any other spec.
+
+_PREDICTOR_STAGE = {"none": "none", "linear": "constant-velocity", "sgan": "social-gan"}
+_REPRESENTATION_STAGE = {"ped": "egg", "hull": "convex-hull", "edge": "visible-edge-pentagon"}
+
+
+def _mpc_spec(name: str, perceptions: tuple[str, ...], representation: str, predictor: str):
+    if representation == "hull" and predictor == "linear":
+        predictor_stage = "group-mean-velocity-shift"
+    else:
+        predictor_stage = _PREDICTOR_STAGE[predictor]
+    return PlannerSpec(
+        name=name,
+        perceptions=perceptions,
+        build=_build_pipeline,
+        stages={
+            "perception": "+".join(
+                {"perfect": "pedestrians", "lidar": "scan-points"}[p] for p in perceptions
+            ),
+            "grouping": "none" if representation == "ped" else "nested-dbscan",
+            "representation": _REPRESENTATION_STAGE[representation],
+            "predictor": predictor_stage,
+            "controller": "sampling-mpc",
+        },
+        config={
+            "representation": representation,
+            "predictor": predictor,
+            "kinematics": "holonomic",
+            "v_max_mps": 1.75,
+            "horizon": 8,
+        },
+    )
+
+
+for _name, (_perceptions, _rep, _pred) in _MPC_METHODS.items():
+    _REGISTRY[_name] = _mpc_spec(_name, _perceptions, _rep, _pred)
 
 PLANNERS: Mapping[str, PlannerSpec] = MappingProxyType(_REGISTRY)
 
