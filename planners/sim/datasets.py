@@ -31,6 +31,9 @@ SGAN_DT_S = 0.4
 """Nominal time step of the Social-GAN split files (one sample every 10 frame ids)."""
 SGAN_FRAME_STEP = 10
 """Frame-id step between consecutive samples in the Social-GAN split files."""
+SGAN_TRUE_DT_S: dict[str, float] = {"biwi_eth": 10 / 15}
+"""Real seconds per sample where it differs from 0.4 s, by file-stem prefix: ``biwi_eth*``
+files step 10 frame ids of the 15 fps ETH video (0.667 s); see ``docs/data.md``."""
 SGAN_SPLITS: tuple[str, ...] = ("train", "val", "test")
 SGAN_HELDOUT: tuple[str, ...] = ("eth", "hotel", "zara1", "zara2", "univ")
 SIM_DT_S = 0.1
@@ -195,6 +198,14 @@ def _load_sgan_file(path: Path) -> Trajectories:
     )
 
 
+def sgan_true_dt_s(stem: str) -> float:
+    """Real seconds per sample of a Social-GAN split file named ``stem`` (0.4 unless ETH)."""
+    for prefix, dt in SGAN_TRUE_DT_S.items():
+        if stem.startswith(prefix):
+            return dt
+    return SGAN_DT_S
+
+
 def load_sgan_split(
     heldout: str, split: str, root: str | Path | None = None
 ) -> list[Trajectories]:
@@ -212,8 +223,8 @@ def load_sgan_split(
     file-name order: ``scene`` = file stem, ``dt_s`` = 0.4 (nominal), ``frame`` = frame id // 10,
     positions in metres, velocities = finite differences / 0.4 s per frame.
 
-    Note: ``biwi_eth*`` files really step 0.667 s per sample (see ``docs/data.md``); this
-    loader keeps the nominal 0.4 s that Social-GAN was trained with.
+    Note: ``biwi_eth*`` files really step 0.667 s per sample (:func:`sgan_true_dt_s`,
+    ``docs/data.md``); this loader keeps the nominal 0.4 s that Social-GAN was trained with.
     """
     if heldout not in SGAN_HELDOUT:
         raise CrowdNavError(
@@ -475,5 +486,6 @@ __all__: Sequence[str] = (
     "load_sgan_split",
     "make_trajectories",
     "resolve_root",
+    "sgan_true_dt_s",
     "ucy_pixels_to_metres",
 )

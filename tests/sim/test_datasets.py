@@ -83,6 +83,25 @@ def test_sgan_split_eth_test_first_rows() -> None:
     np.testing.assert_allclose(v1[1], [(10.67 - 8.46) / 0.8, (3.99 - 3.59) / 0.8])
 
 
+def test_sgan_true_dt() -> None:
+    assert datasets.sgan_true_dt_s("biwi_eth_train") == pytest.approx(10 / 15)
+    assert datasets.sgan_true_dt_s("biwi_hotel") == 0.4
+    assert datasets.sgan_true_dt_s("crowds_zara01") == 0.4
+
+
+@needs_data
+@pytest.mark.dataset
+def test_sgan_eth_step_is_two_thirds_of_a_second() -> None:
+    """biwi_eth.txt frame 790 is obsmat frame 790 at 15 fps, interpolated between 786, 792."""
+    (traj,) = load_sgan_split("eth", "test")
+    raw = load_scene("eth")  # 10 Hz on the true base: video frame 790 = t 52.667 s
+    _, p_sgan, _ = traj.track(1)
+    f_raw, p_raw, _ = raw.track(1)
+    t = 790 / 15
+    x = np.interp(t, f_raw * 0.1, p_raw[:, 0])
+    assert p_sgan[1, 0] == pytest.approx(x, abs=0.01)  # 9.57 in the file (2 decimals)
+
+
 @needs_data
 @pytest.mark.dataset
 def test_sgan_split_univ_test_has_two_files() -> None:
