@@ -1,0 +1,98 @@
+"""Dependencies of the HTML routes: database, logged-in experimenter, CSRF-checked forms.
+
+- :data:`CurrentUser`: the logged-in experimenter; without a login session a console page
+  answers ``303 See Other`` to ``/login?next=<path>`` (the JSON API answers 401 instead).
+- :data:`CurrentWriter`: as :data:`CurrentUser`, 403 for the read-only ``observer`` role.
+- :data:`CheckedForm`: the POSTed form after :func:`studyapp.core.security.verify_csrf`; a
+  missing or wrong ``csrf_token`` field answers 403 before anything else runs.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+from urllib.parse import quote
+
+from fastapi import Depends, HTTPException, Request
+from starlette.datastructures import FormData
+
+from studyapp.core.db import Database
+from studyapp.core.security import csrf_token, session_user_id, verify_csrf
+from studyapp.errors import Forbidden, NotFound
+from studyapp.models import Experimenter, Role
+from studyapp.services.experimenters import get_experimenter
+
+
+def get_database(request: Request) -> Database:
+    """The app's :class:`Database` (``app.state.db``, set by ``create_app``)."""
+    return request.app.state.db
+
+
+DatabaseDep = Annotated[Database, Depends(get_database)]
+
+
+def _login_redirect(request: Request) -> HTTPException:
+    target = request.url.path
+    if request.method == "GET" and request.url.query:
+        target += "?" + request.url.query
+    return HTTPException(status_code=303, headers={"Location": f"/login?next={quote(target)}"})
+
+
+def current_user(request: Request, db: DatabaseDep) -> Experimenter:
+    """The active experimenter of the login session, or a 303 redirect to ``/login``."""
+    uid = session_user_id(request)
+    if uid is None:
+        raise _login_redirect(request)
+    with db.read() as s:
+        try:
+            user = get_experimenter(db=s, experimenter_id=uid)
+        except NotFound:
+            user = None
+    if user is None or not user.active:
+        request.session.clear()
+        raise _login_redirect(request)
+    return user
+
+
+CurrentUser = Annotated[Experimenter, Depends(current_user)]
+
+
+def current_writer(user: CurrentUser) -> Experimenter:
+    """The logged-in experimenter if allowed to change things (admin, experimenter): an
+    ``observer`` gets 403 on every console POST."""
+    if user.role not in (Role.admin, Role.experimenter):
+        raise HTTPException(status_code=403, detail="observers cannot change the study")
+    return user
+
+
+CurrentWriter = Annotated[Experimenter, Depends(current_writer)]
+
+
+def actor(user: Experimenter) -> str:
+    """The audit-log actor of a console action (same form as the JSON API's)."""
+    return f"experimenter:{user.username}"
+
+
+async def checked_form(request: Request) -> FormData:
+    """The request's form, after the CSRF check (403 when the token is missing or wrong)."""
+    form = await request.form()
+    token = form.get("csrf_token")
+    try:
+        verify_csrf(request, token if isinstance(token, str) else None)
+    except Forbidden as exc:
+        raise HTTPException(status_code=403, detail=exc.message) from exc
+    return form
+
+
+CheckedForm = Annotated[FormData, Depends(checked_form)]
+
+
+def page_csrf(request: Request) -> str:
+    """The session's CSRF token for the forms of the page being rendered."""
+    return csrf_token(request)
+
+
+def safe_next(url: str | None) -> str:
+    """A same-site path to go to after login (anything else -> ``/console``)."""
+    if not url or not url.startswith("/") or url.startswith("//") or "\\" in url:
+        return "/console"
+    return url

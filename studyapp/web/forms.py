@@ -1,0 +1,157 @@
+"""Parsing console forms into the backend's request models (errors keyed by field name)."""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from pydantic import ValidationError
+from starlette.datastructures import FormData
+
+from studyapp.models import StudyCreate, StudyProtocol, StudyUpdate, paper_protocol
+from studyapp.web.pages import StudyFormValues
+
+
+class FormError(Exception):
+    """A form that does not parse: ``errors`` maps field name -> message."""
+
+    def __init__(self, errors: dict[str, str]) -> None:
+        super().__init__("; ".join(f"{k}: {v}" for k, v in errors.items()))
+        self.errors = errors
+
+
+def text(form: FormData, name: str, default: str = "") -> str:
+    value = form.get(name)
+    return value.strip() if isinstance(value, str) else default
+
+
+def _int(form: FormData, name: str, errors: dict[str, str], default: int = 0) -> int:
+    raw = text(form, name)
+    try:
+        return int(raw)
+    except ValueError:
+        errors[name] = f"a whole number is needed, got {raw!r}"
+        return default
+
+
+def _names(raw: str) -> list[str]:
+    return [s.strip() for s in raw.split(",") if s.strip()]
+
+
+def study_values(form: FormData) -> StudyFormValues:
+    """The submitted values as typed back into the form (ints best-effort)."""
+    errors: dict[str, str] = {}
+    return StudyFormValues(
+        name=text(form, "name"),
+        description=text(form, "description"),
+        scenarios=text(form, "scenarios"),
+        conditions=text(form, "conditions"),
+        trials_per_block=_int(form, "trials_per_block", errors, 3),
+        n_groups=_int(form, "n_groups", errors, 3),
+        group_size=_int(form, "group_size", errors, 2),
+        counterbalancing=text(form, "counterbalancing", "paper") or "paper",
+        flip=text(form, "flip") or "between_sessions",
+        seed=_int(form, "seed", errors, 0),
+        reason=text(form, "reason"),
+    )
+
+
+def values_from_protocol(name: str, description: str, p: StudyProtocol) -> StudyFormValues:
+    return StudyFormValues(
+        name=name,
+        description=description,
+        scenarios=", ".join(p.scenarios),
+        conditions=", ".join(p.conditions),
+        trials_per_block=p.trials_per_block,
+        n_groups=p.n_groups,
+        group_size=p.group_size,
+        counterbalancing=p.counterbalancing,
+        flip=p.flip,
+        seed=p.seed,
+    )
+
+
+def _pydantic_errors(exc: ValidationError, errors: dict[str, str]) -> None:
+    for e in exc.errors():
+        loc = [str(x) for x in e.get("loc", ()) if x not in ("body", "protocol")]
+        key = loc[0] if loc else "form"
+        errors.setdefault(key, e.get("msg", "invalid"))
+
+
+def parse_protocol(form: FormData, *, rating_items: list | None = None) -> StudyProtocol:
+    """The protocol from the study form; rating items kept (default: the paper's)."""
+    errors: dict[str, str] = {}
+    values = dict(
+        scenarios=_names(text(form, "scenarios")),
+        conditions=_names(text(form, "conditions")),
+        trials_per_block=_int(form, "trials_per_block", errors),
+        n_groups=_int(form, "n_groups", errors),
+        group_size=_int(form, "group_size", errors),
+        counterbalancing=text(form, "counterbalancing", "paper") or "paper",
+        flip=text(form, "flip") or "between_sessions",
+        seed=_int(form, "seed", errors),
+        rating_items=rating_items if rating_items is not None else paper_protocol().rating_items,
+    )
+    if errors:
+        raise FormError(errors)
+    try:
+        return StudyProtocol.model_validate(values)
+    except ValidationError as exc:
+        _pydantic_errors(exc, errors)
+        raise FormError(errors) from exc
+
+
+def parse_study_create(form: FormData) -> StudyCreate:
+    protocol = parse_protocol(form)
+    try:
+        return StudyCreate(
+            name=text(form, "name"), description=text(form, "description"), protocol=protocol
+        )
+    except ValidationError as exc:
+        errors: dict[str, str] = {}
+        _pydantic_errors(exc, errors)
+        raise FormError(errors) from exc
+
+
+def parse_study_update(form: FormData, *, current: StudyProtocol) -> StudyUpdate:
+    protocol = parse_protocol(form, rating_items=list(current.rating_items))
+    reason = text(form, "reason")
+    if not reason:
+        raise FormError({"reason": "say why the study changes (it is audited)"})
+    try:
+        return StudyUpdate(
+            name=text(form, "name"),
+            description=text(form, "description"),
+            protocol=protocol,
+            reason=reason,
+        )
+    except ValidationError as exc:
+        errors: dict[str, str] = {}
+        _pydantic_errors(exc, errors)
+        raise FormError(errors) from exc
+
+
+def parse_groups(form: FormData, *, participant_ids: list[int], n_groups: int) -> list[list[int]]:
+    """``group_<participant id>`` selects -> the list of member ids per group."""
+    groups: list[list[int]] = [[] for _ in range(n_groups)]
+    for pid in participant_ids:
+        raw = text(form, f"group_{pid}")
+        if raw == "":
+            continue
+        try:
+            g = int(raw)
+        except ValueError as exc:
+            raise FormError({f"group_{pid}": f"not a group: {raw!r}"}) from exc
+        if not 0 <= g < n_groups:
+            raise FormError({f"group_{pid}": f"group must be 0..{n_groups - 1}"})
+        groups[g].append(pid)
+    return groups
+
+
+def parse_date(form: FormData, name: str = "session_date") -> dt.date:
+    raw = text(form, name)
+    if not raw:
+        return dt.date.today()
+    try:
+        return dt.date.fromisoformat(raw)
+    except ValueError as exc:
+        raise FormError({name: f"expected YYYY-MM-DD, got {raw!r}"}) from exc

@@ -1,0 +1,328 @@
+"""One context dataclass per HTML page (what each template may use, and nothing else).
+
+Every page renders ``templates/<Page.template>`` with ``{"page": <instance>}``; the console
+pages also get ``user`` and ``csrf_token`` through :class:`ConsoleContext`. Tests check that
+each page shows what its dataclass documents (tests/studyapp/test_web_pages.py).
+
+Participant identity: only pseudonymous ``code`` strings appear here, never names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from markupsafe import Markup
+
+
+@dataclass(frozen=True, kw_only=True)
+class ConsoleContext:
+    """Shared by every console page: the logged-in experimenter and the form CSRF token."""
+
+    user: str
+    csrf_token: str
+    flash: str | None = None
+
+
+# --------------------------------------------------------------------------- login
+@dataclass(frozen=True, kw_only=True)
+class LoginPage:
+    """``login.html``: username/password form; ``error`` after a failed or throttled try."""
+
+    template: ClassVar[str] = "login.html"
+    csrf_token: str
+    next_url: str = "/console"
+    username: str = ""
+    error: str | None = None
+
+
+# --------------------------------------------------------------------------- dashboard
+@dataclass(frozen=True, kw_only=True)
+class StudyRow:
+    """One study on the dashboard (its latest version)."""
+
+    id: int
+    key: str
+    name: str
+    version: int
+    n_participants: int
+    n_sessions: int
+    complete: bool
+
+
+@dataclass(frozen=True, kw_only=True)
+class DashboardPage(ConsoleContext):
+    """``console/dashboard.html``: the studies, with a link to create one."""
+
+    template: ClassVar[str] = "console/dashboard.html"
+    studies: list[StudyRow]
+
+
+# --------------------------------------------------------------------------- study form
+@dataclass(frozen=True, kw_only=True)
+class StudyFormValues:
+    """The study form's fields as strings/ints (lists comma-separated), prefilled with the
+    paper's protocol for a new study."""
+
+    name: str = ""
+    description: str = ""
+    scenarios: str = "Cross, Flow"
+    conditions: str = "edge-mpc, crowdattn-rl"
+    trials_per_block: int = 3
+    n_groups: int = 3
+    group_size: int = 2
+    counterbalancing: str = "paper"
+    flip: str = "between_sessions"
+    seed: int = 0
+    reason: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyFormPage(ConsoleContext):
+    """``console/study_form.html``: create (``study_id`` None) or edit a study.
+
+    ``errors`` maps a field name to its message (shown next to the field).
+    """
+
+    template: ClassVar[str] = "console/study_form.html"
+    study_id: int | None
+    action_url: str
+    values: StudyFormValues
+    errors: dict[str, str] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- study page
+@dataclass(frozen=True, kw_only=True)
+class ParticipantRow:
+    id: int
+    code: str
+    consent_version: str
+    withdrawn: bool
+    data_deleted: bool
+    url: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class SessionRow:
+    id: int
+    session_date: str
+    status: str
+    cb_row: int
+    trials_marked: int
+    trials_total: int
+    ratings_in: int
+    ratings_expected: int
+    url: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class BalanceView:
+    """The balance so far over the (session, scenario) planner orders of counted sessions.
+
+    ``cells``: (block position 1-based, condition, how many orders ran it there);
+    ``balanced`` is True when every condition came equally often at every position and every
+    ordered pair equally often; ``note`` says how many sessions would restore balance.
+    """
+
+    n_sessions: int
+    cells: list[tuple[int, str, int]]
+    balanced: bool
+    note: str = ""
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyStatusView:
+    """``complete`` when every trial of every session is marked and all ratings are in."""
+
+    trials_marked: int
+    trials_total: int
+    ratings_in: int
+    ratings_expected: int
+    complete: bool
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExportLink:
+    label: str
+    url: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudyPage(ConsoleContext):
+    """``console/study.html``: protocol summary, participants, sessions, balance, status,
+    exports, and the register-participant form (``consent_version`` prefilled)."""
+
+    template: ClassVar[str] = "console/study.html"
+    study_id: int
+    name: str
+    version: int
+    protocol_summary: list[tuple[str, str]]
+    consent_version: str
+    participants: list[ParticipantRow]
+    sessions: list[SessionRow]
+    balance: BalanceView
+    status: StudyStatusView
+    exports: list[ExportLink]
+    errors: dict[str, str] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- participant
+@dataclass(frozen=True, kw_only=True)
+class ParticipantPage(ConsoleContext):
+    """``console/participant.html``: a participant's code, consent, status, the rating link
+    and its QR code (inline SVG; only when a token is at hand: right after registration or
+    after issuing a new link), and the withdraw form (mode keep/delete, reason required)."""
+
+    template: ClassVar[str] = "console/participant.html"
+    study_id: int
+    participant_id: int
+    code: str
+    consent_version: str
+    consented_at: str
+    withdrawn: bool
+    data_deleted: bool
+    ratings_in: int
+    rating_url: str | None = None
+    qr_svg: Markup | None = None
+    errors: dict[str, str] = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------- sessions
+@dataclass(frozen=True, kw_only=True)
+class SessionNewPage(ConsoleContext):
+    """``console/session_new.html``: pick the date and form ``n_groups`` groups of
+    ``group_size`` from the study's active participants (``participants``: (id, code))."""
+
+    template: ClassVar[str] = "console/session_new.html"
+    study_id: int
+    study_name: str
+    n_groups: int
+    group_size: int
+    participants: list[tuple[int, str]]
+    session_date: str
+    groups: list[list[int]] = field(default_factory=list)
+    errors: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PositionCell:
+    """Who stands where in one trial: ``label`` of the starting position, group label and
+    the group members' codes."""
+
+    label: str
+    group: str
+    codes: list[str]
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunSheetRow:
+    """One trial on the run sheet. ``condition`` is None on the participant-facing (blind)
+    view: only the neutral ``code`` ("A"/"B") is shown there."""
+
+    trial_id: int
+    seq: int
+    block_order: int
+    scenario: str
+    code: str
+    condition: str | None
+    repetition: int
+    status: str
+    outcome: str | None
+    notes: str
+    positions: list[PositionCell]
+
+    @property
+    def marked(self) -> bool:
+        return self.status in ("completed", "aborted")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProgressCell:
+    block_order: int
+    label: str
+    rated: bool
+    open: bool
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProgressRow:
+    code: str
+    cells: list[ProgressCell]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ProgressView:
+    """``console/_progress.html``: ratings per participant and block; refreshed live."""
+
+    session_id: int
+    rows: list[ProgressRow]
+    ratings_in: int
+    ratings_expected: int
+    trials_marked: int
+    trials_total: int
+
+    @property
+    def complete(self) -> bool:
+        return self.trials_marked == self.trials_total and (
+            self.ratings_in == self.ratings_expected
+        )
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunSheetPage(ConsoleContext):
+    """``console/run_sheet.html``: the day's trials in order, the next one highlighted with
+    who stands where, mark-trial forms, and the live rating progress. ``blind`` hides planner
+    names (the view for participants' eyes)."""
+
+    template: ClassVar[str] = "console/run_sheet.html"
+    study_id: int
+    session_id: int
+    session_date: str
+    status: str
+    blind: bool
+    groups: list[tuple[str, list[str]]]
+    rows: list[RunSheetRow]
+    next_trial: RunSheetRow | None
+    progress: ProgressView
+    refresh_ms: int = 3000
+
+
+# --------------------------------------------------------------------------- rating form
+@dataclass(frozen=True, kw_only=True)
+class RatingScale:
+    """One 1-7 item: ``key`` (form field), ``prompt``, ``anchors`` (point -> label)."""
+
+    key: str
+    prompt: str
+    anchors: dict[int, str]
+    points: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 7)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RatingBlockView:
+    """One rating screen. ``state``: ``open`` (trials marked, not rated), ``saved`` (the
+    server has it), ``pending`` (its trials are not all marked yet)."""
+
+    block_id: int
+    order: int
+    title: str
+    state: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class RatingPage:
+    """``rate/form.html``: the participant's rating screens, one per block. Submissions go
+    by fetch to ``endpoint`` (JSON) and are queued in localStorage while offline."""
+
+    template: ClassVar[str] = "rate/form.html"
+    code: str
+    token: str
+    endpoint: str
+    scales: list[RatingScale]
+    blocks: list[RatingBlockView]
+    withdrawn: bool = False
+    reload_ms: int = 10000
+
+    @property
+    def all_done(self) -> bool:
+        return all(b.state == "saved" for b in self.blocks)

@@ -1,0 +1,56 @@
+"""Participant rating form: ``GET /r/{token}`` (no login; the unguessable token is the key).
+
+The page lists the participant's rating screens (one per block of their session, opened once
+the block's trials are marked). ``studyapp/static/rating.js`` posts each rating item to the
+backend's ``POST /api/p/{token}/ratings`` with a client-generated id and queues it in
+localStorage while offline. A token opens only its own participant's forms: an unknown,
+replaced or withdrawn token answers 404.
+"""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Request
+from fastapi.responses import HTMLResponse
+
+from studyapp.errors import NotFound
+from studyapp.services import participants as participants_svc
+from studyapp.services import sessions as sessions_svc
+from studyapp.services import studies as studies_svc
+from studyapp.web import views
+from studyapp.web.deps import DatabaseDep
+from studyapp.web.pages import RatingPage
+from studyapp.web.render import render, templates
+
+router = APIRouter()
+
+
+def rating_endpoint(token: str) -> str:
+    """Where the form posts one rating item (the backend's JSON route)."""
+    return f"/api/p/{token}/ratings"
+
+
+@router.get("/r/{token}", response_class=HTMLResponse)
+def rating_form(request: Request, token: str, db: DatabaseDep) -> HTMLResponse:
+    with db.read() as s:
+        try:
+            p = participants_svc.participant_by_token(db=s, token=token)
+        except NotFound:
+            resp = templates.TemplateResponse(request, "rate/not_found.html", {},
+                                              status_code=404)
+            resp.headers["Cache-Control"] = "no-store"
+            return resp
+        study = studies_svc.get_study(db=s, study_id=p.study_id)
+        session = sessions_svc.participant_session(db=s, participant_id=p.id or 0)
+        detail = (
+            sessions_svc.session_detail(db=s, session_id=session.id or 0) if session else None
+        )
+        blocks = views.rating_blocks(
+            db=s, participant_id=p.id or 0, detail=detail,
+            item_keys=study.get_protocol().item_keys,
+        )
+        scales = views.rating_scales(study)
+    page = RatingPage(code=p.code, token=token, endpoint=rating_endpoint(token),
+                      scales=scales, blocks=blocks)
+    resp = render(request, page)
+    resp.headers["Referrer-Policy"] = "no-referrer"
+    return resp

@@ -1,0 +1,38 @@
+"""Rendering pages: one template per page context dataclass (see :mod:`studyapp.web.pages`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from fastapi import Request
+from fastapi.responses import HTMLResponse
+from fastapi.templating import Jinja2Templates
+
+from studyapp.web.pages import ConsoleContext
+
+STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
+TEMPLATES_DIR = Path(__file__).resolve().parents[2] / "templates"
+
+templates = Jinja2Templates(directory=TEMPLATES_DIR)
+
+
+def render(
+    request: Request, page: Any, *, status_code: int = 200, template: str | None = None
+) -> HTMLResponse:
+    """Render ``page`` (a page dataclass) with its template as ``{"page": page}``.
+
+    Console pages also expose ``user`` and ``csrf_token`` at the top level for
+    ``base.html`` and the ``_partials/csrf.html`` partial.
+    """
+    context: dict[str, Any] = {"page": page}
+    if isinstance(page, ConsoleContext):
+        context["user"] = page.user
+        context["csrf_token"] = page.csrf_token
+    elif hasattr(page, "csrf_token"):
+        context["csrf_token"] = page.csrf_token
+    response = templates.TemplateResponse(
+        request, template or page.template, context, status_code=status_code
+    )
+    response.headers.setdefault("Cache-Control", "no-store")
+    return response
