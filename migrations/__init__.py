@@ -1,0 +1,1 @@
+"""Alembic migrations of the study app (run with ``crowdnav db upgrade``)."""

@@ -1,0 +1,93 @@
+"""Dependencies of the JSON API.
+
+- :data:`SettingsDep`, :data:`DatabaseDep`: the app's settings and :class:`Database`.
+- :data:`SessionDep`: a database session for the request; a write session
+  (``BEGIN IMMEDIATE`` on SQLite) for POST/PUT/PATCH/DELETE, a read session otherwise.
+- :data:`CurrentExperimenter`: the logged-in experimenter (session cookie), 401 without one;
+  a cookie-authenticated unsafe request must also send the session's CSRF token in the
+  ``X-CSRF-Token`` header (403 otherwise).
+- :func:`require_role`: ``Depends(require_role(Role.admin))`` -> 403 for other roles.
+  Roles: ``admin`` everything; ``experimenter`` everything but accounts; ``observer`` reads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from typing import Annotated
+
+from fastapi import Depends, Request
+from sqlmodel import Session
+
+from studyapp.core.config import Settings
+from studyapp.core.db import Database
+from studyapp.core.security import CSRF_HEADER, session_user_id, verify_csrf
+from studyapp.errors import Forbidden, NotFound, Unauthorized
+from studyapp.models import Experimenter, Role
+from studyapp.services.experimenters import get_experimenter
+
+_SAFE = {"GET", "HEAD", "OPTIONS"}
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_database(request: Request) -> Database:
+    return request.app.state.db
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+DatabaseDep = Annotated[Database, Depends(get_database)]
+
+
+def get_db(request: Request, database: DatabaseDep) -> Iterator[Session]:
+    ctx = database.read() if request.method in _SAFE else database.write()
+    with ctx as session:
+        yield session
+
+
+SessionDep = Annotated[Session, Depends(get_db)]
+
+
+def current_experimenter(request: Request, db: SessionDep) -> Experimenter:
+    uid = session_user_id(request)
+    if uid is None:
+        raise Unauthorized("log in first (POST /api/auth/login)")
+    try:
+        user = get_experimenter(db=db, experimenter_id=uid)
+    except NotFound:
+        user = None
+    if user is None or not user.active:
+        request.session.clear()
+        raise Unauthorized("the login session is no longer valid")
+    if request.method not in _SAFE:
+        verify_csrf(request, request.headers.get(CSRF_HEADER))
+    return user
+
+
+CurrentExperimenter = Annotated[Experimenter, Depends(current_experimenter)]
+
+
+def require_role(*roles: Role) -> Callable[[Experimenter], Experimenter]:
+    """A dependency returning the current experimenter if their role is in ``roles``."""
+
+    def check(user: CurrentExperimenter) -> Experimenter:
+        if user.role not in roles:
+            raise Forbidden(f"needs role {' or '.join(r.value for r in roles)}")
+        return user
+
+    return check
+
+
+Writer = Annotated[Experimenter, Depends(require_role(Role.admin, Role.experimenter))]
+Admin = Annotated[Experimenter, Depends(require_role(Role.admin))]
+Reader = CurrentExperimenter
+
+
+def actor_of(user: Experimenter) -> str:
+    """The audit-log actor string of an experimenter."""
+    return f"experimenter:{user.username}"
+
+
+def client_ip(request: Request) -> str:
+    return request.client.host if request.client else "unknown"

@@ -1,0 +1,30 @@
+"""Experimenter accounts (admin only)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from studyapp.api.deps import Admin, SessionDep, actor_of
+from studyapp.models import ExperimenterCreate, ExperimenterPublic, ExperimenterUpdate
+from studyapp.services import experimenters as svc
+
+router = APIRouter(prefix="/api/experimenters", tags=["experimenters"])
+
+
+@router.get("")
+def list_experimenters(db: SessionDep, _user: Admin) -> list[ExperimenterPublic]:
+    return [ExperimenterPublic.model_validate(u) for u in svc.list_experimenters(db=db)]
+
+
+@router.post("", status_code=201)
+def create_experimenter(body: ExperimenterCreate, db: SessionDep,
+                        user: Admin) -> ExperimenterPublic:
+    return ExperimenterPublic.model_validate(
+        svc.create_experimenter(db=db, data=body, actor=actor_of(user)))
+
+
+@router.patch("/{experimenter_id}")
+def update_experimenter(experimenter_id: int, body: ExperimenterUpdate, db: SessionDep,
+                        user: Admin) -> ExperimenterPublic:
+    return ExperimenterPublic.model_validate(svc.update_experimenter(
+        db=db, experimenter_id=experimenter_id, data=body, actor=actor_of(user)))

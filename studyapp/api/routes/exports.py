@@ -1,0 +1,34 @@
+"""Exports: ratings/trials tables as CSV or Parquet, the codebook, the study bundle zip."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Response
+
+from studyapp import exports as svc
+from studyapp.api.deps import Reader, SessionDep
+
+router = APIRouter(prefix="/api", tags=["exports"])
+
+_MEDIA = {"csv": "text/csv; charset=utf-8", "parquet": "application/vnd.apache.parquet"}
+
+
+@router.get("/codebook")
+def codebook() -> dict[str, list[dict[str, Any]]]:
+    return svc.codebook_dict()
+
+
+@router.get("/studies/{study_id}/export/{table}.{fmt}")
+def export_table(study_id: int, table: svc.TableName, fmt: svc.Format, db: SessionDep,
+                 _user: Reader) -> Response:
+    data = svc.to_bytes(svc.table_frame(db=db, study_id=study_id, table=table), fmt)
+    return Response(data, media_type=_MEDIA[fmt], headers={
+        "Content-Disposition": f'attachment; filename="study{study_id}-{table}.{fmt}"'})
+
+
+@router.get("/studies/{study_id}/bundle.zip")
+def export_bundle(study_id: int, db: SessionDep, _user: Reader) -> Response:
+    return Response(svc.study_bundle(db=db, study_id=study_id), media_type="application/zip",
+                    headers={"Content-Disposition":
+                             f'attachment; filename="study{study_id}-bundle.zip"'})

@@ -1,0 +1,51 @@
+"""Participants: register (returns the rating token once), read, edit, withdraw."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
+from studyapp.models import (
+    ParticipantCreate,
+    ParticipantPublic,
+    ParticipantRegistered,
+    ParticipantUpdate,
+    Withdrawal,
+)
+from studyapp.services import participants as svc
+
+router = APIRouter(prefix="/api/participants", tags=["participants"])
+
+
+@router.get("")
+def list_participants(db: SessionDep, _user: Reader,
+                      study_id: int | None = None) -> list[ParticipantPublic]:
+    return [ParticipantPublic.model_validate(p)
+            for p in svc.list_participants(db=db, study_id=study_id)]
+
+
+@router.post("", status_code=201)
+def register(body: ParticipantCreate, db: SessionDep, user: Writer) -> ParticipantRegistered:
+    p, token = svc.register_participant(db=db, data=body, actor=actor_of(user))
+    return ParticipantRegistered(**ParticipantPublic.model_validate(p).model_dump(), token=token)
+
+
+@router.get("/{participant_id}")
+def get_participant(participant_id: int, db: SessionDep, _user: Reader) -> ParticipantPublic:
+    return ParticipantPublic.model_validate(svc.get_participant(db=db,
+                                                                participant_id=participant_id))
+
+
+@router.patch("/{participant_id}")
+def update_participant(participant_id: int, body: ParticipantUpdate, db: SessionDep,
+                       user: Writer) -> ParticipantPublic:
+    return ParticipantPublic.model_validate(svc.update_participant(
+        db=db, participant_id=participant_id, data=body, actor=actor_of(user)))
+
+
+@router.post("/{participant_id}/withdraw")
+def withdraw(participant_id: int, body: Withdrawal, db: SessionDep,
+             user: Writer) -> ParticipantPublic:
+    return ParticipantPublic.model_validate(svc.withdraw_participant(
+        db=db, participant_id=participant_id, mode=body.mode, reason=body.reason,
+        actor=actor_of(user)))

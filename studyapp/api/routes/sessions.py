@@ -1,0 +1,35 @@
+"""Sessions: start (counterbalancing row, groups, blocks, trials), read, change status."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
+from studyapp.models import SessionCreate, SessionDetail, SessionPublic, SessionUpdate
+from studyapp.services import sessions as svc
+
+router = APIRouter(prefix="/api/sessions", tags=["sessions"])
+
+
+@router.get("")
+def list_sessions(db: SessionDep, _user: Reader,
+                  study_id: int | None = None) -> list[SessionPublic]:
+    return [SessionPublic.model_validate(s) for s in svc.list_sessions(db=db, study_id=study_id)]
+
+
+@router.post("", status_code=201)
+def start_session(body: SessionCreate, db: SessionDep, user: Writer) -> SessionDetail:
+    s = svc.start_session(db=db, data=body, actor=actor_of(user))
+    return svc.session_detail(db=db, session_id=s.id or 0)
+
+
+@router.get("/{session_id}")
+def get_session(session_id: int, db: SessionDep, _user: Reader) -> SessionDetail:
+    return svc.session_detail(db=db, session_id=session_id)
+
+
+@router.patch("/{session_id}")
+def update_session(session_id: int, body: SessionUpdate, db: SessionDep,
+                   user: Writer) -> SessionPublic:
+    return SessionPublic.model_validate(svc.update_session(db=db, session_id=session_id,
+                                                           data=body, actor=actor_of(user)))

@@ -1,0 +1,44 @@
+"""Studies: list, create, read, edit (a frozen study gets a new version), balance."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+
+from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
+from studyapp.models import BalancePublic, StudyCreate, StudyPublic, StudyUpdate
+from studyapp.services import sessions as session_svc
+from studyapp.services import studies as svc
+
+router = APIRouter(prefix="/api/studies", tags=["studies"])
+
+
+@router.get("")
+def list_studies(db: SessionDep, _user: Reader, all_versions: bool = False) -> list[StudyPublic]:
+    return [svc.to_public(s) for s in svc.list_studies(db=db, latest_only=not all_versions)]
+
+
+@router.post("", status_code=201)
+def create_study(body: StudyCreate, db: SessionDep, user: Writer) -> StudyPublic:
+    return svc.to_public(svc.create_study(db=db, data=body, actor=actor_of(user)))
+
+
+@router.get("/{study_id}")
+def get_study(study_id: int, db: SessionDep, _user: Reader) -> StudyPublic:
+    return svc.to_public(svc.get_study(db=db, study_id=study_id))
+
+
+@router.patch("/{study_id}")
+def edit_study(study_id: int, body: StudyUpdate, db: SessionDep, user: Writer) -> StudyPublic:
+    return svc.to_public(svc.edit_study(db=db, study_id=study_id, data=body,
+                                        actor=actor_of(user)))
+
+
+@router.get("/{study_id}/versions")
+def list_versions(study_id: int, db: SessionDep, _user: Reader) -> list[StudyPublic]:
+    key = svc.get_study(db=db, study_id=study_id).key
+    return [svc.to_public(s) for s in svc.list_versions(db=db, key=key)]
+
+
+@router.get("/{study_id}/balance")
+def balance(study_id: int, db: SessionDep, _user: Reader) -> BalancePublic:
+    return session_svc.balance(db=db, study_id=study_id)

@@ -1,0 +1,89 @@
+"""Settings of the study app: one pydantic-settings object, passed to ``create_app(settings)``.
+
+Every field can be set from the environment with the ``CROWDNAV_`` prefix, e.g.
+``CROWDNAV_DB_URL=postgresql+psycopg://...`` or ``CROWDNAV_PORT=8080``.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import sys
+from pathlib import Path
+
+from pydantic import Field, SecretStr, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+from sqlalchemy.engine import make_url
+
+DB_FILENAME = "crowdnav-study.sqlite"
+
+
+def user_data_dir() -> Path:
+    """The per-user data folder (``$XDG_DATA_HOME/crowdnav-study`` on Linux)."""
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA", Path.home() / "AppData" / "Local"))
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Application Support"
+    else:
+        base = Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share")
+    return base / "crowdnav-study"
+
+
+def default_db_url() -> str:
+    """``sqlite:///<user data dir>/crowdnav-study.sqlite`` (the embedded default database)."""
+    return f"sqlite:///{user_data_dir() / DB_FILENAME}"
+
+
+class Settings(BaseSettings):
+    """Study-app settings (env prefix ``CROWDNAV_``); validated when constructed."""
+
+    model_config = SettingsConfigDict(env_prefix="CROWDNAV_", extra="ignore")
+
+    db_url: str = Field(default_factory=default_db_url)
+    secret_key: SecretStr = Field(
+        default_factory=lambda: SecretStr(secrets.token_urlsafe(32)),
+        description="signs session cookies; random per process when unset (logins then end "
+        "at restart): set CROWDNAV_SECRET_KEY for a persistent deployment",
+    )
+    session_max_age_s: int = Field(default=8 * 3600, ge=60)
+    session_cookie: str = "crowdnav_session"
+    https_only: bool = Field(default=False, description="mark the session cookie Secure")
+    login_max_failures: int = Field(default=5, ge=1)
+    login_window_s: float = Field(default=15 * 60, gt=0)
+    login_lockout_s: float = Field(default=15 * 60, gt=0)
+    sqlite_busy_timeout_ms: int = Field(default=5000, ge=0)
+    host: str = "127.0.0.1"
+    port: int = Field(default=8000, ge=0, le=65535)
+    auto_migrate: bool = Field(
+        default=False,
+        description="create_app upgrades the schema itself instead of refusing to start",
+    )
+    consent_version: str = Field(default="v1", min_length=1)
+    debug: bool = False
+
+    @field_validator("db_url")
+    @classmethod
+    def _url(cls, v: str) -> str:
+        try:
+            make_url(v)
+        except Exception as exc:
+            raise ValueError(f"not an SQLAlchemy database URL: {v!r}") from exc
+        return v
+
+    @field_validator("secret_key")
+    @classmethod
+    def _secret(cls, v: SecretStr) -> SecretStr:
+        if len(v.get_secret_value()) < 16:
+            raise ValueError("secret_key must be at least 16 characters")
+        return v
+
+    @property
+    def is_sqlite(self) -> bool:
+        return make_url(self.db_url).get_backend_name() == "sqlite"
+
+    def sqlite_path(self) -> Path | None:
+        """The database file of an SQLite URL (None for other back-ends or in-memory)."""
+        url = make_url(self.db_url)
+        if url.get_backend_name() != "sqlite" or not url.database or url.database == ":memory:":
+            return None
+        return Path(url.database)

@@ -1,0 +1,86 @@
+"""Engine and sessions: one engine per app, created by ``create_app`` (never module-global).
+
+SQLite: every new connection gets ``journal_mode=WAL``, ``busy_timeout`` and
+``synchronous=NORMAL`` and ``foreign_keys=ON``; pysqlite's own transaction handling is turned
+off so that SQLAlchemy's ``BEGIN`` is real, and sessions from :meth:`Database.write` start with
+``BEGIN IMMEDIATE`` (the write lock is taken up front, so concurrent writers queue on
+``busy_timeout`` instead of failing on a read-to-write upgrade). Any other SQLAlchemy URL
+(PostgreSQL, ...) is used as is.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from sqlalchemy import Engine, create_engine, event
+from sqlalchemy.engine import make_url
+from sqlmodel import Session
+
+from studyapp.core.config import Settings
+
+_IMMEDIATE = "crowdnav_begin_immediate"
+
+
+def make_engine(db_url: str, *, busy_timeout_ms: int = 5000, echo: bool = False) -> Engine:
+    """A new engine for ``db_url`` with the SQLite connection set-up described above."""
+    url = make_url(db_url)
+    if url.get_backend_name() != "sqlite":
+        return create_engine(url, echo=echo, pool_pre_ping=True)
+    if url.database and url.database != ":memory:":
+        from pathlib import Path
+
+        Path(url.database).parent.mkdir(parents=True, exist_ok=True)
+    engine = create_engine(url, echo=echo, connect_args={"check_same_thread": False})
+
+    @event.listens_for(engine, "connect")
+    def _on_connect(dbapi_conn: Any, _record: Any) -> None:
+        dbapi_conn.isolation_level = None  # we emit BEGIN ourselves
+        cur = dbapi_conn.cursor()
+        cur.execute("PRAGMA journal_mode=WAL")
+        cur.execute(f"PRAGMA busy_timeout={int(busy_timeout_ms)}")
+        cur.execute("PRAGMA synchronous=NORMAL")
+        cur.execute("PRAGMA foreign_keys=ON")
+        cur.close()
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Any) -> None:
+        immediate = conn.get_execution_options().get(_IMMEDIATE, False)
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+
+    return engine
+
+
+class Database:
+    """The app's engine plus session factories (``app.state.db``)."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._write_engine = engine.execution_options(**{_IMMEDIATE: True})
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> Database:
+        return cls(make_engine(settings.db_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms))
+
+    @contextmanager
+    def read(self) -> Iterator[Session]:
+        """A session for reads (a plain deferred transaction)."""
+        with Session(self.engine, expire_on_commit=False) as s:
+            yield s
+
+    @contextmanager
+    def write(self) -> Iterator[Session]:
+        """A session whose transactions take the write lock first (``BEGIN IMMEDIATE``).
+
+        Services commit themselves (one commit per change); anything left open is rolled back.
+        """
+        with Session(self._write_engine, expire_on_commit=False) as s:
+            try:
+                yield s
+            except BaseException:
+                s.rollback()
+                raise
+
+    def dispose(self) -> None:
+        self.engine.dispose()

@@ -1,0 +1,72 @@
+"""Domain errors of :mod:`studyapp`.
+
+Services raise these; one exception handler in :mod:`studyapp.main` maps each to its HTTP
+status (``status_code``). ``Invalid`` carries the offending field so the 422 body names it in
+the same shape as FastAPI's own validation errors (``{"detail": [{"loc": [...], ...}]}``).
+"""
+
+from __future__ import annotations
+
+from planners.errors import CrowdNavError
+
+
+class StudyAppError(CrowdNavError):
+    """Base of every error raised by the study app."""
+
+    status_code = 400
+
+    def __init__(self, message: str) -> None:
+        super().__init__(message)
+        self.message = message
+
+
+class NotFound(StudyAppError):  # noqa: N818
+    """The entity does not exist (or is not visible to the caller): HTTP 404."""
+
+    status_code = 404
+
+
+class Conflict(StudyAppError):  # noqa: N818
+    """The request conflicts with the stored state (duplicate, frozen, wrong state): HTTP 409."""
+
+    status_code = 409
+
+
+class Invalid(StudyAppError):  # noqa: N818
+    """A value is out of range or inconsistent with the study: HTTP 422 naming ``field``."""
+
+    status_code = 422
+
+    def __init__(self, message: str, *, field: str, loc: tuple[str, ...] = ("body",)) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+        self.loc = (*loc, field)
+        self.reason = message
+
+
+class Unauthorized(StudyAppError):  # noqa: N818
+    """Missing or wrong credentials: HTTP 401."""
+
+    status_code = 401
+
+
+class Forbidden(StudyAppError):  # noqa: N818
+    """Authenticated but not allowed (role, CSRF token): HTTP 403."""
+
+    status_code = 403
+
+
+class LoginLocked(StudyAppError):  # noqa: N818
+    """Too many failed logins for this username and address: HTTP 429."""
+
+    status_code = 429
+
+    def __init__(self, message: str, *, retry_after_s: float) -> None:
+        super().__init__(message)
+        self.retry_after_s = retry_after_s
+
+
+class DatabaseNotMigrated(StudyAppError):  # noqa: N818
+    """The database schema is missing or older than the code; the message names the command."""
+
+    status_code = 500

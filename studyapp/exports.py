@@ -1,0 +1,274 @@
+"""Exports: the ratings and trials tables (CSV and Parquet), their codebook, a study bundle.
+
+Tables are long (one row per rating / per trial) and cover every version of a study.
+Participants appear only as their pseudonymous ``participant_code``. Column types come from
+:data:`CODEBOOK` (``int`` -> pandas ``Int64``, ``str`` -> ``string``, ``datetime`` ->
+``datetime64[us, UTC]``), applied both when a frame is built and when a file is read back with
+:func:`read_table`, so DB -> CSV/Parquet -> DataFrame round-trips exactly. In CSV a missing
+value is an empty field; times are ISO-8601 UTC.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import pandas as pd
+from sqlmodel import Session, col, select
+
+from studyapp.models import (
+    SCALE_MAX,
+    SCALE_MIN,
+    AuditLog,
+    Block,
+    GroupMember,
+    Participant,
+    Rating,
+    SessionStatus,
+    Study,
+    StudySession,
+    Trial,
+    TrialOutcome,
+    TrialStatus,
+)
+from studyapp.models import SessionGroup as GroupRow
+from studyapp.services.audit import verify_chain
+from studyapp.services.studies import get_study
+
+TableName = Literal["ratings", "trials"]
+Format = Literal["csv", "parquet"]
+TABLES: tuple[TableName, ...] = ("ratings", "trials")
+FORMATS: tuple[Format, ...] = ("csv", "parquet")
+
+
+@dataclass(frozen=True)
+class Column:
+    """One codebook entry."""
+
+    name: str
+    type: Literal["int", "str", "datetime"]
+    description: str
+    unit: str = ""
+    allowed: str = ""
+    nullable: bool = False
+
+
+_SESSION_COLS = (
+    Column("study_key", "str", "stable id shared by all versions of the study"),
+    Column("study_version", "int", "protocol version the session ran under", allowed=">= 1"),
+    Column("session_id", "int", "session id"),
+    Column("session_date", "str", "date of the session (local)", unit="YYYY-MM-DD"),
+    Column("cb_row", "int", "counterbalancing row index of the session", allowed=">= 0"),
+    Column("session_status", "str", "session status",
+           allowed=", ".join(s.value for s in SessionStatus)),
+    Column("block_order", "int", "0-based position of the block in the session"),
+    Column("scenario", "str", "scenario of the block (e.g. cross, flow)"),
+    Column("condition", "str", "planner of the block (e.g. edge-mpc, crowdattn-rl)"),
+    Column("condition_code", "str", "blind code the participants saw", allowed="A, B, ..."),
+)
+
+CODEBOOK: dict[TableName, tuple[Column, ...]] = {
+    "ratings": (
+        Column("rating_id", "int", "rating id"),
+        *_SESSION_COLS,
+        Column("block_id", "int", "block id"),
+        Column("participant_code", "str", "pseudonymous participant code", allowed="P-XXXXX"),
+        Column("group_label", "str", "the participant's group in the session", allowed="A, B, C"),
+        Column("item", "str", "rating item key (see protocol rating_items)"),
+        Column("value", "int", "rating", unit="Likert points",
+               allowed=f"{SCALE_MIN}..{SCALE_MAX}"),
+        Column("submitted_at", "datetime", "when the rating was stored", unit="UTC"),
+        Column("utc_offset_min", "int", "local UTC offset when stored", unit="minutes"),
+        Column("participant_withdrawn", "int", "1 if the participant withdrew (kept data)",
+               allowed="0, 1"),
+        Column("client_submission_id", "str", "idempotency key sent by the rating form"),
+    ),
+    "trials": (
+        Column("trial_id", "int", "trial id"),
+        *_SESSION_COLS,
+        Column("block_id", "int", "block id"),
+        Column("seq", "int", "0-based position of the trial in the session"),
+        Column("repetition", "int", "0-based trial number within the block"),
+        Column("start_positions", "str",
+               "starting position index per group (A, B, ...), comma-separated",
+               allowed="a permutation of 0..n_groups-1"),
+        Column("status", "str", "trial status", allowed=", ".join(s.value for s in TrialStatus)),
+        Column("outcome", "str", "trial outcome", nullable=True,
+               allowed=", ".join(o.value for o in TrialOutcome)),
+        Column("started_at", "datetime", "when the trial started", unit="UTC", nullable=True),
+        Column("ended_at", "datetime", "when the trial ended", unit="UTC", nullable=True),
+        Column("utc_offset_min", "int", "local UTC offset at the last status change",
+               unit="minutes"),
+        Column("notes", "str", "experimenter notes"),
+    ),
+}
+
+_DTYPES = {"int": "Int64", "str": "string", "datetime": "datetime64[us, UTC]"}
+
+
+def coerce(df: pd.DataFrame, table: TableName) -> pd.DataFrame:
+    """``df`` with exactly the codebook's columns, in order, with the codebook's dtypes."""
+    out = pd.DataFrame(index=range(len(df)))
+    for c in CODEBOOK[table]:
+        s = df[c.name].reset_index(drop=True) if c.name in df else pd.Series([None] * len(df))
+        if c.type == "datetime":
+            out[c.name] = pd.to_datetime(s, utc=True, format="ISO8601").astype(_DTYPES["datetime"])
+        elif c.type == "str":
+            s = s.astype("object").where(s.notna(), None)
+            s = s.where(s != "", None) if c.nullable else s.fillna("")
+            out[c.name] = s.astype("string")
+        else:
+            out[c.name] = pd.to_numeric(s).astype("Int64")
+    return out
+
+
+def _session_meta(db: Session, study_id: int) -> tuple[list[int], dict[int, dict[str, object]]]:
+    study = get_study(db=db, study_id=study_id)
+    versions = {s.id: s for s in db.exec(select(Study).where(Study.key == study.key))}
+    meta: dict[int, dict[str, object]] = {}
+    for s in db.exec(select(StudySession).where(col(StudySession.study_id).in_(list(versions)))
+                     .order_by(col(StudySession.id))):
+        meta[s.id or 0] = {
+            "study_key": study.key,
+            "study_version": versions[s.study_id].version,
+            "session_id": s.id,
+            "session_date": s.session_date.isoformat(),
+            "cb_row": s.cb_row,
+            "session_status": s.status.value,
+        }
+    return list(versions), meta
+
+
+def _block_cols(meta: dict[str, object], b: Block) -> dict[str, object]:
+    return {**meta, "block_id": b.id, "block_order": b.order, "scenario": b.scenario,
+            "condition": b.condition, "condition_code": b.code}
+
+
+def ratings_frame(*, db: Session, study_id: int) -> pd.DataFrame:
+    """One row per rating of the study (every version), in rating id order."""
+    _ids, meta = _session_meta(db, study_id)
+    labels = {
+        (m.session_id, m.participant_id): g.label
+        for m, g in db.exec(select(GroupMember, GroupRow).join(
+            GroupRow, col(GroupRow.id) == col(GroupMember.group_id))
+            .where(col(GroupMember.session_id).in_(list(meta))))
+    }
+    rows = []
+    for r, b, p in db.exec(
+        select(Rating, Block, Participant)
+        .join(Block, col(Block.id) == col(Rating.block_id))
+        .join(Participant, col(Participant.id) == col(Rating.participant_id))
+        .where(col(Block.session_id).in_(list(meta)))
+        .order_by(col(Rating.id))
+    ):
+        rows.append({
+            "rating_id": r.id, **_block_cols(meta[b.session_id], b),
+            "participant_code": p.code, "group_label": labels.get((b.session_id, p.id), ""),
+            "item": r.item, "value": r.value, "submitted_at": r.submitted_at,
+            "utc_offset_min": r.utc_offset_min,
+            "participant_withdrawn": int(p.withdrawn_at is not None),
+            "client_submission_id": r.client_submission_id,
+        })
+    return coerce(pd.DataFrame(rows, columns=[c.name for c in CODEBOOK["ratings"]]), "ratings")
+
+
+def trials_frame(*, db: Session, study_id: int) -> pd.DataFrame:
+    """One row per trial of the study (every version), by session then seq."""
+    _ids, meta = _session_meta(db, study_id)
+    rows = []
+    for t, b in db.exec(
+        select(Trial, Block).join(Block, col(Block.id) == col(Trial.block_id))
+        .where(col(Trial.session_id).in_(list(meta)))
+        .order_by(col(Trial.session_id), col(Trial.seq))
+    ):
+        rows.append({
+            "trial_id": t.id, **_block_cols(meta[b.session_id], b), "seq": t.seq,
+            "repetition": t.repetition,
+            "start_positions": ",".join(str(int(p)) for p in t.start_positions),
+            "status": t.status.value, "outcome": t.outcome.value if t.outcome else None,
+            "started_at": t.started_at, "ended_at": t.ended_at,
+            "utc_offset_min": t.utc_offset_min, "notes": t.notes,
+        })
+    return coerce(pd.DataFrame(rows, columns=[c.name for c in CODEBOOK["trials"]]), "trials")
+
+
+def table_frame(*, db: Session, study_id: int, table: TableName) -> pd.DataFrame:
+    return (ratings_frame if table == "ratings" else trials_frame)(db=db, study_id=study_id)
+
+
+def to_bytes(df: pd.DataFrame, fmt: Format) -> bytes:
+    """The frame as CSV (UTF-8, ISO-8601 times, empty = missing) or Parquet bytes."""
+    buf = io.BytesIO()
+    if fmt == "csv":
+        out = df.copy()
+        for name in out.columns:
+            if isinstance(out[name].dtype, pd.DatetimeTZDtype):
+                out[name] = out[name].map(lambda v: v.isoformat() if pd.notna(v) else None)
+        buf.write(out.to_csv(index=False, na_rep="").encode("utf-8"))
+    else:
+        df.to_parquet(buf, index=False, engine="pyarrow")
+    return buf.getvalue()
+
+
+def read_table(source: str | Path | bytes, *, table: TableName, fmt: Format) -> pd.DataFrame:
+    """Read an exported file (path or bytes) back with the codebook dtypes."""
+    data = io.BytesIO(source) if isinstance(source, bytes) else source
+    if fmt == "csv":
+        df = pd.read_csv(data, dtype=str, keep_default_na=False)
+        df = df.replace({"": None}) if not df.empty else df
+        for c in CODEBOOK[table]:
+            if c.type == "str" and not c.nullable and c.name in df:
+                df[c.name] = df[c.name].fillna("")
+    else:
+        df = pd.read_parquet(data, engine="pyarrow")
+    return coerce(df, table)
+
+
+def codebook_dict() -> dict[str, list[dict[str, object]]]:
+    return {t: [{**asdict(c), "dtype": _DTYPES[c.type]} for c in cols]
+            for t, cols in CODEBOOK.items()}
+
+
+def codebook_markdown() -> str:
+    lines = ["# Codebook", "", "Missing values: empty in CSV, null in Parquet. Times: UTC.", ""]
+    for t, cols in CODEBOOK.items():
+        lines += [f"## {t}", "", "| column | type | unit | allowed values | description |",
+                  "|---|---|---|---|---|"]
+        for c in cols:
+            typ = c.type + (" (nullable)" if c.nullable else "")
+            lines.append(f"| {c.name} | {typ} | {c.unit} | {c.allowed} | {c.description} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def audit_frame(*, db: Session) -> pd.DataFrame:
+    rows = [e.model_dump() for e in db.exec(select(AuditLog).order_by(col(AuditLog.id)))]
+    return pd.DataFrame(rows, columns=list(AuditLog.model_fields))
+
+
+def study_bundle(*, db: Session, study_id: int) -> bytes:
+    """A zip: ratings and trials (CSV + Parquet), codebook (JSON + Markdown), protocol.json
+    (every version), audit_log.csv and audit_verification.json."""
+    study = get_study(db=db, study_id=study_id)
+    versions = list(db.exec(select(Study).where(Study.key == study.key)
+                            .order_by(col(Study.version))))
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for table in TABLES:
+            df = table_frame(db=db, study_id=study_id, table=table)
+            for fmt in FORMATS:
+                z.writestr(f"{table}.{fmt}", to_bytes(df, fmt))
+        z.writestr("codebook.json", json.dumps(codebook_dict(), indent=2))
+        z.writestr("codebook.md", codebook_markdown())
+        z.writestr("protocol.json", json.dumps([
+            {"study_id": v.id, "key": v.key, "version": v.version, "name": v.name,
+             "description": v.description, "frozen_at":
+             v.frozen_at.isoformat() if v.frozen_at else None, "protocol": v.protocol}
+            for v in versions], indent=2))
+        z.writestr("audit_log.csv", audit_frame(db=db).to_csv(index=False))
+        z.writestr("audit_verification.json", verify_chain(db=db).model_dump_json(indent=2))
+    return buf.getvalue()

@@ -1,0 +1,144 @@
+"""Experimenter accounts and login with throttling.
+
+Throttling: each failed login for (username, client address) is stored; when the most recent
+``settings.login_max_failures`` failures fall within ``settings.login_window_s``, that pair is
+locked until ``settings.login_lockout_s`` after the last of them (:class:`LoginLocked`, 429),
+even for the right password. A successful login clears the pair's failures.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+
+from sqlalchemy import delete
+from sqlalchemy.exc import IntegrityError
+from sqlmodel import Session, col, select
+
+from studyapp.core.config import Settings
+from studyapp.core.security import hash_password, verify_password
+from studyapp.errors import Conflict, LoginLocked, NotFound, Unauthorized
+from studyapp.models import (
+    Experimenter,
+    ExperimenterCreate,
+    ExperimenterUpdate,
+    LoginAttempt,
+    utcnow,
+)
+from studyapp.services import audit
+
+
+def create_experimenter(*, db: Session, data: ExperimenterCreate, actor: str) -> Experimenter:
+    """A new account; 409 if the username is taken."""
+    if db.exec(select(Experimenter).where(Experimenter.username == data.username)).first():
+        raise Conflict(f"username {data.username!r} is taken")
+    user = Experimenter(
+        username=data.username,
+        role=data.role,
+        password_hash=hash_password(data.password),
+        created_at=utcnow(),
+    )
+    db.add(user)
+    try:
+        db.flush()
+    except IntegrityError as exc:
+        db.rollback()
+        raise Conflict(f"username {data.username!r} is taken") from exc
+    audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id, field="*",
+                 new={"username": user.username, "role": user.role.value})
+    db.commit()
+    return user
+
+
+def get_experimenter(*, db: Session, experimenter_id: int) -> Experimenter:
+    user = db.get(Experimenter, experimenter_id)
+    if user is None:
+        raise NotFound(f"experimenter {experimenter_id} not found")
+    return user
+
+
+def list_experimenters(*, db: Session) -> list[Experimenter]:
+    return list(db.exec(select(Experimenter).order_by(col(Experimenter.id))))
+
+
+def update_experimenter(
+    *, db: Session, experimenter_id: int, data: ExperimenterUpdate, actor: str
+) -> Experimenter:
+    user = get_experimenter(db=db, experimenter_id=experimenter_id)
+    if data.role is not None and data.role != user.role:
+        audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id, field="role",
+                     old=user.role.value, new=data.role.value)
+        user.role = data.role
+    if data.active is not None and data.active != user.active:
+        audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id,
+                     field="active", old=user.active, new=data.active)
+        user.active = data.active
+    if data.password is not None:
+        audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id,
+                     field="password_hash", old="***", new="***")
+        user.password_hash = hash_password(data.password)
+    db.add(user)
+    db.commit()
+    return user
+
+
+def _lock_remaining_s(
+    *, db: Session, settings: Settings, username: str, client_ip: str, now: dt.datetime
+) -> float:
+    n = settings.login_max_failures
+    recent = list(
+        db.exec(
+            select(LoginAttempt.at)
+            .where(LoginAttempt.username == username, LoginAttempt.client_ip == client_ip)
+            .order_by(col(LoginAttempt.at).desc())
+            .limit(n)
+        )
+    )
+    if len(recent) < n:
+        return 0.0
+    last, first = recent[0], recent[-1]
+    if (last - first).total_seconds() > settings.login_window_s:
+        return 0.0
+    return max(0.0, settings.login_lockout_s - (now - last).total_seconds())
+
+
+def authenticate(
+    *,
+    db: Session,
+    settings: Settings,
+    username: str,
+    password: str,
+    client_ip: str,
+    now: dt.datetime | None = None,
+) -> Experimenter:
+    """The active account for ``username``/``password``.
+
+    Raises :class:`LoginLocked` (429) while throttled, :class:`Unauthorized` (401) otherwise
+    on a wrong username, password or an inactive account (the failure is recorded).
+    """
+    now = now or utcnow()
+    username = username.strip()[:64]
+    client_ip = (client_ip or "unknown")[:64]
+    remaining = _lock_remaining_s(
+        db=db, settings=settings, username=username, client_ip=client_ip, now=now
+    )
+    if remaining > 0:
+        raise LoginLocked(
+            f"too many failed logins; try again in {int(remaining) + 1} s",
+            retry_after_s=remaining,
+        )
+    user = db.exec(select(Experimenter).where(Experimenter.username == username)).first()
+    ok = verify_password(user.password_hash if user else None, password)
+    if not ok or user is None or not user.active:
+        horizon = now - dt.timedelta(seconds=max(settings.login_window_s,
+                                                 settings.login_lockout_s))
+        db.exec(delete(LoginAttempt).where(col(LoginAttempt.at) < horizon))  # type: ignore[call-overload]
+        db.add(LoginAttempt(username=username, client_ip=client_ip, at=now))
+        db.commit()
+        raise Unauthorized("wrong username or password")
+    db.exec(
+        delete(LoginAttempt).where(  # type: ignore[call-overload]
+            col(LoginAttempt.username) == username, col(LoginAttempt.client_ip) == client_ip
+        )
+    )
+    db.commit()
+    return user

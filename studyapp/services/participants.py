@@ -1,0 +1,151 @@
+"""Participants: registration with consent, lookup by rating token, withdrawal.
+
+A participant is known by a pseudonymous ``code`` (``P-`` + 5 characters) only. The rating
+token is returned once, by :func:`register_participant`; the database keeps its sha256.
+
+Withdrawal (:func:`withdraw_participant`) sets ``withdrawn_at`` (the token stops working) and,
+with ``mode=delete``, deletes the participant's ratings and clears the optional demographics
+(``age_band``, ``robot_familiarity``); the row itself (code, consent record, withdrawal time)
+and the session-group membership stay, because trials happened with them. Both are audited
+(the audit row records how many ratings were deleted, not their values).
+"""
+
+from __future__ import annotations
+
+import secrets
+
+from sqlalchemy import delete, func
+from sqlmodel import Session, col, select
+
+from studyapp.core.security import hash_token, new_token, token_matches
+from studyapp.errors import Conflict, Invalid, NotFound
+from studyapp.models import (
+    Participant,
+    ParticipantCreate,
+    ParticipantUpdate,
+    Rating,
+    WithdrawMode,
+    local_utc_offset_min,
+    utcnow,
+)
+from studyapp.services import audit
+from studyapp.services.studies import get_study
+
+_CODE_ALPHABET = "ABCDEFGHJKLMNPQRSTUVWXYZ23456789"  # no 0/O, 1/I
+
+
+def new_code() -> str:
+    return "P-" + "".join(secrets.choice(_CODE_ALPHABET) for _ in range(5))
+
+
+def register_participant(
+    *, db: Session, data: ParticipantCreate, actor: str
+) -> tuple[Participant, str]:
+    """Register with consent; returns ``(participant, token)`` (the token is not stored)."""
+    if not data.consent_given:
+        raise Invalid("consent is required to take part", field="consent_given")
+    get_study(db=db, study_id=data.study_id)
+    code = data.code
+    if code is not None:
+        if db.exec(select(Participant).where(Participant.code == code)).first():
+            raise Conflict(f"participant code {code!r} is taken")
+    else:
+        code = new_code()
+        while db.exec(select(Participant).where(Participant.code == code)).first():
+            code = new_code()
+    token = new_token()
+    now = utcnow()
+    p = Participant(
+        code=code,
+        study_id=data.study_id,
+        age_band=data.age_band,
+        robot_familiarity=data.robot_familiarity,
+        consent_version=data.consent_version,
+        consented_at=now,
+        utc_offset_min=local_utc_offset_min(now),
+        token_hash=hash_token(token),
+        created_at=now,
+    )
+    db.add(p)
+    db.flush()
+    audit.append(db=db, actor=actor, entity="participant", entity_id=p.id, field="*",
+                 new={"code": code, "study_id": p.study_id,
+                      "consent_version": p.consent_version})
+    db.commit()
+    return p, token
+
+
+def get_participant(*, db: Session, participant_id: int) -> Participant:
+    p = db.get(Participant, participant_id)
+    if p is None:
+        raise NotFound(f"participant {participant_id} not found")
+    return p
+
+
+def get_by_code(*, db: Session, code: str) -> Participant:
+    p = db.exec(select(Participant).where(Participant.code == code)).first()
+    if p is None:
+        raise NotFound(f"participant {code!r} not found")
+    return p
+
+
+def list_participants(*, db: Session, study_id: int | None = None) -> list[Participant]:
+    q = select(Participant)
+    if study_id is not None:
+        q = q.where(Participant.study_id == study_id)
+    return list(db.exec(q.order_by(col(Participant.id))))
+
+
+def participant_by_token(*, db: Session, token: str) -> Participant:
+    """The (not withdrawn) participant holding ``token``; 404 otherwise."""
+    digest = hash_token(token)
+    p = db.exec(select(Participant).where(Participant.token_hash == digest)).first()
+    if p is None or not token_matches(token, p.token_hash) or p.withdrawn_at is not None:
+        raise NotFound("unknown or expired participant link")
+    return p
+
+
+def update_participant(
+    *, db: Session, participant_id: int, data: ParticipantUpdate, actor: str
+) -> Participant:
+    p = get_participant(db=db, participant_id=participant_id)
+    if p.withdrawn_at is not None:
+        raise Conflict(f"participant {p.code} has withdrawn")
+    for name in data.model_fields_set & {"age_band", "robot_familiarity"}:
+        value = getattr(data, name)
+        if value != getattr(p, name):
+            audit.append(db=db, actor=actor, entity="participant", entity_id=p.id, field=name,
+                         old=getattr(p, name), new=value)
+            setattr(p, name, value)
+    db.add(p)
+    db.commit()
+    return p
+
+
+def withdraw_participant(
+    *, db: Session, participant_id: int, mode: WithdrawMode, actor: str, reason: str = ""
+) -> Participant:
+    """Withdraw (409 if already withdrawn); ``mode=delete`` also deletes their data."""
+    p = get_participant(db=db, participant_id=participant_id)
+    if p.withdrawn_at is not None:
+        raise Conflict(f"participant {p.code} already withdrew")
+    p.withdrawn_at = utcnow()
+    audit.append(db=db, actor=actor, entity="participant", entity_id=p.id,
+                 field="withdrawn_at", new=p.withdrawn_at.isoformat(),
+                 reason=reason or f"withdrawal ({mode.value} data)")
+    if mode is WithdrawMode.delete:
+        n = db.exec(
+            select(func.count()).select_from(Rating).where(Rating.participant_id == p.id)
+        ).one()
+        db.exec(delete(Rating).where(col(Rating.participant_id) == p.id))  # type: ignore[call-overload]
+        audit.append(db=db, actor=actor, entity="participant", entity_id=p.id,
+                     field="ratings", old=f"{n} ratings", new="deleted", reason=reason)
+        for name in ("age_band", "robot_familiarity"):
+            if getattr(p, name) is not None:
+                audit.append(db=db, actor=actor, entity="participant", entity_id=p.id,
+                             field=name, old="***", new=None, reason="withdrawal: delete data")
+                setattr(p, name, None)
+        p.data_deleted = True
+    db.add(p)
+    db.commit()
+    return p

@@ -1,0 +1,175 @@
+"""Ratings: submission by participant token, idempotent by ``client_submission_id``.
+
+Checks, in order: the token names a participant who has not withdrawn (else 404); the block
+exists (else 422 on ``block_id``); the block belongs to a session the participant is in
+(else 404: a token never reveals other participants' blocks); ``item`` is one of the study
+version's rating items (422 on ``item``); ``value`` is an int 1..7 (422 on ``value``; 0, 8,
+3.5, "x", true are all refused). A ``client_submission_id`` seen before returns the stored row
+(``created=False``) when it is the same rating, 409 when it is not; a second rating of the
+same (participant, block, item) under a new id is 409. Each stored rating is audited.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from sqlalchemy.exc import IntegrityError
+from sqlmodel import Session, col, select
+
+from studyapp.errors import Conflict, Invalid, NotFound
+from studyapp.models import (
+    SCALE_MAX,
+    SCALE_MIN,
+    Block,
+    GroupMember,
+    Participant,
+    Rating,
+    RatingCreate,
+    RatingPublic,
+    Study,
+    StudySession,
+    local_utc_offset_min,
+    utcnow,
+)
+from studyapp.services import audit
+from studyapp.services.participants import participant_by_token
+
+
+def parse_value(raw: object, *, field: str = "value") -> int:
+    """An int in 1..7 from an int or a digit string (form posts); :class:`Invalid` otherwise."""
+    if isinstance(raw, bool):
+        raise Invalid("must be an integer 1-7", field=field)
+    if isinstance(raw, str) and raw.strip().isdigit():
+        raw = int(raw.strip())
+    if not isinstance(raw, int):
+        raise Invalid("must be an integer 1-7", field=field)
+    if not SCALE_MIN <= raw <= SCALE_MAX:
+        raise Invalid(f"must be between {SCALE_MIN} and {SCALE_MAX}", field=field)
+    return raw
+
+
+def rating_context(*, db: Session, participant: Participant, block_id: object) -> tuple[
+    Block, Study
+]:
+    """The block (checked to belong to the participant's session) and its study version."""
+    if isinstance(block_id, bool) or not isinstance(block_id, int):
+        raise Invalid("must be a block id", field="block_id")
+    block = db.get(Block, block_id)
+    if block is None:
+        raise Invalid(f"block {block_id} does not exist", field="block_id")
+    member = db.exec(
+        select(GroupMember.group_id).where(
+            GroupMember.session_id == block.session_id,
+            GroupMember.participant_id == participant.id,
+        )
+    ).first()
+    if member is None:
+        raise NotFound(f"block {block_id} not found for this participant")
+    session = db.get(StudySession, block.session_id)
+    study = db.get(Study, session.study_id) if session else None
+    if study is None:  # pragma: no cover - foreign keys make this impossible
+        raise NotFound(f"block {block_id} has no study")
+    return block, study
+
+
+def _store(
+    db: Session, participant: Participant, block: Block, *, item: str, value: int, cid: str
+) -> tuple[Rating, bool]:
+    """Insert one rating (no commit) or return the existing one for ``cid``."""
+    existing = db.exec(select(Rating).where(Rating.client_submission_id == cid)).first()
+    if existing is not None:
+        same = (existing.participant_id, existing.block_id, existing.item, existing.value) == (
+            participant.id, block.id, item, value)
+        if not same:
+            raise Conflict(f"client_submission_id {cid!r} was used for a different rating")
+        return existing, False
+    dup = db.exec(select(Rating.id).where(
+        Rating.participant_id == participant.id, Rating.block_id == block.id,
+        Rating.item == item)).first()
+    if dup is not None:
+        raise Conflict(f"{item!r} for block {block.id} is already rated")
+    now = utcnow()
+    rating = Rating(participant_id=participant.id or 0, block_id=block.id or 0, item=item,
+                    value=value, client_submission_id=cid, submitted_at=now,
+                    utc_offset_min=local_utc_offset_min(now))
+    db.add(rating)
+    db.flush()
+    audit.append(db=db, actor=f"participant:{participant.code}", entity="rating",
+                 entity_id=rating.id, field="value", new=value,
+                 reason=f"block {block.id} item {item}")
+    return rating, True
+
+
+def submit_rating(*, db: Session, token: str, data: RatingCreate) -> tuple[RatingPublic, bool]:
+    """Store one rating; returns ``(rating, created)`` (``created=False`` for a repeat)."""
+    participant = participant_by_token(db=db, token=token)
+    block, study = rating_context(db=db, participant=participant, block_id=data.block_id)
+    if data.item not in study.get_protocol().item_keys:
+        raise Invalid(f"unknown rating item {data.item!r}", field="item")
+    value = parse_value(data.value)
+    try:
+        rating, created = _store(db, participant, block, item=data.item, value=value,
+                                 cid=data.client_submission_id)
+        db.commit()
+    except IntegrityError:  # a concurrent writer on a non-SQLite back-end
+        db.rollback()
+        again = db.exec(select(Rating).where(
+            Rating.client_submission_id == data.client_submission_id)).first()
+        if again is None:
+            raise
+        return to_public(again, participant.code), False
+    return to_public(rating, participant.code), created
+
+
+def submit_block_ratings(
+    *, db: Session, token: str, block_id: object, values: Mapping[str, object],
+    client_submission_id: str,
+) -> list[Rating]:
+    """Store every item of one block at once (the rating form), all or nothing.
+
+    ``values`` maps item key -> raw value (int or digit string); every study item is required
+    (422 naming the missing item). Row ids are ``f"{client_submission_id}:{item}"``, so a
+    resubmitted form stores nothing twice.
+    """
+    participant = participant_by_token(db=db, token=token)
+    block, study = rating_context(db=db, participant=participant, block_id=block_id)
+    keys = study.get_protocol().item_keys
+    unknown = sorted(set(values) - set(keys))
+    if unknown:
+        raise Invalid(f"unknown rating item {unknown[0]!r}", field=unknown[0])
+    missing = [k for k in keys if k not in values or values[k] in (None, "")]
+    if missing:
+        raise Invalid("a rating is required", field=missing[0])
+    parsed = {k: parse_value(values[k], field=k) for k in keys}
+    if not 8 <= len(client_submission_id) <= 64:
+        raise Invalid("must be 8-64 characters", field="client_submission_id")
+    out = [
+        _store(db, participant, block, item=k, value=v, cid=f"{client_submission_id}:{k}")[0]
+        for k, v in parsed.items()
+    ]
+    db.commit()
+    return out
+
+
+def rated_items(*, db: Session, participant_id: int, block_id: int) -> dict[str, int]:
+    """Item -> value already stored for this participant and block."""
+    return {
+        r.item: r.value
+        for r in db.exec(select(Rating).where(Rating.participant_id == participant_id,
+                                              Rating.block_id == block_id))
+    }
+
+
+def to_public(rating: Rating, code: str) -> RatingPublic:
+    return RatingPublic(participant_code=code, **rating.model_dump(exclude={"participant_id",
+                                                                              "utc_offset_min"}))
+
+
+def list_ratings(*, db: Session, session_id: int | None = None) -> list[RatingPublic]:
+    """Ratings (with participant codes) in id order, optionally of one session."""
+    q = select(Rating, Participant.code).join(
+        Participant, col(Participant.id) == col(Rating.participant_id))
+    if session_id is not None:
+        q = q.join(Block, col(Block.id) == col(Rating.block_id)).where(
+            Block.session_id == session_id)
+    return [to_public(r, code) for r, code in db.exec(q.order_by(col(Rating.id)))]

@@ -1,0 +1,349 @@
+"""Study sessions: start (row, groups, blocks, trials), status, trials, balance.
+
+Counterbalancing row: a new session of a study takes ``cb_row = number of sessions already
+created for that study (every version, every status)``; a no-show keeps its row and the next
+session takes the next one. The row is the ``session_index`` of
+:func:`studyapp.schedule.paper_schedule` / :func:`~studyapp.schedule.williams_schedule`, which
+turn it (with the protocol's seed) into the block order, blind codes and starting positions.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from sqlalchemy import func
+from sqlmodel import Session, col, select
+
+from studyapp import schedule as sched
+from studyapp.errors import Conflict, Invalid, NotFound
+from studyapp.models import (
+    BalancePublic,
+    Block,
+    BlockDetail,
+    BlockPublic,
+    GroupMember,
+    GroupPublic,
+    PairCount,
+    Participant,
+    SessionCreate,
+    SessionDetail,
+    SessionPublic,
+    SessionStatus,
+    SessionUpdate,
+    Study,
+    StudyProtocol,
+    StudySession,
+    Trial,
+    TrialPublic,
+    TrialStatus,
+    TrialUpdate,
+    local_utc_offset_min,
+    utcnow,
+)
+from studyapp.models import SessionGroup as GroupRow
+from studyapp.services import audit
+from studyapp.services.studies import freeze, get_study
+
+#: statuses that count for balance (a no-show or aborted session ran no complete design)
+_COUNTED = (SessionStatus.scheduled, SessionStatus.running, SessionStatus.completed)
+_SESSION_MOVES: dict[SessionStatus, set[SessionStatus]] = {
+    SessionStatus.scheduled: {SessionStatus.running, SessionStatus.no_show,
+                              SessionStatus.aborted},
+    SessionStatus.running: {SessionStatus.completed, SessionStatus.aborted},
+    SessionStatus.completed: set(),
+    SessionStatus.no_show: set(),
+    SessionStatus.aborted: set(),
+}
+_TRIAL_MOVES: dict[TrialStatus, set[TrialStatus]] = {
+    TrialStatus.scheduled: {TrialStatus.running, TrialStatus.aborted},
+    TrialStatus.running: {TrialStatus.completed, TrialStatus.aborted, TrialStatus.interrupted},
+    TrialStatus.interrupted: {TrialStatus.running, TrialStatus.aborted},
+    TrialStatus.completed: set(),
+    TrialStatus.aborted: set(),
+}
+
+
+def build_schedule(protocol: StudyProtocol, cb_row: int) -> sched.Schedule:
+    """The session plan for counterbalancing row ``cb_row`` (pure; see module doc)."""
+    try:
+        if protocol.counterbalancing == "paper":
+            return sched.paper_schedule(
+                session_index=cb_row,
+                scenarios=protocol.scenarios,
+                conditions=protocol.conditions,
+                trials_per_block=protocol.trials_per_block,
+                n_groups=protocol.n_groups,
+                seed=protocol.seed,
+                flip=protocol.flip,
+            )
+        return sched.williams_schedule(
+            session_index=cb_row,
+            scenarios=protocol.scenarios,
+            conditions=protocol.conditions,
+            trials_per_block=protocol.trials_per_block,
+            n_groups=protocol.n_groups,
+            seed=protocol.seed,
+        )
+    except sched.ScheduleError as exc:
+        raise Invalid(str(exc), field="protocol") from exc
+
+
+def _study_ids(db: Session, key: str) -> list[int]:
+    return [i for i in db.exec(select(Study.id).where(Study.key == key)) if i is not None]
+
+
+def next_cb_row(*, db: Session, study_id: int) -> int:
+    """The counterbalancing row the next session of this study (any version) gets."""
+    study = get_study(db=db, study_id=study_id)
+    ids = _study_ids(db, study.key)
+    return int(
+        db.exec(
+            select(func.count()).select_from(StudySession).where(
+                col(StudySession.study_id).in_(ids)
+            )
+        ).one()
+    )
+
+
+def _check_groups(
+    db: Session, study: Study, protocol: StudyProtocol, groups: Sequence[Sequence[int]]
+) -> list[list[Participant]]:
+    if len(groups) != protocol.n_groups or any(len(g) != protocol.group_size for g in groups):
+        raise Invalid(
+            f"need {protocol.n_groups} groups of {protocol.group_size} participant ids",
+            field="groups",
+        )
+    flat = [pid for g in groups for pid in g]
+    if len(set(flat)) != len(flat):
+        raise Invalid("a participant appears twice", field="groups")
+    keys = set(_study_ids(db, study.key))
+    found = {p.id: p for p in db.exec(select(Participant).where(col(Participant.id).in_(flat)))}
+    out: list[list[Participant]] = []
+    for g in groups:
+        row = []
+        for pid in g:
+            p = found.get(pid)
+            if p is None:
+                raise Invalid(f"participant {pid} not found", field="groups")
+            if p.study_id not in keys:
+                raise Invalid(f"participant {p.code} belongs to another study", field="groups")
+            if p.withdrawn_at is not None:
+                raise Invalid(f"participant {p.code} has withdrawn", field="groups")
+            row.append(p)
+        out.append(row)
+    busy = db.exec(
+        select(Participant.code)
+        .join(GroupMember, col(GroupMember.participant_id) == col(Participant.id))
+        .join(StudySession, col(StudySession.id) == col(GroupMember.session_id))
+        .where(col(GroupMember.participant_id).in_(flat), col(StudySession.status).in_(_COUNTED))
+    ).all()
+    if busy:
+        raise Conflict(f"already in a session: {', '.join(sorted(busy))}")
+    return out
+
+
+def start_session(*, db: Session, data: SessionCreate, actor: str) -> StudySession:
+    """Create a session with its groups, blocks and trials in one transaction.
+
+    Takes the next counterbalancing row, freezes the study version, status ``scheduled``.
+    """
+    study = get_study(db=db, study_id=data.study_id)
+    protocol = study.get_protocol()
+    members = _check_groups(db, study, protocol, data.groups)
+    cb_row = next_cb_row(db=db, study_id=study.id or 0)
+    plan = build_schedule(protocol, cb_row)
+    now = utcnow()
+    session = StudySession(
+        study_id=study.id or 0,
+        session_date=data.session_date,
+        notes=data.notes,
+        cb_row=cb_row,
+        status=SessionStatus.scheduled,
+        created_at=now,
+        utc_offset_min=local_utc_offset_min(now),
+    )
+    db.add(session)
+    db.flush()
+    sid = session.id or 0
+    for gi, group in enumerate(members):
+        grow = GroupRow(session_id=sid, index=gi, label=chr(ord("A") + gi))
+        db.add(grow)
+        db.flush()
+        for p in group:
+            db.add(GroupMember(group_id=grow.id or 0, participant_id=p.id or 0, session_id=sid))
+    for b in plan.blocks:
+        block = Block(session_id=sid, order=b.index, scenario=b.scenario,
+                      condition=b.condition, code=b.code)
+        db.add(block)
+        db.flush()
+        for t in b.trials:
+            db.add(Trial(block_id=block.id or 0, session_id=sid, seq=t.index,
+                         repetition=t.trial_in_block, start_positions=list(t.positions)))
+    freeze(db=db, study=study, actor=actor)
+    audit.append(db=db, actor=actor, entity="session", entity_id=sid, field="*",
+                 new={"study_id": study.id, "version": study.version, "cb_row": cb_row,
+                      "date": data.session_date.isoformat(),
+                      "groups": [[p.code for p in g] for g in members]})
+    db.commit()
+    return session
+
+
+def get_session(*, db: Session, session_id: int) -> StudySession:
+    s = db.get(StudySession, session_id)
+    if s is None:
+        raise NotFound(f"session {session_id} not found")
+    return s
+
+
+def list_sessions(*, db: Session, study_id: int | None = None) -> list[StudySession]:
+    """Sessions by id; ``study_id`` selects all versions of that study."""
+    q = select(StudySession)
+    if study_id is not None:
+        study = get_study(db=db, study_id=study_id)
+        q = q.where(col(StudySession.study_id).in_(_study_ids(db, study.key)))
+    return list(db.exec(q.order_by(col(StudySession.id))))
+
+
+def session_blocks(*, db: Session, session_id: int) -> list[Block]:
+    return list(db.exec(select(Block).where(Block.session_id == session_id)
+                        .order_by(col(Block.order))))
+
+
+def session_detail(*, db: Session, session_id: int) -> SessionDetail:
+    """The session with its groups (participant codes) and blocks with trials."""
+    s = get_session(db=db, session_id=session_id)
+    groups = []
+    for g in db.exec(select(GroupRow).where(GroupRow.session_id == session_id)
+                     .order_by(col(GroupRow.index))):
+        codes = db.exec(
+            select(Participant.code)
+            .join(GroupMember, col(GroupMember.participant_id) == col(Participant.id))
+            .where(GroupMember.group_id == g.id)
+            .order_by(col(Participant.code))
+        ).all()
+        groups.append(GroupPublic(id=g.id or 0, index=g.index, label=g.label,
+                                  participant_codes=list(codes)))
+    trials = list(db.exec(select(Trial).where(Trial.session_id == session_id)
+                          .order_by(col(Trial.seq))))
+    blocks = [
+        BlockDetail(
+            **BlockPublic.model_validate(b).model_dump(),
+            trials=[TrialPublic.model_validate(t) for t in trials if t.block_id == b.id],
+        )
+        for b in session_blocks(db=db, session_id=session_id)
+    ]
+    return SessionDetail(**SessionPublic.model_validate(s).model_dump(), groups=groups,
+                         blocks=blocks)
+
+
+def update_session(
+    *, db: Session, session_id: int, data: SessionUpdate, actor: str
+) -> StudySession:
+    """Change status (scheduled -> running|no_show|aborted, running -> completed|aborted)
+    and/or notes; 409 on an impossible move."""
+    s = get_session(db=db, session_id=session_id)
+    now = utcnow()
+    if data.status is not None and data.status != s.status:
+        if data.status not in _SESSION_MOVES[s.status]:
+            raise Conflict(f"session {s.id} is {s.status.value}; cannot become "
+                           f"{data.status.value}")
+        audit.append(db=db, actor=actor, entity="session", entity_id=s.id, field="status",
+                     old=s.status.value, new=data.status.value, reason=data.reason)
+        if data.status is SessionStatus.running:
+            s.started_at = now
+        elif data.status in (SessionStatus.completed, SessionStatus.aborted):
+            s.ended_at = now
+        s.status = data.status
+    if data.notes is not None and data.notes != s.notes:
+        audit.append(db=db, actor=actor, entity="session", entity_id=s.id, field="notes",
+                     old=s.notes, new=data.notes, reason=data.reason)
+        s.notes = data.notes
+    db.add(s)
+    db.commit()
+    return s
+
+
+def get_trial(*, db: Session, trial_id: int) -> Trial:
+    t = db.get(Trial, trial_id)
+    if t is None:
+        raise NotFound(f"trial {trial_id} not found")
+    return t
+
+
+def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> Trial:
+    """Move a trial (scheduled -> running -> completed|aborted|interrupted, interrupted ->
+    running|aborted); starting a trial also starts a scheduled session. 409 on a bad move."""
+    t = get_trial(db=db, trial_id=trial_id)
+    s = get_session(db=db, session_id=t.session_id)
+    if s.status not in (SessionStatus.scheduled, SessionStatus.running):
+        raise Conflict(f"session {s.id} is {s.status.value}")
+    now = utcnow()
+    if data.status != t.status:
+        if data.status not in _TRIAL_MOVES[t.status]:
+            raise Conflict(f"trial {t.id} is {t.status.value}; cannot become "
+                           f"{data.status.value}")
+        if data.status is TrialStatus.running:
+            other = db.exec(select(Trial.id).where(Trial.session_id == s.id,
+                                                   Trial.status == TrialStatus.running)).first()
+            if other is not None:
+                raise Conflict(f"trial {other} of this session is still running")
+            if s.status is SessionStatus.scheduled:
+                audit.append(db=db, actor=actor, entity="session", entity_id=s.id,
+                             field="status", old=s.status.value, new="running",
+                             reason=f"trial {t.id} started")
+                s.status, s.started_at = SessionStatus.running, now
+                db.add(s)
+            t.started_at = t.started_at or now
+        else:
+            t.ended_at = now
+        audit.append(db=db, actor=actor, entity="trial", entity_id=t.id, field="status",
+                     old=t.status.value, new=data.status.value, reason=data.reason)
+        t.status = data.status
+        t.utc_offset_min = local_utc_offset_min(now)
+    if data.outcome is not None and data.outcome != t.outcome:
+        audit.append(db=db, actor=actor, entity="trial", entity_id=t.id, field="outcome",
+                     old=t.outcome.value if t.outcome else None, new=data.outcome.value,
+                     reason=data.reason)
+        t.outcome = data.outcome
+    if data.notes is not None and data.notes != t.notes:
+        audit.append(db=db, actor=actor, entity="trial", entity_id=t.id, field="notes",
+                     old=t.notes, new=data.notes, reason=data.reason)
+        t.notes = data.notes
+    db.add(t)
+    db.commit()
+    return t
+
+
+def participant_session(*, db: Session, participant_id: int) -> StudySession | None:
+    """The participant's current (counted) session, if any."""
+    return db.exec(
+        select(StudySession)
+        .join(GroupMember, col(GroupMember.session_id) == col(StudySession.id))
+        .where(GroupMember.participant_id == participant_id,
+               col(StudySession.status).in_(_COUNTED))
+        .order_by(col(StudySession.id).desc())
+    ).first()
+
+
+def balance(*, db: Session, study_id: int) -> BalancePublic:
+    """Planner-order balance over the study's counted sessions so far."""
+    study = get_study(db=db, study_id=study_id)
+    sessions = [s for s in list_sessions(db=db, study_id=study_id) if s.status in _COUNTED]
+    orders: list[list[str]] = []
+    for s in sessions:
+        per: dict[str, list[str]] = {}
+        for b in session_blocks(db=db, session_id=s.id or 0):
+            per.setdefault(b.scenario, []).append(b.condition)
+        orders.extend(per.values())
+    rep = sched.balance_report(orders)
+    return BalancePublic(
+        study_key=study.key,
+        n_sessions=len(sessions),
+        n_sequences=rep.n_sequences,
+        next_cb_row=next_cb_row(db=db, study_id=study_id),
+        position_counts=rep.position_counts,
+        pair_counts=[PairCount(first=a, then=b, count=c) for (a, b), c in
+                     sorted(rep.pair_counts.items())],
+        balanced=rep.balanced,
+        sessions_to_balance=rep.sessions_to_balance,
+    )

@@ -1,0 +1,140 @@
+"""Studies: create, read, edit with versioning.
+
+A study version is *frozen* once its first session starts (:func:`freeze`, called by
+:func:`studyapp.services.sessions.start_session`). Editing an unfrozen version changes it in
+place; editing a frozen one creates a new version row (same ``key``, ``version + 1``,
+``supersedes_id`` -> the old row) and old sessions keep pointing at theirs. Only the latest
+version of a study can be edited (409 otherwise). Every change is audited.
+"""
+
+from __future__ import annotations
+
+import uuid
+
+from sqlmodel import Session, col, select
+
+from studyapp.errors import Conflict, NotFound
+from studyapp.models import (
+    Study,
+    StudyCreate,
+    StudyPublic,
+    StudyUpdate,
+    local_utc_offset_min,
+    utcnow,
+)
+from studyapp.services import audit
+
+
+def to_public(study: Study) -> StudyPublic:
+    return StudyPublic.model_validate(
+        {**study.model_dump(exclude={"protocol"}), "protocol": study.get_protocol()}
+    )
+
+
+def create_study(*, db: Session, data: StudyCreate, actor: str) -> Study:
+    """A new study (version 1) with a fresh ``key``."""
+    now = utcnow()
+    study = Study(
+        key=uuid.uuid4().hex[:12],
+        version=1,
+        name=data.name,
+        description=data.description,
+        protocol=data.protocol.model_dump(mode="json"),
+        created_at=now,
+        utc_offset_min=local_utc_offset_min(now),
+    )
+    db.add(study)
+    db.flush()
+    audit.append(db=db, actor=actor, entity="study", entity_id=study.id, field="*",
+                 new={"name": study.name, "key": study.key, "version": 1,
+                      "protocol": study.protocol})
+    db.commit()
+    return study
+
+
+def get_study(*, db: Session, study_id: int) -> Study:
+    study = db.get(Study, study_id)
+    if study is None:
+        raise NotFound(f"study {study_id} not found")
+    return study
+
+
+def latest_version(*, db: Session, key: str) -> Study:
+    study = db.exec(
+        select(Study).where(Study.key == key).order_by(col(Study.version).desc()).limit(1)
+    ).first()
+    if study is None:
+        raise NotFound(f"study {key!r} not found")
+    return study
+
+
+def list_studies(*, db: Session, latest_only: bool = True) -> list[Study]:
+    """All studies by id; with ``latest_only`` one row (the newest version) per key."""
+    rows = list(db.exec(select(Study).order_by(col(Study.key), col(Study.version))))
+    if latest_only:
+        newest: dict[str, Study] = {}
+        for r in rows:
+            newest[r.key] = r
+        rows = list(newest.values())
+    return sorted(rows, key=lambda r: r.id or 0)
+
+
+def list_versions(*, db: Session, key: str) -> list[Study]:
+    return list(db.exec(select(Study).where(Study.key == key).order_by(col(Study.version))))
+
+
+def freeze(*, db: Session, study: Study, actor: str) -> None:
+    """Mark ``study`` frozen (no commit: part of the caller's transaction)."""
+    if study.frozen_at is None:
+        study.frozen_at = utcnow()
+        db.add(study)
+        audit.append(db=db, actor=actor, entity="study", entity_id=study.id,
+                     field="frozen_at", new=study.frozen_at.isoformat(),
+                     reason="first session started")
+
+
+def edit_study(*, db: Session, study_id: int, data: StudyUpdate, actor: str) -> Study:
+    """Apply ``data``; returns the edited row (a new version row if the study was frozen)."""
+    study = get_study(db=db, study_id=study_id)
+    newest = latest_version(db=db, key=study.key)
+    if newest.id != study.id:
+        raise Conflict(
+            f"study {study_id} is version {study.version}; edit the latest version "
+            f"(id {newest.id}, version {newest.version})"
+        )
+    changes: dict[str, object] = {}
+    if data.name is not None and data.name != study.name:
+        changes["name"] = data.name
+    if data.description is not None and data.description != study.description:
+        changes["description"] = data.description
+    if data.protocol is not None:
+        proto = data.protocol.model_dump(mode="json")
+        if proto != study.protocol:
+            changes["protocol"] = proto
+    if not changes:
+        return study
+    target = study
+    if study.frozen_at is not None:
+        now = utcnow()
+        target = Study(
+            key=study.key,
+            version=study.version + 1,
+            name=study.name,
+            description=study.description,
+            protocol=dict(study.protocol),
+            supersedes_id=study.id,
+            created_at=now,
+            utc_offset_min=local_utc_offset_min(now),
+        )
+        db.add(target)
+        db.flush()
+        audit.append(db=db, actor=actor, entity="study", entity_id=target.id, field="version",
+                     old=study.version, new=target.version,
+                     reason=data.reason or f"edit of frozen version {study.version}")
+    for name, value in changes.items():
+        audit.append(db=db, actor=actor, entity="study", entity_id=target.id, field=name,
+                     old=getattr(target, name), new=value, reason=data.reason)
+        setattr(target, name, value)
+    db.add(target)
+    db.commit()
+    return target
