@@ -20,12 +20,13 @@ Algorithm (vectorised, no loop over rays): a circle at distance D > r and bearin
 rays with angles in ``[b - asin(r / D), b + asin(r / D)]``. We list, for every circle, the ray
 indices of that interval widened by one ray on each side (the exact ray-circle test decides the
 edges), solve the quadratic only for those (ray, circle) pairs and keep, per ray, the pair of
-smallest ``t``. For 30 pedestrians a few metres away that is a few hundred pairs instead of
-1,440 x 30.
+smallest ``t`` (``np.minimum.at`` into a per-ray array; no sort). For 30 pedestrians a few
+metres away that is about a thousand pairs instead of 1,440 x 30.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,6 +83,16 @@ def n_rays(resolution_deg: float) -> int:
 def ray_angles(resolution_deg: float = 0.25) -> np.ndarray:
     """World-frame ray angles ``(n_rays,)`` in radians: ``k * resolution``, k = 0..n_rays-1."""
     return np.arange(n_rays(resolution_deg)) * (2.0 * np.pi / n_rays(resolution_deg))
+
+
+@functools.lru_cache(maxsize=8)
+def _unit_table(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Read-only ``(cos, sin)`` of the ``n`` ray angles."""
+    ang = np.arange(n) * (2.0 * np.pi / n)
+    c, s = np.cos(ang), np.sin(ang)
+    c.flags.writeable = False
+    s.flags.writeable = False
+    return c, s
 
 
 def _first_positive_root(tc: np.ndarray, disc: np.ndarray) -> np.ndarray:
@@ -166,10 +177,9 @@ def simulate_scan(  # noqa: PLR0917 (signature fixed by the brief)
     starts = np.cumsum(count) - count
     pair_r = (np.arange(total) - np.repeat(starts, count) + np.repeat(lo, count)) % n
 
-    ang = pair_r * step
-    ux, uy = np.cos(ang), np.sin(ang)
+    cos_t, sin_t = _unit_table(n)
     wx, wy = w[pair_c, 0], w[pair_c, 1]
-    tc = ux * wx + uy * wy
+    tc = cos_t[pair_r] * wx + sin_t[pair_r] * wy
     disc = radius_m * radius_m - (dist[pair_c] ** 2 - tc * tc)
     t = _first_positive_root(tc, disc)
     ok = t <= max_range_m
@@ -177,14 +187,15 @@ def simulate_scan(  # noqa: PLR0917 (signature fixed by the brief)
     if t.size == 0:
         return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
 
-    # Per ray, the pair of smallest t: sort by (ray, t) and keep the first of each ray.
-    order = np.lexsort((t, pair_r))
-    pair_r, pair_c, t = pair_r[order], pair_c[order], t[order]
-    first = np.ones(pair_r.size, dtype=bool)
-    first[1:] = pair_r[1:] != pair_r[:-1]
-    rays, circ, t = pair_r[first], pair_c[first], t[first]
-    ang = rays * step
-    ray_dir = np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    # Per ray, the pair of smallest t (ties: the lowest circle index, as argmin would).
+    best = np.full(n, np.inf)
+    np.minimum.at(best, pair_r, t)
+    win = t == best[pair_r]
+    circ_of_ray = np.full(n, idx_c.size, dtype=np.int64)
+    np.minimum.at(circ_of_ray, pair_r[win], pair_c[win])
+    rays = np.flatnonzero(np.isfinite(best))
+    t, circ = best[rays], circ_of_ray[rays]
+    ray_dir = np.stack([cos_t[rays], sin_t[rays]], axis=1)
     return _finish(origin, ray_dir=ray_dir, t=t, hit=idx_c[circ], noise_m=noise_m, rng=rng)
 
 

@@ -1,0 +1,202 @@
+"""``crowdnav speed``: simulator steps/s (no planner) and LiDAR scans/s.
+
+Example::
+
+    crowdnav speed                      # synthetic scene, 4 settings, LiDAR with 30 pedestrians
+    crowdnav speed --scene zara1 --steps 500 --repeats 7 --out out/speed.csv
+
+Simulator: for each of offline/online x perfect/lidar, ``--steps`` env steps with a fixed
+action (``zero``: the robot stands at the start; ``straight``: full speed straight at the goal,
+resetting the trial whenever it ends), on the first trial of the scene's generated trial list.
+LiDAR: :func:`planners.sim.lidar.simulate_scan` for 30 pedestrians placed uniformly at random
+(fixed seed) in a 16 m x 16 m square around the scanner, at least 1 m from it, with noise, against
+the loop-over-rays reference :func:`planners.sim.lidar.simulate_scan_naive` in the same process.
+Every figure is the median over ``--repeats`` timed runs (after one warm-up run); the load
+average is printed because other processes on the machine slow the figures down.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planners.errors import ConfigError
+from planners.sim.env import CrowdEnv, SimConfig
+from planners.types import MODES, PERCEPTIONS, Action, Trajectories, Trial
+
+
+@dataclass(frozen=True)
+class SpeedRow:
+    """One measured figure.
+
+    ``what`` (e.g. ``sim offline/lidar``); ``per_s``: median count per wall-clock second;
+    ``per_cpu_s``: median count per second of this process's CPU time (less sensitive to other
+    processes on a shared machine; everything measured here runs on one thread).
+    """
+
+    what: str
+    per_s: float
+    per_cpu_s: float
+    unit: str
+    repeats: int
+    note: str = ""
+
+
+def _positive_int(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {n}")
+    return n
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scene", default="synthetic",
+                        help="scene to simulate (default synthetic; real ones need the data)")
+    parser.add_argument("--trials", default="generated", choices=("generated", "gmpc"),
+                        help="trial list to take the first trial from (default generated)")
+    parser.add_argument("--steps", type=_positive_int, default=300,
+                        help="env steps per timed run (default 300)")
+    parser.add_argument("--action", choices=("zero", "straight"), default="straight",
+                        help="fixed robot action (default straight at the goal)")
+    parser.add_argument("--scans", type=_positive_int, default=500,
+                        help="LiDAR scans per timed run (default 500; naive: scans / 50)")
+    parser.add_argument("--peds", type=_positive_int, default=30,
+                        help="pedestrians in the LiDAR benchmark (default 30)")
+    parser.add_argument("--repeats", type=_positive_int, default=5,
+                        help="timed runs per figure; the median is reported (default 5)")
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--skip-sim", action="store_true", help="only the LiDAR benchmark")
+    parser.add_argument("--out", default=None, metavar="CSV", help="also write the rows here")
+
+
+def _median_rate(fn: Callable[[], int], repeats: int) -> tuple[float, float]:
+    """Medians over ``repeats`` of ``count / wall s`` and ``count / CPU s``; ``fn()`` counts."""
+    fn()  # warm-up
+    wall, cpu = [], []
+    for _ in range(repeats):
+        t0, c0 = time.perf_counter(), time.process_time()
+        n = fn()
+        wall.append(n / max(time.perf_counter() - t0, 1e-12))
+        cpu.append(n / max(time.process_time() - c0, 1e-12))
+    return statistics.median(wall), statistics.median(cpu)
+
+
+def _straight(env: CrowdEnv) -> Action:
+    delta = env.goal_m - env.robot_pos_m
+    v = delta / max(float(np.hypot(*delta)), 1e-9) * env.config.v_max_mps
+    return Action.holonomic(v[0], v[1])
+
+
+def sim_steps_rate(
+    traj: Trajectories, trial: Trial, config: SimConfig, *, steps: int, action: str, seed: int,
+    repeats: int,
+) -> tuple[float, float]:
+    """Median env steps per wall and per CPU second over ``repeats`` runs of ``steps`` steps."""
+    env = CrowdEnv(traj, config)
+
+    def run() -> int:
+        env.reset(seed=seed, options={"trial": trial})
+        act = _straight(env) if action == "straight" else Action.holonomic(0.0, 0.0)
+        for _ in range(steps):
+            _, _, term, trunc, _ = env.step(act)
+            if term or trunc:
+                env.reset(seed=seed, options={"trial": trial})
+        return steps
+
+    return _median_rate(run, repeats)
+
+
+def lidar_layout(n_peds: int, seed: int, half_width_m: float = 8.0) -> np.ndarray:
+    """(n_peds, 2) random centres in a square around the origin, >= 1 m from it."""
+    rng = np.random.default_rng(seed)
+    out = np.zeros((0, 2))
+    while out.shape[0] < n_peds:
+        p = rng.uniform(-half_width_m, half_width_m, size=(n_peds, 2))
+        out = np.vstack([out, p[np.hypot(p[:, 0], p[:, 1]) >= 1.0]])
+    return out[:n_peds]
+
+
+def lidar_rates(
+    n_peds: int, scans: int, seed: int, repeats: int
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(wall, CPU) scans/s of simulate_scan and of the loop-over-rays reference."""
+    from planners.sim.lidar import simulate_scan, simulate_scan_naive
+
+    peds = lidar_layout(n_peds, seed)
+    robot = np.zeros(2)
+
+    def bench(fn: Callable[..., object], n: int) -> Callable[[], int]:
+        def run() -> int:
+            rng = np.random.default_rng(seed)
+            for _ in range(n):
+                fn(robot, peds, rng=rng)
+            return n
+
+        return run
+
+    fast = _median_rate(bench(simulate_scan, scans), repeats)
+    naive = _median_rate(bench(simulate_scan_naive, max(1, scans // 50)), repeats)
+    return fast, naive
+
+
+def _first_trial(scene: str, source: str) -> Trial:
+    from planners.sim.trials import trials_for
+
+    trials = trials_for(scene, source)
+    if not trials:
+        raise ConfigError(f"no {source} trials for scene {scene!r}")
+    return trials[0]
+
+
+def run(args: argparse.Namespace) -> int:
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    print(f"machine: {os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} "
+          f"{load[2]:.2f} (other processes slow these figures down)")
+    rows: list[SpeedRow] = []
+    if not args.skip_sim:
+        from planners.sim.datasets import load_scene
+
+        traj = load_scene(args.scene, seed=args.seed)
+        trial = _first_trial(args.scene, args.trials)
+        print(f"simulator: scene {args.scene}, trial {trial.trial_id} ({trial.task}), "
+              f"{args.steps} steps x {args.repeats} runs, action {args.action}")
+        for mode in MODES:
+            for perception in PERCEPTIONS:
+                cfg = SimConfig(mode=mode, perception=perception)
+                wall, cpu = sim_steps_rate(traj, trial, cfg, steps=args.steps,
+                                           action=args.action, seed=args.seed,
+                                           repeats=args.repeats)
+                rows.append(SpeedRow(f"sim {mode}/{perception}", wall, cpu, "steps/s",
+                                     args.repeats, f"scene {args.scene}"))
+    fast, naive = lidar_rates(args.peds, args.scans, args.seed, args.repeats)
+    note = f"{args.peds} peds, 1440 rays"
+    rows.append(SpeedRow("lidar simulate_scan", *fast, "scans/s", args.repeats, note))
+    rows.append(SpeedRow("lidar loop-over-rays", *naive, "scans/s", args.repeats, note))
+    rows.append(SpeedRow("lidar speed-up", fast[0] / naive[0], fast[1] / naive[1], "x",
+                         args.repeats, "simulate_scan / loop-over-rays"))
+
+    width = max(len(r.what) for r in rows)
+    print(f"{'':<{width}}  {'per wall s':>11} {'per CPU s':>11}")
+    for r in rows:
+        print(f"{r.what:<{width}}  {r.per_s:>11.1f} {r.per_cpu_s:>11.1f} {r.unit:<8} {r.note}")
+    goal = "meets" if fast[1] >= 1000 else "misses"
+    print(f"LiDAR goal >= 1000 scans/s on one core: {goal} "
+          f"({fast[0]:.0f} per wall s, {fast[1]:.0f} per CPU s)")
+    if args.out:
+        import pandas as pd
+
+        path = Path(args.out)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame([r.__dict__ for r in rows]).to_csv(path, index=False)
+        print(f"wrote {path}")
+    return 0
