@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from analysis.bench_cli import _positive_int
 from planners.errors import ConfigError
 from planners.sim.env import CrowdEnv, SimConfig
 from planners.types import MODES, PERCEPTIONS, Action, Trajectories, Trial
@@ -47,16 +48,6 @@ class SpeedRow:
     unit: str
     repeats: int
     note: str = ""
-
-
-def _positive_int(value: str) -> int:
-    try:
-        n = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value!r}") from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {n}")
-    return n
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
