@@ -46,19 +46,18 @@ def convex_hull_space(points_m: np.ndarray) -> np.ndarray:
         raise ValueError(f"points_m must have shape (m, 2) with m >= 1, got {pts.shape}")
     if not np.all(np.isfinite(pts)):
         raise ValueError("points_m must be finite")
+    if pts.shape[0] >= 3:
+        try:
+            hull = ConvexHull(pts)
+        except QhullError:  # all points (nearly) on one line or at one place
+            hull = None
+        if hull is not None and hull.volume > _COLLINEAR_TOL_M**2:
+            # scipy lists 2-D hull vertices counter-clockwise.
+            return pts[hull.vertices]
     span = pts.max(axis=0) - pts.min(axis=0)
     if float(np.hypot(*span)) <= _COLLINEAR_TOL_M:
         return np.repeat(pts[:1], 3, axis=0)
-    centred = pts - pts.mean(axis=0)
-    sv = np.linalg.svd(centred, compute_uv=False)
-    if sv.shape[0] < 2 or sv[1] <= _COLLINEAR_TOL_M * max(1.0, sv[0]):
-        return _segment_polygon(pts)
-    try:
-        hull = ConvexHull(pts)
-    except QhullError:
-        return _segment_polygon(pts)
-    # scipy lists 2-D hull vertices counter-clockwise.
-    return pts[hull.vertices]
+    return _segment_polygon(pts)
 
 
 def pad_polygons(polygons: Sequence[np.ndarray], n_vertices: int | None = None) -> np.ndarray:

@@ -84,3 +84,12 @@ def test_group_hull_spaces() -> None:
     assert out.shape == (2, 3, 2)
     np.testing.assert_array_equal(out[1], [[5, 5]] * 3)
     assert _area(out[0]) == pytest.approx(0.5)
+
+
+def test_nearly_collinear_points_stay_valid() -> None:
+    t = np.linspace(0, 1, 10)
+    pts = np.stack([t, 2 * t + 1e-13 * np.sin(7 * t)], axis=1)
+    hull = convex_hull_space(pts)
+    assert hull.shape[0] >= 3 and np.all(np.isfinite(hull))
+    d = signed_distance_static(np.array([[0.5, 1.0], [2.0, 4.0]]), hull[None])[:, 0]
+    np.testing.assert_allclose(d, [0.0, np.sqrt(5.0)], atol=1e-9)
