@@ -30,13 +30,16 @@ import os
 import subprocess
 import zlib
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from concurrent.futures import FIRST_EXCEPTION, Future, ProcessPoolExecutor, wait
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
 
 from planners.errors import ConfigError, CrowdNavError
 from planners.registry import PLANNERS, get_spec
@@ -335,7 +338,10 @@ def _env(
 
 
 def _flatten_metrics(metrics: Any) -> dict[str, Any]:
-    raw = dataclasses.asdict(metrics) if dataclasses.is_dataclass(metrics) else dict(metrics)
+    if dataclasses.is_dataclass(metrics) and not isinstance(metrics, type):
+        raw = dataclasses.asdict(metrics)
+    else:
+        raw = dict(metrics)
     flat: dict[str, Any] = {}
     for name, value in raw.items():
         if isinstance(value, Mapping):
@@ -421,16 +427,43 @@ def write_part(out: str | Path, row: Mapping[str, Any]) -> Path:
     path = part_path(out, str(row["job_key"]))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
-    pd.DataFrame([dict(row)]).to_parquet(tmp, index=False)
+    pq.write_table(pa.Table.from_pylist([dict(row)]), tmp)
     os.replace(tmp, path)
     return path
 
 
-def consolidate(out: str | Path, keys: Sequence[str]) -> pd.DataFrame:
-    """Concatenate the parts of ``keys`` in that order and write ``out/trials.parquet``."""
-    frames = [pd.read_parquet(part_path(out, k)) for k in keys]
-    df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+def consolidate(
+    out: str | Path, keys: Sequence[str], *, fresh: Iterable[str] = ()
+) -> pd.DataFrame:
+    """The rows of ``keys`` in that order, also written to ``out/trials.parquet``.
+
+    Rows come from the part files, except that a row already in the previous
+    ``trials.parquet`` is taken from there (one read instead of one per part) unless its key is
+    in ``fresh`` (rerun in this call) or its part file is gone.
+    """
     path = Path(out) / TRIALS_FILE
+    wanted = list(dict.fromkeys(keys))
+    fresh_set = set(fresh)
+    tables: list[pa.Table] = []
+    reuse: set[str] = set()
+    if path.is_file():
+        previous = pq.read_table(path)
+        if "job_key" in previous.column_names:
+            stored = done_keys(out)
+            reuse = (set(wanted) - fresh_set) & stored
+            keep = pc.is_in(previous["job_key"], value_set=pa.array(sorted(reuse), pa.string()))
+            previous = previous.filter(keep)
+            reuse = set(previous["job_key"].to_pylist())
+            tables.append(previous)
+    tables.extend(pq.read_table(part_path(out, k)) for k in wanted if k not in reuse)
+    if tables:
+        table = pa.concat_tables(tables, promote_options="permissive")
+        df = table.to_pandas()
+        position = {k: i for i, k in enumerate(wanted)}
+        df = df.iloc[np.argsort(df["job_key"].map(position).to_numpy(), kind="stable")]
+        df = df.drop_duplicates("job_key").reset_index(drop=True)
+    else:
+        df = pd.DataFrame()
     tmp = path.with_name(f".{path.name}.tmp")
     df.to_parquet(tmp, index=False)
     os.replace(tmp, path)
@@ -525,7 +558,7 @@ def run_bench(
             _run_pool(todo, config.workers, out, bar)
     finally:
         bar.close()
-    df = consolidate(out, list(unique))
+    df = consolidate(out, list(unique), fresh=[j.key for j in todo])
     return BenchResult(
         config=config,
         trials=df,
@@ -557,19 +590,21 @@ def _run_pool(todo: Sequence[Job], workers: int, out: Path, bar: Any) -> None:
     # fork keeps planners registered at run time (and the loaded modules) in the workers.
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("fork" if "fork" in methods else None)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        pending: set[Future[dict[str, Any]]] = {pool.submit(_run_named, j) for j in todo}
-        while pending:
-            finished, pending = wait(pending, return_when=FIRST_EXCEPTION)
-            for fut in finished:
-                exc = fut.exception()
-                if exc is not None:
-                    for other in pending:
-                        other.cancel()
-                    # store what else finished before raising
-                    for f in pending:
-                        if f.done() and not f.cancelled() and f.exception() is None:
-                            write_part(out, f.result())
-                    raise exc
-                write_part(out, fut.result())
-                bar.update(1)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    try:
+        futures: list[Future[dict[str, Any]]] = [pool.submit(_run_named, j) for j in todo]
+        stored: set[Future[dict[str, Any]]] = set()
+        for fut in as_completed(futures):  # each result is stored as soon as it arrives
+            if fut.exception() is not None:
+                for other in futures:  # keep what else has finished, then fail
+                    if other not in stored and other.done() and not other.cancelled() \
+                            and other.exception() is None:
+                        write_part(out, other.result())
+                raise fut.exception()  # type: ignore[misc]
+            write_part(out, fut.result())
+            stored.add(fut)
+            bar.update(1)
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)

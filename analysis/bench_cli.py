@@ -18,6 +18,7 @@ from analysis.bench import (
     ALL_SCENES,
     TRIAL_SOURCES,
     BenchConfig,
+    done_keys,
     run_bench,
 )
 from analysis.summary import format_summary, write_summary
@@ -132,7 +133,13 @@ def run(args: argparse.Namespace) -> int:
     def note(msg: str) -> None:
         print(f"crowdnav bench: {msg}", file=sys.stderr)
 
-    result = run_bench(config, progress=not args.no_progress, log=note)
+    try:
+        result = run_bench(config, progress=not args.no_progress, log=note)
+    except KeyboardInterrupt:
+        stored = len(done_keys(config.out_dir))
+        note(f"interrupted; {stored} finished jobs are stored in {config.out_dir / 'rows'}: "
+             "run the same command again to resume")
+        return 130
     summary, path = write_summary(result.trials, config.out_dir)
     print(format_summary(summary))
     print(f"jobs: {result.n_jobs} ({result.n_run} run, {result.n_skipped} already stored)")

@@ -92,6 +92,7 @@ def plot_trial(
     longest = max(results.values(), key=lambda r: r.metrics.steps)
     fig, ax = plt.subplots(figsize=(7, 6), dpi=120)
     step, pid, xy = longest.ped_step, longest.ped_id, longest.ped_xy
+    assert step is not None and pid is not None and xy is not None  # record=True
     for p in np.unique(pid):
         m = pid == p
         ax.plot(xy[m, 0], xy[m, 1], color="0.7", lw=0.8, zorder=1)
@@ -102,6 +103,7 @@ def plot_trial(
         colour = f"C{i}"
         outcome = res.metrics.outcome
         p = res.robot_xy
+        assert p is not None
         ax.plot(p[:, 0], p[:, 1], color=colour, lw=2, zorder=3, label=f"{name} ({outcome})")
         if outcome == "collision":
             ax.scatter(p[-1, 0], p[-1, 1], marker="x", s=60, color=colour, zorder=4)

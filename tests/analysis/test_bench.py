@@ -147,6 +147,11 @@ def test_run_writes_rows_and_resumes(tmp_path):
     timing = ["code_version"] + [c for c in df.columns if c.endswith("_time_mean_s")
                                  or c.startswith(("planner_time", "act_wall"))]
     pd.testing.assert_frame_equal(again.drop(columns=timing), df.drop(columns=timing))
+    # without trials.parquet the table is rebuilt from the parts alone
+    (cfg.out_dir / "trials.parquet").unlink()
+    rebuilt = run_bench(cfg, progress=False)
+    assert rebuilt.n_run == 0
+    pd.testing.assert_frame_equal(rebuilt.trials, again)
 
 
 @needs_sim
@@ -170,3 +175,25 @@ def test_job_failure_names_the_job(trials, tmp_path, monkeypatch):
     monkeypatch.setattr(bench, "run_job", broken)
     with pytest.raises(bench.BenchJobError, match="straight offline/perfect on eth flow trial 0"):
         run_bench(cfg, progress=False, jobs=jobs)
+
+
+@needs_sim
+def test_pool_failure_keeps_finished_jobs_and_rerun_completes(tmp_path, monkeypatch):
+    cfg = _synthetic(tmp_path, per_scenario=3, workers=2)
+    jobs = bench.plan_jobs(cfg)
+    bad = jobs[0][-1].key  # the last job fails: the ones before it finish first
+    real = bench.run_job
+
+    def flaky(job):
+        if job.key == bad:
+            raise RuntimeError("boom")
+        return real(job)
+
+    monkeypatch.setattr(bench, "run_job", flaky)  # the forked workers inherit it
+    with pytest.raises(bench.BenchJobError, match="boom"):
+        run_bench(cfg, progress=False, jobs=jobs)
+    stored = bench.done_keys(cfg.out)
+    assert bad not in stored and len(stored) >= 1
+    monkeypatch.setattr(bench, "run_job", real)
+    again = run_bench(cfg, progress=False, jobs=jobs)
+    assert again.n_run == len(jobs[0]) - len(stored) and len(again.trials) == len(jobs[0])
