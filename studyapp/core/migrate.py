@@ -7,6 +7,7 @@ calls :func:`upgrade`; :func:`check_schema` is what ``create_app`` runs at start
 
 from __future__ import annotations
 
+from functools import lru_cache
 from pathlib import Path
 
 from alembic import command
@@ -27,6 +28,7 @@ def alembic_config(db_url: str) -> Config:
     return cfg
 
 
+@lru_cache(maxsize=1)
 def head_revision() -> str:
     head = ScriptDirectory.from_config(alembic_config("sqlite://")).get_current_head()
     assert head is not None

@@ -1,0 +1,106 @@
+"""Shared study-app fixtures (documented in docs/studyapp.md).
+
+- ``migrated_template``: a head-revision SQLite file, migrated once per test session.
+- ``db_path``: a fresh migrated database file in ``tmp_path`` (copied from the template).
+- ``settings``: :class:`Settings` on ``db_path`` (fixed secret).
+- ``app``: ``create_app(settings)``; ``database``: its :class:`Database`.
+- ``client``: a ``TestClient`` on ``app`` (lifespan run).
+- ``admin`` / ``admin_client``: an admin account and a client logged in as it, with the
+  ``X-CSRF-Token`` header set for JSON writes.
+- ``seeded``: a paper study with a started session of 6 participants (:class:`Seeded`).
+- ``live_server``: the same ``app`` served by a real uvicorn on 127.0.0.1 (free port) in a
+  thread; yields the base URL.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+import uvicorn
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+
+from studyapp.core.config import Settings
+from studyapp.core.db import Database
+from studyapp.main import create_app
+from studyapp.models import Experimenter
+from tests.factories import PASSWORD, Seeded, make_experimenter, make_settings, migrated_db, seed_study
+
+
+@pytest.fixture(scope="session")
+def migrated_template(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return migrated_db(tmp_path_factory.mktemp("template") / "template.sqlite")
+
+
+@pytest.fixture
+def db_path(tmp_path: Path, migrated_template: Path) -> Path:
+    return migrated_db(tmp_path / "study.sqlite", template=migrated_template)
+
+
+@pytest.fixture
+def settings(db_path: Path) -> Settings:
+    return make_settings(db_path)
+
+
+@pytest.fixture
+def app(settings: Settings) -> FastAPI:
+    return create_app(settings)
+
+
+@pytest.fixture
+def database(app: FastAPI) -> Database:
+    return app.state.db
+
+
+@pytest.fixture
+def client(app: FastAPI) -> Iterator[TestClient]:
+    with TestClient(app) as c:
+        yield c
+
+
+@pytest.fixture
+def admin(database: Database) -> Experimenter:
+    with database.write() as s:
+        return make_experimenter(s)
+
+
+@pytest.fixture
+def admin_client(client: TestClient, admin: Experimenter) -> TestClient:
+    r = client.post("/api/auth/login", json={"username": admin.username, "password": PASSWORD})
+    assert r.status_code == 200, r.text
+    client.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+    return client
+
+
+@pytest.fixture
+def seeded(database: Database) -> Seeded:
+    with database.write() as s:
+        return seed_study(s)
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@pytest.fixture
+def live_server(app: FastAPI) -> Iterator[str]:
+    port = free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port,
+                                           log_level="warning", lifespan="on"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 10
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("uvicorn did not start")
+        time.sleep(0.02)
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(timeout=10)

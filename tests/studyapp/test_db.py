@@ -1,0 +1,122 @@
+"""Engine set-up (WAL etc.), settings validation, migrations, start-up schema check."""
+
+from __future__ import annotations
+
+import datetime as dt
+from pathlib import Path
+
+import pytest
+from pydantic import ValidationError
+from sqlalchemy import inspect, text
+
+from studyapp.core import migrate
+from studyapp.core.config import Settings
+from studyapp.core.db import Database, make_engine
+from studyapp.errors import DatabaseNotMigrated
+from studyapp.main import create_app
+from studyapp.models import Trial
+from tests.factories import make_settings, seed_study, sqlite_url
+
+
+def test_sqlite_connection_pragmas(database: Database, db_path: Path) -> None:
+    with database.engine.connect() as conn:
+        assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
+        assert conn.exec_driver_sql("PRAGMA busy_timeout").scalar() == 5000
+        assert conn.exec_driver_sql("PRAGMA synchronous").scalar() == 1  # NORMAL
+        assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
+    assert Path(f"{db_path}-wal").exists() or db_path.exists()
+
+
+def test_engine_is_per_app(settings: Settings) -> None:
+    a, b = create_app(settings), create_app(settings)
+    assert a.state.db.engine is not b.state.db.engine
+    assert a.state.settings is settings
+
+
+def test_write_session_failure_stores_nothing(database: Database) -> None:
+    from tests.factories import make_study
+
+    with pytest.raises(RuntimeError), database.write() as s:
+        from studyapp.models import Study
+
+        s.add(Study(key="k", name="x", protocol={}, created_at=dt.datetime.now(dt.UTC)))
+        s.flush()
+        raise RuntimeError("boom")
+    with database.write() as s:
+        make_study(s)
+    with database.read() as s:
+        assert s.exec(text("SELECT count(*) FROM study")).scalar() == 1
+
+
+def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.setenv("CROWDNAV_DB_URL", sqlite_url(tmp_path / "x.sqlite"))
+    monkeypatch.setenv("CROWDNAV_PORT", "8123")
+    s = Settings()
+    assert s.port == 8123 and s.db_url.endswith("x.sqlite") and s.host == "127.0.0.1"
+    assert s.sqlite_path() == tmp_path / "x.sqlite"
+    with pytest.raises(ValidationError, match="secret_key"):
+        Settings(secret_key="short")
+    with pytest.raises(ValidationError, match="port"):
+        Settings(port=70000)
+    with pytest.raises(ValidationError, match="db_url"):
+        Settings(db_url="not a url")
+
+
+def test_postgres_url_is_accepted_without_connecting() -> None:
+    s = Settings(db_url="postgresql+psycopg://u:p@localhost/study")
+    assert not s.is_sqlite and s.sqlite_path() is None
+
+
+def test_upgrade_from_empty_gives_all_tables(tmp_path: Path) -> None:
+    url = sqlite_url(tmp_path / "new.sqlite")
+    migrate.upgrade(url)
+    engine = make_engine(url)
+    assert migrate.current_revision(engine) == migrate.head_revision() == "0002"
+    tables = set(inspect(engine).get_table_names())
+    assert {"study", "experimenter", "participant", "study_session", "session_group",
+            "group_member", "block", "trial", "rating", "audit_log",
+            "alembic_version"} <= tables
+    engine.dispose()
+
+
+def test_downgrade_one_step_and_upgrade_keeps_data(tmp_path: Path) -> None:
+    path = tmp_path / "d.sqlite"
+    url = sqlite_url(path)
+    migrate.upgrade(url)
+    db = Database(make_engine(url))
+    with db.write() as s:
+        seeded = seed_study(s)
+    n_trials = len(seeded.blocks) * 3
+    db.dispose()
+
+    migrate.downgrade(url, "-1")
+    engine = make_engine(url)
+    assert migrate.current_revision(engine) == "0001"
+    cols = {c["name"] for c in inspect(engine).get_columns("trial")}
+    assert "notes" not in cols
+    with engine.connect() as conn:
+        assert conn.exec_driver_sql("SELECT count(*) FROM trial").scalar() == n_trials
+        assert conn.exec_driver_sql("SELECT count(*) FROM participant").scalar() == 6
+    engine.dispose()
+    with pytest.raises(DatabaseNotMigrated, match="0001"):
+        create_app(make_settings(path))
+
+    migrate.upgrade(url)
+    db = Database(make_engine(url))
+    with db.read() as s:
+        trials = list(s.exec(text("SELECT notes FROM trial")))
+        assert len(trials) == n_trials and all(t[0] == "" for t in trials)
+        assert s.get(Trial, 1) is not None
+    db.dispose()
+
+
+def test_create_app_refuses_unmigrated_database(tmp_path: Path) -> None:
+    path = tmp_path / "empty.sqlite"
+    with pytest.raises(DatabaseNotMigrated) as err:
+        create_app(make_settings(path))
+    assert f"crowdnav db upgrade --db '{sqlite_url(path)}'" in str(err.value)
+
+
+def test_auto_migrate_setting(tmp_path: Path) -> None:
+    app = create_app(make_settings(tmp_path / "auto.sqlite", auto_migrate=True))
+    assert migrate.current_revision(app.state.db.engine) == migrate.head_revision()
