@@ -35,7 +35,7 @@ from typing import NamedTuple
 import numpy as np
 
 from planners.errors import ConfigError
-from planners.geometry.polygon import signed_distance
+from planners.geometry.polygon import nearest_signed_distance
 from planners.types import Action, Kinematics, Observation
 
 
@@ -211,7 +211,7 @@ def rollout_costs(
         collision = np.zeros(R)
         last_free = pts[:, -1]
     else:
-        d = signed_distance(pts, shp).min(axis=2)  # (R, K)
+        d = nearest_signed_distance(pts, shp)  # (R, K)
         gammas = config.discount ** np.arange(1, K + 1, dtype=float)
         collision = np.exp(-d) @ gammas
         inside = d < 0.0

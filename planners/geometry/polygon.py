@@ -12,6 +12,8 @@ convex or not. The sign convention is negative inside, positive outside, zero on
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 Edges = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -85,6 +87,189 @@ def signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.ndarray:
     px = pts[:, :, 0][:, :, None, None]  # (R, K, 1, 1)
     py = pts[:, :, 1][:, :, None, None]
     return _signed(px, py, (ax[None], ay[None], ex[None], ey[None]))
+
+
+def _signed_rows(px: np.ndarray, py: np.ndarray, edges: Edges, maybe_in: np.ndarray) -> np.ndarray:
+    """Signed distance of point ``i`` to polygon ``i`` (rows), edge axis last.
+
+    px, py : (N, 1); edges : four (N, V) arrays; maybe_in : (N,) rows that need the inside
+    test (the others are known to be outside). Returns (N,).
+    """
+    ax, ay, ex, ey = edges
+    wx = px - ax
+    wy = py - ay
+    len2 = ex * ex + ey * ey
+    t = np.clip((wx * ex + wy * ey) / np.where(len2 > 0.0, len2, 1.0), 0.0, 1.0)
+    dx = wx - t * ex
+    dy = wy - t * ey
+    dist = np.sqrt((dx * dx + dy * dy).min(axis=-1))
+    rows = np.flatnonzero(maybe_in)
+    if rows.size:
+        sub = (ax[rows], ay[rows], ex[rows], ey[rows])
+        inside = _inside(px[rows], py[rows], sub)
+        dist[rows[inside]] *= -1.0
+    return dist
+
+
+def nearest_signed_distance_numpy(points_m: np.ndarray, polygons_m: np.ndarray) -> np.ndarray:
+    """The numpy implementation of :func:`nearest_signed_distance` (no numba needed).
+
+    Equal to ``signed_distance(points_m, polygons_m).min(axis=2)``, computed without the full
+    (R, K, S, V) work: each shape is bounded by the disc around its vertex mean ``m`` through
+    its farthest vertex (radius ``r``), so ``D >= |p - m| - r`` and a point farther than ``r``
+    from ``m`` is outside. For every point the exact distance to the shape with the smallest
+    lower bound is computed first; then only the shapes whose lower bound is below that
+    distance are computed exactly. Exact, not an approximation: a skipped shape is farther
+    than one already computed and cannot contain the point.
+
+    Parameters
+    ----------
+    points_m : (R, K, 2) rollout positions (m).
+    polygons_m : (K, S, V, 2) shapes per step, padded by repeated vertices.
+
+    Returns
+    -------
+    (R, K) signed distance (m) to the nearest shape, negative inside; ``inf`` when S = 0.
+    """
+    pts = np.asarray(points_m, dtype=float)
+    polys = np.asarray(polygons_m, dtype=float)
+    R, K = pts.shape[:2]
+    if polys.ndim != 4 or polys.shape[0] != K or polys.shape[-1] != 2:
+        raise ValueError(
+            f"polygons_m must have shape (K={K}, S, V, 2), got {polys.shape} for points "
+            f"{pts.shape}"
+        )
+    S, V = polys.shape[1:3]
+    if S == 0 or V == 0:
+        return np.full((R, K), np.inf)
+    centre = polys.mean(axis=2)  # (K, S, 2)
+    radius = np.sqrt(((polys - centre[:, :, None, :]) ** 2).sum(axis=-1)).max(axis=-1)  # (K, S)
+    dx = pts[:, :, None, 0] - centre[None, :, :, 0]
+    dy = pts[:, :, None, 1] - centre[None, :, :, 1]
+    dc = np.sqrt(dx * dx + dy * dy)  # (R, K, S)
+    lower = dc - radius[None]  # (R, K, S)
+    ax, ay, ex, ey = _edges(polys)  # each (K, S, V)
+    # pass 1: the shape with the smallest lower bound, for every point
+    s0 = np.argmin(lower, axis=2).ravel()  # (R*K,)
+    k0 = np.tile(np.arange(K), R)
+    flat = pts.reshape(-1, 2)
+    lower_flat = lower.reshape(R * K, S)
+    best = _signed_rows(
+        flat[:, :1],
+        flat[:, 1:],
+        (ax[k0, s0], ay[k0, s0], ex[k0, s0], ey[k0, s0]),
+        lower_flat[np.arange(R * K), s0] <= 0.0,
+    )
+    # pass 2: the shapes that could still be nearer
+    cand = lower_flat < best[:, None]
+    cand[np.arange(R * K), s0] = False
+    p_i, s_i = np.nonzero(cand)
+    if p_i.size:
+        k_i = k0[p_i]
+        d = _signed_rows(
+            flat[p_i, :1],
+            flat[p_i, 1:],
+            (ax[k_i, s_i], ay[k_i, s_i], ex[k_i, s_i], ey[k_i, s_i]),
+            lower_flat[p_i, s_i] <= 0.0,
+        )
+        np.minimum.at(best, p_i, d)
+    return best.reshape(R, K)
+
+
+def _edge_signed_kernel(px: float, py: float, poly: np.ndarray) -> float:  # pragma: no cover
+    """Signed distance from one point to one (V, 2) polygon (scalar loop for numba)."""
+    V = poly.shape[0]
+    d2 = np.inf
+    crossings = 0
+    for v in range(V):
+        ax = poly[v, 0]
+        ay = poly[v, 1]
+        w = v + 1 if v + 1 < V else 0
+        ex = poly[w, 0] - ax
+        ey = poly[w, 1] - ay
+        wx = px - ax
+        wy = py - ay
+        len2 = ex * ex + ey * ey
+        t = 0.0
+        if len2 > 0.0:
+            t = min(1.0, max(0.0, (wx * ex + wy * ey) / len2))
+        dx = wx - t * ex
+        dy = wy - t * ey
+        d2 = min(d2, dx * dx + dy * dy)
+        if (ay > py) != (ay + ey > py) and px < ax + (py - ay) * ex / ey:
+            crossings += 1
+    d = math.sqrt(d2)
+    return -d if crossings % 2 == 1 else d
+
+
+def _nearest_kernel(
+    pts: np.ndarray, polys: np.ndarray, centre: np.ndarray, radius: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled by numba; the numpy twin is tested against it
+    R, K = pts.shape[0], pts.shape[1]
+    S = polys.shape[1]
+    out = np.empty((R, K))
+    lower = np.empty(S)
+    for r in range(R):
+        for k in range(K):
+            px = pts[r, k, 0]
+            py = pts[r, k, 1]
+            first = 0
+            for s in range(S):
+                cx = px - centre[k, s, 0]
+                cy = py - centre[k, s, 1]
+                lower[s] = math.sqrt(cx * cx + cy * cy) - radius[k, s]
+                if lower[s] < lower[first]:
+                    first = s
+            best = _edge_signed(px, py, polys[k, first])
+            for s in range(S):
+                if s != first and lower[s] < best:
+                    best = min(best, _edge_signed(px, py, polys[k, s]))
+            out[r, k] = best
+    return out
+
+
+try:  # numba compiles the kernel on first use (cached on disk); numpy is the fallback
+    import numba
+
+    _edge_signed = numba.njit(cache=True, nogil=True, inline="always")(_edge_signed_kernel)
+    _nearest_compiled = numba.njit(cache=True, nogil=True)(_nearest_kernel)
+except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
+    _nearest_compiled = None
+
+
+def nearest_signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.ndarray:
+    """Signed distance from each rollout point at step ``k`` to the nearest shape at step ``k``.
+
+    Equal to ``signed_distance(points_m, polygons_m).min(axis=2)``. Each shape is bounded by
+    the disc around its vertex mean through its farthest vertex; a shape whose disc is farther
+    than the best distance found so far is skipped (it can neither be nearer nor contain the
+    point), so the work is close to (R, K, S) instead of (R, K, S, V). Runs a numba kernel
+    when numba is installed, else :func:`nearest_signed_distance_numpy` (same numbers).
+
+    Parameters
+    ----------
+    points_m : (R, K, 2) rollout positions (m).
+    polygons_m : (K, S, V, 2) shapes per step, padded by repeated vertices.
+
+    Returns
+    -------
+    (R, K) signed distance (m) to the nearest shape, negative inside; ``inf`` when S = 0.
+    """
+    if _nearest_compiled is None:
+        return nearest_signed_distance_numpy(points_m, polygons_m)
+    pts = np.ascontiguousarray(points_m, dtype=float)
+    polys = np.ascontiguousarray(polygons_m, dtype=float)
+    R, K = pts.shape[:2]
+    if polys.ndim != 4 or polys.shape[0] != K or polys.shape[-1] != 2:
+        raise ValueError(
+            f"polygons_m must have shape (K={K}, S, V, 2), got {polys.shape} for points "
+            f"{pts.shape}"
+        )
+    if polys.shape[1] == 0 or polys.shape[2] == 0:
+        return np.full((R, K), np.inf)
+    centre = polys.mean(axis=2)
+    radius = np.sqrt(((polys - centre[:, :, None, :]) ** 2).sum(axis=-1)).max(axis=-1)
+    return _nearest_compiled(pts, polys, centre, radius)
 
 
 def signed_distance_static(points_m: np.ndarray, polygons_m: np.ndarray) -> np.ndarray:

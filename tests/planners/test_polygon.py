@@ -5,7 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planners.geometry.polygon import point_in_polygon, signed_distance, signed_distance_static
+from planners.geometry.polygon import (
+    nearest_signed_distance,
+    nearest_signed_distance_numpy,
+    point_in_polygon,
+    signed_distance,
+    signed_distance_static,
+)
 
 SQUARE = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])  # side 2, centre (1, 1)
 TRIANGLE = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 3.0]])  # right triangle, hypotenuse 5
@@ -102,3 +108,34 @@ def test_no_shapes():
 def test_shape_mismatch_raises():
     with pytest.raises(ValueError, match="K=8"):
         signed_distance(np.zeros((3, 8, 2)), np.zeros((7, 1, 5, 2)))
+
+
+def test_nearest_equals_min_of_full():
+    rng = np.random.default_rng(3)
+    K, S = 4, 12
+    # random star-shaped polygons of 7 vertices, padded to 9, scattered over 10 m
+    ang = np.sort(rng.uniform(0, 2 * np.pi, size=(K, S, 7)), axis=-1)
+    rad = rng.uniform(0.3, 1.5, size=(K, S, 7))
+    centre = rng.uniform(-5, 5, size=(K, S, 1, 2))
+    polys = centre + np.stack([rad * np.cos(ang), rad * np.sin(ang)], axis=-1)
+    polys = np.concatenate([polys, np.repeat(polys[:, :, -1:], 2, axis=2)], axis=2)
+    pts = rng.uniform(-6, 6, size=(50, K, 2))
+    full = signed_distance(pts, polys)
+    np.testing.assert_allclose(nearest_signed_distance(pts, polys), full.min(axis=2))
+    np.testing.assert_allclose(nearest_signed_distance_numpy(pts, polys), full.min(axis=2))
+    assert (full < 0).any()  # some points are inside a shape
+
+
+def test_nearest_no_shapes_is_inf():
+    for f in (nearest_signed_distance, nearest_signed_distance_numpy):
+        assert np.isinf(f(np.zeros((2, 3, 2)), np.zeros((3, 0, 4, 2)))).all()
+
+
+def test_nearest_padded_and_on_squares():
+    # two squares; points inside the first, between them, inside the second
+    sq2 = SQUARE + [5.0, 0.0]
+    tri_padded = np.concatenate([TRIANGLE + [0.0, 10.0], np.repeat(TRIANGLE[-1:] + [0, 10], 1, 0)])
+    polys = np.stack([SQUARE, sq2, tri_padded])[None]  # (K=1, S=3, V=4, 2)
+    pts = np.array([[[1.0, 1.0]], [[3.5, 1.0]], [[6.5, 1.0]]])  # (R=3, K=1, 2)
+    for f in (nearest_signed_distance, nearest_signed_distance_numpy):
+        np.testing.assert_allclose(f(pts, polys)[:, 0], [-1.0, 1.5, -0.5])
