@@ -5,19 +5,23 @@ Runs the benchmark on the embedded synthetic scene with ``straight`` and whichev
 perception, on the first ``--trials`` generated trials of each task; writes
 ``DIR/trials.parquet``, ``DIR/summary.csv`` and ``DIR/trajectories.png`` (the crowd's tracks
 and each planner's robot path on the first trial, offline) and prints the summary table.
-Every run starts fresh (the demo's stored rows are cleared first).
+Every run starts fresh (the demo's stored rows are cleared first). A default planner that
+cannot run on this machine (it fails within its first steps) is left out with a one-line note;
+an explicit ``--planners`` list is run as given.
 """
 
 from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from analysis.bench import ROWS_DIR, BenchConfig, job_seed, plan_jobs, run_bench
+from analysis.bench import ROWS_DIR, BenchConfig, Job, job_seed, plan_jobs, run_bench, run_job
 from analysis.bench_cli import _names, _positive_int
 from analysis.summary import format_summary, write_summary
 from planners.registry import PLANNERS
@@ -121,18 +125,43 @@ def plot_trial(
     return path
 
 
+PROBE_STEPS = 3
+
+
+def probe(job: Job) -> str | None:
+    """Run ``job`` for a few steps; the error as one line if the planner cannot run here."""
+    short = replace(job, trial=replace(job.trial, time_limit_steps=PROBE_STEPS))
+    try:
+        run_job(short)
+    except Exception as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     config = demo_config(args.out, args.trials, args.workers, args.planners)
+    jobs, excluded = plan_jobs(config)
+    if args.planners is None:  # the default list: leave out planners that cannot run here
+        first: dict[str, Job] = {}
+        for j in jobs:
+            first.setdefault(j.planner, j)
+        usable = []
+        for name, job in first.items():
+            error = probe(job)
+            if error is None:
+                usable.append(name)
+            else:
+                print(f"crowdnav demo: leaving out {name}: {error}", file=sys.stderr)
+        config = replace(config, planners=tuple(usable))
+        jobs = [j for j in jobs if j.planner in usable]
     rows = config.out_dir / ROWS_DIR
     if rows.is_dir():
         shutil.rmtree(rows)
     print(f"crowdnav demo: {', '.join(config.planners)} on the synthetic scene, "
           f"{args.trials} trial(s) per task, offline + online, perfect perception")
-    jobs = plan_jobs(config)
-    result = run_bench(config, progress=not args.no_progress, jobs=jobs)
+    result = run_bench(config, progress=not args.no_progress, jobs=(jobs, excluded))
     summary, summary_path = write_summary(result.trials, config.out_dir)
-    trial = jobs[0][0].trial
-    figure = plot_trial(trial, config.planners, config.out_dir / FIGURE_FILE)
+    figure = plot_trial(jobs[0].trial, config.planners, config.out_dir / FIGURE_FILE)
     print(format_summary(summary))
     print(f"wrote {result.trials_path}, {summary_path}, {figure}")
     return 0

@@ -99,3 +99,25 @@ def test_demo_writes_table_and_figure(capsys, tmp_path):
     png = (out / "trajectories.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert "straight" in printed and "trajectories.png" in printed
+
+
+@needs_sim
+def test_demo_probe_reports_a_planner_that_cannot_run(monkeypatch):
+    from dataclasses import replace
+
+    from analysis.bench import BenchConfig, plan_jobs
+    from analysis.demo_cli import probe
+    from planners import registry
+
+    class Broken(registry.StraightPlanner):
+        def act(self, obs):
+            raise ImportError("no checkpoint here")
+
+    spec = replace(registry.PLANNERS["straight"], name="broken", build=lambda s: Broken())
+    monkeypatch.setitem(registry._REGISTRY, "broken", spec)
+    cfg = BenchConfig(planners=("straight", "broken"), scenes=("synthetic",),
+                      trials="generated", per_scenario=1)
+    jobs, _ = plan_jobs(cfg)
+    by_name = {j.planner: j for j in jobs}
+    assert probe(by_name["straight"]) is None
+    assert probe(by_name["broken"]) == "ImportError: no checkpoint here"
