@@ -494,7 +494,10 @@ class PipelinePlanner:
             if self._predictor_factory is not None:
                 self._sgan_cache[scene] = self._predictor_factory(scene)
             else:
-                from planners.sgan import make_sgan_predictor
+                try:
+                    from planners.sgan import make_sgan_predictor
+                except ImportError:  # the package may not re-export it
+                    from planners.sgan.predictor import make_sgan_predictor
 
                 self._sgan_cache[scene] = make_sgan_predictor(
                     scene, **dict(self.config.sgan_options)

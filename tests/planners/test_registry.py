@@ -1,0 +1,133 @@
+"""Contract tests over every registered planner (Gymnasium-style registry checks)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planners.errors import CrowdNavError, UnknownPlannerError
+from planners.registry import PLANNERS, get_spec, make_planner
+from planners.types import STAGES, Observation, Planner
+
+CASES = [(name, p) for name, spec in sorted(PLANNERS.items()) for p in spec.perceptions]
+
+PAPER_METHODS = {
+    # Table I (perfect) and Table II (LiDAR) of the paper, MPC methods
+    "ped-nopred": {"perfect"},
+    "ped-linear": {"perfect"},
+    "ped-sgan": {"perfect"},
+    "group-nopred": {"perfect", "lidar"},
+    "group-linear": {"perfect", "lidar"},
+    "group-sgan": {"perfect"},
+    "edge-mpc": {"perfect", "lidar"},
+    "lidar-nopred": {"lidar"},
+    "lidar-linear": {"lidar"},
+}
+
+
+def _crowd(step: int):
+    """Six pedestrians: a pair walking -x ahead of the robot, a trio crossing, one standing."""
+    pos0 = np.array([[4.0, 0.4], [4.0, -0.6], [2.0, 3.0], [2.8, 3.2], [2.4, 3.8], [6.0, -3.0]])
+    vel = np.array([[-1.0, 0.0], [-1.0, 0.0], [0.0, -1.2], [0.0, -1.2], [0.0, -1.2], [0.0, 0.0]])
+    return np.arange(10, 16), pos0 + 0.1 * step * vel, vel
+
+
+def _scan(pos, vel, rng):
+    from planners.perception import synthetic_scan
+
+    return synthetic_scan(np.zeros(2), pos, vel, rng)
+
+
+def observation(step: int, perception: str, rng: np.random.Generator | None = None) -> Observation:
+    ids, pos, vel = _crowd(step)
+    base = dict(
+        t_s=0.1 * step,
+        dt_s=0.1,
+        robot_pos_m=np.zeros(2),
+        robot_vel_mps=np.zeros(2),
+        robot_heading_rad=0.0,
+        goal_m=np.array([10.0, 0.0]),
+        scene="eth",
+    )
+    if perception == "perfect":
+        return Observation(**base, ped_ids=ids, ped_pos_m=pos, ped_vel_mps=vel)
+    scan, scan_vel = _scan(pos, vel, rng or np.random.default_rng(step))
+    return Observation(**base, scan_m=scan, scan_vel_mps=scan_vel)
+
+
+def _ready(name: str) -> Planner:
+    planner = make_planner(name)
+    try:
+        planner.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
+    except CrowdNavError as exc:  # no Social-GAN checkpoint on this machine
+        if get_spec(name).config.get("predictor") == "sgan":
+            pytest.skip(f"{name}: {exc}")
+        raise
+    return planner
+
+
+def test_every_paper_method_is_registered_where_the_paper_runs_it():
+    for name, perceptions in PAPER_METHODS.items():
+        assert set(PLANNERS[name].perceptions) == perceptions, name
+    assert "straight" in PLANNERS
+
+
+@pytest.mark.parametrize(("name", "perception"), CASES)
+def test_contract(name, perception):
+    planner = _ready(name)
+    assert isinstance(planner, Planner)
+    assert planner.name == name
+    v_max = float(get_spec(name).config.get("v_max_mps", 1.75))
+    for step in range(3):
+        result = planner.act(observation(step, perception))
+        a = result.action
+        assert a.kind == planner.kinematics
+        assert np.isfinite([a.a, a.b]).all()
+        assert np.hypot(a.a, a.b) <= v_max + 1e-9
+        assert set(result.timings_s) <= set(STAGES)
+        assert all(t >= 0 for t in result.timings_s.values())
+        if name != "straight":
+            assert set(result.timings_s) == set(STAGES)
+
+
+@pytest.mark.parametrize(("name", "perception"), CASES)
+def test_same_input_same_output(name, perception):
+    actions = []
+    for _ in range(2):
+        planner = _ready(name)
+        actions.append([
+            (r.action.a, r.action.b)
+            for r in (planner.act(observation(s, perception)) for s in range(3))
+        ])
+    assert actions[0] == actions[1]
+
+
+@pytest.mark.parametrize(
+    ("name", "wrong"), [("ped-linear", "lidar"), ("lidar-linear", "perfect")]
+)
+def test_perception_mismatch_is_a_clear_error(name, wrong):
+    from planners.pipeline import PerceptionMismatchError
+
+    planner = _ready(name)
+    with pytest.raises(PerceptionMismatchError, match=f"got a {wrong} observation"):
+        planner.act(observation(0, wrong))
+
+
+def test_unknown_name_lists_the_known_ones():
+    with pytest.raises(UnknownPlannerError) as info:
+        make_planner("nope")
+    for name in ("edge-mpc", "group-linear", "straight"):
+        assert name in str(info.value)
+
+
+def test_overrides_and_describe():
+    planner = make_planner("edge-mpc", predictor="linear")
+    assert planner.config.predictor == "linear"
+    d = get_spec("edge-mpc").describe()
+    assert d["representation"] == "edge" and d["predictor"] == "sgan"
+    assert d["controller"] == "sampling-mpc"
+
+
+def test_act_before_reset_raises():
+    with pytest.raises(CrowdNavError, match="reset"):
+        make_planner("group-linear").act(observation(0, "perfect"))
