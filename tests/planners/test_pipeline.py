@@ -1,0 +1,193 @@
+"""The composed planner: representations, per-scene parameters, history, closed loop."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planners.errors import ConfigError
+from planners.geometry.polygon import signed_distance_static
+from planners.pipeline import PipelineConfig, PipelinePlanner, TrackHistory, size_const_for
+from planners.registry import make_planner
+from planners.types import Observation
+
+
+def _obs(pos, vel, *, robot=(0.0, 0.0), goal=(10.0, 0.0), scene="eth", t=0.0, ids=None, scan=None):
+    pos = np.asarray(pos, float).reshape(-1, 2)
+    vel = np.asarray(vel, float).reshape(-1, 2)
+    base = dict(
+        t_s=t, dt_s=0.1, robot_pos_m=np.asarray(robot, float), robot_vel_mps=np.zeros(2),
+        robot_heading_rad=0.0, goal_m=np.asarray(goal, float), scene=scene,
+    )
+    if scan is not None:
+        return Observation(**base, scan_m=scan[0], scan_vel_mps=scan[1])
+    ids = np.arange(pos.shape[0]) if ids is None else np.asarray(ids)
+    return Observation(**base, ped_ids=ids, ped_pos_m=pos, ped_vel_mps=vel)
+
+
+def _planner(representation, predictor, perceptions=("perfect",), **kw):
+    p = PipelinePlanner(
+        name="t", perceptions=perceptions,
+        config=PipelineConfig(representation=representation, predictor=predictor, **kw),
+    )
+    p.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
+    return p
+
+
+PAIR = ([[4.0, 0.5], [4.0, -0.5]], [[0.0, 1.0], [0.0, 1.0]])  # two walking +y side by side
+
+
+def test_ped_eggs_shapes_and_linear_motion():
+    p = _planner("ped", "linear")
+    p.act(_obs(*PAIR))
+    s = p.last_shapes_
+    assert s.shape == (8, 2, 20, 2)
+    # each egg moves with its pedestrian: 0.1 m per step along +y
+    np.testing.assert_allclose(s[7] - s[0], np.broadcast_to([0.0, 0.7], (2, 20, 2)), atol=1e-12)
+
+
+def test_nopred_shapes_do_not_move():
+    for rep in ("ped", "hull", "edge"):
+        p = _planner(rep, "none")
+        p.act(_obs(*PAIR))
+        s = p.last_shapes_
+        np.testing.assert_array_equal(s, np.broadcast_to(s[0], s.shape))
+
+
+def test_hull_is_one_group_shifted_by_mean_velocity():
+    pos = [[4.0, 0.5], [4.0, -0.5]]
+    vel = [[0.0, 1.0], [0.0, 1.4]]  # same group (direction equal, speeds within 1 m/s)
+    p = _planner("hull", "linear")
+    p.act(_obs(pos, vel))
+    s = p.last_shapes_
+    assert s.shape[1] == 1  # one group
+    # rigid shift by the mean velocity (0, 1.2): 0.12 m per step
+    np.testing.assert_allclose(s[3] - s[0], np.broadcast_to([0.0, 0.36], s[0].shape), atol=1e-12)
+    # both members are inside the hull
+    assert (signed_distance_static(np.array(pos), s[0]) < 0).all()
+
+
+def test_edge_pentagon_per_group():
+    groups = PAIR[0] + [[-3.0, 6.0]]
+    vel = PAIR[1] + [[1.0, 0.0]]
+    p = _planner("edge", "linear")
+    p.act(_obs(groups, vel))
+    s = p.last_shapes_
+    assert s.shape == (8, 2, 5, 2)  # two groups, pentagons
+    # the pair's pentagon lies behind its members as seen from the robot (x grows)
+    pair = s[0, np.argmin(np.abs(s[0, :, 0, 0] - 4.0))]
+    assert pair[:, 0].min() < 4.0 < pair[:, 0].max()
+
+
+def test_lidar_eggs_shrink_by_offset():
+    from planners.perception import synthetic_scan
+
+    rng = np.random.default_rng(0)
+    scan = synthetic_scan(np.zeros(2), np.array([[3.0, 0.0]]), np.zeros((1, 2)), rng)
+    p = _planner("ped", "none", perceptions=("lidar",))
+    p.act(_obs([], [], scan=scan))
+    s = p.last_shapes_
+    assert s.shape[1] == scan[0].shape[0]
+    radius = np.linalg.norm(s[0] - scan[0][:, None, :], axis=-1)
+    # standing: front 0.592 - 0.5 = 0.092 m, sides floor at 1e-4 m
+    assert radius.max() == pytest.approx(0.5916 - 0.5, abs=1e-3)
+
+
+def test_univ_uses_smaller_eggs():
+    assert size_const_for("univ") == 0.25 and size_const_for("eth") == 0.35
+    radii = {}
+    for scene in ("eth", "univ"):
+        p = PipelinePlanner(name="t", perceptions=("perfect",),
+                            config=PipelineConfig(representation="ped", predictor="none"))
+        p.reset(scene=scene, goal_m=np.array([10.0, 0.0]), dt_s=0.1)
+        p.act(_obs([[3.0, 3.0]], [[0.0, 0.0]], scene=scene))
+        radii[scene] = np.linalg.norm(p.last_shapes_[0, 0] - [3.0, 3.0], axis=-1).max()
+    # standing still: front radius sqrt(c) / ... = 0.592 (c = 0.35) and 0.5 (c = 0.25)
+    assert radii["eth"] == pytest.approx(0.5916, abs=1e-3)
+    assert radii["univ"] == pytest.approx(0.5, abs=1e-9)
+
+
+def test_history_by_id_and_by_matching():
+    h = TrackHistory(3, 0.1, 0.5)
+    for step in range(3):
+        ids = np.array([7, 3]) if step < 2 else np.array([3, 9, 7])
+        pos = {3: [0.0, 0.1 * step], 7: [5.0, 0.0], 9: [1.0, 1.0]}
+        h.set_current_ids(ids)
+        h.push(np.array([pos[i] for i in ids]), np.zeros((ids.size, 2)), ids)
+    w = h.window(np.array([0, 1]))  # current entities: id 3 and id 9
+    np.testing.assert_allclose(w[0], [[0.0, 0.0], [0.0, 0.1], [0.0, 0.2]])
+    assert np.isnan(w[1, :2]).all() and np.allclose(w[1, 2], [1.0, 1.0])
+
+    m = TrackHistory(3, 0.1, 0.5)
+    for step in range(3):  # one point moving +x at 1 m/s, another appearing at the last step
+        pts = np.array([[0.1 * step, 0.0]] + ([[3.0, 3.0]] if step == 2 else []))
+        m.push(pts, np.array([[1.0, 0.0]] * pts.shape[0]), None)
+    w = m.window(np.array([0, 1]))
+    np.testing.assert_allclose(w[0], [[0.0, 0.0], [0.1, 0.0], [0.2, 0.0]])
+    assert np.isnan(w[1, :2]).all()
+
+
+def test_sgan_predictor_is_called_with_history():
+    seen = []
+
+    class Recorder:
+        history_steps = 4
+
+        def predict(self, history_m, *, dt_s, horizon):
+            seen.append(history_m.copy())
+            return np.repeat(history_m[:, -1:, :], horizon, axis=1)
+
+    p = PipelinePlanner(name="t", perceptions=("perfect",),
+                        config=PipelineConfig(representation="ped", predictor="sgan"),
+                        predictor_factory=lambda scene: Recorder())
+    p.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
+    for step in range(3):
+        p.act(_obs([[4.0, 0.1 * step]], [[0.0, 1.0]], t=0.1 * step))
+    last = seen[-1]
+    assert last.shape == (1, 4, 2)
+    assert np.isnan(last[0, 0]).all()
+    np.testing.assert_allclose(last[0, 1:], [[4.0, 0.0], [4.0, 0.1], [4.0, 0.2]])
+
+
+@pytest.mark.parametrize("name", ["ped-linear", "group-linear"])
+def test_closed_loop_avoids_a_standing_group(name):
+    planner = make_planner(name)
+    goal = np.array([10.0, 0.0])
+    planner.reset(scene="eth", goal_m=goal, dt_s=0.1)
+    peds = np.array([[5.0, 0.3], [5.0, -0.3]])
+    robot = np.zeros(2)
+    closest = np.inf
+    for step in range(120):
+        a = planner.act(_obs(peds, np.zeros((2, 2)), robot=robot, goal=goal, t=0.1 * step)).action
+        robot = robot + 0.1 * np.array([a.a, a.b])
+        closest = min(closest, np.linalg.norm(peds - robot, axis=1).min())
+        if np.linalg.norm(goal - robot) < 1.0:
+            break
+    assert np.linalg.norm(goal - robot) < 1.0
+    assert closest > 0.5
+
+
+def test_edge_linear_closed_loop_with_walkers():
+    planner = make_planner("edge-mpc", predictor="linear")
+    goal = np.array([10.0, 0.0])
+    planner.reset(scene="eth", goal_m=goal, dt_s=0.1)
+    pos = np.array([[5.0, -4.0], [5.6, -4.0]])
+    vel = np.array([[0.0, 1.0], [0.0, 1.0]])  # a pair crossing the robot's path
+    robot = np.zeros(2)
+    closest = np.inf
+    for step in range(150):
+        now = pos + 0.1 * step * vel
+        a = planner.act(_obs(now, vel, robot=robot, goal=goal, t=0.1 * step)).action
+        robot = robot + 0.1 * np.array([a.a, a.b])
+        closest = min(closest, np.linalg.norm(pos + 0.1 * (step + 1) * vel - robot, axis=1).min())
+        if np.linalg.norm(goal - robot) < 1.0:
+            break
+    assert np.linalg.norm(goal - robot) < 1.0
+    assert closest > 0.5
+
+
+def test_config_validation():
+    with pytest.raises(ConfigError, match="representation"):
+        PipelineConfig(representation="blob")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="predictor"):
+        PipelineConfig(predictor="oracle")  # type: ignore[arg-type]
