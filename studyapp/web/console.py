@@ -29,6 +29,7 @@ from studyapp.models import (
     TrialStatus,
     TrialUpdate,
     WithdrawMode,
+    paper_protocol,
 )
 from studyapp.services import audit
 from studyapp.services import experimenters as experimenters_svc
@@ -61,7 +62,6 @@ from studyapp.web.pages import (
     RunSheetPage,
     SessionNewPage,
     StudyFormPage,
-    StudyFormValues,
     StudyPage,
 )
 from studyapp.web.render import render, templates
@@ -139,7 +139,8 @@ def dashboard(request: Request, user: CurrentUser, db: DatabaseDep) -> HTMLRespo
 def study_new(request: Request, user: CurrentUser) -> HTMLResponse:
     page = StudyFormPage(
         user=user.username, csrf_token=csrf_token(request), study_id=None,
-        action_url="/console/studies", values=StudyFormValues(name="Field study (paper)"),
+        action_url="/console/studies",
+        values=values_from_protocol("Field study (paper)", "", paper_protocol()),
     )
     return render(request, page)
 
@@ -362,7 +363,8 @@ def participant_withdraw(request: Request, participant_id: int, user: CurrentWri
 
 # --------------------------------------------------------------------------- sessions
 def _session_new_page(request: Request, user: str, db: DatabaseDep, study_id: int, *,
-                      errors: dict[str, str] | None = None) -> SessionNewPage:
+                      errors: dict[str, str] | None = None,
+                      assignment: dict[int, int] | None = None) -> SessionNewPage:
     with db.read() as s:
         try:
             study = studies_svc.get_study(db=s, study_id=study_id)
@@ -379,6 +381,7 @@ def _session_new_page(request: Request, user: str, db: DatabaseDep, study_id: in
         user=user, csrf_token=csrf_token(request), study_id=study_id, study_name=study.name,
         n_groups=proto.n_groups, group_size=proto.group_size, participants=people,
         session_date=dt.date.today().isoformat(), errors=errors or {},
+        assignment=assignment or {},
     )
 
 
@@ -405,7 +408,13 @@ def session_start(request: Request, study_id: int, user: CurrentWriter, db: Data
             errors = {exc.field: exc.reason}
         else:
             errors = {"groups": exc.message}
-        page = _session_new_page(request, user.username, db, study_id, errors=errors)
+        chosen = {
+            pid: int(text(form, f"group_{pid}"))
+            for pid, _ in page.participants
+            if text(form, f"group_{pid}").isdigit()
+        }
+        page = _session_new_page(request, user.username, db, study_id, errors=errors,
+                                 assignment=chosen or {-1: -1})
         return render(request, page, status_code=422)
     return _see_other(f"/console/sessions/{session.id}")
 

@@ -61,12 +61,12 @@ class DashboardPage(ConsoleContext):
 # --------------------------------------------------------------------------- study form
 @dataclass(frozen=True, kw_only=True)
 class StudyFormValues:
-    """The study form's fields as strings/ints (lists comma-separated), prefilled with the
-    paper's protocol for a new study."""
+    """The study form's fields as strings/ints (lists comma-separated); a new study's form is
+    prefilled from :func:`studyapp.models.paper_protocol`."""
 
     name: str = ""
     description: str = ""
-    scenarios: str = "Cross, Flow"
+    scenarios: str = "cross, flow"
     conditions: str = "edge-mpc, crowdattn-rl"
     trials_per_block: int = 3
     n_groups: int = 3
@@ -191,7 +191,9 @@ class ParticipantPage(ConsoleContext):
 @dataclass(frozen=True, kw_only=True)
 class SessionNewPage(ConsoleContext):
     """``console/session_new.html``: pick the date and form ``n_groups`` groups of
-    ``group_size`` from the study's active participants (``participants``: (id, code))."""
+    ``group_size`` from the study's active participants not yet in a session
+    (``participants``: (id, code)). ``assignment`` (participant id -> group index) preselects
+    the groups; without one, the first ``n_groups * group_size`` fill the groups in order."""
 
     template: ClassVar[str] = "console/session_new.html"
     study_id: int
@@ -200,7 +202,7 @@ class SessionNewPage(ConsoleContext):
     group_size: int
     participants: list[tuple[int, str]]
     session_date: str
-    groups: list[list[int]] = field(default_factory=list)
+    assignment: dict[int, int] = field(default_factory=dict)
     errors: dict[str, str] = field(default_factory=dict)
 
 

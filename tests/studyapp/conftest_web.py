@@ -87,11 +87,11 @@ class Console:
     client: TestClient
     csrf: str
 
-    def post(self, url: str, data: dict[str, str] | None = None, **kw):  # noqa: ANN201
+    def post(self, url: str, data: dict[str, str] | None = None, **kw):
         return self.client.post(url, data={"csrf_token": self.csrf, **(data or {})},
                                 follow_redirects=False, **kw)
 
-    def get(self, url: str, **kw):  # noqa: ANN201
+    def get(self, url: str, **kw):
         return self.client.get(url, **kw)
 
     # ---- the paper's study, step by step
@@ -132,7 +132,7 @@ class Console:
 PAPER_FORM = {
     "name": "Field study",
     "description": "",
-    "scenarios": "Cross, Flow",
+    "scenarios": "cross, flow",
     "conditions": "edge-mpc, crowdattn-rl",
     "trials_per_block": "3",
     "n_groups": "3",
