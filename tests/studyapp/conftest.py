@@ -1,5 +1,6 @@
 """Shared study-app fixtures (documented in docs/studyapp.md).
 
+- ``fast_argon2`` (autouse): argon2id with minimal cost parameters (hashes stay real).
 - ``migrated_template``: a head-revision SQLite file, migrated once per test session.
 - ``db_path``: a fresh migrated database file in ``tmp_path`` (copied from the template).
 - ``settings``: :class:`Settings` on ``db_path`` (fixed secret).
@@ -22,14 +23,30 @@ from pathlib import Path
 
 import pytest
 import uvicorn
+from argon2 import PasswordHasher
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
+from studyapp.core import security
 from studyapp.core.config import Settings
 from studyapp.core.db import Database
 from studyapp.main import create_app
 from studyapp.models import Experimenter
-from tests.factories import PASSWORD, Seeded, make_experimenter, make_settings, migrated_db, seed_study
+from tests.factories import (
+    PASSWORD,
+    Seeded,
+    make_experimenter,
+    make_settings,
+    migrated_db,
+    seed_study,
+)
+
+
+@pytest.fixture(autouse=True)
+def fast_argon2(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Real argon2id with minimal cost parameters, so account tests stay fast."""
+    monkeypatch.setattr(security, "_hasher",
+                        PasswordHasher(time_cost=1, memory_cost=1024, parallelism=1))
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,89 @@
+"""Exports: DB -> CSV/Parquet -> DataFrame round trip, codebook coverage, bundle contents."""
+
+from __future__ import annotations
+
+import io
+import json
+import zipfile
+
+import pandas as pd
+import pytest
+from fastapi.testclient import TestClient
+
+from studyapp import exports
+from studyapp.core.db import Database
+from studyapp.models import TrialOutcome, TrialStatus, TrialUpdate, WithdrawMode
+from studyapp.services import participants, ratings, sessions
+from tests.factories import ACTOR, Seeded
+
+
+@pytest.fixture
+def rated(seeded: Seeded, database: Database) -> Seeded:
+    with database.write() as s:
+        for i, token in enumerate(seeded.tokens[:3]):
+            for j, b in enumerate(seeded.blocks):
+                ratings.submit_block_ratings(
+                    db=s, token=token, block_id=b.id,
+                    values={"naturalness": 1 + (i + j) % 7, "comfort": 7 - (i * j) % 7},
+                    client_submission_id=f"exp-{i}-{j:04d}")
+        first = sessions.session_detail(db=s, session_id=seeded.session.id).blocks[0].trials[0]
+        sessions.mark_trial(db=s, trial_id=first.id, actor=ACTOR,
+                            data=TrialUpdate(status=TrialStatus.running))
+        sessions.mark_trial(db=s, trial_id=first.id, actor=ACTOR, data=TrialUpdate(
+            status=TrialStatus.completed, outcome=TrialOutcome.collision, notes='a, "b"'))
+        participants.withdraw_participant(db=s, participant_id=seeded.participants[2].id,
+                                          mode=WithdrawMode.keep, actor=ACTOR)
+    return seeded
+
+
+@pytest.mark.parametrize("table", exports.TABLES)
+@pytest.mark.parametrize("fmt", exports.FORMATS)
+def test_round_trip(rated: Seeded, database: Database, table: str, fmt: str, tmp_path) -> None:
+    with database.read() as s:
+        df = exports.table_frame(db=s, study_id=rated.study.id, table=table)
+    path = tmp_path / f"{table}.{fmt}"
+    path.write_bytes(exports.to_bytes(df, fmt))
+    back = exports.read_table(path, table=table, fmt=fmt)
+    pd.testing.assert_frame_equal(df, back)
+    assert list(df.columns) == [c.name for c in exports.CODEBOOK[table]]
+
+
+def test_table_contents(rated: Seeded, database: Database) -> None:
+    with database.read() as s:
+        r = exports.ratings_frame(db=s, study_id=rated.study.id)
+        t = exports.trials_frame(db=s, study_id=rated.study.id)
+    assert len(r) == 3 * 4 * 2 and len(t) == 12
+    assert set(r["participant_code"]) == {"T-001", "T-002", "T-003"}
+    assert r["value"].between(1, 7).all()
+    assert r.loc[r["participant_code"] == "T-003", "participant_withdrawn"].eq(1).all()
+    first = t.iloc[0]
+    assert (first["status"], first["outcome"], first["notes"]) == ("completed", "collision",
+                                                                    'a, "b"')
+    assert pd.isna(t.iloc[1]["outcome"]) and pd.isna(t.iloc[1]["started_at"])
+    assert str(r["submitted_at"].dtype) == "datetime64[us, UTC]"
+    # values match the database
+    with database.read() as s:
+        stored = {(x.participant_code, x.block_id, x.item): x.value
+                  for x in ratings.list_ratings(db=s)}
+    assert {(a, b, c): v for a, b, c, v in
+            r[["participant_code", "block_id", "item", "value"]].itertuples(index=False)
+            } == stored
+
+
+def test_bundle(admin_client: TestClient, rated: Seeded) -> None:
+    r = admin_client.get(f"/api/studies/{rated.study.id}/bundle.zip")
+    assert r.status_code == 200 and r.headers["content-type"] == "application/zip"
+    z = zipfile.ZipFile(io.BytesIO(r.content))
+    assert set(z.namelist()) == {
+        "ratings.csv", "ratings.parquet", "trials.csv", "trials.parquet", "codebook.json",
+        "codebook.md", "protocol.json", "audit_log.csv", "audit_verification.json"}
+    assert json.loads(z.read("audit_verification.json"))["ok"] is True
+    assert json.loads(z.read("protocol.json"))[0]["protocol"]["trials_per_block"] == 3
+    codebook = json.loads(z.read("codebook.json"))
+    assert {c["name"] for c in codebook["ratings"]} == set(
+        pd.read_csv(io.BytesIO(z.read("ratings.csv"))).columns)
+    back = exports.read_table(z.read("ratings.parquet"), table="ratings", fmt="parquet")
+    assert len(back) == 24
+    r = admin_client.get(f"/api/studies/{rated.study.id}/export/trials.csv")
+    assert r.status_code == 200 and r.text.startswith("trial_id,study_key")
+    assert admin_client.get(f"/api/studies/{rated.study.id}/export/x.csv").status_code == 422

@@ -1,0 +1,85 @@
+"""Participant registration (consent, token) and withdrawal keep vs delete."""
+
+from __future__ import annotations
+
+import pytest
+from fastapi.testclient import TestClient
+from sqlmodel import select
+
+from studyapp.core.db import Database
+from studyapp.core.security import hash_token
+from studyapp.errors import Conflict, Invalid
+from studyapp.models import ParticipantCreate, Rating, WithdrawMode
+from studyapp.services import audit, participants, ratings
+from tests.factories import ACTOR, Seeded
+
+
+def _rate_all(database: Database, seeded: Seeded, who: int) -> None:
+    with database.write() as s:
+        for b in seeded.blocks:
+            ratings.submit_block_ratings(db=s, token=seeded.tokens[who], block_id=b.id,
+                                         values={"naturalness": 5, "comfort": 2},
+                                         client_submission_id=f"w-{who}-{b.id:05d}")
+
+
+def _ratings_of(database: Database, pid: int) -> int:
+    with database.read() as s:
+        return len(list(s.exec(select(Rating).where(Rating.participant_id == pid))))
+
+
+@pytest.mark.parametrize("mode", [WithdrawMode.keep, WithdrawMode.delete])
+def test_withdrawal(seeded: Seeded, database: Database, mode: WithdrawMode) -> None:
+    _rate_all(database, seeded, 0)
+    _rate_all(database, seeded, 1)
+    pid = seeded.participants[0].id
+    with database.write() as s:
+        p = participants.withdraw_participant(db=s, participant_id=pid, mode=mode, actor=ACTOR,
+                                              reason="asked to stop")
+    assert p.withdrawn_at is not None
+    expected = 0 if mode is WithdrawMode.delete else 8
+    assert _ratings_of(database, pid) == expected
+    assert _ratings_of(database, seeded.participants[1].id) == 8  # others untouched
+    with database.read() as s:
+        p = participants.get_participant(db=s, participant_id=pid)
+        assert p.code == "T-001" and p.consent_version == "v1"
+        assert (p.age_band, p.robot_familiarity, p.data_deleted) == (
+            (None, None, True) if mode is WithdrawMode.delete else ("25-34", 3, False))
+        fields = [e.field for e in audit.list_entries(db=s, entity="participant",
+                                                      entity_id=pid)]
+        assert "withdrawn_at" in fields and (("ratings" in fields) == (mode == "delete"))
+        assert audit.verify_chain(db=s).ok
+    with database.write() as s, pytest.raises(Conflict):
+        participants.withdraw_participant(db=s, participant_id=pid, mode=mode, actor=ACTOR)
+
+
+def test_register_requires_consent_and_stores_only_token_hash(
+    seeded: Seeded, database: Database
+) -> None:
+    with database.write() as s:
+        with pytest.raises(Invalid) as err:
+            participants.register_participant(db=s, actor=ACTOR, data=ParticipantCreate(
+                study_id=seeded.study.id, consent_version="v1", consent_given=False))
+        assert err.value.field == "consent_given"
+        p, token = participants.register_participant(db=s, actor=ACTOR, data=ParticipantCreate(
+            study_id=seeded.study.id, consent_version="v2", consent_given=True))
+    assert len(token) >= 43 and p.token_hash == hash_token(token) and token not in p.token_hash
+    assert p.code.startswith("P-") and len(p.code) == 7
+
+
+def test_participant_api(admin_client: TestClient, seeded: Seeded) -> None:
+    r = admin_client.post("/api/participants", json={
+        "study_id": seeded.study.id, "consent_version": "v1", "consent_given": True,
+        "age_band": "35-44", "robot_familiarity": 2})
+    assert r.status_code == 201, r.text
+    assert "token" in r.json() and "token_hash" not in r.json()
+    pid = r.json()["id"]
+    listed = admin_client.get("/api/participants").json()
+    assert all("token" not in p and "token_hash" not in p for p in listed)
+    r = admin_client.post("/api/participants", json={
+        "study_id": seeded.study.id, "consent_version": "v1", "consent_given": True,
+        "robot_familiarity": 8})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "robot_familiarity"
+    r = admin_client.post(f"/api/participants/{pid}/withdraw", json={"mode": "delete"})
+    assert r.status_code == 200 and r.json()["data_deleted"] is True
+    r = admin_client.post(f"/api/participants/{pid}/withdraw", json={"mode": "keep"})
+    assert r.status_code == 409

@@ -1,0 +1,119 @@
+"""Sessions: counterbalancing rows (no-shows keep theirs), groups, blocks, trials, balance."""
+
+from __future__ import annotations
+
+import pytest
+from fastapi.testclient import TestClient
+
+from studyapp.core.db import Database
+from studyapp.errors import Conflict, Invalid
+from studyapp.models import (
+    SessionCreate,
+    SessionStatus,
+    SessionUpdate,
+    TrialOutcome,
+    TrialStatus,
+    TrialUpdate,
+)
+from studyapp.services import sessions
+from tests.factories import ACTOR, Seeded, make_participants, make_session, make_study
+
+
+def test_paper_session_layout(seeded: Seeded, database: Database) -> None:
+    with database.read() as s:
+        detail = sessions.session_detail(db=s, session_id=seeded.session.id)
+    assert detail.cb_row == 0 and detail.status is SessionStatus.scheduled
+    assert [len(g.participant_codes) for g in detail.groups] == [2, 2, 2]
+    assert [g.label for g in detail.groups] == ["A", "B", "C"]
+    # 4 blocks (scenario x planner), 3 trials each: 12 trials
+    assert len(detail.blocks) == 4
+    assert sorted((b.scenario, b.condition) for b in detail.blocks) == sorted(
+        (sc, c) for sc in ("cross", "flow") for c in ("edge-mpc", "crowdattn-rl"))
+    trials = [t for b in detail.blocks for t in b.trials]
+    assert [t.seq for t in trials] == list(range(12))
+    for b in detail.blocks:
+        assert [t.repetition for t in b.trials] == [0, 1, 2]
+        # groups rotate: each group stands at each of the 3 positions once per block
+        for g in range(3):
+            assert sorted(t.start_positions[g] for t in b.trials) == [0, 1, 2]
+        for t in b.trials:
+            assert sorted(t.start_positions) == [0, 1, 2]
+    # per scenario both planners, consecutively
+    assert {b.scenario for b in detail.blocks[:2]} == {detail.blocks[0].scenario}
+
+
+def test_no_show_keeps_its_row(database: Database) -> None:
+    with database.write() as s:
+        study = make_study(s)
+        people = [p for p, _ in make_participants(s, study_id=study.id, n=18)]
+        first = make_session(s, study=study, people=people[:6])
+        sessions.update_session(db=s, session_id=first.id, actor=ACTOR,
+                                data=SessionUpdate(status=SessionStatus.no_show))
+        # no-show participants may be rescheduled; the new session takes the next row
+        second = make_session(s, study=study, people=people[:6])
+        third = make_session(s, study=study, people=people[6:12])
+        assert [first.cb_row, second.cb_row, third.cb_row] == [0, 1, 2]
+        orders = [[b.condition for b in sessions.session_blocks(db=s, session_id=x.id)][:2]
+                  for x in (second, third)]
+        assert orders[0] == orders[1][::-1]  # planner order flips between sessions
+        bal = sessions.balance(db=s, study_id=study.id)
+        assert (bal.n_sessions, bal.n_sequences, bal.next_cb_row) == (2, 4, 3)
+        assert bal.balanced
+        assert all(v == [2, 2] for v in bal.position_counts.values())
+
+
+def test_group_validation(database: Database) -> None:
+    with database.write() as s:
+        study = make_study(s)
+        ids = [p.id for p, _ in make_participants(s, study_id=study.id, n=7)]
+        for groups in ([ids[:2], ids[2:4]], [ids[:2], ids[2:4], ids[4:5]],
+                       [ids[:2], ids[2:4], [ids[0], ids[5]]], [ids[:2], ids[2:4], [ids[4], 999]]):
+            with pytest.raises(Invalid) as err:
+                sessions.start_session(db=s, actor=ACTOR, data=SessionCreate(
+                    study_id=study.id, session_date="2026-05-04", groups=groups))
+            assert err.value.field == "groups"
+        sessions.start_session(db=s, actor=ACTOR, data=SessionCreate(
+            study_id=study.id, session_date="2026-05-04", groups=[ids[:2], ids[2:4], ids[4:6]]))
+        with pytest.raises(Conflict, match="already in a session"):
+            sessions.start_session(db=s, actor=ACTOR, data=SessionCreate(
+                study_id=study.id, session_date="2026-05-05",
+                groups=[ids[:2], ids[2:4], [ids[5], ids[6]]]))
+
+
+def test_trial_status_moves(seeded: Seeded, database: Database) -> None:
+    with database.write() as s:
+        trials = [t for b in sessions.session_detail(db=s, session_id=seeded.session.id).blocks
+                  for t in b.trials]
+        t0, t1 = trials[0].id, trials[1].id
+        with pytest.raises(Conflict):
+            sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
+                                data=TrialUpdate(status=TrialStatus.completed))
+        t = sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
+                                data=TrialUpdate(status=TrialStatus.running))
+        assert t.started_at is not None
+        assert sessions.get_session(db=s, session_id=seeded.session.id).status == "running"
+        with pytest.raises(Conflict, match="still running"):
+            sessions.mark_trial(db=s, trial_id=t1, actor=ACTOR,
+                                data=TrialUpdate(status=TrialStatus.running))
+        sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
+                            data=TrialUpdate(status=TrialStatus.interrupted, notes="battery"))
+        sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
+                            data=TrialUpdate(status=TrialStatus.running))
+        t = sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR, data=TrialUpdate(
+            status=TrialStatus.completed, outcome=TrialOutcome.reached_goal))
+        assert (t.status, t.outcome, t.notes) == ("completed", "reached_goal", "battery")
+        assert t.ended_at is not None and t.ended_at >= t.started_at
+
+
+def test_session_api(admin_client: TestClient, seeded: Seeded) -> None:
+    r = admin_client.get(f"/api/sessions/{seeded.session.id}")
+    assert r.status_code == 200 and len(r.json()["blocks"]) == 4
+    trial_id = r.json()["blocks"][0]["trials"][0]["id"]
+    r = admin_client.patch(f"/api/trials/{trial_id}", json={"status": "running"})
+    assert r.status_code == 200 and r.json()["status"] == "running"
+    r = admin_client.patch(f"/api/trials/{trial_id}", json={"status": "flying"})
+    assert r.status_code == 422 and r.json()["detail"][0]["loc"][-1] == "status"
+    r = admin_client.patch(f"/api/sessions/{seeded.session.id}", json={"status": "no_show"})
+    assert r.status_code == 409
+    r = admin_client.get(f"/api/studies/{seeded.study.id}/balance")
+    assert r.status_code == 200 and r.json()["next_cb_row"] == 1
