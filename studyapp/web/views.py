@@ -232,11 +232,15 @@ def protocol_summary(study: Study) -> list[tuple[str, str]]:
 
 
 def export_links(study: Study) -> list[ExportLink]:
+    """Links to the backend's export routes (``studyapp.api.routes.exports``)."""
     sid = study.id
     return [
         ExportLink(label="Ratings (CSV)", url=f"/api/studies/{sid}/export/ratings.csv"),
+        ExportLink(label="Ratings (Parquet)", url=f"/api/studies/{sid}/export/ratings.parquet"),
         ExportLink(label="Trials (CSV)", url=f"/api/studies/{sid}/export/trials.csv"),
-        ExportLink(label="Whole study (JSON)", url=f"/api/studies/{sid}/export.json"),
+        ExportLink(label="Trials (Parquet)", url=f"/api/studies/{sid}/export/trials.parquet"),
+        ExportLink(label="Study bundle (zip)", url=f"/api/studies/{sid}/bundle.zip"),
+        ExportLink(label="Codebook (JSON)", url="/api/codebook"),
         ExportLink(label="Audit log (JSON)", url="/api/audit"),
     ]
 
