@@ -1,0 +1,180 @@
+"""``crowdnav steptime``: per-planner step time with its stage breakdown, on one thread.
+
+Records observations (:mod:`analysis.recorded`: perfect and LiDAR, three trials per scene;
+``eth``, ``zara1``, ``univ`` when the data is present, else the synthetic scene), replays
+them through each planner with ``torch.set_num_threads(1)``, and prints per scene and
+perception, then over all scenes, the median per-step planner time (the sum of
+``PlanResult.timings_s``) in ms, the median of each stage (perception, grouping,
+representation, prediction, MPC; medians, so they need not add up to the total), and the
+ratio of each planner's median to group-linear's measured in the same run. For LiDAR it also
+prints edge-MPC's scan -> pentagons rate: 1 / median(perception + grouping + representation).
+
+Each planner first runs a few unmeasured steps (numba compilation, checkpoint loading). The
+machine may be shared: compare ratios rather than absolute times, and rerun on a quiet one.
+``--out FILE`` writes the per-step rows (CSV or Parquet by extension).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from analysis.recorded import RecordedTrial, default_scenes, record_scene
+from planners.errors import ConfigError
+from planners.types import STAGES
+
+REFERENCE_PLANNER = "group-linear"
+GOALS_MS = {"edge-mpc": 5.0}  # issue goal: <= 5 ms median on one core (<= 10 ms on UNIV)
+SCAN_RATE_GOAL_HZ = 200.0
+
+
+def _names(text: str) -> list[str]:
+    return [t.strip() for t in text.split(",") if t.strip()]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--planners", type=_names, default=None,
+                        help="comma-separated registry names (default: every MPC planner)")
+    parser.add_argument("--scenes", type=_names, default=None,
+                        help="default: eth,zara1,univ with the dataset, else synthetic")
+    parser.add_argument("--perception", type=_names, default=["perfect", "lidar"],
+                        help="perfect and/or lidar (each planner only where the paper runs it)")
+    parser.add_argument("--trials", type=int, default=3, help="recorded trials per scene")
+    parser.add_argument("--steps", type=int, default=80, help="steps per trial at most")
+    parser.add_argument("--warmup", type=int, default=3, help="unmeasured steps per planner")
+    parser.add_argument("--data-root", default=None, help="ETH/UCY root (default: shared)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None, help="write per-step rows (.csv or .parquet)")
+
+
+def time_planner(
+    name: str, recordings: Sequence[RecordedTrial], *, warmup: int = 3
+) -> list[dict[str, float | str | int]]:
+    """Replay ``recordings`` through a fresh planner ``name``; one row per measured step."""
+    from planners.registry import make_planner
+
+    planner = make_planner(name)
+    rows: list[dict[str, float | str | int]] = []
+    if recordings and warmup > 0:
+        rec = recordings[0]
+        planner.reset(scene=rec.scene, goal_m=rec.goal_m, dt_s=rec.dt_s)
+        for obs in rec.observations[:warmup]:
+            planner.act(obs)
+    for rec in recordings:
+        planner.reset(scene=rec.scene, goal_m=rec.goal_m, dt_s=rec.dt_s)
+        for step, obs in enumerate(rec.observations):
+            n = obs.scan_m.shape[0] if obs.scan_m is not None else obs.ped_pos_m.shape[0]
+            result = planner.act(obs)
+            row: dict[str, float | str | int] = {
+                "planner": name, "scene": rec.scene, "perception": rec.perception,
+                "trial_id": rec.trial_id, "step": step, "n_entities": int(n),
+                "total_ms": result.total_s * 1e3,
+            }
+            for stage in STAGES:
+                row[f"{stage}_ms"] = result.timings_s.get(stage, 0.0) * 1e3
+            rows.append(row)
+    return rows
+
+
+def summarise(rows: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:
+    """Median total and stage times per ``by`` + planner, and the ratio to group-linear."""
+    cols = ["total_ms"] + [f"{s}_ms" for s in STAGES]
+    med = rows.groupby([*by, "planner"], sort=False)[cols].median().reset_index()
+    med["steps"] = rows.groupby([*by, "planner"], sort=False).size().to_numpy()
+    ref = med.loc[med["planner"] == REFERENCE_PLANNER, [*by, "total_ms"]]
+    med = med.merge(ref.rename(columns={"total_ms": "ref_ms"}), on=list(by), how="left")
+    med["ratio_to_group_linear"] = med["total_ms"] / med["ref_ms"]
+    med = med.drop(columns="ref_ms")
+    return med
+
+
+def scan_rate(rows: pd.DataFrame) -> float:
+    """edge-MPC's scan -> pentagons rate (Hz) over its LiDAR steps (NaN without any)."""
+    sel = rows[(rows["planner"] == "edge-mpc") & (rows["perception"] == "lidar")]
+    if sel.empty:
+        return float("nan")
+    front = sel["perception_ms"] + sel["grouping_ms"] + sel["representation_ms"]
+    return 1e3 / float(front.median())
+
+
+def _print_table(df: pd.DataFrame, by: Sequence[str], file=sys.stdout) -> None:
+    header = [*by, "planner", "steps", "median ms", *STAGES, "x group-linear"]
+    widths = [max(8, len(h)) for h in header]
+    widths[len(by)] = 13
+    print("  ".join(h.rjust(w) if i > len(by) else h.ljust(w)
+                    for i, (h, w) in enumerate(zip(header, widths, strict=True))), file=file)
+    for _, r in df.iterrows():
+        cells = [str(r[b]) for b in by] + [str(r["planner"]), str(int(r["steps"])),
+                                            f"{r['total_ms']:.2f}"]
+        cells += [f"{r[f'{s}_ms']:.2f}" for s in STAGES]
+        ratio = r["ratio_to_group_linear"]
+        cells.append("-" if not np.isfinite(ratio) else f"{ratio:.2f}")
+        print("  ".join(c.rjust(w) if i > len(by) else c.ljust(w)
+                        for i, (c, w) in enumerate(zip(cells, widths, strict=True))), file=file)
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from planners.registry import PLANNERS, get_spec
+
+    torch.set_num_threads(1)
+    names = args.planners or [n for n in PLANNERS if n != "straight"]
+    for n in names:
+        get_spec(n)  # unknown names fail before any work
+    for p in args.perception:
+        if p not in ("perfect", "lidar"):
+            raise ConfigError(f"--perception must be perfect and/or lidar, not {p!r}")
+    scenes = args.scenes or list(default_scenes(args.data_root))
+    t0 = time.perf_counter()
+    recordings = {
+        (scene, p): record_scene(scene, p, n_trials=args.trials, max_steps=args.steps,
+                                 root=args.data_root, seed=args.seed)
+        for scene in scenes for p in args.perception
+    }
+    print(f"recorded {sum(len(r.observations) for v in recordings.values() for r in v)} "
+          f"observations ({', '.join(scenes)}; {', '.join(args.perception)}) in "
+          f"{time.perf_counter() - t0:.1f} s; one torch thread; the machine may be shared")
+    rows: list[dict] = []
+    from tqdm import tqdm
+
+    jobs = [(n, s, p) for n in names for s in scenes for p in args.perception
+            if p in PLANNERS[n].perceptions]
+    for name, scene, p in tqdm(jobs, desc="planners", unit="run", file=sys.stderr):
+        rows.extend(time_planner(name, recordings[(scene, p)], warmup=args.warmup))
+    df = pd.DataFrame(rows)
+    if df.empty:
+        print("nothing to time")
+        return 1
+    per_scene = summarise(df, ["scene", "perception"])
+    overall = summarise(df, ["perception"])
+    print("\nper scene (median per-step planner time, ms):")
+    _print_table(per_scene, ["scene", "perception"])
+    print("\nall scenes:")
+    _print_table(overall, ["perception"])
+    rate = scan_rate(df)
+    if np.isfinite(rate):
+        ok = "meets" if rate >= SCAN_RATE_GOAL_HZ else "misses"
+        print(f"\nLiDAR scan -> pentagons (edge-mpc perception + grouping + representation): "
+              f"{rate:.0f} Hz median ({ok} the {SCAN_RATE_GOAL_HZ:.0f} Hz goal)")
+    for name, goal in GOALS_MS.items():
+        for _, r in per_scene[per_scene["planner"] == name].iterrows():
+            limit = 2 * goal if r["scene"] == "univ" else goal
+            flag = "ok" if r["total_ms"] <= limit else "OVER"
+            print(f"goal {name} {r['scene']}/{r['perception']}: {r['total_ms']:.2f} ms "
+                  f"<= {limit:.0f} ms: {flag}")
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        if out.suffix == ".parquet":
+            df.to_parquet(out, index=False)
+        else:
+            df.to_csv(out, index=False)
+        print(f"wrote {len(df)} rows to {out}")
+    return 0
