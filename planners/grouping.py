@@ -18,7 +18,9 @@ With ``min_samples=1`` every point is a core point, so a DBSCAN pass is exactly 
 connected components of the graph joining points at distance ``<= eps`` (scikit-learn's
 rule), and a pass inside labels ``L`` is the components of that graph restricted to pairs
 with equal ``L``. Direction and speed components are found by sorting (a 1-D or circular
-eps-graph's components are the runs between gaps larger than eps); positions use a k-d tree.
+eps-graph's components are the runs between gaps larger than eps); positions use a k-d tree
+(every pair within eps for small sets; from 128 points, as for scans, a grid of eps / sqrt(2)
+cells that needs only O(n) edges, see :func:`_components_grid`).
 The tests check the result against scikit-learn's DBSCAN run pass by pass.
 """
 
@@ -154,15 +156,90 @@ def _components_direction(direction: np.ndarray, eps: float) -> np.ndarray:
     return keys
 
 
-def _components_radius(points: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray:
-    """Components of the Euclidean eps-graph (``<= eps``) restricted to equal ``within``."""
+_GRID_MIN_POINTS = 128
+"""From this many points on, eps-graph components use the grid search below."""
+
+# Cell offsets (dx, dy), |dx|, |dy| <= 2, one of each +-pair: cells of side eps / sqrt(2)
+# further apart than that hold no pair within eps, and one side of a pair finds the edge.
+_HALF_OFFSETS = np.array(
+    [(dx, dy) for dx in range(-2, 3) for dy in range(-2, 3) if dx > 0 or (dx == 0 and dy > 0)]
+)
+
+
+def _components_pairs(points: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray:
+    """Eps-graph components from every pair within eps (k-d tree); (n,) keys."""
     n = points.shape[0]
     pairs = cKDTree(points).query_pairs(eps, output_type="ndarray")
     if pairs.size:
         pairs = pairs[within[pairs[:, 0]] == within[pairs[:, 1]]]
-    graph = coo_matrix((np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return _components_edges(n, pairs[:, 0], pairs[:, 1])
+
+
+def _components_edges(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    graph = coo_matrix((np.ones(src.shape[0]), (src, dst)), shape=(n, n))
     _, keys = connected_components(graph, directed=False)
     return keys.astype(np.int64)
+
+
+def _components_grid(points: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray | None:
+    """Eps-graph components with O(n) edges, for dense point sets such as scans; (n,) keys.
+
+    Points are binned into square cells of side just under ``eps / sqrt(2)``, so all points of
+    a cell are within eps of each other and are chained to the cell's first point. Two cells at
+    most two apart are joined when some pair across them is within eps: for every point and
+    every occupied neighbour cell, the nearest point of that cell is found with one k-d tree
+    over ``(x, y, lift * cell)`` (a different cell is then at least ``lift > eps`` away). The
+    ``within`` label is part of the cell, so cells of different labels never join. Returns None
+    when the cell keys would overflow int64 (then use :func:`_components_pairs`).
+    """
+    n = points.shape[0]
+    side = eps / np.sqrt(2.0) * (1.0 - 1e-9)
+    scaled = np.floor(points / side)
+    scaled -= scaled.min(axis=0) - 2.0  # cells >= 2, so neighbours never go negative
+    span = scaled.max(axis=0) + 3.0
+    w = (within - within.min()).astype(float)
+    if (w.max() + 1.0) * span[0] * span[1] >= 2.0**62:
+        return None
+    cell = scaled.astype(np.int64)
+    span_y = int(span[1])
+    key = (w.astype(np.int64) * int(span[0]) + cell[:, 0]) * span_y + cell[:, 1]
+    ukeys, first, cid = np.unique(key, return_index=True, return_inverse=True)
+    cid = cid.reshape(-1)
+    target_key = key[:, None] + (_HALF_OFFSETS[:, 0] * span_y + _HALF_OFFSETS[:, 1])
+    at = np.minimum(np.searchsorted(ukeys, target_key), ukeys.shape[0] - 1)
+    qi, qo = np.nonzero(ukeys[at] == target_key)
+    if qi.size:  # keep the points within eps of the target cell's bounding box
+        order = np.argsort(cid, kind="stable")
+        starts = np.flatnonzero(np.r_[True, np.diff(cid[order]) != 0])
+        lo = np.minimum.reduceat(points[order], starts, axis=0)
+        hi = np.maximum.reduceat(points[order], starts, axis=0)
+        tc = at[qi, qo]
+        p = points[qi]
+        out = np.maximum(np.maximum(lo[tc] - p, p - hi[tc]), 0.0)
+        near = np.hypot(out[:, 0], out[:, 1]) <= eps
+        qi, qo = qi[near], qo[near]
+    src, dst = [np.arange(n), qi[:0]], [first[cid], qi[:0]]
+    if qi.size:
+        lift = 4.0 * eps
+        tree = cKDTree(np.column_stack([points, lift * cid]))
+        query = np.column_stack([points[qi], lift * at[qi, qo]])
+        _, j = tree.query(query, k=1, distance_upper_bound=eps * (1.0 + 1e-6))
+        found = j < n
+        qi, j = qi[found], j[found]
+        gap = points[qi] - points[j]
+        close = np.hypot(gap[:, 0], gap[:, 1]) <= eps
+        src.append(qi[close])
+        dst.append(j[close])
+    return _components_edges(n, np.concatenate(src), np.concatenate(dst))
+
+
+def _components_radius(points: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray:
+    """Components of the Euclidean eps-graph (``<= eps``) restricted to equal ``within``."""
+    if points.shape[0] >= _GRID_MIN_POINTS:
+        keys = _components_grid(points, eps, within)
+        if keys is not None:
+            return keys
+    return _components_pairs(points, eps, within)
 
 
 def cluster_points(points_m: np.ndarray, eps_m: float) -> np.ndarray:

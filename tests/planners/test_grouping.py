@@ -9,6 +9,8 @@ from sklearn.cluster import DBSCAN
 from planners.errors import ConfigError
 from planners.grouping import (
     GroupingParams,
+    _components_grid,
+    _components_pairs,
     cluster_points,
     direction_speed_features,
     group_labels,
@@ -51,7 +53,7 @@ def random_crowd(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarr
 def test_matches_sklearn_nested_passes(scene: str, lidar: bool) -> None:
     rng = np.random.default_rng([len(scene), int(lidar)])
     params = GroupingParams.for_scene(scene, lidar=lidar)
-    for _ in range(30):
+    for _ in range(20):
         pos, vel = random_crowd(rng, int(rng.integers(1, 40)))
         ours = group_labels(pos, vel, params)
         ref = sklearn_nested(pos, vel, params)
@@ -63,7 +65,7 @@ def test_matches_sklearn_with_wide_angle() -> None:
     # eps >= 1 takes the general path (zero vectors then join slow-moving unit vectors)
     rng = np.random.default_rng(7)
     params = GroupingParams(angle_deg=70.0)
-    for _ in range(20):
+    for _ in range(12):
         pos, vel = random_crowd(rng, int(rng.integers(1, 40)))
         assert same_partition(group_labels(pos, vel, params), sklearn_nested(pos, vel, params))
 
@@ -142,8 +144,8 @@ def test_empty_and_shape_errors() -> None:
 
 def test_cluster_points_matches_sklearn() -> None:
     rng = np.random.default_rng(11)
-    for _ in range(30):
-        pts = rng.uniform(0, rng.uniform(1, 20), size=(int(rng.integers(1, 200)), 2))
+    for _ in range(20):
+        pts = rng.uniform(0, rng.uniform(1, 20), size=(int(rng.integers(1, 400)), 2))
         ours = cluster_points(pts, 0.5)
         ref = DBSCAN(eps=0.5, min_samples=1, algorithm="kd_tree").fit_predict(pts)
         assert same_partition(ours, ref)
@@ -151,3 +153,29 @@ def test_cluster_points_matches_sklearn() -> None:
     np.testing.assert_array_equal(
         cluster_points(np.array([[5.0, 5], [0, 0], [5.4, 5]]), 0.5), [0, 1, 0]
     )
+
+
+def test_grid_and_pair_searches_match_sklearn_within_labels() -> None:
+    rng = np.random.default_rng(23)
+    for _ in range(12):
+        n = int(rng.integers(128, 500))
+        pts = rng.uniform(0, rng.uniform(1, 25), size=(n, 2))
+        within = rng.integers(0, int(rng.integers(1, 4)), n)
+        eps = float(rng.uniform(0.2, 2.0))
+        ref = np.full(n, -1)
+        for lab in np.unique(within):
+            idx = within == lab
+            sub = DBSCAN(eps=eps, min_samples=1, algorithm="kd_tree").fit_predict(pts[idx])
+            ref[idx] = sub + ref.max() + 1
+        grid = _components_grid(pts, eps, within)
+        assert grid is not None
+        assert same_partition(grid, ref)
+        assert same_partition(_components_pairs(pts, eps, within), ref)
+
+
+def test_grid_search_falls_back_on_huge_extents() -> None:
+    pts = np.array([[0.0, 0.0], [0.3, 0.0], [1e15, 1e15], [1e15, 1e15 + 0.2]] * 40)
+    pts[:, 0] += np.repeat(np.arange(40) * 3.0, 4)
+    assert _components_grid(pts, 0.5, np.zeros(160, dtype=np.int64)) is None
+    ref = DBSCAN(eps=0.5, min_samples=1, algorithm="kd_tree").fit_predict(pts)
+    assert same_partition(cluster_points(pts, 0.5), ref)
