@@ -409,8 +409,8 @@ class BalanceReport:
     ``pair_counts[(a, b)]``: how many times ``b`` directly followed ``a``.
     ``balanced``: every condition equally often at every position, and every ordered pair of
     distinct conditions equally often (vacuously true with no sequences).
-    ``sessions_to_balance``: how many more sequences, continuing the Williams rows, would
-    restore balance (0 when balanced); ``None`` if it cannot be told.
+    ``sessions_to_balance``: the fewest further sequences (one per session x scenario) that
+    can restore balance (0 when balanced), a lower bound that Williams rows reach.
     """
 
     n_sequences: int
@@ -418,7 +418,7 @@ class BalanceReport:
     position_counts: dict[str, list[int]]
     pair_counts: dict[tuple[str, str], int]
     balanced: bool
-    sessions_to_balance: int | None
+    sessions_to_balance: int
 
     @property
     def first_counts(self) -> dict[str, int]:
@@ -453,9 +453,12 @@ def balance_report(rows_used: Iterable[Sequence[str]]) -> BalanceReport:
     all_pairs = {(a, b): pairs.get((a, b), 0) for a in conditions for b in conditions if a != b}
     pos_values = {v for counts in pos.values() for v in counts}
     balanced = len(pos_values) <= 1 and len(set(all_pairs.values())) <= 1
-    cycle = len(williams_square(n))
-    remainder = len(seqs) % cycle
-    to_balance = 0 if balanced else (cycle - remainder if remainder else None)
+    # Each further sequence adds one count at every position and n - 1 ordered pairs, so
+    # reaching equal counts needs at least n * max(count) - N more sequences (for positions
+    # and for pairs alike); Williams rows (or AB/BA for two conditions) achieve it.
+    top_pos = max(c for counts in pos.values() for c in counts)
+    top_pair = max(all_pairs.values(), default=0)
+    to_balance = 0 if balanced else max(n * top_pos - len(seqs), n * top_pair - len(seqs))
     return BalanceReport(
         n_sequences=len(seqs),
         conditions=conditions,

@@ -50,7 +50,14 @@
       if (open) shown = true;
     });
     const waiting = document.getElementById("rate-waiting");
-    if (waiting) waiting.hidden = shown;
+    if (waiting) {
+      waiting.hidden = shown;
+      const all = Array.from(root.querySelectorAll(".rate-block"));
+      const allSaved = all.length > 0 && all.every((s) => s.dataset.state === "saved");
+      if (!shown && allSaved && Number(root.dataset.pending || 0) === 0) {
+        waiting.innerHTML = '<p id="all-done">All your ratings are in. Thank you!</p>';
+      }
+    }
   }
 
   // One queue entry per rating screen: {block, items: [{payload, done}], queued_at}. Each
@@ -158,7 +165,8 @@
   if (reloadMs > 0) {
     setInterval(() => {
       const waiting = document.getElementById("rate-waiting");
-      if (navigator.onLine && load().length === 0 && waiting && !waiting.hidden) {
+      if (navigator.onLine && load().length === 0 && waiting && !waiting.hidden &&
+          Number(root.dataset.pending || 0) > 0) {
         location.reload();
       }
     }, reloadMs);

@@ -198,7 +198,8 @@ def balance_view(*, db: Session, study_id: int) -> BalanceView:
     if bal.balanced:
         note = "every planner equally often first and second"
     elif bal.sessions_to_balance:
-        note = f"{bal.sessions_to_balance} more order(s) to restore balance"
+        note = (f"at least {bal.sessions_to_balance} more scenario run(s) "
+                "(session x scenario) to restore balance")
     else:
         note = ""
     return BalanceView(n_sessions=bal.n_sessions, cells=cells, balanced=bal.balanced, note=note)

@@ -150,6 +150,9 @@ def test_balance_report_counts():
     assert rep.pair_counts == {("A", "B"): 2, ("B", "A"): 1}
     assert not rep.balanced
     assert rep.sessions_to_balance == 1
+    # one paper session, same order in both scenarios: one more session (2 runs) flips it
+    assert balance_report([("A", "B"), ("A", "B")]).sessions_to_balance == 2
+    assert balance_report([("A", "B"), ("B", "A")]).sessions_to_balance == 0
     assert balance_report([]).balanced
     with pytest.raises(ScheduleError, match="ordering"):
         balance_report([("A", "B"), ("A", "C")])

@@ -1,0 +1,212 @@
+"""The whole field study in a real browser (Debian's headless Chromium via Playwright).
+
+A real uvicorn server on 127.0.0.1 (free port, its own migrated SQLite file) runs the app;
+the experimenter logs in, creates the paper's study, registers 6 participants, starts the
+session (3 groups of 2), marks the 12 trials; the 6 participants rate all 4 blocks from 6
+phone-sized browser contexts (one of them offline for a while: its submission is queued,
+not "saved", until it is back online); the console then shows the study complete.
+Screenshots of each stage go to ``test-artifacts/browser/``.
+
+Skipped when /usr/bin/chromium is missing, unless ``CROWDNAV_REQUIRE_BROWSER=1``.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "browser"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+PHONE = {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 2,
+         "is_mobile": True, "has_touch": True}
+DESKTOP = {"viewport": {"width": 1280, "height": 900}}
+
+pytestmark = pytest.mark.browser
+
+if not CHROMIUM.exists():
+    if os.environ.get("CROWDNAV_REQUIRE_BROWSER") == "1":
+        raise RuntimeError(f"CROWDNAV_REQUIRE_BROWSER=1 but {CHROMIUM} is missing")
+    pytest.skip(f"{CHROMIUM} not installed", allow_module_level=True)
+
+playwright_sync = pytest.importorskip("playwright.sync_api")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def live_server(tmp_path: Path) -> Iterator[str]:
+    """The app under a real uvicorn server in a thread; yields its base URL."""
+    import uvicorn
+
+    from tests.studyapp.conftest_web import make_web_app
+
+    app = make_web_app(tmp_path)
+    port = _free_port()
+    server = uvicorn.Server(
+        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
+    )
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20
+    while not server.started:
+        if time.monotonic() > deadline or not thread.is_alive():
+            raise RuntimeError("uvicorn did not start")
+        time.sleep(0.05)
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        server.should_exit = True
+        thread.join(timeout=10)
+
+
+@pytest.fixture
+def browser() -> Iterator[object]:
+    with playwright_sync.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+def _shot(page, name: str) -> None:
+    ARTIFACTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=True)
+
+
+def _rate(page, order: int, naturalness: int, comfort: int) -> None:
+    sec = page.locator(f'.rate-block[data-block="{order}"]')
+    sec.locator(f'input[name="naturalness"][value="{naturalness}"] + span').click()
+    sec.locator(f'input[name="comfort"][value="{comfort}"] + span').click()
+    sec.locator("button.rate-submit").click()
+
+
+def test_paper_study_in_the_browser(live_server, browser):
+    from tests.studyapp.conftest_web import PASSWORD
+
+    base = live_server
+    desk = browser.new_context(**DESKTOP)
+    desk.set_default_timeout(15_000)
+    page = desk.new_page()
+
+    # ---- login (redirected there from the console)
+    page.goto(f"{base}/console")
+    assert page.url.startswith(f"{base}/login")
+    page.fill("#username", "exp")
+    page.fill("#password", PASSWORD)
+    _shot(page, "01-login")
+    page.click("button[type=submit]")
+    page.wait_for_url(f"{base}/console")
+
+    # ---- create the paper's study (the form is prefilled with the protocol)
+    page.click("text=Create a study")
+    assert page.input_value("#conditions") == "edge-mpc, crowdattn-rl"
+    assert page.input_value("#trials_per_block") == "3"
+    page.fill("#name", "Field study, browser test")
+    _shot(page, "02-new-study")
+    page.click("#study-form button[type=submit]")
+    page.wait_for_url(f"{base}/console/studies/*")
+    study_url = page.url
+
+    # ---- register 6 participants with consent; each shows its link and QR once
+    links = []
+    for i in range(6):
+        page.goto(study_url)
+        page.check("#consent_given")
+        page.click("#register-form button[type=submit]")
+        page.wait_for_selector("#rating-qr svg")
+        links.append(page.get_attribute("#rating-link", "href"))
+        if i == 0:
+            _shot(page, "03-participant-qr")
+    assert len(set(links)) == 6
+
+    # ---- start the session: the default selection forms 3 groups of 2
+    page.goto(study_url)
+    page.click("text=Start a session")
+    page.click("#session-form button[type=submit]")
+    page.wait_for_url(f"{base}/console/sessions/*")
+    session_url = page.url.split("?")[0]
+    assert page.locator("#groups li").count() == 3
+    assert "edge-mpc" not in page.inner_text("main")  # blind run sheet
+    _shot(page, "04-run-sheet-blind")
+
+    # ---- mark the 12 trials from the "next" box
+    for n in range(1, 13):
+        page.click(f"#next-trial button:has-text('Mark trial {n}')")
+        page.wait_for_load_state("load")
+    assert "All trials are marked" in page.inner_text("#next-trial")
+    assert page.inner_text("#trials-marked").strip() == "12 / 12"
+    page.goto(session_url + "?blind=0")
+    _shot(page, "05-run-sheet-marked")
+
+    # ---- 6 participants on their phones; participant 0 is offline for a while
+    phones = []
+    for i, link in enumerate(links):
+        ctx = browser.new_context(**PHONE)
+        ctx.set_default_timeout(15_000)
+        p = ctx.new_page()
+        p.goto(link)
+        phones.append((ctx, p))
+        assert p.locator(".rate-block").count() == 4
+        if i == 0:
+            _shot(p, "06-phone-rating-form")
+    ctx0, p0 = phones[0]
+    ctx0.set_offline(True)
+    _rate(p0, 0, 6, 5)
+    sec0 = p0.locator('.rate-block[data-block="0"]')
+    p0.wait_for_selector('.rate-block[data-block="0"][data-state="queued"]')
+    assert "Saved" not in sec0.locator(".status").inner_text()
+    queued = p0.evaluate("Object.keys(localStorage).filter(k => k.startsWith('crowdnav-'))")
+    assert len(queued) == 1
+    _shot(p0, "07-phone-offline-queued")
+    time.sleep(1.0)  # a retry tick or two while offline changes nothing
+    assert sec0.get_attribute("data-state") == "queued"
+    ctx0.set_offline(False)
+    p0.wait_for_selector('.rate-block[data-block="0"][data-state="saved"]')
+    assert "Saved" in sec0.locator(".status").inner_text()
+    _shot(p0, "08-phone-back-online-saved")
+
+    for i, (_ctx, p) in enumerate(phones):
+        for order in range(4):
+            if i == 0 and order == 0:
+                continue
+            _rate(p, order, 1 + (i + order) % 7, 7 - i)
+            p.wait_for_selector(f'.rate-block[data-block="{order}"][data-state="saved"]')
+        p.wait_for_selector("#all-done")
+    _shot(phones[1][1], "09-phone-all-done")
+
+    # ---- the run sheet's live progress and the study page show completion
+    page.goto(session_url)
+    page.wait_for_selector("#session-complete")
+    assert page.inner_text("#ratings-in").strip() == "24 / 24"
+    page.goto(study_url)
+    assert page.inner_text("#study-status") == "study complete"
+    _shot(page, "10-study-complete")
+
+    # the server stored every rating exactly once
+    csv = page.request.get(study_url.replace("/console/studies/", "/api/studies/")
+                           + "/export/ratings.csv").text()
+    rows = [ln for ln in csv.splitlines()[1:] if ln.strip()]
+    assert len(rows) == 6 * 4 * 2
+    for ctx, _p in phones:
+        ctx.close()
+    desk.close()
