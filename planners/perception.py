@@ -271,8 +271,9 @@ def benchmark_scan_to_pentagons(
 
     Returns
     -------
-    dict with ``median_s`` and ``p90_s`` (seconds per step), ``hz`` (1 / median), and the
-    mean ``points`` (kept scan points) and ``groups`` per step.
+    dict with ``median_s``, ``p90_s`` and ``min_s`` (wall seconds per step), ``cpu_median_s``
+    (process CPU seconds per step: less sensitive to other processes sharing the cores),
+    ``hz`` (1 / median wall), and the mean ``points`` (kept scan points) and ``groups``.
     """
     rng = np.random.default_rng(seed)
     pos, vel = _crowd(rng, n_peds)
@@ -281,7 +282,7 @@ def benchmark_scan_to_pentagons(
     params = GroupingParams.for_scene(scene, lidar=True)
     size_const = 0.25 if scene.lower() == "univ" else 0.35
     perception = ScanPerception(velocity_mode=velocity_mode)
-    times, points, groups = [], [], []
+    times, cpu_times, points, groups = [], [], [], []
     for step in range(n_steps + 1):
         scan, scan_vel = synthetic_scan(robot, pos + step * dt * vel, vel, rng)
         obs = Observation(
@@ -295,21 +296,24 @@ def benchmark_scan_to_pentagons(
             scan_vel_mps=scan_vel,
             scene=scene,
         )
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         ent = perception.fit_predict(obs)
         labels = group_labels(ent.pos_m, ent.vel_mps, params)
         pent, _ = visible_edge_pentagons(
             robot, ent.pos_m, ent.vel_mps, labels, size_const=size_const, egg_offset_m=0.5
         )
-        elapsed = time.perf_counter() - t0
+        elapsed, cpu = time.perf_counter() - t0, time.process_time() - c0
         if step > 0:  # the first step only warms up
             times.append(elapsed)
+            cpu_times.append(cpu)
             points.append(ent.n)
             groups.append(pent.shape[0])
     median = float(np.median(times))
     return {
         "median_s": median,
         "p90_s": float(np.percentile(times, 90)),
+        "min_s": float(np.min(times)),
+        "cpu_median_s": float(np.median(cpu_times)),
         "hz": 1.0 / median,
         "points": float(np.mean(points)),
         "groups": float(np.mean(groups)),
@@ -330,7 +334,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(
         f"scan -> pentagons, {args.peds} pedestrians, {args.velocity_mode} velocities: "
         f"median {res['median_s'] * 1e3:.2f} ms ({res['hz']:.0f} Hz), "
-        f"p90 {res['p90_s'] * 1e3:.2f} ms, {res['points']:.0f} points, "
+        f"p90 {res['p90_s'] * 1e3:.2f} ms, min {res['min_s'] * 1e3:.2f} ms, "
+        f"CPU median {res['cpu_median_s'] * 1e3:.2f} ms, {res['points']:.0f} points, "
         f"{res['groups']:.1f} groups"
     )
     return 0

@@ -142,3 +142,22 @@ def test_synthetic_scan_hits_the_near_side() -> None:
 def test_benchmark_runs() -> None:
     res = benchmark_scan_to_pentagons(n_peds=8, n_steps=3)
     assert res["points"] > 0 and res["groups"] >= 1 and res["median_s"] > 0
+
+
+def test_scan_to_pentagon_of_one_pedestrian() -> None:
+    from planners.grouping import GroupingParams, group_labels
+    from planners.representations import visible_edge_pentagons
+
+    rng = np.random.default_rng(4)
+    ped, vel = np.array([[4.0, 0.0]]), np.array([[0.0, 1.0]])
+    scan, scan_vel = synthetic_scan(np.zeros(2), ped, vel, rng)
+    ent = ScanPerception().fit_predict(_obs(0.0, scan, scan_vel))
+    labels = group_labels(ent.pos_m, ent.vel_mps, GroupingParams.for_scene("eth", lidar=True))
+    assert labels.max() == 0  # one pedestrian, one group
+    pent, keys = visible_edge_pentagons(
+        np.zeros(2), ent.pos_m, ent.vel_mps, labels, egg_offset_m=0.5
+    )
+    p_l, p_c, p_r = pent[0, :3]
+    assert 3.0 < p_c[0] < 3.6 and abs(p_c[1]) < 0.3  # in front of the near surface
+    assert p_l[1] > 0.4 and p_r[1] < -0.4  # spans the pedestrian's width
+    assert np.all(pent[0, 3:, 0] > pent[0, [2, 0], 0])  # offset behind, away from the robot
