@@ -1,77 +1,33 @@
 """Fixtures and helpers for the HTML tests (console, rating form).
 
-Import the fixtures you use into a test module (``from tests.studyapp.conftest_web import
-console, web_app``): each test builds its own app on a fresh, migrated SQLite file.
+Built on the backend's fixtures (tests/studyapp/conftest.py: ``app``, ``database``,
+``client``, ``live_server``; tests/factories.py), so every test gets its own app on a fresh
+migrated SQLite file. Import what you use into the test module (``from
+tests.studyapp.conftest_web import console, web_accounts``).
 """
 
 from __future__ import annotations
 
 import re
-import sqlite3
-import tempfile
-from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
-from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from studyapp.core.config import Settings
-from studyapp.main import create_app
-from studyapp.models import ExperimenterCreate, Role
-from studyapp.services.experimenters import create_experimenter
+from studyapp.core.db import Database
+from studyapp.models import Role
+from tests.factories import PASSWORD, make_experimenter
 
-PASSWORD = "correct horse battery"
+__all__ = ["PASSWORD"]
+
 CSRF_RE = re.compile(r'name="csrf_token" value="([^"]+)"')
 
 
-def web_settings(tmp_path: Path, **overrides: object) -> Settings:
-    values: dict[str, object] = dict(
-        db_url=f"sqlite:///{tmp_path / 'web.sqlite'}",
-        auto_migrate=True,
-        secret_key="test-secret-key-0123456789abcdef",
-        consent_version="v1",
-    )
-    values.update(overrides)
-    return Settings(**values)  # type: ignore[arg-type]
-
-
-_TEMPLATE: dict[str, Path] = {}
-
-
-def _template_db(base: Path) -> Path:
-    """A migrated database with the test accounts, built once per test run (migrating and
-    argon2-hashing for every test would cost seconds each)."""
-    if "path" not in _TEMPLATE:
-        base.mkdir(parents=True, exist_ok=True)
-        app = create_app(web_settings(base))
-        with app.state.db.write() as s:
-            for name, role in (("exp", Role.experimenter), ("obs", Role.observer)):
-                create_experimenter(
-                    db=s, data=ExperimenterCreate(username=name, password=PASSWORD, role=role),
-                    actor="test",
-                )
-        app.state.db.dispose()
-        _TEMPLATE["path"] = base / "web.sqlite"
-    return _TEMPLATE["path"]
-
-
-def copy_template_db(dest: Path) -> None:
-    """Copy the template database to ``dest`` (sqlite backup: WAL content included)."""
-    src = sqlite3.connect(_template_db(Path(tempfile.mkdtemp(prefix="crowdnav-web-"))))
-    dst = sqlite3.connect(dest)
-    with dst:
-        src.backup(dst)
-    src.close()
-    dst.close()
-
-
-def make_web_app(tmp_path: Path, **overrides: object) -> FastAPI:
-    """An app on its own migrated SQLite file (a copy of the template) with accounts ``exp``
-    (experimenter) and ``obs`` (observer), both with password :data:`PASSWORD`."""
-    copy_template_db(tmp_path / "web.sqlite")
-    return create_app(web_settings(tmp_path, **overrides))
+def add_console_accounts(database: Database) -> None:
+    """Accounts ``exp`` (experimenter) and ``obs`` (observer), password :data:`PASSWORD`."""
+    with database.write() as s:
+        make_experimenter(s, username="exp", role=Role.experimenter)
+        make_experimenter(s, username="obs", role=Role.observer)
 
 
 def csrf_of(html: str) -> str:
@@ -153,18 +109,19 @@ def login(client: TestClient, username: str = "exp", password: str = PASSWORD) -
 
 
 @pytest.fixture
-def web_app(tmp_path: Path) -> FastAPI:
-    return make_web_app(tmp_path)
+def web_accounts(database: Database) -> None:
+    add_console_accounts(database)
 
 
 @pytest.fixture
-def anon(web_app: FastAPI) -> Iterator[TestClient]:
-    with TestClient(web_app) as c:
-        yield c
+def anon(client: TestClient, web_accounts: None) -> TestClient:
+    """A client without a login (the accounts exist)."""
+    return client
 
 
 @pytest.fixture
 def console(anon: TestClient) -> Console:
+    """A client logged in to the console as ``exp``."""
     return login(anon)
 
 

@@ -13,8 +13,6 @@ Skipped when /usr/bin/chromium is missing, unless ``CROWDNAV_REQUIRE_BROWSER=1``
 from __future__ import annotations
 
 import os
-import socket
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -46,36 +44,14 @@ if not CHROMIUM.exists():
 playwright_sync = pytest.importorskip("playwright.sync_api")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
-def live_server(tmp_path: Path) -> Iterator[str]:
-    """The app under a real uvicorn server in a thread; yields its base URL."""
-    import uvicorn
+def served(live_server: str, database) -> str:
+    """The backend's ``live_server`` (real uvicorn on 127.0.0.1, its own migrated SQLite
+    file) with the console accounts added."""
+    from tests.studyapp.conftest_web import add_console_accounts
 
-    from tests.studyapp.conftest_web import make_web_app
-
-    app = make_web_app(tmp_path)
-    port = _free_port()
-    server = uvicorn.Server(
-        uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning", lifespan="on")
-    )
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            raise RuntimeError("uvicorn did not start")
-        time.sleep(0.05)
-    try:
-        yield f"http://127.0.0.1:{port}"
-    finally:
-        server.should_exit = True
-        thread.join(timeout=10)
+    add_console_accounts(database)
+    return live_server
 
 
 @pytest.fixture
@@ -100,10 +76,10 @@ def _rate(page, order: int, naturalness: int, comfort: int) -> None:
     sec.locator("button.rate-submit").click()
 
 
-def test_paper_study_in_the_browser(live_server, browser):
+def test_paper_study_in_the_browser(served, browser):
     from tests.studyapp.conftest_web import PASSWORD
 
-    base = live_server
+    base = served
     desk = browser.new_context(**DESKTOP)
     desk.set_default_timeout(15_000)
     page = desk.new_page()

@@ -6,12 +6,12 @@ import pytest
 
 from tests.studyapp.conftest_web import (  # noqa: F401
     PASSWORD,
+    add_console_accounts,
     anon,
     console,
     csrf_of,
     login,
-    make_web_app,
-    web_app,
+    web_accounts,
 )
 
 CONSOLE_GETS = [
@@ -87,10 +87,14 @@ def test_login_next_must_be_local(anon):  # noqa: F811
     assert page.context["page"].next_url == "/console"
 
 
-def test_wrong_password_then_throttled(tmp_path):
+def test_wrong_password_then_throttled(db_path):
     from fastapi.testclient import TestClient
 
-    app = make_web_app(tmp_path, login_max_failures=3)
+    from studyapp.main import create_app
+    from tests.factories import make_settings
+
+    app = create_app(make_settings(db_path, login_max_failures=3))
+    add_console_accounts(app.state.db)
     with TestClient(app) as c:
         for _ in range(3):
             page = c.get("/login")

@@ -3,7 +3,7 @@
 import re
 
 from studyapp.schedule import paper_schedule
-from tests.studyapp.conftest_web import anon, console, rate_block, web_app  # noqa: F401
+from tests.studyapp.conftest_web import anon, console, rate_block, web_accounts  # noqa: F401
 
 
 def test_paper_study_end_to_end(console):  # noqa: F811

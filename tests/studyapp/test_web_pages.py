@@ -8,7 +8,7 @@ import pytest
 from studyapp.models import paper_protocol
 from studyapp.web import pages
 from studyapp.web.render import TEMPLATES_DIR
-from tests.studyapp.conftest_web import anon, console, web_app  # noqa: F401
+from tests.studyapp.conftest_web import anon, console, web_accounts  # noqa: F401
 
 PAGE_CLASSES = [
     pages.LoginPage,
