@@ -58,6 +58,21 @@ def _inside(px: np.ndarray, py: np.ndarray, edges: Edges) -> np.ndarray:
     return np.count_nonzero(straddle & (px < x_cross), axis=-1) % 2 == 1
 
 
+def _checked(points_m: np.ndarray, polygons_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, K, 2) points and (K, S, V, 2) polygons as contiguous float arrays, shapes checked."""
+    pts = np.ascontiguousarray(points_m, dtype=float)
+    polys = np.ascontiguousarray(polygons_m, dtype=float)
+    if pts.ndim != 3 or pts.shape[-1] != 2:
+        raise ValueError(f"points_m must have shape (R, K, 2), got {pts.shape}")
+    K = pts.shape[1]
+    if polys.ndim != 4 or polys.shape[0] != K or polys.shape[-1] != 2:
+        raise ValueError(
+            f"polygons_m must have shape (K={K}, S, V, 2), got {polys.shape} for points "
+            f"{pts.shape}"
+        )
+    return pts, polys
+
+
 def signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.ndarray:
     """Signed distance from each rollout point at step ``k`` to each polygon at step ``k``.
 
@@ -72,14 +87,8 @@ def signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.ndarray:
     (R, K, S) distance in metres to the nearest edge of each polygon, negative when the point
     is inside. ``S`` may be 0.
     """
-    pts = np.asarray(points_m, dtype=float)
-    polys = np.asarray(polygons_m, dtype=float)
+    pts, polys = _checked(points_m, polygons_m)
     R, K = pts.shape[:2]
-    if polys.ndim != 4 or polys.shape[0] != K or polys.shape[-1] != 2:
-        raise ValueError(
-            f"polygons_m must have shape (K={K}, S, V, 2), got {polys.shape} for points "
-            f"{pts.shape}"
-        )
     S, V = polys.shape[1:3]
     if S == 0 or V == 0:
         return np.full((R, K, S), np.inf)
@@ -120,25 +129,11 @@ def nearest_signed_distance_numpy(points_m: np.ndarray, polygons_m: np.ndarray) 
     from ``m`` is outside. For every point the exact distance to the shape with the smallest
     lower bound is computed first; then only the shapes whose lower bound is below that
     distance are computed exactly. Exact, not an approximation: a skipped shape is farther
-    than one already computed and cannot contain the point.
-
-    Parameters
-    ----------
-    points_m : (R, K, 2) rollout positions (m).
-    polygons_m : (K, S, V, 2) shapes per step, padded by repeated vertices.
-
-    Returns
-    -------
-    (R, K) signed distance (m) to the nearest shape, negative inside; ``inf`` when S = 0.
+    than one already computed and cannot contain the point. Arguments and result as in
+    :func:`nearest_signed_distance`.
     """
-    pts = np.asarray(points_m, dtype=float)
-    polys = np.asarray(polygons_m, dtype=float)
+    pts, polys = _checked(points_m, polygons_m)
     R, K = pts.shape[:2]
-    if polys.ndim != 4 or polys.shape[0] != K or polys.shape[-1] != 2:
-        raise ValueError(
-            f"polygons_m must have shape (K={K}, S, V, 2), got {polys.shape} for points "
-            f"{pts.shape}"
-        )
     S, V = polys.shape[1:3]
     if S == 0 or V == 0:
         return np.full((R, K), np.inf)
@@ -257,14 +252,8 @@ def nearest_signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.
     """
     if _nearest_compiled is None:
         return nearest_signed_distance_numpy(points_m, polygons_m)
-    pts = np.ascontiguousarray(points_m, dtype=float)
-    polys = np.ascontiguousarray(polygons_m, dtype=float)
+    pts, polys = _checked(points_m, polygons_m)
     R, K = pts.shape[:2]
-    if polys.ndim != 4 or polys.shape[0] != K or polys.shape[-1] != 2:
-        raise ValueError(
-            f"polygons_m must have shape (K={K}, S, V, 2), got {polys.shape} for points "
-            f"{pts.shape}"
-        )
     if polys.shape[1] == 0 or polys.shape[2] == 0:
         return np.full((R, K), np.inf)
     centre = polys.mean(axis=2)
