@@ -35,10 +35,10 @@ def rating_form(request: Request, token: str, db: DatabaseDep) -> HTMLResponse:
         try:
             p = participants_svc.participant_by_token(db=s, token=token)
         except NotFound:
-            resp = templates.TemplateResponse(request, "rate/not_found.html", {},
-                                              status_code=404)
-            resp.headers["Cache-Control"] = "no-store"
-            return resp
+            missing = templates.TemplateResponse(request, "rate/not_found.html", {},
+                                                 status_code=404)
+            missing.headers["Cache-Control"] = "no-store"
+            return missing
         study = studies_svc.get_study(db=s, study_id=p.study_id)
         session = sessions_svc.participant_session(db=s, participant_id=p.id or 0)
         detail = (

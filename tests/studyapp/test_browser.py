@@ -134,6 +134,10 @@ def test_paper_study_in_the_browser(served, browser):
     page.goto(session_url + "?blind=0")
     _shot(page, "05-run-sheet-marked")
 
+    # the run sheet stays open: its live progress refreshes itself while people rate
+    page.goto(session_url)
+    assert page.inner_text("#ratings-in").strip() == "0 / 24"
+
     # ---- 6 participants on their phones; participant 0 is offline for a while
     phones = []
     for i, link in enumerate(links):
@@ -170,8 +174,7 @@ def test_paper_study_in_the_browser(served, browser):
         p.wait_for_selector("#all-done")
     _shot(phones[1][1], "09-phone-all-done")
 
-    # ---- the run sheet's live progress and the study page show completion
-    page.goto(session_url)
+    # ---- the run sheet's live progress (no reload) and the study page show completion
     page.wait_for_selector("#session-complete")
     assert page.inner_text("#ratings-in").strip() == "24 / 24"
     page.goto(study_url)
