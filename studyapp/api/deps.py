@@ -12,7 +12,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+import asyncio
+from collections.abc import AsyncIterator, Callable, Iterator
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -40,13 +41,36 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 DatabaseDep = Annotated[Database, Depends(get_database)]
 
 
-def get_db(request: Request, database: DatabaseDep) -> Iterator[Session]:
+def _loop_lock(request: Request) -> asyncio.Lock:
+    locks: dict[int, asyncio.Lock] = request.app.state.__dict__.setdefault("write_gates", {})
+    loop = asyncio.get_running_loop()
+    return locks.setdefault(id(loop), asyncio.Lock())
+
+
+async def write_gate(request: Request, database: DatabaseDep) -> AsyncIterator[None]:
+    """Queue unsafe SQLite requests on the event loop, one at a time.
+
+    Waiting here costs no worker thread, so requests queued behind a write never starve the
+    threadpool that the write itself needs (see :meth:`Database.write`).
+    """
+    if request.method in _SAFE or not database.is_sqlite:
+        yield
+        return
+    async with _loop_lock(request):
+        yield
+
+
+def get_db(
+    request: Request,
+    database: DatabaseDep,
+    _gate: Annotated[None, Depends(write_gate, scope="function")],
+) -> Iterator[Session]:
     ctx = database.read() if request.method in _SAFE else database.write()
     with ctx as session:
         yield session
 
 
-SessionDep = Annotated[Session, Depends(get_db)]
+SessionDep = Annotated[Session, Depends(get_db, scope="function")]
 
 
 def current_experimenter(request: Request, db: SessionDep) -> Experimenter:

@@ -10,6 +10,7 @@ off so that SQLAlchemy's ``BEGIN`` is real, and sessions from :meth:`Database.wr
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -57,7 +58,11 @@ class Database:
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
+        self.is_sqlite = engine.dialect.name == "sqlite"
         self._write_engine = engine.execution_options(**{_IMMEDIATE: True})
+        # one writer at a time in this process (SQLite has one anyway): waiting here is a
+        # FIFO wake-up instead of SQLite's sleeping busy handler
+        self._write_lock = threading.Lock()
 
     @classmethod
     def from_settings(cls, settings: Settings) -> Database:
@@ -74,13 +79,21 @@ class Database:
         """A session whose transactions take the write lock first (``BEGIN IMMEDIATE``).
 
         Services commit themselves (one commit per change); anything left open is rolled back.
+        On SQLite the session also holds the database's in-process write lock: do not nest
+        write sessions (the inner one would wait for the outer forever).
         """
-        with Session(self._write_engine, expire_on_commit=False) as s:
-            try:
-                yield s
-            except BaseException:
-                s.rollback()
-                raise
+        if self.is_sqlite:
+            self._write_lock.acquire()
+        try:
+            with Session(self._write_engine, expire_on_commit=False) as s:
+                try:
+                    yield s
+                except BaseException:
+                    s.rollback()
+                    raise
+        finally:
+            if self.is_sqlite:
+                self._write_lock.release()
 
     def dispose(self) -> None:
         self.engine.dispose()

@@ -18,6 +18,7 @@ import hashlib
 import json
 from typing import Any
 
+from sqlalchemy import insert
 from sqlmodel import Session, col, select
 
 from studyapp.models import AuditLog, AuditVerification, local_utc_offset_min, utcnow
@@ -38,26 +39,21 @@ def _iso(at: dt.datetime) -> str:
     return at.astimezone(dt.UTC).isoformat(timespec="microseconds")
 
 
-def canonical_json(entry: AuditLog) -> str:
+_HASHED = ("id", "at", "utc_offset_min", "actor", "entity", "entity_id", "field", "old", "new",
+           "reason", "prev_hash")
+
+
+def canonical_json(entry: AuditLog | dict[str, Any]) -> str:
     """The hashed serialisation of ``entry`` (every column but ``hash``)."""
-    payload = {
-        "id": entry.id,
-        "at": _iso(entry.at),
-        "utc_offset_min": entry.utc_offset_min,
-        "actor": entry.actor,
-        "entity": entry.entity,
-        "entity_id": entry.entity_id,
-        "field": entry.field,
-        "old": entry.old,
-        "new": entry.new,
-        "reason": entry.reason,
-        "prev_hash": entry.prev_hash,
-    }
+    row = entry if isinstance(entry, dict) else entry.model_dump()
+    payload = {k: row[k] for k in _HASHED}
+    payload["at"] = _iso(row["at"])
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
 
 
-def compute_hash(entry: AuditLog) -> str:
-    return hashlib.sha256((canonical_json(entry) + entry.prev_hash).encode("utf-8")).hexdigest()
+def compute_hash(entry: AuditLog | dict[str, Any]) -> str:
+    prev = entry["prev_hash"] if isinstance(entry, dict) else entry.prev_hash
+    return hashlib.sha256((canonical_json(entry) + prev).encode("utf-8")).hexdigest()
 
 
 def append(
@@ -70,33 +66,33 @@ def append(
     old: Any = None,
     new: Any = None,
     reason: str = "",
-) -> AuditLog:
-    """Add one audit row to the current transaction (no commit).
+) -> int:
+    """Add one audit row to the current transaction (no commit); returns its id.
 
     Call inside a write session (``BEGIN IMMEDIATE`` on SQLite) so the last row read here is
     still the last row at commit; on other back-ends the last row is read ``FOR UPDATE``.
     """
-    last = db.exec(select(AuditLog).order_by(col(AuditLog.id).desc()).limit(1).with_for_update())
-    prev = last.first()
+    last = db.exec(
+        select(AuditLog.id, AuditLog.hash).order_by(col(AuditLog.id).desc()).limit(1)
+        .with_for_update()
+    ).first()
     now = utcnow()
-    entry = AuditLog(
-        id=(prev.id or 0) + 1 if prev else 1,
-        at=now,
-        utc_offset_min=local_utc_offset_min(now),
-        actor=actor,
-        entity=entity,
-        entity_id=str(entity_id),
-        field=field,
-        old=encode_value(old),
-        new=encode_value(new),
-        reason=reason,
-        prev_hash=prev.hash if prev else GENESIS_HASH,
-        hash="",
-    )
-    entry.hash = compute_hash(entry)
-    db.add(entry)
-    db.flush()
-    return entry
+    row: dict[str, Any] = {
+        "id": (last[0] or 0) + 1 if last else 1,
+        "at": now,
+        "utc_offset_min": local_utc_offset_min(now),
+        "actor": actor,
+        "entity": entity,
+        "entity_id": str(entity_id),
+        "field": field,
+        "old": encode_value(old),
+        "new": encode_value(new),
+        "reason": reason,
+        "prev_hash": last[1] if last else GENESIS_HASH,
+    }
+    row["hash"] = compute_hash(row)
+    db.execute(insert(AuditLog).values(**row))
+    return int(row["id"])
 
 
 def verify_chain(*, db: Session) -> AuditVerification:

@@ -12,10 +12,13 @@ same (participant, block, item) under a new id is 409. Each stored rating is aud
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import dataclass
 
+from sqlalchemy import insert
 from sqlalchemy.exc import IntegrityError
 from sqlmodel import Session, col, select
 
+from studyapp.core.security import hash_token, token_matches
 from studyapp.errors import Conflict, Invalid, NotFound
 from studyapp.models import (
     SCALE_MAX,
@@ -32,7 +35,6 @@ from studyapp.models import (
     utcnow,
 )
 from studyapp.services import audit
-from studyapp.services.participants import participant_by_token
 
 
 def parse_value(raw: object, *, field: str = "value") -> int:
@@ -48,68 +50,89 @@ def parse_value(raw: object, *, field: str = "value") -> int:
     return raw
 
 
-def rating_context(*, db: Session, participant: Participant, block_id: object) -> tuple[
-    Block, Study
-]:
-    """The block (checked to belong to the participant's session) and its study version."""
+@dataclass(frozen=True)
+class RatingContext:
+    """What a submission is checked against (read with plain column queries: hot path)."""
+
+    participant_id: int
+    participant_code: str
+    block_id: int
+    item_keys: tuple[str, ...]
+
+
+def _participant_row(db: Session, token: str) -> tuple[int, str]:
+    digest = hash_token(token)
+    row = db.exec(select(Participant.id, Participant.code, Participant.token_hash,
+                         Participant.withdrawn_at).where(Participant.token_hash == digest)).first()
+    if row is None or not token_matches(token, row[2]) or row[3] is not None:
+        raise NotFound("unknown or expired participant link")
+    return int(row[0]), str(row[1])
+
+
+def rating_context(*, db: Session, token: str, block_id: object) -> RatingContext:
+    """Check token and block: the block exists (422 ``block_id``) and belongs to a session the
+    token's participant is in (404); returns the study version's item keys."""
+    pid, code = _participant_row(db, token)
     if isinstance(block_id, bool) or not isinstance(block_id, int):
         raise Invalid("must be a block id", field="block_id")
-    block = db.get(Block, block_id)
-    if block is None:
-        raise Invalid(f"block {block_id} does not exist", field="block_id")
-    member = db.exec(
-        select(GroupMember.group_id).where(
-            GroupMember.session_id == block.session_id,
-            GroupMember.participant_id == participant.id,
-        )
+    member = (
+        select(GroupMember.group_id)
+        .where(GroupMember.session_id == Block.session_id, GroupMember.participant_id == pid)
+        .exists()
+    )
+    row = db.exec(
+        select(Study.protocol, member)
+        .select_from(Block)
+        .join(StudySession, col(StudySession.id) == col(Block.session_id))
+        .join(Study, col(Study.id) == col(StudySession.study_id))
+        .where(Block.id == block_id)
     ).first()
-    if member is None:
+    if row is None:
+        raise Invalid(f"block {block_id} does not exist", field="block_id")
+    if not row[1]:
         raise NotFound(f"block {block_id} not found for this participant")
-    session = db.get(StudySession, block.session_id)
-    study = db.get(Study, session.study_id) if session else None
-    if study is None:  # pragma: no cover - foreign keys make this impossible
-        raise NotFound(f"block {block_id} has no study")
-    return block, study
+    keys = tuple(str(i["key"]) for i in row[0]["rating_items"])
+    return RatingContext(participant_id=pid, participant_code=code, block_id=block_id,
+                         item_keys=keys)
 
 
 def _store(
-    db: Session, participant: Participant, block: Block, *, item: str, value: int, cid: str
-) -> tuple[Rating, bool]:
+    db: Session, ctx: RatingContext, *, item: str, value: int, cid: str
+) -> tuple[RatingPublic, bool]:
     """Insert one rating (no commit) or return the existing one for ``cid``."""
     existing = db.exec(select(Rating).where(Rating.client_submission_id == cid)).first()
     if existing is not None:
         same = (existing.participant_id, existing.block_id, existing.item, existing.value) == (
-            participant.id, block.id, item, value)
+            ctx.participant_id, ctx.block_id, item, value)
         if not same:
             raise Conflict(f"client_submission_id {cid!r} was used for a different rating")
-        return existing, False
+        return to_public(existing, ctx.participant_code), False
     dup = db.exec(select(Rating.id).where(
-        Rating.participant_id == participant.id, Rating.block_id == block.id,
+        Rating.participant_id == ctx.participant_id, Rating.block_id == ctx.block_id,
         Rating.item == item)).first()
     if dup is not None:
-        raise Conflict(f"{item!r} for block {block.id} is already rated")
+        raise Conflict(f"{item!r} for block {ctx.block_id} is already rated")
     now = utcnow()
-    rating = Rating(participant_id=participant.id or 0, block_id=block.id or 0, item=item,
-                    value=value, client_submission_id=cid, submitted_at=now,
-                    utc_offset_min=local_utc_offset_min(now))
-    db.add(rating)
-    db.flush()
-    audit.append(db=db, actor=f"participant:{participant.code}", entity="rating",
-                 entity_id=rating.id, field="value", new=value,
-                 reason=f"block {block.id} item {item}")
-    return rating, True
+    values = {"participant_id": ctx.participant_id, "block_id": ctx.block_id, "item": item,
+              "value": value, "client_submission_id": cid, "submitted_at": now,
+              "utc_offset_min": local_utc_offset_min(now)}
+    rid = db.execute(insert(Rating).values(**values)).inserted_primary_key[0]
+    audit.append(db=db, actor=f"participant:{ctx.participant_code}", entity="rating",
+                 entity_id=rid, field="value", new=value,
+                 reason=f"block {ctx.block_id} item {item}")
+    return RatingPublic(id=rid, participant_code=ctx.participant_code, block_id=ctx.block_id,
+                        item=item, value=value, client_submission_id=cid,
+                        submitted_at=now), True
 
 
 def submit_rating(*, db: Session, token: str, data: RatingCreate) -> tuple[RatingPublic, bool]:
     """Store one rating; returns ``(rating, created)`` (``created=False`` for a repeat)."""
-    participant = participant_by_token(db=db, token=token)
-    block, study = rating_context(db=db, participant=participant, block_id=data.block_id)
-    if data.item not in study.get_protocol().item_keys:
+    ctx = rating_context(db=db, token=token, block_id=data.block_id)
+    if data.item not in ctx.item_keys:
         raise Invalid(f"unknown rating item {data.item!r}", field="item")
     value = parse_value(data.value)
     try:
-        rating, created = _store(db, participant, block, item=data.item, value=value,
-                                 cid=data.client_submission_id)
+        out = _store(db, ctx, item=data.item, value=value, cid=data.client_submission_id)
         db.commit()
     except IntegrityError:  # a concurrent writer on a non-SQLite back-end
         db.rollback()
@@ -117,23 +140,22 @@ def submit_rating(*, db: Session, token: str, data: RatingCreate) -> tuple[Ratin
             Rating.client_submission_id == data.client_submission_id)).first()
         if again is None:
             raise
-        return to_public(again, participant.code), False
-    return to_public(rating, participant.code), created
+        return to_public(again, ctx.participant_code), False
+    return out
 
 
 def submit_block_ratings(
     *, db: Session, token: str, block_id: object, values: Mapping[str, object],
     client_submission_id: str,
-) -> list[Rating]:
+) -> list[RatingPublic]:
     """Store every item of one block at once (the rating form), all or nothing.
 
     ``values`` maps item key -> raw value (int or digit string); every study item is required
     (422 naming the missing item). Row ids are ``f"{client_submission_id}:{item}"``, so a
     resubmitted form stores nothing twice.
     """
-    participant = participant_by_token(db=db, token=token)
-    block, study = rating_context(db=db, participant=participant, block_id=block_id)
-    keys = study.get_protocol().item_keys
+    ctx = rating_context(db=db, token=token, block_id=block_id)
+    keys = ctx.item_keys
     unknown = sorted(set(values) - set(keys))
     if unknown:
         raise Invalid(f"unknown rating item {unknown[0]!r}", field=unknown[0])
@@ -143,10 +165,8 @@ def submit_block_ratings(
     parsed = {k: parse_value(values[k], field=k) for k in keys}
     if not 8 <= len(client_submission_id) <= 64:
         raise Invalid("must be 8-64 characters", field="client_submission_id")
-    out = [
-        _store(db, participant, block, item=k, value=v, cid=f"{client_submission_id}:{k}")[0]
-        for k, v in parsed.items()
-    ]
+    out = [_store(db, ctx, item=k, value=v, cid=f"{client_submission_id}:{k}")[0]
+           for k, v in parsed.items()]
     db.commit()
     return out
 

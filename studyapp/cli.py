@@ -1,0 +1,65 @@
+"""``crowdnav serve``: the study app under uvicorn (127.0.0.1:8000 by default).
+
+Database: ``--db URL``, else ``$CROWDNAV_DB_URL``, else the embedded SQLite file in the user
+data folder. The embedded default is created and migrated on first run (what a user starting
+a local app expects); an explicit database is never migrated implicitly: the app refuses to
+start and names the ``crowdnav db upgrade`` command (``--migrate`` does it here).
+``--demo`` also creates an admin account and the paper's study and prints the login.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from studyapp.core import migrate
+from studyapp.core.config import Settings
+from studyapp.errors import DatabaseNotMigrated
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--db", metavar="URL", default=None, help="SQLAlchemy database URL")
+    parser.add_argument("--host", default=None, help="bind address (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=None, help="port (default 8000)")
+    parser.add_argument("--migrate", action="store_true",
+                        help="upgrade the database schema before starting")
+    parser.add_argument("--demo", action="store_true",
+                        help="create an admin account and the paper's study; print the login")
+    parser.add_argument("--log-level", default="info")
+
+
+def build_settings(args: argparse.Namespace) -> tuple[Settings, bool]:
+    """Settings from the environment and the flags; whether the db is the embedded default."""
+    overrides: dict[str, object] = {}
+    if args.db:
+        overrides["db_url"] = args.db
+    if args.host:
+        overrides["host"] = args.host
+    if args.port is not None:
+        overrides["port"] = args.port
+    settings = Settings(**overrides)  # type: ignore[arg-type]
+    embedded = not args.db and not os.environ.get("CROWDNAV_DB_URL")
+    return settings, embedded
+
+
+def run(args: argparse.Namespace) -> int:
+    import uvicorn
+
+    from studyapp.main import create_app
+
+    settings, embedded = build_settings(args)
+    if args.migrate or embedded:
+        migrate.upgrade(settings.db_url)
+    if args.demo:
+        from studyapp.cli_db import print_demo_login
+
+        print_demo_login(settings.db_url, "admin", None)
+    try:
+        app = create_app(settings)
+    except DatabaseNotMigrated as exc:
+        print(f"crowdnav serve: {exc}")
+        return 2
+    print(f"crowdnav study app on http://{settings.host}:{settings.port}/ "
+          f"(API docs /docs); database {settings.db_url}")
+    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level)
+    return 0
