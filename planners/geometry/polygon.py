@@ -203,21 +203,30 @@ def _nearest_kernel(
     R, K = pts.shape[0], pts.shape[1]
     S = polys.shape[1]
     out = np.empty((R, K))
-    lower = np.empty(S)
     for r in range(R):
         for k in range(K):
             px = pts[r, k, 0]
             py = pts[r, k, 1]
+            # start from the shape whose centre is nearest (any start is exact; a near one
+            # makes the bound below skip almost every other shape)
             first = 0
+            near2 = np.inf
             for s in range(S):
                 cx = px - centre[k, s, 0]
                 cy = py - centre[k, s, 1]
-                lower[s] = math.sqrt(cx * cx + cy * cy) - radius[k, s]
-                if lower[s] < lower[first]:
+                c2 = cx * cx + cy * cy
+                if c2 < near2:
+                    near2 = c2
                     first = s
             best = _edge_signed(px, py, polys[k, first])
             for s in range(S):
-                if s != first and lower[s] < best:
+                # skip when |p - m| - r >= best, i.e. |p - m|^2 >= (best + r)^2 (best + r > 0)
+                reach = best + radius[k, s]
+                if s == first or reach <= 0.0:
+                    continue
+                cx = px - centre[k, s, 0]
+                cy = py - centre[k, s, 1]
+                if cx * cx + cy * cy < reach * reach:
                     best = min(best, _edge_signed(px, py, polys[k, s]))
             out[r, k] = best
     return out

@@ -131,3 +131,18 @@ def test_overrides_and_describe():
 def test_act_before_reset_raises():
     with pytest.raises(CrowdNavError, match="reset"):
         make_planner("group-linear").act(observation(0, "perfect"))
+
+
+@pytest.mark.parametrize(("name", "perception"), CASES)
+def test_empty_scene_heads_for_the_goal(name, perception):
+    planner = _ready(name)
+    obs = observation(0, perception)
+    if perception == "perfect":
+        empty = dict(ped_ids=np.zeros(0, np.int64), ped_pos_m=np.zeros((0, 2)),
+                     ped_vel_mps=np.zeros((0, 2)))
+    else:
+        empty = dict(scan_m=np.zeros((0, 2)), scan_vel_mps=np.zeros((0, 2)))
+    import dataclasses
+
+    a = planner.act(dataclasses.replace(obs, **empty)).action
+    assert a.a > 1.0  # the goal is at +x
