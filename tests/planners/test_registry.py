@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -142,7 +144,5 @@ def test_empty_scene_heads_for_the_goal(name, perception):
                      ped_vel_mps=np.zeros((0, 2)))
     else:
         empty = dict(scan_m=np.zeros((0, 2)), scan_vel_mps=np.zeros((0, 2)))
-    import dataclasses
-
     a = planner.act(dataclasses.replace(obs, **empty)).action
     assert a.a > 1.0  # the goal is at +x
