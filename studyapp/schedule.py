@@ -215,6 +215,15 @@ def _codes(conditions: tuple[str, ...], rng: np.random.Generator) -> dict[str, s
     return {conditions[int(p)]: chr(ord("A") + i) for i, p in enumerate(perm)}
 
 
+def _session_draws(
+    seed: int, session_index: int, scenarios: tuple[str, ...]
+) -> tuple[np.random.Generator, list[str]]:
+    """The session's generator (from ``(seed, session_index)``) and its scenario order; the
+    same generator then draws each block's initial positions in :func:`_build`."""
+    rng = np.random.default_rng([seed, session_index])
+    return rng, [scenarios[int(i)] for i in rng.permutation(len(scenarios))]
+
+
 def _labels(scenarios: tuple[str, ...], n_groups: int) -> dict[str, tuple[str, ...]]:
     out = {}
     for s in scenarios:
@@ -330,9 +339,7 @@ def paper_schedule(
         base.reverse()
     codes = _codes(conditions_t, study_rng)
 
-    session_rng = np.random.default_rng([seed, session_index])
-    scen_order = [scenarios_t[int(i)] for i in session_rng.permutation(len(scenarios_t))]
-
+    session_rng, scen_order = _session_draws(seed, session_index, scenarios_t)
     session_order = base if session_index % 2 == 0 else base[::-1]
     block_order: list[tuple[str, str]] = []
     for scenario in scen_order:
@@ -383,8 +390,7 @@ def williams_schedule(
     row = rows[session_index % len(rows)]
     order = [symbol_to_condition[s] for s in row]
 
-    session_rng = np.random.default_rng([seed, session_index])
-    scen_order = [scenarios_t[int(i)] for i in session_rng.permutation(len(scenarios_t))]
+    session_rng, scen_order = _session_draws(seed, session_index, scenarios_t)
     block_order = [(s, c) for s in scen_order for c in order]
     return _build(
         design="williams",

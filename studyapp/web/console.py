@@ -77,6 +77,15 @@ def _not_found(exc: NotFound) -> HTTPException:
     return HTTPException(status_code=404, detail=exc.message)
 
 
+def _form_errors(exc: FormError | Invalid | Conflict, *, conflict_field: str) -> dict[str, str]:
+    """Field -> message for re-showing a form (a conflict goes under ``conflict_field``)."""
+    if isinstance(exc, FormError):
+        return exc.errors
+    if isinstance(exc, Invalid):
+        return {exc.field: exc.reason}
+    return {conflict_field: exc.message}
+
+
 # --------------------------------------------------------------------------- login
 @router.get("/", include_in_schema=False)
 def root() -> RedirectResponse:
@@ -153,7 +162,7 @@ def study_create(request: Request, user: CurrentWriter, db: DatabaseDep,
         with db.write() as s:
             study = studies_svc.create_study(db=s, data=data, actor=actor(user))
     except (FormError, Invalid) as exc:
-        errors = exc.errors if isinstance(exc, FormError) else {exc.field: exc.reason}
+        errors = _form_errors(exc, conflict_field="form")
         page = StudyFormPage(
             user=user.username, csrf_token=csrf_token(request), study_id=None,
             action_url="/console/studies", values=study_values(form), errors=errors,
@@ -222,12 +231,7 @@ def study_edit(request: Request, study_id: int, user: CurrentWriter, db: Databas
     except NotFound as exc:
         raise _not_found(exc) from exc
     except (FormError, Invalid, Conflict) as exc:
-        if isinstance(exc, FormError):
-            errors = exc.errors
-        elif isinstance(exc, Invalid):
-            errors = {exc.field: exc.reason}
-        else:
-            errors = {"form": exc.message}
+        errors = _form_errors(exc, conflict_field="form")
         page = StudyFormPage(
             user=user.username, csrf_token=csrf_token(request), study_id=study_id,
             action_url=f"/console/studies/{study_id}/edit", values=study_values(form),
@@ -402,12 +406,7 @@ def session_start(request: Request, study_id: int, user: CurrentWriter, db: Data
         with db.write() as s:
             session = sessions_svc.start_session(db=s, data=data, actor=actor(user))
     except (FormError, Invalid, Conflict) as exc:
-        if isinstance(exc, FormError):
-            errors = exc.errors
-        elif isinstance(exc, Invalid):
-            errors = {exc.field: exc.reason}
-        else:
-            errors = {"groups": exc.message}
+        errors = _form_errors(exc, conflict_field="groups")
         chosen = {
             pid: int(text(form, f"group_{pid}"))
             for pid, _ in page.participants
