@@ -25,6 +25,8 @@ from studyapp.errors import Conflict, Invalid, LoginLocked, NotFound, Unauthoriz
 from studyapp.models import (
     ParticipantCreate,
     SessionCreate,
+    SessionStatus,
+    SessionUpdate,
     TrialOutcome,
     TrialStatus,
     TrialUpdate,
@@ -67,6 +69,12 @@ from studyapp.web.pages import (
 from studyapp.web.render import render, templates
 
 router = APIRouter()
+
+#: what the run sheet's end-session form offers (the backend's state machine allows these)
+SESSION_MOVES: dict[str, list[str]] = {
+    "scheduled": ["no_show", "aborted"],
+    "running": ["completed", "aborted"],
+}
 
 
 def _see_other(url: str) -> RedirectResponse:
@@ -445,6 +453,7 @@ def run_sheet(request: Request, session_id: int, user: CurrentUser, db: Database
         rows=rows,
         next_trial=next_trial,
         progress=progress,
+        status_moves=SESSION_MOVES.get(session.status.value, []),
     )
     return render(request, page)
 
@@ -462,6 +471,29 @@ def session_progress_partial(request: Request, session_id: int, user: CurrentUse
                                       {"progress": progress})
     resp.headers["Cache-Control"] = "no-store"
     return resp
+
+
+@router.post("/console/sessions/{session_id}/status")
+def session_status(request: Request, session_id: int, user: CurrentWriter, db: DatabaseDep,
+                   form: CheckedForm) -> Response:
+    """End a session (running -> completed|aborted) or record a no-show (scheduled ->
+    no_show|aborted), with a reason (audited); 409 on an impossible move."""
+    try:
+        status = SessionStatus(text(form, "status"))
+    except ValueError as exc:
+        raise HTTPException(status_code=422, detail="status: unknown session status") from exc
+    reason = text(form, "reason")
+    if not reason:
+        raise HTTPException(status_code=422, detail="reason: say why the session ends")
+    try:
+        with db.write() as s:
+            sessions_svc.update_session(db=s, session_id=session_id, actor=actor(user),
+                                        data=SessionUpdate(status=status, reason=reason))
+    except NotFound as exc:
+        raise _not_found(exc) from exc
+    except Conflict as exc:
+        raise HTTPException(status_code=409, detail=exc.message) from exc
+    return _see_other(f"/console/sessions/{session_id}")
 
 
 @router.post("/console/trials/{trial_id}/mark")

@@ -274,7 +274,8 @@ class ProgressView:
 class RunSheetPage(ConsoleContext):
     """``console/run_sheet.html``: the day's trials in order, the next one highlighted with
     who stands where, mark-trial forms, and the live rating progress. ``blind`` hides planner
-    names (the view for participants' eyes)."""
+    names (the view for participants' eyes). ``status_moves``: the session statuses it can
+    move to now (the end-session form; empty once it ended)."""
 
     template: ClassVar[str] = "console/run_sheet.html"
     study_id: int
@@ -286,6 +287,7 @@ class RunSheetPage(ConsoleContext):
     rows: list[RunSheetRow]
     next_trial: RunSheetRow | None
     progress: ProgressView
+    status_moves: list[str] = field(default_factory=list)
     refresh_ms: int = 3000
 
 

@@ -32,6 +32,7 @@ CONSOLE_POSTS = [
     "/console/participants/1/withdraw",
     "/console/studies/1/sessions",
     "/console/trials/1/mark",
+    "/console/sessions/1/status",
     "/logout",
 ]
 

@@ -39,6 +39,38 @@ def test_paper_study_end_to_end(console):  # noqa: F811
     prog = console.get(session + "/progress")
     assert 'id="session-complete"' in prog.text
 
+    # end the session: a reason is required; afterwards the study stays complete
+    sid = session.rsplit("/", 1)[1]
+    assert console.get(session).context["page"].status_moves == ["completed", "aborted"]
+    assert console.post(f"/console/sessions/{sid}/status", {"status": "completed"}
+                        ).status_code == 422
+    r = console.post(f"/console/sessions/{sid}/status",
+                     {"status": "completed", "reason": "all done"})
+    assert r.status_code == 303
+    page = console.get(session).context["page"]
+    assert page.status == "completed" and page.status_moves == []
+    assert "session-status-form" not in console.get(session).text
+    assert console.get(study).context["page"].status.complete
+
+
+def test_no_show_session_does_not_count(console):  # noqa: F811
+    study = console.create_paper_study()
+    for _ in range(6):
+        console.register(study)
+    session = console.start_session(study)
+    sid = session.rsplit("/", 1)[1]
+    assert console.get(session).context["page"].status_moves == ["no_show", "aborted"]
+    r = console.post(f"/console/sessions/{sid}/status",
+                     {"status": "no_show", "reason": "group B did not come"})
+    assert r.status_code == 303
+    page = console.get(study).context["page"]
+    assert page.sessions[0].status == "no_show"
+    assert not page.status.complete and page.status.trials_total == 0
+    # marking a trial of an ended session is refused
+    row = console.get(session).context["page"].rows[0]
+    assert console.post(f"/console/trials/{row.trial_id}/mark",
+                        {"status": "completed"}).status_code == 409
+
 
 def test_resubmission_is_stored_once(console):  # noqa: F811
     study = console.create_paper_study()
