@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from pydantic import ValidationError
+
+from planners.errors import CrowdNavError
 from studyapp.core import migrate
 from studyapp.core.config import Settings
 from studyapp.core.db import Database, make_engine
@@ -42,6 +45,9 @@ def print_demo_login(db_url: str, username: str, password: str | None) -> int:
     try:
         with db.write() as s:
             user, pw, study = seed_demo(db=s, username=username, password=password)
+    except ValidationError as exc:
+        fields = ", ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
+        raise CrowdNavError(f"seed-demo: {fields}") from exc
     finally:
         db.dispose()
     print(f"study: {study.name} (id {study.id}, key {study.key})")

@@ -140,7 +140,7 @@ def _session_meta(db: Session, study_id: int) -> tuple[list[int], dict[int, dict
             "cb_row": s.cb_row,
             "session_status": s.status.value,
         }
-    return list(versions), meta
+    return [v for v in versions if v is not None], meta
 
 
 def _block_cols(meta: dict[str, object], b: Block) -> dict[str, object]:
@@ -167,7 +167,7 @@ def ratings_frame(*, db: Session, study_id: int) -> pd.DataFrame:
     ):
         rows.append({
             "rating_id": r.id, **_block_cols(meta[b.session_id], b),
-            "participant_code": p.code, "group_label": labels.get((b.session_id, p.id), ""),
+            "participant_code": p.code, "group_label": labels.get((b.session_id, p.id or 0), ""),
             "item": r.item, "value": r.value, "submitted_at": r.submitted_at,
             "utc_offset_min": r.utc_offset_min,
             "participant_withdrawn": int(p.withdrawn_at is not None),

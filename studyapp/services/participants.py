@@ -105,6 +105,20 @@ def participant_by_token(*, db: Session, token: str) -> Participant:
     return p
 
 
+def reissue_token(*, db: Session, participant_id: int, actor: str) -> tuple[Participant, str]:
+    """A new rating token for the participant (the old link stops working); audited."""
+    p = get_participant(db=db, participant_id=participant_id)
+    if p.withdrawn_at is not None:
+        raise Conflict(f"participant {p.code} has withdrawn")
+    token = new_token()
+    p.token_hash = hash_token(token)
+    db.add(p)
+    audit.append(db=db, actor=actor, entity="participant", entity_id=p.id, field="token_hash",
+                 old="***", new="***", reason="new rating link")
+    db.commit()
+    return p, token
+
+
 def update_participant(
     *, db: Session, participant_id: int, data: ParticipantUpdate, actor: str
 ) -> Participant:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 from sqlalchemy import insert
 from sqlalchemy.exc import IntegrityError
@@ -66,7 +67,7 @@ def _participant_row(db: Session, token: str) -> tuple[int, str]:
                          Participant.withdrawn_at).where(Participant.token_hash == digest)).first()
     if row is None or not token_matches(token, row[2]) or row[3] is not None:
         raise NotFound("unknown or expired participant link")
-    return int(row[0]), str(row[1])
+    return int(row[0] or 0), str(row[1])
 
 
 def rating_context(*, db: Session, token: str, block_id: object) -> RatingContext:
@@ -116,7 +117,8 @@ def _store(
     values = {"participant_id": ctx.participant_id, "block_id": ctx.block_id, "item": item,
               "value": value, "client_submission_id": cid, "submitted_at": now,
               "utc_offset_min": local_utc_offset_min(now)}
-    rid = db.execute(insert(Rating).values(**values)).inserted_primary_key[0]
+    result: Any = db.execute(insert(Rating).values(**values))
+    rid = int(result.inserted_primary_key[0])
     audit.append(db=db, actor=f"participant:{ctx.participant_code}", entity="rating",
                  entity_id=rid, field="value", new=value,
                  reason=f"block {ctx.block_id} item {item}")

@@ -8,7 +8,7 @@ from sqlmodel import select
 
 from studyapp.core.db import Database
 from studyapp.core.security import hash_token
-from studyapp.errors import Conflict, Invalid
+from studyapp.errors import Conflict, Invalid, NotFound
 from studyapp.models import ParticipantCreate, Rating, WithdrawMode
 from studyapp.services import audit, participants, ratings
 from tests.factories import ACTOR, Seeded
@@ -83,3 +83,14 @@ def test_participant_api(admin_client: TestClient, seeded: Seeded) -> None:
     assert r.status_code == 200 and r.json()["data_deleted"] is True
     r = admin_client.post(f"/api/participants/{pid}/withdraw", json={"mode": "keep"})
     assert r.status_code == 409
+
+
+def test_reissue_token_kills_the_old_link(seeded: Seeded, database: Database) -> None:
+    old = seeded.tokens[0]
+    with database.write() as s:
+        p, new = participants.reissue_token(db=s, participant_id=seeded.participants[0].id,
+                                            actor=ACTOR)
+        assert new != old
+        assert participants.participant_by_token(db=s, token=new).id == p.id
+        with pytest.raises(NotFound):
+            participants.participant_by_token(db=s, token=old)
