@@ -34,10 +34,10 @@ velocities by default), their eggs shrink by 0.5 m, grouping uses
 else 0.35).
 
 History for predictors that need one (Social-GAN): pedestrians are tracked by id. Scan points
-have no identity: a tracked point's past is found by chaining nearest-neighbour matches back
-through the stored scans (each step back, the point moved back by its velocity is matched to
-the nearest stored entity within ``history_gate_m``; a miss ends the track, leaving NaN rows
-for the predictor to pad). ``none`` and ``linear`` use the perception's velocities and keep no
+have no identity: :class:`TrackHistory` gives them track ids by matching every point to the
+nearest point of the previous scan near where it was a step ago (position minus velocity x
+dt, within ``history_gate_m``); a miss starts a new track, whose unknown past the predictor
+pads. ``none`` and ``linear`` use the perception's velocities and keep no
 history.
 
 Timings: every :meth:`PipelinePlanner.act` returns ``PlanResult.timings_s`` with the keys of
@@ -110,7 +110,7 @@ class PipelineConfig:
     lidar_egg_offset_m : egg shrink for scan points (0.5 m).
     size_const : egg size constant; None = per scene (UNIV 0.25, else 0.35).
     scan_velocity_mode : ``true`` (simulator velocities) or ``tracking``.
-    history_gate_m : nearest-match gate when chaining scan-point histories (0.5 m).
+    history_gate_m : nearest-match gate of the scan-point track ids (0.5 m).
     sgan_options : keyword options of ``planners.sgan.make_sgan_predictor``.
     """
 
@@ -348,65 +348,64 @@ class EdgeRepresentation:
 
 
 class TrackHistory:
-    """The last ``n_steps`` entity sets, to give a predictor each tracked entity's past.
+    """The last ``n_steps`` steps of entity positions by track id, for a predictor's history.
 
-    With ids (pedestrians) a past is looked up by id; without (scan points) by chaining
-    nearest matches (see the module docstring).
+    Pedestrians come with ids. Scan points get them here: each new point is matched to the
+    nearest point of the previous step near where it was one step ago (its position minus
+    velocity x dt), within ``gate_m``; a match inherits that point's id, a miss starts a new
+    track. A past is then looked up by id (NaN where the track did not exist yet).
     """
 
     def __init__(self, n_steps: int, dt_s: float, gate_m: float) -> None:
         self.n_steps = max(1, int(n_steps))
         self.dt_s = dt_s
         self.gate_m = gate_m
-        self._frames: deque[tuple[np.ndarray, np.ndarray, np.ndarray | None, Any]] = deque(
-            maxlen=self.n_steps
-        )
+        self._frames: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.n_steps)
+        self._prev: tuple[Any, np.ndarray] | None = None  # (k-d tree, ids) of the last step
+        self._next_id = 0
+        self._pos = np.zeros((0, 2))
+        self._ids = np.zeros(0, dtype=np.int64)
 
-    def push(self, pos_m: np.ndarray, vel_mps: np.ndarray, ids: np.ndarray | None) -> None:
-        """Add the current step's entities (call once per step, before :meth:`window`)."""
-        if ids is not None:
-            order = np.argsort(ids, kind="stable")
-            self._frames.append((pos_m[order], vel_mps[order], ids[order], None))
-        else:
-            tree = cKDTree(pos_m) if pos_m.shape[0] else None
-            self._frames.append((pos_m, vel_mps, None, tree))
+    def _match(self, pos_m: np.ndarray, vel_mps: np.ndarray) -> np.ndarray:
+        n = pos_m.shape[0]
+        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        if self._prev is not None and n:
+            tree, prev_ids = self._prev
+            dist, nn = tree.query(pos_m - vel_mps * self.dt_s, distance_upper_bound=self.gate_m)
+            hit = np.isfinite(dist)
+            ids[hit] = prev_ids[nn[hit]]
+        self._next_id += n
+        return ids
+
+    def push(self, pos_m: np.ndarray, vel_mps: np.ndarray, ids: np.ndarray | None = None) -> None:
+        """Add the current step's entities ((n, 2) positions and velocities, optional (n,) ids).
+
+        Call once per step, before :meth:`window`.
+        """
+        pos = np.asarray(pos_m, float).reshape(-1, 2)
+        if ids is None:
+            ids = self._match(pos, np.asarray(vel_mps, float).reshape(-1, 2))
+            self._prev = (cKDTree(pos), ids) if pos.shape[0] else None
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        order = np.argsort(ids, kind="stable")
+        self._frames.append((pos[order], ids[order]))
+        self._pos, self._ids = pos, ids
 
     def window(self, idx: np.ndarray) -> np.ndarray:
         """(T, n_steps, 2) pasts, oldest first, of the current step's entities ``idx``."""
-        frames = list(self._frames)
-        cur_pos, cur_vel, cur_ids, _ = frames[-1]
         H = self.n_steps
         out = np.full((idx.size, H, 2), np.nan)
         if idx.size == 0:
             return out
-        if cur_ids is not None:
-            # the current frame is sorted by id; ``idx`` refers to the unsorted entities
-            want = self._current_ids[idx]
-            for j, (pos, _, ids, _) in enumerate(reversed(frames)):
-                if ids is None or ids.size == 0:
-                    continue
-                at = np.minimum(np.searchsorted(ids, want), ids.size - 1)
-                hit = ids[at] == want
-                out[hit, H - 1 - j] = pos[at[hit]]
-            return out
-        q = cur_pos[idx].copy()
-        v = cur_vel[idx].copy()
-        alive = np.ones(idx.size, dtype=bool)
-        out[:, H - 1] = q
-        for j, (pos, vel, _, tree) in enumerate(reversed(frames[:-1]), start=1):
-            if tree is None:
-                break
-            dist, nn = tree.query(q - v * self.dt_s, distance_upper_bound=self.gate_m)
-            alive &= np.isfinite(dist)
-            if not alive.any():
-                break
-            q[alive] = pos[nn[alive]]
-            v[alive] = vel[nn[alive]]
-            out[alive, H - 1 - j] = q[alive]
+        want = self._ids[idx]
+        for j, (pos, ids) in enumerate(reversed(self._frames)):
+            if ids.size == 0:
+                continue
+            at = np.minimum(np.searchsorted(ids, want), ids.size - 1)
+            hit = ids[at] == want
+            out[hit, H - 1 - j] = pos[at[hit]]
+        out[:, H - 1] = self._pos[idx]  # exact even when two points share a track
         return out
-
-    def set_current_ids(self, ids: np.ndarray) -> None:
-        self._current_ids = ids
 
 
 class PredictionStage:
@@ -573,10 +572,7 @@ class PipelinePlanner:
         tracked = layout.tracked
         history = None
         if stages.history is not None:
-            ids = None
-            if perception == "perfect":
-                ids = np.asarray(obs.ped_ids, dtype=np.int64).reshape(-1)
-                stages.history.set_current_ids(ids)
+            ids = np.asarray(obs.ped_ids, np.int64) if perception == "perfect" else None
             stages.history.push(entities.pos_m, entities.vel_mps, ids)
             history = stages.history.window(tracked)
         future = self._prediction.predict(

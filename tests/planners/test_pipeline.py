@@ -112,7 +112,6 @@ def test_history_by_id_and_by_matching():
     for step in range(3):
         ids = np.array([7, 3]) if step < 2 else np.array([3, 9, 7])
         pos = {3: [0.0, 0.1 * step], 7: [5.0, 0.0], 9: [1.0, 1.0]}
-        h.set_current_ids(ids)
         h.push(np.array([pos[i] for i in ids]), np.zeros((ids.size, 2)), ids)
     w = h.window(np.array([0, 1]))  # current entities: id 3 and id 9
     np.testing.assert_allclose(w[0], [[0.0, 0.0], [0.0, 0.1], [0.0, 0.2]])
