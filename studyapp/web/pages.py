@@ -329,4 +329,11 @@ class RatingPage:
 
     @property
     def all_done(self) -> bool:
-        return all(b.state == "saved" for b in self.blocks)
+        """Every screen saved (False before the participant's session exists)."""
+        return bool(self.blocks) and all(b.state == "saved" for b in self.blocks)
+
+    @property
+    def waiting_for(self) -> int:
+        """Screens not open yet (1 while there is no session): the page reloads itself
+        now and then while this is above 0 and nothing is open."""
+        return sum(b.state == "pending" for b in self.blocks) if self.blocks else 1

@@ -215,6 +215,15 @@ def test_progress_partial(console):  # noqa: F811
     assert "<html" not in r.text  # a fragment
 
 
+def test_rating_page_before_the_session(console):  # noqa: F811
+    study = console.create_paper_study()
+    _, link = console.register(study)
+    r = console.client.get(link)
+    page = r.context["page"]
+    assert page.blocks == [] and not page.all_done and page.waiting_for == 1
+    assert "Nothing to rate right now" in r.text and 'data-pending="1"' in r.text
+
+
 def test_rating_page_blocks_open_after_marking(console):  # noqa: F811
     _study, links, session = _paper_session(console)
     client = console.client
