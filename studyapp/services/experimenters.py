@@ -16,7 +16,7 @@ from sqlmodel import Session, col, select
 
 from studyapp.core.config import Settings
 from studyapp.core.security import hash_password, verify_password
-from studyapp.errors import Conflict, LoginLocked, NotFound, Unauthorized
+from studyapp.errors import Conflict, LoginLocked, Unauthorized
 from studyapp.models import (
     Experimenter,
     ExperimenterCreate,
@@ -25,6 +25,7 @@ from studyapp.models import (
     utcnow,
 )
 from studyapp.services import audit
+from studyapp.services.common import get_or_404, set_audited
 
 
 def create_experimenter(*, db: Session, data: ExperimenterCreate, actor: str) -> Experimenter:
@@ -50,10 +51,7 @@ def create_experimenter(*, db: Session, data: ExperimenterCreate, actor: str) ->
 
 
 def get_experimenter(*, db: Session, experimenter_id: int) -> Experimenter:
-    user = db.get(Experimenter, experimenter_id)
-    if user is None:
-        raise NotFound(f"experimenter {experimenter_id} not found")
-    return user
+    return get_or_404(db, Experimenter, experimenter_id, "experimenter")
 
 
 def list_experimenters(*, db: Session) -> list[Experimenter]:
@@ -64,14 +62,10 @@ def update_experimenter(
     *, db: Session, experimenter_id: int, data: ExperimenterUpdate, actor: str
 ) -> Experimenter:
     user = get_experimenter(db=db, experimenter_id=experimenter_id)
-    if data.role is not None and data.role != user.role:
-        audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id, field="role",
-                     old=user.role.value, new=data.role.value)
-        user.role = data.role
-    if data.active is not None and data.active != user.active:
-        audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id,
-                     field="active", old=user.active, new=data.active)
-        user.active = data.active
+    for name in ("role", "active"):
+        value = getattr(data, name)
+        if value is not None:
+            set_audited(db, user, entity="experimenter", field=name, value=value, actor=actor)
     if data.password is not None:
         audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id,
                      field="password_hash", old="***", new="***")

@@ -29,6 +29,7 @@ from studyapp.models import (
     utcnow,
 )
 from studyapp.services import audit
+from studyapp.services.common import get_or_404, set_audited
 from studyapp.services.studies import get_study
 
 _CODE_ALPHABET = "ABCDEFGHJKLMNPQRSTUVWXYZ23456789"  # no 0/O, 1/I
@@ -76,10 +77,7 @@ def register_participant(
 
 
 def get_participant(*, db: Session, participant_id: int) -> Participant:
-    p = db.get(Participant, participant_id)
-    if p is None:
-        raise NotFound(f"participant {participant_id} not found")
-    return p
+    return get_or_404(db, Participant, participant_id, "participant")
 
 
 def get_by_code(*, db: Session, code: str) -> Participant:
@@ -125,12 +123,9 @@ def update_participant(
     p = get_participant(db=db, participant_id=participant_id)
     if p.withdrawn_at is not None:
         raise Conflict(f"participant {p.code} has withdrawn")
-    for name in data.model_fields_set & {"age_band", "robot_familiarity"}:
-        value = getattr(data, name)
-        if value != getattr(p, name):
-            audit.append(db=db, actor=actor, entity="participant", entity_id=p.id, field=name,
-                         old=getattr(p, name), new=value)
-            setattr(p, name, value)
+    for name in sorted(data.model_fields_set & {"age_band", "robot_familiarity"}):
+        set_audited(db, p, entity="participant", field=name, value=getattr(data, name),
+                    actor=actor)
     db.add(p)
     db.commit()
     return p

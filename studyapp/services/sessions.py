@@ -15,7 +15,7 @@ from sqlalchemy import func
 from sqlmodel import Session, col, select
 
 from studyapp import schedule as sched
-from studyapp.errors import Conflict, Invalid, NotFound
+from studyapp.errors import Conflict, Invalid
 from studyapp.models import (
     BalancePublic,
     Block,
@@ -42,6 +42,7 @@ from studyapp.models import (
 )
 from studyapp.models import SessionGroup as GroupRow
 from studyapp.services import audit
+from studyapp.services.common import get_or_404, set_audited
 from studyapp.services.studies import freeze, get_study
 
 #: statuses that count for balance (a no-show or aborted session ran no complete design)
@@ -189,10 +190,7 @@ def start_session(*, db: Session, data: SessionCreate, actor: str) -> StudySessi
 
 
 def get_session(*, db: Session, session_id: int) -> StudySession:
-    s = db.get(StudySession, session_id)
-    if s is None:
-        raise NotFound(f"session {session_id} not found")
-    return s
+    return get_or_404(db, StudySession, session_id, "session")
 
 
 def list_sessions(*, db: Session, study_id: int | None = None) -> list[StudySession]:
@@ -254,20 +252,16 @@ def update_session(
         elif data.status in (SessionStatus.completed, SessionStatus.aborted):
             s.ended_at = now
         s.status = data.status
-    if data.notes is not None and data.notes != s.notes:
-        audit.append(db=db, actor=actor, entity="session", entity_id=s.id, field="notes",
-                     old=s.notes, new=data.notes, reason=data.reason)
-        s.notes = data.notes
+    if data.notes is not None:
+        set_audited(db, s, entity="session", field="notes", value=data.notes, actor=actor,
+                    reason=data.reason)
     db.add(s)
     db.commit()
     return s
 
 
 def get_trial(*, db: Session, trial_id: int) -> Trial:
-    t = db.get(Trial, trial_id)
-    if t is None:
-        raise NotFound(f"trial {trial_id} not found")
-    return t
+    return get_or_404(db, Trial, trial_id, "trial")
 
 
 def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> Trial:
@@ -305,10 +299,9 @@ def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> 
                      old=t.outcome.value if t.outcome else None, new=data.outcome.value,
                      reason=data.reason)
         t.outcome = data.outcome
-    if data.notes is not None and data.notes != t.notes:
-        audit.append(db=db, actor=actor, entity="trial", entity_id=t.id, field="notes",
-                     old=t.notes, new=data.notes, reason=data.reason)
-        t.notes = data.notes
+    if data.notes is not None:
+        set_audited(db, t, entity="trial", field="notes", value=data.notes, actor=actor,
+                    reason=data.reason)
     db.add(t)
     db.commit()
     return t

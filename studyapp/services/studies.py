@@ -23,6 +23,7 @@ from studyapp.models import (
     utcnow,
 )
 from studyapp.services import audit
+from studyapp.services.common import get_or_404
 
 
 def to_public(study: Study) -> StudyPublic:
@@ -53,10 +54,7 @@ def create_study(*, db: Session, data: StudyCreate, actor: str) -> Study:
 
 
 def get_study(*, db: Session, study_id: int) -> Study:
-    study = db.get(Study, study_id)
-    if study is None:
-        raise NotFound(f"study {study_id} not found")
-    return study
+    return get_or_404(db, Study, study_id, "study")
 
 
 def latest_version(*, db: Session, key: str) -> Study:
