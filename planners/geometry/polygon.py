@@ -232,13 +232,40 @@ def _nearest_kernel(
     return out
 
 
+def _bounds_kernel(polys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
+    """Vertex mean (K, S, 2) and farthest-vertex radius (K, S) of (K, S, V, 2) polygons."""
+    K, S, V = polys.shape[0], polys.shape[1], polys.shape[2]
+    centre = np.empty((K, S, 2))
+    radius = np.empty((K, S))
+    for k in range(K):
+        for s in range(S):
+            mx = 0.0
+            my = 0.0
+            for v in range(V):
+                mx += polys[k, s, v, 0]
+                my += polys[k, s, v, 1]
+            mx /= V
+            my /= V
+            r2 = 0.0
+            for v in range(V):
+                dx = polys[k, s, v, 0] - mx
+                dy = polys[k, s, v, 1] - my
+                r2 = max(r2, dx * dx + dy * dy)
+            centre[k, s, 0] = mx
+            centre[k, s, 1] = my
+            radius[k, s] = math.sqrt(r2)
+    return centre, radius
+
+
 try:  # numba compiles the kernel on first use (cached on disk); numpy is the fallback
     import numba
 
     _edge_signed = numba.njit(cache=True, nogil=True, inline="always")(_edge_signed_kernel)
     _nearest_compiled = numba.njit(cache=True, nogil=True)(_nearest_kernel)
+    _bounds_compiled = numba.njit(cache=True, nogil=True)(_bounds_kernel)
 except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
     _nearest_compiled = None
+    _bounds_compiled = None
 
 
 def nearest_signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.ndarray:
@@ -265,9 +292,27 @@ def nearest_signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.
     R, K = pts.shape[:2]
     if polys.shape[1] == 0 or polys.shape[2] == 0:
         return np.full((R, K), np.inf)
-    centre = polys.mean(axis=2)
-    radius = np.sqrt(((polys - centre[:, :, None, :]) ** 2).sum(axis=-1)).max(axis=-1)
+    centre, radius = _bounds_compiled(polys)
+    keep = _reachable(pts, centre, radius)
+    if not keep.all():
+        polys = np.ascontiguousarray(polys[:, keep])
+        centre = np.ascontiguousarray(centre[:, keep])
+        radius = np.ascontiguousarray(radius[:, keep])
     return _nearest_compiled(pts, polys, centre, radius)
+
+
+def _reachable(pts: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """(S,) shapes that can be the nearest one of some point at some step.
+
+    At step k all points lie in the disc ``(c_k, rho_k)``; shape s is at least
+    ``|c_k - m_s| - r_s - rho_k`` and some shape at most ``min |c_k - m_s| + r_s + rho_k`` from
+    every point, so a shape whose lower bound exceeds that at every step is never the nearest.
+    """
+    c = pts.mean(axis=0)  # (K, 2)
+    rho = np.sqrt(((pts - c[None]) ** 2).sum(axis=-1)).max(axis=0)  # (K,)
+    d = np.sqrt(((centre - c[:, None, :]) ** 2).sum(axis=-1))  # (K, S)
+    upper = (d + radius).min(axis=1) + 2.0 * rho  # (K,)
+    return ((d - radius) <= upper[:, None]).any(axis=0)
 
 
 def signed_distance_static(points_m: np.ndarray, polygons_m: np.ndarray) -> np.ndarray:
