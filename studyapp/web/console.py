@@ -14,13 +14,7 @@ from typing import Annotated
 from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
-from studyapp.core.security import (
-    csrf_token,
-    hash_token,
-    login_session,
-    logout_session,
-    new_token,
-)
+from studyapp.core.security import csrf_token, login_session, logout_session
 from studyapp.errors import Conflict, Invalid, LoginLocked, NotFound, Unauthorized
 from studyapp.models import (
     ParticipantCreate,
@@ -33,7 +27,6 @@ from studyapp.models import (
     WithdrawMode,
     paper_protocol,
 )
-from studyapp.services import audit
 from studyapp.services import experimenters as experimenters_svc
 from studyapp.services import participants as participants_svc
 from studyapp.services import sessions as sessions_svc
@@ -321,24 +314,16 @@ def participant_detail(request: Request, participant_id: int, user: CurrentUser,
 @router.post("/console/participants/{participant_id}/link", response_class=HTMLResponse)
 def participant_new_link(request: Request, participant_id: int, user: CurrentWriter,
                          db: DatabaseDep, form: CheckedForm) -> Response:
-    """Issue a new rating token (the old link stops working), audited.
-
-    Stop-gap until the backend offers ``participants.reissue_token`` (requested in
-    docs/studyapp-frontend-requests.md, R4).
-    """
-    with db.write() as s:
-        try:
-            p = participants_svc.get_participant(db=s, participant_id=participant_id)
-        except NotFound as exc:
-            raise _not_found(exc) from exc
-        if p.withdrawn_at is not None:
-            raise HTTPException(status_code=409, detail=f"participant {p.code} has withdrawn")
-        token = new_token()
-        p.token_hash = hash_token(token)
-        s.add(p)
-        audit.append(db=s, actor=actor(user), entity="participant", entity_id=p.id,
-                     field="token_hash", old="***", new="***", reason="new rating link")
-        s.commit()
+    """Issue a new rating token (the old link stops working), audited."""
+    try:
+        with db.write() as s:
+            _p, token = participants_svc.reissue_token(
+                db=s, participant_id=participant_id, actor=actor(user)
+            )
+    except NotFound as exc:
+        raise _not_found(exc) from exc
+    except Conflict as exc:
+        raise HTTPException(status_code=409, detail=exc.message) from exc
     page = _participant_page(request, user.username, db, participant_id, token=token,
                              flash="New rating link issued; the old one no longer works.")
     return render(request, page)
