@@ -165,9 +165,22 @@ def test_paper_study_in_the_browser(served, browser):
     assert "Saved" in sec0.locator(".status").inner_text()
     _shot(p0, "08-phone-back-online-saved")
 
+    # participant 1 submits offline and closes the page; the queue survives in localStorage
+    # and is sent when the form is opened again online
+    ctx1, p1 = phones[1]
+    ctx1.set_offline(True)
+    _rate(p1, 0, 3, 4)
+    p1.wait_for_selector('.rate-block[data-block="0"][data-state="queued"]')
+    p1.close()
+    ctx1.set_offline(False)
+    p1 = ctx1.new_page()
+    p1.goto(links[1])
+    p1.wait_for_selector('.rate-block[data-block="0"][data-state="saved"]')
+    phones[1] = (ctx1, p1)
+
     for i, (_ctx, p) in enumerate(phones):
         for order in range(4):
-            if i == 0 and order == 0:
+            if i in (0, 1) and order == 0:
                 continue
             _rate(p, order, 1 + (i + order) % 7, 7 - i)
             p.wait_for_selector(f'.rate-block[data-block="{order}"][data-state="saved"]')
