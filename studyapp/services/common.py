@@ -21,13 +21,19 @@ def get_or_404(db: Session, model: type[M], ident: int, label: str) -> M:
 
 
 def set_audited(
-    db: Session, row: Any, *, entity: str, field: str, value: Any, actor: str, reason: str = ""
+    db: Session, row: Any, *, entity: str, field: str, value: Any, actor: str, reason: str = "",
+    redact: bool = False,
 ) -> bool:
-    """Set ``row.<field> = value`` with an audit row, if it changes; whether it changed."""
+    """Set ``row.<field> = value`` with an audit row, if it changes; whether it changed.
+
+    ``redact`` logs ``***`` instead of the values (personal data that a withdrawal may have
+    to delete must not survive in the append-only log).
+    """
     old = getattr(row, field)
     if value == old:
         return False
-    audit.append(db=db, actor=actor, entity=entity, entity_id=row.id, field=field, old=old,
-                 new=value, reason=reason)
+    audit.append(db=db, actor=actor, entity=entity, entity_id=row.id, field=field,
+                 old="***" if redact and old is not None else old,
+                 new="***" if redact and value is not None else value, reason=reason)
     setattr(row, field, value)
     return True

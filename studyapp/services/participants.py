@@ -7,7 +7,8 @@ Withdrawal (:func:`withdraw_participant`) sets ``withdrawn_at`` (the token stops
 with ``mode=delete``, deletes the participant's ratings and clears the optional demographics
 (``age_band``, ``robot_familiarity``); the row itself (code, consent record, withdrawal time)
 and the session-group membership stay, because trials happened with them. Both are audited
-(the audit row records how many ratings were deleted, not their values).
+(the audit row records how many ratings were deleted). The audit log never holds rating
+values or demographics (they are logged as ``***`` / "stored"), so deleting really deletes.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def register_participant(
     db.flush()
     audit.append(db=db, actor=actor, entity="participant", entity_id=p.id, field="*",
                  new={"code": code, "study_id": p.study_id,
-                      "consent_version": p.consent_version})
+                      "consent_version": p.consent_version})  # demographics not logged
     db.commit()
     return p, token
 
@@ -125,7 +126,7 @@ def update_participant(
         raise Conflict(f"participant {p.code} has withdrawn")
     for name in sorted(data.model_fields_set & {"age_band", "robot_familiarity"}):
         set_audited(db, p, entity="participant", field=name, value=getattr(data, name),
-                    actor=actor)
+                    actor=actor, redact=True)
     db.add(p)
     db.commit()
     return p

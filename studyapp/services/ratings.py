@@ -120,8 +120,8 @@ def _store(
     result: Any = db.execute(insert(Rating).values(**values))
     rid = int(result.inserted_primary_key[0])
     audit.append(db=db, actor=f"participant:{ctx.participant_code}", entity="rating",
-                 entity_id=rid, field="value", new=value,
-                 reason=f"block {ctx.block_id} item {item}")
+                 entity_id=rid, field="value", new="stored",
+                 reason=f"block {ctx.block_id} item {item}")  # no value: see participants
     return RatingPublic(id=rid, participant_code=ctx.participant_code, block_id=ctx.block_id,
                         item=item, value=value, client_submission_id=cid,
                         submitted_at=now), True

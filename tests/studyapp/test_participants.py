@@ -9,7 +9,7 @@ from sqlmodel import select
 from studyapp.core.db import Database
 from studyapp.core.security import hash_token
 from studyapp.errors import Conflict, Invalid, NotFound
-from studyapp.models import ParticipantCreate, Rating, WithdrawMode
+from studyapp.models import ParticipantCreate, ParticipantUpdate, Rating, WithdrawMode
 from studyapp.services import audit, participants, ratings
 from tests.factories import ACTOR, Seeded
 
@@ -94,3 +94,23 @@ def test_reissue_token_kills_the_old_link(seeded: Seeded, database: Database) ->
         assert participants.participant_by_token(db=s, token=new).id == p.id
         with pytest.raises(NotFound):
             participants.participant_by_token(db=s, token=old)
+
+
+def test_deleted_data_does_not_survive_in_the_audit_log(
+    seeded: Seeded, database: Database
+) -> None:
+    with database.write() as s:
+        ratings.submit_block_ratings(db=s, token=seeded.tokens[0], block_id=seeded.blocks[0].id,
+                                     values={"naturalness": 6, "comfort": 2},
+                                     client_submission_id="audit-value-1")
+        participants.update_participant(db=s, participant_id=seeded.participants[0].id,
+                                        actor=ACTOR, data=ParticipantUpdate(age_band="65+"))
+        participants.withdraw_participant(db=s, participant_id=seeded.participants[0].id,
+                                          mode=WithdrawMode.delete, actor=ACTOR)
+        rows = [e for e in audit.list_entries(db=s)
+                if e.entity in ("rating", "participant") and e.entity_id in (
+                    str(seeded.participants[0].id), "1", "2")]
+    logged = " ".join(f"{e.old} {e.new}" for e in rows if e.entity == "rating" or
+                      e.field in ("age_band", "robot_familiarity"))
+    assert "65+" not in logged and "25-34" not in logged
+    assert all(e.new == '"stored"' for e in rows if e.entity == "rating")
