@@ -15,6 +15,7 @@ scene (:mod:`planners.sim.synthetic`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -90,7 +91,7 @@ def record_trial(
         if dist - travelled <= 1.0:
             break
         ids, pos, pvel = traj.at(int(trial.start_frame) + step)
-        common = dict(
+        common: dict[str, Any] = dict(
             t_s=step * dt, dt_s=dt, robot_pos_m=robot, robot_vel_mps=vel,
             robot_heading_rad=heading, goal_m=goal, scene=traj.scene,
         )

@@ -111,7 +111,7 @@ class PipelineConfig:
     size_const : egg size constant; None = per scene (UNIV 0.25, else 0.35).
     scan_velocity_mode : ``true`` (simulator velocities) or ``tracking``.
     history_gate_m : nearest-match gate of the scan-point track ids (0.5 m).
-    sgan_options : keyword options of ``planners.sgan.make_sgan_predictor``.
+    sgan_options : keyword options of ``planners.sgan.predictor.make_sgan_predictor``.
     """
 
     representation: RepresentationName = "edge"
@@ -176,8 +176,11 @@ class Layout(Protocol):
     ``tracked_vel`` : (T, 2) velocity each tracked entity is extrapolated with (``linear``).
     """
 
-    tracked: np.ndarray
-    tracked_vel: np.ndarray
+    @property
+    def tracked(self) -> np.ndarray: ...
+
+    @property
+    def tracked_vel(self) -> np.ndarray: ...
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         """(T, K, 2) forecasts of the tracked entities -> (K, S, V, 2) shapes."""
@@ -462,7 +465,7 @@ class PipelinePlanner:
         :class:`PerceptionMismatchError`.
     config : :class:`PipelineConfig`.
     predictor_factory : ``factory(scene) -> TrajectoryPredictor`` for ``sgan`` (default:
-        ``planners.sgan.make_sgan_predictor(scene, **config.sgan_options)``), called in
+        ``planners.sgan.predictor.make_sgan_predictor(scene, **config.sgan_options)``), called in
         :meth:`reset`, since the checkpoint depends on the trial's scene.
     """
 
@@ -493,10 +496,7 @@ class PipelinePlanner:
             if self._predictor_factory is not None:
                 self._sgan_cache[scene] = self._predictor_factory(scene)
             else:
-                try:
-                    from planners.sgan import make_sgan_predictor
-                except ImportError:  # the package may not re-export it
-                    from planners.sgan.predictor import make_sgan_predictor
+                from planners.sgan.predictor import make_sgan_predictor
 
                 self._sgan_cache[scene] = make_sgan_predictor(
                     scene, **dict(self.config.sgan_options)

@@ -13,6 +13,7 @@ convex or not. The sign convention is negative inside, positive outside, zero on
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -257,6 +258,8 @@ def _bounds_kernel(polys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragm
     return centre, radius
 
 
+_nearest_compiled: Any
+_bounds_compiled: Any
 try:  # numba compiles the kernel on first use (cached on disk); numpy is the fallback
     import numba
 
