@@ -59,6 +59,9 @@ def run(args: argparse.Namespace) -> int:
     except DatabaseNotMigrated as exc:
         print(f"crowdnav serve: {exc}")
         return 2
+    if not os.environ.get("CROWDNAV_SECRET_KEY"):
+        print("note: CROWDNAV_SECRET_KEY is not set; a random key is used, so logins end "
+              "when the server stops")
     print(f"crowdnav study app on http://{settings.host}:{settings.port}/ "
           f"(API docs /docs); database {settings.db_url}")
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level)

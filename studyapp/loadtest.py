@@ -139,6 +139,15 @@ async def wait_ready(base_url: str, proc: subprocess.Popen[bytes], timeout_s: fl
     raise CrowdNavError(f"uvicorn not ready after {timeout_s} s")
 
 
+def process_cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` (Linux ``/proc``; None elsewhere)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def run(args: argparse.Namespace) -> int:
     if args.requests < 1 or args.clients < 1 or not 0 <= args.duplicates < 1:
         raise CrowdNavError("--requests and --clients must be >= 1, --duplicates in [0, 1)")
@@ -161,7 +170,9 @@ def run(args: argparse.Namespace) -> int:
     base = f"http://127.0.0.1:{port}"
     try:
         asyncio.run(wait_ready(base, proc, 60))
+        cpu0, own0 = process_cpu_s(proc.pid), time.process_time()
         latencies, codes, wall = asyncio.run(drive(base, jobs, args.clients))
+        cpu1, own1 = process_cpu_s(proc.pid), time.process_time()
     finally:
         proc.terminate()
         proc.wait(timeout=30)
@@ -173,6 +184,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"requests: {len(latencies)} in {wall:.2f} s = {len(latencies) / wall:.0f} req/s")
     print(f"latency ms: p50 {p50:.1f}  p90 {p90:.1f}  p99 {p99:.1f}  max {lat_ms.max():.1f}")
     print(f"status codes: {dict(sorted(codes.items()))}")
+    if cpu0 is not None and cpu1 is not None:
+        print(f"CPU per request: server {(cpu1 - cpu0) / len(jobs) * 1000:.2f} ms, "
+              f"clients {(own1 - own0) / len(jobs) * 1000:.2f} ms; machine load average "
+              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     ok = rows == len(unique) and codes.get(200, 0) == len(jobs)
     print(f"rating rows: {rows} (unique submissions {len(unique)}): "
           f"{'nothing lost or doubled' if ok else 'MISMATCH'}")
