@@ -78,3 +78,10 @@ def test_sqlite_triggers_make_the_log_append_only(seeded: Seeded, db_path: Path)
     with pytest.raises(sqlite3.IntegrityError, match="append-only"):
         con.execute("DELETE FROM audit_log")
     con.close()
+
+
+def test_audit_api(admin_client, seeded: Seeded) -> None:
+    r = admin_client.get("/api/audit/verify")
+    assert r.status_code == 200 and r.json()["ok"] is True
+    r = admin_client.get("/api/audit", params={"entity": "participant"})
+    assert r.status_code == 200 and len(r.json()) == 6

@@ -87,3 +87,6 @@ def test_bundle(admin_client: TestClient, rated: Seeded) -> None:
     r = admin_client.get(f"/api/studies/{rated.study.id}/export/trials.csv")
     assert r.status_code == 200 and r.text.startswith("trial_id,study_key")
     assert admin_client.get(f"/api/studies/{rated.study.id}/export/x.csv").status_code == 422
+    # identity only as the pseudonymous code: no token hash anywhere in the bundle
+    blob = b"".join(z.read(n) for n in z.namelist())
+    assert all(p.token_hash.encode() not in blob for p in rated.participants)
