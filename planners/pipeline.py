@@ -250,6 +250,15 @@ class EggLayout:
         return self.eggs_m[None] + disp[:, :, None, :]
 
 
+def _pad_vertices(polys: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(..., V, 2) -> (..., n_vertices, 2) by repeating the last vertex (a copy)."""
+    extra = n_vertices - polys.shape[-2]
+    if extra <= 0:
+        return polys.copy()
+    tail = np.repeat(polys[..., -1:, :], extra, axis=-2)
+    return np.concatenate([polys, tail], axis=-2)
+
+
 @dataclass(frozen=True, eq=False)
 class HullLayout:
     """``hull``: convex hull of the members' eggs; rigid when a group moves as one."""
@@ -268,13 +277,22 @@ class HullLayout:
         first = np.full(G, -1, dtype=np.int64)
         first[self.labels[::-1]] = np.arange(self.labels.size)[::-1]  # first member per group
         group_disp = disp[first]  # (G, K, 2)
-        if np.allclose(disp, group_disp[self.labels], rtol=0.0, atol=1e-12):
-            return self.hulls_m[None] + np.transpose(group_disp, (1, 0, 2))[:, :, None, :]
+        shifted = self.hulls_m[None] + np.transpose(group_disp, (1, 0, 2))[:, :, None, :]
+        # a group whose members all move alike (one member, no prediction, the group's mean
+        # velocity) keeps its hull, shifted; only the others are rebuilt at every step
+        spread = np.zeros(G)
+        np.maximum.at(spread, self.labels, np.abs(disp - group_disp[self.labels]).max(axis=(1, 2)))
+        rebuild = np.flatnonzero(spread > 1e-12)
+        if rebuild.size == 0:
+            return shifted
         moved = self.eggs_m[:, None] + disp[:, :, None, :]  # (n, K, Ve, 2)
-        members = [np.flatnonzero(self.labels == g) for g in range(G)]
-        return group_hull_spaces([moved[m, k] for k in range(K) for m in members]).reshape(
-            K, G, -1, 2
-        )
+        members = [np.flatnonzero(self.labels == g) for g in rebuild]
+        new = group_hull_spaces([moved[m, k] for k in range(K) for m in members])
+        new = new.reshape(K, rebuild.size, -1, 2)
+        V = max(shifted.shape[2], new.shape[2])
+        out = _pad_vertices(shifted, V)
+        out[:, rebuild] = _pad_vertices(new, V)
+        return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -190,3 +190,22 @@ def test_config_validation():
         PipelineConfig(representation="blob")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="predictor"):
         PipelineConfig(predictor="oracle")  # type: ignore[arg-type]
+
+
+def test_hull_rebuilt_only_for_groups_whose_members_move_apart():
+    from planners.geometry.hull import group_hull_spaces
+    from planners.pipeline import HullLayout
+
+    tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+    eggs = np.stack([tri, tri + [0.5, 0.0], tri + [9.0, 9.0]])  # stand-ins for eggs
+    pos = eggs.mean(axis=1)
+    labels = np.array([0, 0, 1])
+    hulls = group_hull_spaces([eggs[:2], eggs[2:]])
+    layout = HullLayout(pos, eggs, labels, hulls, np.arange(3), np.zeros((3, 2)))
+    moves = np.array([[[0.0, 0.0], [0.0, 0.0]], [[2.0, 0.0], [4.0, 0.0]], [[0.0, 1.0], [0.0, 2.0]]])
+    shapes = layout.at_steps(pos[:, None, :] + moves)  # K = 2
+    # group 1 (one member) is its hull shifted by (0, 2) at step 2
+    np.testing.assert_allclose(shapes[1, 1, : hulls.shape[1]], hulls[1] + [0.0, 2.0])
+    # group 0 is rebuilt: member 0 stays at x in [0, 1], member 1 moved to x in [4.5, 5.5]
+    xs = shapes[1, 0, :, 0]
+    assert xs.min() == pytest.approx(0.0) and xs.max() == pytest.approx(5.5)
