@@ -33,7 +33,7 @@ def upgrade() -> None:
     sa.PrimaryKeyConstraint('id'),
     sa.UniqueConstraint('hash')
     )
-    if op.get_bind().dialect.name == "sqlite":
+    if op.get_context().dialect.name == "sqlite":
         for verb in ("UPDATE", "DELETE"):
             op.execute(
                 f"CREATE TRIGGER audit_log_no_{verb.lower()} BEFORE {verb} ON audit_log "
@@ -244,3 +244,6 @@ def downgrade() -> None:
 
     op.drop_table('experimenter')
     op.drop_table('audit_log')
+    if op.get_context().dialect.name == "postgresql":
+        for name in ("role", "sessionstatus", "trialstatus", "trialoutcome"):
+            op.execute(f"DROP TYPE IF EXISTS {name}")
