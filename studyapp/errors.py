@@ -66,6 +66,12 @@ class LoginLocked(StudyAppError):  # noqa: N818
         self.retry_after_s = retry_after_s
 
 
+class DatabaseBusy(StudyAppError):  # noqa: N818
+    """The write lock was not free within the busy timeout: HTTP 503 (try again)."""
+
+    status_code = 503
+
+
 class DatabaseNotMigrated(StudyAppError):  # noqa: N818
     """The database schema is missing or older than the code; the message names the command."""
 

@@ -52,6 +52,8 @@ class Settings(BaseSettings):
     login_window_s: float = Field(default=15 * 60, gt=0)
     login_lockout_s: float = Field(default=15 * 60, gt=0)
     sqlite_busy_timeout_ms: int = Field(default=5000, ge=0)
+    write_lock_timeout_s: float = Field(
+        default=30.0, gt=0, description="wait for the in-process write lock, then HTTP 503")
     host: str = "127.0.0.1"
     port: int = Field(default=8000, ge=0, le=65535)
     auto_migrate: bool = Field(

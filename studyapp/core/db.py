@@ -20,6 +20,7 @@ from sqlalchemy.engine import make_url
 from sqlmodel import Session
 
 from studyapp.core.config import Settings
+from studyapp.errors import DatabaseBusy
 
 _IMMEDIATE = "crowdnav_begin_immediate"
 
@@ -56,8 +57,9 @@ def make_engine(db_url: str, *, busy_timeout_ms: int = 5000, echo: bool = False)
 class Database:
     """The app's engine plus session factories (``app.state.db``)."""
 
-    def __init__(self, engine: Engine) -> None:
+    def __init__(self, engine: Engine, *, lock_timeout_s: float = 30.0) -> None:
         self.engine = engine
+        self.lock_timeout_s = lock_timeout_s
         self.is_sqlite = engine.dialect.name == "sqlite"
         self._write_engine = engine.execution_options(**{_IMMEDIATE: True})
         # one writer at a time in this process (SQLite has one anyway): waiting here is a
@@ -66,7 +68,8 @@ class Database:
 
     @classmethod
     def from_settings(cls, settings: Settings) -> Database:
-        return cls(make_engine(settings.db_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms))
+        return cls(make_engine(settings.db_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms),
+                   lock_timeout_s=settings.write_lock_timeout_s)
 
     @contextmanager
     def read(self) -> Iterator[Session]:
@@ -82,8 +85,8 @@ class Database:
         On SQLite the session also holds the database's in-process write lock: do not nest
         write sessions (the inner one would wait for the outer forever).
         """
-        if self.is_sqlite:
-            self._write_lock.acquire()
+        if self.is_sqlite and not self._write_lock.acquire(timeout=self.lock_timeout_s):
+            raise DatabaseBusy(f"the database stayed busy for {self.lock_timeout_s:g} s; retry")
         try:
             with Session(self._write_engine, expire_on_commit=False) as s:
                 try:

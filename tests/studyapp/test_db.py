@@ -120,3 +120,11 @@ def test_create_app_refuses_unmigrated_database(tmp_path: Path) -> None:
 def test_auto_migrate_setting(tmp_path: Path) -> None:
     app = create_app(make_settings(tmp_path / "auto.sqlite", auto_migrate=True))
     assert migrate.current_revision(app.state.db.engine) == migrate.head_revision()
+
+
+def test_write_lock_times_out_instead_of_hanging(database: Database) -> None:
+    from studyapp.errors import DatabaseBusy
+
+    database.lock_timeout_s = 0.05
+    with database.write(), pytest.raises(DatabaseBusy), database.write():
+        pass  # nested write sessions: the inner one cannot get the lock
