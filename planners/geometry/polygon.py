@@ -204,31 +204,51 @@ def _nearest_kernel(
     R, K = pts.shape[0], pts.shape[1]
     S = polys.shape[1]
     out = np.empty((R, K))
-    for r in range(R):
-        for k in range(K):
+    for k in range(K):
+        # shapes sorted by centre x: a point only looks at those whose x lies within a bound
+        # plus the largest radius of its own x, walking outwards
+        order = np.argsort(centre[k, :, 0])
+        xs = centre[k, order, 0]
+        r_max = radius[k].max()
+        for r in range(R):
             px = pts[r, k, 0]
             py = pts[r, k, 1]
-            # start from the shape whose centre is nearest (any start is exact; a near one
-            # makes the bound below skip almost every other shape)
-            first = 0
-            near2 = np.inf
-            for s in range(S):
-                cx = px - centre[k, s, 0]
-                cy = py - centre[k, s, 1]
-                c2 = cx * cx + cy * cy
-                if c2 < near2:
-                    near2 = c2
-                    first = s
+            start = np.searchsorted(xs, px)
+            # pass 1, bounds only: the shape with the smallest lower bound |p - m| - r_s, found
+            # within the smallest upper bound |p - m| + r_s
+            upper = np.inf
+            lowest = np.inf
+            first = order[min(start, S - 1)]
+            for side in (-1, 1):
+                j = start - 1 if side < 0 else start
+                while 0 <= j < S:
+                    if abs(px - xs[j]) - r_max >= upper:
+                        break
+                    s = order[j]
+                    cx = px - centre[k, s, 0]
+                    cy = py - centre[k, s, 1]
+                    dc = math.sqrt(cx * cx + cy * cy)
+                    upper = min(upper, dc + radius[k, s])
+                    if dc - radius[k, s] < lowest:
+                        lowest = dc - radius[k, s]
+                        first = s
+                    j += side
             best = _edge_signed(px, py, polys[k, first])
-            for s in range(S):
-                # skip when |p - m| - r >= best, i.e. |p - m|^2 >= (best + r)^2 (best + r > 0)
-                reach = best + radius[k, s]
-                if s == first or reach <= 0.0:
-                    continue
-                cx = px - centre[k, s, 0]
-                cy = py - centre[k, s, 1]
-                if cx * cx + cy * cy < reach * reach:
-                    best = min(best, _edge_signed(px, py, polys[k, s]))
+            # pass 2: exact distances only where the lower bound is below the best so far
+            for side in (-1, 1):
+                j = start - 1 if side < 0 else start
+                while 0 <= j < S:
+                    if abs(px - xs[j]) - r_max >= best:
+                        break
+                    s = order[j]
+                    j += side
+                    reach = best + radius[k, s]
+                    if s == first or reach <= 0.0:
+                        continue
+                    cx = px - centre[k, s, 0]
+                    cy = py - centre[k, s, 1]
+                    if cx * cx + cy * cy < reach * reach:
+                        best = min(best, _edge_signed(px, py, polys[k, s]))
             out[r, k] = best
     return out
 

@@ -110,9 +110,10 @@ def test_shape_mismatch_raises():
         signed_distance(np.zeros((3, 8, 2)), np.zeros((7, 1, 5, 2)))
 
 
-def test_nearest_equals_min_of_full():
-    rng = np.random.default_rng(3)
-    K, S = 4, 12
+@pytest.mark.parametrize(("seed", "S"), [(3, 12), (4, 150), (5, 1)])
+def test_nearest_equals_min_of_full(seed, S):
+    rng = np.random.default_rng(seed)
+    K = 4
     # random star-shaped polygons of 7 vertices, padded to 9, scattered over 10 m
     ang = np.sort(rng.uniform(0, 2 * np.pi, size=(K, S, 7)), axis=-1)
     rad = rng.uniform(0.3, 1.5, size=(K, S, 7))
@@ -123,7 +124,7 @@ def test_nearest_equals_min_of_full():
     full = signed_distance(pts, polys)
     np.testing.assert_allclose(nearest_signed_distance(pts, polys), full.min(axis=2))
     np.testing.assert_allclose(nearest_signed_distance_numpy(pts, polys), full.min(axis=2))
-    assert (full < 0).any()  # some points are inside a shape
+    assert S == 1 or (full < 0).any()  # some points are inside a shape
 
 
 def test_nearest_no_shapes_is_inf():
