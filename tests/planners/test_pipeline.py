@@ -209,3 +209,12 @@ def test_hull_rebuilt_only_for_groups_whose_members_move_apart():
     # group 0 is rebuilt: member 0 stays at x in [0, 1], member 1 moved to x in [4.5, 5.5]
     xs = shapes[1, 0, :, 0]
     assert xs.min() == pytest.approx(0.0) and xs.max() == pytest.approx(5.5)
+
+
+def test_unicycle_edge_planner_turns_towards_the_goal():
+    planner = make_planner("edge-mpc", predictor="linear", kinematics="unicycle", v_max_mps=0.8)
+    assert planner.kinematics == "unicycle"
+    planner.reset(scene="eth", goal_m=np.array([0.0, 10.0]), dt_s=0.1)
+    a = planner.act(_obs(*PAIR, goal=(0.0, 10.0))).action  # heading +x, goal at +y
+    assert a.kind == "unicycle"
+    assert 0.0 <= a.a <= 0.8 and a.b > 0.0  # turns left
