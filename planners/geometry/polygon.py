@@ -205,50 +205,71 @@ def _nearest_kernel(
     S = polys.shape[1]
     out = np.empty((R, K))
     for k in range(K):
-        # shapes sorted by centre x: a point only looks at those whose x lies within a bound
-        # plus the largest radius of its own x, walking outwards
-        order = np.argsort(centre[k, :, 0])
-        xs = centre[k, order, 0]
+        # a uniform grid of the shape centres (about one shape per cell); a point visits the
+        # cells in square rings around its own, and stops once a ring is farther than the
+        # bound: ring ``rho`` is at least ``(rho - 1) h`` from the point
+        cx = centre[k, :, 0]
+        cy = centre[k, :, 1]
+        # the grid covers the shapes and the points, so every point lies inside it
+        x0 = min(cx.min(), pts[:, k, 0].min())
+        y0 = min(cy.min(), pts[:, k, 1].min())
+        x1 = max(cx.max(), pts[:, k, 0].max())
+        y1 = max(cy.max(), pts[:, k, 1].max())
+        h = max(max(x1 - x0, y1 - y0) / max(1.0, math.sqrt(S)), 0.05)
+        nx = int((x1 - x0) / h) + 1
+        ny = int((y1 - y0) / h) + 1
+        cell = ((cy - y0) / h).astype(np.int64) * nx + ((cx - x0) / h).astype(np.int64)
+        order = np.argsort(cell)
+        first_in = np.searchsorted(cell[order], np.arange(nx * ny + 1))
         r_max = radius[k].max()
         for r in range(R):
             px = pts[r, k, 0]
             py = pts[r, k, 1]
-            start = np.searchsorted(xs, px)
-            # pass 1, bounds only: the shape with the smallest lower bound |p - m| - r_s, found
-            # within the smallest upper bound |p - m| + r_s
-            upper = np.inf
-            lowest = np.inf
-            first = order[min(start, S - 1)]
-            for side in (-1, 1):
-                j = start - 1 if side < 0 else start
-                while 0 <= j < S:
-                    if abs(px - xs[j]) - r_max >= upper:
+            ix = int(math.floor((px - x0) / h))
+            iy = int(math.floor((py - y0) / h))
+            rho_end = max(abs(ix), abs(ix - nx + 1), abs(iy), abs(iy - ny + 1))
+            best = np.inf
+            nearest = order[0]
+            for phase in range(2):
+                # phase 0: bounds only, the shape with the smallest |p - m| - r_s, found within
+                # the smallest |p - m| + r_s; phase 1: exact distances where the bound is below
+                # the best distance so far, starting from that shape's exact distance
+                bound = np.inf
+                lowest = np.inf
+                if phase == 1:
+                    best = _edge_signed(px, py, polys[k, nearest])
+                for rho in range(rho_end + 1):
+                    limit = bound if phase == 0 else best
+                    if (rho - 1) * h - r_max >= limit:
                         break
-                    s = order[j]
-                    cx = px - centre[k, s, 0]
-                    cy = py - centre[k, s, 1]
-                    dc = math.sqrt(cx * cx + cy * cy)
-                    upper = min(upper, dc + radius[k, s])
-                    if dc - radius[k, s] < lowest:
-                        lowest = dc - radius[k, s]
-                        first = s
-                    j += side
-            best = _edge_signed(px, py, polys[k, first])
-            # pass 2: exact distances only where the lower bound is below the best so far
-            for side in (-1, 1):
-                j = start - 1 if side < 0 else start
-                while 0 <= j < S:
-                    if abs(px - xs[j]) - r_max >= best:
-                        break
-                    s = order[j]
-                    j += side
-                    reach = best + radius[k, s]
-                    if s == first or reach <= 0.0:
-                        continue
-                    cx = px - centre[k, s, 0]
-                    cy = py - centre[k, s, 1]
-                    if cx * cx + cy * cy < reach * reach:
-                        best = min(best, _edge_signed(px, py, polys[k, s]))
+                    for dy in range(-rho, rho + 1):
+                        gy = iy + dy
+                        if gy < 0 or gy >= ny:
+                            continue
+                        step = 1 if abs(dy) == rho else 2 * rho
+                        dx = -rho
+                        while dx <= rho:
+                            gx = ix + dx
+                            dx += step
+                            if gx < 0 or gx >= nx:
+                                continue
+                            c = gy * nx + gx
+                            for t in range(first_in[c], first_in[c + 1]):
+                                s = order[t]
+                                ex = px - cx[s]
+                                ey = py - cy[s]
+                                if phase == 0:
+                                    dc = math.sqrt(ex * ex + ey * ey)
+                                    bound = min(bound, dc + radius[k, s])
+                                    if dc - radius[k, s] < lowest:
+                                        lowest = dc - radius[k, s]
+                                        nearest = s
+                                else:
+                                    reach = best + radius[k, s]
+                                    if s != nearest and reach > 0.0 and (
+                                        ex * ex + ey * ey < reach * reach
+                                    ):
+                                        best = min(best, _edge_signed(px, py, polys[k, s]))
             out[r, k] = best
     return out
 

@@ -140,3 +140,11 @@ def test_nearest_padded_and_on_squares():
     pts = np.array([[[1.0, 1.0]], [[3.5, 1.0]], [[6.5, 1.0]]])  # (R=3, K=1, 2)
     for f in (nearest_signed_distance, nearest_signed_distance_numpy):
         np.testing.assert_allclose(f(pts, polys)[:, 0], [-1.0, 1.5, -0.5])
+
+
+def test_nearest_far_points_and_one_tiny_shape():
+    # a single tiny shape far from the points (the grid must stay small and exact)
+    tiny = (TRIANGLE * 1e-3 + [50.0, -20.0])[None, None]  # (K=1, S=1, 3, 2)
+    pts = np.array([[[0.0, 0.0]], [[100.0, 0.0]]])
+    expected = signed_distance(pts, tiny).min(axis=2)
+    np.testing.assert_allclose(nearest_signed_distance(pts, tiny), expected)
