@@ -11,7 +11,6 @@ sub-subcommands here (``group-conv``, ``rl``).
 from __future__ import annotations
 
 import argparse
-import sys
 
 from planners.types import SCENES
 
@@ -62,7 +61,12 @@ def _run_predictor(args: argparse.Namespace) -> int:
                                    ("best_k", args.best_k), ("lr", args.lr)) if v is not None}
     config = TrainConfig(seed=args.seed, **overrides)
     record_md = None if args.no_record else (args.record or RECORD_MD)
-    argv = ["train", *sys.argv[sys.argv.index("train") + 1:]] if "train" in sys.argv else None
+    argv = ["train", "predictor", "--heldout", args.heldout, "--seed", str(args.seed)]
+    for flag, value in (("--steps", args.steps), ("--batch-seqs", args.batch_seqs),
+                        ("--best-k", args.best_k), ("--lr", args.lr), ("--out", args.out),
+                        ("--dataset-root", args.dataset_root)):
+        if value is not None:
+            argv += [flag, str(value)]
     out, record = run_training(args.heldout, config=config, out=args.out,
                                dataset_root=args.dataset_root, record_md=record_md,
                                progress=not args.no_progress, argv=argv)

@@ -110,55 +110,64 @@ class Generator(nn.Module):
         )
 
     def sample_noise(
-        self, n_groups: int, group: torch.Tensor | None, n_peds: int, gen: torch.Generator | None
+        self, n_groups: int, group: torch.Tensor, gen: torch.Generator | None
     ) -> torch.Tensor:
-        """(n_peds, noise_dim) noise: shared within a group ("global") or per pedestrian."""
+        """(len(group), noise_dim) noise: one vector per group ("global") or per row ("ped")."""
         cfg = self.config
-        shape = (n_groups if cfg.noise_mix_type == "global" else n_peds, cfg.noise_dim)
+        shape = (n_groups if cfg.noise_mix_type == "global" else group.shape[0], cfg.noise_dim)
         if cfg.noise_type == "gaussian":
             z = torch.randn(shape, generator=gen)
         else:
             z = torch.rand(shape, generator=gen) * 2.0 - 1.0
-        if cfg.noise_mix_type == "global":
-            z = z[group] if group is not None else z.expand(n_peds, -1)
-        return z
+        return z[group] if cfg.noise_mix_type == "global" else z
 
     def forward(
         self,
         obs_rel: torch.Tensor,
         *,
+        samples: int = 1,
         group: torch.Tensor | None = None,
         n_groups: int = 1,
         pred_len: int | None = None,
         noise: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
     ) -> torch.Tensor:
-        """Predict relative displacements.
+        """Predict relative displacements, ``samples`` times per track.
 
         Parameters
         ----------
         obs_rel : (obs_len, B, 2) observed displacements p[t] - p[t-1] (the first one is 0 in the
             original's data loader).
-        group : (B,) int64 group index of each track in ``[0, n_groups)``; tracks of one group
-            share the noise under "global" mixing. None: all tracks are one group.
+        samples : forecasts per track. The encoder and the context MLP do not depend on the
+            noise, so they run once on the B tracks; only the decoder runs on samples x B rows.
+        group : (B,) int64 group index of each track in ``[0, n_groups)``; under "global" mixing
+            the tracks of one group share the noise of a sample (each sample draws anew).
+            None: all tracks are one group.
         pred_len : steps to predict (default: the config's).
-        noise : (B, noise_dim) explicit noise (overrides sampling).
+        noise : (samples * B, noise_dim) explicit noise (overrides sampling).
         generator : torch random generator for the noise.
 
         Returns
         -------
-        (pred_len, B, 2) predicted displacements; positions are ``last_obs + cumsum``.
+        (pred_len, samples * B, 2) predicted displacements, sample-major (rows ``j*B .. j*B+B-1``
+        are sample j); positions are ``last_obs + cumsum``.
         """
         cfg = self.config
         steps = cfg.pred_len if pred_len is None else int(pred_len)
         b = obs_rel.shape[1]
-        h_enc = self.encoder(obs_rel)
-        ctx = self.mlp_decoder_context(h_enc)
+        ctx = self.mlp_decoder_context(self.encoder(obs_rel))
+        last = obs_rel[-1]
+        if samples > 1:
+            ctx = ctx.repeat(samples, 1)
+            last = last.repeat(samples, 1)
         if cfg.noise_dim:
             if noise is None:
-                noise = self.sample_noise(n_groups if group is not None else 1, group, b, generator)
+                if group is None:
+                    group, n_groups = torch.zeros(b, dtype=torch.int64), 1
+                noise = self.sample_noise(n_groups * samples,
+                                          repeat_groups(group, n_groups, samples), generator)
             ctx = torch.cat([ctx, noise.to(ctx.dtype)], dim=1)
-        return self.decoder(obs_rel[-1], ctx, steps)
+        return self.decoder(last, ctx, steps)
 
 
 class _Encoder(nn.Module):
@@ -218,6 +227,15 @@ class _Decoder(nn.Module):
             out.append(rel)
             x = self.spatial_embedding(rel).unsqueeze(0)
         return torch.stack(out, dim=0)
+
+
+def repeat_groups(group: torch.Tensor, n_groups: int, k: int) -> torch.Tensor:
+    """Group index of each row of a ``k``-times repeated, sample-major batch.
+
+    Row ``j * n + i`` (sample j of track i) gets group ``j * n_groups + group[i]``: under
+    "global" noise mixing each (sample, window) pair draws its own noise vector.
+    """
+    return (torch.arange(k).unsqueeze(1) * n_groups + group).reshape(-1)
 
 
 def rel_to_abs(rel: torch.Tensor, start: torch.Tensor) -> torch.Tensor:

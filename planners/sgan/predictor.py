@@ -141,11 +141,9 @@ class SganPredictor:
                 t = torch.as_tensor(obs.transpose(1, 0, 2), dtype=torch.float32)  # (T, m, 2)
                 rel = torch.zeros_like(t)
                 rel[1:] = t[1:] - t[:-1]
-                # sample-major batch: rows j*m .. (j+1)*m are sample j; "global" noise mixing:
-                # all entities of a sample share one noise vector, as in one Social-GAN scene
-                group = torch.arange(k).repeat_interleave(m)
-                pred = self.generator(rel.repeat(1, k, 1), group=group, n_groups=k,
-                                      pred_len=steps, generator=self._torch_gen)
+                # encoder once per entity, decoder on k x m rows (sample-major); "global" noise
+                # mixing: all entities of a sample share one noise vector, as in one SGAN scene
+                pred = self.generator(rel, samples=k, pred_len=steps, generator=self._torch_gen)
                 mean_rel = pred.view(steps, k, m, 2).mean(dim=1)
                 pos = torch.cumsum(mean_rel, dim=0) + t[-1].unsqueeze(0)
                 return pos.transpose(0, 1).numpy().astype(float)

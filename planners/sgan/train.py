@@ -202,9 +202,7 @@ def train_generator(
             obs_rel, _, pred_rel, _ = to_model_inputs(traj, cfg.obs_len)
             n = traj.shape[0]
             group = torch.as_tensor(group_np)
-            # k samples, sample-major; under global mixing one noise per (sample, window)
-            kgroup = (torch.arange(k).unsqueeze(1) * len(seqs) + group).reshape(-1)
-            out = model(obs_rel.repeat(1, k, 1), group=kgroup, n_groups=k * len(seqs),
+            out = model(obs_rel, samples=k, group=group, n_groups=len(seqs),
                         pred_len=cfg.pred_len, generator=torch_gen)
             loss = variety_loss(out, pred_rel, group, len(seqs), k)
             opt.zero_grad()

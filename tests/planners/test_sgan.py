@@ -105,9 +105,23 @@ def test_global_noise_is_shared_within_a_group():
     group = torch.tensor([0, 0, 1, 1])
     with torch.no_grad():
         out = g(obs, group=group, n_groups=2, generator=torch.Generator().manual_seed(3))
+        two = g(obs, samples=2, group=group, n_groups=2,
+                generator=torch.Generator().manual_seed(3))
     torch.testing.assert_close(out[:, 0], out[:, 1], rtol=0, atol=1e-6)
     torch.testing.assert_close(out[:, 2], out[:, 3], rtol=0, atol=1e-6)
     assert not torch.allclose(out[:, 0], out[:, 2], atol=1e-4)
+    assert two.shape == (8, 8, 2)
+    torch.testing.assert_close(two[:, :4], out, rtol=0, atol=1e-6)  # sample 0 = same draws
+    assert not torch.allclose(two[:, 4], two[:, 0], atol=1e-4)  # sample 1 draws anew
+
+
+def test_fused_decoder_matches_nn_lstm():
+    torch.manual_seed(2)
+    g = Generator().eval()
+    last, h0 = torch.randn(5, 2), torch.randn(5, 32)
+    with torch.no_grad():
+        torch.testing.assert_close(g.decoder(last, h0, 6),
+                                   g.decoder.forward_reference(last, h0, 6))
 
 
 # ------------------------------------------------------------------ history helpers
@@ -294,13 +308,16 @@ def test_variety_loss_hand_value():
 
 def test_short_training_reduces_the_loss():
     windows = make_windows([_walkers(seed=s) for s in range(3)])
-    cfg = TrainConfig(steps=60, batch_seqs=8, best_k=4, lr=5e-3, lr_final=1e-3, seed=0)
+    cfg = TrainConfig(steps=40, batch_seqs=4, best_k=4, lr=5e-3, lr_final=1e-3, seed=0)
     model, losses = train_generator(windows, cfg, progress=False)
-    assert len(losses) == 60
-    assert np.mean(losses[-10:]) < 0.5 * np.mean(losses[:10])
+    assert len(losses) == 40
+    assert np.mean(losses[-8:]) < 0.5 * np.mean(losses[:8])
     # deterministic with the seed
-    _, losses2 = train_generator(windows, cfg, progress=False)
-    assert losses2 == losses
+    short = TrainConfig(steps=3, batch_seqs=4, best_k=4, seed=0)
+    first = train_generator(windows, short, progress=False)[1]
+    assert first == train_generator(windows, short, progress=False)[1]
+    assert first != train_generator(windows, TrainConfig(steps=3, batch_seqs=4, best_k=4,
+                                                         seed=1), progress=False)[1]
     pred = SganPredictor(model, n_samples=4)
     h, d = straight_history(n=1, speed=1.25)  # 0.5 m per 0.4 s step, as in the toy data
     along = (pred.predict(h, dt_s=0.1, horizon=8) - h[:, -1:, :]) @ d
@@ -330,3 +347,34 @@ def test_official_zara1_reproduces_the_published_ade_fde():
     assert m["ade_sgan"] == pytest.approx(0.21, abs=0.01)
     assert m["fde_sgan"] == pytest.approx(0.42, abs=0.02)
     assert m["ade_ped"] <= m["ade_sgan"]
+
+
+def test_train_command_end_to_end_on_a_tiny_dataset(tmp_path, capsys):
+    """``crowdnav train predictor`` on synthetic split files: checkpoint, record, metrics."""
+    from crowdnav.cli import main
+
+    for split, seeds in (("train", (0, 1)), ("val", (2,)), ("test", (3,))):
+        folder = tmp_path / "data" / "sgan_splits" / "eth" / split
+        folder.mkdir(parents=True)
+        for s in seeds:
+            tr = _walkers(n_peds=4, n_frames=24, seed=s)
+            rows = [f"{10 * f}\t{p}.0\t{x:.4f}\t{y:.4f}"
+                    for f, p, (x, y) in zip(tr.frame, tr.ped_id, tr.pos_m, strict=True)]
+            (folder / f"toy{s}.txt").write_text("\n".join(rows) + "\n")
+    out, record_md = tmp_path / "p.pt", tmp_path / "RECORD.md"
+    rc = main(["train", "predictor", "--heldout", "eth", "--steps", "4", "--batch-seqs", "4",
+               "--best-k", "2", "--dataset-root", str(tmp_path / "data"), "--out", str(out),
+               "--record", str(record_md), "--no-progress"])
+    assert rc == 0
+    data = torch.load(out, map_location="cpu", weights_only=True)
+    rec = data["record"]
+    assert rec["steps"] == 4 and rec["train_files"] == 2 and rec["train_windows"] == 2 * 9
+    assert rec["command"].startswith("crowdnav train predictor --heldout eth --seed 0")
+    assert set(rec["metrics"]) == {"val", "test"}
+    assert rec["metrics"]["test"]["n_tracks"] == 4 * 9
+    assert rec["metrics"]["test"]["ade_ped"] <= rec["metrics"]["test"]["ade_sgan"]
+    assert "p.pt" in record_md.read_text()
+    assert "test: ADE/FDE" in capsys.readouterr().out
+    rc = main(["train", "predictor", "--heldout", "eth", "--eval-only", "--checkpoint", str(out),
+               "--dataset-root", str(tmp_path / "data")])
+    assert rc == 0 and "| eth | p |" in capsys.readouterr().out
