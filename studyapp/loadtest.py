@@ -3,7 +3,8 @@
 Creates a temporary SQLite file, migrates it, seeds the paper study with enough sessions of
 6 participants, starts ``uvicorn`` in a subprocess on 127.0.0.1 (a free port), and lets
 ``--clients`` concurrent ``httpx.AsyncClient`` workers send ``--requests`` rating submissions
-(``POST /api/p/{token}/ratings``), a fraction ``--duplicates`` of them repeats of an earlier
+(``POST /api/p/{token}/ratings``) after one untimed warm-up request each (connection set-up),
+a fraction ``--duplicates`` of them repeats of an earlier
 ``client_submission_id``. Prints throughput, latency percentiles, status counts and the rating
 row count, which must equal the number of unique submissions (nothing lost, nothing doubled).
 """
@@ -106,9 +107,18 @@ async def drive(base_url: str, jobs: list[Job], n_clients: int) -> tuple[
         queue.put_nowait(j)
     latencies: list[float] = []
     codes: dict[int, int] = {}
+    warm = 0
+    go = asyncio.Event()
 
     async def worker() -> None:
+        nonlocal warm
         async with httpx.AsyncClient(base_url=base_url, timeout=30) as client:
+            # warm-up (not timed): open this client's connection, then wait for all clients
+            (await client.get("/api/codebook")).raise_for_status()
+            warm += 1
+            if warm == n_clients:
+                go.set()
+            await go.wait()
             while True:
                 try:
                     job = queue.get_nowait()
@@ -119,8 +129,10 @@ async def drive(base_url: str, jobs: list[Job], n_clients: int) -> tuple[
                 latencies.append(time.perf_counter() - t0)
                 codes[r.status_code] = codes.get(r.status_code, 0) + 1
 
+    tasks = [asyncio.ensure_future(worker()) for _ in range(n_clients)]
+    await go.wait()
     t0 = time.perf_counter()
-    await asyncio.gather(*(worker() for _ in range(n_clients)))
+    await asyncio.gather(*tasks)
     return latencies, codes, time.perf_counter() - t0
 
 
@@ -191,6 +203,10 @@ def run(args: argparse.Namespace) -> int:
     ok = rows == len(unique) and codes.get(200, 0) == len(jobs)
     print(f"rating rows: {rows} (unique submissions {len(unique)}): "
           f"{'nothing lost or doubled' if ok else 'MISMATCH'}")
+    rate = len(latencies) / wall
+    print(f"closed loop (Little's law): {args.clients} clients / {rate:.0f} req/s = "
+          f"{args.clients / rate * 1000:.0f} ms mean wait; p99 < 50 ms at this concurrency "
+          f"needs more than {args.clients / 0.05:.0f} req/s")
     print(f"p99 goal < 50 ms: {'met' if p99 < 50 else 'NOT met'}")
     if args.keep:
         print(f"database kept: {url}")

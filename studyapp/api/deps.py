@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 import asyncio
-from collections.abc import AsyncIterator, Callable, Iterator
+from collections.abc import AsyncIterator, Callable
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -47,27 +47,23 @@ def _loop_lock(request: Request) -> asyncio.Lock:
     return locks.setdefault(id(loop), asyncio.Lock())
 
 
-async def write_gate(request: Request, database: DatabaseDep) -> AsyncIterator[None]:
-    """Queue unsafe SQLite requests on the event loop, one at a time.
+async def get_db(request: Request, database: DatabaseDep) -> AsyncIterator[Session]:
+    """The request's session, opened on the event loop (no thread hop).
 
-    Waiting here costs no worker thread, so requests queued behind a write never starve the
-    threadpool that the write itself needs (see :meth:`Database.write`).
+    Unsafe requests on SQLite first queue on an asyncio lock (waiting costs no worker thread,
+    so queued writes never starve the threadpool), then take the write lock
+    (:meth:`Database.write_async`). The session closes when the route returns.
     """
-    if request.method in _SAFE or not database.is_sqlite:
-        yield
+    if request.method in _SAFE:
+        with database.read() as session:
+            yield session
         return
-    async with _loop_lock(request):
-        yield
-
-
-def get_db(
-    request: Request,
-    database: DatabaseDep,
-    _gate: Annotated[None, Depends(write_gate, scope="function")],
-) -> Iterator[Session]:
-    ctx = database.read() if request.method in _SAFE else database.write()
-    with ctx as session:
-        yield session
+    if database.is_sqlite:
+        async with _loop_lock(request), database.write_async() as session:
+            yield session
+    else:
+        async with database.write_async() as session:
+            yield session
 
 
 SessionDep = Annotated[Session, Depends(get_db, scope="function")]

@@ -11,10 +11,11 @@ off so that SQLAlchemy's ``BEGIN`` is real, and sessions from :meth:`Database.wr
 from __future__ import annotations
 
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager
+from collections.abc import AsyncIterator, Iterator
+from contextlib import asynccontextmanager, contextmanager
 from typing import Any
 
+import anyio.to_thread
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
 from sqlmodel import Session
@@ -86,17 +87,51 @@ class Database:
         write sessions (the inner one would wait for the outer forever).
         """
         if self.is_sqlite and not self._write_lock.acquire(timeout=self.lock_timeout_s):
-            raise DatabaseBusy(f"the database stayed busy for {self.lock_timeout_s:g} s; retry")
+            raise self._busy()
         try:
-            with Session(self._write_engine, expire_on_commit=False) as s:
-                try:
-                    yield s
-                except BaseException:
-                    s.rollback()
-                    raise
+            with self._write_session() as s:
+                yield s
         finally:
             if self.is_sqlite:
                 self._write_lock.release()
+
+    @asynccontextmanager
+    async def write_async(self) -> AsyncIterator[Session]:
+        """:meth:`write` for the event loop: waits for the lock in a worker thread only when
+        it is taken (the free case costs no thread hop); the session itself is synchronous."""
+        if self.is_sqlite and not self._write_lock.acquire(blocking=False):
+            acquired = False
+
+            def take() -> None:
+                nonlocal acquired
+                acquired = self._write_lock.acquire(timeout=self.lock_timeout_s)
+
+            try:
+                await anyio.to_thread.run_sync(take)
+            except BaseException:
+                if acquired:  # cancelled after the thread got the lock
+                    self._write_lock.release()
+                raise
+            if not acquired:
+                raise self._busy()
+        try:
+            with self._write_session() as s:
+                yield s
+        finally:
+            if self.is_sqlite:
+                self._write_lock.release()
+
+    @contextmanager
+    def _write_session(self) -> Iterator[Session]:
+        with Session(self._write_engine, expire_on_commit=False) as s:
+            try:
+                yield s
+            except BaseException:
+                s.rollback()
+                raise
+
+    def _busy(self) -> DatabaseBusy:
+        return DatabaseBusy(f"the database stayed busy for {self.lock_timeout_s:g} s; retry")
 
     def dispose(self) -> None:
         self.engine.dispose()

@@ -25,7 +25,14 @@ from starlette.requests import Request
 from studyapp.errors import Forbidden
 
 _hasher = PasswordHasher()
-_DUMMY_HASH = _hasher.hash("not-a-real-password-used-for-timing")
+_dummy: dict[str, str] = {}
+
+
+def _dummy_hash() -> str:
+    """A hash to verify against for unknown users (same cost as a real check); made lazily."""
+    if "hash" not in _dummy:
+        _dummy["hash"] = _hasher.hash("not-a-real-password-used-for-timing")
+    return _dummy["hash"]
 
 SESSION_USER_KEY = "experimenter_id"
 SESSION_CSRF_KEY = "csrf"
@@ -42,7 +49,8 @@ def hash_password(password: str) -> str:
 def verify_password(password_hash: str | None, password: str) -> bool:
     """Whether ``password`` matches ``password_hash``; a None hash still costs one verify."""
     try:
-        return _hasher.verify(password_hash or _DUMMY_HASH, password) and password_hash is not None
+        ok = _hasher.verify(password_hash or _dummy_hash(), password)
+        return ok and password_hash is not None
     except (VerifyMismatchError, VerificationError, InvalidHashError):
         return False
 

@@ -24,6 +24,9 @@ from sqlmodel import Session, col, select
 from studyapp.models import AuditLog, AuditVerification, local_utc_offset_min, utcnow
 
 GENESIS_HASH = "0" * 64
+_LAST = select(AuditLog.id, AuditLog.hash).order_by(col(AuditLog.id).desc()).limit(1) \
+    .with_for_update()
+_INSERT = insert(AuditLog)
 
 
 def encode_value(value: Any) -> str | None:
@@ -72,10 +75,7 @@ def append(
     Call inside a write session (``BEGIN IMMEDIATE`` on SQLite) so the last row read here is
     still the last row at commit; on other back-ends the last row is read ``FOR UPDATE``.
     """
-    last = db.exec(
-        select(AuditLog.id, AuditLog.hash).order_by(col(AuditLog.id).desc()).limit(1)
-        .with_for_update()
-    ).first()
+    last = db.exec(_LAST).first()
     now = utcnow()
     row: dict[str, Any] = {
         "id": (last[0] or 0) + 1 if last else 1,
@@ -91,7 +91,7 @@ def append(
         "prev_hash": last[1] if last else GENESIS_HASH,
     }
     row["hash"] = compute_hash(row)
-    db.execute(insert(AuditLog).values(**row))
+    db.execute(_INSERT, row)
     return int(row["id"])
 
 

@@ -13,9 +13,8 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
-from sqlalchemy import insert
+from sqlalchemy import bindparam, insert
 from sqlalchemy.exc import IntegrityError
 from sqlmodel import Session, col, select
 
@@ -61,10 +60,29 @@ class RatingContext:
     item_keys: tuple[str, ...]
 
 
+# The hot path's statements, built once (building a select costs more than running it here);
+# values are bound per call.
+_BY_TOKEN = select(Participant.id, Participant.code, Participant.token_hash,
+                   Participant.withdrawn_at).where(Participant.token_hash == bindparam("digest"))
+_BLOCK_CONTEXT = (
+    select(Study.protocol, select(GroupMember.group_id).where(
+        GroupMember.session_id == Block.session_id,
+        GroupMember.participant_id == bindparam("pid")).exists())
+    .select_from(Block)
+    .join(StudySession, col(StudySession.id) == col(Block.session_id))
+    .join(Study, col(Study.id) == col(StudySession.study_id))
+    .where(Block.id == bindparam("block_id"))
+)
+_BY_CID = select(Rating).where(Rating.client_submission_id == bindparam("cid"))
+_SAME_ITEM = select(Rating.id).where(
+    Rating.participant_id == bindparam("pid"), Rating.block_id == bindparam("block_id"),
+    Rating.item == bindparam("item"))
+_INSERT = insert(Rating).returning(col(Rating.id))
+
+
 def _participant_row(db: Session, token: str) -> tuple[int, str]:
     digest = hash_token(token)
-    row = db.exec(select(Participant.id, Participant.code, Participant.token_hash,
-                         Participant.withdrawn_at).where(Participant.token_hash == digest)).first()
+    row = db.exec(_BY_TOKEN, params={"digest": digest}).first()
     if row is None or not token_matches(token, row[2]) or row[3] is not None:
         raise NotFound("unknown or expired participant link")
     return int(row[0] or 0), str(row[1])
@@ -76,18 +94,7 @@ def rating_context(*, db: Session, token: str, block_id: object) -> RatingContex
     pid, code = _participant_row(db, token)
     if isinstance(block_id, bool) or not isinstance(block_id, int):
         raise Invalid("must be a block id", field="block_id")
-    member = (
-        select(GroupMember.group_id)
-        .where(GroupMember.session_id == Block.session_id, GroupMember.participant_id == pid)
-        .exists()
-    )
-    row = db.exec(
-        select(Study.protocol, member)
-        .select_from(Block)
-        .join(StudySession, col(StudySession.id) == col(Block.session_id))
-        .join(Study, col(Study.id) == col(StudySession.study_id))
-        .where(Block.id == block_id)
-    ).first()
+    row = db.exec(_BLOCK_CONTEXT, params={"pid": pid, "block_id": block_id}).first()
     if row is None:
         raise Invalid(f"block {block_id} does not exist", field="block_id")
     if not row[1]:
@@ -101,24 +108,22 @@ def _store(
     db: Session, ctx: RatingContext, *, item: str, value: int, cid: str
 ) -> tuple[RatingPublic, bool]:
     """Insert one rating (no commit) or return the existing one for ``cid``."""
-    existing = db.exec(select(Rating).where(Rating.client_submission_id == cid)).first()
+    existing = db.exec(_BY_CID, params={"cid": cid}).first()
     if existing is not None:
         same = (existing.participant_id, existing.block_id, existing.item, existing.value) == (
             ctx.participant_id, ctx.block_id, item, value)
         if not same:
             raise Conflict(f"client_submission_id {cid!r} was used for a different rating")
         return to_public(existing, ctx.participant_code), False
-    dup = db.exec(select(Rating.id).where(
-        Rating.participant_id == ctx.participant_id, Rating.block_id == ctx.block_id,
-        Rating.item == item)).first()
+    dup = db.exec(_SAME_ITEM, params={"pid": ctx.participant_id, "block_id": ctx.block_id,
+                                      "item": item}).first()
     if dup is not None:
         raise Conflict(f"{item!r} for block {ctx.block_id} is already rated")
     now = utcnow()
     values = {"participant_id": ctx.participant_id, "block_id": ctx.block_id, "item": item,
               "value": value, "client_submission_id": cid, "submitted_at": now,
               "utc_offset_min": local_utc_offset_min(now)}
-    result: Any = db.execute(insert(Rating).values(**values))
-    rid = int(result.inserted_primary_key[0])
+    rid = int(db.execute(_INSERT, values).scalar_one())
     audit.append(db=db, actor=f"participant:{ctx.participant_code}", entity="rating",
                  entity_id=rid, field="value", new="stored",
                  reason=f"block {ctx.block_id} item {item}")  # no value: see participants

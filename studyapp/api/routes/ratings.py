@@ -1,7 +1,7 @@
 """Ratings: participants submit with their token (no login); experimenters list them.
 
-``POST /api/p/{token}/ratings`` answers 200 with the stored rating, also for a repeat of the
-same ``client_submission_id`` (nothing is stored twice).
+``POST /api/p/{token}/ratings`` (the hot path) answers 200 with the stored rating, also for a
+repeat of the same ``client_submission_id`` (nothing is stored twice).
 """
 
 from __future__ import annotations
@@ -16,7 +16,9 @@ router = APIRouter(tags=["ratings"])
 
 
 @router.post("/api/p/{token}/ratings")
-def submit_rating(token: str, body: RatingCreate, db: SessionDep) -> RatingPublic:
+async def submit_rating(token: str, body: RatingCreate, db: SessionDep) -> RatingPublic:
+    # async on purpose: the write (a few ms, one writer at a time anyway) runs on the event
+    # loop, which saves the thread hops that dominated the load benchmark
     rating, _created = svc.submit_rating(db=db, token=token, data=body)
     return rating
 
