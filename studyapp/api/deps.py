@@ -12,7 +12,6 @@
 
 from __future__ import annotations
 
-import asyncio
 from collections.abc import AsyncIterator, Callable
 from typing import Annotated
 
@@ -41,12 +40,6 @@ SettingsDep = Annotated[Settings, Depends(get_settings)]
 DatabaseDep = Annotated[Database, Depends(get_database)]
 
 
-def _loop_lock(request: Request) -> asyncio.Lock:
-    locks: dict[int, asyncio.Lock] = request.app.state.__dict__.setdefault("write_gates", {})
-    loop = asyncio.get_running_loop()
-    return locks.setdefault(id(loop), asyncio.Lock())
-
-
 async def get_db(request: Request, database: DatabaseDep) -> AsyncIterator[Session]:
     """The request's session, opened on the event loop (no thread hop).
 
@@ -59,7 +52,7 @@ async def get_db(request: Request, database: DatabaseDep) -> AsyncIterator[Sessi
             yield session
         return
     if database.is_sqlite:
-        async with _loop_lock(request), database.write_async() as session:
+        async with database.loop_write_queue(), database.write_async() as session:
             yield session
     else:
         async with database.write_async() as session:

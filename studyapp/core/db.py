@@ -10,7 +10,9 @@ off so that SQLAlchemy's ``BEGIN`` is real, and sessions from :meth:`Database.wr
 
 from __future__ import annotations
 
+import asyncio
 import threading
+import weakref
 from collections.abc import AsyncIterator, Iterator
 from contextlib import asynccontextmanager, contextmanager
 from typing import Any
@@ -66,6 +68,13 @@ class Database:
         # one writer at a time in this process (SQLite has one anyway): waiting here is a
         # FIFO wake-up instead of SQLite's sleeping busy handler
         self._write_lock = threading.Lock()
+        self._queues: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, asyncio.Lock] = (
+            weakref.WeakKeyDictionary())
+
+    def loop_write_queue(self) -> asyncio.Lock:
+        """An asyncio lock per running event loop, for queueing writes on the loop (an
+        ``asyncio.Lock`` must not be shared between loops, e.g. successive test clients)."""
+        return self._queues.setdefault(asyncio.get_running_loop(), asyncio.Lock())
 
     @classmethod
     def from_settings(cls, settings: Settings) -> Database:
