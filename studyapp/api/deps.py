@@ -1,8 +1,9 @@
 """Dependencies of the JSON API.
 
 - :data:`SettingsDep`, :data:`DatabaseDep`: the app's settings and :class:`Database`.
-- :data:`SessionDep`: a database session for the request; a write session
-  (``BEGIN IMMEDIATE`` on SQLite) for POST/PUT/PATCH/DELETE, a read session otherwise.
+- :data:`SessionDep`: a database session for the request, opened on the event loop; a write
+  session (``BEGIN IMMEDIATE`` + the write lock on SQLite) for POST/PUT/PATCH/DELETE, a read
+  session otherwise; closed as soon as the route returns (``scope="function"``).
 - :data:`CurrentExperimenter`: the logged-in experimenter (session cookie), 401 without one;
   a cookie-authenticated unsafe request must also send the session's CSRF token in the
   ``X-CSRF-Token`` header (403 otherwise).
