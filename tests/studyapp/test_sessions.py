@@ -117,3 +117,27 @@ def test_session_api(admin_client: TestClient, seeded: Seeded) -> None:
     assert r.status_code == 409
     r = admin_client.get(f"/api/studies/{seeded.study.id}/balance")
     assert r.status_code == 200 and r.json()["next_cb_row"] == 1
+
+
+def test_williams_design_balances_after_a_full_cycle(database: Database) -> None:
+    from studyapp.models import RatingItem, StudyProtocol
+
+    proto = StudyProtocol(
+        conditions=["a", "b", "c"], scenarios=["open"], trials_per_block=2, n_groups=2,
+        group_size=1, counterbalancing="williams", seed=5,
+        rating_items=[RatingItem(key="comfort", prompt="?", anchors={1: "lo", 7: "hi"})])
+    with database.write() as s:
+        study = make_study(s, protocol=proto)
+        people = [p for p, _ in make_participants(s, study_id=study.id, n=12)]
+        orders = []
+        for k in range(6):  # odd n = 3: a Williams design has 2n = 6 rows
+            sess = make_session(s, study=study, people=people[2 * k:2 * k + 2])
+            blocks = sessions.session_blocks(db=s, session_id=sess.id)
+            assert [len(sessions.session_detail(db=s, session_id=sess.id).blocks[0].trials)
+                    ] == [2]
+            orders.append(tuple(b.condition for b in blocks))
+            bal = sessions.balance(db=s, study_id=study.id)
+            assert bal.balanced == (k == 5)
+        assert len(set(orders)) == 6
+        # each ordered pair of distinct conditions follows directly exactly twice
+        assert {p.count for p in bal.pair_counts} == {2}
