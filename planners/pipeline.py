@@ -110,6 +110,11 @@ class PipelineConfig:
     lidar_egg_offset_m : egg shrink for scan points (0.5 m).
     size_const : egg size constant; None = per scene (UNIV 0.25, else 0.35).
     scan_velocity_mode : ``true`` (simulator velocities) or ``tracking``.
+    scan_max_cluster_m : scan clusters with a larger bounding-box diagonal are dropped as
+        static obstacles. Unlimited by default: the simulator has no walls, and a crowd of
+        pedestrians walking shoulder to shoulder chains into one long cluster (DBSCAN eps
+        0.5 m) that a finite limit would drop, hiding the nearest people (a real robot needs
+        a limit, e.g. 3 m).
     history_gate_m : nearest-match gate of the scan-point track ids (0.5 m).
     sgan_options : keyword options of ``planners.sgan.predictor.make_sgan_predictor``.
     """
@@ -125,6 +130,7 @@ class PipelineConfig:
     lidar_egg_offset_m: float = 0.5
     size_const: float | None = None
     scan_velocity_mode: Literal["true", "tracking"] = "true"
+    scan_max_cluster_m: float = math.inf
     history_gate_m: float = 0.5
     sgan_options: Mapping[str, Any] = field(default_factory=dict)
 
@@ -142,6 +148,8 @@ class PipelineConfig:
             raise ConfigError("need n_egg_points >= 3 and non-negative offsets")
         if self.size_const is not None and not self.size_const > 0:
             raise ConfigError(f"size_const must be positive, got {self.size_const}")
+        if not self.scan_max_cluster_m > 0:
+            raise ConfigError(f"scan_max_cluster_m must be positive, got {self.scan_max_cluster_m}")
         if not self.history_gate_m > 0:
             raise ConfigError(f"history_gate_m must be positive, got {self.history_gate_m}")
         self.mpc_config()  # validates the MPC options
@@ -534,7 +542,11 @@ class PipelinePlanner:
             c.lidar_egg_offset_m if lidar else 0.0,
         )
         perc: PerceptionStage = (
-            ScanPerception(velocity_mode=c.scan_velocity_mode) if lidar else PedestrianPerception()
+            ScanPerception(
+                velocity_mode=c.scan_velocity_mode, max_cluster_size_m=c.scan_max_cluster_m
+            )
+            if lidar
+            else PedestrianPerception()
         )
         grouping: GroupingStage
         rep: RepresentationStage

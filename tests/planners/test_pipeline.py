@@ -218,3 +218,14 @@ def test_unicycle_edge_planner_turns_towards_the_goal():
     a = planner.act(_obs(*PAIR, goal=(0.0, 10.0))).action  # heading +x, goal at +y
     assert a.kind == "unicycle"
     assert 0.0 <= a.a <= 0.8 and a.b > 0.0  # turns left
+
+
+def test_lidar_keeps_a_long_crowd_cluster():
+    """A row of pedestrians shoulder to shoulder chains into one > 3 m scan cluster: kept."""
+    from planners.perception import synthetic_scan
+
+    row = np.array([[2.0, y] for y in np.arange(-3.0, 3.01, 1.0)])  # 7 people, 1 m apart
+    scan = synthetic_scan(np.zeros(2), row, np.zeros_like(row), np.random.default_rng(0))
+    p = _planner("ped", "none", perceptions=("lidar",))
+    p.act(_obs([], [], scan=scan))
+    assert p.last_shapes_.shape[1] == scan[0].shape[0]
