@@ -506,6 +506,24 @@ class BalancePublic(SQLModel):
     sessions_to_balance: int | None
 
 
+class BlockProgress(SQLModel):
+    block_id: int
+    order: int
+    rated_items: list[str]
+    complete: bool
+
+
+class ParticipantProgress(SQLModel):
+    """Which of a session's blocks a participant has rated (items in key order)."""
+
+    participant_id: int
+    participant_code: str
+    group_label: str
+    withdrawn: bool
+    blocks: list[BlockProgress]
+    blocks_complete: int
+
+
 # --------------------------------------------------------------------------- rating
 class RatingBase(SQLModel):
     block_id: int

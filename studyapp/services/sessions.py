@@ -20,11 +20,14 @@ from studyapp.models import (
     BalancePublic,
     Block,
     BlockDetail,
+    BlockProgress,
     BlockPublic,
     GroupMember,
     GroupPublic,
     PairCount,
     Participant,
+    ParticipantProgress,
+    Rating,
     SessionCreate,
     SessionDetail,
     SessionPublic,
@@ -56,7 +59,8 @@ _SESSION_MOVES: dict[SessionStatus, set[SessionStatus]] = {
     SessionStatus.aborted: set(),
 }
 _TRIAL_MOVES: dict[TrialStatus, set[TrialStatus]] = {
-    TrialStatus.scheduled: {TrialStatus.running, TrialStatus.aborted},
+    # scheduled -> completed: a run sheet filled in after the trial (no "start" click)
+    TrialStatus.scheduled: {TrialStatus.running, TrialStatus.completed, TrialStatus.aborted},
     TrialStatus.running: {TrialStatus.completed, TrialStatus.aborted, TrialStatus.interrupted},
     TrialStatus.interrupted: {TrialStatus.running, TrialStatus.aborted},
     TrialStatus.completed: set(),
@@ -265,8 +269,9 @@ def get_trial(*, db: Session, trial_id: int) -> Trial:
 
 
 def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> Trial:
-    """Move a trial (scheduled -> running -> completed|aborted|interrupted, interrupted ->
-    running|aborted); starting a trial also starts a scheduled session. 409 on a bad move."""
+    """Move a trial (scheduled -> running|completed|aborted, running ->
+    completed|aborted|interrupted, interrupted -> running|aborted); running or completing a
+    trial starts a scheduled session. 409 on a bad move; one running trial per session."""
     t = get_trial(db=db, trial_id=trial_id)
     s = get_session(db=db, session_id=t.session_id)
     if s.status not in (SessionStatus.scheduled, SessionStatus.running):
@@ -281,15 +286,16 @@ def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> 
                                                    Trial.status == TrialStatus.running)).first()
             if other is not None:
                 raise Conflict(f"trial {other} of this session is still running")
-            if s.status is SessionStatus.scheduled:
-                audit.append(db=db, actor=actor, entity="session", entity_id=s.id,
-                             field="status", old=s.status.value, new="running",
-                             reason=f"trial {t.id} started")
-                s.status, s.started_at = SessionStatus.running, now
-                db.add(s)
             t.started_at = t.started_at or now
         else:
             t.ended_at = now
+        if s.status is SessionStatus.scheduled and data.status in (TrialStatus.running,
+                                                                   TrialStatus.completed):
+            audit.append(db=db, actor=actor, entity="session", entity_id=s.id,
+                         field="status", old=s.status.value, new="running",
+                         reason=f"trial {t.id} {data.status.value}")
+            s.status, s.started_at = SessionStatus.running, now
+            db.add(s)
         audit.append(db=db, actor=actor, entity="trial", entity_id=t.id, field="status",
                      old=t.status.value, new=data.status.value, reason=data.reason)
         t.status = data.status
@@ -316,6 +322,39 @@ def participant_session(*, db: Session, participant_id: int) -> StudySession | N
                col(StudySession.status).in_(_COUNTED))
         .order_by(col(StudySession.id).desc())
     ).first()
+
+
+def session_progress(*, db: Session, session_id: int) -> list[ParticipantProgress]:
+    """Per participant (group order, then code): the items rated in each block, in order."""
+    s = get_session(db=db, session_id=session_id)
+    keys = get_study(db=db, study_id=s.study_id).get_protocol().item_keys
+    blocks = session_blocks(db=db, session_id=session_id)
+    rated: dict[tuple[int, int], set[str]] = {}
+    for pid, bid, item in db.exec(
+        select(Rating.participant_id, Rating.block_id, Rating.item)
+        .join(Block, col(Block.id) == col(Rating.block_id))
+        .where(Block.session_id == session_id)
+    ):
+        rated.setdefault((pid, bid), set()).add(item)
+    out = []
+    for p, label in db.exec(
+        select(Participant, GroupRow.label)
+        .join(GroupMember, col(GroupMember.participant_id) == col(Participant.id))
+        .join(GroupRow, col(GroupRow.id) == col(GroupMember.group_id))
+        .where(GroupMember.session_id == session_id)
+        .order_by(col(GroupRow.index), col(Participant.code))
+    ):
+        cells = []
+        for b in blocks:
+            items = rated.get((p.id or 0, b.id or 0), set())
+            cells.append(BlockProgress(block_id=b.id or 0, order=b.order,
+                                       rated_items=sorted(items),
+                                       complete=set(keys) <= items))
+        out.append(ParticipantProgress(
+            participant_id=p.id or 0, participant_code=p.code, group_label=label,
+            withdrawn=p.withdrawn_at is not None, blocks=cells,
+            blocks_complete=sum(c.complete for c in cells)))
+    return out
 
 
 def balance(*, db: Session, study_id: int) -> BalancePublic:

@@ -87,7 +87,7 @@ def test_trial_status_moves(seeded: Seeded, database: Database) -> None:
         t0, t1 = trials[0].id, trials[1].id
         with pytest.raises(Conflict):
             sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
-                                data=TrialUpdate(status=TrialStatus.completed))
+                                data=TrialUpdate(status=TrialStatus.interrupted))
         t = sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
                                 data=TrialUpdate(status=TrialStatus.running))
         assert t.started_at is not None
@@ -141,3 +141,41 @@ def test_williams_design_balances_after_a_full_cycle(database: Database) -> None
         assert len(set(orders)) == 6
         # each ordered pair of distinct conditions follows directly exactly twice
         assert {p.count for p in bal.pair_counts} == {2}
+
+
+def test_run_sheet_completes_a_scheduled_trial_directly(seeded: Seeded,
+                                                         database: Database) -> None:
+    with database.write() as s:
+        trial = sessions.session_detail(db=s, session_id=seeded.session.id).blocks[0].trials[0]
+        t = sessions.mark_trial(db=s, trial_id=trial.id, actor=ACTOR, data=TrialUpdate(
+            status=TrialStatus.completed, outcome=TrialOutcome.timeout))
+        assert (t.status, t.started_at is None, t.ended_at is not None) == (
+            "completed", True, True)
+        assert sessions.get_session(db=s, session_id=seeded.session.id).status == "running"
+        with pytest.raises(Conflict):
+            sessions.mark_trial(db=s, trial_id=trial.id, actor=ACTOR,
+                                data=TrialUpdate(status=TrialStatus.running))
+
+
+def test_session_progress(seeded: Seeded, database: Database) -> None:
+    from studyapp.models import WithdrawMode
+    from studyapp.services import participants, ratings
+
+    with database.write() as s:
+        b0, b1 = seeded.blocks[0], seeded.blocks[1]
+        ratings.submit_block_ratings(db=s, token=seeded.tokens[0], block_id=b0.id,
+                                     values={"naturalness": 3, "comfort": 4},
+                                     client_submission_id="prog-0001")
+        ratings.submit_rating(db=s, token=seeded.tokens[1], data=ratings.RatingCreate(
+            block_id=b1.id, item="comfort", value=2, client_submission_id="prog-0002"))
+        participants.withdraw_participant(db=s, participant_id=seeded.participants[5].id,
+                                          mode=WithdrawMode.keep, actor=ACTOR)
+        prog = sessions.session_progress(db=s, session_id=seeded.session.id)
+    assert [p.participant_code for p in prog] == [f"T-{i:03d}" for i in range(1, 7)]
+    assert [p.group_label for p in prog] == ["A", "A", "B", "B", "C", "C"]
+    first = prog[0].blocks
+    assert [b.block_id for b in first] == [b.id for b in seeded.blocks]
+    assert (first[0].rated_items, first[0].complete) == (["comfort", "naturalness"], True)
+    assert (prog[1].blocks[1].rated_items, prog[1].blocks[1].complete) == (["comfort"], False)
+    assert [p.blocks_complete for p in prog[:2]] == [1, 0]
+    assert [p.withdrawn for p in prog] == [False] * 5 + [True]

@@ -5,7 +5,13 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
-from studyapp.models import SessionCreate, SessionDetail, SessionPublic, SessionUpdate
+from studyapp.models import (
+    ParticipantProgress,
+    SessionCreate,
+    SessionDetail,
+    SessionPublic,
+    SessionUpdate,
+)
 from studyapp.services import sessions as svc
 
 router = APIRouter(prefix="/api/sessions", tags=["sessions"])
@@ -26,6 +32,11 @@ def start_session(body: SessionCreate, db: SessionDep, user: Writer) -> SessionD
 @router.get("/{session_id}")
 def get_session(session_id: int, db: SessionDep, _user: Reader) -> SessionDetail:
     return svc.session_detail(db=db, session_id=session_id)
+
+
+@router.get("/{session_id}/progress")
+def get_progress(session_id: int, db: SessionDep, _user: Reader) -> list[ParticipantProgress]:
+    return svc.session_progress(db=db, session_id=session_id)
 
 
 @router.patch("/{session_id}")
