@@ -97,12 +97,8 @@ class Database:
         """
         if self.is_sqlite and not self._write_lock.acquire(timeout=self.lock_timeout_s):
             raise self._busy()
-        try:
-            with self._write_session() as s:
-                yield s
-        finally:
-            if self.is_sqlite:
-                self._write_lock.release()
+        with self._locked_session() as s:
+            yield s
 
     @asynccontextmanager
     async def write_async(self) -> AsyncIterator[Session]:
@@ -123,21 +119,22 @@ class Database:
                 raise
             if not acquired:
                 raise self._busy()
+        with self._locked_session() as s:
+            yield s
+
+    @contextmanager
+    def _locked_session(self) -> Iterator[Session]:
+        """A write session; releases the (already acquired, SQLite) write lock at the end."""
         try:
-            with self._write_session() as s:
-                yield s
+            with Session(self._write_engine, expire_on_commit=False) as s:
+                try:
+                    yield s
+                except BaseException:
+                    s.rollback()
+                    raise
         finally:
             if self.is_sqlite:
                 self._write_lock.release()
-
-    @contextmanager
-    def _write_session(self) -> Iterator[Session]:
-        with Session(self._write_engine, expire_on_commit=False) as s:
-            try:
-                yield s
-            except BaseException:
-                s.rollback()
-                raise
 
     def _busy(self) -> DatabaseBusy:
         return DatabaseBusy(f"the database stayed busy for {self.lock_timeout_s:g} s; retry")

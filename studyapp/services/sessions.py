@@ -70,25 +70,13 @@ _TRIAL_MOVES: dict[TrialStatus, set[TrialStatus]] = {
 
 def build_schedule(protocol: StudyProtocol, cb_row: int) -> sched.Schedule:
     """The session plan for counterbalancing row ``cb_row`` (pure; see module doc)."""
+    common = {"session_index": cb_row, "scenarios": protocol.scenarios,
+              "conditions": protocol.conditions, "trials_per_block": protocol.trials_per_block,
+              "n_groups": protocol.n_groups, "seed": protocol.seed}
     try:
         if protocol.counterbalancing == "paper":
-            return sched.paper_schedule(
-                session_index=cb_row,
-                scenarios=protocol.scenarios,
-                conditions=protocol.conditions,
-                trials_per_block=protocol.trials_per_block,
-                n_groups=protocol.n_groups,
-                seed=protocol.seed,
-                flip=protocol.flip,
-            )
-        return sched.williams_schedule(
-            session_index=cb_row,
-            scenarios=protocol.scenarios,
-            conditions=protocol.conditions,
-            trials_per_block=protocol.trials_per_block,
-            n_groups=protocol.n_groups,
-            seed=protocol.seed,
-        )
+            return sched.paper_schedule(**common, flip=protocol.flip)  # type: ignore[arg-type]
+        return sched.williams_schedule(**common)  # type: ignore[arg-type]
     except sched.ScheduleError as exc:
         raise Invalid(str(exc), field="protocol") from exc
 
