@@ -15,7 +15,7 @@ from studyapp.core.db import Database, make_engine
 from studyapp.errors import DatabaseNotMigrated
 from studyapp.main import create_app
 from studyapp.models import Trial
-from tests.factories import make_settings, seed_study, sqlite_url
+from tests.factories import make_settings, make_study, seed_study, sqlite_url
 
 
 def test_sqlite_connection_pragmas(database: Database, db_path: Path) -> None:
@@ -24,7 +24,9 @@ def test_sqlite_connection_pragmas(database: Database, db_path: Path) -> None:
         assert conn.exec_driver_sql("PRAGMA busy_timeout").scalar() == 5000
         assert conn.exec_driver_sql("PRAGMA synchronous").scalar() == 1  # NORMAL
         assert conn.exec_driver_sql("PRAGMA foreign_keys").scalar() == 1
-    assert Path(f"{db_path}-wal").exists() or db_path.exists()
+    with database.write() as s:
+        make_study(s)
+        assert Path(f"{db_path}-wal").stat().st_size > 0  # the write went to the WAL file
 
 
 def test_engine_is_per_app(settings: Settings) -> None:
