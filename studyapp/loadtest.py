@@ -1,12 +1,28 @@
 """``crowdnav loadtest``: concurrent rating submissions against a real uvicorn (a benchmark).
 
 Creates a temporary SQLite file, migrates it, seeds the paper study with enough sessions of
-6 participants, starts ``uvicorn`` in a subprocess on 127.0.0.1 (a free port), and lets
-``--clients`` concurrent ``httpx.AsyncClient`` workers send ``--requests`` rating submissions
-(``POST /api/p/{token}/ratings``) after one untimed warm-up request each (connection set-up),
-a fraction ``--duplicates`` of them repeats of an earlier
-``client_submission_id``. Prints throughput, latency percentiles, status counts and the rating
-row count, which must equal the number of unique submissions (nothing lost, nothing doubled).
+6 participants, starts ``uvicorn`` (``--loop uvloop --http httptools``, log level warning, no
+access log) in a subprocess on 127.0.0.1 (a free port) and lets ``--clients`` keep-alive
+HTTP/1.1 connections send ``--requests`` rating submissions (``POST /api/p/{token}/ratings``),
+a fraction ``--duplicates`` of them repeats of an earlier ``client_submission_id``.
+
+The clients run in this process (the server is its own process) on a small asyncio client
+over raw sockets: each request is a pre-encoded byte string and each response is read by its
+``content-length``, which costs a few tens of microseconds of client CPU per request instead of
+the milliseconds an ``httpx`` request costs; on a 2-core machine the load generator would
+otherwise take the CPU the server needs.
+
+Two modes, both bounded by ``--requests`` and ``--duration`` (no new request is sent after it):
+
+- closed loop (default): each client sends its next request when the previous one answered:
+  the saturation throughput; by Little's law the mean latency is ``clients / throughput``.
+- open loop (``--rate R``): requests are scheduled at Poisson arrival times of total rate
+  ``R`` req/s and handed to the first free client; latency counts from the scheduled time, so
+  the wait for a free connection (queueing) is included.
+
+Prints req/s, latency p50/p95/p99/max, errors, server and client CPU per request, and checks
+the database afterwards: the rating rows must be exactly the unique submissions sent (nothing
+lost, nothing doubled) with one rating audit entry each.
 """
 
 from __future__ import annotations
@@ -14,30 +30,48 @@ from __future__ import annotations
 import argparse
 import asyncio
 import datetime as dt
+import json
 import os
 import socket
 import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
-import httpx
 import numpy as np
+from sqlalchemy import func
+from sqlmodel import col, select
 
 from planners.errors import CrowdNavError
 from studyapp.core import migrate
 from studyapp.core.db import Database, make_engine
-from studyapp.models import ParticipantCreate, SessionCreate, StudyCreate, paper_protocol
-from studyapp.services import participants, ratings, sessions, studies
+from studyapp.models import (
+    AuditLog,
+    ParticipantCreate,
+    Rating,
+    SessionCreate,
+    StudyCreate,
+    paper_protocol,
+)
+from studyapp.services import participants, sessions, studies
 
 ACTOR = "system:loadtest"
+HOST = "127.0.0.1"
+GOAL_P99_MS = 50.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--requests", type=int, default=2000, help="total submissions")
-    parser.add_argument("--clients", type=int, default=50, help="concurrent clients")
+    parser.add_argument("--requests", type=int, default=3000, help="total submissions")
+    parser.add_argument("--clients", type=int, default=50, help="concurrent connections")
+    parser.add_argument("--rate", type=float, default=None,
+                        help="open loop: total arrival rate in req/s (Poisson); "
+                             "default: closed loop")
+    parser.add_argument("--duration", type=float, default=20.0,
+                        help="send no new request after this many seconds")
     parser.add_argument("--duplicates", type=float, default=0.1,
                         help="fraction of requests that repeat an earlier submission id")
     parser.add_argument("--seed", type=int, default=0)
@@ -52,7 +86,7 @@ class Job:
 
 def free_port() -> int:
     with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
+        sock.bind((HOST, 0))
         return int(sock.getsockname()[1])
 
 
@@ -99,56 +133,187 @@ def plan(unique: list[Job], n_requests: int, dup_fraction: float,
     return out
 
 
-async def drive(base_url: str, jobs: list[Job], n_clients: int) -> tuple[
-    list[float], dict[int, int], float
-]:
-    queue: asyncio.Queue[Job] = asyncio.Queue()
-    for j in jobs:
-        queue.put_nowait(j)
-    latencies: list[float] = []
-    codes: dict[int, int] = {}
-    warm = 0
-    go = asyncio.Event()
-
-    async def worker() -> None:
-        nonlocal warm
-        async with httpx.AsyncClient(base_url=base_url, timeout=30) as client:
-            # warm-up (not timed): open this client's connection, then wait for all clients
-            (await client.get("/api/codebook")).raise_for_status()
-            warm += 1
-            if warm == n_clients:
-                go.set()
-            await go.wait()
-            while True:
-                try:
-                    job = queue.get_nowait()
-                except asyncio.QueueEmpty:
-                    return
-                t0 = time.perf_counter()
-                r = await client.post(f"/api/p/{job.token}/ratings", json=job.body)
-                latencies.append(time.perf_counter() - t0)
-                codes[r.status_code] = codes.get(r.status_code, 0) + 1
-
-    tasks = [asyncio.ensure_future(worker()) for _ in range(n_clients)]
-    await go.wait()
-    t0 = time.perf_counter()
-    await asyncio.gather(*tasks)
-    return latencies, codes, time.perf_counter() - t0
+# --------------------------------------------------------------------------- HTTP client
+def encode_post(path: str, body: dict[str, object], host: str) -> bytes:
+    """One HTTP/1.1 keep-alive JSON POST as bytes."""
+    payload = json.dumps(body, separators=(",", ":")).encode()
+    head = (f"POST {path} HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
+            f"Content-Length: {len(payload)}\r\n\r\n")
+    return head.encode("ascii") + payload
 
 
-async def wait_ready(base_url: str, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
+def encode_get(path: str, host: str) -> bytes:
+    return f"GET {path} HTTP/1.1\r\nHost: {host}\r\n\r\n".encode("ascii")
+
+
+def parse_head(head: bytes) -> tuple[int, int]:
+    """``(status, content_length)`` of a response head (status line + headers + blank line).
+
+    Raises ``ValueError`` for anything this client does not read (no ``content-length``, e.g.
+    chunked bodies, or a malformed status line)."""
+    lines = head.split(b"\r\n")
+    parts = lines[0].split(b" ", 2)
+    if len(parts) < 2 or not parts[0].startswith(b"HTTP/1.") or not parts[1].isdigit():
+        raise ValueError(f"bad status line {lines[0]!r}")
+    for line in lines[1:]:
+        name, sep, value = line.partition(b":")
+        if sep and name.strip().lower() == b"content-length":
+            return int(parts[1]), int(value.strip())
+    raise ValueError("response without content-length")
+
+
+class Connection:
+    """One keep-alive connection; one request at a time."""
+
+    def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        self.reader, self.writer = reader, writer
+
+    @classmethod
+    async def open(cls, port: int) -> Connection:
+        reader, writer = await asyncio.open_connection(HOST, port)
+        sock = writer.get_extra_info("socket")
+        if sock is not None:
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return cls(reader, writer)
+
+    async def request(self, raw: bytes) -> tuple[int, bytes]:
+        self.writer.write(raw)
+        head = await self.reader.readuntil(b"\r\n\r\n")
+        status, length = parse_head(head)
+        return status, await self.reader.readexactly(length)
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+@dataclass
+class Outcome:
+    """What the clients saw: per answered request its latency (s), plus status counts."""
+
+    latencies: list[float] = field(default_factory=list)
+    send_lags: list[float] = field(default_factory=list)  # open loop: send - scheduled
+    codes: Counter[int] = field(default_factory=Counter)
+    errors: Counter[str] = field(default_factory=Counter)
+    sent: list[Job] = field(default_factory=list)
+    wall_s: float = 0.0
+    server_cpu_s: float | None = None  # over the timed part only (after the warm-up)
+    client_cpu_s: float = 0.0
+
+
+async def drive(port: int, jobs: list[Job], n_clients: int, *, rate: float | None,
+                duration_s: float, rng: np.random.Generator,
+                server_pid: int | None = None) -> Outcome:
+    """Send ``jobs`` over ``n_clients`` connections, closed loop (``rate=None``) or open loop
+    at Poisson arrivals of ``rate`` req/s; nothing new is sent after ``duration_s``. One
+    untimed warm-up request per connection first."""
+    host = f"{HOST}:{port}"
+    raws = [encode_post(f"/api/p/{j.token}/ratings", j.body, host) for j in jobs]
+    conns = await asyncio.gather(*(Connection.open(port) for _ in range(n_clients)))
+    warm = encode_get("/api/codebook", host)
+    for status, _ in await asyncio.gather(*(c.request(warm) for c in conns)):
+        if status != 200:
+            raise CrowdNavError(f"warm-up request answered {status}")
+    out = Outcome()
+    queue: asyncio.Queue[tuple[int, float]] = asyncio.Queue()
+    clock = time.perf_counter
+    cpu0 = None if server_pid is None else process_cpu_s(server_pid)
+    own0 = time.process_time()
+    t_start = clock()
+    deadline = t_start + duration_s
+
+    def check(i: int, status: int, body: bytes) -> None:
+        out.codes[status] += 1
+        if status == 200:
+            got = json.loads(body).get("client_submission_id")
+            if got != jobs[i].body["client_submission_id"]:
+                out.errors["answer for another submission"] += 1
+
+    async def one(conn: Connection, i: int, t_sched: float) -> bool:
+        out.sent.append(jobs[i])
+        try:
+            status, body = await conn.request(raws[i])
+        except (OSError, ValueError, asyncio.IncompleteReadError) as exc:
+            out.errors[type(exc).__name__] += 1
+            return False
+        out.latencies.append(clock() - t_sched)
+        check(i, status, body)
+        return True
+
+    async def closed_worker(conn: Connection, next_job: Callable[[], int | None]) -> None:
+        while (i := next_job()) is not None and clock() < deadline:
+            if not await one(conn, i, clock()):
+                return
+
+    async def open_worker(conn: Connection) -> None:
+        while True:
+            i, t_sched = await queue.get()
+            if i < 0:
+                return
+            out.send_lags.append(clock() - t_sched)
+            if not await one(conn, i, t_sched):
+                return
+
+    if rate is None:
+        it = iter(range(len(jobs)))
+
+        def next_job() -> int | None:
+            return next(it, None)
+
+        await asyncio.gather(*(closed_worker(c, next_job) for c in conns))
+    else:
+        gaps = rng.exponential(1.0 / rate, size=len(jobs))
+        when = t_start + np.cumsum(gaps) - gaps[0]  # the first request at t_start
+        workers = [asyncio.ensure_future(open_worker(c)) for c in conns]
+        for i, t in enumerate(when.tolist()):
+            if t >= deadline:
+                break
+            delay = t - clock()
+            if delay > 0:
+                await asyncio.sleep(delay)
+            queue.put_nowait((i, t))
+        for _ in conns:
+            queue.put_nowait((-1, 0.0))
+        await asyncio.gather(*workers)
+    out.wall_s = clock() - t_start
+    out.client_cpu_s = time.process_time() - own0
+    cpu1 = None if server_pid is None else process_cpu_s(server_pid)
+    if cpu0 is not None and cpu1 is not None:
+        out.server_cpu_s = cpu1 - cpu0
+    for c in conns:
+        c.close()
+    return out
+
+
+def event_loop_factory() -> Callable[[], asyncio.AbstractEventLoop]:
+    try:
+        import uvloop
+    except ImportError:  # not on this platform: the standard loop
+        return asyncio.new_event_loop
+    return uvloop.new_event_loop
+
+
+# --------------------------------------------------------------------------- server
+def wait_ready(port: int, proc: subprocess.Popen[bytes], timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
-    async with httpx.AsyncClient(base_url=base_url, timeout=2) as client:
-        while time.monotonic() < deadline:
-            if proc.poll() is not None:
-                raise CrowdNavError("uvicorn exited before it was ready")
-            try:
-                if (await client.get("/openapi.json")).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            await asyncio.sleep(0.1)
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise CrowdNavError("uvicorn exited before it was ready (are uvicorn[standard]'s "
+                                "uvloop and httptools installed?)")
+        try:
+            with socket.create_connection((HOST, port), timeout=1):
+                return
+        except OSError:
+            time.sleep(0.1)
     raise CrowdNavError(f"uvicorn not ready after {timeout_s} s")
+
+
+def start_server(url: str, port: int) -> subprocess.Popen[bytes]:
+    env = {**os.environ, "CROWDNAV_DB_URL": url}
+    return subprocess.Popen(
+        [sys.executable, "-m", "uvicorn", "--factory", "studyapp.main:create_app",
+         "--host", HOST, "--port", str(port), "--loop", "uvloop", "--http", "httptools",
+         "--log-level", "warning", "--no-access-log", "--timeout-keep-alive", "120"],
+        env=env)
 
 
 def process_cpu_s(pid: int) -> float | None:
@@ -160,54 +325,90 @@ def process_cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+# --------------------------------------------------------------------------- report
+def stored(db: Database) -> tuple[Counter[str], int]:
+    """Rating rows per ``client_submission_id`` and the number of rating audit entries."""
+    with db.read() as s:
+        cids = Counter(s.exec(select(Rating.client_submission_id)).all())
+        n_audit = s.exec(select(func.count()).select_from(AuditLog).where(
+            col(AuditLog.entity) == "rating")).one()
+    return cids, int(n_audit)
+
+
+def report(args: argparse.Namespace, out: Outcome, rows: Counter[str], n_audit: int) -> bool:
+    n = len(out.latencies)
+    mode = ("closed loop" if args.rate is None
+            else f"open loop, Poisson arrivals at {args.rate:g} req/s")
+    print(f"{mode}, {args.clients} clients: {n} answered of {len(out.sent)} sent "
+          f"in {out.wall_s:.2f} s = {n / out.wall_s:.0f} req/s")
+    if n:
+        lat = np.asarray(out.latencies) * 1000
+        p50, p95, p99 = np.percentile(lat, [50, 95, 99])
+        print(f"latency ms: p50 {p50:.1f}  p95 {p95:.1f}  p99 {p99:.1f}  max {lat.max():.1f}"
+              + ("" if args.rate is None else "  (from the scheduled send time)"))
+    else:
+        p99 = float("inf")
+    if out.send_lags:
+        lag = np.asarray(out.send_lags) * 1000
+        print(f"wait for a free client ms: p50 {np.percentile(lag, 50):.1f}  "
+              f"p99 {np.percentile(lag, 99):.1f}")
+    n_err = sum(out.errors.values()) + sum(v for k, v in out.codes.items() if k != 200)
+    print(f"status codes: {dict(sorted(out.codes.items()))}; errors: {n_err}"
+          + (f" {dict(out.errors)}" if out.errors else ""))
+    if out.server_cpu_s is not None and out.sent:
+        print(f"CPU per request: server {out.server_cpu_s / len(out.sent) * 1000:.2f} ms, "
+              f"clients {out.client_cpu_s / len(out.sent) * 1000:.2f} ms; load average "
+              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    sent = {str(j.body["client_submission_id"]) for j in out.sent}
+    doubled = sum(1 for c in rows.values() if c > 1)
+    lost = len(sent - set(rows))
+    extra = len(set(rows) - sent)
+    ok = n_err == 0 and not (doubled or lost or extra) and n_audit == len(rows)
+    print(f"rating rows: {sum(rows.values())} for {len(sent)} unique submissions sent "
+          f"({len(out.sent) - len(sent)} repeats): lost {lost}, doubled {doubled}, "
+          f"unexpected {extra}; rating audit entries {n_audit}: "
+          f"{'OK' if ok else 'MISMATCH'}")
+    if args.rate is None and n:
+        rate = n / out.wall_s
+        print(f"Little's law: {args.clients} clients / {rate:.0f} req/s = "
+              f"{args.clients / rate * 1000:.0f} ms mean latency; p99 < {GOAL_P99_MS:g} ms "
+              f"with {args.clients} clients always busy needs more than "
+              f"{args.clients / GOAL_P99_MS * 1000:.0f} req/s")
+    print(f"p99 goal < {GOAL_P99_MS:g} ms: {'met' if p99 < GOAL_P99_MS else 'NOT met'}")
+    return ok
+
+
 def run(args: argparse.Namespace) -> int:
     if args.requests < 1 or args.clients < 1 or not 0 <= args.duplicates < 1:
         raise CrowdNavError("--requests and --clients must be >= 1, --duplicates in [0, 1)")
+    if args.rate is not None and args.rate <= 0:
+        raise CrowdNavError("--rate must be > 0 req/s")
+    if args.duration <= 0:
+        raise CrowdNavError("--duration must be > 0 s")
     tmp = Path(tempfile.mkdtemp(prefix="crowdnav-loadtest-"))
     url = f"sqlite:///{tmp / 'loadtest.sqlite'}"
     migrate.upgrade(url)
     db = Database(make_engine(url))
     n_unique = max(1, round(args.requests * (1 - args.duplicates)))
+    rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
     unique = seed(db, n_unique)
-    jobs = plan(unique, args.requests, args.duplicates, np.random.default_rng(args.seed))
+    jobs = plan(unique, args.requests, args.duplicates, rng)
     print(f"seeded {len(unique)} rating slots in {time.perf_counter() - t0:.1f} s; "
-          f"{len(jobs)} requests ({len(jobs) - len(unique)} repeats), {args.clients} clients")
+          f"{len(jobs)} requests ({len(jobs) - len(unique)} repeats)")
     port = free_port()
-    env = {**os.environ, "CROWDNAV_DB_URL": url}
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "uvicorn", "--factory", "studyapp.main:create_app",
-         "--host", "127.0.0.1", "--port", str(port), "--log-level", "warning",
-         "--no-access-log"], env=env)
-    base = f"http://127.0.0.1:{port}"
+    proc = start_server(url, port)
     try:
-        asyncio.run(wait_ready(base, proc, 60))
-        cpu0, own0 = process_cpu_s(proc.pid), time.process_time()
-        latencies, codes, wall = asyncio.run(drive(base, jobs, args.clients))
-        cpu1, own1 = process_cpu_s(proc.pid), time.process_time()
+        wait_ready(port, proc, 60)
+        with asyncio.Runner(loop_factory=event_loop_factory()) as runner:
+            out = runner.run(drive(port, jobs, args.clients, rate=args.rate,
+                                   duration_s=args.duration, rng=rng, server_pid=proc.pid))
     finally:
         proc.terminate()
         proc.wait(timeout=30)
-    with db.read() as s:
-        rows = len(ratings.list_ratings(db=s))
+    rows, n_audit = stored(db)
     db.dispose()
-    lat_ms = np.asarray(latencies) * 1000
-    p50, p90, p99 = np.percentile(lat_ms, [50, 90, 99])
-    print(f"requests: {len(latencies)} in {wall:.2f} s = {len(latencies) / wall:.0f} req/s")
-    print(f"latency ms: p50 {p50:.1f}  p90 {p90:.1f}  p99 {p99:.1f}  max {lat_ms.max():.1f}")
-    print(f"status codes: {dict(sorted(codes.items()))}")
-    if cpu0 is not None and cpu1 is not None:
-        print(f"CPU per request: server {(cpu1 - cpu0) / len(jobs) * 1000:.2f} ms, "
-              f"clients {(own1 - own0) / len(jobs) * 1000:.2f} ms; machine load average "
-              f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
-    ok = rows == len(unique) and codes.get(200, 0) == len(jobs)
-    print(f"rating rows: {rows} (unique submissions {len(unique)}): "
-          f"{'nothing lost or doubled' if ok else 'MISMATCH'}")
-    rate = len(latencies) / wall
-    print(f"closed loop (Little's law): {args.clients} clients / {rate:.0f} req/s = "
-          f"{args.clients / rate * 1000:.0f} ms mean wait; p99 < 50 ms at this concurrency "
-          f"needs more than {args.clients / 0.05:.0f} req/s")
-    print(f"p99 goal < 50 ms: {'met' if p99 < 50 else 'NOT met'}")
+    ok = report(args, out, rows, n_audit)
     if args.keep:
         print(f"database kept: {url}")
     else:
