@@ -11,6 +11,7 @@ off so that SQLAlchemy's ``BEGIN`` is real, and sessions from :meth:`Database.wr
 from __future__ import annotations
 
 import asyncio
+import sqlite3
 import threading
 import weakref
 from collections.abc import AsyncIterator, Iterator
@@ -20,6 +21,7 @@ from typing import Any
 import anyio.to_thread
 from sqlalchemy import Engine, create_engine, event
 from sqlalchemy.engine import make_url
+from sqlalchemy.exc import DBAPIError
 from sqlmodel import Session
 
 from studyapp.core.config import Settings
@@ -52,7 +54,13 @@ def make_engine(db_url: str, *, busy_timeout_ms: int = 5000, echo: bool = False)
     @event.listens_for(engine, "begin")
     def _on_begin(conn: Any) -> None:
         immediate = conn.get_execution_options().get(_IMMEDIATE, False)
-        conn.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
+        # straight on the sqlite3 connection: exec_driver_sql's statement machinery cost more
+        # than the BEGIN itself on the rating hot path (echo does not show this line)
+        sql = "BEGIN IMMEDIATE" if immediate else "BEGIN"
+        try:
+            conn.connection.driver_connection.execute(sql)
+        except sqlite3.Error as exc:  # the same wrapped error exec_driver_sql raises
+            raise DBAPIError.instance(sql, None, exc, sqlite3.Error) from exc
 
     return engine
 

@@ -11,14 +11,16 @@ same (participant, block, item) under a new id is 409. Each stored rating is aud
 
 from __future__ import annotations
 
+import hmac
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any, cast
 
-from sqlalchemy import bindparam, insert
+from sqlalchemy import Row, Table, and_, bindparam, insert, or_
 from sqlalchemy.exc import IntegrityError
 from sqlmodel import Session, col, select
 
-from studyapp.core.security import hash_token, token_matches
+from studyapp.core.security import hash_token
 from studyapp.errors import Conflict, Invalid, NotFound
 from studyapp.models import (
     SCALE_MAX,
@@ -60,70 +62,90 @@ class RatingContext:
     item_keys: tuple[str, ...]
 
 
-# The hot path's statements, built once (building a select costs more than running it here);
-# values are bound per call.
-_BY_TOKEN = select(Participant.id, Participant.code, Participant.token_hash,
-                   Participant.withdrawn_at).where(Participant.token_hash == bindparam("digest"))
-_BLOCK_CONTEXT = (
-    select(Study.protocol, select(GroupMember.group_id).where(
-        GroupMember.session_id == Block.session_id,
-        GroupMember.participant_id == bindparam("pid")).exists())
-    .select_from(Block)
-    .join(StudySession, col(StudySession.id) == col(Block.session_id))
-    .join(Study, col(Study.id) == col(StudySession.study_id))
-    .where(Block.id == bindparam("block_id"))
-)
-_BY_CID = select(Rating).where(Rating.client_submission_id == bindparam("cid"))
-_SAME_ITEM = select(Rating.id).where(
-    Rating.participant_id == bindparam("pid"), Rating.block_id == bindparam("block_id"),
-    Rating.item == bindparam("item"))
-_INSERT = insert(Rating).returning(col(Rating.id))
+# The hot path's statements, built once on the tables (Core, not ORM entities) and run on the
+# session's connection: the ORM layer (entity loading, bulk-insert persistence) cost more than
+# SQLite itself here. Values are bound per call.
+_P: Table = cast(Table, Participant.__table__)
+_B: Table = cast(Table, Block.__table__)
+_G: Table = cast(Table, GroupMember.__table__)
+_S: Table = cast(Table, StudySession.__table__)
+_ST: Table = cast(Table, Study.__table__)
+_R: Table = cast(Table, Rating.__table__)
 
-
-def _participant_row(db: Session, token: str) -> tuple[int, str]:
-    digest = hash_token(token)
-    row = db.exec(_BY_TOKEN, params={"digest": digest}).first()
-    if row is None or not token_matches(token, row[2]) or row[3] is not None:
-        raise NotFound("unknown or expired participant link")
-    return int(row[0] or 0), str(row[1])
+_BY_TOKEN = select(_P.c.id, _P.c.code, _P.c.token_hash, _P.c.withdrawn_at).where(
+    _P.c.token_hash == bindparam("digest"))
+# token and block in one statement: the participant's row plus the block's study protocol
+# (NULL: no such block) and whether the participant is in the block's session
+_BLOCK_SESSION = select(_B.c.session_id).where(_B.c.id == bindparam("block_id"))
+_BY_TOKEN_AND_BLOCK = select(
+    *_BY_TOKEN.selected_columns,
+    select(_ST.c.protocol)
+    .select_from(_B.join(_S, _S.c.id == _B.c.session_id).join(_ST, _ST.c.id == _S.c.study_id))
+    .where(_B.c.id == bindparam("block_id")).scalar_subquery(),
+    select(_G.c.group_id).where(_G.c.session_id == _BLOCK_SESSION.scalar_subquery(),
+                                _G.c.participant_id == _P.c.id).exists(),
+).where(_P.c.token_hash == bindparam("digest"))
+# the row with this client_submission_id and/or the row of this (participant, block, item):
+# both checks in one statement (each side is a unique index)
+_RATING_COLS = (_R.c.id, _R.c.participant_id, _R.c.block_id, _R.c.item, _R.c.value,
+                _R.c.client_submission_id, _R.c.submitted_at)
+_CID_OR_SAME_ITEM = select(*_RATING_COLS).where(or_(
+    _R.c.client_submission_id == bindparam("cid"),
+    and_(_R.c.participant_id == bindparam("pid"), _R.c.block_id == bindparam("block_id"),
+         _R.c.item == bindparam("item"))))
+_BY_CID = select(*_RATING_COLS).where(_R.c.client_submission_id == bindparam("cid"))
+_INSERT = insert(_R).returning(_R.c.id)
 
 
 def rating_context(*, db: Session, token: str, block_id: object) -> RatingContext:
     """Check token and block: the block exists (422 ``block_id``) and belongs to a session the
     token's participant is in (404); returns the study version's item keys."""
-    pid, code = _participant_row(db, token)
-    if isinstance(block_id, bool) or not isinstance(block_id, int):
+    conn = db.connection()
+    digest = hash_token(token)
+    is_id = isinstance(block_id, int) and not isinstance(block_id, bool)
+    row = (conn.execute(_BY_TOKEN_AND_BLOCK, {"digest": digest, "block_id": block_id}) if is_id
+           else conn.execute(_BY_TOKEN, {"digest": digest})).first()
+    # found by equality on the digest; the constant-time compare of the stored digest stays
+    # (no second hash of the token)
+    if row is None or not hmac.compare_digest(digest, row[2]) or row[3] is not None:
+        raise NotFound("unknown or expired participant link")
+    if not is_id:
         raise Invalid("must be a block id", field="block_id")
-    row = db.exec(_BLOCK_CONTEXT, params={"pid": pid, "block_id": block_id}).first()
-    if row is None:
+    assert isinstance(block_id, int)
+    if row[4] is None:
         raise Invalid(f"block {block_id} does not exist", field="block_id")
-    if not row[1]:
+    if not row[5]:
         raise NotFound(f"block {block_id} not found for this participant")
-    keys = tuple(str(i["key"]) for i in row[0]["rating_items"])
-    return RatingContext(participant_id=pid, participant_code=code, block_id=block_id,
-                         item_keys=keys)
+    keys = tuple(str(i["key"]) for i in row[4]["rating_items"])
+    return RatingContext(participant_id=int(row[0]), participant_code=str(row[1]),
+                         block_id=block_id, item_keys=keys)
+
+
+def _public(row: Row[Any], code: str) -> RatingPublic:
+    return RatingPublic(id=row[0], participant_code=code, block_id=row[2], item=row[3],
+                        value=row[4], client_submission_id=row[5], submitted_at=row[6])
 
 
 def _store(
     db: Session, ctx: RatingContext, *, item: str, value: int, cid: str
 ) -> tuple[RatingPublic, bool]:
     """Insert one rating (no commit) or return the existing one for ``cid``."""
-    existing = db.exec(_BY_CID, params={"cid": cid}).first()
+    conn = db.connection()
+    rows = conn.execute(_CID_OR_SAME_ITEM, {"cid": cid, "pid": ctx.participant_id,
+                                            "block_id": ctx.block_id, "item": item}).all()
+    existing = next((r for r in rows if r[5] == cid), None)
     if existing is not None:
-        same = (existing.participant_id, existing.block_id, existing.item, existing.value) == (
-            ctx.participant_id, ctx.block_id, item, value)
+        same = tuple(existing[1:5]) == (ctx.participant_id, ctx.block_id, item, value)
         if not same:
             raise Conflict(f"client_submission_id {cid!r} was used for a different rating")
-        return to_public(existing, ctx.participant_code), False
-    dup = db.exec(_SAME_ITEM, params={"pid": ctx.participant_id, "block_id": ctx.block_id,
-                                      "item": item}).first()
-    if dup is not None:
+        return _public(existing, ctx.participant_code), False
+    if rows:
         raise Conflict(f"{item!r} for block {ctx.block_id} is already rated")
     now = utcnow()
     values = {"participant_id": ctx.participant_id, "block_id": ctx.block_id, "item": item,
               "value": value, "client_submission_id": cid, "submitted_at": now,
               "utc_offset_min": local_utc_offset_min(now)}
-    rid = int(db.execute(_INSERT, values).scalar_one())
+    rid = int(conn.execute(_INSERT, values).scalar_one())
     audit.append(db=db, actor=f"participant:{ctx.participant_code}", entity="rating",
                  entity_id=rid, field="value", new="stored",
                  reason=f"block {ctx.block_id} item {item}")  # no value: see participants
@@ -143,11 +165,11 @@ def submit_rating(*, db: Session, token: str, data: RatingCreate) -> tuple[Ratin
         db.commit()
     except IntegrityError:  # a concurrent writer on a non-SQLite back-end
         db.rollback()
-        again = db.exec(select(Rating).where(
-            Rating.client_submission_id == data.client_submission_id)).first()
+        again = db.connection().execute(
+            _BY_CID, {"cid": data.client_submission_id}).first()
         if again is None:
             raise
-        return to_public(again, ctx.participant_code), False
+        return _public(again, ctx.participant_code), False
     return out
 
 

@@ -6,19 +6,35 @@ repeat of the same ``client_submission_id`` (nothing is stored twice).
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from typing import Annotated
 
-from studyapp.api.deps import Reader, SessionDep
+from fastapi import APIRouter, Depends, Request
+from sqlmodel import Session
+
+from studyapp.api.deps import Reader, SessionDep, get_db
 from studyapp.models import RatingCreate, RatingPublic
 from studyapp.services import ratings as svc
 
 router = APIRouter(tags=["ratings"])
+_request_session = asynccontextmanager(get_db)
+
+
+async def _hot_session(request: Request) -> AsyncIterator[Session]:
+    """:data:`SessionDep` (the same :func:`get_db`) without its sync ``get_database``
+    sub-dependency, which FastAPI runs in a worker thread: one thread hop less per rating."""
+    async with _request_session(request, request.app.state.db) as session:
+        yield session
+
+
+HotSessionDep = Annotated[Session, Depends(_hot_session, scope="function")]
 
 
 @router.post("/api/p/{token}/ratings")
-async def submit_rating(token: str, body: RatingCreate, db: SessionDep) -> RatingPublic:
-    # async on purpose: the write (a few ms, one writer at a time anyway) runs on the event
-    # loop, which saves the thread hops that dominated the load benchmark
+async def submit_rating(token: str, body: RatingCreate, db: HotSessionDep) -> RatingPublic:
+    # async on purpose: the write (about a millisecond, one writer at a time anyway) runs on
+    # the event loop, which saves the thread hops that dominated the load benchmark
     rating, _created = svc.submit_rating(db=db, token=token, data=body)
     return rating
 
