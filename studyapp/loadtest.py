@@ -62,6 +62,7 @@ from studyapp.services import participants, sessions, studies
 ACTOR = "system:loadtest"
 HOST = "127.0.0.1"
 GOAL_P99_MS = 50.0
+STALL_S = 60.0  # give up this long after --duration with requests still open
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -400,9 +401,18 @@ def run(args: argparse.Namespace) -> int:
     proc = start_server(url, port)
     try:
         wait_ready(port, proc, 60)
+        print(f"server: uvicorn pid {proc.pid} (1 process, uvloop + httptools) on "
+              f"{HOST}:{port}; clients: pid {os.getpid()}, {args.clients} keep-alive "
+              f"connections")
         with asyncio.Runner(loop_factory=event_loop_factory()) as runner:
-            out = runner.run(drive(port, jobs, args.clients, rate=args.rate,
-                                   duration_s=args.duration, rng=rng, server_pid=proc.pid))
+            try:
+                out = runner.run(asyncio.wait_for(
+                    drive(port, jobs, args.clients, rate=args.rate, duration_s=args.duration,
+                          rng=rng, server_pid=proc.pid),
+                    args.duration + STALL_S))
+            except TimeoutError:
+                raise CrowdNavError(f"requests still unanswered {STALL_S:g} s after "
+                                    f"--duration; the server stalled") from None
     finally:
         proc.terminate()
         proc.wait(timeout=30)
