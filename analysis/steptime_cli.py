@@ -48,7 +48,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=int, default=3, help="recorded trials per scene")
     parser.add_argument("--steps", type=int, default=80, help="steps per trial at most")
     parser.add_argument("--warmup", type=int, default=3, help="unmeasured steps per planner")
-    parser.add_argument("--data-root", default=None, help="ETH/UCY root (default: shared)")
+    parser.add_argument("--dataset-root", "--data-root", dest="data_root", default=None,
+                        help="ETH/UCY root (default: ../shared/datasets/eth_ucy)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", default=None, help="write per-step rows (.csv or .parquet)")
 
