@@ -88,6 +88,10 @@ class ScanPerception:
         estimates velocities from cluster centroids.
     gate_m : tracking only: a centroid further than this from every previous centroid is new
         and gets zero velocity (1.0 m).
+    clusterer : ``"components"`` (default) labels the scan by connected components of the
+        eps-graph (:func:`planners.grouping.cluster_points`), which is exactly scikit-learn's
+        DBSCAN with ``min_samples=1`` (tested) at a fraction of its per-call overhead;
+        ``"sklearn"`` calls ``sklearn.cluster.DBSCAN(eps_m, min_samples=1)`` itself.
 
     Attributes
     ----------
@@ -106,7 +110,10 @@ class ScanPerception:
         max_cluster_points: int | None = None,
         velocity_mode: VelocityMode = "true",
         gate_m: float = 1.0,
+        clusterer: str = "components",
     ) -> None:
+        if clusterer not in ("components", "sklearn"):
+            raise ConfigError(f"clusterer must be 'components' or 'sklearn', got {clusterer!r}")
         if not eps_m > 0:
             raise ConfigError(f"eps_m must be positive, got {eps_m}")
         if not max_cluster_size_m > 0:
@@ -124,6 +131,7 @@ class ScanPerception:
         self.max_cluster_points = max_cluster_points
         self.velocity_mode = velocity_mode
         self.gate_m = gate_m
+        self.clusterer = clusterer
         self.reset()
 
     def reset(self) -> None:
@@ -146,7 +154,7 @@ class ScanPerception:
             if obs.scan_m is None
             else np.asarray(obs.scan_m, dtype=float).reshape(-1, 2)
         )
-        labels = cluster_points(pts, self.eps_m)
+        labels = self._cluster(pts)
         n_clusters = int(labels.max()) + 1 if labels.size else 0
         counts = np.bincount(labels, minlength=n_clusters)
         centroids = np.zeros((n_clusters, 2))
@@ -179,6 +187,16 @@ class ScanPerception:
         self.labels_, self.kept_, self.centroids_ = labels, kept, centroids
         self._t_prev_s = float(obs.t_s)
         return Entities(pts[kept], vel[kept], is_scan=True)
+
+    def _cluster(self, pts: np.ndarray) -> np.ndarray:
+        """(M,) cluster labels 0..C-1 of the (M, 2) scan points."""
+        if self.clusterer == "components" or pts.shape[0] == 0:
+            return cluster_points(pts, self.eps_m)
+        from sklearn.cluster import DBSCAN
+
+        raw = DBSCAN(eps=self.eps_m, min_samples=1).fit_predict(pts)
+        _, labels = np.unique(raw, return_inverse=True)
+        return labels.astype(np.int64)
 
     def _track(self, centroids: np.ndarray, t_s: float, dt_s: float) -> np.ndarray:
         """(C, 2) velocity of each cluster from its nearest previous centroid within the gate."""

@@ -161,3 +161,27 @@ def test_scan_to_pentagon_of_one_pedestrian() -> None:
     assert 3.0 < p_c[0] < 3.6 and abs(p_c[1]) < 0.3  # in front of the near surface
     assert p_l[1] > 0.4 and p_r[1] < -0.4  # spans the pedestrian's width
     assert np.all(pent[0, 3:, 0] > pent[0, [2, 0], 0])  # offset behind, away from the robot
+
+
+@pytest.mark.parametrize("velocity_mode", ["true", "tracking"])
+def test_sklearn_clusterer_gives_the_same_entities(velocity_mode: str) -> None:
+    """scikit-learn's DBSCAN and the components clusterer agree on crowded scans."""
+    rng = np.random.default_rng(3)
+    fast = ScanPerception(velocity_mode=velocity_mode)
+    ref = ScanPerception(velocity_mode=velocity_mode, clusterer="sklearn")
+    for step in range(5):
+        pos = rng.uniform(-6, 6, size=(30, 2))
+        pos = pos[np.hypot(*pos.T) > 1.0]
+        vel = rng.normal(0, 1, size=pos.shape)
+        scan, scan_vel = synthetic_scan(np.zeros(2), pos, vel, rng)
+        obs = _obs(0.1 * step, scan, scan_vel)
+        a, b = fast.fit_predict(obs), ref.fit_predict(obs)
+        np.testing.assert_array_equal(fast.labels_, ref.labels_)
+        np.testing.assert_allclose(a.pos_m, b.pos_m)
+        np.testing.assert_allclose(a.vel_mps, b.vel_mps)
+    assert fast.labels_.max() >= 5  # a crowd, not one blob
+
+
+def test_unknown_clusterer() -> None:
+    with pytest.raises(ConfigError, match="clusterer"):
+        ScanPerception(clusterer="kmeans")
