@@ -233,9 +233,102 @@ def _components_grid(points: np.ndarray, eps: float, within: np.ndarray) -> np.n
     return _components_edges(n, np.concatenate(src), np.concatenate(dst))
 
 
+def _cell_union_kernel(
+    pts: np.ndarray,
+    ukeys: np.ndarray,
+    starts: np.ndarray,
+    offsets: np.ndarray,
+    eps2: float,
+) -> np.ndarray:  # pragma: no cover - compiled by numba; checked against scikit-learn in tests
+    """Union-find over occupied grid cells; (C,) root cell of every cell.
+
+    ``pts`` (n, 2) are sorted by cell; cell ``c`` holds ``pts[starts[c]:starts[c + 1]]`` and
+    has key ``ukeys[c]`` (sorted). Every point of a cell is within eps of every other, so a
+    cell is one node; two cells join when a pair across them is within eps (squared
+    ``eps2``). ``offsets`` are the key differences of the neighbour cells (one of each +-pair).
+    """
+    n_cells = ukeys.shape[0]
+    parent = np.arange(n_cells)
+    for c in range(n_cells):
+        for o in range(offsets.shape[0]):
+            target = ukeys[c] + offsets[o]
+            d = np.searchsorted(ukeys, target)
+            if d >= n_cells or ukeys[d] != target:
+                continue
+            ra = c
+            while parent[ra] != ra:
+                ra = parent[ra]
+            rb = d
+            while parent[rb] != rb:
+                rb = parent[rb]
+            if ra == rb:
+                continue
+            joined = False
+            for i in range(starts[c], starts[c + 1]):
+                for j in range(starts[d], starts[d + 1]):
+                    dx = pts[i, 0] - pts[j, 0]
+                    dy = pts[i, 1] - pts[j, 1]
+                    if dx * dx + dy * dy <= eps2:
+                        joined = True
+                        break
+                if joined:
+                    break
+            if joined:
+                if ra < rb:
+                    parent[rb] = ra
+                else:
+                    parent[ra] = rb
+    for c in range(n_cells):
+        r = c
+        while parent[r] != r:
+            r = parent[r]
+        parent[c] = r
+    return parent
+
+
+try:  # numba compiles the kernel on first use (cached on disk); the k-d tree grid otherwise
+    import numba
+
+    _cell_union = numba.njit(cache=True, nogil=True)(_cell_union_kernel)
+except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
+    _cell_union = None
+
+
+def _components_cells(points: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray | None:
+    """Eps-graph components by union-find over grid cells (numba); (n,) keys.
+
+    Same cells as :func:`_components_grid` (side just under ``eps / sqrt(2)``, the ``within``
+    label part of the key); the kernel joins neighbour cells at the first pair within eps and
+    skips cell pairs already joined. Returns None without numba or when keys would overflow.
+    """
+    if _cell_union is None:
+        return None
+    side = eps / np.sqrt(2.0) * (1.0 - 1e-9)
+    scaled = np.floor(points / side)
+    scaled -= scaled.min(axis=0) - 2.0
+    span = scaled.max(axis=0) + 3.0
+    w = (within - within.min()).astype(float)
+    if (w.max() + 1.0) * span[0] * span[1] >= 2.0**62:
+        return None
+    cell = scaled.astype(np.int64)
+    span_y = int(span[1])
+    key = (w.astype(np.int64) * int(span[0]) + cell[:, 0]) * span_y + cell[:, 1]
+    order = np.argsort(key, kind="stable")
+    ukeys, starts, cid = np.unique(key[order], return_index=True, return_inverse=True)
+    starts = np.append(starts, order.shape[0]).astype(np.int64)
+    offsets = (_HALF_OFFSETS[:, 0] * span_y + _HALF_OFFSETS[:, 1]).astype(np.int64)
+    root = _cell_union(np.ascontiguousarray(points[order]), ukeys, starts, offsets, eps * eps)
+    keys = np.empty(points.shape[0], dtype=np.int64)
+    keys[order] = root[cid.reshape(-1)]
+    return keys
+
+
 def _components_radius(points: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray:
     """Components of the Euclidean eps-graph (``<= eps``) restricted to equal ``within``."""
     if points.shape[0] >= _GRID_MIN_POINTS:
+        keys = _components_cells(points, eps, within)
+        if keys is not None:
+            return keys
         keys = _components_grid(points, eps, within)
         if keys is not None:
             return keys

@@ -9,6 +9,7 @@ from sklearn.cluster import DBSCAN
 from planners.errors import ConfigError
 from planners.grouping import (
     GroupingParams,
+    _components_cells,
     _components_grid,
     _components_pairs,
     cluster_points,
@@ -171,6 +172,26 @@ def test_grid_and_pair_searches_match_sklearn_within_labels() -> None:
         assert grid is not None
         assert same_partition(grid, ref)
         assert same_partition(_components_pairs(pts, eps, within), ref)
+        cells = _components_cells(pts, eps, within)
+        assert cells is not None
+        assert same_partition(cells, ref)
+
+
+def test_cell_union_matches_sklearn_on_dense_scan_arcs() -> None:
+    """Scan-like input: dense arcs 0.02 m apart, some gaps just under / over eps."""
+    rng = np.random.default_rng(5)
+    arcs = []
+    for _ in range(25):
+        c = rng.uniform(-8, 8, 2)
+        ang = np.linspace(0, np.pi, int(rng.integers(20, 60))) + rng.uniform(0, 2 * np.pi)
+        arcs.append(c + 0.5 * np.column_stack([np.cos(ang), np.sin(ang)]))
+    pts = np.concatenate(arcs)
+    for eps in (0.5, 1.0, 1.5):
+        ref = DBSCAN(eps=eps, min_samples=1).fit_predict(pts)
+        cells = _components_cells(pts, eps, np.zeros(pts.shape[0], dtype=np.int64))
+        assert cells is not None
+        assert same_partition(cells, ref)
+        assert same_partition(cluster_points(pts, eps), ref)
 
 
 def test_grid_search_falls_back_on_huge_extents() -> None:
