@@ -548,7 +548,7 @@ def run_bench(
     n_skipped = len(unique) - len(todo)
     if n_skipped:
         note(f"resuming: {n_skipped} of {len(unique)} jobs already stored in {rows_dir(out)}")
-    bar = tqdm(total=len(todo), desc="bench", unit="trial", disable=not progress, leave=False)
+    bar = tqdm(total=len(todo), desc="bench", unit="trial", disable=not progress, leave=True)
     try:
         if config.workers == 1 or len(todo) <= 1:
             for j in todo:
