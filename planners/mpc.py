@@ -122,7 +122,7 @@ def _arc_offsets(
     return np.stack([x, y], axis=-1)
 
 
-def holonomic_rollouts(
+def holonomic_fan(
     v_max_mps: float = 1.75,
     horizon: int = 8,
     dt_s: float = 0.1,
@@ -150,7 +150,7 @@ def holonomic_rollouts(
     return Rollouts(offsets, offsets[:, 0, :] / dt_s)
 
 
-def unicycle_rollouts(
+def unicycle_fan(
     v_max_mps: float = 0.8,
     omega_max_radps: float = math.pi / 4,
     horizon: int = 8,
@@ -178,6 +178,30 @@ def unicycle_rollouts(
     offsets = np.concatenate([moving, np.zeros((1, horizon, 2))])
     commands = np.concatenate([np.stack([vv.ravel(), ww.ravel()], axis=1), np.zeros((1, 2))])
     return Rollouts(offsets, commands)
+
+
+def holonomic_rollouts(
+    v_max_mps: float = 1.75, horizon: int = 8, dt_s: float = 0.1
+) -> np.ndarray:
+    """(109, horizon, 2) holonomic rollout positions relative to the robot, metres.
+
+    The positions of :func:`holonomic_fan` (same order); use the fan for the commands.
+    """
+    return holonomic_fan(v_max_mps, horizon, dt_s).offsets_m
+
+
+def unicycle_rollouts(
+    v_max_mps: float = 0.8,
+    omega_max_radps: float = math.pi / 4,
+    horizon: int = 8,
+    dt_s: float = 0.1,
+    heading_rad: float = 0.0,
+) -> np.ndarray:
+    """(82, horizon, 2) differential-drive rollout positions relative to the robot, metres.
+
+    The positions of :func:`unicycle_fan` (same order); use the fan for the commands.
+    """
+    return unicycle_fan(v_max_mps, omega_max_radps, horizon, dt_s, heading_rad).offsets_m
 
 
 def rollout_costs(
@@ -252,12 +276,12 @@ class SamplingMpc:
         self.config = config or MpcConfig()
         c = self.config
         if c.kinematics == "holonomic":
-            self.rollouts_ = holonomic_rollouts(
+            self.rollouts_ = holonomic_fan(
                 c.v_max_mps, c.horizon, c.dt_s, n_headings=c.n_headings,
                 speed_fractions=c.speed_fractions,
             )
         else:
-            self.rollouts_ = unicycle_rollouts(
+            self.rollouts_ = unicycle_fan(
                 c.v_max_mps, c.omega_max_radps, c.horizon, c.dt_s, 0.0,
                 n_linear=c.n_linear, n_angular=c.n_angular,
             )

@@ -12,8 +12,10 @@ from planners.mpc import (
     MpcConfig,
     RobotState,
     SamplingMpc,
+    holonomic_fan,
     holonomic_rollouts,
     rollout_costs,
+    unicycle_fan,
     unicycle_rollouts,
 )
 
@@ -24,8 +26,19 @@ def _square(center, half):
                      [cx - half, cy + half]])
 
 
+def test_public_rollout_arrays():
+    r = holonomic_rollouts(v_max_mps=1.75, horizon=8, dt_s=0.1)
+    assert isinstance(r, np.ndarray) and r.shape == (109, 8, 2)
+    np.testing.assert_array_equal(r, holonomic_fan().offsets_m)
+    assert unicycle_rollouts().shape == (82, 8, 2)
+    # a 5-step horizon at half speed: straight full-speed rollouts end at 5 * 0.1 * 0.875
+    r5 = holonomic_rollouts(v_max_mps=0.875, horizon=5)
+    assert r5.shape == (109, 5, 2)
+    np.testing.assert_allclose(np.linalg.norm(r5[0, -1]), 0.4375)
+
+
 def test_holonomic_count_and_end_points():
-    ro = holonomic_rollouts()
+    ro = holonomic_fan()
     assert ro.offsets_m.shape == (109, 8, 2)
     assert ro.commands.shape == (109, 2)
     # standing still is last and never moves
@@ -46,7 +59,7 @@ def test_holonomic_count_and_end_points():
 
 
 def test_holonomic_arcs_turn_left_and_right():
-    ro = holonomic_rollouts()
+    ro = holonomic_fan()
     # heading index 6 is +16.4 deg from +y; take the one closest to +y ... use index of
     # heading 0 by construction: find straight full-speed rollout ending nearest (0, 1.4)
     straight = ro.offsets_m[0:108:9, -1]
@@ -64,14 +77,14 @@ def test_holonomic_arcs_turn_left_and_right():
 
 
 def test_unicycle_count_and_ends():
-    ro = unicycle_rollouts()
+    ro = unicycle_fan()
     assert ro.offsets_m.shape == (82, 8, 2)
     np.testing.assert_array_equal(ro.commands[-1], [0.0, 0.0])
     # full speed, zero yaw rate: (0.8, 0) command, ends 0.64 m along +x
     i = int(np.flatnonzero((ro.commands[:, 0] == 0.8) & (np.abs(ro.commands[:, 1]) < 1e-12))[0])
     np.testing.assert_allclose(ro.offsets_m[i, -1], [0.64, 0.0], atol=1e-12)
     # heading pi/2 rotates the fan to +y
-    ro90 = unicycle_rollouts(heading_rad=math.pi / 2)
+    ro90 = unicycle_fan(heading_rad=math.pi / 2)
     np.testing.assert_allclose(ro90.offsets_m[i, -1], [0.0, 0.64], atol=1e-12)
 
 
