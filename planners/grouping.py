@@ -181,6 +181,28 @@ def _components_edges(n: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
     return keys.astype(np.int64)
 
 
+def _cell_keys(
+    points: np.ndarray, eps: float, within: np.ndarray
+) -> tuple[np.ndarray, int] | None:
+    """Grid cell of every point, ``(keys (n,) int64, span_y)``; None if keys would overflow.
+
+    Square cells of side just under ``eps / sqrt(2)`` (all points of a cell are within eps of
+    each other); the ``within`` label is part of the key, so cells of different labels differ.
+    A neighbour ``(dx, dy)`` cells away has key ``key + dx * span_y + dy``.
+    """
+    side = eps / np.sqrt(2.0) * (1.0 - 1e-9)
+    scaled = np.floor(points / side)
+    scaled -= scaled.min(axis=0) - 2.0  # cells >= 2, so neighbours never go negative
+    span = scaled.max(axis=0) + 3.0
+    w = (within - within.min()).astype(float)
+    if (w.max() + 1.0) * span[0] * span[1] >= 2.0**62:
+        return None
+    cell = scaled.astype(np.int64)
+    span_y = int(span[1])
+    key = (w.astype(np.int64) * int(span[0]) + cell[:, 0]) * span_y + cell[:, 1]
+    return key, span_y
+
+
 def _components_grid(points: np.ndarray, eps: float, within: np.ndarray) -> np.ndarray | None:
     """Eps-graph components with O(n) edges, for dense point sets such as scans; (n,) keys.
 
@@ -193,16 +215,10 @@ def _components_grid(points: np.ndarray, eps: float, within: np.ndarray) -> np.n
     when the cell keys would overflow int64 (then use :func:`_components_pairs`).
     """
     n = points.shape[0]
-    side = eps / np.sqrt(2.0) * (1.0 - 1e-9)
-    scaled = np.floor(points / side)
-    scaled -= scaled.min(axis=0) - 2.0  # cells >= 2, so neighbours never go negative
-    span = scaled.max(axis=0) + 3.0
-    w = (within - within.min()).astype(float)
-    if (w.max() + 1.0) * span[0] * span[1] >= 2.0**62:
+    cells = _cell_keys(points, eps, within)
+    if cells is None:
         return None
-    cell = scaled.astype(np.int64)
-    span_y = int(span[1])
-    key = (w.astype(np.int64) * int(span[0]) + cell[:, 0]) * span_y + cell[:, 1]
+    key, span_y = cells
     ukeys, first, cid = np.unique(key, return_index=True, return_inverse=True)
     cid = cid.reshape(-1)
     target_key = key[:, None] + (_HALF_OFFSETS[:, 0] * span_y + _HALF_OFFSETS[:, 1])
@@ -301,18 +317,10 @@ def _components_cells(points: np.ndarray, eps: float, within: np.ndarray) -> np.
     label part of the key); the kernel joins neighbour cells at the first pair within eps and
     skips cell pairs already joined. Returns None without numba or when keys would overflow.
     """
-    if _cell_union is None:
+    cells = None if _cell_union is None else _cell_keys(points, eps, within)
+    if cells is None:
         return None
-    side = eps / np.sqrt(2.0) * (1.0 - 1e-9)
-    scaled = np.floor(points / side)
-    scaled -= scaled.min(axis=0) - 2.0
-    span = scaled.max(axis=0) + 3.0
-    w = (within - within.min()).astype(float)
-    if (w.max() + 1.0) * span[0] * span[1] >= 2.0**62:
-        return None
-    cell = scaled.astype(np.int64)
-    span_y = int(span[1])
-    key = (w.astype(np.int64) * int(span[0]) + cell[:, 0]) * span_y + cell[:, 1]
+    key, span_y = cells
     order = np.argsort(key, kind="stable")
     ukeys, starts, cid = np.unique(key[order], return_index=True, return_inverse=True)
     starts = np.append(starts, order.shape[0]).astype(np.int64)
