@@ -15,19 +15,11 @@ from urllib.parse import quote
 from fastapi import Depends, HTTPException, Request
 from starlette.datastructures import FormData
 
-from studyapp.core.db import Database
+from studyapp.api.deps import DatabaseDep  # the JSON API's: app.state.db from create_app
 from studyapp.core.security import csrf_token, session_user_id, verify_csrf
 from studyapp.errors import Forbidden, NotFound
 from studyapp.models import Experimenter, Role
 from studyapp.services.experimenters import get_experimenter
-
-
-def get_database(request: Request) -> Database:
-    """The app's :class:`Database` (``app.state.db``, set by ``create_app``)."""
-    return request.app.state.db
-
-
-DatabaseDep = Annotated[Database, Depends(get_database)]
 
 
 def _login_redirect(request: Request) -> HTTPException:
