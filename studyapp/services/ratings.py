@@ -16,7 +16,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, cast
 
-from sqlalchemy import Row, Table, and_, bindparam, insert, or_
+from sqlalchemy import Table, and_, bindparam, insert, or_
+from sqlalchemy import inspect as sa_inspect
+from sqlalchemy import select as core_select
 from sqlalchemy.exc import IntegrityError
 from sqlmodel import Session, col, select
 
@@ -65,35 +67,35 @@ class RatingContext:
 # The hot path's statements, built once on the tables (Core, not ORM entities) and run on the
 # session's connection: the ORM layer (entity loading, bulk-insert persistence) cost more than
 # SQLite itself here. Values are bound per call.
-_P: Table = cast(Table, Participant.__table__)
-_B: Table = cast(Table, Block.__table__)
-_G: Table = cast(Table, GroupMember.__table__)
-_S: Table = cast(Table, StudySession.__table__)
-_ST: Table = cast(Table, Study.__table__)
-_R: Table = cast(Table, Rating.__table__)
+_P: Table = cast(Table, sa_inspect(Participant).local_table)
+_B: Table = cast(Table, sa_inspect(Block).local_table)
+_G: Table = cast(Table, sa_inspect(GroupMember).local_table)
+_S: Table = cast(Table, sa_inspect(StudySession).local_table)
+_ST: Table = cast(Table, sa_inspect(Study).local_table)
+_R: Table = cast(Table, sa_inspect(Rating).local_table)
 
-_BY_TOKEN = select(_P.c.id, _P.c.code, _P.c.token_hash, _P.c.withdrawn_at).where(
+_BY_TOKEN = core_select(_P.c.id, _P.c.code, _P.c.token_hash, _P.c.withdrawn_at).where(
     _P.c.token_hash == bindparam("digest"))
 # token and block in one statement: the participant's row plus the block's study protocol
 # (NULL: no such block) and whether the participant is in the block's session
-_BLOCK_SESSION = select(_B.c.session_id).where(_B.c.id == bindparam("block_id"))
-_BY_TOKEN_AND_BLOCK = select(
+_BLOCK_SESSION = core_select(_B.c.session_id).where(_B.c.id == bindparam("block_id"))
+_BY_TOKEN_AND_BLOCK = core_select(
     *_BY_TOKEN.selected_columns,
-    select(_ST.c.protocol)
+    core_select(_ST.c.protocol)
     .select_from(_B.join(_S, _S.c.id == _B.c.session_id).join(_ST, _ST.c.id == _S.c.study_id))
     .where(_B.c.id == bindparam("block_id")).scalar_subquery(),
-    select(_G.c.group_id).where(_G.c.session_id == _BLOCK_SESSION.scalar_subquery(),
+    core_select(_G.c.group_id).where(_G.c.session_id == _BLOCK_SESSION.scalar_subquery(),
                                 _G.c.participant_id == _P.c.id).exists(),
 ).where(_P.c.token_hash == bindparam("digest"))
 # the row with this client_submission_id and/or the row of this (participant, block, item):
 # both checks in one statement (each side is a unique index)
 _RATING_COLS = (_R.c.id, _R.c.participant_id, _R.c.block_id, _R.c.item, _R.c.value,
                 _R.c.client_submission_id, _R.c.submitted_at)
-_CID_OR_SAME_ITEM = select(*_RATING_COLS).where(or_(
+_CID_OR_SAME_ITEM = core_select(*_RATING_COLS).where(or_(
     _R.c.client_submission_id == bindparam("cid"),
     and_(_R.c.participant_id == bindparam("pid"), _R.c.block_id == bindparam("block_id"),
          _R.c.item == bindparam("item"))))
-_BY_CID = select(*_RATING_COLS).where(_R.c.client_submission_id == bindparam("cid"))
+_BY_CID = core_select(*_RATING_COLS).where(_R.c.client_submission_id == bindparam("cid"))
 _INSERT = insert(_R).returning(_R.c.id)
 
 
@@ -103,7 +105,7 @@ def rating_context(*, db: Session, token: str, block_id: object) -> RatingContex
     conn = db.connection()
     digest = hash_token(token)
     is_id = isinstance(block_id, int) and not isinstance(block_id, bool)
-    row = (conn.execute(_BY_TOKEN_AND_BLOCK, {"digest": digest, "block_id": block_id}) if is_id
+    row: Any = (conn.execute(_BY_TOKEN_AND_BLOCK, {"digest": digest, "block_id": block_id}) if is_id
            else conn.execute(_BY_TOKEN, {"digest": digest})).first()
     # found by equality on the digest; the constant-time compare of the stored digest stays
     # (no second hash of the token)
@@ -121,7 +123,8 @@ def rating_context(*, db: Session, token: str, block_id: object) -> RatingContex
                          block_id=block_id, item_keys=keys)
 
 
-def _public(row: Row[Any], code: str) -> RatingPublic:
+def _public(row: Any, code: str) -> RatingPublic:
+    """A rating row of ``_RATING_COLS`` (a Core ``Row``) as its public model."""
     return RatingPublic(id=row[0], participant_code=code, block_id=row[2], item=row[3],
                         value=row[4], client_submission_id=row[5], submitted_at=row[6])
 
