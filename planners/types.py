@@ -15,11 +15,13 @@ import numpy as np
 
 SCENES: tuple[str, ...] = ("eth", "hotel", "zara1", "zara2", "univ")
 TASKS: tuple[str, ...] = ("flow", "cross")
-MODES: tuple[str, ...] = ("offline", "online")
-PERCEPTIONS: tuple[str, ...] = ("perfect", "lidar")
-
 Kinematics = Literal["holonomic", "unicycle"]
 Task = Literal["flow", "cross"]
+Mode = Literal["offline", "online"]
+Perception = Literal["perfect", "lidar"]
+
+MODES: tuple[Mode, ...] = ("offline", "online")
+PERCEPTIONS: tuple[Perception, ...] = ("perfect", "lidar")
 
 
 @dataclass(frozen=True, eq=False)
