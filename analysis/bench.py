@@ -43,7 +43,7 @@ import pyarrow.parquet as pq
 
 from planners.errors import ConfigError, CrowdNavError
 from planners.registry import PLANNERS, get_spec
-from planners.types import MODES, PERCEPTIONS, SCENES, TASKS, Trajectories, Trial
+from planners.types import MODES, PERCEPTIONS, SCENES, TASKS, BenchmarkTrial, Trajectories
 
 SYNTHETIC_SCENES: tuple[str, ...] = ("synthetic",)
 """Scenes built into the code (no shared data needed); they have generated trials only."""
@@ -146,7 +146,7 @@ class Job:
     planner: str
     mode: str
     perception: str
-    trial: Trial
+    trial: BenchmarkTrial
     time_factor: float
     base_seed: int
     seed: int
@@ -200,11 +200,11 @@ def job_seed(seed: int, scene: str, trial_id: int) -> int:
     return int(ss.generate_state(1)[0])
 
 
-def load_trials(config: BenchConfig) -> list[Trial]:
+def load_trials(config: BenchConfig) -> list[BenchmarkTrial]:
     """The trials of ``config.scenes`` from ``config.trials``, in list order (scene by scene)."""
     from planners.sim.trials import trials_for
 
-    out: list[Trial] = []
+    out: list[BenchmarkTrial] = []
     for scene in config.scenes:
         out.extend(
             trials_for(
@@ -219,13 +219,13 @@ def load_trials(config: BenchConfig) -> list[Trial]:
 
 
 def select_trials(
-    trials: Sequence[Trial],
+    trials: Sequence[BenchmarkTrial],
     *,
     scenes: Sequence[str] | None = None,
     tasks: Sequence[str] | None = None,
     per_scenario: int | None = None,
     trial_ids: Sequence[int] | None = None,
-) -> list[Trial]:
+) -> list[BenchmarkTrial]:
     """Filter ``trials`` keeping their order.
 
     ``trial_ids`` keeps the listed ``trial_id`` values (an id not in ``trials`` raises
@@ -250,7 +250,7 @@ def select_trials(
         selected = [t for t in selected if t.task in tasks]
     if per_scenario is not None:
         counts: dict[tuple[str, str], int] = {}
-        kept: list[Trial] = []
+        kept: list[BenchmarkTrial] = []
         for t in selected:
             k = (t.scene, t.task)
             if counts.get(k, 0) < per_scenario:
@@ -280,7 +280,7 @@ def _json_default(value: Any) -> Any:
 
 
 def expand_jobs(
-    config: BenchConfig, trials: Sequence[Trial], *, code_version: str = ""
+    config: BenchConfig, trials: Sequence[BenchmarkTrial], *, code_version: str = ""
 ) -> tuple[list[Job], list[str]]:
     """The grid as jobs (planner x mode x perception x trial, in that nesting order).
 
@@ -362,7 +362,7 @@ def _plain(value: Any) -> Any:
     return value
 
 
-def trial_fields(t: Trial) -> dict[str, Any]:
+def trial_fields(t: BenchmarkTrial) -> dict[str, Any]:
     """A trial's columns in the results table."""
     return {
         "trial_id": int(t.trial_id),

@@ -25,7 +25,7 @@ from analysis.bench import ROWS_DIR, BenchConfig, Job, job_seed, plan_jobs, run_
 from analysis.bench_cli import _names, _positive_int
 from analysis.summary import format_summary, write_summary
 from planners.registry import PLANNERS
-from planners.types import TASKS, Trial
+from planners.types import TASKS, BenchmarkTrial
 
 DEMO_SCENE = "synthetic"
 DEMO_CANDIDATES: tuple[str, ...] = ("straight", "edge-mpc", "group-linear", "ped-linear")
@@ -68,7 +68,7 @@ def demo_config(
 
 
 def plot_trial(
-    trial: Trial, planners: Sequence[str], path: Path, *, base_seed: int = 0
+    trial: BenchmarkTrial, planners: Sequence[str], path: Path, *, base_seed: int = 0
 ) -> Path:
     """Draw the crowd and each planner's robot path on ``trial`` (offline, perfect) to ``path``.
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from planners.paths import dataset_root
-from planners.types import Observation, Trajectories, Trial
+from planners.types import BenchmarkTrial, Observation, Trajectories
 
 DATA_SCENES: tuple[str, ...] = ("eth", "zara1", "univ")
 SYNTHETIC_SCENES: tuple[str, ...] = ("synthetic",)
@@ -54,7 +54,7 @@ def default_scenes(root: str | None = None) -> tuple[str, ...]:
 
 def record_trial(
     traj: Trajectories,
-    trial: Trial,
+    trial: BenchmarkTrial,
     perception: str,
     *,
     rng: np.random.Generator,

@@ -30,7 +30,7 @@ import numpy as np
 from analysis.bench_cli import _positive_int
 from planners.errors import ConfigError
 from planners.sim.env import CrowdEnv, SimConfig
-from planners.types import MODES, PERCEPTIONS, Action, Trajectories, Trial
+from planners.types import MODES, PERCEPTIONS, Action, BenchmarkTrial, HolonomicAction, Trajectories
 
 
 @dataclass(frozen=True)
@@ -85,11 +85,12 @@ def _median_rate(fn: Callable[[], int], repeats: int) -> tuple[float, float]:
 def _straight(env: CrowdEnv) -> Action:
     delta = env.goal_m - env.robot_pos_m
     v = delta / max(float(np.hypot(*delta)), 1e-9) * env.config.v_max_mps
-    return Action.holonomic(v[0], v[1])
+    return HolonomicAction(v[0], v[1])
 
 
 def sim_steps_rate(
-    traj: Trajectories, trial: Trial, config: SimConfig, *, steps: int, action: str, seed: int,
+    traj: Trajectories, trial: BenchmarkTrial, config: SimConfig, *, steps: int, action: str,
+    seed: int,
     repeats: int,
 ) -> tuple[float, float]:
     """Median env steps per wall and per CPU second over ``repeats`` runs of ``steps`` steps."""
@@ -97,7 +98,7 @@ def sim_steps_rate(
 
     def run() -> int:
         env.reset(seed=seed, options={"trial": trial})
-        act = _straight(env) if action == "straight" else Action.holonomic(0.0, 0.0)
+        act = _straight(env) if action == "straight" else HolonomicAction(0.0, 0.0)
         for _ in range(steps):
             _, _, term, trunc, _ = env.step(act)
             if term or trunc:
@@ -140,7 +141,7 @@ def lidar_rates(
     return fast, naive
 
 
-def _first_trial(scene: str, source: str) -> Trial:
+def _first_trial(scene: str, source: str) -> BenchmarkTrial:
     from planners.sim.trials import trials_for
 
     trials = trials_for(scene, source)

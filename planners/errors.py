@@ -4,9 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from crowdnav.errors import CrowdNavError
 
-class CrowdNavError(Exception):
-    """Base of every error raised by the planners and the simulator."""
+__all__ = [
+    "ConfigError",
+    "CrowdNavError",
+    "DataFileError",
+    "UnknownPlannerError",
+]
 
 
 class DataFileError(CrowdNavError):

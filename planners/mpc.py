@@ -36,7 +36,7 @@ import numpy as np
 
 from planners.errors import ConfigError
 from planners.geometry.polygon import nearest_signed_distance
-from planners.types import Action, Kinematics, Observation
+from planners.types import Action, HolonomicAction, Kinematics, Observation, UnicycleAction
 
 
 @dataclass(frozen=True)
@@ -319,5 +319,5 @@ class SamplingMpc:
         self.last_costs_, self.last_index_ = costs, best
         a, b = self.rollouts_.commands[best]
         if self.config.kinematics == "holonomic":
-            return Action.holonomic(a, b)
-        return Action.unicycle(a, b)
+            return HolonomicAction(a, b)
+        return UnicycleAction(a, b)

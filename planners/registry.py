@@ -16,7 +16,14 @@ from typing import Any
 import numpy as np
 
 from planners.errors import UnknownPlannerError
-from planners.types import Action, Kinematics, Observation, Planner, PlanResult
+from planners.types import (
+    HolonomicAction,
+    Kinematics,
+    Observation,
+    Planner,
+    PlanResult,
+    UnicycleAction,
+)
 
 
 @dataclass(frozen=True)
@@ -78,13 +85,13 @@ class StraightPlanner:
         speed = min(self.v_max_mps, dist / self._dt_s)
         if self.kinematics == "holonomic":
             v = delta / dist * speed if dist > 1e-9 else np.zeros(2)
-            action = Action.holonomic(v[0], v[1])
+            action = HolonomicAction(v[0], v[1])
         else:
             err = float(np.arctan2(delta[1], delta[0]) - obs.robot_heading_rad)
             err = (err + np.pi) % (2 * np.pi) - np.pi
             omega = float(np.clip(err / self._dt_s, -self.omega_max_radps, self.omega_max_radps))
             fwd = speed * max(0.0, float(np.cos(err)))
-            action = Action.unicycle(fwd, omega)
+            action = UnicycleAction(fwd, omega)
         return PlanResult(action, {"mpc": time.perf_counter() - t0})
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
-from typing import Literal, Protocol, runtime_checkable
+from typing import ClassVar, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -67,7 +67,7 @@ class Trajectories:
 
 
 @dataclass(frozen=True)
-class Trial:
+class BenchmarkTrial:
     """One benchmark trial: a robot start/goal over a window of a scene.
 
     ``start_frame`` is on the scene's true 10 Hz time base (HOTEL corrected to 25 fps).
@@ -124,24 +124,33 @@ class Observation:
 
 
 @dataclass(frozen=True)
-class Action:
-    """A velocity command.
+class HolonomicAction:
+    """A holonomic velocity command: ``(vx_mps, vy_mps)`` in the world frame."""
 
-    Holonomic robots use ``(vx_mps, vy_mps)`` in the world frame. Differential-drive
-    (unicycle) robots use ``(v_mps, omega_radps)``: forward speed and yaw rate.
-    """
+    vx_mps: float
+    vy_mps: float
+    kind: ClassVar[Kinematics] = "holonomic"
 
-    kind: Kinematics
-    a: float
-    b: float
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "vx_mps", float(self.vx_mps))
+        object.__setattr__(self, "vy_mps", float(self.vy_mps))
 
-    @classmethod
-    def holonomic(cls, vx_mps: float, vy_mps: float) -> Action:
-        return cls("holonomic", float(vx_mps), float(vy_mps))
 
-    @classmethod
-    def unicycle(cls, v_mps: float, omega_radps: float) -> Action:
-        return cls("unicycle", float(v_mps), float(omega_radps))
+@dataclass(frozen=True)
+class UnicycleAction:
+    """A differential-drive command: forward speed ``v_mps`` and yaw rate ``omega_radps``."""
+
+    v_mps: float
+    omega_radps: float
+    kind: ClassVar[Kinematics] = "unicycle"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "v_mps", float(self.v_mps))
+        object.__setattr__(self, "omega_radps", float(self.omega_radps))
+
+
+Action = HolonomicAction | UnicycleAction
+"""A velocity command of either kind; ``action.kind`` says which."""
 
 
 STAGES: tuple[str, ...] = ("perception", "grouping", "representation", "prediction", "mpc")

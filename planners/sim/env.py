@@ -1,6 +1,6 @@
 """The crowd-navigation simulator with the Gymnasium contract (no gym dependency).
 
-``CrowdEnv(trajectories, config)`` runs one :class:`~planners.types.Trial` at a time::
+``CrowdEnv(trajectories, config)`` runs one :class:`~planners.types.BenchmarkTrial` at a time::
 
     env = CrowdEnv(traj, SimConfig(mode="online", perception="lidar"))
     obs, info = env.reset(seed=0, options={"trial": trial})
@@ -51,11 +51,12 @@ from planners.types import (
     MODES,
     PERCEPTIONS,
     Action,
+    BenchmarkTrial,
+    HolonomicAction,
     Kinematics,
     Observation,
     Outcome,
     Trajectories,
-    Trial,
 )
 
 __all__ = ["CrowdEnv", "SimConfig", "integrate_unicycle"]
@@ -162,7 +163,7 @@ class CrowdEnv:
             OrcaCrowd(trajectories, config.orca, config.dt_s) if config.mode == "online" else None
         )
         self._rng = np.random.default_rng()
-        self.trial: Trial | None = None
+        self.trial: BenchmarkTrial | None = None
         self.steps = 0
         self.frame = 0
         self.outcome = Outcome.RUNNING
@@ -181,8 +182,8 @@ class CrowdEnv:
     ) -> tuple[Observation, dict[str, Any]]:
         """Start ``options["trial"]``; ``seed`` seeds the LiDAR noise generator."""
         trial = (options or {}).get("trial")
-        if not isinstance(trial, Trial):
-            raise ConfigError('CrowdEnv.reset needs options={"trial": Trial}')
+        if not isinstance(trial, BenchmarkTrial):
+            raise ConfigError('CrowdEnv.reset needs options={"trial": BenchmarkTrial}')
         if trial.scene != self.trajectories.scene:
             raise ConfigError(
                 f"trial {trial.trial_id} is for scene {trial.scene!r}, "
@@ -247,15 +248,15 @@ class CrowdEnv:
     # -- internals -------------------------------------------------------------------------
     def _move_robot(self, action: Action) -> tuple[np.ndarray, float, np.ndarray]:
         cfg = self.config
-        if action.kind == "holonomic":
-            v = np.array([action.a, action.b], dtype=float)
+        if isinstance(action, HolonomicAction):
+            v = np.array([action.vx_mps, action.vy_mps], dtype=float)
             speed = float(np.hypot(*v))
             if speed > cfg.v_max_mps:
                 v *= cfg.v_max_mps / speed
             heading = float(math.atan2(v[1], v[0])) if speed > 1e-9 else self.robot_heading_rad
             return self.robot_pos_m + v * cfg.dt_s, heading, v
-        v = float(np.clip(action.a, -cfg.v_max_mps, cfg.v_max_mps))
-        w = float(np.clip(action.b, -cfg.omega_max_radps, cfg.omega_max_radps))
+        v = float(np.clip(action.v_mps, -cfg.v_max_mps, cfg.v_max_mps))
+        w = float(np.clip(action.omega_radps, -cfg.omega_max_radps, cfg.omega_max_radps))
         pos, heading = integrate_unicycle(self.robot_pos_m, self.robot_heading_rad, v, w, cfg.dt_s)
         return pos, heading, v * np.array([math.cos(heading), math.sin(heading)])
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from planners.errors import ConfigError
 from planners.sim.env import CrowdEnv
-from planners.types import STAGES, Outcome, Planner, Trial
+from planners.types import STAGES, BenchmarkTrial, Outcome, Planner
 
 __all__ = ["EpisodeResult", "TrialMetrics", "run_episode"]
 
@@ -92,7 +92,7 @@ def _nanmin(values: list[float]) -> float:
 
 
 def run_episode(
-    env: CrowdEnv, planner: Planner, trial: Trial, *, seed: int = 0, record: bool = False
+    env: CrowdEnv, planner: Planner, trial: BenchmarkTrial, *, seed: int = 0, record: bool = False
 ) -> EpisodeResult:
     """Run ``planner`` on ``trial`` until success, collision or time-out.
 

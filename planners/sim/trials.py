@@ -1,6 +1,6 @@
 """Benchmark trials: the G-MPC trial list and the paper's trial generator (REFERENCE.md §2).
 
-Two sources of :class:`planners.types.Trial`:
+Two sources of :class:`planners.types.BenchmarkTrial`:
 
 * :func:`load_gmpc_trials` reads ``shared/benchmarks/gmpc_v1_trials.csv`` (732 trials) or the
   100-trial tuning list, labels Flow/Cross from the start/goal pair and moves HOTEL start
@@ -34,7 +34,7 @@ from planners.errors import ConfigError, CrowdNavError, DataFileError
 from planners.paths import ENV_BENCHMARKS, benchmarks_root
 from planners.sim.datasets import load_scene
 from planners.sim.scenes import SCENE_SPECS, Pair, Point, SceneSpec, scene_spec
-from planners.types import SCENES, Task, Trajectories, Trial
+from planners.types import SCENES, BenchmarkTrial, Task, Trajectories
 
 DT_S = 0.1
 V_MAX_MPS = 1.75
@@ -114,7 +114,7 @@ def load_gmpc_trials(
     time_factor: float = 6.0,
     tune: bool = False,
     true_time_base: bool = True,
-) -> list[Trial]:
+) -> list[BenchmarkTrial]:
     """Read the G-MPC trial list (``gmpc_v1_trials.csv``, or the tuning list with ``tune``).
 
     Parameters
@@ -128,7 +128,7 @@ def load_gmpc_trials(
 
     Returns
     -------
-    One :class:`Trial` per row in file order, ``trial_id`` = row index (0-based),
+    One :class:`BenchmarkTrial` per row in file order, ``trial_id`` = row index (0-based),
     ``source`` = ``gmpc`` (``gmpc-tune`` for the tuning list).
 
     Raises
@@ -141,7 +141,7 @@ def load_gmpc_trials(
     if not csv_path.is_file():
         raise DataFileError(csv_path, "file not found")
     source = "gmpc-tune" if tune else "gmpc"
-    trials: list[Trial] = []
+    trials: list[BenchmarkTrial] = []
     with csv_path.open(newline="") as fh:
         reader = csv.reader(fh)
         header = next(reader, None)
@@ -167,7 +167,7 @@ def _parse_row(
     time_factor: float,
     true_time_base: bool,
     source: str,
-) -> Trial:
+) -> BenchmarkTrial:
     if len(row) != len(CSV_COLUMNS):
         raise DataFileError(path, f"expected {len(CSV_COLUMNS)} columns, got {len(row)}", line)
     scene = row[0].strip()
@@ -194,7 +194,7 @@ def _parse_row(
         )
     if true_time_base and spec.reference_fps != spec.video_fps:
         frame = _round_half_up(frame * spec.reference_fps / spec.video_fps)
-    return Trial(
+    return BenchmarkTrial(
         trial_id=trial_id,
         scene=scene,
         task=task,
@@ -242,7 +242,7 @@ def generate_trials(
     min_peds: int = 5,
     clearance_m: float = 1.0,
     v_max_mps: float = V_MAX_MPS,
-) -> list[Trial]:
+) -> list[BenchmarkTrial]:
     """Trials of ``traj`` by the paper's rule (see the module docstring).
 
     Parameters
@@ -265,7 +265,7 @@ def generate_trials(
         raise ConfigError("min_peds >= 1, clearance_m >= 0 and v_max_mps > 0 are required")
     triggers = trigger_frames(traj, spec, every_s=every_s, min_peds=min_peds)
     centre = spec.region_centre_m
-    trials: list[Trial] = []
+    trials: list[BenchmarkTrial] = []
     for task, (start, goal) in _directions(spec):
         lead = travel_steps(start, centre, v_max_mps=v_max_mps, dt_s=traj.dt_s)
         limit = time_limit_steps(start, goal, time_factor=time_factor, v_max_mps=v_max_mps,
@@ -279,7 +279,7 @@ def generate_trials(
                 clearance_m
             ):
                 continue
-            trials.append(Trial(
+            trials.append(BenchmarkTrial(
                 trial_id=len(trials),
                 scene=traj.scene if traj.scene else spec.name,
                 task=task,
@@ -301,7 +301,7 @@ def trials_for(
     seed: int = 0,
     trials_path: str | Path | None = None,
     hotel_fps: float | None = None,
-) -> list[Trial]:
+) -> list[BenchmarkTrial]:
     """The trials of one scene for the benchmark runner.
 
     Parameters
@@ -330,7 +330,7 @@ def trials_for(
 # --------------------------------------------------------------------------- counts
 
 
-def _split(trials: Sequence[Trial]) -> tuple[int, int, int]:
+def _split(trials: Sequence[BenchmarkTrial]) -> tuple[int, int, int]:
     flow = sum(t.task == "flow" for t in trials)
     return len(trials), flow, len(trials) - flow
 

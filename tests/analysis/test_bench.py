@@ -20,7 +20,7 @@ from analysis.bench import (
 )
 from planners import registry
 from planners.errors import ConfigError, UnknownPlannerError
-from planners.types import Trial
+from planners.types import BenchmarkTrial
 
 HAVE_SIM = all(
     importlib.util.find_spec(m) is not None
@@ -29,12 +29,12 @@ HAVE_SIM = all(
 needs_sim = pytest.mark.skipif(not HAVE_SIM, reason="planners.sim env/episode/trials missing")
 
 
-def _trial(i: int, scene: str, task: str) -> Trial:
-    return Trial(i, scene, task, (0.0, float(i)), (10.0, float(i)), 100 + i, 60, "gmpc")
+def _trial(i: int, scene: str, task: str) -> BenchmarkTrial:
+    return BenchmarkTrial(i, scene, task, (0.0, float(i)), (10.0, float(i)), 100 + i, 60, "gmpc")
 
 
 @pytest.fixture
-def trials() -> list[Trial]:
+def trials() -> list[BenchmarkTrial]:
     spec = [("eth", "flow")] * 3 + [("eth", "cross")] * 2 + [("hotel", "flow")] * 2
     return [_trial(i, s, t) for i, (s, t) in enumerate(spec)]
 

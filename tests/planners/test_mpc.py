@@ -130,7 +130,7 @@ def test_picks_rollout_towards_goal_without_obstacles():
     # so the winner is an arc starting at -16.4 deg and bending back towards +y.)
     ends = mpc.rollouts_world(robot)[:, -1]
     assert mpc.last_index_ == int(np.argmin(np.linalg.norm(ends - goal, axis=1)))
-    assert a.b > 1.6 and abs(a.a) < 0.6  # mostly towards +y at nearly full speed
+    assert a.vy_mps > 1.6 and abs(a.vx_mps) < 0.6  # mostly towards +y at nearly full speed
 
 
 def test_obstacle_in_the_way_makes_it_deviate():
@@ -140,7 +140,7 @@ def test_obstacle_in_the_way_makes_it_deviate():
     free = mpc.command(robot, np.zeros((8, 0, 4, 2)), goal)
     wall = np.broadcast_to(_square((0.0, 1.2), 0.6), (8, 1, 4, 2))
     blocked = mpc.command(robot, wall, goal)
-    assert (free.a, free.b) != (blocked.a, blocked.b)
+    assert free != blocked
     # the chosen rollout never enters the square
     best = mpc.rollouts_world(robot)[mpc.last_index_]
     from planners.geometry.polygon import signed_distance
@@ -152,7 +152,7 @@ def test_unicycle_controller_turns_to_goal():
     mpc = SamplingMpc(MpcConfig(kinematics="unicycle", v_max_mps=0.8))
     a = mpc.command(RobotState(np.zeros(2), heading_rad=0.0), np.zeros((8, 0, 4, 2)), [0.0, 5.0])
     assert a.kind == "unicycle"
-    assert a.b == pytest.approx(math.pi / 4)  # full left turn towards +y
+    assert a.omega_radps == pytest.approx(math.pi / 4)  # full left turn towards +y
 
 
 def test_config_validation():

@@ -158,7 +158,7 @@ def test_closed_loop_avoids_a_standing_group(name):
     closest = np.inf
     for step in range(120):
         a = planner.act(_obs(peds, np.zeros((2, 2)), robot=robot, goal=goal, t=0.1 * step)).action
-        robot = robot + 0.1 * np.array([a.a, a.b])
+        robot = robot + 0.1 * np.array([a.vx_mps, a.vy_mps])
         closest = min(closest, np.linalg.norm(peds - robot, axis=1).min())
         if np.linalg.norm(goal - robot) < 1.0:
             break
@@ -177,7 +177,7 @@ def test_edge_linear_closed_loop_with_walkers():
     for step in range(150):
         now = pos + 0.1 * step * vel
         a = planner.act(_obs(now, vel, robot=robot, goal=goal, t=0.1 * step)).action
-        robot = robot + 0.1 * np.array([a.a, a.b])
+        robot = robot + 0.1 * np.array([a.vx_mps, a.vy_mps])
         closest = min(closest, np.linalg.norm(pos + 0.1 * (step + 1) * vel - robot, axis=1).min())
         if np.linalg.norm(goal - robot) < 1.0:
             break
@@ -217,7 +217,7 @@ def test_unicycle_edge_planner_turns_towards_the_goal():
     planner.reset(scene="eth", goal_m=np.array([0.0, 10.0]), dt_s=0.1)
     a = planner.act(_obs(*PAIR, goal=(0.0, 10.0))).action  # heading +x, goal at +y
     assert a.kind == "unicycle"
-    assert 0.0 <= a.a <= 0.8 and a.b > 0.0  # turns left
+    assert 0.0 <= a.v_mps <= 0.8 and a.omega_radps > 0.0  # turns left
 
 
 def test_lidar_keeps_a_long_crowd_cluster():

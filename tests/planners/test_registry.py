@@ -9,7 +9,7 @@ import pytest
 
 from planners.errors import CrowdNavError, UnknownPlannerError
 from planners.registry import PLANNERS, get_spec, make_planner
-from planners.types import STAGES, Observation, Planner
+from planners.types import STAGES, HolonomicAction, Observation, Planner, UnicycleAction
 
 CASES = [(name, p) for name, spec in sorted(PLANNERS.items()) for p in spec.perceptions]
 
@@ -84,8 +84,13 @@ def test_contract(name, perception):
         result = planner.act(observation(step, perception))
         a = result.action
         assert a.kind == planner.kinematics
-        assert np.isfinite([a.a, a.b]).all()
-        assert np.hypot(a.a, a.b) <= v_max + 1e-9
+        if isinstance(a, HolonomicAction):
+            assert np.isfinite([a.vx_mps, a.vy_mps]).all()
+            assert np.hypot(a.vx_mps, a.vy_mps) <= v_max + 1e-9
+        else:
+            assert isinstance(a, UnicycleAction)
+            assert np.isfinite([a.v_mps, a.omega_radps]).all()
+            assert abs(a.v_mps) <= v_max + 1e-9
         assert set(result.timings_s) <= set(STAGES)
         assert all(t >= 0 for t in result.timings_s.values())
         if name != "straight":
@@ -98,7 +103,7 @@ def test_same_input_same_output(name, perception):
     for _ in range(2):
         planner = _ready(name)
         actions.append([
-            (r.action.a, r.action.b)
+            r.action
             for r in (planner.act(observation(s, perception)) for s in range(3))
         ])
     assert actions[0] == actions[1]
@@ -145,4 +150,4 @@ def test_empty_scene_heads_for_the_goal(name, perception):
     else:
         empty = dict(scan_m=np.zeros((0, 2)), scan_vel_mps=np.zeros((0, 2)))
     a = planner.act(dataclasses.replace(obs, **empty)).action
-    assert a.a > 1.0  # the goal is at +x
+    assert a.vx_mps > 1.0  # the goal is at +x

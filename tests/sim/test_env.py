@@ -9,14 +9,14 @@ import pytest
 
 from planners.errors import ConfigError, CrowdNavError
 from planners.sim.env import CrowdEnv, SimConfig, integrate_unicycle
-from planners.types import Action, Outcome, Trial
+from planners.types import Action, BenchmarkTrial, HolonomicAction, Outcome, UnicycleAction
 from tests.sim.test_orca import line, make_traj
 
-STOP = Action.holonomic(0.0, 0.0)
+STOP = HolonomicAction(0.0, 0.0)
 
 
-def trial(start=(0.0, 0.0), goal=(20.0, 0.0), start_frame=0, limit=200) -> Trial:
-    return Trial(0, "test", "flow", start, goal, start_frame, limit)
+def trial(start=(0.0, 0.0), goal=(20.0, 0.0), start_frame=0, limit=200) -> BenchmarkTrial:
+    return BenchmarkTrial(0, "test", "flow", start, goal, start_frame, limit)
 
 
 def drive(env: CrowdEnv, action: Action, n: int = 10_000):
@@ -33,7 +33,7 @@ def test_straight_robot_hits_replayed_pedestrian_at_the_right_step():
     # Distance after k steps: 5.03 - 0.1 k < 0.5 first at k = 46 (distance 0.43 m).
     env = CrowdEnv(make_traj({1: (0, line((5.03, 0), (5.03, 0), 300))}))
     env.reset(seed=0, options={"trial": trial()})
-    k, info = drive(env, Action.holonomic(1.0, 0.0))
+    k, info = drive(env, HolonomicAction(1.0, 0.0))
     assert k == 46
     assert info["outcome"] is Outcome.COLLISION
     assert info["min_dist_m"] == pytest.approx(0.43)
@@ -57,7 +57,7 @@ def test_goal_detection():
     env = CrowdEnv(make_traj({1: (0, line((0, 30), (0, 30), 10))}))
     env.reset(options={"trial": trial(goal=(3.0, 0.0))})
     # 1.75 m/s (clipped from 5): 0.175 m per step; within 1.0 m of x = 3 at x >= 2.0, k = 12
-    k, info = drive(env, Action.holonomic(5.0, 0.0))
+    k, info = drive(env, HolonomicAction(5.0, 0.0))
     assert k == 12
     assert info["outcome"] is Outcome.SUCCESS
     assert env.robot_pos_m == pytest.approx([2.1, 0.0])
@@ -118,20 +118,20 @@ def test_unicycle_env_clips_and_turns():
     assert obs.robot_heading_rad == pytest.approx(0.0)  # starts facing the goal
     # omega clipped to pi/4 rad/s, v to 1.75: after 10 steps, heading pi/4 along a 7/pi-radius arc
     for _ in range(10):
-        obs, *_ = env.step(Action.unicycle(3.0, 10.0))
+        obs, *_ = env.step(UnicycleAction(3.0, 10.0))
     r = 1.75 / (math.pi / 4)
     assert obs.robot_heading_rad == pytest.approx(math.pi / 4)
     expected = [r * math.sin(math.pi / 4), r * (1 - math.cos(math.pi / 4))]
     assert obs.robot_pos_m == pytest.approx(expected)
     assert obs.robot_vel_mps == pytest.approx(1.75 * np.array([1, 1]) / math.sqrt(2))
     with pytest.raises(ConfigError):
-        env.step(Action.holonomic(1.0, 0.0))
+        env.step(HolonomicAction(1.0, 0.0))
 
 
 def test_holonomic_speed_clipped_and_heading_follows_velocity():
     env = CrowdEnv(make_traj({1: (0, line((0, 30), (0, 30), 10))}))
     env.reset(options={"trial": trial()})
-    obs, *_ = env.step(Action.holonomic(0.0, -3.0))
+    obs, *_ = env.step(HolonomicAction(0.0, -3.0))
     assert obs.robot_vel_mps == pytest.approx([0.0, -1.75])
     assert obs.robot_pos_m == pytest.approx([0.0, -0.175])
     assert obs.robot_heading_rad == pytest.approx(-math.pi / 2)
@@ -156,7 +156,7 @@ def test_same_seed_same_episode(mode):
         obs, _ = env.reset(seed=seed, options={"trial": trial(start=(0, 0.3), limit=40)})
         scans = [obs.scan_m]
         for _ in range(40):
-            obs, _, term, trunc, _ = env.step(Action.holonomic(1.2, 0.1))
+            obs, _, term, trunc, _ = env.step(HolonomicAction(1.2, 0.1))
             scans.append(obs.scan_m)
             if term or trunc:
                 break
@@ -197,7 +197,7 @@ def test_online_pedestrian_avoids_the_robot_offline_does_not():
     on = CrowdEnv(traj, SimConfig(mode="online"))
     for env, expected in ((off, Outcome.COLLISION), (on, Outcome.SUCCESS)):
         env.reset(options={"trial": trial(goal=(10.0, 0.0))})
-        _, info = drive(env, Action.holonomic(1.0, 0.0))
+        _, info = drive(env, HolonomicAction(1.0, 0.0))
         assert info["outcome"] is expected
 
 
@@ -215,6 +215,6 @@ def test_config_and_reset_errors():
     with pytest.raises(ConfigError):
         env.reset()
     with pytest.raises(ConfigError):
-        env.reset(options={"trial": Trial(0, "eth", "flow", (0, 0), (1, 1), 0, 10)})
+        env.reset(options={"trial": BenchmarkTrial(0, "eth", "flow", (0, 0), (1, 1), 0, 10)})
     with pytest.raises(CrowdNavError):
         env.step(STOP)

@@ -11,7 +11,13 @@ from planners.errors import ConfigError
 from planners.registry import StraightPlanner, make_planner
 from planners.sim.env import CrowdEnv, SimConfig
 from planners.sim.episode import TrialMetrics, run_episode
-from planners.types import Action, Observation, PlanResult, Trial
+from planners.types import (
+    BenchmarkTrial,
+    HolonomicAction,
+    Observation,
+    PlanResult,
+    UnicycleAction,
+)
 from tests.sim.test_orca import line, make_traj
 
 
@@ -34,12 +40,12 @@ class FixedPlanner:
         self.calls += 1
         # step k (1-based) reports perception k ms and mpc 1 ms
         return PlanResult(
-            Action.holonomic(*self.v), {"perception": self.calls * 1e-3, "mpc": 1e-3}
+            HolonomicAction(*self.v), {"perception": self.calls * 1e-3, "mpc": 1e-3}
         )
 
 
-def _trial(goal=(10.0, 0.0), limit=200, start=(0.0, 0.0)) -> Trial:
-    return Trial(3, "test", "cross", start, goal, 0, limit)
+def _trial(goal=(10.0, 0.0), limit=200, start=(0.0, 0.0)) -> BenchmarkTrial:
+    return BenchmarkTrial(3, "test", "cross", start, goal, 0, limit)
 
 
 def test_success_metrics_hand_computed():
@@ -98,7 +104,7 @@ def test_unicycle_path_length_is_the_arc():
             pass
 
         def act(self, obs):
-            return PlanResult(Action.unicycle(1.0, math.pi / 4), {"mpc": 0.0})
+            return PlanResult(UnicycleAction(1.0, math.pi / 4), {"mpc": 0.0})
 
     m = run_episode(env, Arc(), _trial(goal=(50.0, 50.0), limit=20)).metrics
     # chords of a circle of radius 4/pi, 0.1 rad-steps of pi/40: 20 chords
