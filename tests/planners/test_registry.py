@@ -3,12 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 import pytest
 
 from planners.errors import CrowdNavError, UnknownPlannerError
 from planners.registry import PLANNERS, get_spec, make_planner
+from planners.sim.lidar import simulate_scan
 from planners.types import STAGES, HolonomicAction, Observation, Planner, UnicycleAction
 
 CASES = [(name, p) for name, spec in sorted(PLANNERS.items()) for p in spec.perceptions]
@@ -35,9 +37,8 @@ def _crowd(step: int):
 
 
 def _scan(pos, vel, rng):
-    from planners.perception import synthetic_scan
-
-    return synthetic_scan(np.zeros(2), pos, vel, rng)
+    points, hit = simulate_scan(np.zeros(2), pos, rng=rng)
+    return points, vel[hit]
 
 
 def observation(step: int, perception: str, rng: np.random.Generator | None = None) -> Observation:
@@ -58,13 +59,14 @@ def observation(step: int, perception: str, rng: np.random.Generator | None = No
 
 
 def _ready(name: str) -> Planner:
+    """A fresh planner reset for an ETH trial.
+
+    The Social-GAN planners load the official checkpoint when ``../shared`` has it, else the
+    committed ``planners/checkpoints/predictor_eth.pt``; both are always available to this
+    suite, so a failing ``reset`` is a failure, never a skip.
+    """
     planner = make_planner(name)
-    try:
-        planner.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
-    except CrowdNavError as exc:  # no Social-GAN checkpoint on this machine
-        if get_spec(name).config.get("predictor") == "sgan":
-            pytest.skip(f"{name}: {exc}")
-        raise
+    planner.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
     return planner
 
 
@@ -81,7 +83,10 @@ def test_contract(name, perception):
     assert planner.name == name
     v_max = float(get_spec(name).config.get("v_max_mps", 1.75))
     for step in range(3):
-        result = planner.act(observation(step, perception))
+        obs = observation(step, perception)
+        t0 = time.perf_counter()
+        result = planner.act(obs)
+        wall_s = time.perf_counter() - t0
         a = result.action
         assert a.kind == planner.kinematics
         if isinstance(a, HolonomicAction):
@@ -92,7 +97,10 @@ def test_contract(name, perception):
             assert np.isfinite([a.v_mps, a.omega_radps]).all()
             assert abs(a.v_mps) <= v_max + 1e-9
         assert set(result.timings_s) <= set(STAGES)
-        assert all(t >= 0 for t in result.timings_s.values())
+        # each stage is timed inside act(): none is negative and together they fit in its wall
+        # time (a stage counted twice, or a stale clock, would break this)
+        assert min(result.timings_s.values()) >= 0.0
+        assert result.total_s <= wall_s
         if name != "straight":
             assert set(result.timings_s) == set(STAGES)
 

@@ -10,6 +10,7 @@ import torch
 
 from planners.errors import CrowdNavError, DataFileError
 from planners.paths import dataset_root
+from planners.predictors import TrajectoryPredictor
 from planners.sgan.model import Generator, GeneratorConfig, load_generator, n_parameters
 from planners.sgan.predictor import (
     SganPredictor,
@@ -39,6 +40,38 @@ needs_data = pytest.mark.skipif(dataset_root() is None, reason="ETH/UCY data abs
 SOURCES = ["project", pytest.param("official", marks=needs_official)]
 
 
+def _linear(n_in: int, n_out: int) -> int:
+    return n_in * n_out + n_out  # weight + bias
+
+
+def _lstm(n_in: int, n_hidden: int) -> int:
+    # four gates, each with input and recurrent weights and two biases (torch's b_ih, b_hh)
+    return 4 * (n_hidden * (n_in + n_hidden) + 2 * n_hidden)
+
+
+def expected_parameters(cfg: GeneratorConfig) -> int:
+    """Scalar parameters of the no-pooling generator, counted from its layer sizes.
+
+    encoder: Linear(2, emb) + LSTM(emb, enc_h); context MLP: Linear(enc_h, mlp) +
+    Linear(mlp, dec_h - noise); decoder: Linear(2, emb) + LSTM(emb, dec_h) + Linear(dec_h, 2).
+    """
+    emb, enc, dec = cfg.embedding_dim, cfg.encoder_h_dim_g, cfg.decoder_h_dim_g
+    return (
+        _linear(2, emb) + _lstm(emb, enc)
+        + _linear(enc, cfg.mlp_dim) + _linear(cfg.mlp_dim, dec - cfg.noise_dim)
+        + _linear(2, emb) + _lstm(emb, dec) + _linear(dec, 2)
+    )
+
+
+def test_parameter_count_from_the_layer_sizes():
+    # SGAN-20V-20 sizes (embedding 16, hidden 32/32, mlp 64, noise 8): 48 + 6400 + 2112 + 1560
+    # + 48 + 6400 + 66 = 16,634 by hand
+    assert expected_parameters(GeneratorConfig()) == 16_634
+    assert n_parameters(Generator()) == expected_parameters(GeneratorConfig())
+    wide = GeneratorConfig(embedding_dim=8, encoder_h_dim_g=24, decoder_h_dim_g=40, mlp_dim=16)
+    assert n_parameters(Generator(wide)) == expected_parameters(wide)
+
+
 def straight_history(n=3, H=29, dt=0.1, speed=1.2, angle=np.pi / 6):
     """(n, H, 2) straight walkers at ``speed`` along ``angle``, offset 1 m apart, now at t=0."""
     t = dt * np.arange(-(H - 1), 1)
@@ -52,7 +85,7 @@ def straight_history(n=3, H=29, dt=0.1, speed=1.2, angle=np.pi / 6):
 @pytest.mark.parametrize("scene", SCENES)
 def test_official_checkpoint_loads_strictly(scene):
     g = load_generator(official_checkpoint(scene, 8))
-    assert n_parameters(g) == 16_634
+    assert n_parameters(g) == expected_parameters(GeneratorConfig())
     assert g.config.noise_dim == 8 and g.config.noise_mix_type == "global"
     assert not g.training
 
@@ -64,7 +97,7 @@ def test_committed_checkpoint_loads(scene):
     assert {"args", "g_state", "record"} <= set(data)
     assert data["record"]["heldout"] == scene
     assert path.stat().st_size < 100_000
-    assert n_parameters(load_generator(path)) == 16_634
+    assert n_parameters(load_generator(path)) == expected_parameters(GeneratorConfig())
 
 
 def test_checkpoint_round_trip_and_bad_files(tmp_path):
@@ -209,9 +242,17 @@ def test_paper_mode_differs_and_reads_the_history_too_slowly(source):
     a = res.predict(h, dt_s=0.1, horizon=8)
     b = paper.predict(h[:, -8:], dt_s=0.1, horizon=8)
     assert not np.allclose(a, b, atol=0.02)
-    # resample mode: 0.1 s steps at 1.2 m/s; paper mode's first step is the model's 0.4 s step
-    # taken from 0.12 m displacements, so it continues at ~0.12 m per output step as well but
-    # the two differ over the horizon; the resampled one moves at the walker's speed
+    # "too slowly": paper mode takes the last 8 points, 0.1 s apart, as the model's 0.4 s
+    # samples, i.e. exactly what the resampling predictor forecasts when told that the same
+    # 8 points are 0.4 s apart (stride 1, interpolation at the model's own steps)
+    as_if_slow = make_sgan_predictor("univ", source=source, resample=True)
+    slow = as_if_slow.predict(h[:, -8:], dt_s=0.4, horizon=8)
+    np.testing.assert_allclose(b, slow, atol=1e-5)
+    # so the model is shown a walker at 0.12 m / 0.4 s = 0.3 m/s, a quarter of 1.2 m/s, and
+    # paper mode's 8 output steps are 8 model steps (3.2 s of the model's time) put 0.1 s apart
+    shown = np.linalg.norm(np.diff(h[:, -8:], axis=1), axis=2) / 0.4
+    np.testing.assert_allclose(shown, 1.2 / 4)
+    # the resampled forecast moves at the walker's speed: 0.12 m per 0.1 s step
     step_res = np.linalg.norm(np.diff(a, axis=1), axis=2).mean()
     assert abs(step_res - 0.12) < 0.02
 
@@ -247,15 +288,11 @@ def test_checkpoint_resolution(tmp_path):
     assert a.generator is b.generator  # cached
 
 
-def test_predictor_protocol_if_defined():
-    predictors = pytest.importorskip("planners.predictors")
-    proto = getattr(predictors, "TrajectoryPredictor", None)
-    if proto is None:
-        pytest.skip("planners.predictors.TrajectoryPredictor not defined yet")
+def test_sgan_predictor_implements_the_predictor_protocol():
     pred = make_sgan_predictor("eth", source="project")
-    assert isinstance(pred.history_steps, int)
-    if getattr(proto, "_is_runtime_protocol", False):
-        assert isinstance(pred, proto)
+    assert isinstance(pred, TrajectoryPredictor)
+    assert pred.history_steps == 29  # 8 points 0.4 s apart = 2.8 s of 0.1 s rows, + now
+    assert make_sgan_predictor("eth", source="project", resample=False).history_steps == 8
 
 
 # ------------------------------------------------------------------ training
