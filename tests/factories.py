@@ -1,4 +1,5 @@
-"""Factories for study-app tests: settings on a temp SQLite file, studies, people, sessions.
+"""Factories for study-app tests: settings on a temp SQLite file, studies, people, sessions,
+and the console helpers of the HTML tests (:class:`Console`, :func:`login`, ...).
 
 Every factory goes through the real services (so audit rows and invariants are real).
 Mutating factories take a SQLModel session from ``Database.write()``.
@@ -7,14 +8,19 @@ Mutating factories take a SQLModel session from ``Database.write()``.
 from __future__ import annotations
 
 import datetime as dt
+import re
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
+from fastapi.testclient import TestClient
+from httpx import Response
 from sqlmodel import Session
 
 from studyapp.core import migrate
 from studyapp.core.config import Settings
+from studyapp.core.db import Database
 from studyapp.models import (
     Block,
     Experimenter,
@@ -129,3 +135,145 @@ def seed_study(db: Session, *, prefix: str = "T", protocol: StudyProtocol | None
     blocks = sessions.session_blocks(db=db, session_id=session.id or 0)
     return Seeded(study=study, session=session, participants=[p for p, _ in people],
                   tokens=[t for _, t in people], blocks=blocks)
+
+
+# --------------------------------------------------------------------------- console (HTML)
+CSRF_RE = re.compile(r'name="csrf_token" value="([^"]+)"')
+
+#: the console's study form filled in with the paper's design
+PAPER_FORM = {
+    "name": "Field study",
+    "description": "",
+    "scenarios": "cross, flow",
+    "conditions": "edge-mpc, crowdattn-rl",
+    "trials_per_block": "3",
+    "n_groups": "3",
+    "group_size": "2",
+    "counterbalancing": "paper",
+    "flip": "between_sessions",
+    "seed": "7",
+}
+
+
+def add_console_accounts(database: Database) -> None:
+    """Accounts ``exp`` (experimenter) and ``obs`` (observer), password :data:`PASSWORD`."""
+    with database.write() as session:
+        make_experimenter(session, username="exp", role=Role.experimenter)
+        make_experimenter(session, username="obs", role=Role.observer)
+
+
+def csrf_of(html: str) -> str:
+    m = CSRF_RE.search(html)
+    assert m, "page has no csrf_token field"
+    return m.group(1)
+
+
+@dataclass
+class Console:
+    """A logged-in test client with the session's CSRF token."""
+
+    client: TestClient
+    csrf: str
+
+    def post(self, url: str, data: dict[str, str] | None = None, **kw: Any) -> Response:
+        return self.client.post(url, data={"csrf_token": self.csrf, **(data or {})},
+                                follow_redirects=False, **kw)
+
+    def get(self, url: str, **kw: Any) -> Response:
+        return self.client.get(url, **kw)
+
+    # ---- the paper's study, step by step
+    def create_paper_study(self, name: str = "Field study") -> str:
+        r = self.post("/console/studies", PAPER_FORM | {"name": name})
+        assert r.status_code == 303, r.text
+        return r.headers["location"]
+
+    def register(self, study_url: str) -> tuple[str, str]:
+        """Register one participant; returns (participant page URL, rating link path)."""
+        r = self.post(f"{study_url}/participants", {"consent_version": "v1",
+                                                   "consent_given": "yes"})
+        assert r.status_code == 200, r.text
+        link = re.search(r'id="rating-link" class="code" href="[^"]*?(/r/[\w-]+)"', r.text)
+        assert link, "no rating link after registration"
+        page = r.context["page"]  # type: ignore[attr-defined]
+        return f"/console/participants/{page.participant_id}", link.group(1)
+
+    def start_session(self, study_url: str) -> str:
+        r = self.get(f"{study_url}/sessions/new")
+        page = r.context["page"]  # type: ignore[attr-defined]
+        groups = {
+            f"group_{pid}": str(i // page.group_size)
+            for i, (pid, _code) in enumerate(page.participants[: page.n_groups * page.group_size])
+        }
+        r = self.post(f"{study_url}/sessions", {"session_date": "2026-12-13", **groups})
+        assert r.status_code == 303, r.text
+        return r.headers["location"]
+
+    def mark_all(self, session_url: str, status: str = "completed") -> None:
+        page = self.get(session_url).context["page"]  # type: ignore[attr-defined]
+        for row in page.rows:
+            r = self.post(f"/console/trials/{row.trial_id}/mark",
+                          {"status": status, "notes": f"trial {row.seq + 1}"})
+            assert r.status_code == 303, r.text
+
+
+def login(client: TestClient, username: str = "exp", password: str = PASSWORD) -> Console:
+    """Log ``client`` in through the console's login form."""
+    r = client.get("/login")
+    r = client.post("/login", data={"username": username, "password": password,
+                                    "csrf_token": csrf_of(r.text), "next": "/console"},
+                    follow_redirects=False)
+    assert r.status_code == 303, r.text
+    return Console(client=client, csrf=csrf_of(client.get("/console").text))
+
+
+def rate_block(client: TestClient, token_path: str, block_id: int, values: dict[str, int],
+               cid: str) -> None:
+    """Submit one rating screen the way rating.js does (one POST per item)."""
+    token = token_path.rsplit("/", 1)[1]
+    for item, value in values.items():
+        r = client.post(f"/api/p/{token}/ratings", json={
+            "block_id": block_id, "item": item, "value": value,
+            "client_submission_id": f"{cid}:{item}",
+        })
+        assert r.status_code == 200, r.text
+
+
+def lidar_scan(
+    robot_xy: Any, ped_pos_m: Any, ped_vel_mps: Any, rng: Any = None, **kwargs: Any
+) -> tuple[Any, Any]:
+    """A simulated scan for planner tests: ``(points (M, 2), velocity of the person hit (M, 2))``.
+
+    :func:`planners.sim.lidar.simulate_scan` (the one LiDAR simulator) plus the hit
+    pedestrians' velocities, as the simulator's ``true`` velocity mode gives them.
+    """
+    import numpy as np
+
+    from planners.sim.lidar import simulate_scan
+
+    points, hit = simulate_scan(robot_xy, ped_pos_m, rng=rng, **kwargs)
+    return points, np.asarray(ped_vel_mps, dtype=float).reshape(-1, 2)[hit]
+
+
+def make_traj(tracks: dict[int, tuple[int, Any]], dt_s: float = 0.1) -> Any:
+    """Trajectories from ``{ped_id: (first_frame, (k, 2) positions)}``; finite-difference v."""
+    import numpy as np
+
+    from planners.types import Trajectories
+
+    rows = []
+    for pid, (f0, pos) in tracks.items():
+        pos = np.asarray(pos, float)
+        vel = np.gradient(pos, dt_s, axis=0) if len(pos) > 1 else np.zeros_like(pos)
+        rows += [(f0 + k, pid, *pos[k], *vel[k]) for k in range(len(pos))]
+    a = np.array(sorted(rows, key=lambda r: (r[0], r[1])), dtype=float).reshape(-1, 6)
+    return Trajectories(
+        "test", dt_s, a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), a[:, 2:4], a[:, 4:6]
+    )
+
+
+def line(p0: Any, p1: Any, n: int) -> Any:
+    """(n, 2) points evenly from ``p0`` to ``p1`` (both included)."""
+    import numpy as np
+
+    return np.linspace(np.asarray(p0, float), np.asarray(p1, float), n)

@@ -11,6 +11,9 @@
 - ``seeded``: a paper study with a started session of 6 participants (:class:`Seeded`).
 - ``live_server``: the same ``app`` served by a real uvicorn on 127.0.0.1 (free port) in a
   thread; yields the base URL.
+- HTML console: ``web_accounts`` (accounts ``exp`` and ``obs``), ``anon`` (a client without a
+  login, the accounts exist), ``console`` (a :class:`tests.factories.Console` logged in as
+  ``exp``).
 """
 
 from __future__ import annotations
@@ -34,7 +37,10 @@ from studyapp.main import create_app
 from studyapp.models import Experimenter
 from tests.factories import (
     PASSWORD,
+    Console,
     Seeded,
+    add_console_accounts,
+    login,
     make_experimenter,
     make_settings,
     migrated_db,
@@ -121,3 +127,21 @@ def live_server(app: FastAPI) -> Iterator[str]:
     yield f"http://127.0.0.1:{port}"
     server.should_exit = True
     thread.join(timeout=10)
+
+
+# --------------------------------------------------------------------------- console (HTML)
+@pytest.fixture
+def web_accounts(database: Database) -> None:
+    add_console_accounts(database)
+
+
+@pytest.fixture
+def anon(client: TestClient, web_accounts: None) -> TestClient:
+    """A client without a login (the accounts exist)."""
+    return client
+
+
+@pytest.fixture
+def console(anon: TestClient) -> Console:
+    """A client logged in to the console as ``exp``."""
+    return login(anon)

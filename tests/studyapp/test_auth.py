@@ -85,13 +85,16 @@ def test_https_only_sets_secure_cookie(db_path: Path, database: Database) -> Non
 def test_too_many_failures_is_429_with_retry_after(db_path: Path, database: Database) -> None:
     with database.write() as s:
         make_experimenter(s)
-    app = create_app(make_settings(db_path, login_max_failures=2))
+    lockout_s = 90.0
+    app = create_app(make_settings(db_path, login_max_failures=2, login_lockout_s=lockout_s))
     with TestClient(app) as c:
         for _ in range(2):
             assert c.post("/api/auth/login", json={"username": "alice",
                                                    "password": "bad-pass"}).status_code == 401
         r = c.post("/api/auth/login", json={"username": "alice", "password": PASSWORD})
-        assert r.status_code == 429 and int(r.headers["retry-after"]) > 0
+        assert r.status_code == 429
+        # locked for login_lockout_s after the last failure (a second ago at most)
+        assert lockout_s - 5 < int(r.headers["retry-after"]) <= lockout_s + 1
 
 
 @pytest.mark.parametrize(("role", "can_write", "can_admin"),

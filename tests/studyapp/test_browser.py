@@ -7,11 +7,13 @@ phone-sized browser contexts (one of them offline for a while: its submission is
 not "saved", until it is back online); the console then shows the study complete.
 Screenshots of each stage go to ``test-artifacts/browser/``.
 
-Skipped when /usr/bin/chromium is missing, unless ``CROWDNAV_REQUIRE_BROWSER=1``.
+Skipped when /usr/bin/chromium or Playwright is missing; with ``CROWDNAV_REQUIRE_BROWSER=1``
+(CI) either one missing fails the run instead.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import time
 from collections.abc import Iterator
@@ -36,19 +38,25 @@ DESKTOP = {"viewport": {"width": 1280, "height": 900}}
 
 pytestmark = pytest.mark.browser
 
-if not CHROMIUM.exists():
+# The declared capability is "Chromium and Playwright installed". Outside CI its absence
+# skips the module; with CROWDNAV_REQUIRE_BROWSER=1 (CI) it fails collection instead.
+_MISSING = [what for what, present in (
+    (str(CHROMIUM), CHROMIUM.exists()),
+    ("the playwright package", importlib.util.find_spec("playwright") is not None),
+) if not present]
+if _MISSING:
     if os.environ.get("CROWDNAV_REQUIRE_BROWSER") == "1":
-        raise RuntimeError(f"CROWDNAV_REQUIRE_BROWSER=1 but {CHROMIUM} is missing")
-    pytest.skip(f"{CHROMIUM} not installed", allow_module_level=True)
+        raise RuntimeError(f"CROWDNAV_REQUIRE_BROWSER=1 but missing: {', '.join(_MISSING)}")
+    pytest.skip(f"not installed: {', '.join(_MISSING)}", allow_module_level=True)
 
-playwright_sync = pytest.importorskip("playwright.sync_api")
+import playwright.sync_api as playwright_sync  # noqa: E402  (after the capability check)
 
 
 @pytest.fixture
 def served(live_server: str, database) -> str:
     """The backend's ``live_server`` (real uvicorn on 127.0.0.1, its own migrated SQLite
     file) with the console accounts added."""
-    from tests.studyapp.conftest_web import add_console_accounts
+    from tests.factories import add_console_accounts
 
     add_console_accounts(database)
     return live_server
@@ -77,7 +85,7 @@ def _rate(page, order: int, naturalness: int, comfort: int) -> None:
 
 
 def test_paper_study_in_the_browser(served, browser):
-    from tests.studyapp.conftest_web import PASSWORD
+    from tests.factories import PASSWORD
 
     base = served
     desk = browser.new_context(**DESKTOP)

@@ -4,15 +4,7 @@ import re
 
 import pytest
 
-from tests.studyapp.conftest_web import (  # noqa: F401
-    PASSWORD,
-    add_console_accounts,
-    anon,
-    console,
-    csrf_of,
-    login,
-    web_accounts,
-)
+from tests.factories import PASSWORD, add_console_accounts, csrf_of, login, make_settings
 
 CONSOLE_GETS = [
     "/console",
@@ -38,7 +30,7 @@ CONSOLE_POSTS = [
 
 
 @pytest.mark.parametrize("url", CONSOLE_GETS)
-def test_console_pages_redirect_to_login(anon, url):  # noqa: F811
+def test_console_pages_redirect_to_login(anon, url):
     r = anon.get(url, follow_redirects=False)
     assert r.status_code == 303
     assert r.headers["location"].startswith("/login?next=")
@@ -46,13 +38,13 @@ def test_console_pages_redirect_to_login(anon, url):  # noqa: F811
 
 
 @pytest.mark.parametrize("url", CONSOLE_POSTS)
-def test_console_posts_redirect_to_login(anon, url):  # noqa: F811
+def test_console_posts_redirect_to_login(anon, url):
     r = anon.post(url, data={}, follow_redirects=False)
     assert r.status_code == 303
     assert r.headers["location"].startswith("/login")
 
 
-def test_post_without_csrf_is_403(console):  # noqa: F811
+def test_post_without_csrf_is_403(console):
     console.create_paper_study()
     for url in CONSOLE_POSTS:
         for data in ({}, {"csrf_token": "wrong"}, {"csrf_token": ""}):
@@ -62,7 +54,7 @@ def test_post_without_csrf_is_403(console):  # noqa: F811
     assert len(console.get("/console").context["page"].studies) == 1
 
 
-def test_login_page_and_redirect_back(anon):  # noqa: F811
+def test_login_page_and_redirect_back(anon):
     r = anon.get("/console/studies/new", follow_redirects=False)
     target = r.headers["location"]
     page = anon.get(target)
@@ -76,14 +68,14 @@ def test_login_page_and_redirect_back(anon):  # noqa: F811
     assert anon.get("/console/studies/new").status_code == 200
 
 
-def test_login_without_csrf_is_403(anon):  # noqa: F811
+def test_login_without_csrf_is_403(anon):
     anon.get("/login")
     r = anon.post("/login", data={"username": "exp", "password": PASSWORD},
                   follow_redirects=False)
     assert r.status_code == 403
 
 
-def test_login_next_must_be_local(anon):  # noqa: F811
+def test_login_next_must_be_local(anon):
     page = anon.get("/login?next=//evil.example/x")
     assert page.context["page"].next_url == "/console"
 
@@ -92,9 +84,9 @@ def test_wrong_password_then_throttled(db_path):
     from fastapi.testclient import TestClient
 
     from studyapp.main import create_app
-    from tests.factories import make_settings
 
-    app = create_app(make_settings(db_path, login_max_failures=3))
+    lockout_s = 120.0
+    app = create_app(make_settings(db_path, login_max_failures=3, login_lockout_s=lockout_s))
     add_console_accounts(app.state.db)
     with TestClient(app) as c:
         for _ in range(3):
@@ -109,23 +101,24 @@ def test_wrong_password_then_throttled(db_path):
                                    "csrf_token": csrf_of(page.text)})
         assert r.status_code == 429
         assert "too many failed logins" in r.text
-        assert int(r.headers["Retry-After"]) > 0
+        # the lock lasts login_lockout_s from the last failure (a second ago at most)
+        assert lockout_s - 5 < int(r.headers["Retry-After"]) <= lockout_s + 1
 
 
-def test_logout_ends_the_session(console):  # noqa: F811
+def test_logout_ends_the_session(console):
     r = console.post("/logout")
     assert r.status_code == 303
     assert console.client.get("/console", follow_redirects=False).status_code == 303
 
 
-def test_observer_cannot_post(anon):  # noqa: F811
+def test_observer_cannot_post(anon):
     obs = login(anon, "obs")
     assert obs.get("/console").status_code == 200
     r = obs.post("/console/studies", {"name": "x"})
     assert r.status_code == 403
 
 
-def test_every_console_form_carries_the_token(console):  # noqa: F811
+def test_every_console_form_carries_the_token(console):
     study = console.create_paper_study()
     _, link = console.register(study)
     pages = [

@@ -3,10 +3,10 @@
 import re
 
 from studyapp.schedule import paper_schedule
-from tests.studyapp.conftest_web import anon, console, rate_block, web_accounts  # noqa: F401
+from tests.factories import rate_block
 
 
-def test_paper_study_end_to_end(console):  # noqa: F811
+def test_paper_study_end_to_end(console):
     study = console.create_paper_study()
     people = [console.register(study) for _ in range(6)]
     session = console.start_session(study)
@@ -53,7 +53,7 @@ def test_paper_study_end_to_end(console):  # noqa: F811
     assert console.get(study).context["page"].status.complete
 
 
-def test_no_show_session_does_not_count(console):  # noqa: F811
+def test_no_show_session_does_not_count(console):
     study = console.create_paper_study()
     for _ in range(6):
         console.register(study)
@@ -72,7 +72,7 @@ def test_no_show_session_does_not_count(console):  # noqa: F811
                         {"status": "completed"}).status_code == 409
 
 
-def test_resubmission_is_stored_once(console):  # noqa: F811
+def test_resubmission_is_stored_once(console):
     study = console.create_paper_study()
     people = [console.register(study) for _ in range(6)]
     session = console.start_session(study)
@@ -88,7 +88,7 @@ def test_resubmission_is_stored_once(console):  # noqa: F811
     assert len([ln for ln in csv.splitlines()[1:] if ln.strip()]) == 2  # two items, once
 
 
-def test_a_token_opens_only_its_own_forms(console):  # noqa: F811
+def test_a_token_opens_only_its_own_forms(console):
     study = console.create_paper_study()
     people = [console.register(study) for _ in range(6)]
     session = console.start_session(study)
@@ -112,7 +112,7 @@ def test_a_token_opens_only_its_own_forms(console):  # noqa: F811
     assert set(codes) == {console.client.get(people[0][1]).context["page"].code}
 
 
-def test_withdraw_requires_a_reason_and_is_audited(console):  # noqa: F811
+def test_withdraw_requires_a_reason_and_is_audited(console):
     study = console.create_paper_study()
     people = [console.register(study) for _ in range(6)]
     session = console.start_session(study)
@@ -138,8 +138,8 @@ def test_withdraw_requires_a_reason_and_is_audited(console):  # noqa: F811
     assert len(prog.rows) == 5 and prog.ratings_expected == 20
 
 
-def test_edit_study_needs_reason(console):  # noqa: F811
-    from tests.studyapp.conftest_web import PAPER_FORM
+def test_edit_study_needs_reason(console):
+    from tests.factories import PAPER_FORM
 
     study = console.create_paper_study()
     r = console.post(f"{study}/edit", PAPER_FORM | {"seed": "8"})

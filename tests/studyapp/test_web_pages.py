@@ -5,10 +5,10 @@ import re
 
 import pytest
 
-from studyapp.models import paper_protocol
+from studyapp.core.security import hash_token
+from studyapp.models import Participant, paper_protocol
 from studyapp.web import pages
 from studyapp.web.render import TEMPLATES_DIR
-from tests.studyapp.conftest_web import anon, console, web_accounts  # noqa: F401
 
 PAGE_CLASSES = [
     pages.LoginPage,
@@ -42,14 +42,14 @@ def test_template_uses_every_documented_field(cls):
         assert re.search(rf"page\.{f.name}\b", src), f"{cls.template} never uses page.{f.name}"
 
 
-def _paper_session(console, n=6):  # noqa: F811
+def _paper_session(console, n=6):
     study = console.create_paper_study()
     links = [console.register(study) for _ in range(n)]
     session = console.start_session(study)
     return study, links, session
 
 
-def test_login_page(anon):  # noqa: F811
+def test_login_page(anon):
     r = anon.get("/login?next=/console/studies/new")
     page = r.context["page"]
     assert isinstance(page, pages.LoginPage)
@@ -58,7 +58,7 @@ def test_login_page(anon):  # noqa: F811
     assert f'value="{page.csrf_token}"' in r.text
 
 
-def test_dashboard_lists_studies(console):  # noqa: F811
+def test_dashboard_lists_studies(console):
     console.create_paper_study("Alpha")
     console.create_paper_study("Beta")
     r = console.get("/console")
@@ -72,7 +72,7 @@ def test_dashboard_lists_studies(console):  # noqa: F811
         assert f'href="/console/studies/{s.id}"' in r.text
 
 
-def test_new_study_form_is_prefilled_with_the_paper_protocol(console):  # noqa: F811
+def test_new_study_form_is_prefilled_with_the_paper_protocol(console):
     r = console.get("/console/studies/new")
     page = r.context["page"]
     assert isinstance(page, pages.StudyFormPage)
@@ -87,8 +87,8 @@ def test_new_study_form_is_prefilled_with_the_paper_protocol(console):  # noqa: 
     assert 'value="edge-mpc, crowdattn-rl"' in r.text
 
 
-def test_study_form_errors_name_the_field(console):  # noqa: F811
-    from tests.studyapp.conftest_web import PAPER_FORM
+def test_study_form_errors_name_the_field(console):
+    from tests.factories import PAPER_FORM
 
     r = console.post("/console/studies", PAPER_FORM | {"n_groups": "three"})
     assert r.status_code == 422
@@ -99,7 +99,7 @@ def test_study_form_errors_name_the_field(console):  # noqa: F811
     assert r.context["page"].values.conditions == "a, a"
 
 
-def test_study_page(console):  # noqa: F811
+def test_study_page(console):
     study, links, session = _paper_session(console)
     r = console.get(study)
     page = r.context["page"]
@@ -123,13 +123,19 @@ def test_study_page(console):  # noqa: F811
     assert "Balance so far" in r.text
 
 
-def test_participant_page_shows_link_and_qr_once(console):  # noqa: F811
+def test_participant_page_shows_link_and_qr_once(console, database):
     study = console.create_paper_study()
     r = console.post(f"{study}/participants", {"consent_version": "v2", "consent_given": "yes"})
     page = r.context["page"]
     assert isinstance(page, pages.ParticipantPage)
     assert page.consent_version == "v2"
-    assert page.rating_url.endswith(page.rating_url.rsplit("/", 1)[1])
+    # the link is this app's /r/<token>, and the token is the one stored (as its hash) for
+    # this participant
+    base, token = page.rating_url.rsplit("/r/", 1)
+    assert base == "http://testserver" and token
+    with database.read() as session:
+        stored = session.get(Participant, page.participant_id)
+        assert stored is not None and stored.token_hash == hash_token(token)
     assert "/r/" in page.rating_url and page.rating_url in r.text
     assert page.qr_svg.startswith("<svg") and '<div class="qr" id="rating-qr"><svg' in r.text
     # later views do not show the token again
@@ -145,7 +151,7 @@ def test_participant_page_shows_link_and_qr_once(console):  # noqa: F811
     assert console.client.get("/r/" + new_url.rsplit("/", 1)[1]).status_code == 200
 
 
-def test_register_needs_consent(console):  # noqa: F811
+def test_register_needs_consent(console):
     study = console.create_paper_study()
     r = console.post(f"{study}/participants", {"consent_version": "v1"})
     assert r.status_code == 422
@@ -153,7 +159,7 @@ def test_register_needs_consent(console):  # noqa: F811
     assert console.get(study).context["page"].participants == []
 
 
-def test_session_new_page(console):  # noqa: F811
+def test_session_new_page(console):
     study = console.create_paper_study()
     codes = [console.register(study) for _ in range(7)]
     r = console.get(f"{study}/sessions/new")
@@ -169,7 +175,7 @@ def test_session_new_page(console):  # noqa: F811
     assert r.status_code == 422 and "groups" in r.context["page"].errors
 
 
-def test_run_sheet(console):  # noqa: F811
+def test_run_sheet(console):
     _study, _links, session = _paper_session(console)
     r = console.get(session)
     page = r.context["page"]
@@ -204,7 +210,7 @@ def test_run_sheet(console):  # noqa: F811
     assert page.progress.trials_marked == 1
 
 
-def test_progress_partial(console):  # noqa: F811
+def test_progress_partial(console):
     _study, _links, session = _paper_session(console)
     r = console.get(session + "/progress")
     prog = r.context["progress"]
@@ -215,7 +221,7 @@ def test_progress_partial(console):  # noqa: F811
     assert "<html" not in r.text  # a fragment
 
 
-def test_rating_page_before_the_session(console):  # noqa: F811
+def test_rating_page_before_the_session(console):
     study = console.create_paper_study()
     _, link = console.register(study)
     r = console.client.get(link)
@@ -224,7 +230,7 @@ def test_rating_page_before_the_session(console):  # noqa: F811
     assert "Nothing to rate right now" in r.text and 'data-pending="1"' in r.text
 
 
-def test_rating_page_blocks_open_after_marking(console):  # noqa: F811
+def test_rating_page_blocks_open_after_marking(console):
     _study, links, session = _paper_session(console)
     client = console.client
     r = client.get(links[0][1])
