@@ -26,6 +26,7 @@ from scipy.spatial import cKDTree
 from planners.errors import ConfigError
 from planners.grouping import GroupingParams, cluster_points, group_labels
 from planners.representations import visible_edge_pentagons
+from planners.sim.lidar import simulate_scan
 from planners.types import Observation
 
 VelocityMode = Literal["true", "tracking"]
@@ -216,46 +217,6 @@ class ScanPerception:
 # --- benchmark -------------------------------------------------------------------------------
 
 
-def synthetic_scan(
-    robot_xy: np.ndarray,
-    ped_pos_m: np.ndarray,
-    ped_vel_mps: np.ndarray,
-    rng: np.random.Generator,
-    *,
-    n_rays: int = 1440,
-    radius_m: float = 0.5,
-    range_m: float = 40.0,
-    noise_m: float = 0.05,
-) -> tuple[np.ndarray, np.ndarray]:
-    """A 360 deg 2D scan of circular pedestrians (first hit along each ray), for benchmarks.
-
-    Parameters
-    ----------
-    robot_xy : (2,) scanner position, metres.
-    ped_pos_m, ped_vel_mps : (n, 2) pedestrian centres (m) and velocities (m/s).
-    rng : noise source (uniform +-``noise_m`` on x and y).
-    n_rays, radius_m, range_m, noise_m : scanner and pedestrian model (REFERENCE.md §2).
-
-    Returns
-    -------
-    scan_m : (M, 2) world hit points. scan_vel_mps : (M, 2) velocity of the pedestrian hit.
-    """
-    robot = np.asarray(robot_xy, dtype=float)
-    angles = 2.0 * np.pi * np.arange(n_rays) / n_rays
-    u = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (R, 2)
-    c = np.asarray(ped_pos_m, dtype=float) - robot  # (n, 2)
-    proj = u @ c.T  # (R, n)
-    disc = proj**2 - np.sum(c**2, axis=1) + radius_m**2
-    t = np.where(disc >= 0, proj - np.sqrt(np.maximum(disc, 0.0)), np.inf)
-    t = np.where(t > 0, t, np.inf)
-    hit = np.argmin(t, axis=1) if c.shape[0] else np.zeros(n_rays, dtype=np.int64)
-    t_hit = t[np.arange(n_rays), hit] if c.shape[0] else np.full(n_rays, np.inf)
-    ok = t_hit <= range_m
-    pts = robot + u[ok] * t_hit[ok, None]
-    pts = pts + rng.uniform(-noise_m, noise_m, size=pts.shape)
-    return pts, np.asarray(ped_vel_mps, dtype=float)[hit[ok]]
-
-
 def _crowd(rng: np.random.Generator, n_peds: int) -> tuple[np.ndarray, np.ndarray]:
     """``n_peds`` pedestrians in groups of 1-3 around the origin, 2-10 m away."""
     pos, vel = [], []
@@ -283,7 +244,8 @@ def benchmark_scan_to_pentagons(
     """Time scan -> entities -> groups -> pentagons per step on a synthetic crowd.
 
     ``n_peds`` pedestrians walk at constant velocity around a robot at the origin; every step
-    (0.1 s) a 1,440-ray scan is taken (outside the timing) and the stage runs on it:
+    (0.1 s) a 1,440-ray scan is taken (:func:`planners.sim.lidar.simulate_scan`, outside the
+    timing) and the stage runs on it:
     :class:`ScanPerception`, :func:`~planners.grouping.group_labels` with the scene's LiDAR
     parameters, :func:`~planners.representations.visible_edge_pentagons` (egg offset 0.5 m).
 
@@ -302,7 +264,8 @@ def benchmark_scan_to_pentagons(
     perception = ScanPerception(velocity_mode=velocity_mode)
     times, cpu_times, points, groups = [], [], [], []
     for step in range(n_steps + 1):
-        scan, scan_vel = synthetic_scan(robot, pos + step * dt * vel, vel, rng)
+        scan, hit = simulate_scan(robot, pos + step * dt * vel, rng=rng)
+        scan_vel = vel[hit]
         obs = Observation(
             t_s=step * dt,
             dt_s=dt,

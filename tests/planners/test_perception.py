@@ -11,9 +11,9 @@ from planners.perception import (
     PedestrianPerception,
     ScanPerception,
     benchmark_scan_to_pentagons,
-    synthetic_scan,
 )
 from planners.types import Observation
+from tests.factories import lidar_scan
 
 
 def _obs(t_s: float, scan: np.ndarray | None, scan_vel: np.ndarray | None = None) -> Observation:
@@ -126,22 +126,14 @@ def test_validation() -> None:
         Entities(np.zeros((2, 2)), np.zeros((3, 2)), is_scan=False)
 
 
-def test_synthetic_scan_hits_the_near_side() -> None:
-    rng = np.random.default_rng(0)
-    pos = np.array([[3.0, 0.0], [6.0, 0.0]])  # the second hides behind the first
-    vel = np.array([[0.0, 1.0], [1.0, 0.0]])
-    scan, scan_vel = synthetic_scan(np.zeros(2), pos, vel, rng, noise_m=0.0)
-    d = np.hypot(*(scan - pos[0]).T)
-    np.testing.assert_allclose(d, 0.5, atol=1e-9)
-    assert np.all(scan[:, 0] <= 3.0)  # only the robot-facing side
-    np.testing.assert_array_equal(scan_vel, np.tile([0.0, 1.0], (scan.shape[0], 1)))
-    # 2 asin(0.5 / 3) = 19.2 deg of rays at 0.25 deg
-    assert abs(scan.shape[0] - 2 * np.degrees(np.arcsin(0.5 / 3)) / 0.25) <= 2
-
-
-def test_benchmark_runs() -> None:
-    res = benchmark_scan_to_pentagons(n_peds=8, n_steps=3)
-    assert res["points"] > 0 and res["groups"] >= 1 and res["median_s"] > 0
+def test_benchmark_reports_consistent_figures() -> None:
+    res = benchmark_scan_to_pentagons(n_peds=8, n_steps=5)
+    assert res["min_s"] <= res["median_s"] <= res["p90_s"]
+    assert res["hz"] == pytest.approx(1.0 / res["median_s"])
+    # 8 people 1.4-11 m away: each covers 2 asin(0.5 / d) of the 1,440 rays (>= 20 rays), and
+    # no more than 1,440 rays can hit; grouping cannot make more groups than there are people
+    assert 20 <= res["points"] <= 1440
+    assert 1 <= res["groups"] <= 8
 
 
 def test_scan_to_pentagon_of_one_pedestrian() -> None:
@@ -150,7 +142,7 @@ def test_scan_to_pentagon_of_one_pedestrian() -> None:
 
     rng = np.random.default_rng(4)
     ped, vel = np.array([[4.0, 0.0]]), np.array([[0.0, 1.0]])
-    scan, scan_vel = synthetic_scan(np.zeros(2), ped, vel, rng)
+    scan, scan_vel = lidar_scan(np.zeros(2), ped, vel, rng)
     ent = ScanPerception().fit_predict(_obs(0.0, scan, scan_vel))
     labels = group_labels(ent.pos_m, ent.vel_mps, GroupingParams.for_scene("eth", lidar=True))
     assert labels.max() == 0  # one pedestrian, one group
@@ -173,7 +165,7 @@ def test_sklearn_clusterer_gives_the_same_entities(velocity_mode: str) -> None:
         pos = rng.uniform(-6, 6, size=(30, 2))
         pos = pos[np.hypot(*pos.T) > 1.0]
         vel = rng.normal(0, 1, size=pos.shape)
-        scan, scan_vel = synthetic_scan(np.zeros(2), pos, vel, rng)
+        scan, scan_vel = lidar_scan(np.zeros(2), pos, vel, rng)
         obs = _obs(0.1 * step, scan, scan_vel)
         a, b = fast.fit_predict(obs), ref.fit_predict(obs)
         np.testing.assert_array_equal(fast.labels_, ref.labels_)

@@ -10,6 +10,7 @@ from planners.geometry.polygon import signed_distance_static
 from planners.pipeline import PipelineConfig, PipelinePlanner, TrackHistory, size_const_for
 from planners.registry import make_planner
 from planners.types import Observation
+from tests.factories import lidar_scan
 
 
 def _obs(pos, vel, *, robot=(0.0, 0.0), goal=(10.0, 0.0), scene="eth", t=0.0, ids=None, scan=None):
@@ -80,10 +81,8 @@ def test_edge_pentagon_per_group():
 
 
 def test_lidar_eggs_shrink_by_offset():
-    from planners.perception import synthetic_scan
-
     rng = np.random.default_rng(0)
-    scan = synthetic_scan(np.zeros(2), np.array([[3.0, 0.0]]), np.zeros((1, 2)), rng)
+    scan = lidar_scan(np.zeros(2), np.array([[3.0, 0.0]]), np.zeros((1, 2)), rng)
     p = _planner("ped", "none", perceptions=("lidar",))
     p.act(_obs([], [], scan=scan))
     s = p.last_shapes_
@@ -222,10 +221,8 @@ def test_unicycle_edge_planner_turns_towards_the_goal():
 
 def test_lidar_keeps_a_long_crowd_cluster():
     """A row of pedestrians shoulder to shoulder chains into one > 3 m scan cluster: kept."""
-    from planners.perception import synthetic_scan
-
     row = np.array([[2.0, y] for y in np.arange(-3.0, 3.01, 1.0)])  # 7 people, 1 m apart
-    scan = synthetic_scan(np.zeros(2), row, np.zeros_like(row), np.random.default_rng(0))
+    scan = lidar_scan(np.zeros(2), row, np.zeros_like(row), np.random.default_rng(0))
     p = _planner("ped", "none", perceptions=("lidar",))
     p.act(_obs([], [], scan=scan))
     assert p.last_shapes_.shape[1] == scan[0].shape[0]

@@ -10,8 +10,8 @@ import pytest
 
 from planners.errors import CrowdNavError, UnknownPlannerError
 from planners.registry import PLANNERS, get_spec, make_planner
-from planners.sim.lidar import simulate_scan
 from planners.types import STAGES, HolonomicAction, Observation, Planner, UnicycleAction
+from tests.factories import lidar_scan
 
 CASES = [(name, p) for name, spec in sorted(PLANNERS.items()) for p in spec.perceptions]
 
@@ -36,11 +36,6 @@ def _crowd(step: int):
     return np.arange(10, 16), pos0 + 0.1 * step * vel, vel
 
 
-def _scan(pos, vel, rng):
-    points, hit = simulate_scan(np.zeros(2), pos, rng=rng)
-    return points, vel[hit]
-
-
 def observation(step: int, perception: str, rng: np.random.Generator | None = None) -> Observation:
     ids, pos, vel = _crowd(step)
     base = dict(
@@ -54,7 +49,7 @@ def observation(step: int, perception: str, rng: np.random.Generator | None = No
     )
     if perception == "perfect":
         return Observation(**base, ped_ids=ids, ped_pos_m=pos, ped_vel_mps=vel)
-    scan, scan_vel = _scan(pos, vel, rng or np.random.default_rng(step))
+    scan, scan_vel = lidar_scan(np.zeros(2), pos, vel, rng or np.random.default_rng(step))
     return Observation(**base, scan_m=scan, scan_vel_mps=scan_vel)
 
 

@@ -10,7 +10,7 @@ import pytest
 from planners.errors import ConfigError, CrowdNavError
 from planners.sim.env import CrowdEnv, SimConfig, integrate_unicycle
 from planners.types import Action, BenchmarkTrial, HolonomicAction, Outcome, UnicycleAction
-from tests.sim.test_orca import line, make_traj
+from tests.factories import line, make_traj
 
 STOP = HolonomicAction(0.0, 0.0)
 

@@ -18,7 +18,7 @@ from planners.types import (
     PlanResult,
     UnicycleAction,
 )
-from tests.sim.test_orca import line, make_traj
+from tests.factories import line, make_traj
 
 
 class FixedPlanner:

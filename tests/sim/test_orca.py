@@ -7,24 +7,7 @@ import pytest
 
 from planners.errors import ConfigError
 from planners.sim.orca import OrcaConfig, OrcaCrowd, PedestrianTracks
-from planners.types import Trajectories
-
-
-def make_traj(tracks: dict[int, tuple[int, np.ndarray]], dt_s: float = 0.1) -> Trajectories:
-    """Trajectories from ``{ped_id: (first_frame, (k, 2) positions)}``; finite-difference v."""
-    rows = []
-    for pid, (f0, pos) in tracks.items():
-        pos = np.asarray(pos, float)
-        vel = np.gradient(pos, dt_s, axis=0) if len(pos) > 1 else np.zeros_like(pos)
-        rows += [(f0 + k, pid, *pos[k], *vel[k]) for k in range(len(pos))]
-    a = np.array(sorted(rows, key=lambda r: (r[0], r[1])), dtype=float).reshape(-1, 6)
-    return Trajectories(
-        "test", dt_s, a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), a[:, 2:4], a[:, 4:6]
-    )
-
-
-def line(p0, p1, n: int) -> np.ndarray:
-    return np.linspace(np.asarray(p0, float), np.asarray(p1, float), n)
+from tests.factories import line, make_traj
 
 
 def test_tracks_summary():
