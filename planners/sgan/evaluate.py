@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from planners.sgan.model import Generator, load_generator, rel_to_abs
-from planners.sgan.train import Windows, load_windows, to_model_inputs
+from planners.sgan.windows import Windows, load_windows, to_model_inputs
 
 PAPER_ADE_FDE_8: dict[str, tuple[float, float]] = {
     "eth": (0.58, 1.13), "hotel": (0.36, 0.71), "univ": (0.33, 0.70),

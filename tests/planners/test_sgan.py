@@ -22,14 +22,8 @@ from planners.sgan.predictor import (
     resolve_checkpoint,
     sample_history,
 )
-from planners.sgan.train import (
-    TrainConfig,
-    Windows,
-    make_windows,
-    save_checkpoint,
-    train_generator,
-    variety_loss,
-)
+from planners.sgan.train import TrainConfig, save_checkpoint, train_generator, variety_loss
+from planners.sgan.windows import Windows, make_windows
 from planners.types import SCENES, Trajectories
 
 OFFICIAL = official_checkpoint("eth", 8)
@@ -377,7 +371,7 @@ def test_cli_parses_the_predictor_subcommand():
 @needs_official
 def test_official_zara1_reproduces_the_published_ade_fde():
     from planners.sgan.evaluate import evaluate_windows
-    from planners.sgan.train import load_windows
+    from planners.sgan.windows import load_windows
 
     m = evaluate_windows(load_generator(official_checkpoint("zara1", 8)),
                          load_windows("zara1", "test"), n_samples=20, seed=0)
