@@ -1,13 +1,16 @@
-"""Domain errors of :mod:`studyapp`.
+"""Every error class of :mod:`studyapp` (one module, under :class:`crowdnav.errors.CrowdNavError`).
 
 Services raise these; one exception handler in :mod:`studyapp.main` maps each to its HTTP
 status (``status_code``). ``Invalid`` carries the offending field so the 422 body names it in
 the same shape as FastAPI's own validation errors (``{"detail": [{"loc": [...], ...}]}``).
+:class:`ScheduleError` (pure schedule code; the services turn it into ``Invalid``) and
+:class:`FormError` (console forms, re-shown with the messages) are also importable from
+:mod:`studyapp.schedule` and :mod:`studyapp.web.forms`, where they are raised.
 """
 
 from __future__ import annotations
 
-from planners.errors import CrowdNavError
+from crowdnav.errors import CrowdNavError
 
 
 class StudyAppError(CrowdNavError):
@@ -76,3 +79,19 @@ class DatabaseNotMigrated(StudyAppError):  # noqa: N818
     """The database schema is missing or older than the code; the message names the command."""
 
     status_code = 500
+
+
+class ScheduleError(StudyAppError, ValueError):
+    """An impossible schedule request (bad counts, duplicate names, unknown flip mode)."""
+
+    status_code = 422
+
+
+class FormError(StudyAppError):
+    """A console form that does not parse: ``errors`` maps field name -> message (422)."""
+
+    status_code = 422
+
+    def __init__(self, errors: dict[str, str]) -> None:
+        super().__init__("; ".join(f"{k}: {v}" for k, v in errors.items()))
+        self.errors = errors

@@ -3,7 +3,8 @@
 JSON API under ``/api`` (OpenAPI at ``/docs``), the HTML console and rating form from
 :mod:`studyapp.web`, one engine per app (``app.state.db``), settings in ``app.state.settings``.
 Start-up refuses a database that is not at the latest migration (``crowdnav db upgrade``)
-unless ``settings.auto_migrate``.
+unless ``settings.auto_migrate``. The console is part of the app: if :mod:`studyapp.web`
+does not import, neither does this module.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse
 from starlette.middleware.sessions import SessionMiddleware
 
+from studyapp import web
 from studyapp.api.routes import (
     audit,
     auth,
@@ -22,6 +24,7 @@ from studyapp.api.routes import (
     exports,
     participants,
     ratings,
+    robot,
     sessions,
     studies,
     trials,
@@ -84,19 +87,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.add_exception_handler(StudyAppError, _handle)
     for module in (auth, experimenters, studies, participants, sessions, trials, ratings,
-                   exports, audit):
+                   exports, audit, robot):
         app.include_router(module.router)
-    _include_web(app)
-    return app
-
-
-def _include_web(app: FastAPI) -> None:
-    """Mount the HTML console/rating form (:mod:`studyapp.web`) when it is installed."""
-    try:
-        from studyapp import web
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("studyapp.web",):
-            raise
-        return
     app.include_router(web.router)
     web.mount_static(app)
+    return app

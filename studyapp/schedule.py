@@ -30,6 +30,8 @@ from typing import Literal
 
 import numpy as np
 
+from studyapp.errors import ScheduleError
+
 __all__ = [
     "PAPER_CONDITIONS",
     "PAPER_SCENARIOS",
@@ -58,10 +60,6 @@ SCENARIO_POSITIONS: Mapping[str, tuple[str, ...]] = {
 
 FlipMode = Literal["between_sessions", "within_session"]
 Design = Literal["paper", "williams"]
-
-
-class ScheduleError(ValueError):
-    """An impossible schedule request (bad counts, duplicate names, unknown flip mode)."""
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ from fastapi import APIRouter, HTTPException, Query, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from studyapp.core.security import csrf_token, login_session, logout_session
-from studyapp.errors import Conflict, Invalid, LoginLocked, NotFound, Unauthorized
+from studyapp.errors import Conflict, FormError, Invalid, LoginLocked, NotFound, Unauthorized
 from studyapp.models import (
     ParticipantCreate,
     SessionCreate,
@@ -41,7 +41,6 @@ from studyapp.web.deps import (
     safe_next,
 )
 from studyapp.web.forms import (
-    FormError,
     parse_date,
     parse_groups,
     parse_study_create,

@@ -7,16 +7,9 @@ import datetime as dt
 from pydantic import ValidationError
 from starlette.datastructures import FormData
 
+from studyapp.errors import FormError
 from studyapp.models import StudyCreate, StudyProtocol, StudyUpdate, paper_protocol
 from studyapp.web.pages import StudyFormValues
-
-
-class FormError(Exception):
-    """A form that does not parse: ``errors`` maps field name -> message."""
-
-    def __init__(self, errors: dict[str, str]) -> None:
-        super().__init__("; ".join(f"{k}: {v}" for k, v in errors.items()))
-        self.errors = errors
 
 
 def text(form: FormData, name: str, default: str = "") -> str:

@@ -253,3 +253,22 @@ def test_rating_page_blocks_open_after_marking(console):
         for label in s.anchors.values():
             assert label in r.text
         assert r.text.count(f'name="{s.key}"') == 7
+
+
+def test_app_does_not_start_without_the_console() -> None:
+    """A console that fails to import fails the app's import (no console-less start)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.modules['studyapp.web'] = None\n"
+            "try:\n    import studyapp.main\nexcept ImportError as e:\n    print('refused', e)\n"
+            "else:\n    print('started')\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.startswith("refused") and "studyapp.web" in out
+
+
+def test_app_serves_the_console(anon) -> None:
+    assert anon.get("/login").status_code == 200
+    assert anon.get("/static/rating.js").status_code == 200
+    assert anon.get("/console", follow_redirects=False).headers["location"].startswith("/login")
