@@ -39,11 +39,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="only evaluate (official + project checkpoints, or --checkpoint)")
     p.add_argument("--checkpoint", nargs="*", default=[], help="checkpoint(s) for --eval-only")
     p.add_argument("--models-root", default=None, help="official Social-GAN models root")
+    from planners.rl import cli as rl_cli
+
+    rl_cli.add_arguments(sub.add_parser("rl", help="crowdattn-rl policy (PPO in ORCA crowds)",
+                                        description=rl_cli.__doc__.splitlines()[0]))
 
 
 def run(args: argparse.Namespace) -> int:
     if args.model == "predictor":
         return _run_predictor(args)
+    if args.model == "rl":
+        from planners.rl import cli as rl_cli
+
+        return rl_cli.run(args)
     raise AssertionError(f"unhandled model {args.model!r}")  # argparse restricts the choices
 
 

@@ -1,0 +1,126 @@
+"""``crowdnav train rl``: train, resume, evaluate and export the crowdattn-rl policy.
+
+- ``crowdnav train rl --steps N --seed S [--resume] [--out DIR]`` trains into ``DIR``
+  (default ``out/rl``; ``last.pt``, ``best.pt``, ``curve.csv``, ``curve.png``).
+- ``crowdnav train rl --eval [--checkpoint PATH] [--episodes 500]`` runs held-out episodes
+  (seeds disjoint from training) and prints success / collision / time-out.
+- ``crowdnav train rl --export [--checkpoint PATH]`` evaluates the checkpoint (default
+  ``DIR/best.pt``) on the held-out episodes and writes the slim, committed copy
+  ``planners/checkpoints/crowdattn_rl.pt`` with its record ``crowdattn_rl.md`` and curve PNG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import shutil
+import sys
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from planners.errors import ConfigError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--steps", type=int, default=2_000_000, help="environment steps in total "
+                   "(on --resume: the new total)")
+    p.add_argument("--seed", type=int, default=0, help="seed of episodes, weights, noise")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/last.pt")
+    p.add_argument("--out", default="out/rl", help="output folder (default out/rl)")
+    p.add_argument("--envs", type=int, default=None, help="environments stepped together (32)")
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (3e-4)")
+    p.add_argument("--checkpoint-every", type=float, default=180.0,
+                   help="seconds between OUT/last.pt writes (180)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads (1)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--eval", action="store_true", help="only evaluate --checkpoint")
+    p.add_argument("--export", action="store_true",
+                   help="evaluate and copy the checkpoint to planners/checkpoints/")
+    p.add_argument("--checkpoint", default=None,
+                   help="checkpoint for --eval / --export (default OUT/best.pt)")
+    p.add_argument("--episodes", type=int, default=500, help="held-out episodes (500)")
+
+
+def _format(m: dict[str, float]) -> str:
+    return (f"success {m['success']:.3f}  collision {m['collision']:.3f}  "
+            f"time-out {m['timeout']:.3f}  mean return {m['mean_return']:.2f}  "
+            f"mean steps {m['mean_steps']:.0f}  ({m['episodes']:.0f} held-out episodes)")
+
+
+def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from planners.rl.checkpoint import load_policy
+    from planners.rl.train import TrainConfig, evaluate, train
+
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    if args.eval or args.export:
+        path = Path(args.checkpoint) if args.checkpoint else out / "best.pt"
+        policy, env_config, ckpt = load_policy(path)
+        metrics = evaluate(policy, env_config, episodes=args.episodes)
+        print(f"{path}: {_format(metrics)}")
+        if args.export:
+            _export(path, ckpt, metrics, out)
+        return 0
+    overrides = {k: v for k, v in (("n_envs", args.envs),) if v is not None}
+    config = TrainConfig(steps=args.steps, seed=args.seed,
+                         checkpoint_every_s=args.checkpoint_every, **overrides)
+    if args.lr is not None:
+        from dataclasses import replace
+
+        config = replace(config, ppo=replace(config.ppo, lr=args.lr))
+    if args.steps < 1:
+        raise ConfigError("--steps must be >= 1")
+    last = train(config, out, resume=args.resume, progress=not args.no_progress,
+                 threads=args.threads)
+    print(f"wrote {last} (best: {out / 'best.pt'}, curve: {out / 'curve.png'})")
+    return 0
+
+
+def _export(path: Path, ckpt: dict[str, Any], metrics: dict[str, float], out: Path) -> None:
+    """Slim copy + record + curve into ``planners/checkpoints/`` (module docstring)."""
+    import torch
+
+    from planners.rl.checkpoint import DEFAULT_CHECKPOINT, slim
+
+    dest = DEFAULT_CHECKPOINT
+
+    tc = ckpt.get("train_config", {})
+    record = {
+        "source": str(path), "env_steps": ckpt.get("env_steps"), "update": ckpt.get("update"),
+        "wall_s": ckpt.get("wall_s"), "seed": tc.get("seed"), "heldout": metrics,
+        "exported": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
+    }
+    torch.save(slim(ckpt, record), dest)
+    png = out / "curve.png"
+    curve_dest = dest.with_name(dest.stem + "_curve.png")
+    if png.is_file():
+        shutil.copyfile(png, curve_dest)
+    md = dest.with_suffix(".md")
+    argv = "crowdnav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    md.write_text(
+        f"# {dest.name}\n\nWritten by `{argv}` on {record['exported']}.\n\n"
+        f"- source checkpoint: `{path}` (training seed {record['seed']}, "
+        f"{record['env_steps']} environment steps, {record['update']} PPO updates, "
+        f"wall time {float(record['wall_s'] or 0) / 60:.1f} min on the 2-core CPU machine, "
+        "1 torch thread)\n"
+        f"- training config: `{tc}`\n"
+        f"- held-out evaluation ({metrics['episodes']:.0f} episodes, seed stream 1, mean "
+        f"action): success {metrics['success']:.3f}, collision {metrics['collision']:.3f}, "
+        f"time-out {metrics['timeout']:.3f}, mean return {metrics['mean_return']:.2f}\n"
+        f"- curve: `{curve_dest.name}`\n- size: {dest.stat().st_size / 1e6:.2f} MB\n"
+    )
+    print(f"wrote {dest}, {md}, {curve_dest}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m planners.rl.cli ...``: the same options without the ``crowdnav`` wrapper."""
+    parser = argparse.ArgumentParser(prog="crowdnav train rl", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

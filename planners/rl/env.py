@@ -1,0 +1,297 @@
+"""The vectorised crowdattn-rl training environment: B robots, each in its own ORCA crowd.
+
+``VecCrowdEnv(config, n_envs, seed)`` runs B independent episodes side by side and resets each
+one as it ends (auto-reset)::
+
+    env = VecCrowdEnv(TrainEnvConfig(), n_envs=16, seed=0)
+    obs = env.reset()                      # PolicyInput: robot (B, 9), humans, mask
+    obs, reward, done, finished = env.step(actions)   # actions (B, 2), goal frame, x v_max
+
+One step (``dt_s`` = 0.1 s), for each robot:
+
+1. The action (goal frame, units of ``v_max``, clipped to ``|a| <= 1``) becomes a world
+   velocity. A holonomic robot moves with it (heading = its direction). A differential-drive
+   robot turns it into ``(v, omega)`` by :func:`~planners.rl.features.holonomic_to_unicycle`
+   (the same rule the planner uses) and moves exactly along the arc
+   (:func:`planners.sim.env.integrate_unicycle`).
+2. The people advance one ORCA step (:class:`planners.sim.orca.OrcaCrowd`, the online
+   benchmark's parameters), seeing the robot's start-of-step position and mean velocity unless
+   the episode's robot is invisible to them. A walker leaves within 1 m of its goal; standing
+   people stay.
+3. Reward and outcome (:mod:`planners.rl.reward`): collision (centre distance < 0.5 m), goal
+   (within ``goal_tol_m``, 0.5 m), else time-out after ``time_limit_steps`` =
+   ``max(min_time_limit_s, time_limit_factor * d / v_max) / dt_s`` steps.
+
+Seeding: episode ``c`` of robot ``i`` draws its scenario from
+``np.random.default_rng([seed, stream, i, c])``; nothing else is random. Training uses
+``stream=0`` and evaluation ``stream=1``, so the held-out episodes never occur in training.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planners.errors import ConfigError
+from planners.rl.features import (
+    FeatureConfig,
+    action_to_world,
+    goal_frame,
+    holonomic_to_unicycle,
+    human_features,
+    predict_constant_velocity,
+    robot_state,
+)
+from planners.rl.reward import RewardConfig, compute_reward
+from planners.rl.scenarios import Scenario, ScenarioConfig, sample_scenario
+from planners.sim.env import integrate_unicycle
+from planners.sim.orca import OrcaConfig, OrcaCrowd
+from planners.types import Outcome, Trajectories
+
+TRAIN_STREAM = 0
+EVAL_STREAM = 1
+_STANDING_LAST_FRAME = 10**9  # standing people are held (OrcaConfig.hold_until_track_end)
+
+
+@dataclass(frozen=True)
+class TrainEnvConfig:
+    """Settings of the training environment (stored in every checkpoint).
+
+    Attributes
+    ----------
+    scenario : how crowds and routes are drawn.
+    features : what the policy sees.
+    reward : reward weights, collision distance and goal tolerance.
+    orca : the people's ORCA parameters (the online benchmark's).
+    dt_s : step.
+    omega_max_radps : differential-drive yaw-rate limit (45 deg/s, the paper's robot).
+    time_limit_factor, min_time_limit_s : episode time limit (module docstring).
+    """
+
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    orca: OrcaConfig = field(default_factory=OrcaConfig)
+    dt_s: float = 0.1
+    omega_max_radps: float = math.pi / 4
+    time_limit_factor: float = 3.0
+    min_time_limit_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if not (self.dt_s > 0 and self.omega_max_radps > 0 and self.time_limit_factor > 0):
+            raise ConfigError("TrainEnvConfig.dt_s, omega_max_radps, time_limit_factor must be > 0")
+
+    @property
+    def max_people(self) -> int:
+        return self.scenario.n_people[1]
+
+
+@dataclass(frozen=True, eq=False)
+class PolicyInput:
+    """A batch of observations: ``robot (B, 9)``, ``humans (B, H, D)`` float32, ``mask (B, H)``
+    bool (True = a person is in the slot)."""
+
+    robot: np.ndarray
+    humans: np.ndarray
+    mask: np.ndarray
+
+
+@dataclass(frozen=True)
+class EpisodeRecord:
+    """One finished episode: robot index, its episode counter, outcome, return and length."""
+
+    env_index: int
+    episode: int
+    outcome: Outcome
+    episode_return: float
+    steps: int
+
+
+def crowd_from_scenario(sc: Scenario, orca: OrcaConfig, dt_s: float) -> OrcaCrowd:
+    """An :class:`OrcaCrowd` with the scenario's people placed at frame 0.
+
+    Each person becomes a two-row "recording": frame 0 at the start (velocity = speed towards
+    the goal) and a last frame at the goal (frame 1 for walkers, so they leave on arrival;
+    never for standing people).
+    """
+    p = sc.ped_pos_m.shape[0]
+    delta = sc.ped_goal_m - sc.ped_pos_m
+    dist = np.hypot(delta[:, 0], delta[:, 1])
+    unit = np.divide(delta, dist[:, None], out=np.zeros_like(delta), where=dist[:, None] > 1e-9)
+    vel = unit * sc.ped_speed_mps[:, None]
+    last = np.where(sc.ped_standing, _STANDING_LAST_FRAME, 1).astype(np.int64)
+    ids = np.arange(p, dtype=np.int64)
+    frame = np.r_[np.zeros(p, np.int64), last]
+    ped_id = np.r_[ids, ids]
+    order = np.lexsort((ped_id, frame))
+    traj = Trajectories(
+        scene="rl-train", dt_s=dt_s, frame=frame[order], ped_id=ped_id[order],
+        pos_m=np.vstack([sc.ped_pos_m, sc.ped_goal_m])[order], vel_mps=np.vstack([vel, vel])[order],
+    )
+    crowd = OrcaCrowd(traj, orca, dt_s)
+    crowd.reset(0)
+    return crowd
+
+
+class VecCrowdEnv:
+    """B training episodes stepped together (module docstring).
+
+    Parameters
+    ----------
+    config : environment settings.
+    n_envs : B.
+    seed : base seed of every episode's scenario.
+    stream : seed stream (:data:`TRAIN_STREAM` or :data:`EVAL_STREAM`).
+    episode_counters : (B,) episode counter each robot starts from (resuming a training).
+    """
+
+    def __init__(
+        self, config: TrainEnvConfig, n_envs: int, seed: int, stream: int = TRAIN_STREAM,
+        episode_counters: np.ndarray | None = None,
+    ) -> None:
+        if n_envs < 1:
+            raise ConfigError(f"n_envs must be >= 1, got {n_envs}")
+        self.config = config
+        self.n_envs = int(n_envs)
+        self.seed = int(seed)
+        self.stream = int(stream)
+        b = self.n_envs
+        self.episode_counters = (
+            np.zeros(b, np.int64) if episode_counters is None
+            else np.array(episode_counters, np.int64).reshape(b)
+        )
+        self.pos_m = np.zeros((b, 2))
+        self.vel_mps = np.zeros((b, 2))
+        self.heading_rad = np.zeros(b)
+        self.goal_m = np.zeros((b, 2))
+        self.v_max_mps = np.ones(b)
+        self.unicycle = np.zeros(b, bool)
+        self.visible = np.ones(b, bool)
+        self.steps = np.zeros(b, np.int64)
+        self.time_limit_steps = np.ones(b, np.int64)
+        self.episode_return = np.zeros(b)
+        self._crowds: list[OrcaCrowd | None] = [None] * b
+
+    # -- episodes ---------------------------------------------------------------------------
+    def scenario(self, i: int, episode: int) -> Scenario:
+        """The scenario of robot ``i``'s episode ``episode`` (pure function of the seeds)."""
+        rng = np.random.default_rng([self.seed, self.stream, i, episode])
+        return sample_scenario(rng, self.config.scenario)
+
+    def _start(self, i: int) -> None:
+        cfg = self.config
+        sc = self.scenario(i, int(self.episode_counters[i]))
+        self.pos_m[i] = sc.start_m
+        self.goal_m[i] = sc.goal_m
+        self.vel_mps[i] = 0.0
+        self.heading_rad[i] = sc.heading_rad
+        self.v_max_mps[i] = sc.v_max_mps
+        self.unicycle[i] = sc.unicycle
+        self.visible[i] = sc.robot_visible
+        self.steps[i] = 0
+        self.episode_return[i] = 0.0
+        d = float(np.hypot(*(sc.goal_m - sc.start_m)))
+        limit_s = max(cfg.min_time_limit_s, cfg.time_limit_factor * d / sc.v_max_mps)
+        self.time_limit_steps[i] = math.ceil(limit_s / cfg.dt_s)
+        self._crowds[i] = crowd_from_scenario(sc, cfg.orca, cfg.dt_s)
+
+    def reset(self) -> PolicyInput:
+        """Start every robot's current episode; returns the first observations."""
+        for i in range(self.n_envs):
+            self._start(i)
+        return self.observe()
+
+    # -- people -----------------------------------------------------------------------------
+    def people(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Padded people: ``pos (B, P, 2)``, ``vel (B, P, 2)``, ``present (B, P)``,
+        P = ``config.max_people``."""
+        b, p = self.n_envs, self.config.max_people
+        pos = np.zeros((b, p, 2))
+        vel = np.zeros((b, p, 2))
+        present = np.zeros((b, p), bool)
+        for i, crowd in enumerate(self._crowds):
+            n = 0 if crowd is None else crowd.pos_m.shape[0]
+            if n:
+                pos[i, :n] = crowd.pos_m
+                vel[i, :n] = crowd.vel_mps
+                present[i, :n] = True
+        return pos, vel, present
+
+    def _trajectories(self) -> tuple[np.ndarray, np.ndarray]:
+        fc = self.config.features
+        pos, vel, present = self.people()
+        return predict_constant_velocity(pos, vel, fc.n_pred, fc.pred_dt_s), present
+
+    def observe(self, traj: tuple[np.ndarray, np.ndarray] | None = None) -> PolicyInput:
+        """The policy's view of the current states."""
+        cfg = self.config
+        traj_m, present = self._trajectories() if traj is None else traj
+        state, ex = robot_state(
+            self.pos_m, self.vel_mps, self.heading_rad, self.goal_m, v_max_mps=self.v_max_mps,
+            radius_m=cfg.reward.collision_dist_m, unicycle=self.unicycle,
+            omega_max_radps=cfg.omega_max_radps,
+        )
+        humans, mask = human_features(self.pos_m, ex, traj_m, present, cfg.features)
+        return PolicyInput(state, humans, mask)
+
+    # -- dynamics ---------------------------------------------------------------------------
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[PolicyInput, np.ndarray, np.ndarray, list[EpisodeRecord]]:
+        """Apply ``actions (B, 2)``; returns ``(obs, reward (B,), done (B,), finished)``.
+
+        ``obs`` of a robot whose episode ended is already the first observation of its next
+        episode; ``finished`` lists the episodes that ended in this step.
+        """
+        cfg = self.config
+        dt = cfg.dt_s
+        actions = np.asarray(actions, float).reshape(self.n_envs, 2)
+        old_pos = self.pos_m.copy()
+        goal_before = np.hypot(*(self.goal_m - old_pos).T)
+        world = action_to_world(actions, goal_frame(old_pos, self.goal_m), self.v_max_mps)
+        v_cmd, w_cmd = holonomic_to_unicycle(
+            world, self.heading_rad, self.v_max_mps, cfg.omega_max_radps, dt
+        )
+        for i in range(self.n_envs):
+            if self.unicycle[i]:
+                new, th = integrate_unicycle(
+                    old_pos[i], float(self.heading_rad[i]), float(v_cmd[i]), float(w_cmd[i]), dt
+                )
+                self.pos_m[i] = new
+                self.heading_rad[i] = th
+                self.vel_mps[i] = v_cmd[i] * np.array([math.cos(th), math.sin(th)])
+            else:
+                self.pos_m[i] = old_pos[i] + world[i] * dt
+                self.vel_mps[i] = world[i]
+                if np.hypot(*world[i]) > 1e-9:
+                    self.heading_rad[i] = math.atan2(world[i, 1], world[i, 0])
+            crowd = self._crowds[i]
+            assert crowd is not None
+            chord = (self.pos_m[i] - old_pos[i]) / dt
+            if self.visible[i]:
+                crowd.step(old_pos[i], chord)
+            else:
+                crowd.step(None, None)
+        self.steps += 1
+        traj_m, present = self._trajectories()
+        goal_after = np.hypot(*(self.goal_m - self.pos_m).T)
+        r = compute_reward(goal_before, goal_after, self.pos_m, traj_m, present, config=cfg.reward)
+        self.episode_return += r.reward
+        timeout = ~r.collided & ~r.reached & (self.steps >= self.time_limit_steps)
+        done = r.collided | r.reached | timeout
+        finished: list[EpisodeRecord] = []
+        for i in np.flatnonzero(done):
+            outcome = (
+                Outcome.COLLISION if r.collided[i]
+                else Outcome.SUCCESS if r.reached[i] else Outcome.TIMEOUT
+            )
+            finished.append(EpisodeRecord(
+                int(i), int(self.episode_counters[i]), outcome,
+                float(self.episode_return[i]), int(self.steps[i]),
+            ))
+            self.episode_counters[i] += 1
+            self._start(int(i))
+        obs = self.observe(None if done.any() else (traj_m, present))
+        return obs, r.reward.astype(np.float32), done, finished

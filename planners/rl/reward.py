@@ -1,0 +1,110 @@
+"""The crowdattn-rl reward (REFERENCE section 1.7), batched over robots.
+
+Per step, with ``d_goal`` the robot-goal distance before / after the step, ``d_min`` the
+smallest robot-person centre distance after it, and ``c = d_min - collision_dist_m`` the
+clearance:
+
+- collision (``d_min < collision_dist_m``): ``success_reward``'s counterpart
+  ``collision_reward`` (-20), the episode ends;
+- goal reached (``d_goal <= goal_tol_m``): ``success_reward`` (+10), the episode ends;
+- otherwise the sum of
+  - potential shaping ``progress_weight * (d_goal_before - d_goal_after)`` (2 x progress),
+  - discomfort ``-discomfort_weight * (discomfort_dist_m - c)`` when ``c < discomfort_dist_m``
+    (0.25 m), else 0,
+  - predicted collision: with ``p_hat_ik`` person i's constant-velocity prediction ``k``
+    steps (``k * pred_dt_s``) ahead, ``k = 1..n_pred``, the term is
+    ``min_{i,k} [|robot_now - p_hat_ik| < collision_dist_m] * collision_reward / 2**k``:
+    the robot's *current* position against people's *future* positions, the earliest
+    predicted overlap counting most (-10 at one step, -5 at two, ..., -0.625 at five) and
+    only the worst person counting (so the term lies in [-10, 0]).
+
+The time-out step gets the non-terminal reward (the episode is cut, not ended).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners.errors import ConfigError
+from planners.sim.env import REWARD_COLLISION, REWARD_PROGRESS, REWARD_SUCCESS
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Reward weights (defaults: REFERENCE section 1.7 and the benchmark's distances)."""
+
+    success_reward: float = REWARD_SUCCESS
+    collision_reward: float = REWARD_COLLISION
+    progress_weight: float = REWARD_PROGRESS
+    discomfort_dist_m: float = 0.25
+    discomfort_weight: float = 0.5
+    collision_dist_m: float = 0.5
+    goal_tol_m: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not (self.collision_dist_m > 0 and self.goal_tol_m > 0):
+            raise ConfigError("RewardConfig.collision_dist_m and goal_tol_m must be > 0")
+        if self.discomfort_dist_m < 0 or self.discomfort_weight < 0:
+            raise ConfigError("RewardConfig discomfort distance and weight must be >= 0")
+
+
+@dataclass(frozen=True, eq=False)
+class StepReward:
+    """One step's reward for B robots: ``reward (B,)``, ``collided (B,)``, ``reached (B,)``,
+    and the non-terminal parts ``progress``, ``discomfort``, ``predicted`` (B,) for logging."""
+
+    reward: np.ndarray
+    collided: np.ndarray
+    reached: np.ndarray
+    progress: np.ndarray
+    discomfort: np.ndarray
+    predicted: np.ndarray
+
+
+def compute_reward(
+    goal_dist_before_m: np.ndarray,
+    goal_dist_after_m: np.ndarray,
+    robot_pos_m: np.ndarray,
+    traj_m: np.ndarray,
+    present: np.ndarray,
+    *,
+    config: RewardConfig,
+) -> StepReward:
+    """The reward of one step (module docstring), batched.
+
+    Parameters
+    ----------
+    goal_dist_before_m, goal_dist_after_m : (B,) robot-goal distances before / after the step.
+    robot_pos_m : (B, 2) robot positions after the step.
+    traj_m : (B, P, 1 + n_pred, 2) people's positions after the step and their
+        constant-velocity predictions (step ``k`` is ``k * pred_dt_s`` ahead).
+    present : (B, P) bool, which slots hold a person.
+    config : weights.
+    """
+    dist = np.hypot(*np.moveaxis(traj_m - robot_pos_m[:, None, None, :], -1, 0))  # (B, P, K+1)
+    dist = np.where(present[:, :, None], dist, np.inf)
+    d_min = dist[:, :, 0].min(axis=1, initial=np.inf)
+    collided = d_min < config.collision_dist_m
+    reached = ~collided & (goal_dist_after_m <= config.goal_tol_m)
+    progress = config.progress_weight * (goal_dist_before_m - goal_dist_after_m)
+    clearance = d_min - config.collision_dist_m
+    discomfort = np.where(
+        clearance < config.discomfort_dist_m,
+        -config.discomfort_weight * (config.discomfort_dist_m - clearance),
+        0.0,
+    )
+    n_pred = traj_m.shape[2] - 1
+    if n_pred:
+        weights = config.collision_reward / 2.0 ** np.arange(1, n_pred + 1)  # (K,)
+        overlap = dist[:, :, 1:] < config.collision_dist_m  # (B, P, K)
+        predicted = np.where(overlap, weights, 0.0).min(axis=(1, 2), initial=0.0)
+    else:
+        predicted = np.zeros_like(d_min)
+    reward = np.where(
+        collided,
+        config.collision_reward,
+        np.where(reached, config.success_reward, progress + discomfort + predicted),
+    )
+    return StepReward(reward, collided, reached, progress, discomfort, predicted)

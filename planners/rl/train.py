@@ -1,0 +1,286 @@
+"""Training loop of crowdattn-rl: rollouts, PPO updates, checkpoints, curve, evaluation.
+
+``train(config, out_dir)`` writes into ``out_dir`` (default ``out/rl``):
+
+- ``last.pt`` every ``checkpoint_every_s`` seconds and at the end (full training state, so
+  ``resume=True`` continues with the same optimizer, step counter, episode counters and RNG;
+  the episodes running at the checkpoint are restarted from their next seed);
+- ``best.pt`` whenever the success rate over the last ``window`` training episodes is the
+  best so far (with at least ``window`` episodes seen);
+- ``curve.csv`` (one row per update) and ``curve.png``.
+
+``evaluate(policy, env_config, episodes=500)`` runs held-out episodes (seed stream
+:data:`~planners.rl.env.EVAL_STREAM`, never used in training) with the mean action.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from planners.errors import ConfigError
+from planners.rl.checkpoint import env_config_from_dict, env_config_to_dict, read_checkpoint
+from planners.rl.env import EVAL_STREAM, PolicyInput, TrainEnvConfig, VecCrowdEnv
+from planners.rl.policy import CrowdAttnPolicy, PolicyConfig, as_tensors
+from planners.rl.ppo import Batch, PPOConfig, compute_gae, gaussian_log_prob, ppo_update
+from planners.types import Outcome
+
+CURVE_FIELDS = (
+    "update", "env_steps", "wall_s", "episodes", "success", "collision", "timeout",
+    "mean_return", "window_success", "policy_loss", "value_loss", "entropy", "clip_frac",
+)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One training run.
+
+    Attributes
+    ----------
+    steps : environment steps to train for (summed over the B environments).
+    seed : seed of the episodes, the initial weights and the action noise.
+    n_envs : B environments stepped together.
+    n_steps : steps per environment per update (a rollout of ``n_envs * n_steps`` samples).
+    checkpoint_every_s : wall seconds between ``last.pt`` writes.
+    window : episodes in the running success rate that picks ``best.pt``.
+    ppo, env, policy : algorithm, environment and network settings.
+    """
+
+    steps: int = 2_000_000
+    seed: int = 0
+    n_envs: int = 32
+    n_steps: int = 64
+    checkpoint_every_s: float = 180.0
+    window: int = 300
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    env: TrainEnvConfig = field(default_factory=TrainEnvConfig)
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+
+    def __post_init__(self) -> None:
+        if self.steps < 1 or self.n_envs < 1 or self.n_steps < 1:
+            raise ConfigError("TrainConfig.steps, n_envs and n_steps must be >= 1")
+
+
+def _act(policy: CrowdAttnPolicy, obs: PolicyInput, hidden: torch.Tensor,
+         generator: torch.Generator | None) -> tuple[torch.Tensor, ...]:
+    """(action, log_prob, value, next hidden); the mean action when ``generator`` is None."""
+    robot, humans, mask = as_tensors(obs.robot, obs.humans, obs.mask)
+    mean, log_std, value, nxt = policy(robot, humans, mask, hidden)
+    if generator is None:
+        action = mean
+    else:
+        noise = torch.randn(mean.shape, generator=generator)
+        action = mean + noise * torch.exp(log_std)
+    return action, gaussian_log_prob(action, mean, log_std), value, nxt
+
+
+def evaluate(
+    policy: CrowdAttnPolicy, env_config: TrainEnvConfig, *, episodes: int = 500, seed: int = 10_000,
+    n_envs: int = 50, stream: int = EVAL_STREAM,
+) -> dict[str, float]:
+    """Success / collision / time-out rates and mean return over ``episodes`` held-out
+    episodes (mean action). Robot ``i`` of ``n_envs`` runs its episodes ``0, 1, ...``
+    (seeds ``[seed, stream, i, c]``) until the count is reached; the set of episodes is a
+    function of the seeds only."""
+    n_envs = min(n_envs, episodes)
+    quota = np.full(n_envs, episodes // n_envs)
+    quota[: episodes % n_envs] += 1
+    env = VecCrowdEnv(env_config, n_envs, seed, stream=stream)
+    obs = env.reset()
+    hidden = policy.initial_state(n_envs)
+    records = []
+    with torch.inference_mode():
+        while len(records) < episodes:
+            action, _, _, hidden = _act(policy, obs, hidden, None)
+            obs, _, done, finished = env.step(action.numpy())
+            records += [r for r in finished if r.episode < quota[r.env_index]]
+            hidden = hidden * torch.as_tensor(~done, dtype=torch.float32)[:, None]
+    out = {o.value: float(np.mean([r.outcome is o for r in records]))
+           for o in (Outcome.SUCCESS, Outcome.COLLISION, Outcome.TIMEOUT)}
+    out["mean_return"] = float(np.mean([r.episode_return for r in records]))
+    out["mean_steps"] = float(np.mean([r.steps for r in records]))
+    out["episodes"] = float(len(records))
+    return out
+
+
+def _train_config_dict(config: TrainConfig) -> dict[str, Any]:
+    d = asdict(config)
+    d["env"] = env_config_to_dict(config.env)
+    return d
+
+
+def train_config_from_dict(d: dict[str, Any]) -> TrainConfig:
+    rest = {k: v for k, v in d.items() if k not in ("ppo", "env", "policy")}
+    return TrainConfig(ppo=PPOConfig(**d["ppo"]), env=env_config_from_dict(d["env"]),
+                       policy=PolicyConfig(**d["policy"]), **rest)
+
+
+def _save(path: Path, policy: CrowdAttnPolicy, optimizer: torch.optim.Optimizer,
+          config: TrainConfig, state: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    torch.save({
+        "policy_state": policy.state_dict(), "policy_config": config.policy.as_dict(),
+        "env_config": env_config_to_dict(config.env), "optimizer_state": optimizer.state_dict(),
+        "train_config": _train_config_dict(config), **state,
+    }, tmp)
+    tmp.replace(path)
+
+
+def plot_curve(csv_path: Path, png_path: Path) -> None:
+    """Success / collision / time-out (per update and running) and mean return vs steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(csv_path.open()))
+    if not rows:
+        return
+    x = np.array([float(r["env_steps"]) for r in rows]) / 1e6
+    def col(name: str) -> np.ndarray:
+        return np.array([float(r[name]) if r[name] != "" else np.nan for r in rows])
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
+    for name, colour in (("success", "tab:green"), ("collision", "tab:red"),
+                         ("timeout", "tab:orange")):
+        a.plot(x, col(name), color=colour, alpha=0.3, lw=0.8)
+    a.plot(x, col("window_success"), color="tab:green", lw=2, label="success (running)")
+    a.plot([], [], color="tab:red", label="collision")
+    a.plot([], [], color="tab:orange", label="time-out")
+    a.set(xlabel="environment steps (millions)", ylabel="rate per update", ylim=(0, 1))
+    a.legend(loc="center right")
+    b.plot(x, col("mean_return"), color="tab:blue", lw=0.8)
+    b.set(xlabel="environment steps (millions)", ylabel="mean episode return")
+    fig.suptitle("crowdattn-rl training")
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=110)
+    plt.close(fig)
+
+
+def train(
+    config: TrainConfig, out_dir: str | Path = "out/rl", resume: bool = False,
+    progress: bool = True, threads: int = 1,
+) -> Path:
+    """Train (or resume) into ``out_dir``; returns the path of ``last.pt`` (module docstring).
+
+    On ``resume`` the stored training config is used, except ``steps`` (the new target).
+    """
+    torch.set_num_threads(threads)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    last_path, best_path, csv_path = out / "last.pt", out / "best.pt", out / "curve.csv"
+    generator = torch.Generator().manual_seed(config.seed)
+    state: dict[str, Any] = {"env_steps": 0, "update": 0, "wall_s": 0.0, "best": -1.0,
+                             "window": []}
+    counters = None
+    if resume:
+        if not last_path.is_file():
+            raise ConfigError(f"--resume: no {last_path} to resume from")
+        ckpt = read_checkpoint(last_path)
+        config = train_config_from_dict({**ckpt["train_config"], "steps": config.steps})
+        torch.manual_seed(config.seed)
+        policy = CrowdAttnPolicy(config.policy)
+        policy.load_state_dict(ckpt["policy_state"])
+        optimizer = torch.optim.Adam(policy.parameters(), lr=config.ppo.lr, eps=1e-5)
+        optimizer.load_state_dict(ckpt["optimizer_state"])
+        generator.set_state(ckpt["generator_state"])
+        counters = np.array(ckpt["episode_counters"], np.int64)
+        state.update({k: ckpt[k] for k in ("env_steps", "update", "wall_s", "best", "window")})
+    else:
+        torch.manual_seed(config.seed)  # initial weights
+        policy = CrowdAttnPolicy(config.policy)
+        optimizer = torch.optim.Adam(policy.parameters(), lr=config.ppo.lr, eps=1e-5)
+        with csv_path.open("w", newline="") as f:
+            csv.writer(f).writerow(CURVE_FIELDS)
+    env = VecCrowdEnv(config.env, config.n_envs, config.seed, episode_counters=counters)
+    window: deque[bool] = deque(state["window"], maxlen=config.window)
+    obs = env.reset()
+    hidden = policy.initial_state(config.n_envs)
+    t_start = time.perf_counter() - state["wall_s"]
+    t_saved = time.perf_counter()
+    T, B = config.n_steps, config.n_envs
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.steps, initial=state["env_steps"], unit="step", smoothing=0.05)
+
+    def save(path: Path) -> None:
+        _save(path, policy, optimizer, config, {
+            "env_steps": state["env_steps"], "update": state["update"],
+            "wall_s": time.perf_counter() - t_start, "best": state["best"],
+            "window": list(window), "episode_counters": env.episode_counters.tolist(),
+            "generator_state": generator.get_state(),
+        })
+
+    while state["env_steps"] < config.steps:
+        buf: dict[str, list[Any]] = {k: [] for k in (
+            "robot", "humans", "mask", "hidden", "actions", "log_prob", "values", "rewards",
+            "dones")}
+        finished_all = []
+        with torch.no_grad():
+            for _ in range(T):
+                action, logp, value, nxt = _act(policy, obs, hidden, generator)
+                buf["robot"].append(obs.robot)
+                buf["humans"].append(obs.humans)
+                buf["mask"].append(obs.mask)
+                buf["hidden"].append(hidden)
+                buf["actions"].append(action)
+                buf["log_prob"].append(logp)
+                buf["values"].append(value.numpy())
+                obs, reward, done, finished = env.step(action.numpy())
+                buf["rewards"].append(reward * config.ppo.reward_scale)
+                buf["dones"].append(done)
+                finished_all += finished
+                hidden = nxt * torch.as_tensor(~done, dtype=torch.float32)[:, None]
+            robot, humans, mask = as_tensors(obs.robot, obs.humans, obs.mask)
+            last_value = policy(robot, humans, mask, hidden)[2].numpy()
+        adv, ret = compute_gae(
+            np.stack(buf["rewards"]), np.stack(buf["values"]), np.stack(buf["dones"]),
+            last_value, gamma=config.ppo.gamma, lam=config.ppo.gae_lambda,
+        )
+        batch = Batch(
+            robot=torch.as_tensor(np.concatenate(buf["robot"])),
+            humans=torch.as_tensor(np.concatenate(buf["humans"])),
+            mask=torch.as_tensor(np.concatenate(buf["mask"])),
+            hidden=torch.cat(buf["hidden"]), actions=torch.cat(buf["actions"]),
+            log_prob=torch.cat(buf["log_prob"]),
+            advantages=torch.as_tensor(adv.reshape(-1), dtype=torch.float32),
+            returns=torch.as_tensor(ret.reshape(-1), dtype=torch.float32),
+        )
+        stats = ppo_update(policy, optimizer, batch, config.ppo, generator)
+        state["env_steps"] += T * B
+        state["update"] += 1
+        for r in finished_all:
+            window.append(r.outcome is Outcome.SUCCESS)
+        n_ep = len(finished_all)
+        rate = {o: (np.mean([r.outcome is o for r in finished_all]) if n_ep else "")
+                for o in (Outcome.SUCCESS, Outcome.COLLISION, Outcome.TIMEOUT)}
+        win = float(np.mean(window)) if window else ""
+        row = [state["update"], state["env_steps"], round(time.perf_counter() - t_start, 1), n_ep,
+               rate[Outcome.SUCCESS], rate[Outcome.COLLISION], rate[Outcome.TIMEOUT],
+               np.mean([r.episode_return for r in finished_all]) if n_ep else "", win,
+               stats["policy_loss"], stats["value_loss"], stats["entropy"], stats["clip_frac"]]
+        with csv_path.open("a", newline="") as f:
+            csv.writer(f).writerow([f"{v:.4g}" if isinstance(v, float) else v for v in row])
+        if bar is not None:
+            bar.update(T * B)
+            bar.set_postfix(success=f"{win:.2f}" if win != "" else "-", ep=n_ep)
+        if len(window) == config.window and win > state["best"]:
+            state["best"] = win
+            save(best_path)
+        if time.perf_counter() - t_saved >= config.checkpoint_every_s:
+            save(last_path)
+            plot_curve(csv_path, out / "curve.png")
+            t_saved = time.perf_counter()
+    save(last_path)
+    plot_curve(csv_path, out / "curve.png")
+    if bar is not None:
+        bar.close()
+    return last_path
