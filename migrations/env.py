@@ -14,6 +14,7 @@ from sqlalchemy import DateTime
 from sqlmodel import SQLModel
 
 import studyapp.models  # noqa: F401  (registers the tables)
+import studyapp.robot_models  # noqa: F401  (the robot-link tables)
 from studyapp.core.config import Settings
 from studyapp.core.db import make_engine
 from studyapp.models import UTCDateTime

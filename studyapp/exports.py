@@ -50,7 +50,7 @@ class Column:
     """One codebook entry."""
 
     name: str
-    type: Literal["int", "str", "datetime"]
+    type: Literal["int", "str", "datetime", "float"]
     description: str
     unit: str = ""
     allowed: str = ""
@@ -107,7 +107,8 @@ CODEBOOK: dict[TableName, tuple[Column, ...]] = {
     ),
 }
 
-_DTYPES = {"int": "Int64", "str": "string", "datetime": "datetime64[us, UTC]"}
+_DTYPES = {"int": "Int64", "str": "string", "datetime": "datetime64[us, UTC]",
+           "float": "Float64"}
 
 
 def coerce(df: pd.DataFrame, table: TableName) -> pd.DataFrame:
@@ -228,14 +229,20 @@ def read_table(source: str | Path | bytes, *, table: TableName, fmt: Format) -> 
     return coerce(df, table)
 
 
+def _all_tables() -> dict[str, tuple[Column, ...]]:
+    from studyapp.services.telemetry import LOG_CODEBOOK  # the robot trial logs
+
+    return {**CODEBOOK, **LOG_CODEBOOK}
+
+
 def codebook_dict() -> dict[str, list[dict[str, object]]]:
     return {t: [{**asdict(c), "dtype": _DTYPES[c.type]} for c in cols]
-            for t, cols in CODEBOOK.items()}
+            for t, cols in _all_tables().items()}
 
 
 def codebook_markdown() -> str:
     lines = ["# Codebook", "", "Missing values: empty in CSV, null in Parquet. Times: UTC.", ""]
-    for t, cols in CODEBOOK.items():
+    for t, cols in _all_tables().items():
         lines += [f"## {t}", "", "| column | type | unit | allowed values | description |",
                   "|---|---|---|---|---|"]
         for c in cols:
@@ -251,7 +258,8 @@ def audit_frame(*, db: Session) -> pd.DataFrame:
 
 
 def study_bundle(*, db: Session, study_id: int) -> bytes:
-    """A zip: ratings and trials (CSV + Parquet), codebook (JSON + Markdown), protocol.json
+    """A zip: ratings and trials (CSV + Parquet), robot_samples and robot_events (the trial
+    logs, Parquet), codebook (JSON + Markdown), protocol.json
     (every version), audit_log.csv and audit_verification.json."""
     study = get_study(db=db, study_id=study_id)
     versions = list(db.exec(select(Study).where(Study.key == study.key)
@@ -262,6 +270,11 @@ def study_bundle(*, db: Session, study_id: int) -> bytes:
             df = table_frame(db=db, study_id=study_id, table=table)
             for fmt in FORMATS:
                 z.writestr(f"{table}.{fmt}", to_bytes(df, fmt))
+        from studyapp.services.telemetry import log_frames, study_trial_ids
+
+        for name, df in zip(("robot_samples", "robot_events"), log_frames(
+                db=db, trial_ids=study_trial_ids(db=db, study_id=study_id)), strict=True):
+            z.writestr(f"{name}.parquet", to_bytes(df, "parquet"))
         z.writestr("codebook.json", json.dumps(codebook_dict(), indent=2))
         z.writestr("codebook.md", codebook_markdown())
         z.writestr("protocol.json", json.dumps([

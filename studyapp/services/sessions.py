@@ -64,7 +64,8 @@ _TRIAL_MOVES: dict[TrialStatus, set[TrialStatus]] = {
     TrialStatus.running: {TrialStatus.completed, TrialStatus.aborted, TrialStatus.interrupted},
     TrialStatus.interrupted: {TrialStatus.running, TrialStatus.aborted},
     TrialStatus.completed: set(),
-    TrialStatus.aborted: set(),
+    # aborted -> running: a re-run as a new robot attempt (studyapp.services.robot)
+    TrialStatus.aborted: {TrialStatus.running},
 }
 
 

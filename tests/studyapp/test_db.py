@@ -73,7 +73,7 @@ def test_upgrade_from_empty_gives_all_tables(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path / "new.sqlite")
     migrate.upgrade(url)
     engine = make_engine(url)
-    assert migrate.current_revision(engine) == migrate.head_revision() == "0002"
+    assert migrate.current_revision(engine) == migrate.head_revision() == "0003"
     tables = set(inspect(engine).get_table_names())
     assert {"study", "experimenter", "participant", "study_session", "session_group",
             "group_member", "block", "trial", "rating", "audit_log",

@@ -76,7 +76,8 @@ def test_bundle(admin_client: TestClient, rated: Seeded) -> None:
     z = zipfile.ZipFile(io.BytesIO(r.content))
     assert set(z.namelist()) == {
         "ratings.csv", "ratings.parquet", "trials.csv", "trials.parquet", "codebook.json",
-        "codebook.md", "protocol.json", "audit_log.csv", "audit_verification.json"}
+        "codebook.md", "protocol.json", "audit_log.csv", "audit_verification.json",
+        "robot_samples.parquet", "robot_events.parquet"}
     assert json.loads(z.read("audit_verification.json"))["ok"] is True
     assert json.loads(z.read("protocol.json"))[0]["protocol"]["trials_per_block"] == 3
     codebook = json.loads(z.read("codebook.json"))

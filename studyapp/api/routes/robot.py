@@ -1,0 +1,185 @@
+"""Robot link (JSON): study robot settings, runs through the agent, telemetry from the agent,
+trial logs (CSV, ROS 2 bag) and metrics. Contract: docs/robot-link.md."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+import anyio.to_thread
+from fastapi import APIRouter, FastAPI, Query, Request, Response, UploadFile
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import ValidationError
+
+from studyapp import bags
+from studyapp.api.deps import DatabaseDep, Reader, SessionDep, Writer, actor_of
+from studyapp.robot_models import (
+    Ack,
+    ConnectionCheck,
+    OutcomeCorrection,
+    RobotSettingsPublic,
+    RobotSettingsUpdate,
+    RunPublic,
+    TelemetryBatchIn,
+    TrialMetrics,
+)
+from studyapp.services import robot as svc
+from studyapp.services import telemetry
+from studyapp.services.telemetry import SeqGap
+
+router = APIRouter(prefix="/api", tags=["robot"])
+
+
+def link_of(app: FastAPI) -> tuple[svc.LinkConfig, svc.Heartbeats]:
+    """The app's link timing and heartbeat tasks (made on first use; a test may set
+    ``app.state.robot_link_config`` before)."""
+    state = app.state
+    if not hasattr(state, "robot_heartbeats"):
+        config = getattr(state, "robot_link_config", None) or svc.LinkConfig()
+        state.robot_link_config = config
+        state.robot_heartbeats = svc.Heartbeats(state.db, config)
+    return state.robot_link_config, state.robot_heartbeats
+
+
+def telemetry_url(request: Request) -> str:
+    return str(request.base_url).rstrip("/") + "/api/robot/telemetry"
+
+
+def _bearer(request: Request) -> str | None:
+    h = request.headers.get("authorization", "")
+    return h[7:].strip() if h[:7].lower() == "bearer " else None
+
+
+# --------------------------------------------------------------------------- telemetry
+@router.post("/robot/telemetry", responses={409: {"description": "sequence gap"}})
+async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
+    """A telemetry batch from the agent (bearer = the study's robot token)."""
+    try:
+        batch = TelemetryBatchIn.model_validate_json(await request.body())
+    except ValidationError as exc:
+        raise RequestValidationError(
+            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors(include_url=False)]
+        ) from exc
+    token = _bearer(request)
+    try:
+        async with database.loop_write_queue(), database.write_async() as s:
+            result = telemetry.ingest_batch(db=s, token=token, batch=batch)
+            svc.settle_from_batch(db=s, result=result)
+    except SeqGap as exc:
+        return JSONResponse({"detail": exc.message, "expected_seq": exc.expected_seq},
+                            status_code=409)
+    return Response(Ack(acked_seq=result.acked_seq).model_dump_json(),
+                    media_type="application/json")
+
+
+# --------------------------------------------------------------------------- settings
+@router.get("/studies/{study_id}/robot")
+def get_robot(study_id: int, db: SessionDep, _user: Reader) -> RobotSettingsPublic:
+    return svc.settings_public(svc.require_settings(db=db, study_id=study_id))
+
+
+@router.put("/studies/{study_id}/robot")
+def put_robot(study_id: int, body: RobotSettingsUpdate, db: SessionDep,
+              user: Writer) -> RobotSettingsPublic:
+    return svc.settings_public(svc.set_settings(db=db, study_id=study_id, data=body,
+                                                actor=actor_of(user)))
+
+
+@router.post("/studies/{study_id}/robot/check")
+def check_robot(request: Request, study_id: int, database: DatabaseDep,
+                _user: Writer) -> ConnectionCheck:
+    with database.read() as s:
+        row = svc.require_settings(db=s, study_id=study_id)
+    return svc.check_connection(row=row, config=link_of(request.app)[0])
+
+
+# --------------------------------------------------------------------------- runs
+@router.post("/trials/{trial_id}/runs", status_code=201)
+async def start_run(request: Request, trial_id: int, database: DatabaseDep,
+                    user: Writer) -> RunPublic:
+    """Send the trial to the agent (a new attempt); the heartbeat starts with it."""
+    config, beats = link_of(request.app)
+
+    def work() -> RunPublic:
+        with database.write() as s:
+            return svc.run_public(svc.start_trial_run(
+                db=s, trial_id=trial_id, telemetry_url=telemetry_url(request),
+                actor=actor_of(user), config=config))
+
+    run = await anyio.to_thread.run_sync(work)
+    beats.ensure(run.id)
+    return run
+
+
+@router.get("/trials/{trial_id}/runs")
+def list_runs(trial_id: int, db: SessionDep, _user: Reader) -> list[RunPublic]:
+    return [svc.run_public(r) for r in svc.trial_runs(db=db, trial_id=trial_id)]
+
+
+@router.get("/runs/{run_pk}")
+def get_run(run_pk: int, db: SessionDep, _user: Reader) -> RunPublic:
+    return svc.run_public(svc.get_run(db=db, run_pk=run_pk))
+
+
+@router.post("/runs/{run_pk}/{action}")
+async def run_action(request: Request, run_pk: int, action: Literal["stop", "estop", "resume"],
+                     database: DatabaseDep, _user: Writer) -> dict[str, object]:
+    """Stop, e-stop or resume the run at the agent (its events then settle the outcome)."""
+    config, beats = link_of(request.app)
+
+    def work() -> dict[str, object]:
+        with database.read() as s:
+            return svc.ACTIONS[action](db=s, run_pk=run_pk, config=config)
+
+    answer = await anyio.to_thread.run_sync(work)
+    if action == "resume":
+        beats.ensure(run_pk)
+    return answer
+
+
+@router.get("/runs/{run_pk}/metrics")
+def run_metrics(run_pk: int, db: SessionDep, _user: Reader) -> TrialMetrics:
+    return svc.run_metrics(db=db, run_pk=run_pk)
+
+
+@router.post("/trials/{trial_id}/outcome")
+def correct_outcome(trial_id: int, body: OutcomeCorrection, db: SessionDep,
+                    user: Writer) -> dict[str, object]:
+    t = svc.correct_outcome(db=db, trial_id=trial_id, outcome=body.outcome,
+                            reason=body.reason, actor=actor_of(user))
+    return {"trial_id": t.id, "status": t.status.value,
+            "outcome": t.outcome.value if t.outcome else None}
+
+
+# --------------------------------------------------------------------------- logs
+@router.get("/trials/{trial_id}/log.csv")
+def trial_log_csv(trial_id: int, db: SessionDep, _user: Reader) -> Response:
+    samples, _events = telemetry.log_frames(db=db, trial_ids=[trial_id])
+    return Response(samples.to_csv(index=False, na_rep=""), media_type="text/csv",
+                    headers={"Content-Disposition":
+                             f'attachment; filename="trial{trial_id}-log.csv"'})
+
+
+@router.get("/runs/{run_pk}/bag")
+def run_bag(run_pk: int, db: SessionDep, _user: Reader,
+            storage: Annotated[bags.Storage, Query()] = "mcap") -> Response:
+    """The run as a zipped ROS 2 bag folder (``metadata.yaml`` + the storage file)."""
+    data = bags.export_run_zip(db=db, run_pk=run_pk, storage=storage)
+    return Response(data, media_type="application/zip", headers={
+        "Content-Disposition": f'attachment; filename="run{run_pk}-{storage}.zip"'})
+
+
+@router.post("/trials/{trial_id}/bag", status_code=201)
+async def import_bag(trial_id: int, upload: UploadFile, database: DatabaseDep,
+                     user: Writer) -> RunPublic:
+    """Attach a ROS 2 bag recorded on a robot (a zip of the bag folder, an ``.mcap`` or a
+    ``.db3``): its trajectory is stored as a run of the trial."""
+    data = await upload.read()
+    name = upload.filename or "upload"
+
+    def work() -> RunPublic:
+        with database.write() as s:
+            return svc.run_public(bags.import_upload(db=s, trial_id=trial_id, filename=name,
+                                                     data=data, actor=actor_of(user)))
+
+    return await anyio.to_thread.run_sync(work)

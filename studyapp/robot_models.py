@@ -1,0 +1,244 @@
+"""Tables and API models of the robot link (docs/robot-link.md): robot settings per study,
+robot runs (one per attempt at a trial), telemetry batches, samples and events.
+
+Size: a sample is one row with scalar columns (``t_s``, pose, velocity, command, step time)
+and the variable-size parts (group polygons, tracked people, downsampled scan) in one compact
+JSON text column ``extra``. 10 Hz x 60 s x 36 trials is ~22k rows a study; a season of studies
+is millions of rows, which SQLite keeps at ~60-200 bytes a row without scans.
+
+Times: ``t_s`` are seconds on the agent's run clock (0 at the run's start); wall-clock columns
+are UTC (``UTCDateTime``) like the rest of the app.
+"""
+
+
+import datetime as dt
+from enum import StrEnum
+from typing import Any, Literal
+
+from pydantic import BaseModel
+from pydantic import Field as PydField
+from sqlalchemy import Column, Index, Text, UniqueConstraint
+from sqlmodel import Field, SQLModel
+
+from studyapp.models import UTCDateTime
+
+
+def _time_field(nullable: bool = False) -> Any:
+    return Field(default=None, sa_type=UTCDateTime, nullable=nullable)
+
+
+class RunState(StrEnum):
+    """A run as the app knows it: the agent's states plus ``interrupted`` (agent lost) and
+    ``imported`` (a bag recorded on a robot)."""
+
+    starting = "starting"
+    running = "running"
+    paused = "paused"
+    goal = "goal"
+    collision = "collision"
+    timeout = "timeout"
+    stopped = "stopped"
+    aborted = "aborted"
+    failed = "failed"
+    interrupted = "interrupted"
+    imported = "imported"
+
+
+LIVE_STATES = frozenset({RunState.starting, RunState.running, RunState.paused})
+
+
+class RobotSettings(SQLModel, table=True):
+    """The robot of a study (all versions share it through ``study_key``). ``token`` is kept
+    in clear because the app must send it; it is never rendered in pages or JSON."""
+
+    __tablename__ = "robot_settings"
+
+    id: int | None = Field(default=None, primary_key=True)
+    study_key: str = Field(max_length=32, unique=True, index=True)
+    agent_url: str = Field(max_length=500)
+    token: str = Field(max_length=200)
+    updated_at: dt.datetime = _time_field()
+
+
+class RobotRun(SQLModel, table=True):
+    """One attempt at a trial through the agent (``attempt`` 1, 2, ... per trial; every
+    attempt is kept), or an imported bag (``source`` names the file)."""
+
+    __tablename__ = "robot_run"
+    __table_args__ = (UniqueConstraint("trial_id", "attempt", name="uq_robot_run_attempt"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    run_id: str = Field(max_length=64, unique=True, index=True)
+    study_key: str = Field(max_length=32, index=True)
+    trial_id: int = Field(foreign_key="trial.id", index=True)
+    attempt: int = Field(ge=1)
+    planner: str = Field(max_length=64)
+    planner_stand_in: str | None = Field(default=None, max_length=64)
+    state: RunState = RunState.starting
+    outcome: str | None = Field(default=None, max_length=32)
+    error: str | None = Field(default=None, max_length=2000)
+    source: str = Field(default="agent", max_length=500)
+    acked_seq: int = -1
+    n_samples: int = 0
+    started_at: dt.datetime = _time_field()
+    ended_at: dt.datetime | None = _time_field(nullable=True)
+
+
+class TelemetryBatch(SQLModel, table=True):
+    """One stored batch: (run, seq) is unique, so a batch is stored exactly once."""
+
+    __tablename__ = "telemetry_batch"
+    __table_args__ = (UniqueConstraint("run_pk", "seq", name="uq_telemetry_batch_run_seq"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    run_pk: int = Field(foreign_key="robot_run.id")
+    seq: int = Field(ge=0)
+    n_samples: int
+    n_events: int
+    received_at: dt.datetime = _time_field()
+
+
+class RobotSample(SQLModel, table=True):
+    """One control step. ``cmd_a, cmd_b`` = (v_mps, omega_radps) for ``cmd_kind`` unicycle,
+    (vx_mps, vy_mps) for holonomic. ``extra`` = compact JSON ``{"g": groups, "p": people,
+    "s": scan}`` (groups ``[[[x, y], ...], ...]``, people ``[[id, x, y, vx, vy], ...]``,
+    scan ``[[x, y], ...]`` or absent), metres and m/s in the field frame."""
+
+    __tablename__ = "robot_sample"
+    __table_args__ = (Index("ix_robot_sample_run_k", "run_pk", "k"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    run_pk: int = Field(foreign_key="robot_run.id")
+    k: int
+    t_s: float
+    x_m: float
+    y_m: float
+    heading_rad: float
+    vx_mps: float
+    vy_mps: float
+    cmd_a: float
+    cmd_b: float
+    cmd_kind: str = Field(max_length=16)
+    step_ms: float | None = None
+    extra: str = Field(default="{}", sa_column=Column(Text, nullable=False))
+
+
+class RobotEvent(SQLModel, table=True):
+    """An agent event (start, goal, collision, timeout, stop, estop, link_lost, resumed,
+    error, interrupted) at run time ``t_s``."""
+
+    __tablename__ = "robot_event"
+    __table_args__ = (Index("ix_robot_event_run", "run_pk"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    run_pk: int = Field(foreign_key="robot_run.id")
+    t_s: float
+    kind: str = Field(max_length=32)
+    detail: str = Field(default="", sa_column=Column(Text, nullable=False))
+
+
+# --------------------------------------------------------------------------- API models
+class RobotSettingsUpdate(SQLModel):
+    agent_url: str = Field(min_length=1, max_length=500)
+    token: str | None = Field(default=None, max_length=200,
+                              description="leave out to keep the stored token")
+
+
+class RobotSettingsPublic(SQLModel):
+    """The robot settings without the token (``has_token`` says whether one is stored)."""
+
+    study_key: str
+    agent_url: str
+    has_token: bool
+    updated_at: dt.datetime
+
+
+class ConnectionCheck(SQLModel):
+    """The answer of "test connection": ``/health`` (no token) and ``/status`` (token)."""
+
+    ok: bool
+    health: dict[str, object] | None = None
+    status: dict[str, object] | None = None
+    error: str | None = None
+
+
+class RunPublic(SQLModel):
+    id: int
+    run_id: str
+    trial_id: int
+    attempt: int
+    planner: str
+    planner_stand_in: str | None
+    state: RunState
+    outcome: str | None
+    error: str | None
+    source: str
+    acked_seq: int
+    n_samples: int
+    started_at: dt.datetime
+    ended_at: dt.datetime | None
+
+
+class TrialMetrics(SQLModel):
+    """Per-run metrics from the log: duration (s), path length (m), minimum centre distance
+    robot-person (m; None without tracked people), planner step time (ms; None if absent)."""
+
+    run_pk: int
+    n_samples: int
+    duration_s: float
+    path_length_m: float
+    min_dist_people_m: float | None
+    step_ms_mean: float | None
+    step_ms_p95: float | None
+    step_ms_max: float | None
+
+
+class OutcomeCorrection(SQLModel):
+    outcome: str = Field(min_length=1, max_length=32)
+    reason: str = Field(min_length=1, max_length=2000)
+
+
+class Ack(SQLModel):
+    acked_seq: int
+
+
+# --------------------------------------------------------------------------- telemetry in
+CmdKind = Literal["unicycle", "holonomic"]
+EventKind = Literal["start", "goal", "collision", "timeout", "stop", "estop", "link_lost",
+                    "resumed", "error", "interrupted"]
+#: event kinds that end a run, and what the run's state becomes
+TERMINAL_EVENTS: dict[str, RunState] = {
+    "goal": RunState.goal, "collision": RunState.collision, "timeout": RunState.timeout,
+    "stop": RunState.stopped, "estop": RunState.aborted, "error": RunState.failed,
+    "interrupted": RunState.interrupted,
+}
+
+
+class SampleIn(BaseModel):
+    """One control step as the agent sends it (docs/robot-link.md, ``Sample``)."""
+
+    k: int = PydField(ge=0)
+    t_s: float
+    pose: tuple[float, float, float]
+    vel: tuple[float, float]
+    cmd: tuple[float, float]
+    cmd_kind: CmdKind
+    step_ms: float | None = None
+    groups: list[list[tuple[float, float]]] = []
+    people: list[tuple[float, float, float, float, float]] = []
+    scan: list[tuple[float, float]] | None = None
+
+
+class EventIn(BaseModel):
+    t_s: float
+    kind: EventKind
+    detail: str = PydField(default="", max_length=2000)
+
+
+class TelemetryBatchIn(BaseModel):
+    """A telemetry batch: ``seq`` counts the run's batches from 0 without gaps."""
+
+    run_id: str = PydField(min_length=1, max_length=64)
+    seq: int = PydField(ge=0)
+    samples: list[SampleIn] = PydField(default=[], max_length=100_000)
+    events: list[EventIn] = PydField(default=[], max_length=10_000)

@@ -1,0 +1,470 @@
+"""The robot link, app side: robot settings, runs through the agent, outcomes, metrics.
+
+- Robot settings per study (shared by its versions): agent URL and bearer token. The token is
+  stored so it can be sent; :func:`settings_public` never includes it.
+- :class:`AgentClient`: the agent's HTTP API (docs/robot-link.md) over httpx; every answer
+  that is not 2xx becomes :class:`AgentError` with the agent's status and detail.
+- :func:`start_trial_run`: sends a trial (its block's planner and scenario, its
+  ``start_positions``) as a ``RunRequest``; the trial goes ``running`` through
+  :func:`studyapp.services.sessions.mark_trial` and a :class:`RobotRun` row records the attempt
+  (1, 2, ... per trial: a re-run of an interrupted or aborted trial is a new attempt, both
+  kept).
+- :func:`finish_run`: a terminal event (or the app losing the agent) settles the run and
+  fills the trial's status/outcome through ``mark_trial``, as the manual path does:
+  :data:`TRIAL_RESULT`. :func:`correct_outcome` changes it with a reason (audited there).
+- :func:`path_metrics` / :func:`run_metrics`: duration, path length, minimum distance to
+  people, planner step time from the log.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import httpx
+import numpy as np
+from sqlalchemy import func
+from sqlmodel import Session, col, select
+
+from studyapp.errors import Conflict, Invalid, StudyAppError
+from studyapp.models import Block, Trial, TrialOutcome, TrialStatus, TrialUpdate, utcnow
+from studyapp.robot_models import (
+    LIVE_STATES,
+    TERMINAL_EVENTS,
+    ConnectionCheck,
+    RobotRun,
+    RobotSettings,
+    RobotSettingsPublic,
+    RobotSettingsUpdate,
+    RunPublic,
+    RunState,
+    TrialMetrics,
+)
+from studyapp.services import audit, telemetry
+from studyapp.services import sessions as sessions_svc
+from studyapp.services.common import get_or_404
+from studyapp.services.studies import get_study
+
+#: how a finished run fills the trial (status, outcome); notes get the error of a failure
+TRIAL_RESULT: dict[RunState, tuple[TrialStatus, TrialOutcome]] = {
+    RunState.goal: (TrialStatus.completed, TrialOutcome.reached_goal),
+    RunState.collision: (TrialStatus.completed, TrialOutcome.collision),
+    RunState.timeout: (TrialStatus.completed, TrialOutcome.timeout),
+    RunState.stopped: (TrialStatus.aborted, TrialOutcome.intervention),
+    RunState.aborted: (TrialStatus.aborted, TrialOutcome.intervention),
+    RunState.failed: (TrialStatus.aborted, TrialOutcome.other),
+    RunState.interrupted: (TrialStatus.interrupted, TrialOutcome.other),
+}
+#: trial statuses from which "start trial" may send it (again)
+STARTABLE = (TrialStatus.scheduled, TrialStatus.interrupted, TrialStatus.aborted)
+ROBOT_ACTOR = "robot:agent"
+
+
+class AgentError(StudyAppError):
+    """The agent refused or could not be reached: the agent's status (502 if unreachable)."""
+
+    def __init__(self, message: str, *, status_code: int = 502) -> None:
+        super().__init__(message)
+        self.status_code = status_code
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """Timing of the link (app side): heartbeat period, how long failed heartbeats last
+    before a live run counts as ``interrupted``, and the HTTP timeout per agent call."""
+
+    heartbeat_interval_s: float = 0.25
+    agent_lost_after_s: float = 3.0
+    request_timeout_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        if not 0 < self.heartbeat_interval_s < self.agent_lost_after_s:
+            raise ValueError("need 0 < heartbeat_interval_s < agent_lost_after_s")
+        if self.request_timeout_s <= 0:
+            raise ValueError("request_timeout_s must be > 0")
+
+
+# --------------------------------------------------------------------------- settings
+def get_settings(*, db: Session, study_id: int) -> RobotSettings | None:
+    """The robot of the study (any version), or None when none is configured."""
+    study = get_study(db=db, study_id=study_id)
+    return db.exec(select(RobotSettings).where(RobotSettings.study_key == study.key)).first()
+
+
+def require_settings(*, db: Session, study_id: int) -> RobotSettings:
+    row = get_settings(db=db, study_id=study_id)
+    if row is None:
+        raise Invalid("configure the study's robot (agent URL and token) first",
+                      field="agent_url")
+    return row
+
+
+def settings_public(row: RobotSettings) -> RobotSettingsPublic:
+    return RobotSettingsPublic(study_key=row.study_key, agent_url=row.agent_url,
+                               has_token=bool(row.token), updated_at=row.updated_at)
+
+
+def set_settings(*, db: Session, study_id: int, data: RobotSettingsUpdate,
+                 actor: str) -> RobotSettings:
+    """Create or change the study's robot settings (audited; the token logged as ``***``)."""
+    url = data.agent_url.strip().rstrip("/")
+    if not url.startswith(("http://", "https://")):
+        raise Invalid("must start with http:// or https://", field="agent_url")
+    study = get_study(db=db, study_id=study_id)
+    row = db.exec(select(RobotSettings).where(RobotSettings.study_key == study.key)).first()
+    token = (data.token or "").strip()
+    if row is None and not token:
+        raise Invalid("the robot's bearer token is required", field="token")
+    if row is None:
+        row = RobotSettings(study_key=study.key, agent_url=url, token=token, updated_at=utcnow())
+        db.add(row)
+        db.flush()
+        audit.append(db=db, actor=actor, entity="robot_settings", entity_id=row.id, field="*",
+                     new={"study_key": study.key, "agent_url": url, "token": "***"})
+    else:
+        if url != row.agent_url:
+            audit.append(db=db, actor=actor, entity="robot_settings", entity_id=row.id,
+                         field="agent_url", old=row.agent_url, new=url)
+            row.agent_url = url
+        if token and token != row.token:
+            audit.append(db=db, actor=actor, entity="robot_settings", entity_id=row.id,
+                         field="token", old="***", new="***")
+            row.token = token
+        row.updated_at = utcnow()
+        db.add(row)
+    db.commit()
+    return row
+
+
+# --------------------------------------------------------------------------- agent client
+class AgentClient:
+    """Synchronous client of one agent (``base_url``, bearer ``token``)."""
+
+    def __init__(self, base_url: str, token: str, *, timeout_s: float = 3.0,
+                 transport: httpx.BaseTransport | None = None) -> None:
+        self.base_url = base_url.rstrip("/")
+        self._client = httpx.Client(base_url=self.base_url, timeout=timeout_s,
+                                    headers={"Authorization": f"Bearer {token}"},
+                                    transport=transport)
+
+    def __enter__(self) -> AgentClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._client.close()
+
+    def call(self, method: str, path: str, json: Any = None, *,
+             auth: bool = True) -> dict[str, Any]:
+        """One request; the JSON answer, or :class:`AgentError`."""
+        headers = None if auth else {"Authorization": ""}
+        try:
+            r = self._client.request(method, path, json=json, headers=headers)
+        except httpx.HTTPError as exc:
+            raise AgentError(f"agent at {self.base_url} unreachable: {exc}") from exc
+        if r.status_code >= 300:
+            try:
+                detail: Any = r.json().get("detail", r.text)
+            except ValueError:
+                detail = r.text
+            raise AgentError(f"agent {method} {path}: {r.status_code} {detail}",
+                             status_code=r.status_code if r.status_code < 500 else 502)
+        try:
+            body = r.json()
+        except ValueError as exc:
+            raise AgentError(f"agent {method} {path}: answer is not JSON") from exc
+        return body if isinstance(body, dict) else {"value": body}
+
+
+def check_connection(*, row: RobotSettings, config: LinkConfig) -> ConnectionCheck:
+    """``GET /health`` (no token) and ``GET /status`` (with the token) of the study's agent."""
+    with AgentClient(row.agent_url, row.token, timeout_s=config.request_timeout_s) as c:
+        try:
+            health = c.call("GET", "/health", auth=False)
+        except AgentError as exc:
+            return ConnectionCheck(ok=False, error=exc.message)
+        try:
+            status = c.call("GET", "/status")
+        except AgentError as exc:
+            return ConnectionCheck(ok=False, health=health, error=exc.message)
+    return ConnectionCheck(ok=True, health=health, status=status)
+
+
+# --------------------------------------------------------------------------- runs
+def get_run(*, db: Session, run_pk: int) -> RobotRun:
+    return get_or_404(db, RobotRun, run_pk, "run")
+
+
+def run_public(run: RobotRun) -> RunPublic:
+    return RunPublic.model_validate(run)
+
+
+def trial_runs(*, db: Session, trial_id: int) -> list[RobotRun]:
+    return list(db.exec(select(RobotRun).where(RobotRun.trial_id == trial_id)
+                        .order_by(col(RobotRun.attempt))))
+
+
+def session_runs(*, db: Session, session_id: int) -> list[RobotRun]:
+    """Every run of the session's trials (trial seq, then attempt)."""
+    return list(db.exec(
+        select(RobotRun).join(Trial, col(Trial.id) == col(RobotRun.trial_id))
+        .where(Trial.session_id == session_id).order_by(col(Trial.seq), col(RobotRun.attempt))))
+
+
+def live_run(*, db: Session, session_id: int) -> RobotRun | None:
+    """The session's run still going (starting/running/paused), if any."""
+    for run in session_runs(db=db, session_id=session_id):
+        if run.state in LIVE_STATES:
+            return run
+    return None
+
+
+def next_trial(*, db: Session, session_id: int) -> Trial | None:
+    """The first trial in session order that "start trial" would send: an interrupted or
+    robot-aborted one first comes back (re-run), else the next scheduled one."""
+    trials = list(db.exec(select(Trial).where(Trial.session_id == session_id)
+                          .order_by(col(Trial.seq))))
+    for t in trials:
+        if t.status is TrialStatus.interrupted:
+            return t
+    return next((t for t in trials if t.status is TrialStatus.scheduled), None)
+
+
+def run_request(*, trial: Trial, block: Block, telemetry_url: str, seed: int,
+                time_limit_s: float = 60.0) -> dict[str, Any]:
+    """The agent's ``RunRequest`` body for ``trial`` (planner = the block's condition)."""
+    return {"trial_id": trial.id, "planner": block.condition, "scenario": block.scenario,
+            "start_positions": list(trial.start_positions), "params": {}, "seed": seed,
+            "time_limit_s": time_limit_s, "telemetry_url": telemetry_url,
+            "perception": "lidar"}
+
+
+def start_trial_run(*, db: Session, trial_id: int, telemetry_url: str, actor: str,
+                    config: LinkConfig, transport: httpx.BaseTransport | None = None,
+                    ) -> RobotRun:
+    """Send ``trial`` to the study's agent and record the attempt (one commit).
+
+    409 if the trial is not startable or the session has a live run; :class:`AgentError`
+    (the agent's 4xx, e.g. 409 run live / e-stop latched, 422 naming the field; 502
+    unreachable) leaves the database unchanged.
+    """
+    trial = sessions_svc.get_trial(db=db, trial_id=trial_id)
+    if trial.status not in STARTABLE:
+        raise Conflict(f"trial {trial_id} is {trial.status.value}; only a scheduled, "
+                       "interrupted or aborted trial can be started")
+    live = live_run(db=db, session_id=trial.session_id)
+    if live is not None:
+        raise Conflict(f"run {live.run_id} (trial {live.trial_id}) is still live")
+    session = sessions_svc.get_session(db=db, session_id=trial.session_id)
+    study = get_study(db=db, study_id=session.study_id)
+    row = require_settings(db=db, study_id=study.id or 0)
+    block = get_or_404(db, Block, trial.block_id, "block")
+    attempt = 1 + int(db.exec(select(func.count()).select_from(RobotRun)
+                              .where(RobotRun.trial_id == trial_id)).one())
+    seed = study.get_protocol().seed * 1000 + trial.seq * 10 + attempt
+    body = run_request(trial=trial, block=block, telemetry_url=telemetry_url, seed=seed)
+    with AgentClient(row.agent_url, row.token, timeout_s=config.request_timeout_s,
+                     transport=transport) as agent:
+        run_id = str(agent.call("POST", "/runs", body)["run_id"])
+        try:
+            status = agent.call("GET", f"/runs/{run_id}")
+        except AgentError:
+            status = {}
+    stand_in = status.get("planner_stand_in")
+    run = RobotRun(run_id=run_id, study_key=study.key, trial_id=trial_id, attempt=attempt,
+                   planner=block.condition, planner_stand_in=str(stand_in) if stand_in else None,
+                   state=RunState.running, started_at=utcnow())
+    db.add(run)
+    db.flush()
+    audit.append(db=db, actor=actor, entity="robot_run", entity_id=run.id, field="*",
+                 new={"run_id": run_id, "trial_id": trial_id, "attempt": attempt,
+                      "planner": block.condition, "stand_in": run.planner_stand_in})
+    sessions_svc.mark_trial(db=db, trial_id=trial_id, actor=actor,
+                            data=TrialUpdate(status=TrialStatus.running,
+                                             reason=f"robot run {run_id} attempt {attempt}"))
+    return run
+
+
+def _agent_for(db: Session, run: RobotRun, config: LinkConfig) -> AgentClient:
+    row = db.exec(select(RobotSettings).where(RobotSettings.study_key == run.study_key)).first()
+    if row is None:
+        raise Invalid("the study has no robot settings", field="agent_url")
+    return AgentClient(row.agent_url, row.token, timeout_s=config.request_timeout_s)
+
+
+def stop_run(*, db: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
+    """``POST /runs/{id}/stop``; the outcome then comes with the agent's ``stop`` event."""
+    run = get_run(db=db, run_pk=run_pk)
+    with _agent_for(db, run, config) as agent:
+        return agent.call("POST", f"/runs/{run.run_id}/stop")
+
+
+def estop(*, db: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
+    """``POST /estop`` on the run's agent (latched there until reset)."""
+    run = get_run(db=db, run_pk=run_pk)
+    with _agent_for(db, run, config) as agent:
+        return agent.call("POST", "/estop")
+
+
+def resume_run(*, db: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
+    """``POST /runs/{id}/resume`` (a run paused by a lost link; the experimenter's click)."""
+    run = get_run(db=db, run_pk=run_pk)
+    with _agent_for(db, run, config) as agent:
+        return agent.call("POST", f"/runs/{run.run_id}/resume")
+
+
+#: the run actions of the console and the JSON API
+ACTIONS = {"stop": stop_run, "estop": estop, "resume": resume_run}
+
+
+def finish_run(*, db: Session, run_pk: int, state: RunState, error: str | None = None,
+               actor: str = ROBOT_ACTOR) -> RobotRun:
+    """Settle a run (``state`` terminal) and fill its trial's status/outcome via
+    ``mark_trial``; commits (with anything the caller added before, e.g. the batch). A run
+    already settled, or a trial already marked by hand, keeps what it has."""
+    run = get_run(db=db, run_pk=run_pk)
+    if run.state not in LIVE_STATES:
+        db.commit()
+        return run
+    run.state = state
+    run.outcome = state.value
+    run.error = error
+    run.ended_at = utcnow()
+    db.add(run)
+    status, outcome = TRIAL_RESULT[state]
+    trial = sessions_svc.get_trial(db=db, trial_id=run.trial_id)
+    notes = None
+    if state is RunState.failed and error:
+        notes = (trial.notes + "; " if trial.notes else "") + f"failed: {error}"[:500]
+    if trial.status is TrialStatus.running:
+        try:
+            sessions_svc.mark_trial(db=db, trial_id=trial.id or 0, actor=actor, data=TrialUpdate(
+                status=status, outcome=outcome, notes=notes,
+                reason=f"robot run {run.run_id}: {state.value}"))
+            return run
+        except Conflict:
+            pass
+    db.commit()
+    return run
+
+
+def settle_from_batch(*, db: Session, result: telemetry.IngestResult) -> None:
+    """After :func:`telemetry.ingest_batch` with a terminal event: settle the run (commits)."""
+    if result.terminal is None:
+        return
+    state = TERMINAL_EVENTS[result.terminal]
+    finish_run(db=db, run_pk=result.run_pk, state=state,
+               error=result.terminal_detail or None if state is RunState.failed else None)
+
+
+def correct_outcome(*, db: Session, trial_id: int, outcome: str, reason: str,
+                    actor: str) -> Trial:
+    """The experimenter's correction of a trial's outcome (reason required; audited by
+    ``mark_trial``)."""
+    if not reason.strip():
+        raise Invalid("say why the outcome changes (it is audited)", field="reason")
+    try:
+        value = TrialOutcome(outcome)
+    except ValueError as exc:
+        raise Invalid(f"one of {', '.join(o.value for o in TrialOutcome)}",
+                      field="outcome") from exc
+    trial = sessions_svc.get_trial(db=db, trial_id=trial_id)
+    return sessions_svc.mark_trial(db=db, trial_id=trial_id, actor=actor, data=TrialUpdate(
+        status=trial.status, outcome=value, reason=reason))
+
+
+# --------------------------------------------------------------------------- metrics
+def path_metrics(*, t_s: np.ndarray, xy_m: np.ndarray, people: list[list[Any]],
+                 step_ms: np.ndarray) -> dict[str, float | None]:
+    """Metrics of one trajectory.
+
+    ``t_s`` (N,) seconds; ``xy_m`` (N, 2) robot positions in metres; ``people[i]`` the
+    tracked people at step i as ``[id, x, y, vx, vy]`` rows; ``step_ms`` (N,) planner step
+    times (NaN where unknown). Returns ``duration_s`` (last - first time), ``path_length_m``
+    (sum of segment lengths), ``min_dist_people_m`` (smallest robot-person centre distance
+    over all steps; None without people) and ``step_ms_mean/p95/max`` (None without any).
+    """
+    n = len(t_s)
+    out: dict[str, float | None] = {"duration_s": float(t_s[-1] - t_s[0]) if n else 0.0}
+    out["path_length_m"] = float(np.linalg.norm(np.diff(xy_m, axis=0), axis=1).sum()) \
+        if n > 1 else 0.0
+    best = np.inf
+    for i, rows in enumerate(people):
+        if rows:
+            pos = np.asarray(rows, dtype=float)[:, 1:3]
+            best = min(best, float(np.linalg.norm(pos - xy_m[i], axis=1).min()))
+    out["min_dist_people_m"] = None if not np.isfinite(best) else best
+    st = step_ms[np.isfinite(step_ms)] if len(step_ms) else step_ms
+    out["step_ms_mean"] = float(st.mean()) if len(st) else None
+    out["step_ms_p95"] = float(np.percentile(st, 95)) if len(st) else None
+    out["step_ms_max"] = float(st.max()) if len(st) else None
+    return out
+
+
+def run_metrics(*, db: Session, run_pk: int) -> TrialMetrics:
+    """:func:`path_metrics` of the run's stored samples."""
+    get_run(db=db, run_pk=run_pk)
+    df = telemetry.samples_frame(db=db, run_pk=run_pk)
+    m = path_metrics(t_s=df["t_s"].to_numpy(float), xy_m=df[["x_m", "y_m"]].to_numpy(float),
+                     people=list(df["people"]),
+                     step_ms=df["step_ms"].astype(float).to_numpy(float))
+    return TrialMetrics(run_pk=run_pk, n_samples=len(df), **m)  # type: ignore[arg-type]
+
+
+def mark_interrupted(*, db: Session, run_pk: int, why: str) -> RobotRun:
+    """The app lost the agent mid-run: the run ends ``interrupted`` with its data so far."""
+    run = get_run(db=db, run_pk=run_pk)
+    if run.state not in LIVE_STATES:
+        return run
+    return finish_run(db=db, run_pk=run_pk, state=RunState.interrupted, error=why)
+
+
+# --------------------------------------------------------------------------- heartbeat
+class Heartbeats:
+    """Heartbeat tasks on the app's event loop, one per live run: ``POST /heartbeat`` every
+    ``heartbeat_interval_s``; the task ends when the run is no longer live; when no heartbeat
+    got through for ``agent_lost_after_s`` the run ends ``interrupted`` (:func:`mark_interrupted`).
+    """
+
+    def __init__(self, database: Any, config: LinkConfig) -> None:
+        self.database = database
+        self.config = config
+        self._tasks: dict[int, asyncio.Task[None]] = {}
+
+    def ensure(self, run_pk: int) -> None:
+        """Start the run's heartbeat task unless it is running (call on the event loop)."""
+        task = self._tasks.get(run_pk)
+        if task is None or task.done():
+            self._tasks[run_pk] = asyncio.get_running_loop().create_task(self._beat(run_pk))
+
+    def running(self) -> list[int]:
+        return [pk for pk, t in self._tasks.items() if not t.done()]
+
+    async def _beat(self, run_pk: int) -> None:
+        with self.database.read() as s:
+            run = get_run(db=s, run_pk=run_pk)
+            row = s.exec(select(RobotSettings)
+                         .where(RobotSettings.study_key == run.study_key)).first()
+        if row is None:
+            return
+        last_ok = time.monotonic()
+        async with httpx.AsyncClient(base_url=row.agent_url, timeout=self.config.request_timeout_s,
+                                     headers={"Authorization": f"Bearer {row.token}"}) as c:
+            while True:
+                with self.database.read() as s:
+                    if get_run(db=s, run_pk=run_pk).state not in LIVE_STATES:
+                        return
+                try:
+                    r = await c.post("/heartbeat", json={"t_s": time.time()})
+                    if r.status_code < 300:
+                        last_ok = time.monotonic()
+                except httpx.HTTPError:
+                    pass
+                if time.monotonic() - last_ok > self.config.agent_lost_after_s:
+                    async with self.database.write_async() as s:
+                        mark_interrupted(db=s, run_pk=run_pk, why=(
+                            f"agent at {row.agent_url} unreachable for "
+                            f"{self.config.agent_lost_after_s:g} s"))
+                    return
+                await asyncio.sleep(self.config.heartbeat_interval_s)
