@@ -91,7 +91,7 @@ def test_downgrade_one_step_and_upgrade_keeps_data(tmp_path: Path) -> None:
     n_trials = len(seeded.blocks) * 3
     db.dispose()
 
-    migrate.downgrade(url, "-1")
+    migrate.downgrade(url, "0001")
     engine = make_engine(url)
     assert migrate.current_revision(engine) == "0001"
     cols = {c["name"] for c in inspect(engine).get_columns("trial")}
