@@ -1,20 +1,18 @@
-"""``crowdnav bench`` and ``crowdnav demo`` through the real dispatcher."""
+"""``crowdnav bench``, ``crowdnav bench demo`` / ``crowdnav demo`` through the real dispatcher."""
 
 from __future__ import annotations
 
-import importlib.util
+import argparse
+import importlib
+from dataclasses import replace
 
 import pandas as pd
 import pytest
 
-from crowdnav.cli import main
+from crowdnav.cli import build_parser, main
+from crowdnav.commands import COMMANDS, module_name
+from planners import registry
 from planners.paths import ENV_BENCHMARKS, ENV_DATASET, ENV_SHARED
-
-HAVE_SIM = all(
-    importlib.util.find_spec(m) is not None
-    for m in ("planners.sim.env", "planners.sim.episode", "planners.sim.trials")
-)
-needs_sim = pytest.mark.skipif(not HAVE_SIM, reason="planners.sim env/episode/trials missing")
 
 
 def _err_line(capsys) -> str:
@@ -65,7 +63,6 @@ def test_bad_number_is_an_argparse_error(capsys):
     assert "expected a positive integer" in capsys.readouterr().err
 
 
-@needs_sim
 def test_bench_end_to_end_on_synthetic(capsys, tmp_path):
     out = tmp_path / "b"
     argv = ["bench", "--planners", "straight", "--scenes", "synthetic", "--trials", "generated",
@@ -87,7 +84,6 @@ def test_bench_end_to_end_on_synthetic(capsys, tmp_path):
     assert "0 run, 4 already stored" in capsys.readouterr().out
 
 
-@needs_sim
 def test_demo_writes_table_and_figure(capsys, tmp_path):
     out = tmp_path / "demo"
     assert main(["demo", "--planners", "straight", "--trials", "1", "--out", str(out),
@@ -95,29 +91,63 @@ def test_demo_writes_table_and_figure(capsys, tmp_path):
     printed = capsys.readouterr().out
     df = pd.read_parquet(out / "trials.parquet")
     assert len(df) == 4 and set(df.scene) == {"synthetic"}
-    assert (out / "summary.csv").is_file()
+    summary = pd.read_csv(out / "summary.csv")
+    assert summary["mode"].tolist() == ["offline", "online"]
+    assert summary.n_trials.tolist() == [2, 2]  # 1 trial x 2 tasks per mode
     png = (out / "trajectories.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert "straight" in printed and "trajectories.png" in printed
 
 
-@needs_sim
-def test_demo_probe_reports_a_planner_that_cannot_run(monkeypatch):
-    from dataclasses import replace
+class _Broken(registry.StraightPlanner):
+    def act(self, obs):
+        raise ImportError("no checkpoint here")
 
-    from analysis.bench import BenchConfig, plan_jobs
-    from analysis.demo_cli import probe
-    from planners import registry
 
-    class Broken(registry.StraightPlanner):
-        def act(self, obs):
-            raise ImportError("no checkpoint here")
+def _register_broken(monkeypatch, name: str) -> None:
+    spec = replace(registry.PLANNERS["straight"], name=name, build=lambda s: _Broken())
+    monkeypatch.setitem(registry._REGISTRY, name, spec)
 
-    spec = replace(registry.PLANNERS["straight"], name="broken", build=lambda s: Broken())
-    monkeypatch.setitem(registry._REGISTRY, "broken", spec)
-    cfg = BenchConfig(planners=("straight", "broken"), scenes=("synthetic",),
-                      trials="generated", per_scenario=1)
-    jobs, _ = plan_jobs(cfg)
-    by_name = {j.planner: j for j in jobs}
-    assert probe(by_name["straight"]) is None
-    assert probe(by_name["broken"]) == "ImportError: no checkpoint here"
+
+@pytest.mark.parametrize("argv", [["demo"], ["bench", "demo"]], ids=["demo", "bench-demo"])
+def test_demo_fails_naming_a_planner_that_raises(argv, capsys, monkeypatch, tmp_path):
+    _register_broken(monkeypatch, "broken")
+    out = tmp_path / "d"
+    rc = main([*argv, "--planners", "straight,broken", "--trials", "1", "--out", str(out),
+               "--no-progress"])
+    assert rc == 2
+    assert _err_line(capsys) == (f"crowdnav {argv[0]}: error: 1 of 2 planners cannot run: "
+                                 "broken: ImportError: no checkpoint here")
+    assert not (out / "trials.parquet").exists()  # stopped before the grid
+
+
+def test_default_demo_fails_when_a_default_planner_raises(capsys, monkeypatch, tmp_path):
+    _register_broken(monkeypatch, "group-linear")  # one of the demo's default planners
+    assert main(["demo", "--trials", "1", "--out", str(tmp_path / "d"), "--no-progress"]) == 2
+    assert "group-linear: ImportError: no checkpoint here" in _err_line(capsys)
+
+
+def test_bench_demo_equals_demo(tmp_path, capsys):
+    common = ["--planners", "straight", "--trials", "1", "--no-progress"]
+    assert main(["demo", *common, "--out", str(tmp_path / "a")]) == 0
+    assert main(["bench", "demo", *common, "--out", str(tmp_path / "b")]) == 0
+    a = pd.read_parquet(tmp_path / "a" / "trials.parquet")
+    b = pd.read_parquet(tmp_path / "b" / "trials.parquet")
+    same = ["job_key", "seed", "success", "outcome", "min_ped_dist_m", "path_length_m", "steps"]
+    pd.testing.assert_frame_equal(a[same], b[same])
+
+
+def test_bench_needs_planners_without_demo(capsys):
+    assert main(["bench", "--scenes", "synthetic", "--trials", "generated"]) == 2
+    assert "--planners is required" in _err_line(capsys)
+
+
+def test_every_command_module_has_the_interface():
+    for name in COMMANDS:
+        module = importlib.import_module(module_name(name))
+        parser = argparse.ArgumentParser()
+        module.add_arguments(parser)
+        assert callable(module.run), name
+    parser = build_parser("steptime")
+    args = parser.parse_args(["steptime", "--data-root", "/x", "--planners", "a,b"])
+    assert (args.data_root, args.planners) == ("/x", ("a", "b"))

@@ -2,31 +2,31 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from dataclasses import replace
 
 import pandas as pd
 import pytest
 
-from analysis import bench
 from analysis.bench import (
     BenchConfig,
+    BenchConfigError,
+    BenchJobError,
+    done_keys,
     expand_jobs,
     job_seed,
     part_path,
+    plan_jobs,
     run_bench,
+    runner,
     select_trials,
 )
 from planners import registry
-from planners.errors import ConfigError, UnknownPlannerError
+from planners.errors import UnknownPlannerError
+from planners.sim.datasets import load_scene
+from planners.sim.env import CrowdEnv, SimConfig
+from planners.sim.episode import run_episode
 from planners.types import BenchmarkTrial
-
-HAVE_SIM = all(
-    importlib.util.find_spec(m) is not None
-    for m in ("planners.sim.env", "planners.sim.episode", "planners.sim.trials")
-)
-needs_sim = pytest.mark.skipif(not HAVE_SIM, reason="planners.sim env/episode/trials missing")
 
 
 def _trial(i: int, scene: str, task: str) -> BenchmarkTrial:
@@ -59,7 +59,7 @@ def test_trial_ids_pick_rows_and_unknown_id_is_an_error(trials):
     got = select_trials(trials, trial_ids=(6, 0, 4))
     assert [t.trial_id for t in got] == [0, 4, 6]  # list order, not argument order
     assert [t.trial_id for t in select_trials(trials, trial_ids=(0, 6), scenes=("eth",))] == [0]
-    with pytest.raises(ConfigError, match=r"trial list: 7, 99 \(the list has ids 0..6\)"):
+    with pytest.raises(BenchConfigError, match=r"trial list: 7, 99 \(the list has ids 0..6\)"):
         select_trials(trials, trial_ids=(99, 7, 1))
 
 
@@ -97,13 +97,13 @@ def test_key_depends_on_setting_not_on_code_version(trials):
 def test_config_validation():
     with pytest.raises(UnknownPlannerError, match="known planners: .*straight"):
         BenchConfig(planners=("nope",))
-    with pytest.raises(ConfigError, match="unknown scene 'mars'"):
+    with pytest.raises(BenchConfigError, match="unknown scene 'mars'"):
         BenchConfig(planners=("straight",), scenes=("mars",))
-    with pytest.raises(ConfigError, match="use --trials generated"):
+    with pytest.raises(BenchConfigError, match="use --trials generated"):
         BenchConfig(planners=("straight",), scenes=("synthetic",))
-    with pytest.raises(ConfigError, match="per_scenario"):
+    with pytest.raises(BenchConfigError, match="per_scenario"):
         BenchConfig(planners=("straight",), per_scenario=0)
-    with pytest.raises(ConfigError, match="unknown mode"):
+    with pytest.raises(BenchConfigError, match="unknown mode"):
         BenchConfig(planners=("straight",), modes=("offline", "replay"))
     cfg = BenchConfig(planners=["straight"], scenes=["eth"], trial_ids=[3, 1])
     assert cfg.planners == ("straight",) and cfg.trial_ids == (3, 1)
@@ -115,12 +115,11 @@ def _synthetic(tmp_path, **kw) -> BenchConfig:
     return BenchConfig(**{**base, **kw})
 
 
-@needs_sim
 def test_run_writes_rows_and_resumes(tmp_path):
     cfg = _synthetic(tmp_path)
     first = run_bench(cfg, progress=False)
     df = pd.read_parquet(cfg.out_dir / "trials.parquet")
-    assert first.n_run == first.n_jobs == len(df) >= 2  # one trial per task
+    assert first.n_run == first.n_jobs == len(df) == 2  # one trial per task
     assert set(df.task) == {"flow", "cross"}
     assert {"success", "collision", "timeout", "min_ped_dist_m", "path_length_m",
             "planner_time_mean_s", "trial_id", "start_frame", "time_limit_steps",
@@ -154,7 +153,6 @@ def test_run_writes_rows_and_resumes(tmp_path):
     pd.testing.assert_frame_equal(rebuilt.trials, again)
 
 
-@needs_sim
 def test_results_do_not_depend_on_worker_count(tmp_path):
     one = run_bench(_synthetic(tmp_path, out=str(tmp_path / "w1"), modes=("online",)),
                     progress=False).trials
@@ -172,28 +170,47 @@ def test_job_failure_names_the_job(trials, tmp_path, monkeypatch):
     def broken(job):
         raise RuntimeError("boom")
 
-    monkeypatch.setattr(bench, "run_job", broken)
-    with pytest.raises(bench.BenchJobError, match="straight offline/perfect on eth flow trial 0"):
+    monkeypatch.setattr(runner, "run_job", broken)
+    with pytest.raises(BenchJobError, match="straight offline/perfect on eth flow trial 0"):
         run_bench(cfg, progress=False, jobs=jobs)
 
 
-@needs_sim
 def test_pool_failure_keeps_finished_jobs_and_rerun_completes(tmp_path, monkeypatch):
     cfg = _synthetic(tmp_path, per_scenario=3, workers=2)
-    jobs = bench.plan_jobs(cfg)
+    jobs = plan_jobs(cfg)
     bad = jobs[0][-1].key  # the last job fails: the ones before it finish first
-    real = bench.run_job
+    real = runner.run_job
 
     def flaky(job):
         if job.key == bad:
             raise RuntimeError("boom")
         return real(job)
 
-    monkeypatch.setattr(bench, "run_job", flaky)  # the forked workers inherit it
-    with pytest.raises(bench.BenchJobError, match="boom"):
+    monkeypatch.setattr(runner, "run_job", flaky)  # the forked workers inherit it
+    with pytest.raises(BenchJobError, match="boom"):
         run_bench(cfg, progress=False, jobs=jobs)
-    stored = bench.done_keys(cfg.out)
-    assert bad not in stored and len(stored) >= 1
-    monkeypatch.setattr(bench, "run_job", real)
+    stored = done_keys(cfg.out)
+    n = len(jobs[0])
+    # the bad job starts only once all but (at most) one of the others have finished
+    assert bad not in stored and n - 2 <= len(stored) <= n - 1
+    monkeypatch.setattr(runner, "run_job", real)
     again = run_bench(cfg, progress=False, jobs=jobs)
     assert again.n_run == len(jobs[0]) - len(stored) and len(again.trials) == len(jobs[0])
+
+
+def test_row_is_the_trial_fields_plus_the_episode_metrics(tmp_path):
+    """The stored row's metric columns are ``TrialMetrics.as_row()`` of the same episode."""
+    cfg = _synthetic(tmp_path, modes=("online",))
+    (job, *_), _ = plan_jobs(cfg)
+    row = runner.run_job(job)
+    planner = registry.make_planner("straight")
+    env = CrowdEnv(load_scene("synthetic", None, seed=0),
+                   SimConfig(mode="online", perception="perfect", kinematics=planner.kinematics))
+    metrics = run_episode(env, planner, job.trial, seed=job.seed).metrics.as_row()
+    timing = {k for k in metrics if k.endswith("_s") and "time" in k or k.startswith("act_wall")}
+    assert {k: row[k] for k in metrics if k not in timing} == {
+        k: v for k, v in metrics.items() if k not in timing}
+    assert (row["planner"], row["mode"], row["perception"]) == ("straight", "online", "perfect")
+    assert (row["start_x_m"], row["start_y_m"]) == job.trial.start_m
+    assert row["job_key"] == job.key and row["seed"] == job_seed(0, "synthetic", job.trial.trial_id)
+    assert row["nav_time_s"] == pytest.approx(row["steps"] * 0.1)

@@ -1,17 +1,16 @@
-"""``crowdnav db``, ``crowdnav audit verify``, ``crowdnav serve`` settings, loadtest plan."""
+"""``crowdnav db``, ``crowdnav audit verify``, ``crowdnav serve`` settings."""
 
 from __future__ import annotations
 
 import sqlite3
-from collections import Counter
 from pathlib import Path
 
-import numpy as np
 import pytest
+from alembic.script import ScriptDirectory
 
 from crowdnav.cli import main
-from studyapp.cli import add_arguments, build_settings
-from studyapp.loadtest import Job, plan
+from crowdnav.commands.serve import add_arguments, build_settings
+from studyapp.core import migrate
 from tests.factories import sqlite_url
 
 
@@ -19,12 +18,16 @@ def test_db_upgrade_current_seed_and_audit_verify(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     url = sqlite_url(tmp_path / "cli.sqlite")
+    # the head and the revision before it, from the migration scripts themselves
+    scripts = ScriptDirectory.from_config(migrate.alembic_config(url))
+    head = migrate.head_revision()
+    previous = scripts.get_revision(head).down_revision
     assert main(["db", "current", "--db", url]) == 0
-    assert "revision (none) (head 0002)" in capsys.readouterr().out
+    assert f"revision (none) (head {head})" in capsys.readouterr().out
     assert main(["db", "seed-demo", "--db", url]) == 2  # refused: not migrated
     assert "crowdnav db upgrade --db" in capsys.readouterr().err
     assert main(["db", "upgrade", "--db", url]) == 0
-    assert "revision 0002" in capsys.readouterr().out
+    assert f"revision {head}" in capsys.readouterr().out
     assert main(["db", "seed-demo", "--db", url, "--password", "demo-password"]) == 0
     out = capsys.readouterr().out
     assert "login: admin / demo-password" in out and "paper protocol" in out
@@ -42,7 +45,7 @@ def test_db_upgrade_current_seed_and_audit_verify(
     assert "BROKEN at row 2" in capsys.readouterr().out
 
     assert main(["db", "downgrade", "--db", url]) == 0
-    assert "revision 0001" in capsys.readouterr().out
+    assert f"revision {previous}" in capsys.readouterr().out
 
 
 def test_serve_settings(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -56,16 +59,6 @@ def test_serve_settings(monkeypatch: pytest.MonkeyPatch) -> None:
     assert settings.db_url.endswith("crowdnav-study.sqlite")
     settings, embedded = build_settings(p.parse_args(["--db", "sqlite:///x.db", "--port", "9"]))
     assert (settings.db_url, settings.port, embedded) == ("sqlite:///x.db", 9, False)
-
-
-def test_loadtest_plan_has_the_asked_repeats() -> None:
-    unique = [Job(token=f"t{i}", body={"client_submission_id": f"c{i}", "value": i % 7 + 1})
-              for i in range(90)]
-    jobs = plan(unique, 100, 0.1, np.random.default_rng(3))
-    counts = Counter(j.body["client_submission_id"] for j in jobs)
-    assert len(jobs) == 100 and len(counts) == 90 and sum(c - 1 for c in counts.values()) == 10
-    by_id = {j.body["client_submission_id"]: j for j in unique}
-    assert all(j == by_id[j.body["client_submission_id"]] for j in jobs)  # exact repeats
 
 
 def test_seed_demo_rejects_a_short_password(tmp_path: Path,

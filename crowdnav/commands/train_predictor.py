@@ -1,11 +1,11 @@
-"""``crowdnav train MODEL``: train the project's own models.
+"""``crowdnav train predictor``: the project's own Social-GAN-style predictor.
 
 ``crowdnav train predictor --heldout SCENE [--steps N --seed S --out PATH --dataset-root PATH]``
-trains the no-pooling Social-GAN generator on the held-out scene's Social-GAN train split,
-evaluates it (best-of-20 ADE/FDE on val and test), writes ``{'args', 'g_state', 'record'}`` and
-appends the record to ``planners/checkpoints/RECORD.md``. ``--eval-only`` evaluates instead
-(the official and the project checkpoint, or ``--checkpoint PATH``). Later models add their own
-sub-subcommands here (``group-conv``, ``rl``).
+trains the no-pooling Social-GAN generator on the held-out scene's Social-GAN train split
+(:func:`planners.sgan.train.run_training`), evaluates it (best-of-20 ADE/FDE on val and test),
+writes ``{'args', 'g_state', 'record'}`` and appends the record to
+``planners/checkpoints/RECORD.md``. ``--eval-only`` evaluates instead (the official and the
+project checkpoint, or ``--checkpoint PATH``).
 """
 
 from __future__ import annotations
@@ -14,11 +14,10 @@ import argparse
 
 from planners.types import SCENES
 
+HELP = "Social-GAN generator (no pooling) for one held-out scene"
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="model", metavar="MODEL", required=True)
-    p = sub.add_parser("predictor", help="Social-GAN generator (no pooling) for one held-out "
-                       "scene", description=__doc__.splitlines()[2])
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heldout", required=True, choices=SCENES,
                    help="held-out scene: train on the other four, test on this one")
     p.add_argument("--steps", type=int, default=None, help="optimiser steps (default 1500)")
@@ -39,20 +38,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="only evaluate (official + project checkpoints, or --checkpoint)")
     p.add_argument("--checkpoint", nargs="*", default=[], help="checkpoint(s) for --eval-only")
     p.add_argument("--models-root", default=None, help="official Social-GAN models root")
-    from planners.rl import cli as rl_cli
 
-    rl_cli.add_arguments(sub.add_parser("rl", help="crowdattn-rl policy (PPO in ORCA crowds)",
-                                        description=rl_cli.__doc__.splitlines()[0]))
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.model == "predictor":
-        return _run_predictor(args)
-    if args.model == "rl":
-        from planners.rl import cli as rl_cli
-
-        return rl_cli.run(args)
-    raise AssertionError(f"unhandled model {args.model!r}")  # argparse restricts the choices
+    return _run_predictor(args)
 
 
 def _run_predictor(args: argparse.Namespace) -> int:

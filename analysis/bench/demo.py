@@ -1,35 +1,37 @@
-"""``crowdnav demo``: the main job for a fresh machine (no shared data needed).
+"""The benchmark demo (``crowdnav bench demo``): a short grid on the embedded synthetic scene.
 
-Runs the benchmark on the embedded synthetic scene with ``straight`` and whichever of
-``edge-mpc``, ``group-linear``, ``ped-linear`` are registered, offline and online with perfect
-perception, on the first ``--trials`` generated trials of each task; writes
-``DIR/trials.parquet``, ``DIR/summary.csv`` and ``DIR/trajectories.png`` (the crowd's tracks
-and each planner's robot path on the first trial, offline) and prints the summary table.
-Every run starts fresh (the demo's stored rows are cleared first). A default planner that
-cannot run on this machine (it fails within its first steps) is left out with a one-line note;
-an explicit ``--planners`` list is run as given.
+Runs ``straight`` and whichever of ``edge-mpc``, ``group-linear``, ``ped-linear`` are
+registered (or the planners given), offline and online with perfect perception, on the first
+``trials`` generated trials of each task; writes ``DIR/trials.parquet``, ``DIR/summary.csv``
+and ``DIR/trajectories.png`` (the crowd's tracks and each planner's robot path on the first
+trial, offline). Every run starts fresh (the demo's stored rows are cleared first). Each
+planner is first run for a few steps; if any of them raises, the demo stops before the grid
+with a :class:`BenchJobError` naming every failing planner and its error.
 """
 
 from __future__ import annotations
 
-import argparse
 import shutil
-import sys
-from collections.abc import Sequence
-from dataclasses import replace
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
-from analysis.bench import ROWS_DIR, BenchConfig, Job, job_seed, plan_jobs, run_bench, run_job
-from analysis.bench_cli import _names, _positive_int
-from analysis.summary import format_summary, write_summary
+from analysis.bench.config import BenchConfig
+from analysis.bench.jobs import Job, job_seed, plan_jobs
+from analysis.bench.runner import BenchResult, run_bench, run_job
+from analysis.bench.store import ROWS_DIR
+from analysis.errors import BenchJobError
+from analysis.summary import write_summary
 from planners.registry import PLANNERS
 from planners.types import TASKS, BenchmarkTrial
 
 DEMO_SCENE = "synthetic"
 DEMO_CANDIDATES: tuple[str, ...] = ("straight", "edge-mpc", "group-linear", "ped-linear")
 FIGURE_FILE = "trajectories.png"
+PROBE_STEPS = 3
 
 
 def demo_planners() -> tuple[str, ...]:
@@ -39,21 +41,10 @@ def demo_planners() -> tuple[str, ...]:
     )
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", default="out/demo", metavar="DIR",
-                        help="output directory (default out/demo)")
-    parser.add_argument("--trials", type=_positive_int, default=3, metavar="N",
-                        help="trials per task (flow, cross) of the synthetic scene (default 3)")
-    parser.add_argument("--workers", type=_positive_int, default=1, help="worker processes")
-    parser.add_argument("--planners", type=_names, default=None,
-                        help="override the planner list (default: " + ", ".join(
-                            DEMO_CANDIDATES) + " where registered)")
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-
-
 def demo_config(
     out: str, trials: int, workers: int, planners: Sequence[str] | None = None
 ) -> BenchConfig:
+    """The demo's grid: ``trials`` generated trials per task of the synthetic scene."""
     return BenchConfig(
         planners=tuple(planners) if planners else demo_planners(),
         scenes=(DEMO_SCENE,),
@@ -125,43 +116,47 @@ def plot_trial(
     return path
 
 
-PROBE_STEPS = 3
-
-
 def probe(job: Job) -> str | None:
-    """Run ``job`` for a few steps; the error as one line if the planner cannot run here."""
+    """Run ``job`` for a few steps; the error as one line if the planner raises."""
     short = replace(job, trial=replace(job.trial, time_limit_steps=PROBE_STEPS))
     try:
         run_job(short)
-    except Exception as exc:
+    except Exception as exc:  # reported, then raised again by check_planners
         return f"{type(exc).__name__}: {exc}"
     return None
 
 
-def run(args: argparse.Namespace) -> int:
-    config = demo_config(args.out, args.trials, args.workers, args.planners)
+def check_planners(jobs: Sequence[Job]) -> None:
+    """Probe each planner on its first job; raise :class:`BenchJobError` naming every failure."""
+    first: dict[str, Job] = {}
+    for j in jobs:
+        first.setdefault(j.planner, j)
+    failures = {name: error for name, job in first.items() if (error := probe(job)) is not None}
+    if failures:
+        listed = "; ".join(f"{name}: {error}" for name, error in failures.items())
+        raise BenchJobError(f"{len(failures)} of {len(first)} planners cannot run: {listed}")
+
+
+@dataclass(frozen=True)
+class DemoResult:
+    """What :func:`run_demo` wrote: bench result, summary table (and its CSV), figure."""
+
+    bench: BenchResult
+    summary: pd.DataFrame
+    summary_path: Path
+    figure_path: Path
+
+
+def run_demo(
+    config: BenchConfig, *, progress: bool = True, log: Callable[[str], None] | None = None
+) -> DemoResult:
+    """Check every planner of ``config``, clear its stored rows, run it, write table and figure."""
     jobs, excluded = plan_jobs(config)
-    if args.planners is None:  # the default list: leave out planners that cannot run here
-        first: dict[str, Job] = {}
-        for j in jobs:
-            first.setdefault(j.planner, j)
-        usable = []
-        for name, job in first.items():
-            error = probe(job)
-            if error is None:
-                usable.append(name)
-            else:
-                print(f"crowdnav demo: leaving out {name}: {error}", file=sys.stderr)
-        config = replace(config, planners=tuple(usable))
-        jobs = [j for j in jobs if j.planner in usable]
+    check_planners(jobs)
     rows = config.out_dir / ROWS_DIR
     if rows.is_dir():
         shutil.rmtree(rows)
-    print(f"crowdnav demo: {', '.join(config.planners)} on the synthetic scene, "
-          f"{args.trials} trial(s) per task, offline + online, perfect perception")
-    result = run_bench(config, progress=not args.no_progress, jobs=(jobs, excluded))
+    result = run_bench(config, progress=progress, log=log, jobs=(jobs, excluded))
     summary, summary_path = write_summary(result.trials, config.out_dir)
     figure = plot_trial(jobs[0].trial, config.planners, config.out_dir / FIGURE_FILE)
-    print(format_summary(summary))
-    print(f"wrote {result.trials_path}, {summary_path}, {figure}")
-    return 0
+    return DemoResult(result, summary, summary_path, figure)

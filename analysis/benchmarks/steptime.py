@@ -16,17 +16,18 @@ machine may be shared: compare ratios rather than absolute times, and rerun on a
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 import pandas as pd
 
+from analysis.errors import AnalysisError
 from analysis.recorded import RecordedTrial, default_scenes, record_scene
-from planners.errors import ConfigError
 from planners.types import STAGES
 
 REFERENCE_PLANNER = "group-linear"
@@ -34,24 +35,31 @@ GOALS_MS = {"edge-mpc": 5.0}  # issue goal: <= 5 ms median on one core (<= 10 ms
 SCAN_RATE_GOAL_HZ = 200.0
 
 
-def _names(text: str) -> list[str]:
-    return [t.strip() for t in text.split(",") if t.strip()]
+@dataclass(frozen=True)
+class SteptimeConfig:
+    """One ``crowdnav steptime`` run (flags of the same names; see the module docstring).
 
+    planners : registry names (None: every planner but ``straight``); scenes : None for
+    eth, zara1, univ with the dataset, else synthetic; perception : ``perfect`` and/or
+    ``lidar`` (each planner only where it runs); trials : recorded trials per scene; steps :
+    steps per trial at most; warmup : unmeasured steps per planner; data_root : ETH/UCY root;
+    out : write the per-step rows (.csv or .parquet).
+    """
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--planners", type=_names, default=None,
-                        help="comma-separated registry names (default: every MPC planner)")
-    parser.add_argument("--scenes", type=_names, default=None,
-                        help="default: eth,zara1,univ with the dataset, else synthetic")
-    parser.add_argument("--perception", type=_names, default=["perfect", "lidar"],
-                        help="perfect and/or lidar (each planner only where the paper runs it)")
-    parser.add_argument("--trials", type=int, default=3, help="recorded trials per scene")
-    parser.add_argument("--steps", type=int, default=80, help="steps per trial at most")
-    parser.add_argument("--warmup", type=int, default=3, help="unmeasured steps per planner")
-    parser.add_argument("--dataset-root", "--data-root", dest="data_root", default=None,
-                        help="ETH/UCY root (default: ../shared/datasets/eth_ucy)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None, help="write per-step rows (.csv or .parquet)")
+    planners: tuple[str, ...] | None = None
+    scenes: tuple[str, ...] | None = None
+    perception: tuple[str, ...] = ("perfect", "lidar")
+    trials: int = 3
+    steps: int = 80
+    warmup: int = 3
+    data_root: str | None = None
+    seed: int = 0
+    out: str | None = None
+
+    def __post_init__(self) -> None:
+        for p in self.perception:
+            if p not in ("perfect", "lidar"):
+                raise AnalysisError(f"--perception must be perfect and/or lidar, not {p!r}")
 
 
 def time_planner(
@@ -104,7 +112,7 @@ def scan_rate(rows: pd.DataFrame) -> float:
     return 1e3 / float(front.median())
 
 
-def _print_table(df: pd.DataFrame, by: Sequence[str], file=sys.stdout) -> None:
+def _print_table(df: pd.DataFrame, by: Sequence[str], file: TextIO = sys.stdout) -> None:
     header = [*by, "planner", "steps", "median ms", *STAGES, "x group-linear"]
     widths = [max(8, len(h)) for h in header]
     widths[len(by)] = 13
@@ -120,35 +128,33 @@ def _print_table(df: pd.DataFrame, by: Sequence[str], file=sys.stdout) -> None:
                         for i, (c, w) in enumerate(zip(cells, widths, strict=True))), file=file)
 
 
-def run(args: argparse.Namespace) -> int:
+def run(config: SteptimeConfig) -> int:
+    """Record, time and print the tables of ``config``; 1 if nothing was timed."""
     import torch
 
     from planners.registry import PLANNERS, get_spec
 
     torch.set_num_threads(1)
-    names = args.planners or [n for n in PLANNERS if n != "straight"]
+    names = config.planners or [n for n in PLANNERS if n != "straight"]
     for n in names:
         get_spec(n)  # unknown names fail before any work
-    for p in args.perception:
-        if p not in ("perfect", "lidar"):
-            raise ConfigError(f"--perception must be perfect and/or lidar, not {p!r}")
-    scenes = args.scenes or list(default_scenes(args.data_root))
+    scenes = config.scenes or list(default_scenes(config.data_root))
     t0 = time.perf_counter()
     recordings = {
-        (scene, p): record_scene(scene, p, n_trials=args.trials, max_steps=args.steps,
-                                 root=args.data_root, seed=args.seed)
-        for scene in scenes for p in args.perception
+        (scene, p): record_scene(scene, p, n_trials=config.trials, max_steps=config.steps,
+                                 root=config.data_root, seed=config.seed)
+        for scene in scenes for p in config.perception
     }
     print(f"recorded {sum(len(r.observations) for v in recordings.values() for r in v)} "
-          f"observations ({', '.join(scenes)}; {', '.join(args.perception)}) in "
+          f"observations ({', '.join(scenes)}; {', '.join(config.perception)}) in "
           f"{time.perf_counter() - t0:.1f} s; one torch thread; the machine may be shared")
-    rows: list[dict] = []
+    rows: list[dict[str, float | str | int]] = []
     from tqdm import tqdm
 
-    jobs = [(n, s, p) for n in names for s in scenes for p in args.perception
+    jobs = [(n, s, p) for n in names for s in scenes for p in config.perception
             if p in PLANNERS[n].perceptions]
     for name, scene, p in tqdm(jobs, desc="planners", unit="run", file=sys.stderr):
-        rows.extend(time_planner(name, recordings[(scene, p)], warmup=args.warmup))
+        rows.extend(time_planner(name, recordings[(scene, p)], warmup=config.warmup))
     df = pd.DataFrame(rows)
     if df.empty:
         print("nothing to time")
@@ -170,8 +176,8 @@ def run(args: argparse.Namespace) -> int:
             flag = "ok" if r["total_ms"] <= limit else "OVER"
             print(f"goal {name} {r['scene']}/{r['perception']}: {r['total_ms']:.2f} ms "
                   f"<= {limit:.0f} ms: {flag}")
-    if args.out:
-        out = Path(args.out)
+    if config.out:
+        out = Path(config.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         if out.suffix == ".parquet":
             df.to_parquet(out, index=False)

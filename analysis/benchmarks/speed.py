@@ -17,7 +17,6 @@ average is printed because other processes on the machine slow the figures down.
 
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import time
@@ -27,10 +26,42 @@ from pathlib import Path
 
 import numpy as np
 
-from analysis.bench_cli import _positive_int
-from planners.errors import ConfigError
+from analysis.errors import AnalysisError
 from planners.sim.env import CrowdEnv, SimConfig
 from planners.types import MODES, PERCEPTIONS, Action, BenchmarkTrial, HolonomicAction, Trajectories
+
+ACTIONS: tuple[str, ...] = ("zero", "straight")
+
+
+@dataclass(frozen=True)
+class SpeedConfig:
+    """One ``crowdnav speed`` run (flags of the same names; see the module docstring).
+
+    scene, trials : the scene and the trial list its first trial comes from; steps : env steps
+    per timed run; action : ``zero`` or ``straight``; scans : LiDAR scans per timed run (the
+    loop-over-rays reference runs ``scans // 50``); peds : pedestrians around the scanner;
+    repeats : timed runs per figure (the median is reported); skip_sim : only the LiDAR part;
+    out : also write the rows to this CSV.
+    """
+
+    scene: str = "synthetic"
+    trials: str = "generated"
+    steps: int = 300
+    action: str = "straight"
+    scans: int = 500
+    peds: int = 30
+    repeats: int = 5
+    seed: int = 0
+    skip_sim: bool = False
+    out: str | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "scans", "peds", "repeats"):
+            if getattr(self, name) < 1:
+                raise AnalysisError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.action not in ACTIONS:
+            known = ", ".join(ACTIONS)
+            raise AnalysisError(f"action must be one of {known}, not {self.action!r}")
 
 
 @dataclass(frozen=True)
@@ -48,26 +79,6 @@ class SpeedRow:
     unit: str
     repeats: int
     note: str = ""
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--scene", default="synthetic",
-                        help="scene to simulate (default synthetic; real ones need the data)")
-    parser.add_argument("--trials", default="generated", choices=("generated", "gmpc"),
-                        help="trial list to take the first trial from (default generated)")
-    parser.add_argument("--steps", type=_positive_int, default=300,
-                        help="env steps per timed run (default 300)")
-    parser.add_argument("--action", choices=("zero", "straight"), default="straight",
-                        help="fixed robot action (default straight at the goal)")
-    parser.add_argument("--scans", type=_positive_int, default=500,
-                        help="LiDAR scans per timed run (default 500; naive: scans / 50)")
-    parser.add_argument("--peds", type=_positive_int, default=30,
-                        help="pedestrians in the LiDAR benchmark (default 30)")
-    parser.add_argument("--repeats", type=_positive_int, default=5,
-                        help="timed runs per figure; the median is reported (default 5)")
-    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
-    parser.add_argument("--skip-sim", action="store_true", help="only the LiDAR benchmark")
-    parser.add_argument("--out", default=None, metavar="CSV", help="also write the rows here")
 
 
 def _median_rate(fn: Callable[[], int], repeats: int) -> tuple[float, float]:
@@ -146,36 +157,37 @@ def _first_trial(scene: str, source: str) -> BenchmarkTrial:
 
     trials = trials_for(scene, source)
     if not trials:
-        raise ConfigError(f"no {source} trials for scene {scene!r}")
+        raise AnalysisError(f"no {source} trials for scene {scene!r}")
     return trials[0]
 
 
-def run(args: argparse.Namespace) -> int:
+def run(config: SpeedConfig) -> int:
+    """Measure and print the figures of ``config`` (and write them to ``config.out``)."""
     load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     print(f"machine: {os.cpu_count()} cores, load average {load[0]:.2f} {load[1]:.2f} "
           f"{load[2]:.2f} (other processes slow these figures down)")
     rows: list[SpeedRow] = []
-    if not args.skip_sim:
+    if not config.skip_sim:
         from planners.sim.datasets import load_scene
 
-        traj = load_scene(args.scene, seed=args.seed)
-        trial = _first_trial(args.scene, args.trials)
-        print(f"simulator: scene {args.scene}, trial {trial.trial_id} ({trial.task}), "
-              f"{args.steps} steps x {args.repeats} runs, action {args.action}")
+        traj = load_scene(config.scene, seed=config.seed)
+        trial = _first_trial(config.scene, config.trials)
+        print(f"simulator: scene {config.scene}, trial {trial.trial_id} ({trial.task}), "
+              f"{config.steps} steps x {config.repeats} runs, action {config.action}")
         for mode in MODES:
             for perception in PERCEPTIONS:
                 cfg = SimConfig(mode=mode, perception=perception)
-                wall, cpu = sim_steps_rate(traj, trial, cfg, steps=args.steps,
-                                           action=args.action, seed=args.seed,
-                                           repeats=args.repeats)
+                wall, cpu = sim_steps_rate(traj, trial, cfg, steps=config.steps,
+                                           action=config.action, seed=config.seed,
+                                           repeats=config.repeats)
                 rows.append(SpeedRow(f"sim {mode}/{perception}", wall, cpu, "steps/s",
-                                     args.repeats, f"scene {args.scene}"))
-    fast, naive = lidar_rates(args.peds, args.scans, args.seed, args.repeats)
-    note = f"{args.peds} peds, 1440 rays"
-    rows.append(SpeedRow("lidar simulate_scan", *fast, "scans/s", args.repeats, note))
-    rows.append(SpeedRow("lidar loop-over-rays", *naive, "scans/s", args.repeats, note))
+                                     config.repeats, f"scene {config.scene}"))
+    fast, naive = lidar_rates(config.peds, config.scans, config.seed, config.repeats)
+    note = f"{config.peds} peds, 1440 rays"
+    rows.append(SpeedRow("lidar simulate_scan", *fast, "scans/s", config.repeats, note))
+    rows.append(SpeedRow("lidar loop-over-rays", *naive, "scans/s", config.repeats, note))
     rows.append(SpeedRow("lidar speed-up", fast[0] / naive[0], fast[1] / naive[1], "x",
-                         args.repeats, "simulate_scan / loop-over-rays"))
+                         config.repeats, "simulate_scan / loop-over-rays"))
 
     width = max(len(r.what) for r in rows)
     print(f"{'':<{width}}  {'per wall s':>11} {'per CPU s':>11}")
@@ -184,10 +196,10 @@ def run(args: argparse.Namespace) -> int:
     goal = "meets" if fast[1] >= 1000 else "misses"
     print(f"LiDAR goal >= 1000 scans/s on one core: {goal} "
           f"({fast[0]:.0f} per wall s, {fast[1]:.0f} per CPU s)")
-    if args.out:
+    if config.out:
         import pandas as pd
 
-        path = Path(args.out)
+        path = Path(config.out)
         path.parent.mkdir(parents=True, exist_ok=True)
         pd.DataFrame([r.__dict__ for r in rows]).to_csv(path, index=False)
         print(f"wrote {path}")

@@ -1,4 +1,4 @@
-"""``crowdnav serve``: the study app under uvicorn (127.0.0.1:8000 by default).
+"""``crowdnav serve``: the study app (``create_app``) under uvicorn (127.0.0.1:8000 by default).
 
 Database: ``--db URL``, else ``$CROWDNAV_DB_URL``, else the embedded SQLite file in the user
 data folder. The embedded default is created and migrated on first run (what a user starting
@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import os
 
+from crowdnav.commands.db import print_demo_login
 from studyapp.core import migrate
 from studyapp.core.config import Settings
 from studyapp.errors import DatabaseNotMigrated
@@ -51,8 +52,6 @@ def run(args: argparse.Namespace) -> int:
     if args.migrate or embedded:
         migrate.upgrade(settings.db_url)
     if args.demo:
-        from studyapp.cli_db import print_demo_login
-
         print_demo_login(settings.db_url, "admin", None)
     try:
         app = create_app(settings)

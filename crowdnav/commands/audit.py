@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from studyapp.cli_db import add_db_option, resolve_url
+from crowdnav.commands.db import add_db_option, resolve_url
 from studyapp.core.db import Database, make_engine
 from studyapp.services.audit import verify_chain
 

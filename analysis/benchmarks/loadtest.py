@@ -27,7 +27,6 @@ lost, nothing doubled) with one rating audit entry each.
 
 from __future__ import annotations
 
-import argparse
 import asyncio
 import datetime as dt
 import json
@@ -46,7 +45,7 @@ import numpy as np
 from sqlalchemy import func
 from sqlmodel import col, select
 
-from planners.errors import CrowdNavError
+from analysis.errors import AnalysisError, CrowdNavError
 from studyapp.core import migrate
 from studyapp.core.db import Database, make_engine
 from studyapp.models import (
@@ -65,18 +64,31 @@ GOAL_P99_MS = 50.0
 STALL_S = 60.0  # give up this long after --duration with requests still open
 
 
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--requests", type=int, default=3000, help="total submissions")
-    parser.add_argument("--clients", type=int, default=50, help="concurrent connections")
-    parser.add_argument("--rate", type=float, default=None,
-                        help="open loop: total arrival rate in req/s (Poisson); "
-                             "default: closed loop")
-    parser.add_argument("--duration", type=float, default=20.0,
-                        help="send no new request after this many seconds")
-    parser.add_argument("--duplicates", type=float, default=0.1,
-                        help="fraction of requests that repeat an earlier submission id")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--keep", action="store_true", help="keep the temporary database")
+@dataclass(frozen=True)
+class LoadtestConfig:
+    """One load benchmark (``crowdnav loadtest`` flags of the same names).
+
+    requests : total submissions; clients : concurrent keep-alive connections; rate : open
+    loop total arrival rate in req/s (Poisson), None for closed loop; duration_s : no new
+    request after this many seconds; duplicates : fraction of requests that repeat an earlier
+    ``client_submission_id``; seed : seeds the plan; keep : keep the temporary database.
+    """
+
+    requests: int = 3000
+    clients: int = 50
+    rate: float | None = None
+    duration_s: float = 20.0
+    duplicates: float = 0.1
+    seed: int = 0
+    keep: bool = False
+
+    def __post_init__(self) -> None:
+        if self.requests < 1 or self.clients < 1 or not 0 <= self.duplicates < 1:
+            raise AnalysisError("--requests and --clients must be >= 1, --duplicates in [0, 1)")
+        if self.rate is not None and self.rate <= 0:
+            raise AnalysisError("--rate must be > 0 req/s")
+        if self.duration_s <= 0:
+            raise AnalysisError("--duration must be > 0 s")
 
 
 @dataclass(frozen=True)
@@ -336,17 +348,17 @@ def stored(db: Database) -> tuple[Counter[str], int]:
     return cids, int(n_audit)
 
 
-def report(args: argparse.Namespace, out: Outcome, rows: Counter[str], n_audit: int) -> bool:
+def report(config: LoadtestConfig, out: Outcome, rows: Counter[str], n_audit: int) -> bool:
     n = len(out.latencies)
-    mode = ("closed loop" if args.rate is None
-            else f"open loop, Poisson arrivals at {args.rate:g} req/s")
-    print(f"{mode}, {args.clients} clients: {n} answered of {len(out.sent)} sent "
+    mode = ("closed loop" if config.rate is None
+            else f"open loop, Poisson arrivals at {config.rate:g} req/s")
+    print(f"{mode}, {config.clients} clients: {n} answered of {len(out.sent)} sent "
           f"in {out.wall_s:.2f} s = {n / out.wall_s:.0f} req/s")
     if n:
         lat = np.asarray(out.latencies) * 1000
         p50, p95, p99 = np.percentile(lat, [50, 95, 99])
         print(f"latency ms: p50 {p50:.1f}  p95 {p95:.1f}  p99 {p99:.1f}  max {lat.max():.1f}"
-              + ("" if args.rate is None else "  (from the scheduled send time)"))
+              + ("" if config.rate is None else "  (from the scheduled send time)"))
     else:
         p99 = float("inf")
     if out.send_lags:
@@ -369,32 +381,27 @@ def report(args: argparse.Namespace, out: Outcome, rows: Counter[str], n_audit: 
           f"({len(out.sent) - len(sent)} repeats): lost {lost}, doubled {doubled}, "
           f"unexpected {extra}; rating audit entries {n_audit}: "
           f"{'OK' if ok else 'MISMATCH'}")
-    if args.rate is None and n:
+    if config.rate is None and n:
         rate = n / out.wall_s
-        print(f"Little's law: {args.clients} clients / {rate:.0f} req/s = "
-              f"{args.clients / rate * 1000:.0f} ms mean latency; p99 < {GOAL_P99_MS:g} ms "
-              f"with {args.clients} clients always busy needs more than "
-              f"{args.clients / GOAL_P99_MS * 1000:.0f} req/s")
+        print(f"Little's law: {config.clients} clients / {rate:.0f} req/s = "
+              f"{config.clients / rate * 1000:.0f} ms mean latency; p99 < {GOAL_P99_MS:g} ms "
+              f"with {config.clients} clients always busy needs more than "
+              f"{config.clients / GOAL_P99_MS * 1000:.0f} req/s")
     print(f"p99 goal < {GOAL_P99_MS:g} ms: {'met' if p99 < GOAL_P99_MS else 'NOT met'}")
     return ok
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.requests < 1 or args.clients < 1 or not 0 <= args.duplicates < 1:
-        raise CrowdNavError("--requests and --clients must be >= 1, --duplicates in [0, 1)")
-    if args.rate is not None and args.rate <= 0:
-        raise CrowdNavError("--rate must be > 0 req/s")
-    if args.duration <= 0:
-        raise CrowdNavError("--duration must be > 0 s")
+def run(config: LoadtestConfig) -> int:
+    """Run the benchmark of ``config`` and print its report; 0 if the database checks hold."""
     tmp = Path(tempfile.mkdtemp(prefix="crowdnav-loadtest-"))
     url = f"sqlite:///{tmp / 'loadtest.sqlite'}"
     migrate.upgrade(url)
     db = Database(make_engine(url))
-    n_unique = max(1, round(args.requests * (1 - args.duplicates)))
-    rng = np.random.default_rng(args.seed)
+    n_unique = max(1, round(config.requests * (1 - config.duplicates)))
+    rng = np.random.default_rng(config.seed)
     t0 = time.perf_counter()
     unique = seed(db, n_unique)
-    jobs = plan(unique, args.requests, args.duplicates, rng)
+    jobs = plan(unique, config.requests, config.duplicates, rng)
     print(f"seeded {len(unique)} rating slots in {time.perf_counter() - t0:.1f} s; "
           f"{len(jobs)} requests ({len(jobs) - len(unique)} repeats)")
     port = free_port()
@@ -402,14 +409,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         wait_ready(port, proc, 60)
         print(f"server: uvicorn pid {proc.pid} (1 process, uvloop + httptools) on "
-              f"{HOST}:{port}; clients: pid {os.getpid()}, {args.clients} keep-alive "
+              f"{HOST}:{port}; clients: pid {os.getpid()}, {config.clients} keep-alive "
               f"connections")
         with asyncio.Runner(loop_factory=event_loop_factory()) as runner:
             try:
                 out = runner.run(asyncio.wait_for(
-                    drive(port, jobs, args.clients, rate=args.rate, duration_s=args.duration,
-                          rng=rng, server_pid=proc.pid),
-                    args.duration + STALL_S))
+                    drive(port, jobs, config.clients, rate=config.rate,
+                          duration_s=config.duration_s, rng=rng, server_pid=proc.pid),
+                    config.duration_s + STALL_S))
             except TimeoutError:
                 raise CrowdNavError(f"requests still unanswered {STALL_S:g} s after "
                                     f"--duration; the server stalled") from None
@@ -418,8 +425,8 @@ def run(args: argparse.Namespace) -> int:
         proc.wait(timeout=30)
     rows, n_audit = stored(db)
     db.dispose()
-    ok = report(args, out, rows, n_audit)
-    if args.keep:
+    ok = report(config, out, rows, n_audit)
+    if config.keep:
         print(f"database kept: {url}")
     else:
         for f in tmp.iterdir():

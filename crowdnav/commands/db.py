@@ -6,19 +6,21 @@ import argparse
 
 from pydantic import ValidationError
 
-from planners.errors import CrowdNavError
+from crowdnav.errors import CrowdNavError
 from studyapp.core import migrate
 from studyapp.core.config import Settings
 from studyapp.core.db import Database, make_engine
 
 
 def add_db_option(parser: argparse.ArgumentParser) -> None:
+    """``--db URL`` (shared by the db and audit subcommands)."""
     parser.add_argument("--db", metavar="URL", default=None,
                         help="SQLAlchemy database URL (default: $CROWDNAV_DB_URL or the "
                         "embedded SQLite file in the user data folder)")
 
 
 def resolve_url(db: str | None) -> str:
+    """``--db`` if given, else the settings' URL ($CROWDNAV_DB_URL or the embedded file)."""
     return db if db else Settings().db_url
 
 
@@ -39,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def print_demo_login(db_url: str, username: str, password: str | None) -> int:
+    """Seed the demo admin and study into ``db_url`` and print the login."""
     from studyapp.services.demo import seed_demo
 
     db = Database(make_engine(db_url))

@@ -1,0 +1,29 @@
+"""The ``crowdnav`` subcommands: one module ``crowdnav.commands.<name>`` per subcommand.
+
+Each module provides ``add_arguments(parser: argparse.ArgumentParser) -> None`` and
+``run(args: argparse.Namespace) -> int`` and nothing else of substance: it turns the flags into
+the product's typed configuration and calls the product module that holds the logic
+(``analysis.bench``, ``analysis.benchmarks.*``, ``planners.sgan``, ``studyapp.*``). A new
+subcommand is a new module here plus one line in :data:`COMMANDS`.
+"""
+
+from __future__ import annotations
+
+# name -> one-line help; the module is crowdnav.commands.<name> (imported only when used)
+COMMANDS: dict[str, str] = {
+    "demo": "the main job: a short benchmark on the embedded synthetic scene (bench demo)",
+    "bench": "run the simulation benchmark grid (bench demo: the short synthetic demo)",
+    "speed": "benchmark: simulator steps/s and LiDAR scans/s",
+    "steptime": "benchmark: per-planner step time with stage breakdown",
+    "train": "train the project's own models (predictor, ...)",
+    "serve": "run the study app (uvicorn on 127.0.0.1:8000)",
+    "db": "database migrations (crowdnav db upgrade)",
+    "audit": "audit log tools (crowdnav audit verify)",
+    "loadtest": "benchmark: concurrent rating submissions to a real uvicorn",
+    "agent": "the onboard planner agent (crowdnav agent --robot sim --port 8100)",
+}
+
+
+def module_name(command: str) -> str:
+    """The module that implements ``command``."""
+    return f"{__name__}.{command}"
