@@ -1,0 +1,124 @@
+"""Telemetry ingestion over HTTP on a real SQLite file: exactly once, in order, or refused."""
+
+from __future__ import annotations
+
+from fastapi.testclient import TestClient
+
+from studyapp.core.db import Database
+from studyapp.models import StudyProtocol, TrialOutcome, TrialStatus, paper_protocol
+from studyapp.robot_models import RunState
+from studyapp.services import robot, sessions, telemetry
+from tests.factories import Seeded, seed_study
+from tests.studyapp.robot_helpers import TOKEN, add_robot, add_run, batch
+
+URL = "/api/robot/telemetry"
+
+
+def _post(client: TestClient, body: object, token: str | None = TOKEN):
+    headers = {"Authorization": f"Bearer {token}"} if token is not None else {}
+    return client.post(URL, json=body, headers=headers)
+
+
+def _setup(database: Database, seeded: Seeded) -> int:
+    with database.write() as s:
+        add_robot(s, seeded)
+        run = add_run(s, seeded)
+        s.commit()
+        return run.id or 0
+
+
+def test_gap_repeat_out_of_order_stored_once_in_order(client: TestClient, seeded: Seeded,
+                                                      database: Database) -> None:
+    run_pk = _setup(database, seeded)
+    assert _post(client, batch("run-a", 0)).json() == {"acked_seq": 0}
+    # a gap: seq 2 before 1 -> 409 naming the seq to resend from, nothing stored
+    r = _post(client, batch("run-a", 2))
+    assert r.status_code == 409 and r.json()["expected_seq"] == 1
+    # a repeat of 0 -> acknowledged again, stored nothing
+    assert _post(client, batch("run-a", 0)).json() == {"acked_seq": 0}
+    assert _post(client, batch("run-a", 1)).json() == {"acked_seq": 1}
+    assert _post(client, batch("run-a", 2)).json() == {"acked_seq": 2}
+    assert _post(client, batch("run-a", 1)).json() == {"acked_seq": 2}
+    with database.read() as s:
+        df = telemetry.samples_frame(db=s, run_pk=run_pk)
+        run = robot.get_run(db=s, run_pk=run_pk)
+    assert list(df["k"]) == list(range(15))
+    assert run.acked_seq == 2 and run.n_samples == 15
+    assert df["x_m"].iloc[-1] == 1.0 + 0.5 * 0.1 * 14
+    assert df["people"].iloc[0][1][0] == 2 and df["scan"].iloc[0] is None
+
+
+def test_wrong_token_401_other_study_404(client: TestClient, seeded: Seeded,
+                                         database: Database) -> None:
+    run_pk = _setup(database, seeded)
+    assert _post(client, batch("run-a", 0), token="nope").status_code == 401
+    assert _post(client, batch("run-a", 0), token=None).status_code == 401
+    with database.write() as s:  # a second study with its own robot token
+        other = seed_study(s, prefix="U", protocol=StudyProtocol.model_validate(
+            {**paper_protocol(seed=3).model_dump(), "seed": 3}))
+        add_robot(s, other, token="other-token-4567")
+    r = _post(client, batch("run-a", 0), token="other-token-4567")
+    assert r.status_code == 404
+    assert _post(client, batch("nope", 0)).status_code == 404
+    with database.read() as s:
+        assert telemetry.sample_count(db=s, run_pk=run_pk) == 0
+
+
+def test_bad_batch_422_names_field(client: TestClient, seeded: Seeded,
+                                   database: Database) -> None:
+    _setup(database, seeded)
+    body = batch("run-a", 0)
+    body["samples"][2]["cmd_kind"] = "tank"
+    r = _post(client, body)
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "samples", 2, "cmd_kind"]
+    body = batch("run-a", 0)
+    del body["seq"]
+    assert _post(client, body).json()["detail"][0]["loc"] == ["body", "seq"]
+
+
+def test_goal_event_fills_trial_outcome(client: TestClient, seeded: Seeded,
+                                        database: Database) -> None:
+    run_pk = _setup(database, seeded)
+    _post(client, batch("run-a", 0, events=[{"t_s": 0.0, "kind": "start"}]))
+    r = _post(client, batch("run-a", 1, events=[{"t_s": 0.9, "kind": "goal", "detail": ""}]))
+    assert r.json() == {"acked_seq": 1}
+    # late batch after the end is still stored (the agent flushes its spool)
+    assert _post(client, batch("run-a", 2)).json() == {"acked_seq": 2}
+    with database.read() as s:
+        run = robot.get_run(db=s, run_pk=run_pk)
+        trial = sessions.get_trial(db=s, trial_id=run.trial_id)
+        events = [e.kind for e in telemetry.run_events(db=s, run_pk=run_pk)]
+    assert run.state is RunState.goal and run.ended_at is not None
+    assert trial.status is TrialStatus.completed and trial.outcome is TrialOutcome.reached_goal
+    assert events == ["start", "goal"]
+
+
+def test_estop_and_error_and_correction(client: TestClient, seeded: Seeded,
+                                        database: Database, admin_client: TestClient) -> None:
+    run_pk = _setup(database, seeded)
+    _post(client, batch("run-a", 0, events=[{"t_s": 0.4, "kind": "estop"}]))
+    with database.read() as s:
+        trial = sessions.get_trial(db=s, trial_id=robot.get_run(db=s, run_pk=run_pk).trial_id)
+    assert (trial.status, trial.outcome) == (TrialStatus.aborted, TrialOutcome.intervention)
+    # correction needs a reason, and is audited
+    r = admin_client.post(f"/api/trials/{trial.id}/outcome",
+                          json={"outcome": "collision", "reason": ""})
+    assert r.status_code == 422
+    r = admin_client.post(f"/api/trials/{trial.id}/outcome",
+                          json={"outcome": "collision", "reason": "video shows contact"})
+    assert r.status_code == 200 and r.json()["outcome"] == "collision"
+    audit = admin_client.get("/api/audit", params={"entity": "trial"}).json()
+    assert any(a["field"] == "outcome" and a["reason"] == "video shows contact" for a in audit)
+    assert admin_client.get("/api/audit/verify").json()["ok"] is True
+    # an error ends the next run "failed": trial aborted, outcome other, the error in notes
+    with database.write() as s:
+        run2 = add_run(s, seeded, run_id="run-b", trial_index=1)
+        s.commit()
+    _post(client, batch("run-b", 0, events=[{"t_s": 0.2, "kind": "error",
+                                             "detail": "step over deadline: 140 ms"}]))
+    with database.read() as s:
+        run2 = robot.get_run(db=s, run_pk=run2.id or 0)
+        t2 = sessions.get_trial(db=s, trial_id=run2.trial_id)
+    assert run2.state is RunState.failed and run2.error == "step over deadline: 140 ms"
+    assert t2.status is TrialStatus.aborted and "140 ms" in t2.notes
