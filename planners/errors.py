@@ -10,6 +10,8 @@ __all__ = [
     "ConfigError",
     "CrowdNavError",
     "DataFileError",
+    "PerceptionMismatchError",
+    "PlannerNotResetError",
     "UnknownPlannerError",
 ]
 
@@ -36,3 +38,11 @@ class UnknownPlannerError(CrowdNavError, KeyError):
 
     def __str__(self) -> str:  # KeyError quotes its message; keep it readable
         return str(self.args[0]) if self.args else ""
+
+
+class PerceptionMismatchError(CrowdNavError, ValueError):
+    """A planner got an observation of a perception it is not run with."""
+
+
+class PlannerNotResetError(CrowdNavError, RuntimeError):
+    """A planner was asked to act before ``reset`` started a trial."""

@@ -26,6 +26,7 @@ The tests check the result against scikit-learn's DBSCAN run pass by pass.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -302,6 +303,7 @@ def _cell_union_kernel(
     return parent
 
 
+_cell_union: Callable[..., np.ndarray] | None
 try:  # numba compiles the kernel on first use (cached on disk); the k-d tree grid otherwise
     import numba
 
@@ -317,15 +319,16 @@ def _components_cells(points: np.ndarray, eps: float, within: np.ndarray) -> np.
     label part of the key); the kernel joins neighbour cells at the first pair within eps and
     skips cell pairs already joined. Returns None without numba or when keys would overflow.
     """
-    cells = None if _cell_union is None else _cell_keys(points, eps, within)
-    if cells is None:
+    union = _cell_union
+    cells = None if union is None else _cell_keys(points, eps, within)
+    if union is None or cells is None:
         return None
     key, span_y = cells
     order = np.argsort(key, kind="stable")
     ukeys, starts, cid = np.unique(key[order], return_index=True, return_inverse=True)
     starts = np.append(starts, order.shape[0]).astype(np.int64)
     offsets = (_HALF_OFFSETS[:, 0] * span_y + _HALF_OFFSETS[:, 1]).astype(np.int64)
-    root = _cell_union(np.ascontiguousarray(points[order]), ukeys, starts, offsets, eps * eps)
+    root = union(np.ascontiguousarray(points[order]), ukeys, starts, offsets, eps * eps)
     keys = np.empty(points.shape[0], dtype=np.int64)
     keys[order] = root[cid.reshape(-1)]
     return keys

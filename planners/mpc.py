@@ -29,8 +29,10 @@ With no shapes the collision term is 0. Ties go to the lowest rollout index.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import NamedTuple
+from types import MappingProxyType
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -261,44 +263,126 @@ class RobotState:
         return cls(np.asarray(obs.robot_pos_m, float), float(obs.robot_heading_rad))
 
 
+class RolloutFan(Protocol):
+    """A rollout fan with its kinematics resolved: ``rollouts`` (relative to the robot),
+    ``world(robot) -> (R, K, 2)`` positions from the robot's pose (m), ``action(index)`` the
+    command that starts rollout ``index``."""
+
+    @property
+    def rollouts(self) -> Rollouts: ...
+
+    def world(self, robot: RobotState) -> np.ndarray: ...
+
+    def action(self, index: int) -> Action: ...
+
+
+@dataclass(frozen=True, eq=False)
+class HolonomicFan:
+    """The holonomic fan (:func:`holonomic_fan`): world-frame offsets, velocity commands."""
+
+    rollouts: Rollouts
+
+    @classmethod
+    def from_config(cls, c: MpcConfig) -> HolonomicFan:
+        return cls(holonomic_fan(c.v_max_mps, c.horizon, c.dt_s, n_headings=c.n_headings,
+                                 speed_fractions=c.speed_fractions))
+
+    def world(self, robot: RobotState) -> np.ndarray:
+        return np.asarray(robot.pos_m, float)[None, None, :] + self.rollouts.offsets_m
+
+    def action(self, index: int) -> Action:
+        vx, vy = self.rollouts.commands[index]
+        return HolonomicAction(vx, vy)
+
+
+@dataclass(frozen=True, eq=False)
+class UnicycleFan:
+    """The differential-drive fan (:func:`unicycle_fan`), built in the robot frame at heading 0
+    and rotated to the robot's heading at each call; commands ``(v, omega)``."""
+
+    rollouts: Rollouts
+
+    @classmethod
+    def from_config(cls, c: MpcConfig) -> UnicycleFan:
+        return cls(unicycle_fan(c.v_max_mps, c.omega_max_radps, c.horizon, c.dt_s, 0.0,
+                                n_linear=c.n_linear, n_angular=c.n_angular))
+
+    def world(self, robot: RobotState) -> np.ndarray:
+        off = self.rollouts.offsets_m
+        if robot.heading_rad != 0.0:
+            c, s = math.cos(robot.heading_rad), math.sin(robot.heading_rad)
+            off = off @ np.array([[c, s], [-s, c]])
+        return np.asarray(robot.pos_m, float)[None, None, :] + off
+
+    def action(self, index: int) -> Action:
+        v, omega = self.rollouts.commands[index]
+        return UnicycleAction(v, omega)
+
+
+ROLLOUT_FANS: Mapping[Kinematics, Callable[[MpcConfig], RolloutFan]] = MappingProxyType({
+    "holonomic": HolonomicFan.from_config,
+    "unicycle": UnicycleFan.from_config,
+})
+"""The fan of each kinematics, built from the MPC options."""
+
+CostFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+"""``cost(rollouts_world (R, K, 2), shapes (K, S, V, 2), goal (2,), start_m (2,)) -> (R,)``."""
+
+
+@dataclass(frozen=True)
+class RolloutCost:
+    """The paper's cost (:func:`rollout_costs`) with the weights of ``config``."""
+
+    config: MpcConfig
+
+    def __call__(
+        self, rollouts_world: np.ndarray, shapes: np.ndarray, goal: np.ndarray,
+        start_m: np.ndarray,
+    ) -> np.ndarray:
+        return rollout_costs(rollouts_world, shapes, goal, self.config, start_m=start_m)
+
+
 class SamplingMpc:
     """The controller stage: picks the cheapest rollout and returns its first command.
 
-    The rollout fan is built once here (for the unicycle, in the robot frame, rotated to the
-    current heading at each call), so :meth:`command` does no option handling.
+    The rollout fan and the cost are resolved once here, so :meth:`command` does no option
+    handling: both can be injected, by default they are the fan of ``config.kinematics``
+    (:data:`ROLLOUT_FANS`) and the paper's cost with ``config``'s weights.
 
     Parameters
     ----------
     config : :class:`MpcConfig`.
+    rollouts : a :class:`RolloutFan` (default: built from ``config``).
+    cost : a :data:`CostFunction` (default: :class:`RolloutCost` of ``config``).
     """
 
-    def __init__(self, config: MpcConfig | None = None) -> None:
+    def __init__(
+        self,
+        config: MpcConfig | None = None,
+        *,
+        rollouts: RolloutFan | None = None,
+        cost: CostFunction | None = None,
+    ) -> None:
         self.config = config or MpcConfig()
-        c = self.config
-        if c.kinematics == "holonomic":
-            self.rollouts_ = holonomic_fan(
-                c.v_max_mps, c.horizon, c.dt_s, n_headings=c.n_headings,
-                speed_fractions=c.speed_fractions,
-            )
-        else:
-            self.rollouts_ = unicycle_fan(
-                c.v_max_mps, c.omega_max_radps, c.horizon, c.dt_s, 0.0,
-                n_linear=c.n_linear, n_angular=c.n_angular,
-            )
+        self.fan: RolloutFan = (
+            rollouts if rollouts is not None else ROLLOUT_FANS[self.config.kinematics](self.config)
+        )
+        self.cost: CostFunction = cost if cost is not None else RolloutCost(self.config)
         self.last_costs_: np.ndarray | None = None
         self.last_index_: int | None = None
 
     @property
+    def rollouts_(self) -> Rollouts:
+        """The fan relative to the robot."""
+        return self.fan.rollouts
+
+    @property
     def n_rollouts(self) -> int:
-        return int(self.rollouts_.offsets_m.shape[0])
+        return int(self.fan.rollouts.offsets_m.shape[0])
 
     def rollouts_world(self, robot: RobotState) -> np.ndarray:
         """(R, K, 2) rollout positions in the world from the robot's pose."""
-        off = self.rollouts_.offsets_m
-        if self.config.kinematics == "unicycle" and robot.heading_rad != 0.0:
-            c, s = math.cos(robot.heading_rad), math.sin(robot.heading_rad)
-            off = off @ np.array([[c, s], [-s, c]])
-        return np.asarray(robot.pos_m, float)[None, None, :] + off
+        return self.fan.world(robot)
 
     def command(
         self, robot_state: RobotState, shapes_over_time: np.ndarray, goal: np.ndarray
@@ -311,13 +395,8 @@ class SamplingMpc:
         shapes_over_time : (K, S, V, 2) predicted shapes for steps 1..K (S may be 0).
         goal : (2,) goal position.
         """
-        pts = self.rollouts_world(robot_state)
-        costs = rollout_costs(
-            pts, shapes_over_time, goal, self.config, start_m=robot_state.pos_m
-        )
+        pts = self.fan.world(robot_state)
+        costs = self.cost(pts, shapes_over_time, goal, robot_state.pos_m)
         best = int(np.argmin(costs))
         self.last_costs_, self.last_index_ = costs, best
-        a, b = self.rollouts_.commands[best]
-        if self.config.kinematics == "holonomic":
-            return HolonomicAction(a, b)
-        return UnicycleAction(a, b)
+        return self.fan.action(best)

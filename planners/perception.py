@@ -219,7 +219,8 @@ class ScanPerception:
 
 def _crowd(rng: np.random.Generator, n_peds: int) -> tuple[np.ndarray, np.ndarray]:
     """``n_peds`` pedestrians in groups of 1-3 around the origin, 2-10 m away."""
-    pos, vel = [], []
+    pos: list[np.ndarray] = []
+    vel: list[np.ndarray] = []
     while len(pos) < n_peds:
         size = int(rng.integers(1, 4))
         r, phi = rng.uniform(2.5, 10.0), rng.uniform(-np.pi, np.pi)
@@ -303,7 +304,9 @@ def benchmark_scan_to_pentagons(
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m planners.perception``: print the scan -> pentagons benchmark."""
-    parser = argparse.ArgumentParser(description=benchmark_scan_to_pentagons.__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        description="time scan -> entities -> groups -> pentagons on a synthetic crowd"
+    )
     parser.add_argument("--peds", type=int, default=30)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--velocity-mode", choices=VELOCITY_MODES, default="tracking")

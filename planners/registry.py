@@ -2,7 +2,9 @@
 
 ``PLANNERS`` maps a name to a frozen :class:`PlannerSpec`; :func:`make_planner` builds a fresh
 :class:`~planners.types.Planner` from it. Unknown names raise
-:class:`~planners.errors.UnknownPlannerError` listing the known names.
+:class:`~planners.errors.UnknownPlannerError` listing the known names. A composed MPC planner's
+spec holds the typed stage factories it is made of (:class:`planners.stages.PipelineStages`);
+a planner that is a whole policy has its own ``build`` function.
 """
 
 from __future__ import annotations
@@ -15,8 +17,23 @@ from typing import Any
 
 import numpy as np
 
-from planners.errors import UnknownPlannerError
+from planners.config import PipelineConfig
+from planners.errors import ConfigError, UnknownPlannerError
+from planners.pipeline import PipelinePlanner
+from planners.stages import (
+    STAGE_FIELDS,
+    ConstantVelocityForecast,
+    ConvexHulls,
+    Eggs,
+    ModelForecast,
+    NestedDbscan,
+    NoForecast,
+    PipelineStages,
+    Ungrouped,
+    VisibleEdges,
+)
 from planners.types import (
+    Action,
     HolonomicAction,
     Kinematics,
     Observation,
@@ -35,9 +52,11 @@ class PlannerSpec:
     name : registry name (``edge-mpc``...).
     perceptions : perception settings the paper runs it in (``perfect``, ``lidar``).
     build : ``build(spec) -> Planner``; builds a fresh planner from this spec.
-    stages : stage name -> component name (perception, grouping, representation, predictor,
-        controller), for documentation and for the stored benchmark config.
+    stages : stage -> component name, for a planner with its own build function (a whole
+        policy, e.g. ``straight``); stored with the benchmark config.
     config : keyword options; ``make_planner(name, **overrides)`` replaces entries.
+    pipeline : the typed stage factories of a composed MPC planner (its stage names come from
+        them); ``make_planner(name, predictor="linear")`` swaps a stage by its name.
     """
 
     name: str
@@ -45,10 +64,28 @@ class PlannerSpec:
     build: Callable[[PlannerSpec], Planner]
     stages: Mapping[str, str] = field(default_factory=dict)
     config: Mapping[str, Any] = field(default_factory=dict)
+    pipeline: PipelineStages | None = None
+
+    def stage_names(self) -> dict[str, str]:
+        """Stage -> component name (from the factories of a pipeline, else ``stages``)."""
+        if self.pipeline is not None:
+            return self.pipeline.names(self.perceptions)
+        return dict(self.stages)
 
     def describe(self) -> dict[str, Any]:
         """Resolved configuration as plain values (stored with every benchmark row)."""
-        return {"name": self.name, **dict(self.stages), **dict(self.config)}
+        return {"name": self.name, **self.stage_names(), **dict(self.config)}
+
+    def with_overrides(self, **overrides: Any) -> PlannerSpec:
+        """A copy with config entries replaced; for a pipeline, stage names swap factories."""
+        if not overrides:
+            return self
+        named = {k: v for k, v in overrides.items() if k in STAGE_FIELDS}
+        if named and self.pipeline is not None:
+            rest = {k: v for k, v in overrides.items() if k not in named}
+            return replace(self, pipeline=self.pipeline.with_named(**named),
+                           config={**dict(self.config), **rest})
+        return replace(self, config={**dict(self.config), **overrides})
 
 
 class StraightPlanner:
@@ -83,6 +120,7 @@ class StraightPlanner:
         delta = np.asarray(obs.goal_m, float) - np.asarray(obs.robot_pos_m, float)
         dist = float(np.hypot(*delta))
         speed = min(self.v_max_mps, dist / self._dt_s)
+        action: Action
         if self.kinematics == "holonomic":
             v = delta / dist * speed if dist > 1e-9 else np.zeros(2)
             action = HolonomicAction(v[0], v[1])
@@ -99,13 +137,20 @@ def _build_straight(spec: PlannerSpec) -> Planner:
     return StraightPlanner(name=spec.name, **dict(spec.config))
 
 
-def _build_pipeline(spec: PlannerSpec) -> Planner:
-    """A :class:`planners.pipeline.PipelinePlanner` from the spec's config (imported lazily)."""
-    from planners.pipeline import PipelineConfig, PipelinePlanner
+def build_pipeline(spec: PlannerSpec) -> Planner:
+    """A :class:`planners.pipeline.PipelinePlanner` of the spec's stages and config."""
+    if spec.pipeline is None:
+        raise ConfigError(f"planner {spec.name!r}: a pipeline spec needs its stage factories")
+    return PipelinePlanner(name=spec.name, perceptions=spec.perceptions, stages=spec.pipeline,
+                           config=PipelineConfig(**dict(spec.config)))
 
-    return PipelinePlanner(
-        name=spec.name, perceptions=spec.perceptions, config=PipelineConfig(**dict(spec.config))
-    )
+
+def pipeline_spec(name: str, perceptions: tuple[str, ...], stages: PipelineStages,
+                  **config: Any) -> PlannerSpec:
+    """The spec of a composed MPC planner (holonomic, 1.75 m/s, horizon 8 unless given)."""
+    options = {"kinematics": "holonomic", "v_max_mps": 1.75, "horizon": 8, **config}
+    return PlannerSpec(name=name, perceptions=perceptions, build=build_pipeline,
+                       config=options, pipeline=stages)
 
 
 _REGISTRY: dict[str, PlannerSpec] = {
@@ -121,56 +166,28 @@ _REGISTRY: dict[str, PlannerSpec] = {
 _PERFECT = ("perfect",)
 _LIDAR = ("lidar",)
 _BOTH = ("perfect", "lidar")
+_PED, _GROUP = Ungrouped(), NestedDbscan()
+_EGG, _HULL, _EDGE = Eggs(), ConvexHulls(), VisibleEdges()
+_NONE, _LINEAR, _SGAN = NoForecast(), ConstantVelocityForecast(), ModelForecast()
 
-# name -> (perceptions the paper runs it in (Tables I, II), representation, predictor)
-_MPC_METHODS: dict[str, tuple[tuple[str, ...], str, str]] = {
-    "ped-nopred": (_PERFECT, "ped", "none"),
-    "ped-linear": (_PERFECT, "ped", "linear"),
-    "ped-sgan": (_PERFECT, "ped", "sgan"),
-    "group-nopred": (_BOTH, "hull", "none"),
-    "group-linear": (_BOTH, "hull", "linear"),
-    "group-sgan": (_PERFECT, "hull", "sgan"),
-    "edge-mpc": (_BOTH, "edge", "sgan"),
-    "lidar-nopred": (_LIDAR, "ped", "none"),
-    "lidar-linear": (_LIDAR, "ped", "linear"),
+# name -> (perceptions the paper runs it in (Tables I, II), the stages it is made of)
+_MPC_METHODS: dict[str, tuple[tuple[str, ...], PipelineStages]] = {
+    "ped-nopred": (_PERFECT, PipelineStages(_PED, _EGG, _NONE)),
+    "ped-linear": (_PERFECT, PipelineStages(_PED, _EGG, _LINEAR)),
+    "ped-sgan": (_PERFECT, PipelineStages(_PED, _EGG, _SGAN)),
+    "group-nopred": (_BOTH, PipelineStages(_GROUP, _HULL, _NONE)),
+    "group-linear": (_BOTH, PipelineStages(_GROUP, _HULL, _LINEAR)),  # hull: the group's mean v
+    "group-sgan": (_PERFECT, PipelineStages(_GROUP, _HULL, _SGAN)),
+    "edge-mpc": (_BOTH, PipelineStages(_GROUP, _EDGE, _SGAN)),
+    "lidar-nopred": (_LIDAR, PipelineStages(_PED, _EGG, _NONE)),
+    "lidar-linear": (_LIDAR, PipelineStages(_PED, _EGG, _LINEAR)),
 }
 # Not yet registered (a later issue): group-conv (G-MPC's 3D-conv image predictor; perfect and
-# lidar) and crowdattn-rl (perfect); they register through ``register`` like any other spec.
+# lidar: a new predictor factory in a pipeline spec) and crowdattn-rl (perfect: a whole policy
+# with its own build function); they register through ``register`` like any other spec.
 
-_PREDICTOR_STAGE = {"none": "none", "linear": "constant-velocity", "sgan": "social-gan"}
-_REPRESENTATION_STAGE = {"ped": "egg", "hull": "convex-hull", "edge": "visible-edge-pentagon"}
-
-
-def _mpc_spec(name: str, perceptions: tuple[str, ...], representation: str, predictor: str):
-    if representation == "hull" and predictor == "linear":
-        predictor_stage = "group-mean-velocity-shift"
-    else:
-        predictor_stage = _PREDICTOR_STAGE[predictor]
-    return PlannerSpec(
-        name=name,
-        perceptions=perceptions,
-        build=_build_pipeline,
-        stages={
-            "perception": "+".join(
-                {"perfect": "pedestrians", "lidar": "scan-points"}[p] for p in perceptions
-            ),
-            "grouping": "none" if representation == "ped" else "nested-dbscan",
-            "representation": _REPRESENTATION_STAGE[representation],
-            "predictor": predictor_stage,
-            "controller": "sampling-mpc",
-        },
-        config={
-            "representation": representation,
-            "predictor": predictor,
-            "kinematics": "holonomic",
-            "v_max_mps": 1.75,
-            "horizon": 8,
-        },
-    )
-
-
-for _name, (_perceptions, _rep, _pred) in _MPC_METHODS.items():
-    _REGISTRY[_name] = _mpc_spec(_name, _perceptions, _rep, _pred)
+for _name, (_perceptions, _stages) in _MPC_METHODS.items():
+    _REGISTRY[_name] = pipeline_spec(_name, _perceptions, _stages)
 
 PLANNERS: Mapping[str, PlannerSpec] = MappingProxyType(_REGISTRY)
 
@@ -192,7 +209,5 @@ def get_spec(name: str) -> PlannerSpec:
 
 def make_planner(name: str, **overrides: Any) -> Planner:
     """Build a fresh planner ``name`` with config entries replaced by ``overrides``."""
-    spec = get_spec(name)
-    if overrides:
-        spec = replace(spec, config={**dict(spec.config), **overrides})
+    spec = get_spec(name).with_overrides(**overrides)
     return spec.build(spec)

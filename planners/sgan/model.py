@@ -24,7 +24,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 from torch import nn
@@ -198,9 +198,12 @@ class _Decoder(nn.Module):
         """
         lstm = self.decoder
         emb = self.spatial_embedding
-        w_in = lstm.weight_ih_l0 @ emb.weight  # (4h, 2): embedding folded into the gates
-        b = lstm.weight_ih_l0 @ emb.bias + lstm.bias_ih_l0 + lstm.bias_hh_l0
-        w_hh_t = lstm.weight_hh_l0.t()
+        w_ih = cast(torch.Tensor, lstm.weight_ih_l0)  # nn.LSTM's parameters are not typed
+        b_ih = cast(torch.Tensor, lstm.bias_ih_l0)
+        b_hh = cast(torch.Tensor, lstm.bias_hh_l0)
+        w_in = w_ih @ emb.weight  # (4h, 2): embedding folded into the gates
+        b = w_ih @ emb.bias + b_ih + b_hh
+        w_hh_t = cast(torch.Tensor, lstm.weight_hh_l0).t()
         w_pos_t = self.hidden2pos.weight.t()
         h, c = h0, torch.zeros_like(h0)
         rel = last_rel

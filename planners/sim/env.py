@@ -255,10 +255,12 @@ class CrowdEnv:
                 v *= cfg.v_max_mps / speed
             heading = float(math.atan2(v[1], v[0])) if speed > 1e-9 else self.robot_heading_rad
             return self.robot_pos_m + v * cfg.dt_s, heading, v
-        v = float(np.clip(action.v_mps, -cfg.v_max_mps, cfg.v_max_mps))
+        fwd = float(np.clip(action.v_mps, -cfg.v_max_mps, cfg.v_max_mps))
         w = float(np.clip(action.omega_radps, -cfg.omega_max_radps, cfg.omega_max_radps))
-        pos, heading = integrate_unicycle(self.robot_pos_m, self.robot_heading_rad, v, w, cfg.dt_s)
-        return pos, heading, v * np.array([math.cos(heading), math.sin(heading)])
+        pos, heading = integrate_unicycle(
+            self.robot_pos_m, self.robot_heading_rad, fwd, w, cfg.dt_s
+        )
+        return pos, heading, fwd * np.array([math.cos(heading), math.sin(heading)])
 
     def _load_peds(self) -> None:
         if self._crowd is not None:
@@ -285,7 +287,7 @@ class CrowdEnv:
 
     def _observation(self) -> Observation:
         cfg = self.config
-        common = dict(
+        common: dict[str, Any] = dict(
             t_s=self.steps * cfg.dt_s,
             dt_s=cfg.dt_s,
             robot_pos_m=self.robot_pos_m.copy(),

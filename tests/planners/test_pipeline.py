@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
+from planners.config import PipelineConfig, size_const_for
 from planners.errors import ConfigError
 from planners.geometry.polygon import signed_distance_static
-from planners.pipeline import PipelineConfig, PipelinePlanner, TrackHistory, size_const_for
+from planners.history import TrackHistory
+from planners.pipeline import PipelinePlanner
 from planners.registry import make_planner
+from planners.stages import CATALOGUES, ModelForecast, PipelineStages
 from planners.types import Observation
 from tests.factories import lidar_scan
 
@@ -26,11 +31,19 @@ def _obs(pos, vel, *, robot=(0.0, 0.0), goal=(10.0, 0.0), scene="eth", t=0.0, id
     return Observation(**base, ped_ids=ids, ped_pos_m=pos, ped_vel_mps=vel)
 
 
-def _planner(representation, predictor, perceptions=("perfect",), **kw):
-    p = PipelinePlanner(
-        name="t", perceptions=perceptions,
-        config=PipelineConfig(representation=representation, predictor=predictor, **kw),
+def _stages(representation: str, predictor: str) -> PipelineStages:
+    """The paper's stages: ``ped`` eggs are not grouped, hulls and pentagons are."""
+    grouping = "none" if representation == "ped" else "nested-dbscan"
+    return PipelineStages(
+        grouping=CATALOGUES["grouping"][grouping],
+        representation=CATALOGUES["representation"][representation],
+        predictor=CATALOGUES["predictor"][predictor],
     )
+
+
+def _planner(representation, predictor, perceptions=("perfect",), **kw):
+    p = PipelinePlanner(name="t", perceptions=perceptions,
+                        stages=_stages(representation, predictor), config=PipelineConfig(**kw))
     p.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
     return p
 
@@ -96,8 +109,7 @@ def test_univ_uses_smaller_eggs():
     assert size_const_for("univ") == 0.25 and size_const_for("eth") == 0.35
     radii = {}
     for scene in ("eth", "univ"):
-        p = PipelinePlanner(name="t", perceptions=("perfect",),
-                            config=PipelineConfig(representation="ped", predictor="none"))
+        p = PipelinePlanner(name="t", perceptions=("perfect",), stages=_stages("ped", "none"))
         p.reset(scene=scene, goal_m=np.array([10.0, 0.0]), dt_s=0.1)
         p.act(_obs([[3.0, 3.0]], [[0.0, 0.0]], scene=scene))
         radii[scene] = np.linalg.norm(p.last_shapes_[0, 0] - [3.0, 3.0], axis=-1).max()
@@ -135,9 +147,8 @@ def test_sgan_predictor_is_called_with_history():
             seen.append(history_m.copy())
             return np.repeat(history_m[:, -1:, :], horizon, axis=1)
 
-    p = PipelinePlanner(name="t", perceptions=("perfect",),
-                        config=PipelineConfig(representation="ped", predictor="sgan"),
-                        predictor_factory=lambda scene: Recorder())
+    stages = replace(_stages("ped", "sgan"), predictor=ModelForecast(lambda ctx: Recorder()))
+    p = PipelinePlanner(name="t", perceptions=("perfect",), stages=stages)
     p.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
     for step in range(3):
         p.act(_obs([[4.0, 0.1 * step]], [[0.0, 1.0]], t=0.1 * step))
@@ -185,15 +196,19 @@ def test_edge_linear_closed_loop_with_walkers():
 
 
 def test_config_validation():
-    with pytest.raises(ConfigError, match="representation"):
-        PipelineConfig(representation="blob")  # type: ignore[arg-type]
-    with pytest.raises(ConfigError, match="predictor"):
-        PipelineConfig(predictor="oracle")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="representation must be one of edge, hull, ped"):
+        make_planner("edge-mpc", representation="blob")
+    with pytest.raises(ConfigError, match="predictor must be one of linear, none, sgan"):
+        make_planner("edge-mpc", predictor="oracle")
+    with pytest.raises(ConfigError, match="size_const"):
+        PipelineConfig(size_const=0.0)
+    with pytest.raises(ConfigError, match="no perception stage for sonar"):
+        PipelinePlanner(name="t", perceptions=("sonar",), stages=_stages("ped", "none"))
 
 
 def test_hull_rebuilt_only_for_groups_whose_members_move_apart():
     from planners.geometry.hull import group_hull_spaces
-    from planners.pipeline import HullLayout
+    from planners.layouts import HullLayout
 
     tri = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
     eggs = np.stack([tri, tri + [0.5, 0.0], tri + [9.0, 9.0]])  # stand-ins for eggs

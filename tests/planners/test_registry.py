@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from planners.errors import CrowdNavError, UnknownPlannerError
+from planners.errors import CrowdNavError, PerceptionMismatchError, UnknownPlannerError
 from planners.registry import PLANNERS, get_spec, make_planner
 from planners.types import STAGES, HolonomicAction, Observation, Planner, UnicycleAction
 from tests.factories import lidar_scan
@@ -116,8 +116,6 @@ def test_same_input_same_output(name, perception):
     ("name", "wrong"), [("ped-linear", "lidar"), ("lidar-linear", "perfect")]
 )
 def test_perception_mismatch_is_a_clear_error(name, wrong):
-    from planners.pipeline import PerceptionMismatchError
-
     planner = _ready(name)
     with pytest.raises(PerceptionMismatchError, match=f"got a {wrong} observation"):
         planner.act(observation(0, wrong))
@@ -131,11 +129,19 @@ def test_unknown_name_lists_the_known_ones():
 
 
 def test_overrides_and_describe():
-    planner = make_planner("edge-mpc", predictor="linear")
-    assert planner.config.predictor == "linear"
+    planner = make_planner("edge-mpc", predictor="linear", v_max_mps=1.2)
+    assert planner.stages.predictor.name == "linear"
+    assert planner.stages.representation.name == "edge"  # the other stages stay
+    assert planner.config.v_max_mps == 1.2
     d = get_spec("edge-mpc").describe()
-    assert d["representation"] == "edge" and d["predictor"] == "sgan"
-    assert d["controller"] == "sampling-mpc"
+    assert d == {
+        "name": "edge-mpc", "perception": "pedestrians+scan-points", "grouping": "nested-dbscan",
+        "representation": "edge", "predictor": "sgan", "controller": "sampling-mpc",
+        "kinematics": "holonomic", "v_max_mps": 1.75, "horizon": 8,
+    }
+    assert get_spec("edge-mpc").with_overrides(predictor="linear").describe()["predictor"] == (
+        "linear")
+    assert get_spec("ped-linear").describe()["grouping"] == "none"
 
 
 def test_act_before_reset_raises():

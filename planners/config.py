@@ -1,0 +1,85 @@
+"""Options of the composed MPC planner (:class:`PipelineConfig`) and the per-scene egg size.
+
+The stages a planner is made of are not options: they are the typed factories of its
+:class:`planners.stages.PipelineStages`. What is here are the numbers those stages are built
+with, with the paper's defaults.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from planners.errors import ConfigError
+from planners.mpc import MpcConfig
+from planners.types import Kinematics
+
+UNIV_SIZE_CONST = 0.25
+DEFAULT_SIZE_CONST = 0.35
+
+
+def size_const_for(scene: str) -> float:
+    """The egg size constant of ``scene`` (UNIV 0.25, every other scene 0.35)."""
+    return UNIV_SIZE_CONST if scene.lower() == "univ" else DEFAULT_SIZE_CONST
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """The numbers a :class:`planners.pipeline.PipelinePlanner` is built with (paper defaults).
+
+    Attributes
+    ----------
+    kinematics, v_max_mps, omega_max_radps, horizon : the MPC (:class:`MpcConfig`).
+    n_egg_points : boundary points per egg (20).
+    edge_offset_m : depth of the pentagon behind the visible edge (1.0 m).
+    lidar_egg_offset_m : egg shrink for scan points (0.5 m).
+    size_const : egg size constant; None = per scene (UNIV 0.25, else 0.35).
+    scan_velocity_mode : ``true`` (simulator velocities) or ``tracking``.
+    scan_max_cluster_m : scan clusters with a larger bounding-box diagonal are dropped as
+        static obstacles. Unlimited by default: the simulator has no walls, and a crowd of
+        pedestrians walking shoulder to shoulder chains into one long cluster (DBSCAN eps
+        0.5 m) that a finite limit would drop, hiding the nearest people (a real robot needs
+        a limit, e.g. 3 m).
+    history_gate_m : nearest-match gate of the scan-point track ids (0.5 m).
+    sgan_options : keyword options of ``planners.sgan.predictor.make_sgan_predictor``.
+    """
+
+    kinematics: Kinematics = "holonomic"
+    v_max_mps: float = 1.75
+    omega_max_radps: float = math.pi / 4
+    horizon: int = 8
+    n_egg_points: int = 20
+    edge_offset_m: float = 1.0
+    lidar_egg_offset_m: float = 0.5
+    size_const: float | None = None
+    scan_velocity_mode: Literal["true", "tracking"] = "true"
+    scan_max_cluster_m: float = math.inf
+    history_gate_m: float = 0.5
+    sgan_options: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.n_egg_points < 3 or self.edge_offset_m < 0 or self.lidar_egg_offset_m < 0:
+            raise ConfigError("need n_egg_points >= 3 and non-negative offsets")
+        if self.size_const is not None and not self.size_const > 0:
+            raise ConfigError(f"size_const must be positive, got {self.size_const}")
+        if not self.scan_max_cluster_m > 0:
+            raise ConfigError(f"scan_max_cluster_m must be positive, got {self.scan_max_cluster_m}")
+        if not self.history_gate_m > 0:
+            raise ConfigError(f"history_gate_m must be positive, got {self.history_gate_m}")
+        self.mpc_config()  # validates the MPC options
+
+    def mpc_config(self, dt_s: float = 0.1) -> MpcConfig:
+        """The controller's options at planner step ``dt_s``."""
+        return MpcConfig(
+            kinematics=self.kinematics,
+            v_max_mps=self.v_max_mps,
+            omega_max_radps=self.omega_max_radps,
+            horizon=self.horizon,
+            dt_s=dt_s,
+        )
+
+    def size_const_of(self, scene: str) -> float:
+        """The egg size constant used in ``scene`` (the override, else the scene's)."""
+        return self.size_const if self.size_const is not None else size_const_for(scene)

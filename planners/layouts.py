@@ -1,0 +1,197 @@
+"""Representations: entities + group labels -> shapes now, and the shapes of every future step.
+
+A representation stage's ``build(entities, labels, robot_xy)`` returns a layout; the layout
+says which entities must be forecast (``tracked``, with the velocity ``tracked_vel`` a
+constant-velocity forecast extrapolates) and turns their (T, K, 2) forecasts into (K, S, V, 2)
+shapes with ``at_steps``.
+
+* ``ped`` (:class:`EggRepresentation`): every entity is its egg (``n_points`` boundary points);
+  each egg moves rigidly with its entity's forecast (its shape and heading stay the current
+  ones).
+* ``hull`` (:class:`HullRepresentation`): a group is the convex hull of its members' eggs
+  (G-MPC). When every member of a group has the same forecast displacement (no prediction;
+  the group's mean velocity, the paper's "shift by the group's mean velocity") the hull moves
+  rigidly; otherwise (Social-GAN per member) the hull of the moved eggs is rebuilt per step.
+* ``edge`` (:class:`EdgeRepresentation`): the visible-edge pentagon (edge-MPC). The three key
+  members (left, closest, right, :func:`planners.representations.group_keypoints`) are chosen
+  now and keep their roles; their forecasts are turned back into a pentagon at every step,
+  seen from the robot's current position, eggs with the members' current velocities.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners.geometry.egg import egg_boundary
+from planners.geometry.hull import group_hull_spaces
+from planners.perception import Entities
+from planners.predictors import group_mean_velocity
+from planners.representations import group_keypoints, pentagons_from_members
+
+__all__ = [
+    "EdgeLayout",
+    "EdgeRepresentation",
+    "EggLayout",
+    "EggRepresentation",
+    "EggSpec",
+    "HullLayout",
+    "HullRepresentation",
+]
+
+
+@dataclass(frozen=True)
+class EggSpec:
+    """Egg model options resolved for one scene and perception.
+
+    ``n_points`` boundary points, ``size_const`` (UNIV 0.25, else 0.35), ``offset_m`` shrink
+    (0.5 m for scan points, else 0).
+    """
+
+    n_points: int
+    size_const: float
+    offset_m: float
+
+    def boundary(self, pos_m: np.ndarray, vel_mps: np.ndarray) -> np.ndarray:
+        """(n, 2) positions (m) and velocities (m/s) -> (n, n_points, 2) egg boundaries (m)."""
+        return egg_boundary(pos_m, vel_mps, self.n_points, self.size_const, self.offset_m)
+
+
+def _is_static(future_m: np.ndarray) -> bool:
+    return bool(np.all(future_m == future_m[:, :1]))
+
+
+@dataclass(frozen=True, eq=False)
+class EggLayout:
+    """``ped``: one egg per entity, each moved by its entity's forecast displacement."""
+
+    pos_m: np.ndarray  # (n, 2)
+    eggs_m: np.ndarray  # (n, V, 2)
+    tracked: np.ndarray
+    tracked_vel: np.ndarray
+
+    def at_steps(self, future_m: np.ndarray) -> np.ndarray:
+        disp = np.transpose(future_m - self.pos_m[:, None, :], (1, 0, 2))  # (K, n, 2)
+        return self.eggs_m[None] + disp[:, :, None, :]
+
+
+def _pad_vertices(polys: np.ndarray, n_vertices: int) -> np.ndarray:
+    """(..., V, 2) -> (..., n_vertices, 2) by repeating the last vertex (a copy)."""
+    extra = n_vertices - polys.shape[-2]
+    if extra <= 0:
+        return polys.copy()
+    tail = np.repeat(polys[..., -1:, :], extra, axis=-2)
+    return np.concatenate([polys, tail], axis=-2)
+
+
+@dataclass(frozen=True, eq=False)
+class HullLayout:
+    """``hull``: convex hull of the members' eggs; rigid when a group moves as one."""
+
+    pos_m: np.ndarray  # (n, 2)
+    eggs_m: np.ndarray  # (n, Ve, 2)
+    labels: np.ndarray  # (n,)
+    hulls_m: np.ndarray  # (G, V, 2) now
+    tracked: np.ndarray
+    tracked_vel: np.ndarray
+
+    def at_steps(self, future_m: np.ndarray) -> np.ndarray:
+        disp = future_m - self.pos_m[:, None, :]  # (n, K, 2)
+        G = self.hulls_m.shape[0]
+        K = disp.shape[1]
+        first = np.full(G, -1, dtype=np.int64)
+        first[self.labels[::-1]] = np.arange(self.labels.size)[::-1]  # first member per group
+        group_disp = disp[first]  # (G, K, 2)
+        shifted = self.hulls_m[None] + np.transpose(group_disp, (1, 0, 2))[:, :, None, :]
+        # a group whose members all move alike (one member, no prediction, the group's mean
+        # velocity) keeps its hull, shifted; only the others are rebuilt at every step
+        spread = np.zeros(G)
+        np.maximum.at(spread, self.labels, np.abs(disp - group_disp[self.labels]).max(axis=(1, 2)))
+        rebuild = np.flatnonzero(spread > 1e-12)
+        if rebuild.size == 0:
+            return shifted
+        moved = self.eggs_m[:, None] + disp[:, :, None, :]  # (n, K, Ve, 2)
+        members = [np.flatnonzero(self.labels == g) for g in rebuild]
+        new = group_hull_spaces([moved[m, k] for k in range(K) for m in members])
+        new = new.reshape(K, rebuild.size, -1, 2)
+        V = max(shifted.shape[2], new.shape[2])
+        out = _pad_vertices(shifted, V)
+        out[:, rebuild] = _pad_vertices(new, V)
+        return out
+
+
+@dataclass(frozen=True, eq=False)
+class EdgeLayout:
+    """``edge``: three key members per group, turned into a pentagon per forecast step."""
+
+    robot_xy: np.ndarray
+    keys: np.ndarray  # (G, 3) indices into the entities
+    key_vel: np.ndarray  # (G, 3, 2)
+    tracked: np.ndarray  # unique key indices
+    tracked_vel: np.ndarray
+    inverse: np.ndarray  # (G * 3,) position of each key in ``tracked``
+    egg: EggSpec
+    offset_m: float
+
+    def at_steps(self, future_m: np.ndarray) -> np.ndarray:
+        G = self.keys.shape[0]
+        K = future_m.shape[1]
+        if G == 0:
+            return np.zeros((K, 0, 5, 2))
+        static = _is_static(future_m)
+        fut = future_m[:, :1] if static else future_m
+        key_xy = fut[self.inverse].reshape(G, 3, fut.shape[1], 2).transpose(2, 0, 1, 3)
+        pent = pentagons_from_members(
+            self.robot_xy,
+            key_xy,
+            self.key_vel[None],
+            self.offset_m,
+            size_const=self.egg.size_const,
+            egg_offset_m=self.egg.offset_m,
+            n_points=self.egg.n_points,
+        )
+        return np.broadcast_to(pent, (K, G, 5, 2)) if static else pent
+
+
+class EggRepresentation:
+    """``ped``: one egg per entity (no grouping needed)."""
+
+    def __init__(self, egg: EggSpec) -> None:
+        self.egg = egg
+
+    def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> EggLayout:
+        pos, vel = entities.pos_m, entities.vel_mps
+        return EggLayout(pos, self.egg.boundary(pos, vel), np.arange(entities.n), vel)
+
+
+class HullRepresentation:
+    """``hull``: the convex hull of each group's eggs."""
+
+    def __init__(self, egg: EggSpec) -> None:
+        self.egg = egg
+
+    def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> HullLayout:
+        pos, vel = entities.pos_m, entities.vel_mps
+        eggs = self.egg.boundary(pos, vel)
+        G = int(labels.max()) + 1 if labels.size else 0
+        hulls = group_hull_spaces([eggs[labels == g] for g in range(G)])  # (G, V, 2)
+        mean_vel = group_mean_velocity(vel, labels, G)[labels] if G else vel
+        return HullLayout(pos, eggs, labels, hulls, np.arange(entities.n), mean_vel)
+
+
+class EdgeRepresentation:
+    """``edge``: each group's visible-edge pentagon, ``offset_m`` deep."""
+
+    def __init__(self, egg: EggSpec, offset_m: float) -> None:
+        self.egg = egg
+        self.offset_m = offset_m
+
+    def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> EdgeLayout:
+        pos, vel = entities.pos_m, entities.vel_mps
+        keys = group_keypoints(robot_xy, pos, labels)  # (G, 3)
+        tracked, inverse = np.unique(keys.ravel(), return_inverse=True)
+        return EdgeLayout(
+            np.asarray(robot_xy, float), keys, vel[keys], tracked, vel[tracked],
+            inverse.reshape(-1), self.egg, self.offset_m,
+        )
