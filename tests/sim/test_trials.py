@@ -21,8 +21,29 @@ needs_csv = pytest.mark.skipif(benchmarks_root() is None, reason="shared benchma
 needs_data = pytest.mark.skipif(
     dataset_root() is None or benchmarks_root() is None, reason="shared ETH/UCY data absent"
 )
-PER_SCENE = {"eth": 116, "hotel": 87, "zara1": 53, "zara2": 256, "univ": 220}
 HEADER = ",".join(tr.CSV_COLUMNS) + "\n"
+
+
+def _csv_counts() -> tuple[dict[str, int], dict[tuple[str, str], int]]:
+    """Rows per scene and per (scene, task) of the G-MPC CSV, counted with pandas.
+
+    The route is independent of :mod:`planners.sim.trials`: a row's task is Flow when its
+    unordered start/goal pair is the scene's first row's pair (the PROVENANCE.md rule, "the first
+    pair of a scene is Flow"), Cross otherwise; the scene specs are not used.
+    """
+    import pandas as pd
+
+    df = pd.read_csv(benchmarks_root() / tr.GMPC_FILE)
+    ends = df[["start_x_m", "start_y_m", "goal_x_m", "goal_y_m"]].to_numpy()
+    pairs = [frozenset({(a, b), (c, d)}) for a, b, c, d in ends]
+    df["pair"] = pairs
+    first = df.groupby("scene", sort=False)["pair"].first()
+    df["task"] = ["flow" if p == first[sc] else "cross" for sc, p in zip(df.scene, df.pair,
+                                                                           strict=True)]
+    per_scene = df["scene"].value_counts().to_dict()
+    per_task = df.groupby(["scene", "task"]).size().to_dict()
+    return {str(k): int(v) for k, v in per_scene.items()}, {
+        (str(a), str(b)): int(v) for (a, b), v in per_task.items()}
 
 
 def test_travel_steps_and_time_limits_by_hand() -> None:
@@ -49,9 +70,10 @@ def test_task_of_both_directions() -> None:
 @needs_csv
 def test_gmpc_trials_counts_order_and_labels() -> None:
     trials = tr.load_gmpc_trials()
-    assert len(trials) == 732
+    per_scene, per_task = _csv_counts()
+    assert len(trials) == sum(per_scene.values()) == 732  # 732: ../shared PROVENANCE.md
     assert [t.trial_id for t in trials] == list(range(732))
-    assert Counter(t.scene for t in trials) == PER_SCENE
+    assert Counter(t.scene for t in trials) == per_scene
     for t in trials:
         spec = scene_spec(t.scene)
         pair = spec.flow_pair if t.task == "flow" else spec.cross_pair
@@ -59,8 +81,7 @@ def test_gmpc_trials_counts_order_and_labels() -> None:
     first = trials[0]
     assert (first.scene, first.task, first.start_m, first.start_frame) == (
         "eth", "flow", (-8.0, 5.0), 526)
-    labels = Counter((t.scene, t.task) for t in trials)
-    assert labels[("eth", "flow")] == 58 and labels[("univ", "cross")] == 114
+    assert Counter((t.scene, t.task) for t in trials) == per_task
 
 
 @needs_csv
@@ -197,14 +218,19 @@ def test_generator_reproduces_the_csv_on_the_reference_time_base() -> None:
 @needs_data
 @pytest.mark.dataset
 def test_generated_true_base_hotel_and_clearance() -> None:
+    per_scene, _ = _csv_counts()
     hotel = tr.trials_for("hotel", "generated")
+    # 52 has no outside source: it is what our generator gives on HOTEL's true 25 fps base
+    # (docs/data.md's counts table); what backs it is that every trial obeys the rule
+    # (_assert_rule) and that on the reference 15 fps base the generator gives exactly the
+    # CSV's HOTEL rows (test_generator_reproduces_the_csv_on_the_reference_time_base)
     assert len(hotel) == 52
     _assert_rule(load_scene("hotel"), scene_spec("hotel"), hotel)
-    assert len(tr.trials_for("hotel", "generated", hotel_fps=15.0)) == 87
+    assert len(tr.trials_for("hotel", "generated", hotel_fps=15.0)) == per_scene["hotel"]
     eth = tr.trials_for("eth")
-    assert len(eth) == 116 and eth[0].trial_id == 0 and eth[0].source == "gmpc"
+    assert len(eth) == per_scene["eth"] and eth[0].trial_id == 0 and eth[0].source == "gmpc"
     zara1 = tr.trials_for("zara1")
-    assert zara1[0].trial_id == 116 + 87
+    assert zara1[0].trial_id == per_scene["eth"] + per_scene["hotel"]  # the CSV's row order
 
 
 @needs_data
@@ -212,9 +238,20 @@ def test_generated_true_base_hotel_and_clearance() -> None:
 def test_counts_command(capsys) -> None:
     assert tr.main(["--counts"]) == 0
     out = capsys.readouterr().out
-    assert "| eth | 116 (58/58) | 116 (58/58) | 116 (58/58) |" in out
-    assert "| hotel | 87 (43/44) | 52 (26/26) | 87 (43/44) |" in out
-    assert "| total (5 scenes) | 732 (359/373) | 697 (342/355) | 732 (359/373) |" in out
+    per_scene, per_task = _csv_counts()
+
+    def cell(scene: str) -> str:
+        return f"{per_scene[scene]} ({per_task[scene, 'flow']}/{per_task[scene, 'cross']})"
+
+    # columns: the G-MPC CSV, our generator on the true time base, on the reference base (=CSV)
+    assert f"| eth | {cell('eth')} | {cell('eth')} | {cell('eth')} |" in out
+    assert f"| hotel | {cell('hotel')} | 52 (26/26) | {cell('hotel')} |" in out  # 52: see above
+    n_flow = sum(v for (_, task), v in per_task.items() if task == "flow")
+    total = f"{sum(per_scene.values())} ({n_flow}/{sum(per_scene.values()) - n_flow})"
+    # the generator differs from the CSV on HOTEL only: 732 - 87 + 52 = 697
+    n = sum(per_scene.values()) - per_scene["hotel"] + 52
+    flow = n_flow - per_task["hotel", "flow"] + 26
+    assert f"| total (5 scenes) | {total} | {n} ({flow}/{n - flow}) | {total} |" in out
 
 
 def test_trials_for_rejects_unknown_source() -> None:
