@@ -18,6 +18,7 @@ from planners.mpc import (
     unicycle_fan,
     unicycle_rollouts,
 )
+from planners.types import HolonomicAction
 
 
 def _square(center, half):
@@ -160,3 +161,21 @@ def test_config_validation():
         MpcConfig(discount=0.0)
     with pytest.raises(ConfigError):
         MpcConfig(kinematics="tank")  # type: ignore[arg-type]
+
+
+def test_rollouts_and_cost_are_injected():
+    from planners.mpc import HolonomicFan, Rollouts
+
+    steps = np.arange(1, 9)[:, None] * np.array([0.1, 0.0])  # (8, 2): 1 m/s along +x
+    fan = HolonomicFan(Rollouts(np.stack([steps, -steps]), np.array([[1.0, 0.0], [-1.0, 0.0]])))
+    robot, goal, shapes = RobotState(np.zeros(2)), np.array([5.0, 0.0]), np.zeros((8, 0, 4, 2))
+    default = SamplingMpc(rollouts=fan)
+    assert default.n_rollouts == 2
+    assert default.command(robot, shapes, goal) == HolonomicAction(1.0, 0.0)  # towards the goal
+
+    def westward(pts, shapes, goal, start):  # prefers the rollout ending furthest west
+        return pts[:, -1, 0]
+
+    mpc = SamplingMpc(rollouts=fan, cost=westward)
+    assert mpc.command(robot, shapes, goal) == HolonomicAction(-1.0, 0.0)
+    np.testing.assert_allclose(mpc.last_costs_, [0.8, -0.8])

@@ -160,3 +160,28 @@ def test_empty_scene_heads_for_the_goal(name, perception):
         empty = dict(scan_m=np.zeros((0, 2)), scan_vel_mps=np.zeros((0, 2)))
     a = planner.act(dataclasses.replace(obs, **empty)).action
     assert a.vx_mps > 1.0  # the goal is at +x
+
+
+def test_a_new_predictor_registers_by_its_factory(monkeypatch):
+    """A planner made of a new predictor factory: no registry or pipeline code changes."""
+    from planners import registry
+    from planners.stages import ConvexHulls, ModelForecast, NestedDbscan, PipelineStages
+
+    class Stay:  # a trajectory model that says everyone stays
+        history_steps = 2
+
+        def predict(self, history_m, *, dt_s, horizon):
+            return np.repeat(history_m[:, -1:, :], horizon, axis=1)
+
+    model = ModelForecast(lambda ctx: Stay(), "stay")
+    stages = PipelineStages(NestedDbscan(), ConvexHulls(), model)
+    spec = registry.pipeline_spec("toy-mpc", ("perfect",), stages)
+    monkeypatch.setitem(registry._REGISTRY, "toy-mpc", spec)
+    assert get_spec("toy-mpc").describe()["predictor"] == "stay"
+    toy, nopred = make_planner("toy-mpc"), make_planner("group-nopred")
+    for planner in (toy, nopred):
+        planner.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
+    for step in range(3):  # a model that keeps everyone still plans as no prediction does
+        obs = observation(step, "perfect")
+        assert toy.act(obs).action == nopred.act(obs).action
+        np.testing.assert_allclose(toy.last_shapes_, nopred.last_shapes_)
