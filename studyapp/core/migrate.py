@@ -16,9 +16,10 @@ from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Engine
 
+from crowdnav.resources import data_dir
 from studyapp.errors import DatabaseNotMigrated
 
-MIGRATIONS_DIR = Path(__file__).resolve().parents[2] / "migrations"
+MIGRATIONS_DIR = data_dir(Path(__file__).resolve().parents[1], "migrations")  # wheel or checkout
 
 
 def alembic_config(db_url: str) -> Config:

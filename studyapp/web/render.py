@@ -9,10 +9,11 @@ from fastapi import Request
 from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 
+from crowdnav.resources import data_dir
 from studyapp.web.pages import ConsoleContext
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
-TEMPLATES_DIR = Path(__file__).resolve().parents[2] / "templates"
+TEMPLATES_DIR = data_dir(Path(__file__).resolve().parents[1], "templates")  # wheel or checkout
 
 templates = Jinja2Templates(directory=TEMPLATES_DIR)
 

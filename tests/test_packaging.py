@@ -1,0 +1,127 @@
+"""The built wheel runs outside the checkout: ``crowdnav db upgrade`` and ``crowdnav serve``.
+
+Builds the wheel (``pip wheel --no-deps``), makes a fresh venv in a temporary folder and gives
+it the project venv's dependencies through a ``.pth`` file naming the project venv's
+site-packages (``.pth`` files inside a folder named that way are not processed, so the
+editable install's finder, which maps the packages to this checkout, does not come along),
+installs the wheel there with ``--no-deps`` and, from a temporary working directory:
+migrates a SQLite file, serves the app on a free 127.0.0.1 port and fetches the login page
+(rendered from the packaged ``templates/``) and a static CSS file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import sysconfig
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("crowdnav", "planners", "studyapp", "analysis")
+
+pytestmark = pytest.mark.slow
+
+
+def _run(cmd: list[str], *, cwd: Path, env: dict[str, str],
+         timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True,
+                          timeout=timeout, check=False)
+    assert proc.returncode == 0, f"{cmd}: rc {proc.returncode}\n{proc.stdout}\n{proc.stderr}"
+    return proc
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _get(url: str) -> tuple[int, str, bytes]:
+    with urllib.request.urlopen(url, timeout=10) as resp:
+        return resp.status, resp.headers.get("content-type", ""), resp.read()
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, Path, dict]]:
+    """(venv, working dir outside the repo, environment) with the wheel installed."""
+    root = tmp_path_factory.mktemp("wheel")
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "VIRTUAL_ENV") and not k.startswith("CROWDNAV_")}
+    env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
+    dist = root / "dist"
+    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(dist), str(REPO)],
+         cwd=root, env=env)
+    (wheel,) = dist.glob("crowdnav_study-*.whl")
+    venv = root / "venv"
+    _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], cwd=root, env=env)
+    python = venv / "bin" / "python"
+    site = Path(_run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()"
+                      "['purelib'])"], cwd=root, env=env).stdout.strip())
+    (site / "project_deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    _run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
+          str(wheel)], cwd=root, env=env)
+    work = root / "work"
+    work.mkdir()
+    env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    yield venv, work, env
+
+
+def test_packages_come_from_the_new_venv(installed: tuple[Path, Path, dict]) -> None:
+    venv, work, env = installed
+    probe = ("import json, sys; import " + ", ".join(PACKAGES) + "; "
+             "print(json.dumps({'files': {m: sys.modules[m].__file__ for m in "
+             f"{PACKAGES!r}}}, 'editable': [m for m in sys.modules if 'editable' in m], "
+             "'finders': [type(f).__name__ for f in sys.meta_path]}))")
+    got = json.loads(_run([str(venv / "bin" / "python"), "-c", probe], cwd=work,
+                          env=env).stdout)
+    for name, file in got["files"].items():
+        assert Path(file).is_relative_to(venv), f"{name} imported from {file}"
+        assert not Path(file).is_relative_to(REPO), f"{name} imported from the checkout"
+    assert got["editable"] == [], "the editable install's finder leaked into the new venv"
+    assert not any("Editable" in f for f in got["finders"]), got["finders"]
+
+
+def test_db_upgrade_and_serve_from_the_wheel(installed: tuple[Path, Path, dict]) -> None:
+    venv, work, env = installed
+    crowdnav = str(venv / "bin" / "crowdnav")
+    url = f"sqlite:///{work / 'study.sqlite'}"
+    out = _run([crowdnav, "db", "upgrade", "--db", url], cwd=work, env=env).stdout
+    assert "revision (none)" not in out and "(head " in out
+    current = _run([crowdnav, "db", "current", "--db", url], cwd=work, env=env).stdout
+    revision, head = current.rsplit("revision ", 1)[1].split(" (head ")
+    assert revision == head.rstrip(")\n") and revision != "(none)"
+
+    port = _free_port()
+    env = {**env, "CROWDNAV_SECRET_KEY": "packaging-test-secret-key-0123456789"}
+    server = subprocess.Popen([crowdnav, "serve", "--db", url, "--port", str(port),
+                               "--log-level", "warning"], cwd=work, env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        base = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 60
+        while True:
+            assert server.poll() is None, server.communicate()[0]
+            try:
+                status, ctype, body = _get(f"{base}/login")
+                break
+            except OSError:
+                assert time.monotonic() < deadline, "the server did not answer within 60 s"
+                time.sleep(0.2)
+        assert status == 200 and ctype.startswith("text/html")
+        page = body.decode()
+        assert "<h1>Experimenter login</h1>" in page  # templates/login.html
+        assert '<link rel="stylesheet" href="/static/app.css">' in page  # templates/base.html
+        status, ctype, css = _get(f"{base}/static/app.css")
+        assert status == 200 and ctype.startswith("text/css")
+        assert css == (REPO / "studyapp" / "static" / "app.css").read_bytes()
+    finally:
+        server.terminate()
+        server.wait(timeout=20)
