@@ -4,8 +4,10 @@
 - :data:`SessionDep`: a database session for the request, opened on the event loop; a write
   session (``BEGIN IMMEDIATE`` + the write lock on SQLite) for POST/PUT/PATCH/DELETE, a read
   session otherwise; closed as soon as the route returns (``scope="function"``).
-- :data:`CurrentExperimenter`: the logged-in experimenter (session cookie), 401 without one;
-  a cookie-authenticated unsafe request must also send the session's CSRF token in the
+- :func:`signed_in_experimenter` (:data:`SignedIn`): the active experimenter of the login
+  cookie or ``None``; the one login check, shared with the console's dependencies.
+- :data:`CurrentExperimenter`: the signed-in experimenter, 401 without one; a
+  cookie-authenticated unsafe request must also send the session's CSRF token in the
   ``X-CSRF-Token`` header (403 otherwise).
 - :func:`require_role`: ``Depends(require_role(Role.admin))`` -> 403 for other roles.
   Roles: ``admin`` everything; ``experimenter`` everything but accounts; ``observer`` reads.
@@ -63,17 +65,35 @@ async def get_db(request: Request, database: DatabaseDep) -> AsyncIterator[Sessi
 SessionDep = Annotated[Session, Depends(get_db, scope="function")]
 
 
-def current_experimenter(request: Request, db: SessionDep) -> Experimenter:
+def signed_in_experimenter(request: Request, database: DatabaseDep) -> Experimenter | None:
+    """The active experimenter of the request's login session, or ``None``.
+
+    The one login check of the app: the JSON API (:data:`CurrentExperimenter`, 401) and the
+    console (:data:`studyapp.web.deps.CurrentUser`, 303 to ``/login``) both build on it. A
+    cookie naming an unknown or deactivated account is cleared.
+    """
     uid = session_user_id(request)
     if uid is None:
-        raise Unauthorized("log in first (POST /api/auth/login)")
-    try:
-        user = get_experimenter(db=db, experimenter_id=uid)
-    except NotFound:
-        user = None
+        return None
+    with database.read() as session:
+        try:
+            user: Experimenter | None = get_experimenter(db=session, experimenter_id=uid)
+        except NotFound:
+            user = None
     if user is None or not user.active:
         request.session.clear()
-        raise Unauthorized("the login session is no longer valid")
+        return None
+    return user
+
+
+SignedIn = Annotated[Experimenter | None, Depends(signed_in_experimenter)]
+
+
+def current_experimenter(request: Request, user: SignedIn) -> Experimenter:
+    """The signed-in experimenter (401 without one); an unsafe request must also send the
+    session's CSRF token in the ``X-CSRF-Token`` header (403)."""
+    if user is None:
+        raise Unauthorized("log in first (POST /api/auth/login)")
     if request.method not in _SAFE:
         verify_csrf(request, request.headers.get(CSRF_HEADER))
     return user
@@ -99,7 +119,7 @@ Reader = CurrentExperimenter
 
 
 def actor_of(user: Experimenter) -> str:
-    """The audit-log actor string of an experimenter."""
+    """The audit-log actor string of an experimenter (JSON API and console alike)."""
     return f"experimenter:{user.username}"
 
 

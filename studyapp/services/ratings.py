@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, cast
 
-from sqlalchemy import Table, and_, bindparam, insert, or_
+from sqlalchemy import Table, and_, bindparam, func, insert, or_
 from sqlalchemy import inspect as sa_inspect
 from sqlalchemy import select as core_select
 from sqlalchemy.exc import IntegrityError
@@ -201,6 +201,12 @@ def submit_block_ratings(
            for k, v in parsed.items()]
     db.commit()
     return out
+
+
+def count_ratings(*, db: Session, participant_id: int) -> int:
+    """How many ratings are stored for this participant (all blocks)."""
+    return int(db.exec(select(func.count()).select_from(Rating)
+                       .where(Rating.participant_id == participant_id)).one())
 
 
 def rated_items(*, db: Session, participant_id: int, block_id: int) -> dict[str, int]:

@@ -37,6 +37,7 @@ from studyapp.models import (
     StudyProtocol,
     StudySession,
     Trial,
+    TrialOutcome,
     TrialPublic,
     TrialStatus,
     TrialUpdate,
@@ -48,8 +49,10 @@ from studyapp.services import audit
 from studyapp.services.common import get_or_404, set_audited
 from studyapp.services.studies import freeze, get_study
 
+#: trial statuses that count as marked (the trial ran, or was given up)
+MARKED = (TrialStatus.completed, TrialStatus.aborted)
 #: statuses that count for balance (a no-show or aborted session ran no complete design)
-_COUNTED = (SessionStatus.scheduled, SessionStatus.running, SessionStatus.completed)
+COUNTED = (SessionStatus.scheduled, SessionStatus.running, SessionStatus.completed)
 _SESSION_MOVES: dict[SessionStatus, set[SessionStatus]] = {
     SessionStatus.scheduled: {SessionStatus.running, SessionStatus.no_show,
                               SessionStatus.aborted},
@@ -129,7 +132,7 @@ def _check_groups(
         select(Participant.code)
         .join(GroupMember, col(GroupMember.participant_id) == col(Participant.id))
         .join(StudySession, col(StudySession.id) == col(GroupMember.session_id))
-        .where(col(GroupMember.participant_id).in_(flat), col(StudySession.status).in_(_COUNTED))
+        .where(col(GroupMember.participant_id).in_(flat), col(StudySession.status).in_(COUNTED))
     ).all()
     if busy:
         raise Conflict(f"already in a session: {', '.join(sorted(busy))}")
@@ -260,7 +263,9 @@ def get_trial(*, db: Session, trial_id: int) -> Trial:
 def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> Trial:
     """Move a trial (scheduled -> running|completed|aborted, running ->
     completed|aborted|interrupted, interrupted -> running|aborted); running or completing a
-    trial starts a scheduled session. 409 on a bad move; one running trial per session."""
+    trial starts a scheduled session. 409 on a bad move; one running trial per session.
+    On a marked trial (completed, aborted) that keeps its status, a change of outcome or
+    notes needs ``data.reason`` (422 on ``reason``)."""
     t = get_trial(db=db, trial_id=trial_id)
     s = get_session(db=db, session_id=t.session_id)
     if s.status not in (SessionStatus.scheduled, SessionStatus.running):
@@ -289,6 +294,10 @@ def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> 
                      old=t.status.value, new=data.status.value, reason=data.reason)
         t.status = data.status
         t.utc_offset_min = local_utc_offset_min(now)
+    elif t.status in MARKED and not data.reason and (
+            (data.outcome is not None and data.outcome != t.outcome)
+            or (data.notes is not None and data.notes != t.notes)):
+        raise Invalid("say why a marked trial changes", field="reason")
     if data.outcome is not None and data.outcome != t.outcome:
         audit.append(db=db, actor=actor, entity="trial", entity_id=t.id, field="outcome",
                      old=t.outcome.value if t.outcome else None, new=data.outcome.value,
@@ -302,13 +311,34 @@ def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> 
     return t
 
 
+def record_trial_outcome(
+    *, db: Session, trial_id: int, status: TrialStatus, outcome: TrialOutcome | None,
+    notes: str, reason: str, actor: str,
+) -> Trial:
+    """The run sheet's manual outcome of a trial, in one step (one audit row per change).
+
+    An unmarked trial (scheduled, running, interrupted) becomes ``status``, completed or
+    aborted (422 on ``status`` otherwise). A trial already marked keeps its status; its
+    outcome and notes change only with a ``reason`` (422 on ``reason``, see
+    :func:`mark_trial`).
+    """
+    if status not in MARKED:
+        raise Invalid("completed or aborted", field="status")
+    t = get_trial(db=db, trial_id=trial_id)
+    if t.status in MARKED:
+        status = t.status
+    return mark_trial(db=db, trial_id=trial_id, actor=actor,
+                      data=TrialUpdate(status=status, outcome=outcome, notes=notes,
+                                       reason=reason))
+
+
 def participant_session(*, db: Session, participant_id: int) -> StudySession | None:
     """The participant's current (counted) session, if any."""
     return db.exec(
         select(StudySession)
         .join(GroupMember, col(GroupMember.session_id) == col(StudySession.id))
         .where(GroupMember.participant_id == participant_id,
-               col(StudySession.status).in_(_COUNTED))
+               col(StudySession.status).in_(COUNTED))
         .order_by(col(StudySession.id).desc())
     ).first()
 
@@ -349,7 +379,7 @@ def session_progress(*, db: Session, session_id: int) -> list[ParticipantProgres
 def balance(*, db: Session, study_id: int) -> BalancePublic:
     """Planner-order balance over the study's counted sessions so far."""
     study = get_study(db=db, study_id=study_id)
-    sessions = [s for s in list_sessions(db=db, study_id=study_id) if s.status in _COUNTED]
+    sessions = [s for s in list_sessions(db=db, study_id=study_id) if s.status in COUNTED]
     orders: list[list[str]] = []
     for s in sessions:
         per: dict[str, list[str]] = {}

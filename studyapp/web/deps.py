@@ -1,5 +1,8 @@
 """Dependencies of the HTML routes: database, logged-in experimenter, CSRF-checked forms.
 
+- :data:`DatabaseDep`: the app's :class:`~studyapp.core.db.Database` (the JSON API's); a
+  route opens ``with database.read() as session`` / ``database.write()`` itself.
+
 - :data:`CurrentUser`: the logged-in experimenter; without a login session a console page
   answers ``303 See Other`` to ``/login?next=<path>`` (the JSON API answers 401 instead).
 - :data:`CurrentWriter`: as :data:`CurrentUser`, 403 for the read-only ``observer`` role.
@@ -15,11 +18,13 @@ from urllib.parse import quote
 from fastapi import Depends, HTTPException, Request
 from starlette.datastructures import FormData
 
-from studyapp.api.deps import DatabaseDep  # the JSON API's: app.state.db from create_app
-from studyapp.core.security import csrf_token, session_user_id, verify_csrf
-from studyapp.errors import Forbidden, NotFound
+from studyapp.api.deps import DatabaseDep, SignedIn, actor_of
+from studyapp.core.security import csrf_token, verify_csrf
+from studyapp.errors import Forbidden
 from studyapp.models import Experimenter, Role
-from studyapp.services.experimenters import get_experimenter
+
+__all__ = ["CheckedForm", "CurrentUser", "CurrentWriter", "DatabaseDep", "actor",
+           "checked_form", "current_user", "current_writer", "page_csrf", "safe_next"]
 
 
 def _login_redirect(request: Request) -> HTTPException:
@@ -29,18 +34,10 @@ def _login_redirect(request: Request) -> HTTPException:
     return HTTPException(status_code=303, headers={"Location": f"/login?next={quote(target)}"})
 
 
-def current_user(request: Request, db: DatabaseDep) -> Experimenter:
-    """The active experimenter of the login session, or a 303 redirect to ``/login``."""
-    uid = session_user_id(request)
-    if uid is None:
-        raise _login_redirect(request)
-    with db.read() as s:
-        try:
-            user = get_experimenter(db=s, experimenter_id=uid)
-        except NotFound:
-            user = None
-    if user is None or not user.active:
-        request.session.clear()
+def current_user(request: Request, user: SignedIn) -> Experimenter:
+    """The signed-in experimenter (:func:`studyapp.api.deps.signed_in_experimenter`), or a
+    303 redirect to ``/login``."""
+    if user is None:
         raise _login_redirect(request)
     return user
 
@@ -59,9 +56,8 @@ def current_writer(user: CurrentUser) -> Experimenter:
 CurrentWriter = Annotated[Experimenter, Depends(current_writer)]
 
 
-def actor(user: Experimenter) -> str:
-    """The audit-log actor of a console action (same form as the JSON API's)."""
-    return f"experimenter:{user.username}"
+#: the audit-log actor of a console action (the JSON API's function)
+actor = actor_of
 
 
 async def checked_form(request: Request) -> FormData:

@@ -30,22 +30,22 @@ def rating_endpoint(token: str) -> str:
 
 
 @router.get("/r/{token}", response_class=HTMLResponse)
-def rating_form(request: Request, token: str, db: DatabaseDep) -> HTMLResponse:
-    with db.read() as s:
+def rating_form(request: Request, token: str, database: DatabaseDep) -> HTMLResponse:
+    with database.read() as session:
         try:
-            p = participants_svc.participant_by_token(db=s, token=token)
+            p = participants_svc.participant_by_token(db=session, token=token)
         except NotFound:
             missing = templates.TemplateResponse(request, "rate/not_found.html", {},
                                                  status_code=404)
             missing.headers["Cache-Control"] = "no-store"
             return missing
-        study = studies_svc.get_study(db=s, study_id=p.study_id)
-        session = sessions_svc.participant_session(db=s, participant_id=p.id or 0)
+        study = studies_svc.get_study(db=session, study_id=p.study_id)
+        joined = sessions_svc.participant_session(db=session, participant_id=p.id or 0)
         detail = (
-            sessions_svc.session_detail(db=s, session_id=session.id or 0) if session else None
+            sessions_svc.session_detail(db=session, session_id=joined.id or 0) if joined else None
         )
         blocks = views.rating_blocks(
-            db=s, participant_id=p.id or 0, detail=detail,
+            session=session, participant_id=p.id or 0, detail=detail,
             item_keys=study.get_protocol().item_keys,
         )
         scales = views.rating_scales(study)

@@ -14,12 +14,13 @@ import qrcode.image.svg
 from markupsafe import Markup
 from sqlmodel import Session
 
-from studyapp.models import SessionDetail, SessionStatus, Study, TrialStatus
+from studyapp.models import SessionDetail, Study
 from studyapp.schedule import SCENARIO_POSITIONS
 from studyapp.services import participants as participants_svc
 from studyapp.services import ratings as ratings_svc
 from studyapp.services import sessions as sessions_svc
 from studyapp.services import studies as studies_svc
+from studyapp.services.sessions import COUNTED, MARKED
 from studyapp.web.pages import (
     BalanceView,
     ExportLink,
@@ -35,9 +36,6 @@ from studyapp.web.pages import (
     StudyRow,
     StudyStatusView,
 )
-
-MARKED = (TrialStatus.completed, TrialStatus.aborted)
-_COUNTED = (SessionStatus.scheduled, SessionStatus.running, SessionStatus.completed)
 
 
 def qr_svg(url: str) -> Markup:
@@ -59,35 +57,32 @@ def position_labels(scenario: str, n_groups: int) -> tuple[str, ...]:
 
 
 # --------------------------------------------------------------------------- progress
-def progress_view(
-    *, db: Session, detail: SessionDetail, item_keys: Sequence[str], withdrawn: set[str]
-) -> ProgressView:
-    """Who has rated which block of the session (a block opens once its trials are marked;
-    it counts as rated when every rating item is stored). Withdrawn participants
-    (``withdrawn`` codes) are not expected to rate and are left out."""
-    stored: dict[tuple[str, int], set[str]] = {}
-    for r in ratings_svc.list_ratings(db=db, session_id=detail.id):
-        stored.setdefault((r.participant_code, r.block_id), set()).add(r.item)
-    keys = set(item_keys)
-    trials = [t for b in detail.blocks for t in b.trials]
+def session_progress(*, session: Session, session_id: int) -> tuple[SessionDetail, ProgressView]:
+    """The session's detail and who has rated which of its blocks, from
+    :func:`studyapp.services.sessions.session_progress` (a block opens once its trials are
+    marked; it counts as rated when every rating item is stored). Withdrawn participants
+    are not expected to rate and are left out."""
+    detail = sessions_svc.session_detail(db=session, session_id=session_id)
+    per_person = sessions_svc.session_progress(db=session, session_id=session_id)
     marked_blocks = {b.id for b in detail.blocks if all(t.status in MARKED for t in b.trials)}
-    codes = [c for g in detail.groups for c in g.participant_codes if c not in withdrawn]
     rows = [
         ProgressRow(
-            code=code,
+            code=p.participant_code,
             cells=[
                 ProgressCell(
                     block_order=b.order,
                     label=f"{b.order + 1}: {b.scenario} {b.code}",
-                    rated=keys <= stored.get((code, b.id), set()),
+                    rated=cell.complete,
                     open=b.id in marked_blocks,
                 )
-                for b in detail.blocks
+                for b, cell in zip(detail.blocks, p.blocks, strict=True)
             ],
         )
-        for code in codes
+        for p in per_person
+        if not p.withdrawn
     ]
-    return ProgressView(
+    trials = [t for b in detail.blocks for t in b.trials]
+    return detail, ProgressView(
         session_id=detail.id,
         rows=rows,
         ratings_in=sum(c.rated for r in rows for c in r.cells),
@@ -95,22 +90,6 @@ def progress_view(
         trials_marked=sum(t.status in MARKED for t in trials),
         trials_total=len(trials),
     )
-
-
-def session_progress(*, db: Session, session_id: int) -> tuple[SessionDetail, ProgressView]:
-    """The session's detail and rating progress."""
-    detail = sessions_svc.session_detail(db=db, session_id=session_id)
-    session = sessions_svc.get_session(db=db, session_id=session_id)
-    study = studies_svc.get_study(db=db, study_id=session.study_id)
-    withdrawn = {
-        p.code
-        for p in participants_svc.list_participants(db=db, study_id=study.id)
-        if p.withdrawn_at is not None
-    }
-    prog = progress_view(
-        db=db, detail=detail, item_keys=study.get_protocol().item_keys, withdrawn=withdrawn
-    )
-    return detail, prog
 
 
 # --------------------------------------------------------------------------- run sheet
@@ -151,10 +130,10 @@ def run_sheet_rows(detail: SessionDetail, *, blind: bool, n_groups: int) -> list
 
 
 # --------------------------------------------------------------------------- study
-def session_rows(*, db: Session, study: Study) -> list[SessionRow]:
+def session_rows(*, session: Session, study: Study) -> list[SessionRow]:
     out = []
-    for s in sessions_svc.list_sessions(db=db, study_id=study.id or 0):
-        _, prog = session_progress(db=db, session_id=s.id or 0)
+    for s in sessions_svc.list_sessions(db=session, study_id=study.id or 0):
+        _, prog = session_progress(session=session, session_id=s.id or 0)
         out.append(
             SessionRow(
                 id=s.id or 0,
@@ -173,7 +152,7 @@ def session_rows(*, db: Session, study: Study) -> list[SessionRow]:
 
 def study_status(rows: Sequence[SessionRow]) -> StudyStatusView:
     """Complete once there is a session and every counted one is fully marked and rated."""
-    counted = [r for r in rows if r.status in {s.value for s in _COUNTED}]
+    counted = [r for r in rows if r.status in {s.value for s in COUNTED}]
     marked = sum(r.trials_marked for r in counted)
     total = sum(r.trials_total for r in counted)
     rin = sum(r.ratings_in for r in counted)
@@ -187,8 +166,8 @@ def study_status(rows: Sequence[SessionRow]) -> StudyStatusView:
     )
 
 
-def balance_view(*, db: Session, study_id: int) -> BalanceView:
-    bal = sessions_svc.balance(db=db, study_id=study_id)
+def balance_view(*, session: Session, study_id: int) -> BalanceView:
+    bal = sessions_svc.balance(db=session, study_id=study_id)
     cells = [
         (k + 1, cond, n)
         for cond, counts in sorted(bal.position_counts.items())
@@ -205,7 +184,7 @@ def balance_view(*, db: Session, study_id: int) -> BalanceView:
     return BalanceView(n_sessions=bal.n_sessions, cells=cells, balanced=bal.balanced, note=note)
 
 
-def participant_rows(*, db: Session, study_id: int) -> list[ParticipantRow]:
+def participant_rows(*, session: Session, study_id: int) -> list[ParticipantRow]:
     return [
         ParticipantRow(
             id=p.id or 0,
@@ -215,7 +194,7 @@ def participant_rows(*, db: Session, study_id: int) -> list[ParticipantRow]:
             data_deleted=p.data_deleted,
             url=f"/console/participants/{p.id}",
         )
-        for p in participants_svc.list_participants(db=db, study_id=study_id)
+        for p in participants_svc.list_participants(db=session, study_id=study_id)
     ]
 
 
@@ -246,17 +225,17 @@ def export_links(study: Study) -> list[ExportLink]:
     ]
 
 
-def study_rows(*, db: Session) -> list[StudyRow]:
+def study_rows(*, session: Session) -> list[StudyRow]:
     out = []
-    for st in studies_svc.list_studies(db=db):
-        sessions = session_rows(db=db, study=st)
+    for st in studies_svc.list_studies(db=session):
+        sessions = session_rows(session=session, study=st)
         out.append(
             StudyRow(
                 id=st.id or 0,
                 key=st.key,
                 name=st.name,
                 version=st.version,
-                n_participants=len(participants_svc.list_participants(db=db,
+                n_participants=len(participants_svc.list_participants(db=session,
                                                                       study_id=st.id or 0)),
                 n_sessions=len(sessions),
                 complete=study_status(sessions).complete,
@@ -274,7 +253,7 @@ def rating_scales(study: Study) -> list[RatingScale]:
 
 
 def rating_blocks(
-    *, db: Session, participant_id: int, detail: SessionDetail | None, item_keys: Sequence[str]
+    *, session: Session, participant_id: int, detail: SessionDetail | None, item_keys: Sequence[str]
 ) -> list[RatingBlockView]:
     """The participant's rating screens in block order (``pending`` until its trials are
     marked, ``saved`` once every item is stored)."""
@@ -284,7 +263,7 @@ def rating_blocks(
     out = []
     for b in detail.blocks:
         marked = all(t.status in MARKED for t in b.trials)
-        done = keys <= set(ratings_svc.rated_items(db=db, participant_id=participant_id,
+        done = keys <= set(ratings_svc.rated_items(db=session, participant_id=participant_id,
                                                    block_id=b.id))
         state = "saved" if done else ("open" if marked else "pending")
         out.append(

@@ -12,13 +12,13 @@ router = APIRouter(prefix="/api/audit", tags=["audit"])
 
 
 @router.get("")
-def list_entries(db: SessionDep, _user: Reader, entity: str | None = None,
+def list_entries(session: SessionDep, _user: Reader, entity: str | None = None,
                  entity_id: str | None = None, limit: int = 1000,
                  offset: int = 0) -> list[AuditLogPublic]:
     return [AuditLogPublic.model_validate(e) for e in svc.list_entries(
-        db=db, entity=entity, entity_id=entity_id, limit=min(limit, 10_000), offset=offset)]
+        db=session, entity=entity, entity_id=entity_id, limit=min(limit, 10_000), offset=offset)]
 
 
 @router.get("/verify")
-def verify(db: SessionDep, _user: Reader) -> AuditVerification:
-    return svc.verify_chain(db=db)
+def verify(session: SessionDep, _user: Reader) -> AuditVerification:
+    return svc.verify_chain(db=session)

@@ -12,19 +12,19 @@ router = APIRouter(prefix="/api/experimenters", tags=["experimenters"])
 
 
 @router.get("")
-def list_experimenters(db: SessionDep, _user: Admin) -> list[ExperimenterPublic]:
-    return [ExperimenterPublic.model_validate(u) for u in svc.list_experimenters(db=db)]
+def list_experimenters(session: SessionDep, _user: Admin) -> list[ExperimenterPublic]:
+    return [ExperimenterPublic.model_validate(u) for u in svc.list_experimenters(db=session)]
 
 
 @router.post("", status_code=201)
-def create_experimenter(body: ExperimenterCreate, db: SessionDep,
+def create_experimenter(body: ExperimenterCreate, session: SessionDep,
                         user: Admin) -> ExperimenterPublic:
     return ExperimenterPublic.model_validate(
-        svc.create_experimenter(db=db, data=body, actor=actor_of(user)))
+        svc.create_experimenter(db=session, data=body, actor=actor_of(user)))
 
 
 @router.patch("/{experimenter_id}")
-def update_experimenter(experimenter_id: int, body: ExperimenterUpdate, db: SessionDep,
+def update_experimenter(experimenter_id: int, body: ExperimenterUpdate, session: SessionDep,
                         user: Admin) -> ExperimenterPublic:
     return ExperimenterPublic.model_validate(svc.update_experimenter(
-        db=db, experimenter_id=experimenter_id, data=body, actor=actor_of(user)))
+        db=session, experimenter_id=experimenter_id, data=body, actor=actor_of(user)))

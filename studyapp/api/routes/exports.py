@@ -20,15 +20,15 @@ def codebook() -> dict[str, list[dict[str, Any]]]:
 
 
 @router.get("/studies/{study_id}/export/{table}.{fmt}")
-def export_table(study_id: int, table: svc.TableName, fmt: svc.Format, db: SessionDep,
+def export_table(study_id: int, table: svc.TableName, fmt: svc.Format, session: SessionDep,
                  _user: Reader) -> Response:
-    data = svc.to_bytes(svc.table_frame(db=db, study_id=study_id, table=table), fmt)
+    data = svc.to_bytes(svc.table_frame(db=session, study_id=study_id, table=table), fmt)
     return Response(data, media_type=_MEDIA[fmt], headers={
         "Content-Disposition": f'attachment; filename="study{study_id}-{table}.{fmt}"'})
 
 
 @router.get("/studies/{study_id}/bundle.zip")
-def export_bundle(study_id: int, db: SessionDep, _user: Reader) -> Response:
-    return Response(svc.study_bundle(db=db, study_id=study_id), media_type="application/zip",
+def export_bundle(study_id: int, session: SessionDep, _user: Reader) -> Response:
+    return Response(svc.study_bundle(db=session, study_id=study_id), media_type="application/zip",
                     headers={"Content-Disposition":
                              f'attachment; filename="study{study_id}-bundle.zip"'})

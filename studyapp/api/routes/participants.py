@@ -18,34 +18,34 @@ router = APIRouter(prefix="/api/participants", tags=["participants"])
 
 
 @router.get("")
-def list_participants(db: SessionDep, _user: Reader,
+def list_participants(session: SessionDep, _user: Reader,
                       study_id: int | None = None) -> list[ParticipantPublic]:
     return [ParticipantPublic.model_validate(p)
-            for p in svc.list_participants(db=db, study_id=study_id)]
+            for p in svc.list_participants(db=session, study_id=study_id)]
 
 
 @router.post("", status_code=201)
-def register(body: ParticipantCreate, db: SessionDep, user: Writer) -> ParticipantRegistered:
-    p, token = svc.register_participant(db=db, data=body, actor=actor_of(user))
+def register(body: ParticipantCreate, session: SessionDep, user: Writer) -> ParticipantRegistered:
+    p, token = svc.register_participant(db=session, data=body, actor=actor_of(user))
     return ParticipantRegistered(**ParticipantPublic.model_validate(p).model_dump(), token=token)
 
 
 @router.get("/{participant_id}")
-def get_participant(participant_id: int, db: SessionDep, _user: Reader) -> ParticipantPublic:
-    return ParticipantPublic.model_validate(svc.get_participant(db=db,
+def get_participant(participant_id: int, session: SessionDep, _user: Reader) -> ParticipantPublic:
+    return ParticipantPublic.model_validate(svc.get_participant(db=session,
                                                                 participant_id=participant_id))
 
 
 @router.patch("/{participant_id}")
-def update_participant(participant_id: int, body: ParticipantUpdate, db: SessionDep,
+def update_participant(participant_id: int, body: ParticipantUpdate, session: SessionDep,
                        user: Writer) -> ParticipantPublic:
     return ParticipantPublic.model_validate(svc.update_participant(
-        db=db, participant_id=participant_id, data=body, actor=actor_of(user)))
+        db=session, participant_id=participant_id, data=body, actor=actor_of(user)))
 
 
 @router.post("/{participant_id}/withdraw")
-def withdraw(participant_id: int, body: Withdrawal, db: SessionDep,
+def withdraw(participant_id: int, body: Withdrawal, session: SessionDep,
              user: Writer) -> ParticipantPublic:
     return ParticipantPublic.model_validate(svc.withdraw_participant(
-        db=db, participant_id=participant_id, mode=body.mode, reason=body.reason,
+        db=session, participant_id=participant_id, mode=body.mode, reason=body.reason,
         actor=actor_of(user)))

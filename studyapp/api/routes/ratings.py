@@ -32,14 +32,14 @@ HotSessionDep = Annotated[Session, Depends(_hot_session, scope="function")]
 
 
 @router.post("/api/p/{token}/ratings")
-async def submit_rating(token: str, body: RatingCreate, db: HotSessionDep) -> RatingPublic:
+async def submit_rating(token: str, body: RatingCreate, session: HotSessionDep) -> RatingPublic:
     # async on purpose: the write (about a millisecond, one writer at a time anyway) runs on
     # the event loop, which saves the thread hops that dominated the load benchmark
-    rating, _created = svc.submit_rating(db=db, token=token, data=body)
+    rating, _created = svc.submit_rating(db=session, token=token, data=body)
     return rating
 
 
 @router.get("/api/ratings")
-def list_ratings(db: SessionDep, _user: Reader,
+def list_ratings(session: SessionDep, _user: Reader,
                  session_id: int | None = None) -> list[RatingPublic]:
-    return svc.list_ratings(db=db, session_id=session_id)
+    return svc.list_ratings(db=session, session_id=session_id)

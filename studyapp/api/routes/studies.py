@@ -13,32 +13,33 @@ router = APIRouter(prefix="/api/studies", tags=["studies"])
 
 
 @router.get("")
-def list_studies(db: SessionDep, _user: Reader, all_versions: bool = False) -> list[StudyPublic]:
-    return [svc.to_public(s) for s in svc.list_studies(db=db, latest_only=not all_versions)]
+def list_studies(session: SessionDep, _user: Reader,
+                 all_versions: bool = False) -> list[StudyPublic]:
+    return [svc.to_public(s) for s in svc.list_studies(db=session, latest_only=not all_versions)]
 
 
 @router.post("", status_code=201)
-def create_study(body: StudyCreate, db: SessionDep, user: Writer) -> StudyPublic:
-    return svc.to_public(svc.create_study(db=db, data=body, actor=actor_of(user)))
+def create_study(body: StudyCreate, session: SessionDep, user: Writer) -> StudyPublic:
+    return svc.to_public(svc.create_study(db=session, data=body, actor=actor_of(user)))
 
 
 @router.get("/{study_id}")
-def get_study(study_id: int, db: SessionDep, _user: Reader) -> StudyPublic:
-    return svc.to_public(svc.get_study(db=db, study_id=study_id))
+def get_study(study_id: int, session: SessionDep, _user: Reader) -> StudyPublic:
+    return svc.to_public(svc.get_study(db=session, study_id=study_id))
 
 
 @router.patch("/{study_id}")
-def edit_study(study_id: int, body: StudyUpdate, db: SessionDep, user: Writer) -> StudyPublic:
-    return svc.to_public(svc.edit_study(db=db, study_id=study_id, data=body,
+def edit_study(study_id: int, body: StudyUpdate, session: SessionDep, user: Writer) -> StudyPublic:
+    return svc.to_public(svc.edit_study(db=session, study_id=study_id, data=body,
                                         actor=actor_of(user)))
 
 
 @router.get("/{study_id}/versions")
-def list_versions(study_id: int, db: SessionDep, _user: Reader) -> list[StudyPublic]:
-    key = svc.get_study(db=db, study_id=study_id).key
-    return [svc.to_public(s) for s in svc.list_versions(db=db, key=key)]
+def list_versions(study_id: int, session: SessionDep, _user: Reader) -> list[StudyPublic]:
+    key = svc.get_study(db=session, study_id=study_id).key
+    return [svc.to_public(s) for s in svc.list_versions(db=session, key=key)]
 
 
 @router.get("/{study_id}/balance")
-def balance(study_id: int, db: SessionDep, _user: Reader) -> BalancePublic:
-    return session_svc.balance(db=db, study_id=study_id)
+def balance(study_id: int, session: SessionDep, _user: Reader) -> BalancePublic:
+    return session_svc.balance(db=session, study_id=study_id)
