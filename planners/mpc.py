@@ -345,9 +345,8 @@ class RolloutCost:
 class SamplingMpc:
     """The controller stage: picks the cheapest rollout and returns its first command.
 
-    The rollout fan and the cost are resolved once here, so :meth:`command` does no option
-    handling: both can be injected, by default they are the fan of ``config.kinematics``
-    (:data:`ROLLOUT_FANS`) and the paper's cost with ``config``'s weights.
+    Fan and cost are resolved once here (injected, or the fan of ``config.kinematics``,
+    :data:`ROLLOUT_FANS`, and the paper's cost): :meth:`command` does no option handling.
 
     Parameters
     ----------
