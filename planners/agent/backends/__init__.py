@@ -1,0 +1,23 @@
+"""Robot backends of the planner agent: ``sim`` (simulated field) and ``bag`` (ROS 2 replay)."""
+
+from __future__ import annotations
+
+from planners.agent.backends.base import RobotBackend
+from planners.agent.settings import AgentSettings
+
+__all__ = ["BACKENDS", "make_backend"]
+
+BACKENDS: tuple[str, ...] = ("sim", "bag")
+
+
+def make_backend(settings: AgentSettings) -> RobotBackend:
+    """The backend ``settings.robot`` names (the default ``backend_factory``)."""
+    if settings.robot == "bag":
+        from planners.agent.backends.bag import BagBackend
+
+        assert settings.bag_path is not None  # AgentSettings checks it
+        return BagBackend(settings.bag_path)
+    from planners.agent.backends.sim import SimBackend, SimRobotConfig
+
+    return SimBackend(SimRobotConfig(v_max_mps=settings.v_max_mps,
+                                     omega_max_radps=settings.omega_max_radps))

@@ -1,0 +1,147 @@
+"""Which planner runs onboard, how it is configured, and what it observes.
+
+* ``crowdattn-rl`` is used by name once it is in the registry; until then the registry's
+  ``ped-linear`` stands in (``OnboardPlanner.stand_in``), and the run's status says so.
+* Robot limits: a planner named in ``settings.unicycle_planners`` (edge-mpc) plans with the
+  unicycle rollouts at ``v_max_mps`` / ``omega_max_radps``; every other planner keeps its
+  registered kinematics with ``v_max_mps`` (when its config has one), and a holonomic output is
+  turned into ``(v, omega)`` by :func:`planners.agent.drive.holonomic_to_unicycle`.
+* Perception: ``lidar`` gives the planner the scan points the tracker kept, with their cluster
+  velocities (``Observation.scan_m`` / ``scan_vel_mps``); ``tracked`` gives it the tracked
+  people (``Observation.ped_*``): cluster centroids, or the simulator's people with
+  ``params.ground_truth_people``. Default: ``lidar`` for a planner the registry runs on LiDAR,
+  else ``tracked``.
+* The run's ``params`` are the planner's config overrides, except the agent's own keys
+  ``ground_truth_people`` and ``record_scan`` (downsampled scan in every sample).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from planners.agent.backends.base import People, RobotObservation
+from planners.agent.errors import RequestFieldError
+from planners.agent.settings import AgentSettings
+from planners.agent.tracking import TrackedScan
+from planners.errors import ConfigError, UnknownPlannerError
+from planners.registry import PLANNERS, get_spec, make_planner
+from planners.types import Observation, Planner
+
+__all__ = ["AGENT_PARAMS", "STAND_INS", "OnboardPlanner", "build_observation", "resolve_planner"]
+
+PerceptionName = Literal["lidar", "tracked"]
+AGENT_PARAMS: tuple[str, ...] = ("ground_truth_people", "record_scan")
+STAND_INS: Mapping[str, str] = {"crowdattn-rl": "ped-linear"}
+"""A study planner not yet registered -> the registered planner that runs in its place."""
+
+PLANNER_SCENE = "field"
+"""The scene name planners are reset with (non-UNIV parameters; Social-GAN's zara1 model)."""
+
+
+@dataclass(frozen=True)
+class OnboardPlanner:
+    """The planner of one run, resolved.
+
+    Attributes
+    ----------
+    requested : the name the app asked for.
+    name : the registered planner that runs.
+    stand_in : ``name`` when it stands in for ``requested``, else None.
+    perception : ``lidar`` or ``tracked``.
+    ground_truth_people, record_scan : the agent options from ``params``.
+    overrides : config overrides the planner was built with.
+    """
+
+    requested: str
+    name: str
+    stand_in: str | None
+    perception: PerceptionName
+    ground_truth_people: bool
+    record_scan: bool
+    overrides: Mapping[str, Any]
+
+    def build(self) -> Planner:
+        return make_planner(self.name, **dict(self.overrides))
+
+
+def registered_name(requested: str) -> tuple[str, str | None]:
+    """(name that runs, stand-in or None); RequestFieldError('planner') for an unknown name."""
+    name = requested
+    if requested not in PLANNERS and requested in STAND_INS:
+        name = STAND_INS[requested]
+    try:
+        get_spec(name)
+    except UnknownPlannerError as exc:
+        raise RequestFieldError("planner", str(exc)) from None
+    return name, (name if name != requested else None)
+
+
+def resolve_planner(
+    requested: str,
+    *,
+    perception: PerceptionName | None,
+    params: Mapping[str, Any],
+    settings: AgentSettings,
+    robot: str,
+) -> tuple[OnboardPlanner, Planner]:
+    """Resolve and build the run's planner (see the module docstring).
+
+    Raises RequestFieldError naming ``planner``, ``perception`` or ``params``.
+    """
+    name, stand_in = registered_name(requested)
+    spec = get_spec(name)
+    if perception is None:
+        perception = "lidar" if "lidar" in spec.perceptions else "tracked"
+    needs = "lidar" if perception == "lidar" else "perfect"
+    if needs not in spec.perceptions:
+        raise RequestFieldError(
+            "perception", f"planner {name!r} runs on {'/'.join(spec.perceptions)} perception; "
+            f"{perception!r} needs {needs!r}")
+    ground_truth = bool(params.get("ground_truth_people", False))
+    if ground_truth and (robot != "sim" or perception != "tracked"):
+        raise RequestFieldError(
+            "params", "ground_truth_people needs the sim robot and perception 'tracked'")
+    overrides: dict[str, Any] = {}
+    if "v_max_mps" in spec.config:
+        overrides["v_max_mps"] = settings.v_max_mps
+    if name in settings.unicycle_planners:
+        overrides.update(kinematics="unicycle", omega_max_radps=settings.omega_max_radps)
+    overrides.update({k: v for k, v in params.items() if k not in AGENT_PARAMS})
+    onboard = OnboardPlanner(
+        requested=requested, name=name, stand_in=stand_in, perception=perception,
+        ground_truth_people=ground_truth, record_scan=bool(params.get("record_scan", False)),
+        overrides=overrides,
+    )
+    try:
+        planner = onboard.build()
+    except (ConfigError, TypeError, ValueError) as exc:
+        raise RequestFieldError("params", f"planner {name!r}: {exc}") from None
+    return onboard, planner
+
+
+def build_observation(
+    onboard: OnboardPlanner,
+    obs: RobotObservation,
+    tracked: TrackedScan,
+    *,
+    goal_m: np.ndarray,
+    dt_s: float,
+) -> tuple[Observation, People]:
+    """The planner's :class:`Observation` of one step, and the people it reports."""
+    people = tracked.people
+    if onboard.ground_truth_people and obs.people_truth is not None:
+        people = obs.people_truth
+    common: dict[str, Any] = dict(
+        t_s=obs.t_s, dt_s=dt_s, robot_pos_m=obs.xy.copy(), robot_vel_mps=obs.vel_mps.copy(),
+        robot_heading_rad=obs.heading_rad, goal_m=np.asarray(goal_m, float),
+        scene=PLANNER_SCENE,
+    )
+    if onboard.perception == "lidar":
+        return Observation(**common, scan_m=tracked.points_m,
+                           scan_vel_mps=tracked.point_vel_mps), people
+    return Observation(**common, ped_ids=people.ids, ped_pos_m=people.pos_m,
+                       ped_vel_mps=people.vel_mps), people

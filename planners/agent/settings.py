@@ -1,0 +1,85 @@
+"""``AgentSettings``: the planner agent's settings (environment ``CROWDNAV_AGENT_*``, or flags).
+
+Validated when built; passed in (``create_agent_app(settings, backend_factory)``), never a
+module global.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, SecretStr, model_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+__all__ = ["AgentSettings"]
+
+
+class AgentSettings(BaseSettings):
+    """Settings of ``crowdnav agent``.
+
+    Attributes
+    ----------
+    robot : backend (``sim`` or ``bag``).
+    host, port : where the HTTP API listens (127.0.0.1 unless told otherwise).
+    token : the robot's bearer token (the same string is in the study's robot settings).
+    heartbeat_timeout_s : no heartbeat for this long -> zero velocity, run paused "link lost".
+    step_deadline_ms : a planner step longer than this fails the run.
+    control_rate_hz : control-loop rate (10 Hz).
+    realtime : pace the loop by the wall clock; False steps as fast as the planner allows
+        (rehearsals and tests on the simulator; the safety watchdog still uses wall time, and
+        a paused run is paced by the wall clock all the same).
+    goal_radius_m : the goal counts as reached within this distance of the robot's centre
+        (0.5 m: the field robot stops at its goal, not 1 m before it as in the benchmark).
+    collision_dist_m : a robot-person centre distance below this is a collision (sim only).
+    v_max_mps, omega_max_radps : the robot's limits (0.8 m/s, 45 deg/s).
+    unicycle_planners : planners that plan with the unicycle rollouts (edge-mpc, as in the
+        paper); the others keep their registered kinematics and a holonomic output is turned
+        into (v, omega) (:mod:`planners.agent.drive`).
+    spool_path : the SQLite telemetry spool.
+    telemetry_batch_s : samples are sent in batches of this many seconds.
+    telemetry_timeout_s : HTTP timeout of one telemetry post.
+    retry_max_s : longest back-off between telemetry retries.
+    bag_path : the ROS 2 bag the ``bag`` backend replays.
+    scan_record_points : a recorded scan is downsampled to at most this many points.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="CROWDNAV_AGENT_", frozen=True,
+                                      extra="forbid")
+
+    robot: Literal["sim", "bag"] = "sim"
+    host: str = "127.0.0.1"
+    port: int = Field(8100, ge=0, le=65535)
+    token: SecretStr = Field(min_length=1)
+    heartbeat_timeout_s: float = Field(1.0, gt=0)
+    step_deadline_ms: float = Field(100.0, gt=0)
+    control_rate_hz: float = Field(10.0, gt=0, le=100)
+    realtime: bool = True
+    goal_radius_m: float = Field(0.5, gt=0)
+    collision_dist_m: float = Field(0.5, gt=0)
+    v_max_mps: float = Field(0.8, gt=0)
+    omega_max_radps: float = Field(math.radians(45.0), gt=0)
+    unicycle_planners: tuple[str, ...] = ("edge-mpc",)
+    spool_path: Path = Path("out/agent/spool.sqlite")
+    telemetry_batch_s: float = Field(0.5, gt=0)
+    telemetry_timeout_s: float = Field(5.0, gt=0)
+    retry_max_s: float = Field(5.0, gt=0)
+    bag_path: Path | None = None
+    scan_record_points: int = Field(180, ge=1)
+
+    @model_validator(mode="after")
+    def _bag_needs_a_path(self) -> AgentSettings:
+        if self.robot == "bag" and self.bag_path is None:
+            raise ValueError("robot 'bag' needs bag_path (--bag PATH)")
+        return self
+
+    @property
+    def dt_s(self) -> float:
+        """Control period, seconds."""
+        return 1.0 / self.control_rate_hz
+
+    @property
+    def batch_steps(self) -> int:
+        """Control steps per telemetry batch (at least 1)."""
+        return max(1, round(self.telemetry_batch_s * self.control_rate_hz))

@@ -1,0 +1,203 @@
+"""The telemetry spool (SQLite) and the sender that empties it into the study app.
+
+Every batch is written to the spool, one committed row, before anything is sent; the sender
+thread posts the spooled batches in order (lowest row first, i.e. a run's ``seq`` order) with
+the robot's bearer token and deletes them when acknowledged:
+
+* 200 ``{"acked_seq": n}``: every batch of that run with ``seq <= n`` is deleted;
+* 409 ``{"expected_seq": e}``: the app holds ``0 .. e-1``; those are deleted and sending goes on
+  from ``e`` (the next row of that run in the spool);
+* a connection error, a time-out, any other answer: the batch stays, and the sender retries
+  after a back-off that doubles from 0.1 s up to ``retry_max_s``.
+
+The spool is a file (``--spool PATH``) in WAL mode with ``synchronous=FULL`` (a committed batch
+survives a power cut); a restarted agent's sender resends whatever the file still holds.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+__all__ = ["SpooledBatch", "TelemetrySender", "TelemetrySpool"]
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS batch (
+    id INTEGER PRIMARY KEY AUTOINCREMENT,
+    run_id TEXT NOT NULL,
+    seq INTEGER NOT NULL,
+    url TEXT NOT NULL,
+    body TEXT NOT NULL,
+    UNIQUE (run_id, seq)
+)
+"""
+
+
+@dataclass(frozen=True)
+class SpooledBatch:
+    """One spooled batch: its row id, run, ``seq``, target URL and JSON body."""
+
+    row_id: int
+    run_id: str
+    seq: int
+    url: str
+    body: str
+
+
+class TelemetrySpool:
+    """Unacknowledged telemetry batches in a SQLite file (thread-safe; one connection)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=FULL")
+        self._db.execute("PRAGMA busy_timeout=5000")
+        self._db.execute(_SCHEMA)
+
+    def put(self, *, run_id: str, seq: int, url: str, batch: dict[str, Any]) -> None:
+        """Store one batch (committed on return); a repeat of (run_id, seq) is ignored."""
+        body = json.dumps(batch, separators=(",", ":"), allow_nan=False)
+        with self._lock:
+            self._db.execute(
+                "INSERT OR IGNORE INTO batch (run_id, seq, url, body) VALUES (?, ?, ?, ?)",
+                (run_id, int(seq), url, body),
+            )
+
+    def first(self) -> SpooledBatch | None:
+        """The oldest spooled batch, or None when the spool is empty."""
+        with self._lock:
+            row = self._db.execute(
+                "SELECT id, run_id, seq, url, body FROM batch ORDER BY id LIMIT 1"
+            ).fetchone()
+        return SpooledBatch(*row) if row else None
+
+    def delete_through(self, run_id: str, seq: int) -> int:
+        """Delete the batches of ``run_id`` with ``seq <= seq``; returns how many."""
+        with self._lock:
+            cur = self._db.execute("DELETE FROM batch WHERE run_id = ? AND seq <= ?",
+                                   (run_id, int(seq)))
+        return cur.rowcount
+
+    def pending(self, run_id: str | None = None) -> list[tuple[str, int]]:
+        """(run_id, seq) of every spooled batch (of one run), in sending order."""
+        sql = "SELECT run_id, seq FROM batch"
+        args: tuple[Any, ...] = ()
+        if run_id is not None:
+            sql, args = sql + " WHERE run_id = ?", (run_id,)
+        with self._lock:
+            return [(r, int(s)) for r, s in self._db.execute(sql + " ORDER BY id", args)]
+
+    def batches(self, run_id: str) -> list[SpooledBatch]:
+        """The spooled batches of ``run_id`` in ``seq`` order."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT id, run_id, seq, url, body FROM batch WHERE run_id = ? ORDER BY seq",
+                (run_id,)).fetchall()
+        return [SpooledBatch(*r) for r in rows]
+
+    def count(self) -> int:
+        with self._lock:
+            return int(self._db.execute("SELECT count(*) FROM batch").fetchone()[0])
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+
+class TelemetrySender:
+    """A thread that posts the spool's batches in order (see the module docstring).
+
+    Parameters
+    ----------
+    spool : where the batches wait.
+    token : the robot's bearer token.
+    timeout_s : HTTP timeout of one post.
+    retry_max_s : longest back-off between retries.
+    """
+
+    def __init__(self, spool: TelemetrySpool, token: str, *, timeout_s: float = 5.0,
+                 retry_max_s: float = 5.0) -> None:
+        self.spool = spool
+        self.retry_max_s = retry_max_s
+        self._client = httpx.Client(timeout=timeout_s,
+                                    headers={"Authorization": f"Bearer {token}",
+                                             "Content-Type": "application/json"})
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.sent = 0
+        self.last_error: str | None = None
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="telemetry-sender",
+                                            daemon=True)
+            self._thread.start()
+
+    def wake(self) -> None:
+        """Tell the sender a batch was spooled."""
+        self._wake.set()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop the thread (spooled batches stay for the next start)."""
+        self._stop.set()
+        self._wake.set()
+        if self._thread is not None:
+            self._thread.join(timeout=timeout_s)
+            self._thread = None
+        self._client.close()
+
+    def send_one(self, batch: SpooledBatch) -> bool:
+        """Post ``batch`` once; True when the app acknowledged it (or an earlier seq)."""
+        try:
+            r = self._client.post(batch.url, content=batch.body)
+        except httpx.HTTPError as exc:
+            self.last_error = f"{batch.url}: {type(exc).__name__}: {exc}"
+            return False
+        answer = _json_or_empty(r)
+        if r.status_code == 200 and isinstance(answer.get("acked_seq"), int):
+            self.spool.delete_through(batch.run_id, answer["acked_seq"])
+            self.sent += 1
+            self.last_error = None
+            return True
+        if r.status_code == 409 and isinstance(answer.get("expected_seq"), int):
+            removed = self.spool.delete_through(batch.run_id, answer["expected_seq"] - 1)
+            if removed:
+                self.last_error = None
+                return True
+            self.last_error = (f"run {batch.run_id}: the app expects seq "
+                               f"{answer['expected_seq']}, the spool starts at {batch.seq}")
+            return False
+        self.last_error = f"{batch.url}: HTTP {r.status_code}: {r.text[:200]}"
+        return False
+
+    def _run(self) -> None:
+        backoff = 0.1
+        while not self._stop.is_set():
+            batch = self.spool.first()
+            if batch is None:
+                self._wake.wait(timeout=1.0)
+                self._wake.clear()
+                continue
+            if self.send_one(batch):
+                backoff = 0.1
+                continue
+            self._stop.wait(backoff)
+            backoff = min(backoff * 2.0, self.retry_max_s)
+
+
+def _json_or_empty(r: httpx.Response) -> dict[str, Any]:
+    try:
+        data = r.json()
+    except ValueError:
+        return {}
+    return data if isinstance(data, dict) else {}

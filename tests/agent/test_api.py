@@ -1,0 +1,121 @@
+"""The agent's HTTP API against a real agent (uvicorn on 127.0.0.1, the sim robot)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import httpx
+import pytest
+from fastapi import FastAPI
+
+from planners.agent.app import create_agent_app
+from planners.agent.backends import make_backend
+from planners.agent.settings import AgentSettings
+from planners.registry import PLANNERS
+from tests.agent.helpers import auth, serve, wait_for
+
+RUN = {"trial_id": 3, "planner": "ped-linear", "scenario": "cross",
+       "start_positions": [2, 0, 1], "seed": 4, "time_limit_s": 30.0}
+
+
+@contextmanager
+def live_agent(settings: AgentSettings) -> Iterator[tuple[httpx.Client, FastAPI]]:
+    app = create_agent_app(settings, make_backend)
+    with serve(app) as url, httpx.Client(base_url=url, headers=auth(), timeout=60) as client:
+        yield client, app
+
+
+@pytest.fixture
+def agent(agent_settings) -> Iterator[tuple[httpx.Client, FastAPI]]:
+    with live_agent(agent_settings()) as pair:
+        yield pair
+
+
+def test_health_is_open_and_everything_else_needs_the_token(agent) -> None:
+    client, _ = agent
+    base = str(client.base_url)
+    r = httpx.get(f"{base}/health")
+    assert r.status_code == 200 and r.json()["ok"] is True and r.json()["robot"] == "sim"
+    calls = [("GET", "/status"), ("POST", "/runs"), ("POST", "/estop"),
+             ("POST", "/estop/reset"), ("POST", "/heartbeat"), ("GET", "/runs/abc"),
+             ("POST", "/runs/abc/stop"), ("POST", "/runs/abc/resume")]
+    for headers in ({}, auth("wrong-token"), {"Authorization": "Basic eDp5"}):
+        for method, path in calls:
+            r = httpx.request(method, f"{base}{path}", headers=headers, json=RUN)
+            assert r.status_code == 401, (method, path, headers)
+    # nothing was started or latched by the refused calls
+    status = client.get("/status").json()
+    assert status["state"] == "idle" and status["run"] is None and status["estop"] is False
+
+
+def _loc(r: httpx.Response) -> list[list]:
+    assert r.status_code == 422, r.text
+    return [d["loc"] for d in r.json()["detail"]]
+
+
+def test_bad_run_requests_name_the_field_and_start_nothing(agent) -> None:
+    client, app = agent
+    assert ["body", "planner"] in _loc(client.post("/runs", json={**RUN, "planner": "nope"}))
+    r = client.post("/runs", json={**RUN, "planner": "nope"})
+    assert "edge-mpc" in r.json()["detail"][0]["msg"]  # the known names are listed
+    assert ["body", "goal"] in _loc(client.post("/runs", json={**RUN, "goal": [12.0, 4.5]}))
+    assert ["body", "goal"] in _loc(client.post("/runs", json={**RUN, "goal": [5.0, -0.1]}))
+    assert ["body", "robot_start"] in _loc(
+        client.post("/runs", json={**RUN, "robot_start": [-1.0, 4.5, 0.0]}))
+    assert ["body", "start_positions"] in _loc(
+        client.post("/runs", json={**RUN, "start_positions": [0, 0, 1]}))
+    assert ["body", "scenario"] in _loc(client.post("/runs", json={**RUN, "scenario": "x"}))
+    # ped-linear runs on tracked people only
+    assert ["body", "perception"] in _loc(
+        client.post("/runs", json={**RUN, "perception": "lidar"}))
+    assert ["body", "params"] in _loc(
+        client.post("/runs", json={**RUN, "params": {"horizon": 0}}))
+    assert client.get("/status").json()["run"] is None
+    assert app.state.agent.backend.log.snapshot() == []  # never commanded
+
+
+def test_one_run_at_a_time_then_stop(agent) -> None:
+    client, app = agent
+    r = client.post("/runs", json=RUN)
+    assert r.status_code == 201
+    run_id = r.json()["run_id"]
+    assert len(run_id) == 16 and int(run_id, 16) >= 0
+    client.post("/heartbeat", json={"t_s": 0.0})
+    second = client.post("/runs", json={**RUN, "trial_id": 4})
+    assert second.status_code == 409 and run_id in second.json()["detail"]
+    assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["steps"] >= 5, 20)
+    status = client.get("/status").json()
+    assert status["state"] == "running" and status["run"]["run_id"] == run_id
+    assert status["run"]["trial_id"] == 3 and status["last_step_ms"] is not None
+    assert len(status["pose"]) == 3
+    stopped = client.post(f"/runs/{run_id}/stop")
+    assert stopped.status_code == 200 and stopped.json()["state"] == "stopped"
+    assert app.state.agent.backend.log.snapshot()[-1].is_zero
+    assert client.post(f"/runs/{run_id}/stop").status_code == 409  # already ended
+    assert client.get("/runs/unknown").status_code == 404
+    again = client.post("/runs", json={**RUN, "trial_id": 4})
+    assert again.status_code == 201 and again.json()["run_id"] != run_id
+    client.post(f"/runs/{again.json()['run_id']}/stop")
+
+
+def test_crowdattn_rl_runs_under_its_name_or_its_stand_in(agent) -> None:
+    client, _ = agent
+    r = client.post("/runs", json={**RUN, "planner": "crowdattn-rl"})
+    assert r.status_code == 201, r.text
+    status = client.get(f"/runs/{r.json()['run_id']}").json()
+    assert status["planner"] == "crowdattn-rl"
+    if "crowdattn-rl" in PLANNERS:
+        assert "planner_stand_in" not in status
+    else:
+        assert status["planner_stand_in"] == "ped-linear"
+    assert client.post(f"/runs/{r.json()['run_id']}/stop").json()["state"] == "stopped"
+
+
+def test_resume_only_from_paused(agent) -> None:
+    client, _ = agent
+    run_id = client.post("/runs", json=RUN).json()["run_id"]
+    client.post("/heartbeat")
+    r = client.post(f"/runs/{run_id}/resume")
+    assert r.status_code == 409 and "not paused" in r.json()["detail"]
+    client.post(f"/runs/{run_id}/stop")
