@@ -78,7 +78,7 @@ def append(
     last = db.exec(_LAST).first()
     now = utcnow()
     row: dict[str, Any] = {
-        "id": (last[0] or 0) + 1 if last else 1,
+        "id": (last.id or 0) + 1 if last else 1,
         "at": now,
         "utc_offset_min": local_utc_offset_min(now),
         "actor": actor,
@@ -88,7 +88,7 @@ def append(
         "old": encode_value(old),
         "new": encode_value(new),
         "reason": reason,
-        "prev_hash": last[1] if last else GENESIS_HASH,
+        "prev_hash": last.hash if last else GENESIS_HASH,
     }
     row["hash"] = compute_hash(row)
     db.execute(_INSERT, row)

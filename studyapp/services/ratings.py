@@ -83,9 +83,9 @@ _BY_TOKEN_AND_BLOCK = core_select(
     *_BY_TOKEN.selected_columns,
     core_select(_ST.c.protocol)
     .select_from(_B.join(_S, _S.c.id == _B.c.session_id).join(_ST, _ST.c.id == _S.c.study_id))
-    .where(_B.c.id == bindparam("block_id")).scalar_subquery(),
+    .where(_B.c.id == bindparam("block_id")).scalar_subquery().label("protocol"),
     core_select(_G.c.group_id).where(_G.c.session_id == _BLOCK_SESSION.scalar_subquery(),
-                                _G.c.participant_id == _P.c.id).exists(),
+                                _G.c.participant_id == _P.c.id).exists().label("in_session"),
 ).where(_P.c.token_hash == bindparam("digest"))
 # the row with this client_submission_id and/or the row of this (participant, block, item):
 # both checks in one statement (each side is a unique index)
@@ -109,24 +109,26 @@ def rating_context(*, db: Session, token: str, block_id: object) -> RatingContex
            else conn.execute(_BY_TOKEN, {"digest": digest})).first()
     # found by equality on the digest; the constant-time compare of the stored digest stays
     # (no second hash of the token)
-    if row is None or not hmac.compare_digest(digest, row[2]) or row[3] is not None:
+    if (row is None or not hmac.compare_digest(digest, row.token_hash)
+            or row.withdrawn_at is not None):
         raise NotFound("unknown or expired participant link")
     if not is_id:
         raise Invalid("must be a block id", field="block_id")
     assert isinstance(block_id, int)
-    if row[4] is None:
+    if row.protocol is None:
         raise Invalid(f"block {block_id} does not exist", field="block_id")
-    if not row[5]:
+    if not row.in_session:
         raise NotFound(f"block {block_id} not found for this participant")
-    keys = tuple(str(i["key"]) for i in row[4]["rating_items"])
-    return RatingContext(participant_id=int(row[0]), participant_code=str(row[1]),
+    keys = tuple(str(i["key"]) for i in row.protocol["rating_items"])
+    return RatingContext(participant_id=int(row.id), participant_code=str(row.code),
                          block_id=block_id, item_keys=keys)
 
 
 def _public(row: Any, code: str) -> RatingPublic:
     """A rating row of ``_RATING_COLS`` (a Core ``Row``) as its public model."""
-    return RatingPublic(id=row[0], participant_code=code, block_id=row[2], item=row[3],
-                        value=row[4], client_submission_id=row[5], submitted_at=row[6])
+    return RatingPublic(id=row.id, participant_code=code, block_id=row.block_id, item=row.item,
+                        value=row.value, client_submission_id=row.client_submission_id,
+                        submitted_at=row.submitted_at)
 
 
 def _store(
@@ -136,9 +138,10 @@ def _store(
     conn = db.connection()
     rows = conn.execute(_CID_OR_SAME_ITEM, {"cid": cid, "pid": ctx.participant_id,
                                             "block_id": ctx.block_id, "item": item}).all()
-    existing = next((r for r in rows if r[5] == cid), None)
+    existing = next((r for r in rows if r.client_submission_id == cid), None)
     if existing is not None:
-        same = tuple(existing[1:5]) == (ctx.participant_id, ctx.block_id, item, value)
+        same = ((existing.participant_id, existing.block_id, existing.item, existing.value)
+                == (ctx.participant_id, ctx.block_id, item, value))
         if not same:
             raise Conflict(f"client_submission_id {cid!r} was used for a different rating")
         return _public(existing, ctx.participant_code), False

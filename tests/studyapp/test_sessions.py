@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlmodel import col, select
 
 from studyapp.core.db import Database
 from studyapp.errors import Conflict, Invalid
 from studyapp.models import (
+    AuditLog,
     SessionCreate,
     SessionStatus,
     SessionUpdate,
+    Trial,
     TrialOutcome,
     TrialStatus,
     TrialUpdate,
@@ -179,3 +182,36 @@ def test_session_progress(seeded: Seeded, database: Database) -> None:
     assert (prog[1].blocks[1].rated_items, prog[1].blocks[1].complete) == (["comfort"], False)
     assert [p.blocks_complete for p in prog[:2]] == [1, 0]
     assert [p.withdrawn for p in prog] == [False] * 5 + [True]
+
+
+def test_manual_outcome_is_one_step_and_a_correction_needs_a_reason(
+    database: Database, seeded: Seeded
+) -> None:
+    with database.write() as s:
+        block_id = sessions.session_blocks(db=s, session_id=seeded.session.id or 0)[0].id
+        first = s.exec(select(Trial).where(Trial.block_id == block_id)
+                       .order_by(col(Trial.seq))).first()
+        assert first is not None and first.status is TrialStatus.scheduled
+        tid = first.id or 0
+        t = sessions.record_trial_outcome(db=s, trial_id=tid, status=TrialStatus.completed,
+                                          outcome=None, notes="fine", reason="", actor=ACTOR)
+        assert t.status is TrialStatus.completed and t.notes == "fine"
+        rows = s.exec(select(AuditLog).where(AuditLog.entity == "trial",
+                                             AuditLog.entity_id == str(tid))).all()
+        # one status row (scheduled -> completed, no detour through running) and the notes
+        assert [(r.field, r.old, r.new) for r in rows] == [
+            ("status", '"scheduled"', '"completed"'), ("notes", '""', '"fine"')]
+        with pytest.raises(Invalid) as err:
+            sessions.record_trial_outcome(db=s, trial_id=tid, status=TrialStatus.aborted,
+                                          outcome=None, notes="changed", reason="",
+                                          actor=ACTOR)
+        assert err.value.field == "reason"
+        s.rollback()
+        t = sessions.record_trial_outcome(db=s, trial_id=tid, status=TrialStatus.aborted,
+                                          outcome=None, notes="changed", reason="typo",
+                                          actor=ACTOR)
+        assert t.status is TrialStatus.completed and t.notes == "changed"  # status kept
+        # the JSON route's mark_trial keeps the same rule
+        with pytest.raises(Invalid):
+            sessions.mark_trial(db=s, trial_id=tid, actor=ACTOR,
+                                data=TrialUpdate(status=TrialStatus.completed, notes="x"))
