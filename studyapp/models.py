@@ -535,6 +535,17 @@ class RatingCreate(RatingBase):
     client_submission_id: str = Field(min_length=8, max_length=64, regex=r"^[A-Za-z0-9_.:/-]+$")
 
 
+class BlockRatingsCreate(SQLModel):
+    """One rating screen (every item of one block) from the participant form.
+
+    ``values`` maps item key -> value 1..7; rows are stored under
+    ``f"{client_submission_id}:{item}"``, so a resent screen stores nothing twice.
+    """
+
+    values: dict[str, StrictInt] = Field(max_length=32)
+    client_submission_id: str = Field(min_length=8, max_length=47, regex=r"^[A-Za-z0-9_.-]+$")
+
+
 class Rating(SQLModel, table=True):
     __table_args__ = (
         UniqueConstraint("participant_id", "block_id", "item", name="uq_rating_pbi"),

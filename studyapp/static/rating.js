@@ -1,10 +1,10 @@
 // Participant rating form: one screen per block, submissions queued offline.
 //
 // Every screen submission gets a client id (crypto.randomUUID()) once, when the participant
-// taps "Submit"; it is written to localStorage *before* the first send, and each of its
-// items is removed only when the server answers 2xx. Retries reuse the same ids, so the
-// server stores each rating once. A block shows "saved" only after the server confirmed
-// every item of it.
+// taps "Submit"; it is written to localStorage *before* the first send and removed only when
+// the server answers 2xx. The screen is one POST (every item of the block, stored all or
+// nothing); retries reuse the same id, so the server stores each rating once. A block shows
+// "saved" only after the server confirmed it.
 (function () {
   "use strict";
   const root = document.getElementById("rating-app");
@@ -60,14 +60,14 @@
     }
   }
 
-  // One queue entry per rating screen: {block, items: [{payload, done}], queued_at}. Each
-  // item is one POST (block_id, item, value, client_submission_id = "<uuid>:<item>").
-  async function sendOne(payload) {
+  // One queue entry per rating screen: {id, block, blockId, values, queued_at}, sent as one
+  // POST to <endpoint>/<blockId>/ratings with {values, client_submission_id: id}.
+  async function sendScreen(entry) {
     try {
-      const res = await fetch(endpoint, {
+      const res = await fetch(endpoint + "/" + entry.blockId + "/ratings", {
         method: "POST",
         headers: { "Content-Type": "application/json", "Accept": "application/json" },
-        body: JSON.stringify(payload),
+        body: JSON.stringify({ values: entry.values, client_submission_id: entry.id }),
         credentials: "same-origin",
       });
       if (res.ok) return { state: "saved" };
@@ -86,10 +86,6 @@
     }
   }
 
-  function update(entry) {
-    const q = load().map((x) => (x.id === entry.id ? entry : x));
-    store(q);
-  }
   function drop(entry) { store(load().filter((x) => x.id !== entry.id)); }
 
   async function flush() {
@@ -97,25 +93,17 @@
     flushing = true;
     try {
       for (const entry of load()) {
-        let offline = false, retry = false, error = null;
-        for (const it of entry.items) {
-          if (it.done) continue;
-          const r = await sendOne(it.payload);
-          if (r.state === "saved") { it.done = true; update(entry); }
-          else if (r.state === "offline") { offline = true; break; }
-          else if (r.state === "retry") { retry = true; }
-          else { error = r.msg; break; }
-        }
-        if (error) {
+        const r = await sendScreen(entry);
+        if (r.state === "error") {
           drop(entry);
-          setState(entry.block, "error", error + " Please tell the experimenter.");
-        } else if (entry.items.every((it) => it.done)) {
+          setState(entry.block, "error", r.msg + " Please tell the experimenter.");
+        } else if (r.state === "saved") {
           drop(entry);
           setState(entry.block, "saved", "Saved \u2713");
-        } else if (offline) {
+        } else if (r.state === "offline") {
           setState(entry.block, "queued", "Not sent yet: no connection. It will be sent " +
             "automatically when you are back online.");
-        } else if (retry) {
+        } else {
           setState(entry.block, "queued", "Not sent yet (server busy). Retrying\u2026");
         }
       }
@@ -137,12 +125,10 @@
         return;
       }
       const id = newId();
-      const entry = {
-        id: id, block: block, queued_at: new Date().toISOString(),
-        items: keys.map((k) => ({ done: false, payload: {
-          block_id: blockId, item: k, value: Number(data.get(k)),
-          client_submission_id: id + ":" + k } })),
-      };
+      const values = {};
+      keys.forEach((k) => { values[k] = Number(data.get(k)); });
+      const entry = { id: id, block: block, blockId: blockId, values: values,
+        queued_at: new Date().toISOString() };
       const q = load();
       q.push(entry);
       store(q);

@@ -1,10 +1,10 @@
 """Participant rating form: ``GET /r/{token}`` (no login; the unguessable token is the key).
 
 The page lists the participant's rating screens (one per block of their session, opened once
-the block's trials are marked). ``studyapp/static/rating.js`` posts each rating item to the
-backend's ``POST /api/p/{token}/ratings`` with a client-generated id and queues it in
-localStorage while offline. A token opens only its own participant's forms: an unknown,
-replaced or withdrawn token answers 404.
+the block's trials are marked). ``studyapp/static/rating.js`` posts each screen (every item of
+the block, all or nothing) to the backend's ``POST /api/p/{token}/blocks/{block_id}/ratings``
+with a client-generated id and queues it in localStorage while offline. A token opens only its
+own participant's forms: an unknown, replaced or withdrawn token answers 404.
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ router = APIRouter()
 
 
 def rating_endpoint(token: str) -> str:
-    """Where the form posts one rating item (the backend's JSON route)."""
-    return f"/api/p/{token}/ratings"
+    """The prefix the form posts a screen to (``<prefix>/<block_id>/ratings``)."""
+    return f"/api/p/{token}/blocks"
 
 
 @router.get("/r/{token}", response_class=HTMLResponse)

@@ -143,3 +143,30 @@ def test_service_rejects_other_participants_block(seeded: Seeded, database: Data
             ratings.submit_rating(db=s, token=other.tokens[0], data=RatingCreate(
                 block_id=seeded.blocks[0].id, item="comfort", value=3,
                 client_submission_id="svc-00000001"))
+
+
+def test_form_screen_is_stored_all_or_nothing(client: TestClient, seeded: Seeded,
+                                              database: Database) -> None:
+    """The form's route: a screen whose second item conflicts stores not even the first."""
+    token, block = seeded.tokens[0], seeded.blocks[0].id
+    url = f"/api/p/{token}/blocks/{block}/ratings"
+    first, second = seeded.items  # the paper's two items, in the protocol's order
+    r = client.post(f"/api/p/{token}/ratings", json={
+        "block_id": block, "item": second, "value": 2, "client_submission_id": "item-0000001"})
+    assert r.status_code == 200, r.text
+    r = client.post(url, json={"values": {first: 5, second: 6},
+                               "client_submission_id": "screen-000001"})
+    assert r.status_code == 409 and second in r.json()["detail"]
+    assert n_ratings(database) == 1  # the first item was rolled back with the second
+    # a full screen on another block: both stored, and a resend stores nothing twice
+    other = seeded.blocks[1].id
+    body = {"values": {first: 5, second: 6}, "client_submission_id": "screen-000002"}
+    r1 = client.post(f"/api/p/{token}/blocks/{other}/ratings", json=body)
+    r2 = client.post(f"/api/p/{token}/blocks/{other}/ratings", json=body)
+    assert r1.status_code == r2.status_code == 200
+    assert r1.json() == r2.json() and {x["item"]: x["value"] for x in r1.json()} == {
+        first: 5, second: 6}
+    assert n_ratings(database) == 3
+    r = client.post(f"/api/p/{token}/blocks/{other}/ratings",
+                    json={"values": {first: 8}, "client_submission_id": "screen-000003"})
+    assert r.status_code == 422

@@ -237,7 +237,7 @@ def test_rating_page_blocks_open_after_marking(console):
     page = r.context["page"]
     assert isinstance(page, pages.RatingPage)
     assert [b.state for b in page.blocks] == ["pending"] * 4
-    assert page.endpoint == "/api/p/" + links[0][1].rsplit("/", 1)[1] + "/ratings"
+    assert page.endpoint == "/api/p/" + links[0][1].rsplit("/", 1)[1] + "/blocks"
     assert [s.key for s in page.scales] == ["naturalness", "comfort"]
     assert 'name="viewport"' in r.text
     # mark the first block's three trials

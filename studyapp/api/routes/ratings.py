@@ -1,7 +1,9 @@
 """Ratings: participants submit with their token (no login); experimenters list them.
 
-``POST /api/p/{token}/ratings`` (the hot path) answers 200 with the stored rating, also for a
-repeat of the same ``client_submission_id`` (nothing is stored twice).
+``POST /api/p/{token}/ratings`` (one item; the load benchmark's hot path) answers 200 with the
+stored rating, also for a repeat of the same ``client_submission_id`` (nothing is stored
+twice). ``POST /api/p/{token}/blocks/{block_id}/ratings`` stores one rating screen (every item
+of the block) all or nothing: what the participant form sends.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from fastapi import APIRouter, Depends, Request
 from sqlmodel import Session
 
 from studyapp.api.deps import Reader, SessionDep, get_db
-from studyapp.models import RatingCreate, RatingPublic
+from studyapp.models import BlockRatingsCreate, RatingCreate, RatingPublic
 from studyapp.services import ratings as svc
 
 router = APIRouter(tags=["ratings"])
@@ -37,6 +39,17 @@ async def submit_rating(token: str, body: RatingCreate, session: HotSessionDep) 
     # the event loop, which saves the thread hops that dominated the load benchmark
     rating, _created = svc.submit_rating(db=session, token=token, data=body)
     return rating
+
+
+@router.post("/api/p/{token}/blocks/{block_id}/ratings")
+async def submit_block_ratings(token: str, block_id: int, body: BlockRatingsCreate,
+                               session: HotSessionDep) -> list[RatingPublic]:
+    """One rating screen (the participant form): every item of the block, all or nothing
+    (a 4xx stores none of them); a repeat of the same ``client_submission_id`` answers the
+    stored rows."""
+    return svc.submit_block_ratings(db=session, token=token, block_id=block_id,
+                                    values=body.values,
+                                    client_submission_id=body.client_submission_id)
 
 
 @router.get("/api/ratings")
