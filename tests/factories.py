@@ -234,3 +234,42 @@ def rate_block(client: TestClient, token_path: str, block_id: int, values: dict[
     r = client.post(f"/api/p/{token}/blocks/{block_id}/ratings",
                     json={"values": values, "client_submission_id": cid})
     assert r.status_code == 200, r.text
+
+def lidar_scan(
+    robot_xy: Any, ped_pos_m: Any, ped_vel_mps: Any, rng: Any = None, **kwargs: Any
+) -> tuple[Any, Any]:
+    """A simulated scan for planner tests: ``(points (M, 2), velocity of the person hit (M, 2))``.
+
+    :func:`planners.sim.lidar.simulate_scan` (the one LiDAR simulator) plus the hit
+    pedestrians' velocities, as the simulator's ``true`` velocity mode gives them.
+    """
+    import numpy as np
+
+    from planners.sim.lidar import simulate_scan
+
+    points, hit = simulate_scan(robot_xy, ped_pos_m, rng=rng, **kwargs)
+    return points, np.asarray(ped_vel_mps, dtype=float).reshape(-1, 2)[hit]
+
+
+def make_traj(tracks: dict[int, tuple[int, Any]], dt_s: float = 0.1) -> Any:
+    """Trajectories from ``{ped_id: (first_frame, (k, 2) positions)}``; finite-difference v."""
+    import numpy as np
+
+    from planners.types import Trajectories
+
+    rows = []
+    for pid, (f0, pos) in tracks.items():
+        pos = np.asarray(pos, float)
+        vel = np.gradient(pos, dt_s, axis=0) if len(pos) > 1 else np.zeros_like(pos)
+        rows += [(f0 + k, pid, *pos[k], *vel[k]) for k in range(len(pos))]
+    a = np.array(sorted(rows, key=lambda r: (r[0], r[1])), dtype=float).reshape(-1, 6)
+    return Trajectories(
+        "test", dt_s, a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), a[:, 2:4], a[:, 4:6]
+    )
+
+
+def line(p0: Any, p1: Any, n: int) -> Any:
+    """(n, 2) points evenly from ``p0`` to ``p1`` (both included)."""
+    import numpy as np
+
+    return np.linspace(np.asarray(p0, float), np.asarray(p1, float), n)
