@@ -235,6 +235,7 @@ def rate_block(client: TestClient, token_path: str, block_id: int, values: dict[
                     json={"values": values, "client_submission_id": cid})
     assert r.status_code == 200, r.text
 
+
 def lidar_scan(
     robot_xy: Any, ped_pos_m: Any, ped_vel_mps: Any, rng: Any = None, **kwargs: Any
 ) -> tuple[Any, Any]:
