@@ -25,11 +25,12 @@ TOKEN = "robot-token-1"
 
 
 @contextmanager
-def serve(app: FastAPI) -> Iterator[str]:
-    """Run ``app`` under a real uvicorn on 127.0.0.1 (lifespan on); yields the base URL."""
+def serve(app: FastAPI, port: int = 0) -> Iterator[str]:
+    """Run ``app`` under a real uvicorn on 127.0.0.1 (lifespan on; a free port unless
+    ``port``); yields the base URL."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind(("127.0.0.1", 0))
+    sock.bind(("127.0.0.1", port))
     port = sock.getsockname()[1]
     server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
@@ -88,6 +89,13 @@ class Receiver:
             return answer(200, {"acked_seq": len(stored) - 1})
 
         return app
+
+
+def free_port() -> int:
+    """A port of 127.0.0.1 that nothing listens on (now)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
 
 
 def auth(token: str = TOKEN) -> dict[str, str]:

@@ -1,0 +1,154 @@
+"""Safety rules against a real agent (uvicorn on 127.0.0.1, sim robot, 10 Hz wall clock).
+
+Times are measured here with ``time.monotonic()`` against the sim backend's command log (the
+arrival time of every command the robot got).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from planners.registry import PlannerSpec, register
+from planners.types import HolonomicAction, Observation, PlanResult
+from tests.agent.helpers import Receiver, serve, wait_for
+from tests.agent.test_api import RUN, live_agent
+
+
+class FaultyPlanner:
+    """Drives at the goal; raises at step ``fail_at`` or sleeps ``sleep_s`` from then on."""
+
+    kinematics = "holonomic"
+
+    def __init__(self, name: str, fail_at: int, sleep_s: float = 0.0) -> None:
+        self.name = name
+        self.fail_at = fail_at
+        self.sleep_s = sleep_s
+        self.calls = 0
+
+    def reset(self, *, scene: str, goal_m: np.ndarray, dt_s: float) -> None:
+        self.calls = 0
+
+    def act(self, obs: Observation) -> PlanResult:
+        self.calls += 1
+        if self.calls >= self.fail_at:
+            if not self.sleep_s:
+                raise RuntimeError("injected planner fault")
+            time.sleep(self.sleep_s)
+        d = obs.goal_m - obs.robot_pos_m
+        v = d / np.hypot(*d) * 0.5
+        return PlanResult(HolonomicAction(v[0], v[1]), {"mpc": 0.0})
+
+
+register(PlannerSpec(name="test-raises", perceptions=("perfect",),
+                     build=lambda spec: FaultyPlanner(spec.name, fail_at=6)))
+register(PlannerSpec(name="test-slow", perceptions=("perfect",),
+                     build=lambda spec: FaultyPlanner(spec.name, fail_at=6, sleep_s=0.15)))
+
+
+def first_zero_after(log, t0: float):
+    """The first command after monotonic time ``t0`` that is zero, with all later ones zero."""
+    after = [c for c in log if c.t_mono_s > t0]
+    for i, c in enumerate(after):
+        if all(x.is_zero for x in after[i:]):
+            return c
+    return None
+
+
+def test_heartbeat_loss_stops_the_robot_within_timeout_plus_one_step(agent_settings) -> None:
+    with live_agent(agent_settings()) as (client, app):
+        backend = app.state.agent.backend
+        run_id = client.post("/runs", json={**RUN, "planner": "edge-mpc"}).json()["run_id"]
+        for _ in range(6):  # 1.5 s of a live link
+            client.post("/heartbeat")
+            time.sleep(0.25)
+        assert client.get(f"/runs/{run_id}").json()["state"] == "running"
+        client.post("/heartbeat")
+        t_last = time.monotonic()  # the last heartbeat has been received by now
+        assert wait_for(lambda: client.get("/status").json()["state"] == "paused", 5)
+        status = client.get("/status").json()
+        assert status["paused_reason"] == "link lost"
+        time.sleep(0.5)
+        log = backend.log.snapshot()
+        moving = [c for c in log if c.t_mono_s <= t_last and c.speed > 0]
+        assert moving, "the robot was driving while the link was up"
+        stop = first_zero_after(log, t_last)
+        assert stop is not None
+        stop_delay = stop.t_mono_s - t_last
+        print(f"heartbeat loss -> zero velocity after {stop_delay:.3f} s")
+        assert stop_delay <= 1.0 + 0.1 + 0.03  # timeout + one step (+ thread wake-up)
+        assert stop_delay >= 1.0 - 0.02  # and not before the timeout
+        assert np.allclose(backend.vel_mps, 0.0)  # the robot stands
+        # heartbeats alone do not resume: only the experimenter's POST /resume
+        for _ in range(4):
+            client.post("/heartbeat")
+            time.sleep(0.1)
+        assert client.get(f"/runs/{run_id}").json()["state"] == "paused"
+        assert client.post(f"/runs/{run_id}/resume").status_code == 200
+        t_resume = time.monotonic()
+        for _ in range(3):
+            client.post("/heartbeat")
+            time.sleep(0.2)
+        assert client.get(f"/runs/{run_id}").json()["state"] == "running"
+        assert any(c.speed > 0 for c in backend.log.snapshot() if c.t_mono_s > t_resume)
+        client.post(f"/runs/{run_id}/stop")
+
+
+def test_estop_zero_at_next_step_aborts_and_latches(agent_settings) -> None:
+    receiver = Receiver()
+    with serve(receiver.app()) as app_url, live_agent(agent_settings()) as (client, app):
+        backend = app.state.agent.backend
+        body = {**RUN, "planner": "edge-mpc", "telemetry_url": f"{app_url}/api/robot/telemetry"}
+        run_id = client.post("/runs", json=body).json()["run_id"]
+        for _ in range(4):
+            client.post("/heartbeat")
+            time.sleep(0.25)
+        t_sent = time.monotonic()
+        assert client.post("/estop").status_code == 200
+        assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["state"] == "aborted", 2)
+        log = backend.log.snapshot()
+        before = [c for c in log if c.t_mono_s <= t_sent]
+        assert before and before[-1].speed > 0  # it was driving
+        after = [c for c in log if c.t_mono_s > t_sent]
+        assert after[0].is_zero and all(c.is_zero for c in after)  # the very next step
+        latency = after[0].t_mono_s - t_sent
+        print(f"e-stop -> zero velocity after {latency * 1e3:.1f} ms")
+        assert latency <= 0.1 + 0.03
+        status = client.get("/status").json()
+        assert status["state"] == "estopped" and status["estop"] is True
+        # latched: no new run until reset, and the robot is not commanded again
+        r = client.post("/runs", json=RUN)
+        assert r.status_code == 409 and "e-stop" in r.json()["detail"]
+        n = len(backend.log.snapshot())
+        time.sleep(0.3)
+        assert len(backend.log.snapshot()) == n
+        assert client.post("/estop/reset").json() == {"estop": False}
+        assert client.get("/status").json()["state"] == "idle"
+        again = client.post("/runs", json=RUN)
+        assert again.status_code == 201
+        client.post(f"/runs/{again.json()['run_id']}/stop")
+        assert wait_for(lambda: any(e["kind"] == "estop" for e in receiver.events(run_id)), 10)
+        kinds = [e["kind"] for e in receiver.events(run_id)]
+        assert kinds[0] == "start" and kinds[-1] == "estop"
+
+
+@pytest.mark.parametrize(("planner", "message"), [
+    ("test-raises", "RuntimeError: injected planner fault"),
+    ("test-slow", "over the 100 ms deadline"),
+])
+def test_planner_fault_fails_the_run_with_zero_velocity(agent_settings, planner: str,
+                                                        message: str) -> None:
+    with live_agent(agent_settings()) as (client, app):
+        backend = app.state.agent.backend
+        run_id = client.post("/runs", json={**RUN, "planner": planner}).json()["run_id"]
+        client.post("/heartbeat")
+        assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["state"] == "failed", 5)
+        status = client.get(f"/runs/{run_id}").json()
+        assert message in status["error"]
+        log = backend.log.snapshot()
+        # five good steps drove; the faulty sixth sent zero, and nothing came after it
+        assert [c.is_zero for c in log] == [False] * 5 + [True]
+        assert status["steps"] == 6
+        assert client.get("/status").json()["state"] == "idle"
