@@ -21,6 +21,8 @@ from typing import Any
 
 from planners.errors import ConfigError
 
+HELP = "crowdattn-rl policy: PPO in ORCA training crowds (train, --eval, --export)"
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=2_000_000, help="environment steps in total "
@@ -99,9 +101,17 @@ def _export(path: Path, ckpt: dict[str, Any], metrics: dict[str, float], out: Pa
     if png.is_file():
         shutil.copyfile(png, curve_dest)
     md = dest.with_suffix(".md")
-    argv = "crowdnav " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    rest = sys.argv[sys.argv.index("rl") + 1:] if "rl" in sys.argv[1:] else sys.argv[1:]
+    argv = "crowdnav train rl " + " ".join(shlex.quote(a) for a in rest)
+    train_cmd = f"crowdnav train rl --steps {tc.get('steps')} --seed {tc.get('seed')}"
+    if tc.get("n_envs") != 32:
+        train_cmd += f" --envs {tc.get('n_envs')}"
+    if tc.get("ppo", {}).get("lr") != 3e-4:
+        train_cmd += f" --lr {tc['ppo']['lr']}"
     md.write_text(
         f"# {dest.name}\n\nWritten by `{argv}` on {record['exported']}.\n\n"
+        f"- training command: `{train_cmd}` (then `--resume` with a larger `--steps`; the "
+        "stored config is reused)\n"
         f"- source checkpoint: `{path}` (training seed {record['seed']}, "
         f"{record['env_steps']} environment steps, {record['update']} PPO updates, "
         f"wall time {float(record['wall_s'] or 0) / 60:.1f} min on the 2-core CPU machine, "

@@ -212,7 +212,7 @@ def human_features(
     else:
         idx = np.argsort(key, axis=1)
     rows = np.arange(B)[:, None]
-    sel = to_frame(rel[rows, idx].reshape(B, -1, 2), ex).reshape(B, idx.shape[1], -1)
+    sel = to_frame(rel[rows, idx].reshape(B, -1, 2), ex).reshape(B, idx.shape[1], config.human_dim)
     mask = valid[rows, idx]
     feats = np.zeros((B, n, config.human_dim), dtype=np.float32)
     feats[:, : idx.shape[1]] = np.where(mask[..., None], sel, 0.0)

@@ -13,10 +13,14 @@ clearance:
     (0.25 m), else 0,
   - predicted collision: with ``p_hat_ik`` person i's constant-velocity prediction ``k``
     steps (``k * pred_dt_s``) ahead, ``k = 1..n_pred``, the term is
-    ``min_{i,k} [|robot_now - p_hat_ik| < collision_dist_m] * collision_reward / 2**k``:
-    the robot's *current* position against people's *future* positions, the earliest
-    predicted overlap counting most (-10 at one step, -5 at two, ..., -0.625 at five) and
-    only the worst person counting (so the term lies in [-10, 0]).
+    ``predicted_weight * min_{i,k} [|robot_now - p_hat_ik| < collision_dist_m] *
+    collision_reward / 2**k``: the robot's *current* position against people's *future*
+    positions (as in Liu et al.), the earliest predicted overlap counting most and only the
+    worst person counting. With ``predicted_weight = 0.1`` the term is -1 at one step ahead,
+    -0.5 at two, ..., -0.0625 at five, so it lies in [-1, 0]. Liu et al.'s unweighted form
+    (-10 at one step) made a few steps in someone's predicted path cost more than a
+    collision: our first run learned to accept collisions (success stuck at 0.72 with 25 %
+    collisions, below driving straight at the goal); hence the weight.
 
 The time-out step gets the non-terminal reward (the episode is cut, not ended).
 """
@@ -40,13 +44,14 @@ class RewardConfig:
     progress_weight: float = REWARD_PROGRESS
     discomfort_dist_m: float = 0.25
     discomfort_weight: float = 0.5
+    predicted_weight: float = 0.1
     collision_dist_m: float = 0.5
     goal_tol_m: float = 0.5
 
     def __post_init__(self) -> None:
         if not (self.collision_dist_m > 0 and self.goal_tol_m > 0):
             raise ConfigError("RewardConfig.collision_dist_m and goal_tol_m must be > 0")
-        if self.discomfort_dist_m < 0 or self.discomfort_weight < 0:
+        if self.discomfort_dist_m < 0 or self.discomfort_weight < 0 or self.predicted_weight < 0:
             raise ConfigError("RewardConfig discomfort distance and weight must be >= 0")
 
 
@@ -97,7 +102,8 @@ def compute_reward(
     )
     n_pred = traj_m.shape[2] - 1
     if n_pred:
-        weights = config.collision_reward / 2.0 ** np.arange(1, n_pred + 1)  # (K,)
+        k = np.arange(1, n_pred + 1)
+        weights = config.predicted_weight * config.collision_reward / 2.0**k  # (K,)
         overlap = dist[:, :, 1:] < config.collision_dist_m  # (B, P, K)
         predicted = np.where(overlap, weights, 0.0).min(axis=(1, 2), initial=0.0)
     else:

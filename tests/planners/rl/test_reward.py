@@ -48,12 +48,12 @@ def test_predicted_collision_earliest_step_of_the_worst_person():
     # person 1.9 m away walking at us at 2 m/s: 1.4, 0.9, 0.4, 0.1, 0.6 m at k = 1..5, so
     # k = 3 (0.75 s) is the first predicted overlap
     r = _reward(5.0, 5.0, (0.0, 0.0), [(1.9, 0.0)], vels=[(-2.0, 0.0)])
-    assert r.predicted[0] == pytest.approx(-20 / 2**3)
+    assert r.predicted[0] == pytest.approx(0.1 * -20 / 2**3)
     # a second person overlapping one step ahead dominates (min, not sum)
     r = _reward(5.0, 5.0, (0.0, 0.0), [(1.9, 0.0), (0.0, -1.0)],
                 vels=[(-2.0, 0.0), (0.0, 3.0)])
-    assert r.predicted[0] == pytest.approx(-20 / 2**1)
-    assert r.reward[0] == pytest.approx(-10.0)
+    assert r.predicted[0] == pytest.approx(0.1 * -20 / 2**1)
+    assert r.reward[0] == pytest.approx(-1.0)
     # walking away: no penalty
     r = _reward(5.0, 5.0, (0.0, 0.0), [(2.0, 0.0)], vels=[(2.0, 0.0)])
     assert r.predicted[0] == 0.0
