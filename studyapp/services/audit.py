@@ -76,9 +76,10 @@ def append(
     still the last row at commit; on other back-ends the last row is read ``FOR UPDATE``.
     """
     last = db.exec(_LAST).first()
+    last_id, last_hash = last if last is not None else (0, GENESIS_HASH)
     now = utcnow()
     row: dict[str, Any] = {
-        "id": (last.id or 0) + 1 if last else 1,
+        "id": (last_id or 0) + 1,
         "at": now,
         "utc_offset_min": local_utc_offset_min(now),
         "actor": actor,
@@ -88,7 +89,7 @@ def append(
         "old": encode_value(old),
         "new": encode_value(new),
         "reason": reason,
-        "prev_hash": last.hash if last else GENESIS_HASH,
+        "prev_hash": last_hash,
     }
     row["hash"] = compute_hash(row)
     db.execute(_INSERT, row)

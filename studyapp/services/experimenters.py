@@ -125,12 +125,12 @@ def authenticate(
     if not ok or user is None or not user.active:
         horizon = now - dt.timedelta(seconds=max(settings.login_window_s,
                                                  settings.login_lockout_s))
-        db.exec(delete(LoginAttempt).where(col(LoginAttempt.at) < horizon))  # type: ignore[call-overload]
+        db.exec(delete(LoginAttempt).where(col(LoginAttempt.at) < horizon))
         db.add(LoginAttempt(username=username, client_ip=client_ip, at=now))
         db.commit()
         raise Unauthorized("wrong username or password")
     db.exec(
-        delete(LoginAttempt).where(  # type: ignore[call-overload]
+        delete(LoginAttempt).where(
             col(LoginAttempt.username) == username, col(LoginAttempt.client_ip) == client_ip
         )
     )

@@ -147,7 +147,7 @@ def withdraw_participant(
         n = db.exec(
             select(func.count()).select_from(Rating).where(Rating.participant_id == p.id)
         ).one()
-        db.exec(delete(Rating).where(col(Rating.participant_id) == p.id))  # type: ignore[call-overload]
+        db.exec(delete(Rating).where(col(Rating.participant_id) == p.id))
         audit.append(db=db, actor=actor, entity="participant", entity_id=p.id,
                      field="ratings", old=f"{n} ratings", new="deleted", reason=reason)
         for name in ("age_band", "robot_familiarity"):

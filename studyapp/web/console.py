@@ -16,12 +16,15 @@ from fastapi.responses import HTMLResponse, RedirectResponse, Response
 from studyapp.core.security import csrf_token, login_session, logout_session
 from studyapp.errors import LoginLocked, Unauthorized
 from studyapp.services import experimenters as experimenters_svc
-from studyapp.web import participants, sessions, studies, views
+from studyapp.web import views
 from studyapp.web.deps import CheckedForm, CurrentUser, DatabaseDep, safe_next
 from studyapp.web.forms import text
 from studyapp.web.pages import DashboardPage, LoginPage
+from studyapp.web.participants import router as participants_router
 from studyapp.web.render import render
 from studyapp.web.responses import see_other
+from studyapp.web.sessions import router as sessions_router
+from studyapp.web.studies import router as studies_router
 
 router = APIRouter()
 
@@ -79,6 +82,6 @@ def dashboard(request: Request, user: CurrentUser, database: DatabaseDep) -> HTM
     )
 
 
-router.include_router(studies.router)
-router.include_router(participants.router)
-router.include_router(sessions.router)
+router.include_router(studies_router)
+router.include_router(participants_router)
+router.include_router(sessions_router)

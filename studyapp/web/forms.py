@@ -8,7 +8,7 @@ from pydantic import ValidationError
 from starlette.datastructures import FormData
 
 from studyapp.errors import FormError
-from studyapp.models import StudyCreate, StudyProtocol, StudyUpdate, paper_protocol
+from studyapp.models import RatingItem, StudyCreate, StudyProtocol, StudyUpdate, paper_protocol
 from studyapp.web.pages import StudyFormValues
 
 
@@ -70,7 +70,9 @@ def _pydantic_errors(exc: ValidationError, errors: dict[str, str]) -> None:
         errors.setdefault(key, e.get("msg", "invalid"))
 
 
-def parse_protocol(form: FormData, *, rating_items: list | None = None) -> StudyProtocol:
+def parse_protocol(
+    form: FormData, *, rating_items: list[RatingItem] | None = None
+) -> StudyProtocol:
     """The protocol from the study form; rating items kept (default: the paper's)."""
     errors: dict[str, str] = {}
     values = dict(
