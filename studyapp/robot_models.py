@@ -2,8 +2,8 @@
 robot runs (one per attempt at a trial), telemetry batches, samples and events.
 
 Size: a sample is one row with scalar columns (``t_s``, pose, velocity, command, step time)
-and the variable-size parts (group polygons, tracked people, downsampled scan) in one compact
-JSON text column ``extra``. 10 Hz x 60 s x 36 trials is ~22k rows a study; a season of studies
+and the variable-size parts (group polygons, tracked people, downsampled scan) packed as float32
+in one blob column ``extra``. 10 Hz x 60 s x 36 trials is ~22k rows a study; a season of studies
 is millions of rows, which SQLite keeps at ~60-200 bytes a row without scans.
 
 Times: ``t_s`` are seconds on the agent's run clock (0 at the run's start); wall-clock columns
@@ -15,9 +15,10 @@ import datetime as dt
 from enum import StrEnum
 from typing import Any, Literal
 
-from pydantic import BaseModel
+import numpy as np
+from pydantic import BaseModel, field_validator
 from pydantic import Field as PydField
-from sqlalchemy import Column, Index, Text, UniqueConstraint
+from sqlalchemy import Column, Index, LargeBinary, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
 from studyapp.models import UTCDateTime
@@ -100,9 +101,10 @@ class TelemetryBatch(SQLModel, table=True):
 
 class RobotSample(SQLModel, table=True):
     """One control step. ``cmd_a, cmd_b`` = (v_mps, omega_radps) for ``cmd_kind`` unicycle,
-    (vx_mps, vy_mps) for holonomic. ``extra`` = compact JSON ``{"g": groups, "p": people,
-    "s": scan}`` (groups ``[[[x, y], ...], ...]``, people ``[[id, x, y, vx, vy], ...]``,
-    scan ``[[x, y], ...]`` or absent), metres and m/s in the field frame."""
+    (vx_mps, vy_mps) for holonomic. ``extra`` = groups, people and scan packed as float32
+    (:func:`studyapp.services.telemetry.pack_extra`: groups ``[[[x, y], ...], ...]``, people
+    ``[[id, x, y, vx, vy], ...]``, scan ``[[x, y], ...]`` or None), metres and m/s in the
+    field frame."""
 
     __tablename__ = "robot_sample"
     __table_args__ = (Index("ix_robot_sample_run_k", "run_pk", "k"),)
@@ -120,7 +122,7 @@ class RobotSample(SQLModel, table=True):
     cmd_b: float
     cmd_kind: str = Field(max_length=16)
     step_ms: float | None = None
-    extra: str = Field(default="{}", sa_column=Column(Text, nullable=False))
+    extra: bytes = Field(default=b"", sa_column=Column(LargeBinary, nullable=False))
 
 
 class RobotEvent(SQLModel, table=True):
@@ -214,8 +216,28 @@ TERMINAL_EVENTS: dict[str, RunState] = {
 }
 
 
+def _points(value: Any, width: int, what: str) -> np.ndarray:
+    """``value`` as an (N, width) float array (N may be 0); ValueError naming ``what``."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what}: numbers in rows of {width} expected") from exc
+    if arr.size == 0:
+        return arr.reshape(0, width)
+    if arr.ndim != 2 or arr.shape[1] != width or not np.isfinite(arr).all():
+        raise ValueError(f"{what}: finite numbers in rows of {width} expected")
+    return arr
+
+
 class SampleIn(BaseModel):
-    """One control step as the agent sends it (docs/robot-link.md, ``Sample``)."""
+    """One control step as the agent sends it (docs/robot-link.md, ``Sample``).
+
+    ``groups`` (polygons of [x, y]), ``people`` ([id, x, y, vx, vy] rows) and ``scan``
+    ([x, y] rows) are checked as numeric arrays (one vectorised check per sample, not one
+    validator per number: this is the telemetry hot path) and kept as float arrays.
+    """
+
+    model_config = {"arbitrary_types_allowed": True}
 
     k: int = PydField(ge=0)
     t_s: float
@@ -224,9 +246,24 @@ class SampleIn(BaseModel):
     cmd: tuple[float, float]
     cmd_kind: CmdKind
     step_ms: float | None = None
-    groups: list[list[tuple[float, float]]] = []
-    people: list[tuple[float, float, float, float, float]] = []
-    scan: list[tuple[float, float]] | None = None
+    groups: list[Any] = []
+    people: Any = PydField(default=None, validate_default=True)
+    scan: Any = None
+
+    @field_validator("groups", mode="after")
+    @classmethod
+    def _groups(cls, v: list[Any]) -> list[np.ndarray]:
+        return [_points(poly, 2, "group polygon") for poly in v]
+
+    @field_validator("people", mode="after")
+    @classmethod
+    def _people(cls, v: Any) -> np.ndarray:
+        return _points([] if v is None else v, 5, "people")
+
+    @field_validator("scan", mode="after")
+    @classmethod
+    def _scan(cls, v: Any) -> np.ndarray | None:
+        return None if v is None else _points(v, 2, "scan")
 
 
 class EventIn(BaseModel):

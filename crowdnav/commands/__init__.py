@@ -20,10 +20,11 @@ COMMANDS: dict[str, str] = {
     "db": "database migrations (crowdnav db upgrade)",
     "audit": "audit log tools (crowdnav audit verify)",
     "loadtest": "benchmark: concurrent rating submissions to a real uvicorn",
+    "bench-telemetry": "benchmark: robot telemetry batches ingested per second (real uvicorn)",
     "agent": "the onboard planner agent (crowdnav agent --robot sim --port 8100)",
 }
 
 
 def module_name(command: str) -> str:
     """The module that implements ``command``."""
-    return f"{__name__}.{command}"
+    return f"{__name__}.{command.replace('-', '_')}"

@@ -81,7 +81,7 @@ def upgrade() -> None:
         sa.Column("cmd_b", sa.Float(), nullable=False),
         sa.Column("cmd_kind", sa.String(length=16), nullable=False),
         sa.Column("step_ms", sa.Float(), nullable=True),
-        sa.Column("extra", sa.Text(), nullable=False),
+        sa.Column("extra", sa.LargeBinary(), nullable=False),
         sa.ForeignKeyConstraint(["run_pk"], ["robot_run.id"]),
         sa.PrimaryKeyConstraint("id"),
     )

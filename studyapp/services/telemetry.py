@@ -17,7 +17,9 @@ import hmac
 import json
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any
 
+import numpy as np
 import pandas as pd
 from sqlalchemy import func, insert, select, update
 from sqlmodel import Session, col
@@ -92,19 +94,57 @@ def _known_token(db: Session, token: str | None) -> bool:
     return any(_token_ok(token, t) for t in db.exec(select(_SETTINGS.c.token)).scalars())
 
 
-def sample_row(run_pk: int, s: SampleIn) -> dict[str, object]:
-    """The ``robot_sample`` row of one validated sample (``extra`` = compact JSON)."""
-    extra: dict[str, object] = {}
-    if s.groups:
-        extra["g"] = s.groups
-    if s.people:
-        extra["p"] = s.people
-    if s.scan is not None:
-        extra["s"] = s.scan
-    return {"run_pk": run_pk, "k": s.k, "t_s": s.t_s, "x_m": s.pose[0], "y_m": s.pose[1],
-            "heading_rad": s.pose[2], "vx_mps": s.vel[0], "vy_mps": s.vel[1],
-            "cmd_a": s.cmd[0], "cmd_b": s.cmd[1], "cmd_kind": s.cmd_kind,
-            "step_ms": s.step_ms, "extra": _dumps(extra)}
+def pack_extra(groups: list[np.ndarray], people: np.ndarray, scan: np.ndarray | None) -> bytes:
+    """Groups (polygons (M_i, 2)), people (P, 5) and scan (S, 2) or None as one blob:
+    int32 header ``[n_groups, M_0, ..., M_{n-1}, P, S or -1]`` then the float32 values in
+    that order (little-endian)."""
+    header = np.array([len(groups), *(len(g) for g in groups), len(people),
+                       -1 if scan is None else len(scan)], dtype="<i4")
+    parts = [header.tobytes(), *(np.asarray(g, "<f4").tobytes() for g in groups),
+             np.asarray(people, "<f4").tobytes()]
+    if scan is not None:
+        parts.append(np.asarray(scan, "<f4").tobytes())
+    return b"".join(parts)
+
+
+def unpack_extra(blob: bytes) -> tuple[list[Any], list[Any], list[Any] | None]:
+    """:func:`pack_extra` back as lists (groups, people, scan or None), values rounded to
+    float32 precision."""
+    if not blob:
+        return [], [], None
+    n = int(np.frombuffer(blob, "<i4", count=1)[0])
+    head = np.frombuffer(blob, "<i4", count=n + 3)
+    lens, n_people, n_scan = head[1:n + 1], int(head[n + 1]), int(head[n + 2])
+    vals = np.frombuffer(blob, "<f4", offset=4 * (n + 3)).astype(np.float64)
+    pos, groups = 0, []
+    for m in lens:
+        groups.append(np.round(vals[pos:pos + 2 * m], 6).reshape(-1, 2).tolist())
+        pos += 2 * int(m)
+    people = np.round(vals[pos:pos + 5 * n_people], 6).reshape(-1, 5).tolist()
+    pos += 5 * n_people
+    scan = None if n_scan < 0 else np.round(vals[pos:pos + 2 * n_scan], 6).reshape(-1, 2).tolist()
+    return groups, people, scan
+
+
+_SAMPLE_SQL = ("INSERT INTO robot_sample (run_pk, k, t_s, x_m, y_m, heading_rad, vx_mps, vy_mps, "
+               "cmd_a, cmd_b, cmd_kind, step_ms, extra) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)")
+
+
+def sample_tuple(run_pk: int, s: SampleIn) -> tuple[object, ...]:
+    """The ``robot_sample`` row of one validated sample, in :data:`_SAMPLE_SQL` order."""
+    return (run_pk, s.k, s.t_s, s.pose[0], s.pose[1], s.pose[2], s.vel[0], s.vel[1], s.cmd[0],
+            s.cmd[1], s.cmd_kind, s.step_ms, pack_extra(s.groups, s.people, s.scan))
+
+
+def _insert_samples(db: Session, run_pk: int, samples: list[SampleIn]) -> None:
+    rows = [sample_tuple(run_pk, s) for s in samples]
+    conn = db.connection()
+    if conn.dialect.name == "sqlite":  # straight executemany on sqlite3: the hot path
+        conn.connection.driver_connection.executemany(_SAMPLE_SQL, rows)  # type: ignore[union-attr]
+        return
+    names = ("run_pk", "k", "t_s", "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps", "cmd_a",
+             "cmd_b", "cmd_kind", "step_ms", "extra")
+    db.execute(_INSERT_SAMPLES, [dict(zip(names, r, strict=True)) for r in rows])
 
 
 def ingest_batch(*, db: Session, token: str | None, batch: TelemetryBatchIn) -> IngestResult:
@@ -122,7 +162,7 @@ def ingest_batch(*, db: Session, token: str | None, batch: TelemetryBatchIn) -> 
         raise SeqGap(f"batch {batch.seq} of run {batch.run_id} arrived before {acked + 1}",
                      expected_seq=acked + 1)
     if batch.samples:
-        db.execute(_INSERT_SAMPLES, [sample_row(run_pk, s) for s in batch.samples])
+        _insert_samples(db, run_pk, batch.samples)
     if batch.events:
         db.execute(_INSERT_EVENTS, [{"run_pk": run_pk, "t_s": e.t_s, "kind": e.kind,
                                      "detail": e.detail} for e in batch.events])
@@ -142,16 +182,16 @@ def ingest_batch(*, db: Session, token: str | None, batch: TelemetryBatchIn) -> 
 
 
 # --------------------------------------------------------------------------- reading the log
-def _decode(extras: Iterable[str]) -> tuple[list[object], list[object], list[object]]:
-    g: list[object] = []
-    p: list[object] = []
-    s: list[object] = []
+def _decode(extras: Iterable[bytes]) -> tuple[list[Any], list[Any], list[Any]]:
+    g: list[Any] = []
+    p: list[Any] = []
+    sc: list[Any] = []
     for raw in extras:
-        d = json.loads(raw)
-        g.append(d.get("g", []))
-        p.append(d.get("p", []))
-        s.append(d.get("s"))
-    return g, p, s
+        groups, people, scan = unpack_extra(raw)
+        g.append(groups)
+        p.append(people)
+        sc.append(scan)
+    return g, p, sc
 
 
 def samples_frame(*, db: Session, run_pk: int, after_id: int = 0,
@@ -184,7 +224,7 @@ def sample_count(*, db: Session, run_pk: int) -> int:
 def store_samples(*, db: Session, run_pk: int, samples: list[SampleIn]) -> None:
     """Insert samples (no commit): the bag import's path into the same table."""
     if samples:
-        db.execute(_INSERT_SAMPLES, [sample_row(run_pk, s) for s in samples])
+        _insert_samples(db, run_pk, samples)
 
 
 # --------------------------------------------------------------------------- log tables
@@ -250,11 +290,10 @@ def log_frames(*, db: Session, trial_ids: list[int]) -> tuple[pd.DataFrame, pd.D
         rows = db.execute(select(_SAMPLES).where(_SAMPLES.c.run_pk == run.id)
                           .order_by(_SAMPLES.c.k, _SAMPLES.c.id)).mappings().all()
         for r in rows:
-            extra = json.loads(r["extra"])
+            groups, people, scan = unpack_extra(r["extra"])
             samples.append({**meta, **{k: r[k] for k in SAMPLE_COLUMNS[:11]},
-                            "groups": _dumps(extra.get("g", [])),
-                            "people": _dumps(extra.get("p", [])),
-                            "scan": _dumps(extra["s"]) if "s" in extra else None})
+                            "groups": _dumps(groups), "people": _dumps(people),
+                            "scan": None if scan is None else _dumps(scan)})
         for e in run_events(db=db, run_pk=run.id or 0):
             events.append({**meta, "t_s": e.t_s, "kind": e.kind, "detail": e.detail})
     return _coerce_log(pd.DataFrame(samples), "robot_samples"), \
