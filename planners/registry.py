@@ -183,11 +183,29 @@ _MPC_METHODS: dict[str, tuple[tuple[str, ...], PipelineStages]] = {
     "lidar-linear": (_LIDAR, PipelineStages(_PED, _EGG, _LINEAR)),
 }
 # Not yet registered (a later issue): group-conv (G-MPC's 3D-conv image predictor; perfect and
-# lidar: a new predictor factory in a pipeline spec) and crowdattn-rl (perfect: a whole policy
-# with its own build function); they register through ``register`` like any other spec.
+# lidar: a new predictor factory in a pipeline spec); it registers through ``register`` like
+# any other spec.
 
 for _name, (_perceptions, _stages) in _MPC_METHODS.items():
     _REGISTRY[_name] = pipeline_spec(_name, _perceptions, _stages)
+
+
+def _build_crowdattn(spec: PlannerSpec) -> Planner:
+    """The trained crowdattn-rl policy (``planners.rl``; torch is imported only here)."""
+    from planners.rl.planner import build
+
+    return build(spec)
+
+
+_REGISTRY["crowdattn-rl"] = PlannerSpec(
+    name="crowdattn-rl",
+    perceptions=_PERFECT,  # Table I only, as in the paper
+    build=_build_crowdattn,
+    stages={"perception": "pedestrians", "grouping": "none",
+            "representation": "20-nearest-people", "predictor": "constant-velocity",
+            "controller": "attention-gru-ppo-policy"},
+    config={"kinematics": "holonomic", "v_max_mps": 1.75},
+)
 
 PLANNERS: Mapping[str, PlannerSpec] = MappingProxyType(_REGISTRY)
 

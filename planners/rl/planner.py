@@ -1,10 +1,12 @@
 """The registered ``crowdattn-rl`` planner: the trained policy behind the Planner protocol.
 
-Per step (perfect perception: ``obs.ped_pos_m`` / ``obs.ped_vel_mps``):
+Per step (perfect perception: ``obs.ped_pos_m`` / ``obs.ped_vel_mps``), timed as the
+pipeline's stages (:data:`planners.types.STAGES`; ``perception`` reads the observation,
+``grouping`` is none and takes 0 s):
 
 - ``prediction``: constant-velocity positions of every visible person at ``k * pred_dt_s``,
   ``k = 0..5`` (:func:`~planners.rl.features.predict_constant_velocity`);
-- ``perception``: the 9-value robot state and the 20 nearest people in the goal frame
+- ``representation``: the 9-value robot state and the 20 nearest people in the goal frame
   (:mod:`planners.rl.features`);
 - ``mpc`` (the policy): one forward pass of the network with the GRU state carried between
   steps (reset in :meth:`CrowdAttnPlanner.reset`); the *mean* action, so the planner is
@@ -24,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -46,6 +49,9 @@ from planners.types import (
     PlanResult,
     UnicycleAction,
 )
+
+if TYPE_CHECKING:
+    from planners.registry import PlannerSpec
 
 NAME = "crowdattn-rl"
 
@@ -98,9 +104,10 @@ class CrowdAttnPlanner:
         t0 = time.perf_counter()
         pos = np.asarray(obs.ped_pos_m, float).reshape(1, -1, 2)
         vel = np.asarray(obs.ped_vel_mps, float).reshape(1, -1, 2)
+        robot = np.asarray(obs.robot_pos_m, float).reshape(1, 2)
+        t_perception = time.perf_counter()
         traj = predict_constant_velocity(pos, vel, fc.n_pred, fc.pred_dt_s)
         t1 = time.perf_counter()
-        robot = np.asarray(obs.robot_pos_m, float).reshape(1, 2)
         state, ex = robot_state(
             robot, np.asarray(obs.robot_vel_mps, float).reshape(1, 2),
             np.array([obs.robot_heading_rad]), np.asarray(obs.goal_m, float).reshape(1, 2),
@@ -121,22 +128,12 @@ class CrowdAttnPlanner:
                                          self.omega_max_radps, self._dt_s)
             action = UnicycleAction(v[0], w[0])
         t3 = time.perf_counter()
-        return PlanResult(action, {"prediction": t1 - t0, "perception": t2 - t1, "mpc": t3 - t2})
+        return PlanResult(action, {
+            "perception": t_perception - t0, "grouping": 0.0, "prediction": t1 - t_perception,
+            "representation": t2 - t1, "mpc": t3 - t2,
+        })
 
 
-def build(spec: object) -> Planner:
-    """``PlannerSpec.build``: a :class:`CrowdAttnPlanner` from ``spec.name`` / ``spec.config``."""
-    return CrowdAttnPlanner(name=spec.name, **dict(spec.config))  # type: ignore[attr-defined]
-
-
-def register_crowdattn() -> None:
-    """Register ``crowdattn-rl`` (perfect perception, as in the paper's Table I)."""
-    from planners.registry import PlannerSpec, register
-
-    register(PlannerSpec(
-        name=NAME, perceptions=("perfect",), build=build,
-        stages={"perception": "pedestrians", "grouping": "none",
-                "representation": "20-nearest-people", "predictor": "constant-velocity",
-                "controller": "attention-gru-ppo-policy"},
-        config={"kinematics": "holonomic", "v_max_mps": 1.75},
-    ))
+def build(spec: PlannerSpec) -> Planner:
+    """``PlannerSpec.build`` of ``crowdattn-rl`` (registered in :mod:`planners.registry`)."""
+    return CrowdAttnPlanner(name=spec.name, **dict(spec.config))
