@@ -10,7 +10,7 @@ file).
 Timing is the bag's own: the replay clock starts at the first scan's record time and advances
 one control period per ``command``; ``observe`` returns the latest scan recorded at or before
 the clock and the latest odometry at or before it (the first one before any). The replay ends
-(:class:`EndOfRecording`) once the clock passes the last scan by more than one period.
+(:class:`EndOfRecording`) once the clock passes the last scan.
 Commands are logged (``log``), not executed: the robot moved as recorded.
 
 Frames: ``/odom`` gives the pose (x, y, yaw of the quaternion) and the body-frame twist
@@ -96,7 +96,7 @@ def read_bag(path: str | Path) -> BagRecording:
     if not path.exists():
         raise BagFileError(path, "no such bag")
     typestore = get_typestore(Stores.ROS2_HUMBLE)
-    topic = "(metadata)"
+    where = f"topics {SCAN_TOPIC} and {ODOM_TOPIC}"
     scans: list[tuple[int, np.ndarray]] = []
     odom: list[tuple[int, list[float]]] = []
     try:
@@ -112,9 +112,8 @@ def read_bag(path: str | Path) -> BagRecording:
                     raise BagFileError(path, f"topic {name} has type {conn.msgtype}, "
                                              f"expected {msgtype}")
             wanted = [by_topic[SCAN_TOPIC], by_topic[ODOM_TOPIC]]
-            topic = f"{SCAN_TOPIC} / {ODOM_TOPIC}"
             for conn, t_ns, raw in reader.messages(connections=wanted):
-                topic = conn.topic
+                where = f"topic {conn.topic}"
                 msg = typestore.deserialize_cdr(raw, conn.msgtype)
                 if conn.topic == SCAN_TOPIC:
                     scans.append((t_ns, _scan_points(msg)))
@@ -123,8 +122,8 @@ def read_bag(path: str | Path) -> BagRecording:
     except BagFileError:
         raise
     except Exception as exc:  # rosbags, sqlite3, struct, lz4 ...: translated at the boundary
-        raise BagFileError(path, f"cannot read topic {topic} (truncated or corrupt bag?): "
-                                 f"{type(exc).__name__}: {exc}") from exc
+        raise BagFileError(path, f"cannot read {where}: the bag is truncated or corrupt "
+                                 f"({type(exc).__name__}: {exc})") from exc
     for name, rows in ((SCAN_TOPIC, scans), (ODOM_TOPIC, odom)):
         if not rows:
             raise BagFileError(path, f"topic {name} has no messages")
@@ -165,7 +164,7 @@ class BagBackend:
 
     def observe(self) -> RobotObservation:
         rec = self.recording
-        if self.t_s > rec.duration_s + self._dt_s + 1e-9:
+        if self.t_s > rec.duration_s + 1e-6:
             raise EndOfRecording(f"{rec.path} ends at {rec.duration_s:.2f} s")
         eps = 1e-9
         i = int(np.searchsorted(rec.scan_t_s, self.t_s + eps, side="right")) - 1
