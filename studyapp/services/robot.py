@@ -233,11 +233,11 @@ def next_trial(*, db: Session, session_id: int) -> Trial | None:
 
 def run_request(*, trial: Trial, block: Block, telemetry_url: str, seed: int,
                 time_limit_s: float = 60.0) -> dict[str, Any]:
-    """The agent's ``RunRequest`` body for ``trial`` (planner = the block's condition)."""
+    """The agent's ``RunRequest`` body for ``trial`` (planner = the block's condition;
+    ``perception`` left to the agent: the planner's own, LiDAR for edge-mpc)."""
     return {"trial_id": trial.id, "planner": block.condition, "scenario": block.scenario,
             "start_positions": list(trial.start_positions), "params": {}, "seed": seed,
-            "time_limit_s": time_limit_s, "telemetry_url": telemetry_url,
-            "perception": "lidar"}
+            "time_limit_s": time_limit_s, "telemetry_url": telemetry_url}
 
 
 def start_trial_run(*, db: Session, trial_id: int, telemetry_url: str, actor: str,
