@@ -54,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     from planners.agent.backends import make_backend
 
     settings = build_settings(args)
-    if settings.robot == "bag":
+    if settings.robot == "bag" and settings.bag_path is not None:
         from planners.agent.backends.bag import read_bag
 
         read_bag(settings.bag_path)  # a bad bag fails here, with its path and topic

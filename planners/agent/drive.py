@@ -1,27 +1,27 @@
 """A holonomic policy output on a differential-drive robot.
 
 :func:`holonomic_to_unicycle` turns a world-frame velocity ``(vx, vy)`` into ``(v, omega)``
-within the robot's limits:
+within the robot's limits, by the rule the RL planner's own unicycle mode uses
+(:func:`planners.rl.features.holonomic_to_unicycle`, which it calls; one home for the rule):
 
-1. ``speed = min(|(vx, vy)|, v_max)``; below 1 mm/s the command is a stop ``(0, 0)``.
-2. The heading error ``e`` (wrapped to [-pi, pi)) from the robot's heading to the direction
+1. The heading error ``e`` (wrapped to [-pi, pi)) from the robot's heading to the direction
    of ``(vx, vy)``.
-3. ``omega = clip(e / dt, -omega_max, omega_max)``: turn so as to face the wanted direction
+2. ``omega = clip(e / dt, -omega_max, omega_max)``: turn so as to face the wanted direction
    after one control period, as fast as the robot may.
-4. ``v = speed * max(0, cos e)``: drive the part of the wanted velocity that lies along the
-   current heading; never backwards, so a wanted direction more than 90 degrees off is first
-   turned towards on the spot.
+3. ``v = clip(|(vx, vy)| * cos e, 0, v_max)``: drive the part of the wanted velocity that lies
+   along the current heading; never backwards, so a wanted direction more than 90 degrees off
+   is first turned towards on the spot.
+4. A wanted speed under 1e-6 m/s is a stop ``(0, 0)``.
 """
 
 from __future__ import annotations
 
-import math
+import numpy as np
 
+from planners.rl.features import holonomic_to_unicycle as _batch_rule
 from planners.types import HolonomicAction, UnicycleAction
 
 __all__ = ["holonomic_to_unicycle"]
-
-_STOP_MPS = 1e-3
 
 
 def holonomic_to_unicycle(
@@ -33,10 +33,8 @@ def holonomic_to_unicycle(
     dt_s: float,
 ) -> UnicycleAction:
     """``(vx, vy)`` in m/s, world frame -> ``(v_mps, omega_radps)`` (see the module docstring)."""
-    speed = min(math.hypot(action.vx_mps, action.vy_mps), v_max_mps)
-    if speed < _STOP_MPS:
-        return UnicycleAction(0.0, 0.0)
-    err = math.atan2(action.vy_mps, action.vx_mps) - heading_rad
-    err = (err + math.pi) % (2.0 * math.pi) - math.pi
-    omega = max(-omega_max_radps, min(omega_max_radps, err / dt_s))
-    return UnicycleAction(speed * max(0.0, math.cos(err)), omega)
+    v, omega = _batch_rule(
+        np.array([[action.vx_mps, action.vy_mps]]), np.array([heading_rad]),
+        np.array([v_max_mps]), np.array([omega_max_radps]), dt_s,
+    )
+    return UnicycleAction(float(v[0]), float(omega[0]))

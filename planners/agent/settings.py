@@ -38,7 +38,8 @@ class AgentSettings(BaseSettings):
         paper); the others keep their registered kinematics and a holonomic output is turned
         into (v, omega) (:mod:`planners.agent.drive`).
     spool_path : the SQLite telemetry spool.
-    telemetry_batch_s : samples are sent in batches of this many seconds.
+    telemetry_batch_s : samples are sent in batches of this many seconds (0.2 s: the console's
+        live view moves at >= 5 Hz).
     telemetry_timeout_s : HTTP timeout of one telemetry post.
     retry_max_s : longest back-off between telemetry retries.
     bag_path : the ROS 2 bag the ``bag`` backend replays.
@@ -62,7 +63,7 @@ class AgentSettings(BaseSettings):
     omega_max_radps: float = Field(math.radians(45.0), gt=0)
     unicycle_planners: tuple[str, ...] = ("edge-mpc",)
     spool_path: Path = Path("out/agent/spool.sqlite")
-    telemetry_batch_s: float = Field(0.5, gt=0)
+    telemetry_batch_s: float = Field(0.2, gt=0)
     telemetry_timeout_s: float = Field(5.0, gt=0)
     retry_max_s: float = Field(5.0, gt=0)
     bag_path: Path | None = None

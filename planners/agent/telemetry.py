@@ -1,7 +1,7 @@
 """Per-run telemetry: one sample per control step, events, batches with ``seq`` from 0.
 
 A :class:`TelemetryRecorder` collects a run's samples and events and closes a batch every
-``batch_steps`` samples (0.5 s at 10 Hz) and at the run's end; each batch goes to the spool
+``batch_steps`` samples (2, i.e. 0.2 s at 10 Hz) and at the run's end; each batch goes to the spool
 (:class:`planners.agent.spool.TelemetrySpool`) before the sender is woken. The JSON shapes are
 those of ``docs/robot-link.md`` ("Telemetry").
 """

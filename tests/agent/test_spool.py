@@ -62,7 +62,7 @@ def test_batches_survive_an_agent_restart_and_are_resent_in_order(agent_settings
     run_id, n = spool_a_run(settings, url)  # the app is down the whole run
     assert n == 31  # 3 s at 10 Hz, both ends included
     spool = TelemetrySpool(settings.spool_path)
-    assert spool.pending() == [(run_id, s) for s in range(7)]  # 31 samples in batches of 5
+    assert spool.pending() == [(run_id, s) for s in range(16)]  # 31 samples in batches of 2
     spool.close()
 
     receiver = Receiver()
@@ -71,7 +71,7 @@ def test_batches_survive_an_agent_restart_and_are_resent_in_order(agent_settings
             serve(create_agent_app(settings, make_backend)) as agent_url:
         assert wait_for(lambda: httpx.get(f"{agent_url}/status", headers=auth())
                         .json()["spool_pending"] == 0, 20)
-    assert [s for r, s, c in receiver.posts if r == run_id] == list(range(7))
+    assert [s for r, s, c in receiver.posts if r == run_id] == list(range(16))
     assert all(c == 200 for *_, c in receiver.posts)
     assert [s["k"] for s in receiver.samples(run_id)] == list(range(31))
     kinds = [e["kind"] for e in receiver.events(run_id)]
