@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import signal
+import subprocess
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -13,7 +16,7 @@ from planners.agent.app import create_agent_app
 from planners.agent.backends import make_backend
 from planners.agent.settings import AgentSettings
 from planners.registry import PLANNERS
-from tests.agent.helpers import auth, serve, wait_for
+from tests.agent.helpers import TOKEN, auth, free_port, serve, wait_for
 
 RUN = {"trial_id": 3, "planner": "ped-linear", "scenario": "cross",
        "start_positions": [2, 0, 1], "seed": 4, "time_limit_s": 30.0}
@@ -119,3 +122,31 @@ def test_resume_only_from_paused(agent) -> None:
     r = client.post(f"/runs/{run_id}/resume")
     assert r.status_code == 409 and "not paused" in r.json()["detail"]
     client.post(f"/runs/{run_id}/stop")
+
+
+def test_the_agent_command_serves_the_api_as_a_process(tmp_path) -> None:
+    port = free_port()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "crowdnav.cli", "agent", "--robot", "sim", "--port", str(port),
+         "--token", TOKEN, "--spool", str(tmp_path / "spool.sqlite")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        def up() -> bool:
+            try:
+                return httpx.get(f"{base}/health", timeout=1).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        assert wait_for(up, 60, 0.2), proc.stderr.read() if proc.poll() is not None else ""
+        with httpx.Client(base_url=base, headers=auth(), timeout=60) as client:
+            run_id = client.post("/runs", json=RUN).json()["run_id"]
+            client.post("/heartbeat")
+            assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["steps"] >= 3, 20)
+            assert client.post(f"/runs/{run_id}/stop").json()["state"] == "stopped"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 0
+    assert f"robot sim on http://127.0.0.1:{port}" in out
+    assert (tmp_path / "spool.sqlite").exists()
