@@ -14,6 +14,7 @@ from types import ModuleType
 # model name -> module implementing it
 TRAINERS: dict[str, str] = {
     "predictor": "crowdnav.commands.train_predictor",
+    "rl": "crowdnav.commands.train_rl",
 }
 
 

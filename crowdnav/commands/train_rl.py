@@ -1,0 +1,11 @@
+"""``crowdnav train rl``: the crowdattn-rl policy (train, resume, ``--eval``, ``--export``).
+
+``crowdnav train rl --steps N --seed S [--resume] [--out DIR]``; the options and their
+implementation live in :mod:`planners.rl.cli` (also runnable as ``python -m planners.rl.cli``).
+"""
+
+from __future__ import annotations
+
+from planners.rl.cli import HELP, add_arguments, run
+
+__all__ = ["HELP", "add_arguments", "run"]
