@@ -161,13 +161,13 @@ class _Msgs:
         return self.T["std_msgs/msg/String"](data=text)
 
 
-def write_run_bag(*, db: Session, run_pk: int, path: Path, storage: Storage = "mcap") -> Path:
+def write_run_bag(*, session: Session, run_pk: int, path: Path, storage: Storage = "mcap") -> Path:
     """Write the run's log as a ROS 2 bag folder at ``path`` (must not exist)."""
     if storage not in _PLUGINS:
         raise Invalid("mcap or sqlite3", field="storage")
-    run = get_run(db=db, run_pk=run_pk)
-    df = telemetry.samples_frame(db=db, run_pk=run_pk)
-    events = telemetry.run_events(db=db, run_pk=run_pk)
+    run = get_run(session=session, run_pk=run_pk)
+    df = telemetry.samples_frame(session=session, run_pk=run_pk)
+    events = telemetry.run_events(session=session, run_pk=run_pk)
     t0 = int(run.started_at.timestamp() * 1e9)
     m = _Msgs()
     with Writer(path, version=8, storage_plugin=_PLUGINS[storage]) as w:
@@ -202,10 +202,10 @@ def zip_folder(folder: Path) -> bytes:
     return buf.getvalue()
 
 
-def export_run_zip(*, db: Session, run_pk: int, storage: Storage = "mcap") -> bytes:
+def export_run_zip(*, session: Session, run_pk: int, storage: Storage = "mcap") -> bytes:
     """:func:`write_run_bag` into a temporary folder, returned zipped."""
     with tempfile.TemporaryDirectory() as tmp:
-        folder = write_run_bag(db=db, run_pk=run_pk, path=Path(tmp) / f"run{run_pk}",
+        folder = write_run_bag(session=session, run_pk=run_pk, path=Path(tmp) / f"run{run_pk}",
                                storage=storage)
         return zip_folder(folder)
 
@@ -298,38 +298,39 @@ def _unpack(filename: str, data: bytes, into: Path) -> Path:
     raise BagError(f"{name}: expected a zipped bag folder, an .mcap or a .db3 file")
 
 
-def import_bag(*, db: Session, trial_id: int, folder: Path, name: str, digest: str,
+def import_bag(*, session: Session, trial_id: int, folder: Path, name: str, digest: str,
                actor: str) -> RobotRun:
     """Attach the bag at ``folder`` to the trial as a run (state ``imported``); one commit,
     nothing stored on any error."""
-    trial = get_trial(db=db, trial_id=trial_id)
+    trial = get_trial(session=session, trial_id=trial_id)
     samples = read_bag(folder, name=name)
     run_id = f"bag-{digest[:24]}"
-    if db.exec(select(RobotRun).where(RobotRun.run_id == run_id)).first() is not None:
+    if session.exec(select(RobotRun).where(RobotRun.run_id == run_id)).first() is not None:
         raise Conflict(f"{name} is already attached (run {run_id})")
-    session = get_session(db=db, session_id=trial.session_id)
-    study = get_study(db=db, study_id=session.study_id)
-    block = get_or_404(db, Block, trial.block_id, "block")
-    attempt = 1 + int(db.exec(select(func.count()).select_from(RobotRun)
+    study_session = get_session(session=session, session_id=trial.session_id)
+    study = get_study(session=session, study_id=study_session.study_id)
+    block = get_or_404(session, Block, trial.block_id, "block")
+    attempt = 1 + int(session.exec(select(func.count()).select_from(RobotRun)
                               .where(RobotRun.trial_id == trial_id)).one())
     now = utcnow()
     run = RobotRun(run_id=run_id, study_key=study.key, trial_id=trial_id, attempt=attempt,
                    planner=block.condition, state=RunState.imported, source=f"bag:{name}",
                    n_samples=len(samples), started_at=now, ended_at=now)
-    db.add(run)
-    db.flush()
-    telemetry.store_samples(db=db, run_pk=run.id or 0, samples=samples)
-    audit.append(db=db, actor=actor, entity="robot_run", entity_id=run.id, field="*",
+    session.add(run)
+    session.flush()
+    telemetry.store_samples(session=session, run_pk=run.id or 0, samples=samples)
+    audit.append(session=session, actor=actor, entity="robot_run", entity_id=run.id, field="*",
                  new={"run_id": run_id, "trial_id": trial_id, "source": name,
                       "samples": len(samples)})
-    db.commit()
+    session.commit()
     return run
 
 
-def import_upload(*, db: Session, trial_id: int, filename: str, data: bytes,
+def import_upload(*, session: Session, trial_id: int, filename: str, data: bytes,
                   actor: str) -> RobotRun:
     """:func:`import_bag` of an uploaded zip / ``.mcap`` / ``.db3``."""
     with tempfile.TemporaryDirectory() as tmp:
         folder = _unpack(filename, data, Path(tmp))
-        return import_bag(db=db, trial_id=trial_id, folder=folder, name=Path(filename).name,
+        return import_bag(session=session, trial_id=trial_id, folder=folder,
+                          name=Path(filename).name,
                           digest=hashlib.sha256(data).hexdigest(), actor=actor)

@@ -127,11 +127,13 @@ def coerce(df: pd.DataFrame, table: TableName) -> pd.DataFrame:
     return out
 
 
-def _session_meta(db: Session, study_id: int) -> tuple[list[int], dict[int, dict[str, object]]]:
-    study = get_study(db=db, study_id=study_id)
-    versions = {s.id: s for s in db.exec(select(Study).where(Study.key == study.key))}
+def _session_meta(
+    session: Session, study_id: int
+) -> tuple[list[int], dict[int, dict[str, object]]]:
+    study = get_study(session=session, study_id=study_id)
+    versions = {s.id: s for s in session.exec(select(Study).where(Study.key == study.key))}
     meta: dict[int, dict[str, object]] = {}
-    for s in db.exec(select(StudySession).where(col(StudySession.study_id).in_(list(versions)))
+    for s in session.exec(select(StudySession).where(col(StudySession.study_id).in_(list(versions)))
                      .order_by(col(StudySession.id))):
         meta[s.id or 0] = {
             "study_key": study.key,
@@ -149,17 +151,17 @@ def _block_cols(meta: dict[str, object], b: Block) -> dict[str, object]:
             "condition": b.condition, "condition_code": b.code}
 
 
-def ratings_frame(*, db: Session, study_id: int) -> pd.DataFrame:
+def ratings_frame(*, session: Session, study_id: int) -> pd.DataFrame:
     """One row per rating of the study (every version), in rating id order."""
-    _ids, meta = _session_meta(db, study_id)
+    _ids, meta = _session_meta(session, study_id)
     labels = {
         (m.session_id, m.participant_id): g.label
-        for m, g in db.exec(select(GroupMember, GroupRow).join(
+        for m, g in session.exec(select(GroupMember, GroupRow).join(
             GroupRow, col(GroupRow.id) == col(GroupMember.group_id))
             .where(col(GroupMember.session_id).in_(list(meta))))
     }
     rows = []
-    for r, b, p in db.exec(
+    for r, b, p in session.exec(
         select(Rating, Block, Participant)
         .join(Block, col(Block.id) == col(Rating.block_id))
         .join(Participant, col(Participant.id) == col(Rating.participant_id))
@@ -177,11 +179,11 @@ def ratings_frame(*, db: Session, study_id: int) -> pd.DataFrame:
     return coerce(pd.DataFrame(rows, columns=[c.name for c in CODEBOOK["ratings"]]), "ratings")
 
 
-def trials_frame(*, db: Session, study_id: int) -> pd.DataFrame:
+def trials_frame(*, session: Session, study_id: int) -> pd.DataFrame:
     """One row per trial of the study (every version), by session then seq."""
-    _ids, meta = _session_meta(db, study_id)
+    _ids, meta = _session_meta(session, study_id)
     rows = []
-    for t, b in db.exec(
+    for t, b in session.exec(
         select(Trial, Block).join(Block, col(Block.id) == col(Trial.block_id))
         .where(col(Trial.session_id).in_(list(meta)))
         .order_by(col(Trial.session_id), col(Trial.seq))
@@ -197,8 +199,9 @@ def trials_frame(*, db: Session, study_id: int) -> pd.DataFrame:
     return coerce(pd.DataFrame(rows, columns=[c.name for c in CODEBOOK["trials"]]), "trials")
 
 
-def table_frame(*, db: Session, study_id: int, table: TableName) -> pd.DataFrame:
-    return (ratings_frame if table == "ratings" else trials_frame)(db=db, study_id=study_id)
+def table_frame(*, session: Session, study_id: int, table: TableName) -> pd.DataFrame:
+    return (ratings_frame if table == "ratings" else trials_frame)(session=session,
+                                                                   study_id=study_id)
 
 
 def to_bytes(df: pd.DataFrame, fmt: Format) -> bytes:
@@ -252,28 +255,29 @@ def codebook_markdown() -> str:
     return "\n".join(lines)
 
 
-def audit_frame(*, db: Session) -> pd.DataFrame:
-    rows = [e.model_dump() for e in db.exec(select(AuditLog).order_by(col(AuditLog.id)))]
+def audit_frame(*, session: Session) -> pd.DataFrame:
+    rows = [e.model_dump() for e in session.exec(select(AuditLog).order_by(col(AuditLog.id)))]
     return pd.DataFrame(rows, columns=list(AuditLog.model_fields))
 
 
-def study_bundle(*, db: Session, study_id: int) -> bytes:
+def study_bundle(*, session: Session, study_id: int) -> bytes:
     """A zip: ratings and trials (CSV + Parquet), robot_samples and robot_events (the trial
     logs, Parquet), codebook (JSON + Markdown), protocol.json
     (every version), audit_log.csv and audit_verification.json."""
-    study = get_study(db=db, study_id=study_id)
-    versions = list(db.exec(select(Study).where(Study.key == study.key)
+    study = get_study(session=session, study_id=study_id)
+    versions = list(session.exec(select(Study).where(Study.key == study.key)
                             .order_by(col(Study.version))))
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as z:
         for table in TABLES:
-            df = table_frame(db=db, study_id=study_id, table=table)
+            df = table_frame(session=session, study_id=study_id, table=table)
             for fmt in FORMATS:
                 z.writestr(f"{table}.{fmt}", to_bytes(df, fmt))
         from studyapp.services.telemetry import log_frames, study_trial_ids
 
         for name, df in zip(("robot_samples", "robot_events"), log_frames(
-                db=db, trial_ids=study_trial_ids(db=db, study_id=study_id)), strict=True):
+                session=session, trial_ids=study_trial_ids(session=session,
+                                                           study_id=study_id)), strict=True):
             z.writestr(f"{name}.parquet", to_bytes(df, "parquet"))
         z.writestr("codebook.json", json.dumps(codebook_dict(), indent=2))
         z.writestr("codebook.md", codebook_markdown())
@@ -282,6 +286,7 @@ def study_bundle(*, db: Session, study_id: int) -> bytes:
              "description": v.description, "frozen_at":
              v.frozen_at.isoformat() if v.frozen_at else None, "protocol": v.protocol}
             for v in versions], indent=2))
-        z.writestr("audit_log.csv", audit_frame(db=db).to_csv(index=False))
-        z.writestr("audit_verification.json", verify_chain(db=db).model_dump_json(indent=2))
+        z.writestr("audit_log.csv", audit_frame(session=session).to_csv(index=False))
+        z.writestr("audit_verification.json",
+                   verify_chain(session=session).model_dump_json(indent=2))
     return buf.getvalue()

@@ -1,7 +1,8 @@
 """The study app: ``create_app(settings) -> FastAPI``.
 
 JSON API under ``/api`` (OpenAPI at ``/docs``), the HTML console and rating form from
-:mod:`studyapp.web`, one engine per app (``app.state.db``), settings in ``app.state.settings``.
+:mod:`studyapp.web`, one engine per app (``app.state.database``), settings in
+``app.state.settings``.
 Start-up refuses a database that is not at the latest migration (``crowdnav db upgrade``)
 unless ``settings.auto_migrate``. The console is part of the app: if :mod:`studyapp.web`
 does not import, neither does this module.
@@ -55,19 +56,19 @@ async def _handle(_request: Request, exc: Exception) -> JSONResponse:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the app on ``settings`` (default: ``Settings()`` from the environment)."""
     settings = settings or Settings()
-    db = Database.from_settings(settings)
+    database = Database.from_settings(settings)
     try:
         if settings.auto_migrate:
             migrate.upgrade(settings.db_url)
-        migrate.check_schema(db.engine, settings.db_url)
+        migrate.check_schema(database.engine, settings.db_url)
     except BaseException:
-        db.dispose()
+        database.dispose()
         raise
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         yield
-        db.dispose()
+        database.dispose()
 
     app = FastAPI(
         title="crowdnav-study",
@@ -76,7 +77,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         debug=settings.debug,
     )
     app.state.settings = settings
-    app.state.db = db
+    app.state.database = database
     app.add_middleware(
         SessionMiddleware,
         secret_key=settings.secret_key.get_secret_value(),

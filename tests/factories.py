@@ -63,32 +63,32 @@ def migrated_db(path: Path, template: Path | None = None) -> Path:
 
 
 def make_study(
-    db: Session, *, protocol: StudyProtocol | None = None, name: str = "Field study"
+    session: Session, *, protocol: StudyProtocol | None = None, name: str = "Field study"
 ) -> Study:
     return studies.create_study(
-        db=db, data=StudyCreate(name=name, protocol=protocol or paper_protocol(seed=7)),
+        session=session, data=StudyCreate(name=name, protocol=protocol or paper_protocol(seed=7)),
         actor=ACTOR,
     )
 
 
 def make_experimenter(
-    db: Session, *, username: str = "alice", password: str = PASSWORD,
+    session: Session, *, username: str = "alice", password: str = PASSWORD,
     role: Role = Role.admin,
 ) -> Experimenter:
     return experimenters.create_experimenter(
-        db=db, data=ExperimenterCreate(username=username, password=password, role=role),
+        session=session, data=ExperimenterCreate(username=username, password=password, role=role),
         actor=ACTOR,
     )
 
 
 def make_participants(
-    db: Session, *, study_id: int, n: int, prefix: str = "T"
+    session: Session, *, study_id: int, n: int, prefix: str = "T"
 ) -> list[tuple[Participant, str]]:
     """``n`` consenting participants with codes ``{prefix}-001``...; returns (row, token)."""
     out = []
     for i in range(n):
         out.append(participants.register_participant(
-            db=db,
+            session=session,
             data=ParticipantCreate(study_id=study_id, consent_version="v1", consent_given=True,
                                    code=f"{prefix}-{i + 1:03d}", age_band="25-34",
                                    robot_familiarity=3),
@@ -98,7 +98,7 @@ def make_participants(
 
 
 def make_session(
-    db: Session, *, study: Study, people: list[Participant],
+    session: Session, *, study: Study, people: list[Participant],
     session_date: dt.date = dt.date(2026, 5, 4),
 ) -> StudySession:
     """A session with ``people`` split into the protocol's groups in order."""
@@ -107,7 +107,7 @@ def make_session(
     groups = [ids[g * proto.group_size:(g + 1) * proto.group_size]
               for g in range(proto.n_groups)]
     return sessions.start_session(
-        db=db, data=SessionCreate(study_id=study.id or 0, session_date=session_date,
+        session=session, data=SessionCreate(study_id=study.id or 0, session_date=session_date,
                                   groups=groups), actor=ACTOR)
 
 
@@ -126,14 +126,14 @@ class Seeded:
         return self.study.get_protocol().item_keys
 
 
-def seed_study(db: Session, *, prefix: str = "T", protocol: StudyProtocol | None = None,
+def seed_study(session: Session, *, prefix: str = "T", protocol: StudyProtocol | None = None,
                ) -> Seeded:
-    study = make_study(db, protocol=protocol)
+    study = make_study(session, protocol=protocol)
     n = study.get_protocol().n_participants
-    people = make_participants(db, study_id=study.id or 0, n=n, prefix=prefix)
-    session = make_session(db, study=study, people=[p for p, _ in people])
-    blocks = sessions.session_blocks(db=db, session_id=session.id or 0)
-    return Seeded(study=study, session=session, participants=[p for p, _ in people],
+    people = make_participants(session, study_id=study.id or 0, n=n, prefix=prefix)
+    study_session = make_session(session, study=study, people=[p for p, _ in people])
+    blocks = sessions.session_blocks(session=session, session_id=study_session.id or 0)
+    return Seeded(study=study, session=study_session, participants=[p for p, _ in people],
                   tokens=[t for _, t in people], blocks=blocks)
 
 

@@ -103,27 +103,27 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def seed(db: Database, n_unique: int) -> list[Job]:
+def seed(database: Database, n_unique: int) -> list[Job]:
     """Enough sessions for ``n_unique`` distinct ratings; one job per (participant, block,
     item) slot, in session order."""
     proto = paper_protocol(seed=1)
     per_participant = len(proto.scenarios) * len(proto.conditions) * len(proto.item_keys)
     n_sessions = -(-n_unique // (per_participant * proto.n_participants))
     jobs: list[Job] = []
-    with db.write() as s:
-        study = studies.create_study(db=s, actor=ACTOR, data=StudyCreate(
+    with database.write() as s:
+        study = studies.create_study(session=s, actor=ACTOR, data=StudyCreate(
             name="loadtest", protocol=proto))
         for k in range(n_sessions):
-            people = [participants.register_participant(db=s, actor=ACTOR,
+            people = [participants.register_participant(session=s, actor=ACTOR,
                                                         data=ParticipantCreate(
                 study_id=study.id or 0, consent_version="v1", consent_given=True))
                 for _ in range(proto.n_participants)]
             ids = [p.id or 0 for p, _ in people]
             groups = [ids[g * proto.group_size:(g + 1) * proto.group_size]
                       for g in range(proto.n_groups)]
-            session = sessions.start_session(db=s, actor=ACTOR, data=SessionCreate(
+            session = sessions.start_session(session=s, actor=ACTOR, data=SessionCreate(
                 study_id=study.id or 0, session_date=dt.date(2026, 6, 1), groups=groups))
-            for b in sessions.session_blocks(db=s, session_id=session.id or 0):
+            for b in sessions.session_blocks(session=s, session_id=session.id or 0):
                 for i, (p, token) in enumerate(people):
                     for item in proto.item_keys:
                         jobs.append(Job(token, {
@@ -339,9 +339,9 @@ def process_cpu_s(pid: int) -> float | None:
 
 
 # --------------------------------------------------------------------------- report
-def stored(db: Database) -> tuple[Counter[str], int]:
+def stored(database: Database) -> tuple[Counter[str], int]:
     """Rating rows per ``client_submission_id`` and the number of rating audit entries."""
-    with db.read() as s:
+    with database.read() as s:
         cids = Counter(s.exec(select(Rating.client_submission_id)).all())
         n_audit = s.exec(select(func.count()).select_from(AuditLog).where(
             col(AuditLog.entity) == "rating")).one()

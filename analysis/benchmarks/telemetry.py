@@ -66,26 +66,27 @@ class TelemetryBenchConfig:
             raise ValueError("scan_points >= 0")
 
 
-def seed(db: Database, n_runs: int) -> list[str]:
+def seed(database: Database, n_runs: int) -> list[str]:
     """A study with robot settings and ``n_runs`` live runs (one per trial); their run ids."""
     proto = paper_protocol(seed=2)
     per_session = len(proto.scenarios) * len(proto.conditions) * proto.trials_per_block
     run_ids: list[str] = []
-    with db.write() as s:
-        study = studies.create_study(db=s, actor=ACTOR, data=StudyCreate(
+    with database.write() as s:
+        study = studies.create_study(session=s, actor=ACTOR, data=StudyCreate(
             name="bench-telemetry", protocol=proto))
-        robot.set_settings(db=s, study_id=study.id or 0, actor=ACTOR, data=RobotSettingsUpdate(
+        robot.set_settings(session=s, study_id=study.id or 0, actor=ACTOR, data=RobotSettingsUpdate(
             agent_url="http://127.0.0.1:9", token=TOKEN))
         for k in range(-(-n_runs // per_session)):
-            people = [participants.register_participant(db=s, actor=ACTOR, data=ParticipantCreate(
+            people = [participants.register_participant(session=s, actor=ACTOR,
+                                                        data=ParticipantCreate(
                 study_id=study.id or 0, consent_version="v1", consent_given=True))[0]
                 for _ in range(proto.n_participants)]
             ids = [p.id or 0 for p in people]
             groups = [ids[g * proto.group_size:(g + 1) * proto.group_size]
                       for g in range(proto.n_groups)]
-            session = sessions.start_session(db=s, actor=ACTOR, data=SessionCreate(
+            session = sessions.start_session(session=s, actor=ACTOR, data=SessionCreate(
                 study_id=study.id or 0, session_date=dt.date(2026, 6, 1), groups=groups))
-            detail = sessions.session_detail(db=s, session_id=session.id or 0)
+            detail = sessions.session_detail(session=s, session_id=session.id or 0)
             for t in [t for b in detail.blocks for t in b.trials]:
                 if len(run_ids) == n_runs:
                     break

@@ -19,7 +19,7 @@ def run(args: argparse.Namespace) -> int:
     db = Database(make_engine(resolve_url(args.db)))
     try:
         with db.read() as s:
-            result = verify_chain(db=s)
+            result = verify_chain(session=s)
     finally:
         db.dispose()
     if result.ok:

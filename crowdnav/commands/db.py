@@ -47,7 +47,7 @@ def print_demo_login(db_url: str, username: str, password: str | None) -> int:
     db = Database(make_engine(db_url))
     try:
         with db.write() as s:
-            user, pw, study = seed_demo(db=s, username=username, password=password)
+            user, pw, study = seed_demo(session=s, username=username, password=password)
     except ValidationError as exc:
         fields = ", ".join(f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors())
         raise CrowdNavError(f"seed-demo: {fields}") from exc

@@ -37,7 +37,7 @@ def get_settings(request: Request) -> Settings:
 
 
 def get_database(request: Request) -> Database:
-    database: Database = request.app.state.db
+    database: Database = request.app.state.database
     return database
 
 
@@ -79,7 +79,7 @@ def signed_in_experimenter(request: Request, database: DatabaseDep) -> Experimen
         return None
     with database.read() as session:
         try:
-            user: Experimenter | None = get_experimenter(db=session, experimenter_id=uid)
+            user: Experimenter | None = get_experimenter(session=session, experimenter_id=uid)
         except NotFound:
             user = None
     if user is None or not user.active:

@@ -66,7 +66,7 @@ def make_engine(db_url: str, *, busy_timeout_ms: int = 5000, echo: bool = False)
 
 
 class Database:
-    """The app's engine plus session factories (``app.state.db``)."""
+    """The app's engine plus session factories (``app.state.database``)."""
 
     def __init__(self, engine: Engine, *, lock_timeout_s: float = 30.0) -> None:
         self.engine = engine

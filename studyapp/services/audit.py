@@ -61,7 +61,7 @@ def compute_hash(entry: AuditLog | dict[str, Any]) -> str:
 
 def append(
     *,
-    db: Session,
+    session: Session,
     actor: str,
     entity: str,
     entity_id: object,
@@ -75,7 +75,7 @@ def append(
     Call inside a write session (``BEGIN IMMEDIATE`` on SQLite) so the last row read here is
     still the last row at commit; on other back-ends the last row is read ``FOR UPDATE``.
     """
-    last = db.exec(_LAST).first()
+    last = session.exec(_LAST).first()
     last_id, last_hash = last if last is not None else (0, GENESIS_HASH)
     now = utcnow()
     row: dict[str, Any] = {
@@ -92,16 +92,16 @@ def append(
         "prev_hash": last_hash,
     }
     row["hash"] = compute_hash(row)
-    db.execute(_INSERT, row)
+    session.execute(_INSERT, row)
     return int(row["id"])
 
 
-def verify_chain(*, db: Session) -> AuditVerification:
+def verify_chain(*, session: Session) -> AuditVerification:
     """Walk the log in id order; report the first row whose link or hash is wrong."""
     rows = 0
     prev_hash = GENESIS_HASH
     prev_id = 0
-    for entry in db.exec(select(AuditLog).order_by(col(AuditLog.id))):
+    for entry in session.exec(select(AuditLog).order_by(col(AuditLog.id))):
         rows += 1
         problem = None
         if entry.id != prev_id + 1:
@@ -118,7 +118,7 @@ def verify_chain(*, db: Session) -> AuditVerification:
 
 def list_entries(
     *,
-    db: Session,
+    session: Session,
     entity: str | None = None,
     entity_id: object | None = None,
     limit: int = 1000,
@@ -130,4 +130,4 @@ def list_entries(
         q = q.where(AuditLog.entity == entity)
     if entity_id is not None:
         q = q.where(AuditLog.entity_id == str(entity_id))
-    return list(db.exec(q.order_by(col(AuditLog.id)).offset(offset).limit(limit)))
+    return list(session.exec(q.order_by(col(AuditLog.id)).offset(offset).limit(limit)))

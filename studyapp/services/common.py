@@ -12,16 +12,17 @@ from studyapp.services import audit
 M = TypeVar("M", bound=SQLModel)
 
 
-def get_or_404(db: Session, model: type[M], ident: int, label: str) -> M:
+def get_or_404(session: Session, model: type[M], ident: int, label: str) -> M:
     """The ``model`` row with primary key ``ident``; :class:`NotFound` naming ``label``."""
-    row = db.get(model, ident)
+    row = session.get(model, ident)
     if row is None:
         raise NotFound(f"{label} {ident} not found")
     return row
 
 
 def set_audited(
-    db: Session, row: Any, *, entity: str, field: str, value: Any, actor: str, reason: str = "",
+    session: Session, row: Any, *, entity: str, field: str, value: Any, actor: str,
+    reason: str = "",
     redact: bool = False,
 ) -> bool:
     """Set ``row.<field> = value`` with an audit row, if it changes; whether it changed.
@@ -32,7 +33,7 @@ def set_audited(
     old = getattr(row, field)
     if value == old:
         return False
-    audit.append(db=db, actor=actor, entity=entity, entity_id=row.id, field=field,
+    audit.append(session=session, actor=actor, entity=entity, entity_id=row.id, field=field,
                  old="***" if redact and old is not None else old,
                  new="***" if redact and value is not None else value, reason=reason)
     setattr(row, field, value)

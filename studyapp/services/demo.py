@@ -21,22 +21,23 @@ DEMO_STUDY_NAME = "Edge-MPC field study (paper protocol)"
 
 
 def seed_demo(
-    *, db: Session, username: str = "admin", password: str | None = None
+    *, session: Session, username: str = "admin", password: str | None = None
 ) -> tuple[Experimenter, str | None, Study]:
     """Create the admin ``username`` and the paper study unless they exist.
 
     Returns ``(admin, password, study)``; ``password`` is None when the account already
     existed (its password is unchanged), else the given or a generated one.
     """
-    user = db.exec(select(Experimenter).where(Experimenter.username == username)).first()
+    user = session.exec(select(Experimenter).where(Experimenter.username == username)).first()
     new_password = None
     if user is None:
         new_password = password or secrets.token_urlsafe(12)
-        user = create_experimenter(db=db, actor="system:seed-demo", data=ExperimenterCreate(
+        user = create_experimenter(session=session, actor="system:seed-demo",
+                                   data=ExperimenterCreate(
             username=username, password=new_password, role=Role.admin))
-    study = db.exec(select(Study).where(Study.name == DEMO_STUDY_NAME)).first()
+    study = session.exec(select(Study).where(Study.name == DEMO_STUDY_NAME)).first()
     if study is None:
-        study = create_study(db=db, actor="system:seed-demo", data=StudyCreate(
+        study = create_study(session=session, actor="system:seed-demo", data=StudyCreate(
             name=DEMO_STUDY_NAME,
             description="REFERENCE.md section 5: 6 participants in 3 groups of 2; Cross and "
             "Flow; edge-mpc vs crowdattn-rl; 3 trials per planner per scenario; "

@@ -28,9 +28,9 @@ from studyapp.services import audit
 from studyapp.services.common import get_or_404, set_audited
 
 
-def create_experimenter(*, db: Session, data: ExperimenterCreate, actor: str) -> Experimenter:
+def create_experimenter(*, session: Session, data: ExperimenterCreate, actor: str) -> Experimenter:
     """A new account; 409 if the username is taken."""
-    if db.exec(select(Experimenter).where(Experimenter.username == data.username)).first():
+    if session.exec(select(Experimenter).where(Experimenter.username == data.username)).first():
         raise Conflict(f"username {data.username!r} is taken")
     user = Experimenter(
         username=data.username,
@@ -38,49 +38,49 @@ def create_experimenter(*, db: Session, data: ExperimenterCreate, actor: str) ->
         password_hash=hash_password(data.password),
         created_at=utcnow(),
     )
-    db.add(user)
+    session.add(user)
     try:
-        db.flush()
+        session.flush()
     except IntegrityError as exc:
-        db.rollback()
+        session.rollback()
         raise Conflict(f"username {data.username!r} is taken") from exc
-    audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id, field="*",
+    audit.append(session=session, actor=actor, entity="experimenter", entity_id=user.id, field="*",
                  new={"username": user.username, "role": user.role.value})
-    db.commit()
+    session.commit()
     return user
 
 
-def get_experimenter(*, db: Session, experimenter_id: int) -> Experimenter:
-    return get_or_404(db, Experimenter, experimenter_id, "experimenter")
+def get_experimenter(*, session: Session, experimenter_id: int) -> Experimenter:
+    return get_or_404(session, Experimenter, experimenter_id, "experimenter")
 
 
-def list_experimenters(*, db: Session) -> list[Experimenter]:
-    return list(db.exec(select(Experimenter).order_by(col(Experimenter.id))))
+def list_experimenters(*, session: Session) -> list[Experimenter]:
+    return list(session.exec(select(Experimenter).order_by(col(Experimenter.id))))
 
 
 def update_experimenter(
-    *, db: Session, experimenter_id: int, data: ExperimenterUpdate, actor: str
+    *, session: Session, experimenter_id: int, data: ExperimenterUpdate, actor: str
 ) -> Experimenter:
-    user = get_experimenter(db=db, experimenter_id=experimenter_id)
+    user = get_experimenter(session=session, experimenter_id=experimenter_id)
     for name in ("role", "active"):
         value = getattr(data, name)
         if value is not None:
-            set_audited(db, user, entity="experimenter", field=name, value=value, actor=actor)
+            set_audited(session, user, entity="experimenter", field=name, value=value, actor=actor)
     if data.password is not None:
-        audit.append(db=db, actor=actor, entity="experimenter", entity_id=user.id,
+        audit.append(session=session, actor=actor, entity="experimenter", entity_id=user.id,
                      field="password_hash", old="***", new="***")
         user.password_hash = hash_password(data.password)
-    db.add(user)
-    db.commit()
+    session.add(user)
+    session.commit()
     return user
 
 
 def _lock_remaining_s(
-    *, db: Session, settings: Settings, username: str, client_ip: str, now: dt.datetime
+    *, session: Session, settings: Settings, username: str, client_ip: str, now: dt.datetime
 ) -> float:
     n = settings.login_max_failures
     recent = list(
-        db.exec(
+        session.exec(
             select(LoginAttempt.at)
             .where(LoginAttempt.username == username, LoginAttempt.client_ip == client_ip)
             .order_by(col(LoginAttempt.at).desc())
@@ -97,7 +97,7 @@ def _lock_remaining_s(
 
 def authenticate(
     *,
-    db: Session,
+    session: Session,
     settings: Settings,
     username: str,
     password: str,
@@ -113,26 +113,26 @@ def authenticate(
     username = username.strip()[:64]
     client_ip = (client_ip or "unknown")[:64]
     remaining = _lock_remaining_s(
-        db=db, settings=settings, username=username, client_ip=client_ip, now=now
+        session=session, settings=settings, username=username, client_ip=client_ip, now=now
     )
     if remaining > 0:
         raise LoginLocked(
             f"too many failed logins; try again in {int(remaining) + 1} s",
             retry_after_s=remaining,
         )
-    user = db.exec(select(Experimenter).where(Experimenter.username == username)).first()
+    user = session.exec(select(Experimenter).where(Experimenter.username == username)).first()
     ok = verify_password(user.password_hash if user else None, password)
     if not ok or user is None or not user.active:
         horizon = now - dt.timedelta(seconds=max(settings.login_window_s,
                                                  settings.login_lockout_s))
-        db.exec(delete(LoginAttempt).where(col(LoginAttempt.at) < horizon))
-        db.add(LoginAttempt(username=username, client_ip=client_ip, at=now))
-        db.commit()
+        session.exec(delete(LoginAttempt).where(col(LoginAttempt.at) < horizon))
+        session.add(LoginAttempt(username=username, client_ip=client_ip, at=now))
+        session.commit()
         raise Unauthorized("wrong username or password")
-    db.exec(
+    session.exec(
         delete(LoginAttempt).where(
             col(LoginAttempt.username) == username, col(LoginAttempt.client_ip) == client_ip
         )
     )
-    db.commit()
+    session.commit()
     return user

@@ -41,19 +41,19 @@ def new_code() -> str:
 
 
 def register_participant(
-    *, db: Session, data: ParticipantCreate, actor: str
+    *, session: Session, data: ParticipantCreate, actor: str
 ) -> tuple[Participant, str]:
     """Register with consent; returns ``(participant, token)`` (the token is not stored)."""
     if not data.consent_given:
         raise Invalid("consent is required to take part", field="consent_given")
-    get_study(db=db, study_id=data.study_id)
+    get_study(session=session, study_id=data.study_id)
     code = data.code
     if code is not None:
-        if db.exec(select(Participant).where(Participant.code == code)).first():
+        if session.exec(select(Participant).where(Participant.code == code)).first():
             raise Conflict(f"participant code {code!r} is taken")
     else:
         code = new_code()
-        while db.exec(select(Participant).where(Participant.code == code)).first():
+        while session.exec(select(Participant).where(Participant.code == code)).first():
             code = new_code()
     token = new_token()
     now = utcnow()
@@ -68,94 +68,95 @@ def register_participant(
         token_hash=hash_token(token),
         created_at=now,
     )
-    db.add(p)
-    db.flush()
-    audit.append(db=db, actor=actor, entity="participant", entity_id=p.id, field="*",
+    session.add(p)
+    session.flush()
+    audit.append(session=session, actor=actor, entity="participant", entity_id=p.id, field="*",
                  new={"code": code, "study_id": p.study_id,
                       "consent_version": p.consent_version})  # demographics not logged
-    db.commit()
+    session.commit()
     return p, token
 
 
-def get_participant(*, db: Session, participant_id: int) -> Participant:
-    return get_or_404(db, Participant, participant_id, "participant")
+def get_participant(*, session: Session, participant_id: int) -> Participant:
+    return get_or_404(session, Participant, participant_id, "participant")
 
 
-def get_by_code(*, db: Session, code: str) -> Participant:
-    p = db.exec(select(Participant).where(Participant.code == code)).first()
+def get_by_code(*, session: Session, code: str) -> Participant:
+    p = session.exec(select(Participant).where(Participant.code == code)).first()
     if p is None:
         raise NotFound(f"participant {code!r} not found")
     return p
 
 
-def list_participants(*, db: Session, study_id: int | None = None) -> list[Participant]:
+def list_participants(*, session: Session, study_id: int | None = None) -> list[Participant]:
     q = select(Participant)
     if study_id is not None:
         q = q.where(Participant.study_id == study_id)
-    return list(db.exec(q.order_by(col(Participant.id))))
+    return list(session.exec(q.order_by(col(Participant.id))))
 
 
-def participant_by_token(*, db: Session, token: str) -> Participant:
+def participant_by_token(*, session: Session, token: str) -> Participant:
     """The (not withdrawn) participant holding ``token``; 404 otherwise."""
     digest = hash_token(token)
-    p = db.exec(select(Participant).where(Participant.token_hash == digest)).first()
+    p = session.exec(select(Participant).where(Participant.token_hash == digest)).first()
     if p is None or not token_matches(token, p.token_hash) or p.withdrawn_at is not None:
         raise NotFound("unknown or expired participant link")
     return p
 
 
-def reissue_token(*, db: Session, participant_id: int, actor: str) -> tuple[Participant, str]:
+def reissue_token(*, session: Session, participant_id: int, actor: str) -> tuple[Participant, str]:
     """A new rating token for the participant (the old link stops working); audited."""
-    p = get_participant(db=db, participant_id=participant_id)
+    p = get_participant(session=session, participant_id=participant_id)
     if p.withdrawn_at is not None:
         raise Conflict(f"participant {p.code} has withdrawn")
     token = new_token()
     p.token_hash = hash_token(token)
-    db.add(p)
-    audit.append(db=db, actor=actor, entity="participant", entity_id=p.id, field="token_hash",
+    session.add(p)
+    audit.append(session=session, actor=actor, entity="participant", entity_id=p.id,
+                 field="token_hash",
                  old="***", new="***", reason="new rating link")
-    db.commit()
+    session.commit()
     return p, token
 
 
 def update_participant(
-    *, db: Session, participant_id: int, data: ParticipantUpdate, actor: str
+    *, session: Session, participant_id: int, data: ParticipantUpdate, actor: str
 ) -> Participant:
-    p = get_participant(db=db, participant_id=participant_id)
+    p = get_participant(session=session, participant_id=participant_id)
     if p.withdrawn_at is not None:
         raise Conflict(f"participant {p.code} has withdrawn")
     for name in sorted(data.model_fields_set & {"age_band", "robot_familiarity"}):
-        set_audited(db, p, entity="participant", field=name, value=getattr(data, name),
+        set_audited(session, p, entity="participant", field=name, value=getattr(data, name),
                     actor=actor, redact=True)
-    db.add(p)
-    db.commit()
+    session.add(p)
+    session.commit()
     return p
 
 
 def withdraw_participant(
-    *, db: Session, participant_id: int, mode: WithdrawMode, actor: str, reason: str = ""
+    *, session: Session, participant_id: int, mode: WithdrawMode, actor: str, reason: str = ""
 ) -> Participant:
     """Withdraw (409 if already withdrawn); ``mode=delete`` also deletes their data."""
-    p = get_participant(db=db, participant_id=participant_id)
+    p = get_participant(session=session, participant_id=participant_id)
     if p.withdrawn_at is not None:
         raise Conflict(f"participant {p.code} already withdrew")
     p.withdrawn_at = utcnow()
-    audit.append(db=db, actor=actor, entity="participant", entity_id=p.id,
+    audit.append(session=session, actor=actor, entity="participant", entity_id=p.id,
                  field="withdrawn_at", new=p.withdrawn_at.isoformat(),
                  reason=reason or f"withdrawal ({mode.value} data)")
     if mode is WithdrawMode.delete:
-        n = db.exec(
+        n = session.exec(
             select(func.count()).select_from(Rating).where(Rating.participant_id == p.id)
         ).one()
-        db.exec(delete(Rating).where(col(Rating.participant_id) == p.id))
-        audit.append(db=db, actor=actor, entity="participant", entity_id=p.id,
+        session.exec(delete(Rating).where(col(Rating.participant_id) == p.id))
+        audit.append(session=session, actor=actor, entity="participant", entity_id=p.id,
                      field="ratings", old=f"{n} ratings", new="deleted", reason=reason)
         for name in ("age_band", "robot_familiarity"):
             if getattr(p, name) is not None:
-                audit.append(db=db, actor=actor, entity="participant", entity_id=p.id,
+                audit.append(session=session, actor=actor, entity="participant", entity_id=p.id,
                              field=name, old="***", new=None, reason="withdrawal: delete data")
                 setattr(p, name, None)
         p.data_deleted = True
-    db.add(p)
-    db.commit()
+    session.add(p)
+    session.commit()
     return p

@@ -99,10 +99,10 @@ _BY_CID = core_select(*_RATING_COLS).where(_R.c.client_submission_id == bindpara
 _INSERT = insert(_R).returning(_R.c.id)
 
 
-def rating_context(*, db: Session, token: str, block_id: object) -> RatingContext:
+def rating_context(*, session: Session, token: str, block_id: object) -> RatingContext:
     """Check token and block: the block exists (422 ``block_id``) and belongs to a session the
     token's participant is in (404); returns the study version's item keys."""
-    conn = db.connection()
+    conn = session.connection()
     digest = hash_token(token)
     is_id = isinstance(block_id, int) and not isinstance(block_id, bool)
     row: Any = (conn.execute(_BY_TOKEN_AND_BLOCK, {"digest": digest, "block_id": block_id}) if is_id
@@ -132,10 +132,10 @@ def _public(row: Any, code: str) -> RatingPublic:
 
 
 def _store(
-    db: Session, ctx: RatingContext, *, item: str, value: int, cid: str
+    session: Session, ctx: RatingContext, *, item: str, value: int, cid: str
 ) -> tuple[RatingPublic, bool]:
     """Insert one rating (no commit) or return the existing one for ``cid``."""
-    conn = db.connection()
+    conn = session.connection()
     rows = conn.execute(_CID_OR_SAME_ITEM, {"cid": cid, "pid": ctx.participant_id,
                                             "block_id": ctx.block_id, "item": item}).all()
     existing = next((r for r in rows if r.client_submission_id == cid), None)
@@ -152,7 +152,7 @@ def _store(
               "value": value, "client_submission_id": cid, "submitted_at": now,
               "utc_offset_min": local_utc_offset_min(now)}
     rid = int(conn.execute(_INSERT, values).scalar_one())
-    audit.append(db=db, actor=f"participant:{ctx.participant_code}", entity="rating",
+    audit.append(session=session, actor=f"participant:{ctx.participant_code}", entity="rating",
                  entity_id=rid, field="value", new="stored",
                  reason=f"block {ctx.block_id} item {item}")  # no value: see participants
     return RatingPublic(id=rid, participant_code=ctx.participant_code, block_id=ctx.block_id,
@@ -160,18 +160,18 @@ def _store(
                         submitted_at=now), True
 
 
-def submit_rating(*, db: Session, token: str, data: RatingCreate) -> tuple[RatingPublic, bool]:
+def submit_rating(*, session: Session, token: str, data: RatingCreate) -> tuple[RatingPublic, bool]:
     """Store one rating; returns ``(rating, created)`` (``created=False`` for a repeat)."""
-    ctx = rating_context(db=db, token=token, block_id=data.block_id)
+    ctx = rating_context(session=session, token=token, block_id=data.block_id)
     if data.item not in ctx.item_keys:
         raise Invalid(f"unknown rating item {data.item!r}", field="item")
     value = parse_value(data.value)
     try:
-        out = _store(db, ctx, item=data.item, value=value, cid=data.client_submission_id)
-        db.commit()
+        out = _store(session, ctx, item=data.item, value=value, cid=data.client_submission_id)
+        session.commit()
     except IntegrityError:  # a concurrent writer on a non-SQLite back-end
-        db.rollback()
-        again = db.connection().execute(
+        session.rollback()
+        again = session.connection().execute(
             _BY_CID, {"cid": data.client_submission_id}).first()
         if again is None:
             raise
@@ -180,7 +180,7 @@ def submit_rating(*, db: Session, token: str, data: RatingCreate) -> tuple[Ratin
 
 
 def submit_block_ratings(
-    *, db: Session, token: str, block_id: object, values: Mapping[str, object],
+    *, session: Session, token: str, block_id: object, values: Mapping[str, object],
     client_submission_id: str,
 ) -> list[RatingPublic]:
     """Store every item of one block at once (the rating form), all or nothing.
@@ -189,7 +189,7 @@ def submit_block_ratings(
     (422 naming the missing item). Row ids are ``f"{client_submission_id}:{item}"``, so a
     resubmitted form stores nothing twice.
     """
-    ctx = rating_context(db=db, token=token, block_id=block_id)
+    ctx = rating_context(session=session, token=token, block_id=block_id)
     keys = ctx.item_keys
     unknown = sorted(set(values) - set(keys))
     if unknown:
@@ -200,23 +200,23 @@ def submit_block_ratings(
     parsed = {k: parse_value(values[k], field=k) for k in keys}
     if not 8 <= len(client_submission_id) <= 64:
         raise Invalid("must be 8-64 characters", field="client_submission_id")
-    out = [_store(db, ctx, item=k, value=v, cid=f"{client_submission_id}:{k}")[0]
+    out = [_store(session, ctx, item=k, value=v, cid=f"{client_submission_id}:{k}")[0]
            for k, v in parsed.items()]
-    db.commit()
+    session.commit()
     return out
 
 
-def count_ratings(*, db: Session, participant_id: int) -> int:
+def count_ratings(*, session: Session, participant_id: int) -> int:
     """How many ratings are stored for this participant (all blocks)."""
-    return int(db.exec(select(func.count()).select_from(Rating)
+    return int(session.exec(select(func.count()).select_from(Rating)
                        .where(Rating.participant_id == participant_id)).one())
 
 
-def rated_items(*, db: Session, participant_id: int, block_id: int) -> dict[str, int]:
+def rated_items(*, session: Session, participant_id: int, block_id: int) -> dict[str, int]:
     """Item -> value already stored for this participant and block."""
     return {
         r.item: r.value
-        for r in db.exec(select(Rating).where(Rating.participant_id == participant_id,
+        for r in session.exec(select(Rating).where(Rating.participant_id == participant_id,
                                               Rating.block_id == block_id))
     }
 
@@ -226,11 +226,11 @@ def to_public(rating: Rating, code: str) -> RatingPublic:
                                                                               "utc_offset_min"}))
 
 
-def list_ratings(*, db: Session, session_id: int | None = None) -> list[RatingPublic]:
+def list_ratings(*, session: Session, session_id: int | None = None) -> list[RatingPublic]:
     """Ratings (with participant codes) in id order, optionally of one session."""
     q = select(Rating, Participant.code).join(
         Participant, col(Participant.id) == col(Rating.participant_id))
     if session_id is not None:
         q = q.join(Block, col(Block.id) == col(Rating.block_id)).where(
             Block.session_id == session_id)
-    return [to_public(r, code) for r, code in db.exec(q.order_by(col(Rating.id)))]
+    return [to_public(r, code) for r, code in session.exec(q.order_by(col(Rating.id)))]

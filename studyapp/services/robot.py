@@ -87,14 +87,14 @@ class LinkConfig:
 
 
 # --------------------------------------------------------------------------- settings
-def get_settings(*, db: Session, study_id: int) -> RobotSettings | None:
+def get_settings(*, session: Session, study_id: int) -> RobotSettings | None:
     """The robot of the study (any version), or None when none is configured."""
-    study = get_study(db=db, study_id=study_id)
-    return db.exec(select(RobotSettings).where(RobotSettings.study_key == study.key)).first()
+    study = get_study(session=session, study_id=study_id)
+    return session.exec(select(RobotSettings).where(RobotSettings.study_key == study.key)).first()
 
 
-def require_settings(*, db: Session, study_id: int) -> RobotSettings:
-    row = get_settings(db=db, study_id=study_id)
+def require_settings(*, session: Session, study_id: int) -> RobotSettings:
+    row = get_settings(session=session, study_id=study_id)
     if row is None:
         raise Invalid("configure the study's robot (agent URL and token) first",
                       field="agent_url")
@@ -106,35 +106,36 @@ def settings_public(row: RobotSettings) -> RobotSettingsPublic:
                                has_token=bool(row.token), updated_at=row.updated_at)
 
 
-def set_settings(*, db: Session, study_id: int, data: RobotSettingsUpdate,
+def set_settings(*, session: Session, study_id: int, data: RobotSettingsUpdate,
                  actor: str) -> RobotSettings:
     """Create or change the study's robot settings (audited; the token logged as ``***``)."""
     url = data.agent_url.strip().rstrip("/")
     if not url.startswith(("http://", "https://")):
         raise Invalid("must start with http:// or https://", field="agent_url")
-    study = get_study(db=db, study_id=study_id)
-    row = db.exec(select(RobotSettings).where(RobotSettings.study_key == study.key)).first()
+    study = get_study(session=session, study_id=study_id)
+    row = session.exec(select(RobotSettings).where(RobotSettings.study_key == study.key)).first()
     token = (data.token or "").strip()
     if row is None and not token:
         raise Invalid("the robot's bearer token is required", field="token")
     if row is None:
         row = RobotSettings(study_key=study.key, agent_url=url, token=token, updated_at=utcnow())
-        db.add(row)
-        db.flush()
-        audit.append(db=db, actor=actor, entity="robot_settings", entity_id=row.id, field="*",
+        session.add(row)
+        session.flush()
+        audit.append(session=session, actor=actor, entity="robot_settings", entity_id=row.id,
+                     field="*",
                      new={"study_key": study.key, "agent_url": url, "token": "***"})
     else:
         if url != row.agent_url:
-            audit.append(db=db, actor=actor, entity="robot_settings", entity_id=row.id,
+            audit.append(session=session, actor=actor, entity="robot_settings", entity_id=row.id,
                          field="agent_url", old=row.agent_url, new=url)
             row.agent_url = url
         if token and token != row.token:
-            audit.append(db=db, actor=actor, entity="robot_settings", entity_id=row.id,
+            audit.append(session=session, actor=actor, entity="robot_settings", entity_id=row.id,
                          field="token", old="***", new="***")
             row.token = token
         row.updated_at = utcnow()
-        db.add(row)
-    db.commit()
+        session.add(row)
+    session.commit()
     return row
 
 
@@ -192,38 +193,38 @@ def check_connection(*, row: RobotSettings, config: LinkConfig) -> ConnectionChe
 
 
 # --------------------------------------------------------------------------- runs
-def get_run(*, db: Session, run_pk: int) -> RobotRun:
-    return get_or_404(db, RobotRun, run_pk, "run")
+def get_run(*, session: Session, run_pk: int) -> RobotRun:
+    return get_or_404(session, RobotRun, run_pk, "run")
 
 
 def run_public(run: RobotRun) -> RunPublic:
     return RunPublic.model_validate(run)
 
 
-def trial_runs(*, db: Session, trial_id: int) -> list[RobotRun]:
-    return list(db.exec(select(RobotRun).where(RobotRun.trial_id == trial_id)
+def trial_runs(*, session: Session, trial_id: int) -> list[RobotRun]:
+    return list(session.exec(select(RobotRun).where(RobotRun.trial_id == trial_id)
                         .order_by(col(RobotRun.attempt))))
 
 
-def session_runs(*, db: Session, session_id: int) -> list[RobotRun]:
+def session_runs(*, session: Session, session_id: int) -> list[RobotRun]:
     """Every run of the session's trials (trial seq, then attempt)."""
-    return list(db.exec(
+    return list(session.exec(
         select(RobotRun).join(Trial, col(Trial.id) == col(RobotRun.trial_id))
         .where(Trial.session_id == session_id).order_by(col(Trial.seq), col(RobotRun.attempt))))
 
 
-def live_run(*, db: Session, session_id: int) -> RobotRun | None:
+def live_run(*, session: Session, session_id: int) -> RobotRun | None:
     """The session's run still going (starting/running/paused), if any."""
-    for run in session_runs(db=db, session_id=session_id):
+    for run in session_runs(session=session, session_id=session_id):
         if run.state in LIVE_STATES:
             return run
     return None
 
 
-def next_trial(*, db: Session, session_id: int) -> Trial | None:
+def next_trial(*, session: Session, session_id: int) -> Trial | None:
     """The first trial in session order that "start trial" would send: an interrupted or
     robot-aborted one first comes back (re-run), else the next scheduled one."""
-    trials = list(db.exec(select(Trial).where(Trial.session_id == session_id)
+    trials = list(session.exec(select(Trial).where(Trial.session_id == session_id)
                           .order_by(col(Trial.seq))))
     for t in trials:
         if t.status is TrialStatus.interrupted:
@@ -240,7 +241,7 @@ def run_request(*, trial: Trial, block: Block, telemetry_url: str, seed: int,
             "time_limit_s": time_limit_s, "telemetry_url": telemetry_url}
 
 
-def start_trial_run(*, db: Session, trial_id: int, telemetry_url: str, actor: str,
+def start_trial_run(*, session: Session, trial_id: int, telemetry_url: str, actor: str,
                     config: LinkConfig, transport: httpx.BaseTransport | None = None,
                     ) -> RobotRun:
     """Send ``trial`` to the study's agent and record the attempt (one commit).
@@ -249,18 +250,18 @@ def start_trial_run(*, db: Session, trial_id: int, telemetry_url: str, actor: st
     (the agent's 4xx, e.g. 409 run live / e-stop latched, 422 naming the field; 502
     unreachable) leaves the database unchanged.
     """
-    trial = sessions_svc.get_trial(db=db, trial_id=trial_id)
+    trial = sessions_svc.get_trial(session=session, trial_id=trial_id)
     if trial.status not in STARTABLE:
         raise Conflict(f"trial {trial_id} is {trial.status.value}; only a scheduled, "
                        "interrupted or aborted trial can be started")
-    live = live_run(db=db, session_id=trial.session_id)
+    live = live_run(session=session, session_id=trial.session_id)
     if live is not None:
         raise Conflict(f"run {live.run_id} (trial {live.trial_id}) is still live")
-    session = sessions_svc.get_session(db=db, session_id=trial.session_id)
-    study = get_study(db=db, study_id=session.study_id)
-    row = require_settings(db=db, study_id=study.id or 0)
-    block = get_or_404(db, Block, trial.block_id, "block")
-    attempt = 1 + int(db.exec(select(func.count()).select_from(RobotRun)
+    study_session = sessions_svc.get_session(session=session, session_id=trial.session_id)
+    study = get_study(session=session, study_id=study_session.study_id)
+    row = require_settings(session=session, study_id=study.id or 0)
+    block = get_or_404(session, Block, trial.block_id, "block")
+    attempt = 1 + int(session.exec(select(func.count()).select_from(RobotRun)
                               .where(RobotRun.trial_id == trial_id)).one())
     seed = study.get_protocol().seed * 1000 + trial.seq * 10 + attempt
     body = run_request(trial=trial, block=block, telemetry_url=telemetry_url, seed=seed)
@@ -275,42 +276,43 @@ def start_trial_run(*, db: Session, trial_id: int, telemetry_url: str, actor: st
     run = RobotRun(run_id=run_id, study_key=study.key, trial_id=trial_id, attempt=attempt,
                    planner=block.condition, planner_stand_in=str(stand_in) if stand_in else None,
                    state=RunState.running, started_at=utcnow())
-    db.add(run)
-    db.flush()
-    audit.append(db=db, actor=actor, entity="robot_run", entity_id=run.id, field="*",
+    session.add(run)
+    session.flush()
+    audit.append(session=session, actor=actor, entity="robot_run", entity_id=run.id, field="*",
                  new={"run_id": run_id, "trial_id": trial_id, "attempt": attempt,
                       "planner": block.condition, "stand_in": run.planner_stand_in})
-    sessions_svc.mark_trial(db=db, trial_id=trial_id, actor=actor,
+    sessions_svc.mark_trial(session=session, trial_id=trial_id, actor=actor,
                             data=TrialUpdate(status=TrialStatus.running,
                                              reason=f"robot run {run_id} attempt {attempt}"))
     return run
 
 
-def _agent_for(db: Session, run: RobotRun, config: LinkConfig) -> AgentClient:
-    row = db.exec(select(RobotSettings).where(RobotSettings.study_key == run.study_key)).first()
+def _agent_for(session: Session, run: RobotRun, config: LinkConfig) -> AgentClient:
+    row = session.exec(
+        select(RobotSettings).where(RobotSettings.study_key == run.study_key)).first()
     if row is None:
         raise Invalid("the study has no robot settings", field="agent_url")
     return AgentClient(row.agent_url, row.token, timeout_s=config.request_timeout_s)
 
 
-def stop_run(*, db: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
+def stop_run(*, session: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
     """``POST /runs/{id}/stop``; the outcome then comes with the agent's ``stop`` event."""
-    run = get_run(db=db, run_pk=run_pk)
-    with _agent_for(db, run, config) as agent:
+    run = get_run(session=session, run_pk=run_pk)
+    with _agent_for(session, run, config) as agent:
         return agent.call("POST", f"/runs/{run.run_id}/stop")
 
 
-def estop(*, db: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
+def estop(*, session: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
     """``POST /estop`` on the run's agent (latched there until reset)."""
-    run = get_run(db=db, run_pk=run_pk)
-    with _agent_for(db, run, config) as agent:
+    run = get_run(session=session, run_pk=run_pk)
+    with _agent_for(session, run, config) as agent:
         return agent.call("POST", "/estop")
 
 
-def resume_run(*, db: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
+def resume_run(*, session: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
     """``POST /runs/{id}/resume`` (a run paused by a lost link; the experimenter's click)."""
-    run = get_run(db=db, run_pk=run_pk)
-    with _agent_for(db, run, config) as agent:
+    run = get_run(session=session, run_pk=run_pk)
+    with _agent_for(session, run, config) as agent:
         return agent.call("POST", f"/runs/{run.run_id}/resume")
 
 
@@ -318,47 +320,48 @@ def resume_run(*, db: Session, run_pk: int, config: LinkConfig) -> dict[str, Any
 ACTIONS = {"stop": stop_run, "estop": estop, "resume": resume_run}
 
 
-def finish_run(*, db: Session, run_pk: int, state: RunState, error: str | None = None,
+def finish_run(*, session: Session, run_pk: int, state: RunState, error: str | None = None,
                actor: str = ROBOT_ACTOR) -> RobotRun:
     """Settle a run (``state`` terminal) and fill its trial's status/outcome via
     ``mark_trial``; commits (with anything the caller added before, e.g. the batch). A run
     already settled, or a trial already marked by hand, keeps what it has."""
-    run = get_run(db=db, run_pk=run_pk)
+    run = get_run(session=session, run_pk=run_pk)
     if run.state not in LIVE_STATES:
-        db.commit()
+        session.commit()
         return run
     run.state = state
     run.outcome = state.value
     run.error = error
     run.ended_at = utcnow()
-    db.add(run)
+    session.add(run)
     status, outcome = TRIAL_RESULT[state]
-    trial = sessions_svc.get_trial(db=db, trial_id=run.trial_id)
+    trial = sessions_svc.get_trial(session=session, trial_id=run.trial_id)
     notes = None
     if state is RunState.failed and error:
         notes = (trial.notes + "; " if trial.notes else "") + f"failed: {error}"[:500]
     if trial.status is TrialStatus.running:
         try:
-            sessions_svc.mark_trial(db=db, trial_id=trial.id or 0, actor=actor, data=TrialUpdate(
+            sessions_svc.mark_trial(session=session, trial_id=trial.id or 0, actor=actor,
+                                    data=TrialUpdate(
                 status=status, outcome=outcome, notes=notes,
                 reason=f"robot run {run.run_id}: {state.value}"))
             return run
         except Conflict:
             pass
-    db.commit()
+    session.commit()
     return run
 
 
-def settle_from_batch(*, db: Session, result: telemetry.IngestResult) -> None:
+def settle_from_batch(*, session: Session, result: telemetry.IngestResult) -> None:
     """After :func:`telemetry.ingest_batch` with a terminal event: settle the run (commits)."""
     if result.terminal is None:
         return
     state = TERMINAL_EVENTS[result.terminal]
-    finish_run(db=db, run_pk=result.run_pk, state=state,
+    finish_run(session=session, run_pk=result.run_pk, state=state,
                error=result.terminal_detail or None if state is RunState.failed else None)
 
 
-def correct_outcome(*, db: Session, trial_id: int, outcome: str, reason: str,
+def correct_outcome(*, session: Session, trial_id: int, outcome: str, reason: str,
                     actor: str) -> Trial:
     """The experimenter's correction of a trial's outcome (reason required; audited by
     ``mark_trial``)."""
@@ -369,8 +372,9 @@ def correct_outcome(*, db: Session, trial_id: int, outcome: str, reason: str,
     except ValueError as exc:
         raise Invalid(f"one of {', '.join(o.value for o in TrialOutcome)}",
                       field="outcome") from exc
-    trial = sessions_svc.get_trial(db=db, trial_id=trial_id)
-    return sessions_svc.mark_trial(db=db, trial_id=trial_id, actor=actor, data=TrialUpdate(
+    trial = sessions_svc.get_trial(session=session, trial_id=trial_id)
+    return sessions_svc.mark_trial(session=session, trial_id=trial_id, actor=actor,
+                                   data=TrialUpdate(
         status=trial.status, outcome=value, reason=reason))
 
 
@@ -402,22 +406,22 @@ def path_metrics(*, t_s: np.ndarray, xy_m: np.ndarray, people: list[list[Any]],
     return out
 
 
-def run_metrics(*, db: Session, run_pk: int) -> TrialMetrics:
+def run_metrics(*, session: Session, run_pk: int) -> TrialMetrics:
     """:func:`path_metrics` of the run's stored samples."""
-    get_run(db=db, run_pk=run_pk)
-    df = telemetry.samples_frame(db=db, run_pk=run_pk)
+    get_run(session=session, run_pk=run_pk)
+    df = telemetry.samples_frame(session=session, run_pk=run_pk)
     m = path_metrics(t_s=df["t_s"].to_numpy(float), xy_m=df[["x_m", "y_m"]].to_numpy(float),
                      people=list(df["people"]),
                      step_ms=df["step_ms"].astype(float).to_numpy(float))
     return TrialMetrics(run_pk=run_pk, n_samples=len(df), **m)  # type: ignore[arg-type]
 
 
-def mark_interrupted(*, db: Session, run_pk: int, why: str) -> RobotRun:
+def mark_interrupted(*, session: Session, run_pk: int, why: str) -> RobotRun:
     """The app lost the agent mid-run: the run ends ``interrupted`` with its data so far."""
-    run = get_run(db=db, run_pk=run_pk)
+    run = get_run(session=session, run_pk=run_pk)
     if run.state not in LIVE_STATES:
         return run
-    return finish_run(db=db, run_pk=run_pk, state=RunState.interrupted, error=why)
+    return finish_run(session=session, run_pk=run_pk, state=RunState.interrupted, error=why)
 
 
 # --------------------------------------------------------------------------- heartbeat
@@ -443,7 +447,7 @@ class Heartbeats:
 
     async def _beat(self, run_pk: int) -> None:
         with self.database.read() as s:
-            run = get_run(db=s, run_pk=run_pk)
+            run = get_run(session=s, run_pk=run_pk)
             row = s.exec(select(RobotSettings)
                          .where(RobotSettings.study_key == run.study_key)).first()
         if row is None:
@@ -453,7 +457,7 @@ class Heartbeats:
                                      headers={"Authorization": f"Bearer {row.token}"}) as c:
             while True:
                 with self.database.read() as s:
-                    if get_run(db=s, run_pk=run_pk).state not in LIVE_STATES:
+                    if get_run(session=s, run_pk=run_pk).state not in LIVE_STATES:
                         return
                 try:
                     r = await c.post("/heartbeat", json={"t_s": time.time()})
@@ -463,7 +467,7 @@ class Heartbeats:
                     pass
                 if time.monotonic() - last_ok > self.config.agent_lost_after_s:
                     async with self.database.write_async() as s:
-                        mark_interrupted(db=s, run_pk=run_pk, why=(
+                        mark_interrupted(session=s, run_pk=run_pk, why=(
                             f"agent at {row.agent_url} unreachable for "
                             f"{self.config.agent_lost_after_s:g} s"))
                     return

@@ -85,16 +85,16 @@ def build_schedule(protocol: StudyProtocol, cb_row: int) -> sched.Schedule:
         raise Invalid(str(exc), field="protocol") from exc
 
 
-def _study_ids(db: Session, key: str) -> list[int]:
-    return [i for i in db.exec(select(Study.id).where(Study.key == key)) if i is not None]
+def _study_ids(session: Session, key: str) -> list[int]:
+    return [i for i in session.exec(select(Study.id).where(Study.key == key)) if i is not None]
 
 
-def next_cb_row(*, db: Session, study_id: int) -> int:
+def next_cb_row(*, session: Session, study_id: int) -> int:
     """The counterbalancing row the next session of this study (any version) gets."""
-    study = get_study(db=db, study_id=study_id)
-    ids = _study_ids(db, study.key)
+    study = get_study(session=session, study_id=study_id)
+    ids = _study_ids(session, study.key)
     return int(
-        db.exec(
+        session.exec(
             select(func.count()).select_from(StudySession).where(
                 col(StudySession.study_id).in_(ids)
             )
@@ -103,7 +103,7 @@ def next_cb_row(*, db: Session, study_id: int) -> int:
 
 
 def _check_groups(
-    db: Session, study: Study, protocol: StudyProtocol, groups: Sequence[Sequence[int]]
+    session: Session, study: Study, protocol: StudyProtocol, groups: Sequence[Sequence[int]]
 ) -> list[list[Participant]]:
     if len(groups) != protocol.n_groups or any(len(g) != protocol.group_size for g in groups):
         raise Invalid(
@@ -113,8 +113,9 @@ def _check_groups(
     flat = [pid for g in groups for pid in g]
     if len(set(flat)) != len(flat):
         raise Invalid("a participant appears twice", field="groups")
-    keys = set(_study_ids(db, study.key))
-    found = {p.id: p for p in db.exec(select(Participant).where(col(Participant.id).in_(flat)))}
+    keys = set(_study_ids(session, study.key))
+    found = {p.id: p for p in session.exec(
+        select(Participant).where(col(Participant.id).in_(flat)))}
     out: list[list[Participant]] = []
     for g in groups:
         row = []
@@ -128,7 +129,7 @@ def _check_groups(
                 raise Invalid(f"participant {p.code} has withdrawn", field="groups")
             row.append(p)
         out.append(row)
-    busy = db.exec(
+    busy = session.exec(
         select(Participant.code)
         .join(GroupMember, col(GroupMember.participant_id) == col(Participant.id))
         .join(StudySession, col(StudySession.id) == col(GroupMember.session_id))
@@ -139,18 +140,18 @@ def _check_groups(
     return out
 
 
-def start_session(*, db: Session, data: SessionCreate, actor: str) -> StudySession:
+def start_session(*, session: Session, data: SessionCreate, actor: str) -> StudySession:
     """Create a session with its groups, blocks and trials in one transaction.
 
     Takes the next counterbalancing row, freezes the study version, status ``scheduled``.
     """
-    study = get_study(db=db, study_id=data.study_id)
+    study = get_study(session=session, study_id=data.study_id)
     protocol = study.get_protocol()
-    members = _check_groups(db, study, protocol, data.groups)
-    cb_row = next_cb_row(db=db, study_id=study.id or 0)
+    members = _check_groups(session, study, protocol, data.groups)
+    cb_row = next_cb_row(session=session, study_id=study.id or 0)
     plan = build_schedule(protocol, cb_row)
     now = utcnow()
-    session = StudySession(
+    study_session = StudySession(
         study_id=study.id or 0,
         session_date=data.session_date,
         notes=data.notes,
@@ -159,57 +160,58 @@ def start_session(*, db: Session, data: SessionCreate, actor: str) -> StudySessi
         created_at=now,
         utc_offset_min=local_utc_offset_min(now),
     )
-    db.add(session)
-    db.flush()
-    sid = session.id or 0
+    session.add(study_session)
+    session.flush()
+    sid = study_session.id or 0
     for gi, group in enumerate(members):
         grow = GroupRow(session_id=sid, index=gi, label=chr(ord("A") + gi))
-        db.add(grow)
-        db.flush()
+        session.add(grow)
+        session.flush()
         for p in group:
-            db.add(GroupMember(group_id=grow.id or 0, participant_id=p.id or 0, session_id=sid))
+            session.add(GroupMember(group_id=grow.id or 0, participant_id=p.id or 0,
+                                    session_id=sid))
     for b in plan.blocks:
         block = Block(session_id=sid, order=b.index, scenario=b.scenario,
                       condition=b.condition, code=b.code)
-        db.add(block)
-        db.flush()
+        session.add(block)
+        session.flush()
         for t in b.trials:
-            db.add(Trial(block_id=block.id or 0, session_id=sid, seq=t.index,
+            session.add(Trial(block_id=block.id or 0, session_id=sid, seq=t.index,
                          repetition=t.trial_in_block, start_positions=list(t.positions)))
-    freeze(db=db, study=study, actor=actor)
-    audit.append(db=db, actor=actor, entity="session", entity_id=sid, field="*",
+    freeze(session=session, study=study, actor=actor)
+    audit.append(session=session, actor=actor, entity="session", entity_id=sid, field="*",
                  new={"study_id": study.id, "version": study.version, "cb_row": cb_row,
                       "date": data.session_date.isoformat(),
                       "groups": [[p.code for p in g] for g in members]})
-    db.commit()
-    return session
+    session.commit()
+    return study_session
 
 
-def get_session(*, db: Session, session_id: int) -> StudySession:
-    return get_or_404(db, StudySession, session_id, "session")
+def get_session(*, session: Session, session_id: int) -> StudySession:
+    return get_or_404(session, StudySession, session_id, "session")
 
 
-def list_sessions(*, db: Session, study_id: int | None = None) -> list[StudySession]:
+def list_sessions(*, session: Session, study_id: int | None = None) -> list[StudySession]:
     """Sessions by id; ``study_id`` selects all versions of that study."""
     q = select(StudySession)
     if study_id is not None:
-        study = get_study(db=db, study_id=study_id)
-        q = q.where(col(StudySession.study_id).in_(_study_ids(db, study.key)))
-    return list(db.exec(q.order_by(col(StudySession.id))))
+        study = get_study(session=session, study_id=study_id)
+        q = q.where(col(StudySession.study_id).in_(_study_ids(session, study.key)))
+    return list(session.exec(q.order_by(col(StudySession.id))))
 
 
-def session_blocks(*, db: Session, session_id: int) -> list[Block]:
-    return list(db.exec(select(Block).where(Block.session_id == session_id)
+def session_blocks(*, session: Session, session_id: int) -> list[Block]:
+    return list(session.exec(select(Block).where(Block.session_id == session_id)
                         .order_by(col(Block.order))))
 
 
-def session_detail(*, db: Session, session_id: int) -> SessionDetail:
+def session_detail(*, session: Session, session_id: int) -> SessionDetail:
     """The session with its groups (participant codes) and blocks with trials."""
-    s = get_session(db=db, session_id=session_id)
+    s = get_session(session=session, session_id=session_id)
     groups = []
-    for g in db.exec(select(GroupRow).where(GroupRow.session_id == session_id)
+    for g in session.exec(select(GroupRow).where(GroupRow.session_id == session_id)
                      .order_by(col(GroupRow.index))):
-        codes = db.exec(
+        codes = session.exec(
             select(Participant.code)
             .join(GroupMember, col(GroupMember.participant_id) == col(Participant.id))
             .where(GroupMember.group_id == g.id)
@@ -217,31 +219,31 @@ def session_detail(*, db: Session, session_id: int) -> SessionDetail:
         ).all()
         groups.append(GroupPublic(id=g.id or 0, index=g.index, label=g.label,
                                   participant_codes=list(codes)))
-    trials = list(db.exec(select(Trial).where(Trial.session_id == session_id)
+    trials = list(session.exec(select(Trial).where(Trial.session_id == session_id)
                           .order_by(col(Trial.seq))))
     blocks = [
         BlockDetail(
             **BlockPublic.model_validate(b).model_dump(),
             trials=[TrialPublic.model_validate(t) for t in trials if t.block_id == b.id],
         )
-        for b in session_blocks(db=db, session_id=session_id)
+        for b in session_blocks(session=session, session_id=session_id)
     ]
     return SessionDetail(**SessionPublic.model_validate(s).model_dump(), groups=groups,
                          blocks=blocks)
 
 
 def update_session(
-    *, db: Session, session_id: int, data: SessionUpdate, actor: str
+    *, session: Session, session_id: int, data: SessionUpdate, actor: str
 ) -> StudySession:
     """Change status (scheduled -> running|no_show|aborted, running -> completed|aborted)
     and/or notes; 409 on an impossible move."""
-    s = get_session(db=db, session_id=session_id)
+    s = get_session(session=session, session_id=session_id)
     now = utcnow()
     if data.status is not None and data.status != s.status:
         if data.status not in _SESSION_MOVES[s.status]:
             raise Conflict(f"session {s.id} is {s.status.value}; cannot become "
                            f"{data.status.value}")
-        audit.append(db=db, actor=actor, entity="session", entity_id=s.id, field="status",
+        audit.append(session=session, actor=actor, entity="session", entity_id=s.id, field="status",
                      old=s.status.value, new=data.status.value, reason=data.reason)
         if data.status is SessionStatus.running:
             s.started_at = now
@@ -249,25 +251,25 @@ def update_session(
             s.ended_at = now
         s.status = data.status
     if data.notes is not None:
-        set_audited(db, s, entity="session", field="notes", value=data.notes, actor=actor,
+        set_audited(session, s, entity="session", field="notes", value=data.notes, actor=actor,
                     reason=data.reason)
-    db.add(s)
-    db.commit()
+    session.add(s)
+    session.commit()
     return s
 
 
-def get_trial(*, db: Session, trial_id: int) -> Trial:
-    return get_or_404(db, Trial, trial_id, "trial")
+def get_trial(*, session: Session, trial_id: int) -> Trial:
+    return get_or_404(session, Trial, trial_id, "trial")
 
 
-def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> Trial:
+def mark_trial(*, session: Session, trial_id: int, data: TrialUpdate, actor: str) -> Trial:
     """Move a trial (scheduled -> running|completed|aborted, running ->
     completed|aborted|interrupted, interrupted -> running|aborted); running or completing a
     trial starts a scheduled session. 409 on a bad move; one running trial per session.
     On a marked trial (completed, aborted) that keeps its status, a change of outcome or
     notes needs ``data.reason`` (422 on ``reason``)."""
-    t = get_trial(db=db, trial_id=trial_id)
-    s = get_session(db=db, session_id=t.session_id)
+    t = get_trial(session=session, trial_id=trial_id)
+    s = get_session(session=session, session_id=t.session_id)
     if s.status not in (SessionStatus.scheduled, SessionStatus.running):
         raise Conflict(f"session {s.id} is {s.status.value}")
     now = utcnow()
@@ -276,7 +278,7 @@ def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> 
             raise Conflict(f"trial {t.id} is {t.status.value}; cannot become "
                            f"{data.status.value}")
         if data.status is TrialStatus.running:
-            other = db.exec(select(Trial.id).where(Trial.session_id == s.id,
+            other = session.exec(select(Trial.id).where(Trial.session_id == s.id,
                                                    Trial.status == TrialStatus.running)).first()
             if other is not None:
                 raise Conflict(f"trial {other} of this session is still running")
@@ -285,12 +287,12 @@ def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> 
             t.ended_at = now
         if s.status is SessionStatus.scheduled and data.status in (TrialStatus.running,
                                                                    TrialStatus.completed):
-            audit.append(db=db, actor=actor, entity="session", entity_id=s.id,
+            audit.append(session=session, actor=actor, entity="session", entity_id=s.id,
                          field="status", old=s.status.value, new="running",
                          reason=f"trial {t.id} {data.status.value}")
             s.status, s.started_at = SessionStatus.running, now
-            db.add(s)
-        audit.append(db=db, actor=actor, entity="trial", entity_id=t.id, field="status",
+            session.add(s)
+        audit.append(session=session, actor=actor, entity="trial", entity_id=t.id, field="status",
                      old=t.status.value, new=data.status.value, reason=data.reason)
         t.status = data.status
         t.utc_offset_min = local_utc_offset_min(now)
@@ -299,20 +301,20 @@ def mark_trial(*, db: Session, trial_id: int, data: TrialUpdate, actor: str) -> 
             or (data.notes is not None and data.notes != t.notes)):
         raise Invalid("say why a marked trial changes", field="reason")
     if data.outcome is not None and data.outcome != t.outcome:
-        audit.append(db=db, actor=actor, entity="trial", entity_id=t.id, field="outcome",
+        audit.append(session=session, actor=actor, entity="trial", entity_id=t.id, field="outcome",
                      old=t.outcome.value if t.outcome else None, new=data.outcome.value,
                      reason=data.reason)
         t.outcome = data.outcome
     if data.notes is not None:
-        set_audited(db, t, entity="trial", field="notes", value=data.notes, actor=actor,
+        set_audited(session, t, entity="trial", field="notes", value=data.notes, actor=actor,
                     reason=data.reason)
-    db.add(t)
-    db.commit()
+    session.add(t)
+    session.commit()
     return t
 
 
 def record_trial_outcome(
-    *, db: Session, trial_id: int, status: TrialStatus, outcome: TrialOutcome | None,
+    *, session: Session, trial_id: int, status: TrialStatus, outcome: TrialOutcome | None,
     notes: str, reason: str, actor: str,
 ) -> Trial:
     """The run sheet's manual outcome of a trial, in one step (one audit row per change).
@@ -324,17 +326,17 @@ def record_trial_outcome(
     """
     if status not in MARKED:
         raise Invalid("completed or aborted", field="status")
-    t = get_trial(db=db, trial_id=trial_id)
+    t = get_trial(session=session, trial_id=trial_id)
     if t.status in MARKED:
         status = t.status
-    return mark_trial(db=db, trial_id=trial_id, actor=actor,
+    return mark_trial(session=session, trial_id=trial_id, actor=actor,
                       data=TrialUpdate(status=status, outcome=outcome, notes=notes,
                                        reason=reason))
 
 
-def participant_session(*, db: Session, participant_id: int) -> StudySession | None:
+def participant_session(*, session: Session, participant_id: int) -> StudySession | None:
     """The participant's current (counted) session, if any."""
-    return db.exec(
+    return session.exec(
         select(StudySession)
         .join(GroupMember, col(GroupMember.session_id) == col(StudySession.id))
         .where(GroupMember.participant_id == participant_id,
@@ -343,20 +345,20 @@ def participant_session(*, db: Session, participant_id: int) -> StudySession | N
     ).first()
 
 
-def session_progress(*, db: Session, session_id: int) -> list[ParticipantProgress]:
+def session_progress(*, session: Session, session_id: int) -> list[ParticipantProgress]:
     """Per participant (group order, then code): the items rated in each block, in order."""
-    s = get_session(db=db, session_id=session_id)
-    keys = get_study(db=db, study_id=s.study_id).get_protocol().item_keys
-    blocks = session_blocks(db=db, session_id=session_id)
+    s = get_session(session=session, session_id=session_id)
+    keys = get_study(session=session, study_id=s.study_id).get_protocol().item_keys
+    blocks = session_blocks(session=session, session_id=session_id)
     rated: dict[tuple[int, int], set[str]] = {}
-    for pid, bid, item in db.exec(
+    for pid, bid, item in session.exec(
         select(Rating.participant_id, Rating.block_id, Rating.item)
         .join(Block, col(Block.id) == col(Rating.block_id))
         .where(Block.session_id == session_id)
     ):
         rated.setdefault((pid, bid), set()).add(item)
     out = []
-    for p, label in db.exec(
+    for p, label in session.exec(
         select(Participant, GroupRow.label)
         .join(GroupMember, col(GroupMember.participant_id) == col(Participant.id))
         .join(GroupRow, col(GroupRow.id) == col(GroupMember.group_id))
@@ -376,14 +378,14 @@ def session_progress(*, db: Session, session_id: int) -> list[ParticipantProgres
     return out
 
 
-def balance(*, db: Session, study_id: int) -> BalancePublic:
+def balance(*, session: Session, study_id: int) -> BalancePublic:
     """Planner-order balance over the study's counted sessions so far."""
-    study = get_study(db=db, study_id=study_id)
-    sessions = [s for s in list_sessions(db=db, study_id=study_id) if s.status in COUNTED]
+    study = get_study(session=session, study_id=study_id)
+    sessions = [s for s in list_sessions(session=session, study_id=study_id) if s.status in COUNTED]
     orders: list[list[str]] = []
     for s in sessions:
         per: dict[str, list[str]] = {}
-        for b in session_blocks(db=db, session_id=s.id or 0):
+        for b in session_blocks(session=session, session_id=s.id or 0):
             per.setdefault(b.scenario, []).append(b.condition)
         orders.extend(per.values())
     rep = sched.balance_report(orders)
@@ -391,7 +393,7 @@ def balance(*, db: Session, study_id: int) -> BalancePublic:
         study_key=study.key,
         n_sessions=len(sessions),
         n_sequences=rep.n_sequences,
-        next_cb_row=next_cb_row(db=db, study_id=study_id),
+        next_cb_row=next_cb_row(session=session, study_id=study_id),
         position_counts=rep.position_counts,
         pair_counts=[PairCount(first=a, then=b, count=c) for (a, b), c in
                      sorted(rep.pair_counts.items())],

@@ -32,7 +32,7 @@ def to_public(study: Study) -> StudyPublic:
     )
 
 
-def create_study(*, db: Session, data: StudyCreate, actor: str) -> Study:
+def create_study(*, session: Session, data: StudyCreate, actor: str) -> Study:
     """A new study (version 1) with a fresh ``key``."""
     now = utcnow()
     study = Study(
@@ -44,21 +44,21 @@ def create_study(*, db: Session, data: StudyCreate, actor: str) -> Study:
         created_at=now,
         utc_offset_min=local_utc_offset_min(now),
     )
-    db.add(study)
-    db.flush()
-    audit.append(db=db, actor=actor, entity="study", entity_id=study.id, field="*",
+    session.add(study)
+    session.flush()
+    audit.append(session=session, actor=actor, entity="study", entity_id=study.id, field="*",
                  new={"name": study.name, "key": study.key, "version": 1,
                       "protocol": study.protocol})
-    db.commit()
+    session.commit()
     return study
 
 
-def get_study(*, db: Session, study_id: int) -> Study:
-    return get_or_404(db, Study, study_id, "study")
+def get_study(*, session: Session, study_id: int) -> Study:
+    return get_or_404(session, Study, study_id, "study")
 
 
-def latest_version(*, db: Session, key: str) -> Study:
-    study = db.exec(
+def latest_version(*, session: Session, key: str) -> Study:
+    study = session.exec(
         select(Study).where(Study.key == key).order_by(col(Study.version).desc()).limit(1)
     ).first()
     if study is None:
@@ -66,9 +66,9 @@ def latest_version(*, db: Session, key: str) -> Study:
     return study
 
 
-def list_studies(*, db: Session, latest_only: bool = True) -> list[Study]:
+def list_studies(*, session: Session, latest_only: bool = True) -> list[Study]:
     """All studies by id; with ``latest_only`` one row (the newest version) per key."""
-    rows = list(db.exec(select(Study).order_by(col(Study.key), col(Study.version))))
+    rows = list(session.exec(select(Study).order_by(col(Study.key), col(Study.version))))
     if latest_only:
         newest: dict[str, Study] = {}
         for r in rows:
@@ -77,24 +77,24 @@ def list_studies(*, db: Session, latest_only: bool = True) -> list[Study]:
     return sorted(rows, key=lambda r: r.id or 0)
 
 
-def list_versions(*, db: Session, key: str) -> list[Study]:
-    return list(db.exec(select(Study).where(Study.key == key).order_by(col(Study.version))))
+def list_versions(*, session: Session, key: str) -> list[Study]:
+    return list(session.exec(select(Study).where(Study.key == key).order_by(col(Study.version))))
 
 
-def freeze(*, db: Session, study: Study, actor: str) -> None:
+def freeze(*, session: Session, study: Study, actor: str) -> None:
     """Mark ``study`` frozen (no commit: part of the caller's transaction)."""
     if study.frozen_at is None:
         study.frozen_at = utcnow()
-        db.add(study)
-        audit.append(db=db, actor=actor, entity="study", entity_id=study.id,
+        session.add(study)
+        audit.append(session=session, actor=actor, entity="study", entity_id=study.id,
                      field="frozen_at", new=study.frozen_at.isoformat(),
                      reason="first session started")
 
 
-def edit_study(*, db: Session, study_id: int, data: StudyUpdate, actor: str) -> Study:
+def edit_study(*, session: Session, study_id: int, data: StudyUpdate, actor: str) -> Study:
     """Apply ``data``; returns the edited row (a new version row if the study was frozen)."""
-    study = get_study(db=db, study_id=study_id)
-    newest = latest_version(db=db, key=study.key)
+    study = get_study(session=session, study_id=study_id)
+    newest = latest_version(session=session, key=study.key)
     if newest.id != study.id:
         raise Conflict(
             f"study {study_id} is version {study.version}; edit the latest version "
@@ -124,15 +124,16 @@ def edit_study(*, db: Session, study_id: int, data: StudyUpdate, actor: str) -> 
             created_at=now,
             utc_offset_min=local_utc_offset_min(now),
         )
-        db.add(target)
-        db.flush()
-        audit.append(db=db, actor=actor, entity="study", entity_id=target.id, field="version",
+        session.add(target)
+        session.flush()
+        audit.append(session=session, actor=actor, entity="study", entity_id=target.id,
+                     field="version",
                      old=study.version, new=target.version,
                      reason=data.reason or f"edit of frozen version {study.version}")
     for name, value in changes.items():
-        audit.append(db=db, actor=actor, entity="study", entity_id=target.id, field=name,
+        audit.append(session=session, actor=actor, entity="study", entity_id=target.id, field=name,
                      old=getattr(target, name), new=value, reason=data.reason)
         setattr(target, name, value)
-    db.add(target)
-    db.commit()
+    session.add(target)
+    session.commit()
     return target

@@ -88,10 +88,10 @@ def _token_ok(given: str | None, stored: str | None) -> bool:
         given.encode(), stored.encode())
 
 
-def _known_token(db: Session, token: str | None) -> bool:
+def _known_token(session: Session, token: str | None) -> bool:
     if not token:
         return False
-    return any(_token_ok(token, t) for t in db.exec(select(_SETTINGS.c.token)).scalars())
+    return any(_token_ok(token, t) for t in session.exec(select(_SETTINGS.c.token)).scalars())
 
 
 def pack_extra(groups: list[np.ndarray], people: np.ndarray, scan: np.ndarray | None) -> bytes:
@@ -136,23 +136,23 @@ def sample_tuple(run_pk: int, s: SampleIn) -> tuple[object, ...]:
             s.cmd[1], s.cmd_kind, s.step_ms, pack_extra(s.groups, s.people, s.scan))
 
 
-def _insert_samples(db: Session, run_pk: int, samples: list[SampleIn]) -> None:
+def _insert_samples(session: Session, run_pk: int, samples: list[SampleIn]) -> None:
     rows = [sample_tuple(run_pk, s) for s in samples]
-    conn = db.connection()
+    conn = session.connection()
     if conn.dialect.name == "sqlite":  # straight executemany on sqlite3: the hot path
         conn.connection.driver_connection.executemany(_SAMPLE_SQL, rows)  # type: ignore[union-attr]
         return
     names = ("run_pk", "k", "t_s", "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps", "cmd_a",
              "cmd_b", "cmd_kind", "step_ms", "extra")
-    db.execute(_INSERT_SAMPLES, [dict(zip(names, r, strict=True)) for r in rows])
+    session.execute(_INSERT_SAMPLES, [dict(zip(names, r, strict=True)) for r in rows])
 
 
-def ingest_batch(*, db: Session, token: str | None, batch: TelemetryBatchIn) -> IngestResult:
+def ingest_batch(*, session: Session, token: str | None, batch: TelemetryBatchIn) -> IngestResult:
     """Store ``batch`` once (one commit), see the module doc; raises :class:`Unauthorized`,
     :class:`NotFound` or :class:`SeqGap`. Call in a write session."""
-    row = db.execute(_RUN_BY_ID.where(_RUNS.c.run_id == batch.run_id)).first()
+    row = session.execute(_RUN_BY_ID.where(_RUNS.c.run_id == batch.run_id)).first()
     if row is None or not _token_ok(token, row.token):
-        if not _known_token(db, token):
+        if not _known_token(session, token):
             raise Unauthorized("wrong or missing robot token")
         raise NotFound(f"run {batch.run_id} not found for this robot")
     run_pk, acked = int(row.id), int(row.acked_seq)
@@ -162,21 +162,21 @@ def ingest_batch(*, db: Session, token: str | None, batch: TelemetryBatchIn) -> 
         raise SeqGap(f"batch {batch.seq} of run {batch.run_id} arrived before {acked + 1}",
                      expected_seq=acked + 1)
     if batch.samples:
-        _insert_samples(db, run_pk, batch.samples)
+        _insert_samples(session, run_pk, batch.samples)
     if batch.events:
-        db.execute(_INSERT_EVENTS, [{"run_pk": run_pk, "t_s": e.t_s, "kind": e.kind,
+        session.execute(_INSERT_EVENTS, [{"run_pk": run_pk, "t_s": e.t_s, "kind": e.kind,
                                      "detail": e.detail} for e in batch.events])
-    db.execute(_INSERT_BATCH, {"run_pk": run_pk, "seq": batch.seq,
+    session.execute(_INSERT_BATCH, {"run_pk": run_pk, "seq": batch.seq,
                                "n_samples": len(batch.samples), "n_events": len(batch.events),
                                "received_at": utcnow()})
-    db.execute(update(_RUNS).where(_RUNS.c.id == run_pk).values(
+    session.execute(update(_RUNS).where(_RUNS.c.id == run_pk).values(
         acked_seq=batch.seq, n_samples=int(row.n_samples) + len(batch.samples)))
     terminal = next((e for e in reversed(batch.events) if e.kind in TERMINAL_EVENTS), None)
     result = IngestResult(run_pk=run_pk, acked_seq=batch.seq, stored=True,
                           terminal=terminal.kind if terminal else None,
                           terminal_detail=terminal.detail if terminal else "")
     if terminal is None:
-        db.commit()
+        session.commit()
     # else: the caller settles the outcome (robot.finish_run), whose commit stores it all
     return result
 
@@ -194,7 +194,7 @@ def _decode(extras: Iterable[bytes]) -> tuple[list[Any], list[Any], list[Any]]:
     return g, p, sc
 
 
-def samples_frame(*, db: Session, run_pk: int, after_id: int = 0,
+def samples_frame(*, session: Session, run_pk: int, after_id: int = 0,
                   limit: int | None = None) -> pd.DataFrame:
     """The run's samples in step order, columns :data:`SAMPLE_COLUMNS` (+ ``id``);
     ``groups``/``people``/``scan`` are Python lists (``scan`` None when not recorded)."""
@@ -202,7 +202,7 @@ def samples_frame(*, db: Session, run_pk: int, after_id: int = 0,
          .order_by(_SAMPLES.c.k, _SAMPLES.c.id))
     if limit is not None:
         q = q.limit(limit)
-    rows = db.execute(q).mappings().all()
+    rows = session.execute(q).mappings().all()
     df = pd.DataFrame([dict(r) for r in rows],
                       columns=["id", "run_pk", *SAMPLE_COLUMNS[:-3], "extra"])
     g, p, s = _decode(df["extra"])
@@ -210,21 +210,21 @@ def samples_frame(*, db: Session, run_pk: int, after_id: int = 0,
     return df.drop(columns=["extra", "run_pk"])
 
 
-def run_events(*, db: Session, run_pk: int) -> list[RobotEvent]:
+def run_events(*, session: Session, run_pk: int) -> list[RobotEvent]:
     """The run's events in time order."""
-    return list(db.exec(select(RobotEvent).where(col(RobotEvent.run_pk) == run_pk)
+    return list(session.exec(select(RobotEvent).where(col(RobotEvent.run_pk) == run_pk)
                         .order_by(col(RobotEvent.t_s), col(RobotEvent.id))).scalars())
 
 
-def sample_count(*, db: Session, run_pk: int) -> int:
-    return int(db.execute(select(func.count()).select_from(_SAMPLES)
+def sample_count(*, session: Session, run_pk: int) -> int:
+    return int(session.execute(select(func.count()).select_from(_SAMPLES)
                           .where(_SAMPLES.c.run_pk == run_pk)).scalar_one())
 
 
-def store_samples(*, db: Session, run_pk: int, samples: list[SampleIn]) -> None:
+def store_samples(*, session: Session, run_pk: int, samples: list[SampleIn]) -> None:
     """Insert samples (no commit): the bag import's path into the same table."""
     if samples:
-        _insert_samples(db, run_pk, samples)
+        _insert_samples(session, run_pk, samples)
 
 
 # --------------------------------------------------------------------------- log tables
@@ -275,33 +275,33 @@ def _coerce_log(df: pd.DataFrame, table: str) -> pd.DataFrame:
     return out
 
 
-def _runs_of(db: Session, trial_ids: list[int]) -> list[RobotRun]:
-    return list(db.exec(select(RobotRun).where(col(RobotRun.trial_id).in_(trial_ids))
+def _runs_of(session: Session, trial_ids: list[int]) -> list[RobotRun]:
+    return list(session.exec(select(RobotRun).where(col(RobotRun.trial_id).in_(trial_ids))
                         .order_by(col(RobotRun.trial_id), col(RobotRun.attempt))).scalars())
 
 
-def log_frames(*, db: Session, trial_ids: list[int]) -> tuple[pd.DataFrame, pd.DataFrame]:
+def log_frames(*, session: Session, trial_ids: list[int]) -> tuple[pd.DataFrame, pd.DataFrame]:
     """(samples, events) of every run of the trials, columns as :data:`LOG_CODEBOOK`;
     ``groups``/``people``/``scan`` as JSON text."""
     samples, events = [], []
-    for run in _runs_of(db, trial_ids):
+    for run in _runs_of(session, trial_ids):
         meta = {"trial_id": run.trial_id, "run_id": run.run_id, "attempt": run.attempt,
                 "planner": run.planner, "planner_stand_in": run.planner_stand_in}
-        rows = db.execute(select(_SAMPLES).where(_SAMPLES.c.run_pk == run.id)
+        rows = session.execute(select(_SAMPLES).where(_SAMPLES.c.run_pk == run.id)
                           .order_by(_SAMPLES.c.k, _SAMPLES.c.id)).mappings().all()
         for r in rows:
             groups, people, scan = unpack_extra(r["extra"])
             samples.append({**meta, **{k: r[k] for k in SAMPLE_COLUMNS[:11]},
                             "groups": _dumps(groups), "people": _dumps(people),
                             "scan": None if scan is None else _dumps(scan)})
-        for e in run_events(db=db, run_pk=run.id or 0):
+        for e in run_events(session=session, run_pk=run.id or 0):
             events.append({**meta, "t_s": e.t_s, "kind": e.kind, "detail": e.detail})
     return _coerce_log(pd.DataFrame(samples), "robot_samples"), \
         _coerce_log(pd.DataFrame(events), "robot_events")
 
 
-def study_trial_ids(*, db: Session, study_id: int) -> list[int]:
+def study_trial_ids(*, session: Session, study_id: int) -> list[int]:
     """Every trial of the study (all versions), for the study-wide log export."""
     from studyapp.exports import trials_frame
 
-    return [int(i) for i in trials_frame(db=db, study_id=study_id)["trial_id"]]
+    return [int(i) for i in trials_frame(session=session, study_id=study_id)["trial_id"]]

@@ -48,7 +48,7 @@ def login(request: Request, database: DatabaseDep, form: CheckedForm) -> Respons
     try:
         with database.write() as session:
             user = experimenters_svc.authenticate(
-                db=session,
+                session=session,
                 settings=request.app.state.settings,
                 username=username,
                 password=password if isinstance(password, str) else "",

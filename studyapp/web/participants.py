@@ -27,10 +27,10 @@ def participant_page(request: Request, user: str, database: DatabaseDep, partici
     """The participant page's context; ``token`` (just issued) adds the link and QR code."""
     with database.read() as session:
         try:
-            p = participants_svc.get_participant(db=session, participant_id=participant_id)
+            p = participants_svc.get_participant(session=session, participant_id=participant_id)
         except NotFound as exc:
             raise http_error(exc) from exc
-        n_ratings = ratings_svc.count_ratings(db=session, participant_id=participant_id)
+        n_ratings = ratings_svc.count_ratings(session=session, participant_id=participant_id)
     url = str(request.base_url).rstrip("/") + f"/r/{token}" if token else None
     return ParticipantPage(
         user=user,
@@ -65,7 +65,7 @@ def participant_register(request: Request, study_id: int, user: CurrentWriter,
         try:
             with database.write() as session:
                 p, token = participants_svc.register_participant(
-                    db=session,
+                    session=session,
                     data=ParticipantCreate(study_id=study_id, consent_version=consent_version,
                                            consent_given=True),
                     actor=actor(user),
@@ -94,7 +94,7 @@ def participant_new_link(request: Request, participant_id: int, user: CurrentWri
     try:
         with database.write() as session:
             _p, token = participants_svc.reissue_token(
-                db=session, participant_id=participant_id, actor=actor(user)
+                session=session, participant_id=participant_id, actor=actor(user)
             )
     except (NotFound, Conflict) as exc:
         raise http_error(exc) from exc
@@ -118,7 +118,7 @@ def participant_withdraw(request: Request, participant_id: int, user: CurrentWri
         try:
             with database.write() as session:
                 participants_svc.withdraw_participant(
-                    db=session, participant_id=participant_id, mode=mode, actor=actor(user),
+                    session=session, participant_id=participant_id, mode=mode, actor=actor(user),
                     reason=reason,
                 )
         except NotFound as exc:

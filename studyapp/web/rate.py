@@ -33,16 +33,17 @@ def rating_endpoint(token: str) -> str:
 def rating_form(request: Request, token: str, database: DatabaseDep) -> HTMLResponse:
     with database.read() as session:
         try:
-            p = participants_svc.participant_by_token(db=session, token=token)
+            p = participants_svc.participant_by_token(session=session, token=token)
         except NotFound:
             missing = templates.TemplateResponse(request, "rate/not_found.html", {},
                                                  status_code=404)
             missing.headers["Cache-Control"] = "no-store"
             return missing
-        study = studies_svc.get_study(db=session, study_id=p.study_id)
-        joined = sessions_svc.participant_session(db=session, participant_id=p.id or 0)
+        study = studies_svc.get_study(session=session, study_id=p.study_id)
+        joined = sessions_svc.participant_session(session=session, participant_id=p.id or 0)
         detail = (
-            sessions_svc.session_detail(db=session, session_id=joined.id or 0) if joined else None
+            sessions_svc.session_detail(session=session,
+                                        session_id=joined.id or 0) if joined else None
         )
         blocks = views.rating_blocks(
             session=session, participant_id=p.id or 0, detail=detail,

@@ -53,8 +53,8 @@ class RunRow:
     metrics: dict[str, float | None] | None
 
 
-def _run_row(db: Session, run: RobotRun, seq: int, with_metrics: bool = True) -> RunRow:
-    m = svc.run_metrics(db=db, run_pk=run.id or 0).model_dump() if with_metrics \
+def _run_row(session: Session, run: RobotRun, seq: int, with_metrics: bool = True) -> RunRow:
+    m = svc.run_metrics(session=session, run_pk=run.id or 0).model_dump() if with_metrics \
         and run.n_samples else None
     return RunRow(id=run.id or 0, run_id=run.run_id, trial_id=run.trial_id, trial_seq=seq,
                   attempt=run.attempt, planner=run.planner,
@@ -125,12 +125,12 @@ def _see_other(url: str) -> RedirectResponse:
 
 
 # --------------------------------------------------------------------------- settings
-def _settings_page(request: Request, user: str, db: DatabaseDep, study_id: int, **kw: object,
+def _settings_page(request: Request, user: str, database: DatabaseDep, study_id: int, **kw: object,
                    ) -> RobotSettingsPage:
-    with db.read() as s:
+    with database.read() as s:
         try:
-            study = get_study(db=s, study_id=study_id)
-            row = svc.get_settings(db=s, study_id=study_id)
+            study = get_study(session=s, study_id=study_id)
+            row = svc.get_settings(session=s, study_id=study_id)
         except StudyAppError as exc:
             raise _http(exc) from exc
     return RobotSettingsPage(user=user, csrf_token=csrf_token(request), study_id=study_id,
@@ -140,55 +140,55 @@ def _settings_page(request: Request, user: str, db: DatabaseDep, study_id: int, 
 
 @router.get("/console/studies/{study_id}/robot", response_class=HTMLResponse)
 def robot_settings(request: Request, study_id: int, user: CurrentUser,
-                   db: DatabaseDep) -> HTMLResponse:
-    return render(request, _settings_page(request, user.username, db, study_id))
+                   database: DatabaseDep) -> HTMLResponse:
+    return render(request, _settings_page(request, user.username, database, study_id))
 
 
 @router.post("/console/studies/{study_id}/robot", response_class=HTMLResponse)
-def robot_settings_save(request: Request, study_id: int, user: CurrentWriter, db: DatabaseDep,
+def robot_settings_save(request: Request, study_id: int, user: CurrentWriter, database: DatabaseDep,
                         form: CheckedForm) -> Response:
     try:
         data = RobotSettingsUpdate(agent_url=text(form, "agent_url") or "-",
                                    token=text(form, "token") or None)
-        with db.write() as s:
-            svc.set_settings(db=s, study_id=study_id, data=data, actor=actor(user))
+        with database.write() as s:
+            svc.set_settings(session=s, study_id=study_id, data=data, actor=actor(user))
     except StudyAppError as exc:
         field_name = getattr(exc, "field", "agent_url")
-        page = _settings_page(request, user.username, db, study_id,
+        page = _settings_page(request, user.username, database, study_id,
                               errors={field_name: getattr(exc, "reason", exc.message)})
         return render(request, page, status_code=exc.status_code)
     return _see_other(f"/console/studies/{study_id}/robot")
 
 
 @router.post("/console/studies/{study_id}/robot/check", response_class=HTMLResponse)
-def robot_check(request: Request, study_id: int, user: CurrentWriter, db: DatabaseDep,
+def robot_check(request: Request, study_id: int, user: CurrentWriter, database: DatabaseDep,
                 form: CheckedForm) -> HTMLResponse:
-    with db.read() as s:
-        row = svc.get_settings(db=s, study_id=study_id)
+    with database.read() as s:
+        row = svc.get_settings(session=s, study_id=study_id)
     if row is None:
-        page = _settings_page(request, user.username, db, study_id,
+        page = _settings_page(request, user.username, database, study_id,
                               errors={"agent_url": "save the robot settings first"})
         return render(request, page, status_code=422)
     check = svc.check_connection(row=row, config=link_of(request.app)[0])
-    return render(request, _settings_page(request, user.username, db, study_id,
+    return render(request, _settings_page(request, user.username, database, study_id,
                                           check=check.model_dump()))
 
 
 # --------------------------------------------------------------------------- session
-def _session_page(request: Request, user: str, db: DatabaseDep, session_id: int,
+def _session_page(request: Request, user: str, database: DatabaseDep, session_id: int,
                   error: str | None = None) -> RobotSessionPage:
-    with db.read() as s:
+    with database.read() as s:
         try:
-            session = sessions_svc.get_session(db=s, session_id=session_id)
-            detail = sessions_svc.session_detail(db=s, session_id=session_id)
+            session = sessions_svc.get_session(session=s, session_id=session_id)
+            detail = sessions_svc.session_detail(session=s, session_id=session_id)
         except StudyAppError as exc:
             raise _http(exc) from exc
         seqs = {t.id: t.seq for b in detail.blocks for t in b.trials}
         blocks = {t.id: b for b in detail.blocks for t in b.trials}
         runs = [_run_row(s, r, seqs.get(r.trial_id, -1))
-                for r in svc.session_runs(db=s, session_id=session_id)]
-        nxt = svc.next_trial(db=s, session_id=session_id)
-        configured = svc.get_settings(db=s, study_id=session.study_id) is not None
+                for r in svc.session_runs(session=s, session_id=session_id)]
+        nxt = svc.next_trial(session=s, session_id=session_id)
+        configured = svc.get_settings(session=s, study_id=session.study_id) is not None
     next_view = None
     if nxt is not None:
         b = blocks[nxt.id]
@@ -204,41 +204,41 @@ def _session_page(request: Request, user: str, db: DatabaseDep, session_id: int,
 
 @router.get("/console/sessions/{session_id}/robot", response_class=HTMLResponse)
 def robot_session(request: Request, session_id: int, user: CurrentUser,
-                  db: DatabaseDep) -> HTMLResponse:
-    return render(request, _session_page(request, user.username, db, session_id))
+                  database: DatabaseDep) -> HTMLResponse:
+    return render(request, _session_page(request, user.username, database, session_id))
 
 
 @router.post("/console/trials/{trial_id}/robot/start", response_class=HTMLResponse)
-async def robot_start(request: Request, trial_id: int, user: CurrentWriter, db: DatabaseDep,
+async def robot_start(request: Request, trial_id: int, user: CurrentWriter, database: DatabaseDep,
                       form: CheckedForm) -> Response:
     """Send the trial to the agent (the next one, or a re-run) and open the live view."""
     config, beats = link_of(request.app)
 
     def work() -> RobotRun:
-        with db.write() as s:
-            return svc.start_trial_run(db=s, trial_id=trial_id, config=config,
+        with database.write() as s:
+            return svc.start_trial_run(session=s, trial_id=trial_id, config=config,
                                        telemetry_url=telemetry_url(request), actor=actor(user))
 
     try:
         run = await anyio.to_thread.run_sync(work)
     except StudyAppError as exc:
-        with db.read() as s:
-            sid = sessions_svc.get_trial(db=s, trial_id=trial_id).session_id
+        with database.read() as s:
+            sid = sessions_svc.get_trial(session=s, trial_id=trial_id).session_id
         message, code = exc.message, exc.status_code
         page = await anyio.to_thread.run_sync(
-            lambda: _session_page(request, user.username, db, sid, error=message))
+            lambda: _session_page(request, user.username, database, sid, error=message))
         return render(request, page, status_code=code)
     beats.ensure(run.id or 0)
     return _see_other(f"/console/runs/{run.id}/live")
 
 
 @router.post("/console/trials/{trial_id}/robot/outcome")
-def robot_outcome(request: Request, trial_id: int, user: CurrentWriter, db: DatabaseDep,
+def robot_outcome(request: Request, trial_id: int, user: CurrentWriter, database: DatabaseDep,
                   form: CheckedForm) -> Response:
     """Correct a trial's outcome with a reason (audited)."""
     try:
-        with db.write() as s:
-            t = svc.correct_outcome(db=s, trial_id=trial_id, outcome=text(form, "outcome"),
+        with database.write() as s:
+            t = svc.correct_outcome(session=s, trial_id=trial_id, outcome=text(form, "outcome"),
                                     reason=text(form, "reason"), actor=actor(user))
     except StudyAppError as exc:
         raise _http(exc) from exc
@@ -246,11 +246,11 @@ def robot_outcome(request: Request, trial_id: int, user: CurrentWriter, db: Data
 
 
 # --------------------------------------------------------------------------- live + replay
-def _run_and_session(db: DatabaseDep, run_pk: int) -> tuple[RunRow, int]:
-    with db.read() as s:
+def _run_and_session(database: DatabaseDep, run_pk: int) -> tuple[RunRow, int]:
+    with database.read() as s:
         try:
-            run = svc.get_run(db=s, run_pk=run_pk)
-            trial = sessions_svc.get_trial(db=s, trial_id=run.trial_id)
+            run = svc.get_run(session=s, run_pk=run_pk)
+            trial = sessions_svc.get_trial(session=s, trial_id=run.trial_id)
         except StudyAppError as exc:
             raise _http(exc) from exc
         return _run_row(s, run, trial.seq, with_metrics=run.state not in LIVE_STATES), \
@@ -259,8 +259,8 @@ def _run_and_session(db: DatabaseDep, run_pk: int) -> tuple[RunRow, int]:
 
 @router.get("/console/runs/{run_pk}/live", response_class=HTMLResponse)
 async def live_view(request: Request, run_pk: int, user: CurrentUser,
-                    db: DatabaseDep) -> HTMLResponse:
-    row, sid = await anyio.to_thread.run_sync(lambda: _run_and_session(db, run_pk))
+                    database: DatabaseDep) -> HTMLResponse:
+    row, sid = await anyio.to_thread.run_sync(lambda: _run_and_session(database, run_pk))
     if row.live:
         link_of(request.app)[1].ensure(run_pk)  # e.g. after an app restart
     return render(request, LivePage(user=user.username, csrf_token=csrf_token(request),
@@ -270,15 +270,15 @@ async def live_view(request: Request, run_pk: int, user: CurrentUser,
 
 @router.post("/console/runs/{run_pk}/{action}")
 async def live_action(request: Request, *, run_pk: int, action: str, user: CurrentWriter,
-                      db: DatabaseDep, form: CheckedForm) -> Response:
+                      database: DatabaseDep, form: CheckedForm) -> Response:
     """Stop / e-stop / resume from the live view (a form post, or fetch from live.js)."""
     if action not in svc.ACTIONS:
         raise HTTPException(status_code=404, detail=f"no action {action}")
     config, beats = link_of(request.app)
 
     def work() -> dict[str, object]:
-        with db.read() as s:
-            return svc.ACTIONS[action](db=s, run_pk=run_pk, config=config)
+        with database.read() as s:
+            return svc.ACTIONS[action](session=s, run_pk=run_pk, config=config)
 
     try:
         await anyio.to_thread.run_sync(work)
@@ -289,10 +289,10 @@ async def live_action(request: Request, *, run_pk: int, action: str, user: Curre
     return _see_other(f"/console/runs/{run_pk}/live")
 
 
-def _frame(db: DatabaseDep, run_pk: int, after_id: int) -> tuple[dict[str, object], int]:
-    with db.read() as s:
-        run = svc.get_run(db=s, run_pk=run_pk)
-        df = telemetry.samples_frame(db=s, run_pk=run_pk, after_id=after_id)
+def _frame(database: DatabaseDep, run_pk: int, after_id: int) -> tuple[dict[str, object], int]:
+    with database.read() as s:
+        run = svc.get_run(session=s, run_pk=run_pk)
+        df = telemetry.samples_frame(session=s, run_pk=run_pk, after_id=after_id)
     samples = [{"t": r.t_s, "x": r.x_m, "y": r.y_m, "h": r.heading_rad, "g": r.groups,
                 "p": r.people, "ms": None if r.step_ms != r.step_ms else r.step_ms}
                for r in df.itertuples(index=False)]
@@ -303,14 +303,14 @@ def _frame(db: DatabaseDep, run_pk: int, after_id: int) -> tuple[dict[str, objec
 
 @router.get("/console/runs/{run_pk}/stream")
 async def live_stream(request: Request, run_pk: int, user: CurrentUser,
-                      db: DatabaseDep) -> StreamingResponse:
+                      database: DatabaseDep) -> StreamingResponse:
     """Server-sent events every 0.1 s: the samples since the last event and the run state;
     ends once the run is settled."""
 
     async def events() -> AsyncIterator[str]:
         last = 0
         while not await request.is_disconnected():
-            frame, last = _frame(db, run_pk, last)
+            frame, last = _frame(database, run_pk, last)
             yield f"data: {json.dumps(frame)}\n\n"
             if not frame["live"]:
                 return
@@ -322,17 +322,17 @@ async def live_stream(request: Request, run_pk: int, user: CurrentUser,
 
 @router.get("/console/runs/{run_pk}/replay", response_class=HTMLResponse)
 def replay_view(request: Request, run_pk: int, user: CurrentUser,
-                db: DatabaseDep) -> HTMLResponse:
-    row, sid = _run_and_session(db, run_pk)
+                database: DatabaseDep) -> HTMLResponse:
+    row, sid = _run_and_session(database, run_pk)
     return render(request, ReplayPage(user=user.username, csrf_token=csrf_token(request),
                                       run=row, session_id=sid,
                                       log_url=f"/console/runs/{run_pk}/log.json"))
 
 
 @router.get("/console/runs/{run_pk}/log.json")
-def replay_log(run_pk: int, user: CurrentUser, db: DatabaseDep) -> Response:
-    frame, _ = _frame(db, run_pk, 0)
-    with db.read() as s:
+def replay_log(run_pk: int, user: CurrentUser, database: DatabaseDep) -> Response:
+    frame, _ = _frame(database, run_pk, 0)
+    with database.read() as s:
         frame["events"] = [{"t": e.t_s, "kind": e.kind, "detail": e.detail}
-                           for e in telemetry.run_events(db=s, run_pk=run_pk)]
+                           for e in telemetry.run_events(session=s, run_pk=run_pk)]
     return Response(json.dumps(frame), media_type="application/json")

@@ -35,15 +35,15 @@ def _session_new_page(request: Request, user: str, database: DatabaseDep, study_
                       assignment: dict[int, int] | None = None) -> SessionNewPage:
     with database.read() as session:
         try:
-            study = studies_svc.get_study(db=session, study_id=study_id)
+            study = studies_svc.get_study(session=session, study_id=study_id)
         except NotFound as exc:
             raise http_error(exc) from exc
         proto = study.get_protocol()
         people = [
             (p.id or 0, p.code)
-            for p in participants_svc.list_participants(db=session, study_id=study_id)
+            for p in participants_svc.list_participants(session=session, study_id=study_id)
             if p.withdrawn_at is None and sessions_svc.participant_session(
-                db=session, participant_id=p.id or 0) is None
+                session=session, participant_id=p.id or 0) is None
         ]
     return SessionNewPage(
         user=user, csrf_token=csrf_token(request), study_id=study_id, study_name=study.name,
@@ -68,7 +68,7 @@ def session_start(request: Request, study_id: int, user: CurrentWriter, database
                               n_groups=page.n_groups)
         data = SessionCreate(study_id=study_id, session_date=parse_date(form), groups=groups)
         with database.write() as session:
-            started = sessions_svc.start_session(db=session, data=data, actor=actor(user))
+            started = sessions_svc.start_session(session=session, data=data, actor=actor(user))
     except (FormError, Invalid, Conflict) as exc:
         chosen = {
             pid: int(text(form, f"group_{pid}"))
@@ -89,9 +89,9 @@ def run_sheet(request: Request, session_id: int, user: CurrentUser, database: Da
     view that may face participants; ``blind=0`` adds the planner names."""
     with database.read() as session:
         try:
-            study_session = sessions_svc.get_session(db=session, session_id=session_id)
+            study_session = sessions_svc.get_session(session=session, session_id=session_id)
             detail, progress = views.session_progress(session=session, session_id=session_id)
-            study = studies_svc.get_study(db=session, study_id=study_session.study_id)
+            study = studies_svc.get_study(session=session, study_id=study_session.study_id)
         except NotFound as exc:
             raise http_error(exc) from exc
     rows = views.run_sheet_rows(detail, blind=bool(blind),
@@ -142,7 +142,7 @@ def session_status(request: Request, session_id: int, user: CurrentWriter,
         raise HTTPException(status_code=422, detail="reason: say why the session ends")
     try:
         with database.write() as session:
-            sessions_svc.update_session(db=session, session_id=session_id, actor=actor(user),
+            sessions_svc.update_session(session=session, session_id=session_id, actor=actor(user),
                                         data=SessionUpdate(status=status, reason=reason))
     except (NotFound, Conflict) as exc:
         raise http_error(exc) from exc
@@ -168,7 +168,7 @@ def trial_mark(request: Request, trial_id: int, user: CurrentWriter, database: D
     try:
         with database.write() as session:
             trial = sessions_svc.record_trial_outcome(
-                db=session, trial_id=trial_id, status=status, outcome=outcome,
+                session=session, trial_id=trial_id, status=status, outcome=outcome,
                 notes=text(form, "notes"), reason=text(form, "reason"), actor=actor(user))
     except (NotFound, Conflict, Invalid) as exc:
         raise http_error(exc) from exc

@@ -40,7 +40,7 @@ def study_create(request: Request, user: CurrentWriter, database: DatabaseDep,
     try:
         data = parse_study_create(form)
         with database.write() as session:
-            study = studies_svc.create_study(db=session, data=data, actor=actor(user))
+            study = studies_svc.create_study(session=session, data=data, actor=actor(user))
     except (FormError, Invalid) as exc:
         page = StudyFormPage(
             user=user.username, csrf_token=csrf_token(request), study_id=None,
@@ -56,7 +56,7 @@ def study_page(request: Request, user: str, database: DatabaseDep, study_id: int
     """The study page's context (404 for an unknown study)."""
     with database.read() as session:
         try:
-            study = studies_svc.get_study(db=session, study_id=study_id)
+            study = studies_svc.get_study(session=session, study_id=study_id)
         except NotFound as exc:
             raise http_error(exc) from exc
         sessions = views.session_rows(session=session, study=study)
@@ -89,7 +89,7 @@ def study_edit_page(request: Request, study_id: int, user: CurrentUser,
                     database: DatabaseDep) -> HTMLResponse:
     with database.read() as session:
         try:
-            study = studies_svc.get_study(db=session, study_id=study_id)
+            study = studies_svc.get_study(session=session, study_id=study_id)
         except NotFound as exc:
             raise http_error(exc) from exc
     page = StudyFormPage(
@@ -105,9 +105,9 @@ def study_edit(request: Request, study_id: int, user: CurrentWriter, database: D
                form: CheckedForm) -> Response:
     try:
         with database.write() as session:
-            current = studies_svc.get_study(db=session, study_id=study_id)
+            current = studies_svc.get_study(session=session, study_id=study_id)
             data = parse_study_update(form, current=current.get_protocol())
-            study = studies_svc.edit_study(db=session, study_id=study_id, data=data,
+            study = studies_svc.edit_study(session=session, study_id=study_id, data=data,
                                            actor=actor(user))
     except NotFound as exc:
         raise http_error(exc) from exc

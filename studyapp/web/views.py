@@ -62,8 +62,8 @@ def session_progress(*, session: Session, session_id: int) -> tuple[SessionDetai
     :func:`studyapp.services.sessions.session_progress` (a block opens once its trials are
     marked; it counts as rated when every rating item is stored). Withdrawn participants
     are not expected to rate and are left out."""
-    detail = sessions_svc.session_detail(db=session, session_id=session_id)
-    per_person = sessions_svc.session_progress(db=session, session_id=session_id)
+    detail = sessions_svc.session_detail(session=session, session_id=session_id)
+    per_person = sessions_svc.session_progress(session=session, session_id=session_id)
     marked_blocks = {b.id for b in detail.blocks if all(t.status in MARKED for t in b.trials)}
     rows = [
         ProgressRow(
@@ -132,7 +132,7 @@ def run_sheet_rows(detail: SessionDetail, *, blind: bool, n_groups: int) -> list
 # --------------------------------------------------------------------------- study
 def session_rows(*, session: Session, study: Study) -> list[SessionRow]:
     out = []
-    for s in sessions_svc.list_sessions(db=session, study_id=study.id or 0):
+    for s in sessions_svc.list_sessions(session=session, study_id=study.id or 0):
         _, prog = session_progress(session=session, session_id=s.id or 0)
         out.append(
             SessionRow(
@@ -167,7 +167,7 @@ def study_status(rows: Sequence[SessionRow]) -> StudyStatusView:
 
 
 def balance_view(*, session: Session, study_id: int) -> BalanceView:
-    bal = sessions_svc.balance(db=session, study_id=study_id)
+    bal = sessions_svc.balance(session=session, study_id=study_id)
     cells = [
         (k + 1, cond, n)
         for cond, counts in sorted(bal.position_counts.items())
@@ -194,7 +194,7 @@ def participant_rows(*, session: Session, study_id: int) -> list[ParticipantRow]
             data_deleted=p.data_deleted,
             url=f"/console/participants/{p.id}",
         )
-        for p in participants_svc.list_participants(db=session, study_id=study_id)
+        for p in participants_svc.list_participants(session=session, study_id=study_id)
     ]
 
 
@@ -227,7 +227,7 @@ def export_links(study: Study) -> list[ExportLink]:
 
 def study_rows(*, session: Session) -> list[StudyRow]:
     out = []
-    for st in studies_svc.list_studies(db=session):
+    for st in studies_svc.list_studies(session=session):
         sessions = session_rows(session=session, study=st)
         out.append(
             StudyRow(
@@ -235,7 +235,7 @@ def study_rows(*, session: Session) -> list[StudyRow]:
                 key=st.key,
                 name=st.name,
                 version=st.version,
-                n_participants=len(participants_svc.list_participants(db=session,
+                n_participants=len(participants_svc.list_participants(session=session,
                                                                       study_id=st.id or 0)),
                 n_sessions=len(sessions),
                 complete=study_status(sessions).complete,
@@ -263,7 +263,7 @@ def rating_blocks(
     out = []
     for b in detail.blocks:
         marked = all(t.status in MARKED for t in b.trials)
-        done = keys <= set(ratings_svc.rated_items(db=session, participant_id=participant_id,
+        done = keys <= set(ratings_svc.rated_items(session=session, participant_id=participant_id,
                                                    block_id=b.id))
         state = "saved" if done else ("open" if marked else "pending")
         out.append(

@@ -77,7 +77,7 @@ def app(settings: Settings) -> FastAPI:
 
 @pytest.fixture
 def database(app: FastAPI) -> Database:
-    return app.state.db
+    return app.state.database
 
 
 @pytest.fixture

@@ -15,23 +15,23 @@ from tests.factories import ACTOR, Seeded
 TOKEN = "robot-token-0123"
 
 
-def add_robot(db: Session, seeded: Seeded, *, url: str = "http://127.0.0.1:9",
+def add_robot(session: Session, seeded: Seeded, *, url: str = "http://127.0.0.1:9",
               token: str = TOKEN) -> None:
-    robot.set_settings(db=db, study_id=seeded.study.id or 0,
+    robot.set_settings(session=session, study_id=seeded.study.id or 0,
                        data=RobotSettingsUpdate(agent_url=url, token=token), actor=ACTOR)
 
 
-def add_run(db: Session, seeded: Seeded, *, run_id: str = "run-a", trial_index: int = 0,
+def add_run(session: Session, seeded: Seeded, *, run_id: str = "run-a", trial_index: int = 0,
             study_key: str | None = None) -> RobotRun:
     """A live run of the session's ``trial_index``-th trial (the trial marked running), as
     :func:`robot.start_trial_run` leaves it once the agent answered."""
-    detail = sessions.session_detail(db=db, session_id=seeded.session.id or 0)
+    detail = sessions.session_detail(session=session, session_id=seeded.session.id or 0)
     trial = sorted((t for b in detail.blocks for t in b.trials), key=lambda t: t.seq)[trial_index]
     run = RobotRun(run_id=run_id, study_key=study_key or seeded.study.key, trial_id=trial.id,
                    attempt=1, planner="edge-mpc", state=RunState.running, started_at=utcnow())
-    db.add(run)
-    db.flush()
-    sessions.mark_trial(db=db, trial_id=trial.id, actor=ACTOR,
+    session.add(run)
+    session.flush()
+    sessions.mark_trial(session=session, trial_id=trial.id, actor=ACTOR,
                         data=TrialUpdate(status=TrialStatus.running))
     return run
 

@@ -19,7 +19,7 @@ def test_chain_verifies_and_hash_is_sha256_of_canonical_json(
     seeded: Seeded, database: Database
 ) -> None:
     with database.read() as s:
-        result = audit.verify_chain(db=s)
+        result = audit.verify_chain(session=s)
         first = s.get(AuditLog, 1)
         second = s.get(AuditLog, 2)
     assert result.ok and result.first_broken_id is None and result.rows > 6
@@ -37,7 +37,7 @@ def test_chain_verifies_and_hash_is_sha256_of_canonical_json(
 
 def test_every_change_is_audited(seeded: Seeded, database: Database) -> None:
     with database.read() as s:
-        entities = [e.entity for e in audit.list_entries(db=s)]
+        entities = [e.entity for e in audit.list_entries(session=s)]
     assert entities.count("participant") == 6
     assert "session" in entities and "study" in entities
 
@@ -65,7 +65,7 @@ def test_tampered_row_is_detected(
     database.dispose()
     _tamper(db_path, sql)
     with database.read() as s:
-        result = audit.verify_chain(db=s)
+        result = audit.verify_chain(session=s)
     assert not result.ok
     assert result.first_broken_id == broken
     assert problem in (result.problem or "")

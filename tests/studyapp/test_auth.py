@@ -33,7 +33,7 @@ def test_throttling_locks_user_and_ip_for_a_while(database: Database, db_path: P
         make_experimenter(s, username="bob")
 
         def login(pw: str, at_s: float, ip: str = "10.0.0.1") -> object:
-            return experimenters.authenticate(db=s, settings=settings, username="bob",
+            return experimenters.authenticate(session=s, settings=settings, username="bob",
                                               password=pw, client_ip=ip,
                                               now=t0 + dt.timedelta(seconds=at_s))
 

@@ -31,7 +31,7 @@ def test_sqlite_connection_pragmas(database: Database, db_path: Path) -> None:
 
 def test_engine_is_per_app(settings: Settings) -> None:
     a, b = create_app(settings), create_app(settings)
-    assert a.state.db.engine is not b.state.db.engine
+    assert a.state.database.engine is not b.state.database.engine
     assert a.state.settings is settings
 
 
@@ -121,7 +121,7 @@ def test_create_app_refuses_unmigrated_database(tmp_path: Path) -> None:
 
 def test_auto_migrate_setting(tmp_path: Path) -> None:
     app = create_app(make_settings(tmp_path / "auto.sqlite", auto_migrate=True))
-    assert migrate.current_revision(app.state.db.engine) == migrate.head_revision()
+    assert migrate.current_revision(app.state.database.engine) == migrate.head_revision()
 
 
 def test_write_lock_times_out_instead_of_hanging(database: Database) -> None:

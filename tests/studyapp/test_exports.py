@@ -23,15 +23,15 @@ def rated(seeded: Seeded, database: Database) -> Seeded:
         for i, token in enumerate(seeded.tokens[:3]):
             for j, b in enumerate(seeded.blocks):
                 ratings.submit_block_ratings(
-                    db=s, token=token, block_id=b.id,
+                    session=s, token=token, block_id=b.id,
                     values={"naturalness": 1 + (i + j) % 7, "comfort": 7 - (i * j) % 7},
                     client_submission_id=f"exp-{i}-{j:04d}")
-        first = sessions.session_detail(db=s, session_id=seeded.session.id).blocks[0].trials[0]
-        sessions.mark_trial(db=s, trial_id=first.id, actor=ACTOR,
+        first = sessions.session_detail(session=s, session_id=seeded.session.id).blocks[0].trials[0]
+        sessions.mark_trial(session=s, trial_id=first.id, actor=ACTOR,
                             data=TrialUpdate(status=TrialStatus.running))
-        sessions.mark_trial(db=s, trial_id=first.id, actor=ACTOR, data=TrialUpdate(
+        sessions.mark_trial(session=s, trial_id=first.id, actor=ACTOR, data=TrialUpdate(
             status=TrialStatus.completed, outcome=TrialOutcome.collision, notes='a, "b"'))
-        participants.withdraw_participant(db=s, participant_id=seeded.participants[2].id,
+        participants.withdraw_participant(session=s, participant_id=seeded.participants[2].id,
                                           mode=WithdrawMode.keep, actor=ACTOR)
     return seeded
 
@@ -40,7 +40,7 @@ def rated(seeded: Seeded, database: Database) -> Seeded:
 @pytest.mark.parametrize("fmt", exports.FORMATS)
 def test_round_trip(rated: Seeded, database: Database, table: str, fmt: str, tmp_path) -> None:
     with database.read() as s:
-        df = exports.table_frame(db=s, study_id=rated.study.id, table=table)
+        df = exports.table_frame(session=s, study_id=rated.study.id, table=table)
     path = tmp_path / f"{table}.{fmt}"
     path.write_bytes(exports.to_bytes(df, fmt))
     back = exports.read_table(path, table=table, fmt=fmt)
@@ -50,8 +50,8 @@ def test_round_trip(rated: Seeded, database: Database, table: str, fmt: str, tmp
 
 def test_table_contents(rated: Seeded, database: Database) -> None:
     with database.read() as s:
-        r = exports.ratings_frame(db=s, study_id=rated.study.id)
-        t = exports.trials_frame(db=s, study_id=rated.study.id)
+        r = exports.ratings_frame(session=s, study_id=rated.study.id)
+        t = exports.trials_frame(session=s, study_id=rated.study.id)
     assert len(r) == 3 * 4 * 2 and len(t) == 12
     assert set(r["participant_code"]) == {"T-001", "T-002", "T-003"}
     assert r["value"].between(1, 7).all()
@@ -64,7 +64,7 @@ def test_table_contents(rated: Seeded, database: Database) -> None:
     # values match the database
     with database.read() as s:
         stored = {(x.participant_code, x.block_id, x.item): x.value
-                  for x in ratings.list_ratings(db=s)}
+                  for x in ratings.list_ratings(session=s)}
     assert {(a, b, c): v for a, b, c, v in
             r[["participant_code", "block_id", "item", "value"]].itertuples(index=False)
             } == stored

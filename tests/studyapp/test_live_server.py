@@ -29,7 +29,7 @@ def test_concurrent_submissions_over_http(live_server: str, seeded: Seeded,
     codes = asyncio.run(main())
     assert codes == [200] * 24
     with database.read() as s:
-        stored = ratings.list_ratings(db=s)
+        stored = ratings.list_ratings(session=s)
     assert len(stored) == 12
     assert sorted(r.value for r in stored) == sorted([1 + i for i in range(6)] * 2)
     r = httpx.get(f"{live_server}/docs")

@@ -17,7 +17,7 @@ from tests.factories import ACTOR, Seeded
 def _rate_all(database: Database, seeded: Seeded, who: int) -> None:
     with database.write() as s:
         for b in seeded.blocks:
-            ratings.submit_block_ratings(db=s, token=seeded.tokens[who], block_id=b.id,
+            ratings.submit_block_ratings(session=s, token=seeded.tokens[who], block_id=b.id,
                                          values={"naturalness": 5, "comfort": 2},
                                          client_submission_id=f"w-{who}-{b.id:05d}")
 
@@ -33,23 +33,23 @@ def test_withdrawal(seeded: Seeded, database: Database, mode: WithdrawMode) -> N
     _rate_all(database, seeded, 1)
     pid = seeded.participants[0].id
     with database.write() as s:
-        p = participants.withdraw_participant(db=s, participant_id=pid, mode=mode, actor=ACTOR,
+        p = participants.withdraw_participant(session=s, participant_id=pid, mode=mode, actor=ACTOR,
                                               reason="asked to stop")
     assert p.withdrawn_at is not None
     expected = 0 if mode is WithdrawMode.delete else 8
     assert _ratings_of(database, pid) == expected
     assert _ratings_of(database, seeded.participants[1].id) == 8  # others untouched
     with database.read() as s:
-        p = participants.get_participant(db=s, participant_id=pid)
+        p = participants.get_participant(session=s, participant_id=pid)
         assert p.code == "T-001" and p.consent_version == "v1"
         assert (p.age_band, p.robot_familiarity, p.data_deleted) == (
             (None, None, True) if mode is WithdrawMode.delete else ("25-34", 3, False))
-        fields = [e.field for e in audit.list_entries(db=s, entity="participant",
+        fields = [e.field for e in audit.list_entries(session=s, entity="participant",
                                                       entity_id=pid)]
         assert "withdrawn_at" in fields and (("ratings" in fields) == (mode == "delete"))
-        assert audit.verify_chain(db=s).ok
+        assert audit.verify_chain(session=s).ok
     with database.write() as s, pytest.raises(Conflict):
-        participants.withdraw_participant(db=s, participant_id=pid, mode=mode, actor=ACTOR)
+        participants.withdraw_participant(session=s, participant_id=pid, mode=mode, actor=ACTOR)
 
 
 def test_register_requires_consent_and_stores_only_token_hash(
@@ -57,10 +57,10 @@ def test_register_requires_consent_and_stores_only_token_hash(
 ) -> None:
     with database.write() as s:
         with pytest.raises(Invalid) as err:
-            participants.register_participant(db=s, actor=ACTOR, data=ParticipantCreate(
+            participants.register_participant(session=s, actor=ACTOR, data=ParticipantCreate(
                 study_id=seeded.study.id, consent_version="v1", consent_given=False))
         assert err.value.field == "consent_given"
-        p, token = participants.register_participant(db=s, actor=ACTOR, data=ParticipantCreate(
+        p, token = participants.register_participant(session=s, actor=ACTOR, data=ParticipantCreate(
             study_id=seeded.study.id, consent_version="v2", consent_given=True))
     assert len(token) >= 43 and p.token_hash == hash_token(token) and token not in p.token_hash
     assert p.code.startswith("P-") and len(p.code) == 7
@@ -88,26 +88,27 @@ def test_participant_api(admin_client: TestClient, seeded: Seeded) -> None:
 def test_reissue_token_kills_the_old_link(seeded: Seeded, database: Database) -> None:
     old = seeded.tokens[0]
     with database.write() as s:
-        p, new = participants.reissue_token(db=s, participant_id=seeded.participants[0].id,
+        p, new = participants.reissue_token(session=s, participant_id=seeded.participants[0].id,
                                             actor=ACTOR)
         assert new != old
-        assert participants.participant_by_token(db=s, token=new).id == p.id
+        assert participants.participant_by_token(session=s, token=new).id == p.id
         with pytest.raises(NotFound):
-            participants.participant_by_token(db=s, token=old)
+            participants.participant_by_token(session=s, token=old)
 
 
 def test_deleted_data_does_not_survive_in_the_audit_log(
     seeded: Seeded, database: Database
 ) -> None:
     with database.write() as s:
-        ratings.submit_block_ratings(db=s, token=seeded.tokens[0], block_id=seeded.blocks[0].id,
+        ratings.submit_block_ratings(session=s, token=seeded.tokens[0],
+                                     block_id=seeded.blocks[0].id,
                                      values={"naturalness": 6, "comfort": 2},
                                      client_submission_id="audit-value-1")
-        participants.update_participant(db=s, participant_id=seeded.participants[0].id,
+        participants.update_participant(session=s, participant_id=seeded.participants[0].id,
                                         actor=ACTOR, data=ParticipantUpdate(age_band="65+"))
-        participants.withdraw_participant(db=s, participant_id=seeded.participants[0].id,
+        participants.withdraw_participant(session=s, participant_id=seeded.participants[0].id,
                                           mode=WithdrawMode.delete, actor=ACTOR)
-        rows = [e for e in audit.list_entries(db=s)
+        rows = [e for e in audit.list_entries(session=s)
                 if e.entity in ("rating", "participant") and e.entity_id in (
                     str(seeded.participants[0].id), "1", "2")]
     logged = " ".join(f"{e.old} {e.new}" for e in rows if e.entity == "rating" or

@@ -97,7 +97,7 @@ def test_withdrawn_participant_token_stops_working(
     client: TestClient, seeded: Seeded, database: Database
 ) -> None:
     with database.write() as s:
-        participants.withdraw_participant(db=s, participant_id=seeded.participants[1].id,
+        participants.withdraw_participant(session=s, participant_id=seeded.participants[1].id,
                                           mode=WithdrawMode.keep, actor=ACTOR)
     r = client.post(f"/api/p/{seeded.tokens[1]}/ratings", json=body(seeded))
     assert r.status_code == 404
@@ -107,13 +107,13 @@ def test_every_participant_rates_every_block(seeded: Seeded, database: Database)
     with database.write() as s:
         for i, token in enumerate(seeded.tokens):
             for b in seeded.blocks:
-                ratings.submit_block_ratings(db=s, token=token, block_id=b.id,
+                ratings.submit_block_ratings(session=s, token=token, block_id=b.id,
                                              values={"naturalness": "4", "comfort": 6},
                                              client_submission_id=f"form-{i}-{b.id:04d}")
     # 6 participants x 4 blocks x 2 items: the paper's 6 responses per item per block
     assert n_ratings(database) == 6 * 4 * 2
     with database.read() as s:
-        assert ratings.rated_items(db=s, participant_id=seeded.participants[0].id,
+        assert ratings.rated_items(session=s, participant_id=seeded.participants[0].id,
                                    block_id=seeded.blocks[0].id) == {"naturalness": 4,
                                                                      "comfort": 6}
 
@@ -128,7 +128,8 @@ def test_block_form_is_all_or_nothing(
     seeded: Seeded, database: Database, values: dict[str, object], field: str
 ) -> None:
     with database.write() as s, pytest.raises(Invalid) as err:
-        ratings.submit_block_ratings(db=s, token=seeded.tokens[0], block_id=seeded.blocks[0].id,
+        ratings.submit_block_ratings(session=s, token=seeded.tokens[0],
+                                     block_id=seeded.blocks[0].id,
                                      values=values, client_submission_id="form-00000001")
     assert err.value.field == field
     assert n_ratings(database) == 0
@@ -140,7 +141,7 @@ def test_service_rejects_other_participants_block(seeded: Seeded, database: Data
 
         other = seed_study(s, prefix="V")
         with pytest.raises(NotFound):
-            ratings.submit_rating(db=s, token=other.tokens[0], data=RatingCreate(
+            ratings.submit_rating(session=s, token=other.tokens[0], data=RatingCreate(
                 block_id=seeded.blocks[0].id, item="comfort", value=3,
                 client_submission_id="svc-00000001"))
 

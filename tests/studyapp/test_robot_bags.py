@@ -43,9 +43,9 @@ def test_export_reads_back_same_samples(client: TestClient, database: Database,
                                         seeded: Seeded, tmp_path: Path, storage: str) -> None:
     run_pk = _logged_run(client, database, seeded)
     with database.read() as s:
-        folder = bags.write_run_bag(db=s, run_pk=run_pk, path=tmp_path / "bag",
+        folder = bags.write_run_bag(session=s, run_pk=run_pk, path=tmp_path / "bag",
                                     storage=storage)  # type: ignore[arg-type]
-        stored = telemetry.samples_frame(db=s, run_pk=run_pk)
+        stored = telemetry.samples_frame(session=s, run_pk=run_pk)
     assert (folder / "metadata.yaml").exists()
     with Reader(folder) as reader:
         counts = {c.topic: c.msgcount for c in reader.connections}
@@ -87,7 +87,7 @@ def test_export_over_http_is_a_zipped_bag(admin_client: TestClient, database: Da
 
 def robot_trial(database: Database, run_pk: int) -> int:
     with database.read() as s:
-        return robot.get_run(db=s, run_pk=run_pk).trial_id
+        return robot.get_run(session=s, run_pk=run_pk).trial_id
 
 
 def _square_bag(path: Path, storage: str = "mcap", with_odom: bool = True) -> Path:
@@ -123,7 +123,7 @@ def test_import_real_bag_gives_trajectory_and_metrics(admin_client: TestClient,
                                                       tmp_path: Path) -> None:
     folder = _square_bag(tmp_path / "robot_bag")
     with database.read() as s:
-        trial_id = robot.next_trial(db=s, session_id=seeded.session.id or 0).id  # type: ignore[union-attr]
+        trial_id = robot.next_trial(session=s, session_id=seeded.session.id or 0).id  # type: ignore[union-attr]
     r = admin_client.post(f"/api/trials/{trial_id}/bag",
                           files={"upload": ("robot_bag.zip", bags.zip_folder(folder))})
     assert r.status_code == 201, r.text
@@ -149,7 +149,7 @@ def test_truncated_bag_names_file_and_topic_stores_nothing(
     raw = data_file.read_bytes()
     data_file.write_bytes(raw[: len(raw) // 2])
     with database.read() as s:
-        trial_id = robot.next_trial(db=s, session_id=seeded.session.id or 0).id  # type: ignore[union-attr]
+        trial_id = robot.next_trial(session=s, session_id=seeded.session.id or 0).id  # type: ignore[union-attr]
     r = admin_client.post(f"/api/trials/{trial_id}/bag",
                           files={"upload": ("cut.zip", bags.zip_folder(folder))})
     assert r.status_code == 422, r.text
@@ -163,9 +163,9 @@ def test_bag_without_odom_names_file_and_topic(database: Database, seeded: Seede
                                                tmp_path: Path) -> None:
     folder = _square_bag(tmp_path / "noodom", with_odom=False)
     with database.write() as s:
-        trial_id = robot.next_trial(db=s, session_id=seeded.session.id or 0).id  # type: ignore[union-attr]
+        trial_id = robot.next_trial(session=s, session_id=seeded.session.id or 0).id  # type: ignore[union-attr]
         with pytest.raises(bags.BagError, match=r"noodom: no /odom topic"):
-            bags.import_bag(db=s, trial_id=trial_id or 0, folder=folder, name="noodom",
+            bags.import_bag(session=s, trial_id=trial_id or 0, folder=folder, name="noodom",
                             digest="0" * 64, actor=ACTOR)
     with database.read() as s:
         assert s.exec(select(RobotRun)).first() is None

@@ -40,8 +40,8 @@ def test_gap_repeat_out_of_order_stored_once_in_order(client: TestClient, seeded
     assert _post(client, batch("run-a", 2)).json() == {"acked_seq": 2}
     assert _post(client, batch("run-a", 1)).json() == {"acked_seq": 2}
     with database.read() as s:
-        df = telemetry.samples_frame(db=s, run_pk=run_pk)
-        run = robot.get_run(db=s, run_pk=run_pk)
+        df = telemetry.samples_frame(session=s, run_pk=run_pk)
+        run = robot.get_run(session=s, run_pk=run_pk)
     assert list(df["k"]) == list(range(15))
     assert run.acked_seq == 2 and run.n_samples == 15
     assert df["x_m"].iloc[-1] == 1.0 + 0.5 * 0.1 * 14
@@ -61,7 +61,7 @@ def test_wrong_token_401_other_study_404(client: TestClient, seeded: Seeded,
     assert r.status_code == 404
     assert _post(client, batch("nope", 0)).status_code == 404
     with database.read() as s:
-        assert telemetry.sample_count(db=s, run_pk=run_pk) == 0
+        assert telemetry.sample_count(session=s, run_pk=run_pk) == 0
 
 
 def test_bad_batch_422_names_field(client: TestClient, seeded: Seeded,
@@ -86,9 +86,9 @@ def test_goal_event_fills_trial_outcome(client: TestClient, seeded: Seeded,
     # late batch after the end is still stored (the agent flushes its spool)
     assert _post(client, batch("run-a", 2)).json() == {"acked_seq": 2}
     with database.read() as s:
-        run = robot.get_run(db=s, run_pk=run_pk)
-        trial = sessions.get_trial(db=s, trial_id=run.trial_id)
-        events = [e.kind for e in telemetry.run_events(db=s, run_pk=run_pk)]
+        run = robot.get_run(session=s, run_pk=run_pk)
+        trial = sessions.get_trial(session=s, trial_id=run.trial_id)
+        events = [e.kind for e in telemetry.run_events(session=s, run_pk=run_pk)]
     assert run.state is RunState.goal and run.ended_at is not None
     assert trial.status is TrialStatus.completed and trial.outcome is TrialOutcome.reached_goal
     assert events == ["start", "goal"]
@@ -99,7 +99,8 @@ def test_estop_and_error_and_correction(client: TestClient, seeded: Seeded,
     run_pk = _setup(database, seeded)
     _post(client, batch("run-a", 0, events=[{"t_s": 0.4, "kind": "estop"}]))
     with database.read() as s:
-        trial = sessions.get_trial(db=s, trial_id=robot.get_run(db=s, run_pk=run_pk).trial_id)
+        trial = sessions.get_trial(session=s, trial_id=robot.get_run(session=s,
+                                                                     run_pk=run_pk).trial_id)
     assert (trial.status, trial.outcome) == (TrialStatus.aborted, TrialOutcome.intervention)
     # correction needs a reason, and is audited
     r = admin_client.post(f"/api/trials/{trial.id}/outcome",
@@ -118,7 +119,7 @@ def test_estop_and_error_and_correction(client: TestClient, seeded: Seeded,
     _post(client, batch("run-b", 0, events=[{"t_s": 0.2, "kind": "error",
                                              "detail": "step over deadline: 140 ms"}]))
     with database.read() as s:
-        run2 = robot.get_run(db=s, run_pk=run2.id or 0)
-        t2 = sessions.get_trial(db=s, trial_id=run2.trial_id)
+        run2 = robot.get_run(session=s, run_pk=run2.id or 0)
+        t2 = sessions.get_trial(session=s, trial_id=run2.trial_id)
     assert run2.state is RunState.failed and run2.error == "step over deadline: 140 ms"
     assert t2.status is TrialStatus.aborted and "140 ms" in t2.notes

@@ -24,7 +24,7 @@ from tests.factories import ACTOR, Seeded, make_participants, make_session, make
 
 def test_paper_session_layout(seeded: Seeded, database: Database) -> None:
     with database.read() as s:
-        detail = sessions.session_detail(db=s, session_id=seeded.session.id)
+        detail = sessions.session_detail(session=s, session_id=seeded.session.id)
     assert detail.cb_row == 0 and detail.status is SessionStatus.scheduled
     assert [len(g.participant_codes) for g in detail.groups] == [2, 2, 2]
     assert [g.label for g in detail.groups] == ["A", "B", "C"]
@@ -50,16 +50,16 @@ def test_no_show_keeps_its_row(database: Database) -> None:
         study = make_study(s)
         people = [p for p, _ in make_participants(s, study_id=study.id, n=18)]
         first = make_session(s, study=study, people=people[:6])
-        sessions.update_session(db=s, session_id=first.id, actor=ACTOR,
+        sessions.update_session(session=s, session_id=first.id, actor=ACTOR,
                                 data=SessionUpdate(status=SessionStatus.no_show))
         # no-show participants may be rescheduled; the new session takes the next row
         second = make_session(s, study=study, people=people[:6])
         third = make_session(s, study=study, people=people[6:12])
         assert [first.cb_row, second.cb_row, third.cb_row] == [0, 1, 2]
-        orders = [[b.condition for b in sessions.session_blocks(db=s, session_id=x.id)][:2]
+        orders = [[b.condition for b in sessions.session_blocks(session=s, session_id=x.id)][:2]
                   for x in (second, third)]
         assert orders[0] == orders[1][::-1]  # planner order flips between sessions
-        bal = sessions.balance(db=s, study_id=study.id)
+        bal = sessions.balance(session=s, study_id=study.id)
         assert (bal.n_sessions, bal.n_sequences, bal.next_cb_row) == (2, 4, 3)
         assert bal.balanced
         assert all(v == [2, 2] for v in bal.position_counts.values())
@@ -72,37 +72,37 @@ def test_group_validation(database: Database) -> None:
         for groups in ([ids[:2], ids[2:4]], [ids[:2], ids[2:4], ids[4:5]],
                        [ids[:2], ids[2:4], [ids[0], ids[5]]], [ids[:2], ids[2:4], [ids[4], 999]]):
             with pytest.raises(Invalid) as err:
-                sessions.start_session(db=s, actor=ACTOR, data=SessionCreate(
+                sessions.start_session(session=s, actor=ACTOR, data=SessionCreate(
                     study_id=study.id, session_date="2026-05-04", groups=groups))
             assert err.value.field == "groups"
-        sessions.start_session(db=s, actor=ACTOR, data=SessionCreate(
+        sessions.start_session(session=s, actor=ACTOR, data=SessionCreate(
             study_id=study.id, session_date="2026-05-04", groups=[ids[:2], ids[2:4], ids[4:6]]))
         with pytest.raises(Conflict, match="already in a session"):
-            sessions.start_session(db=s, actor=ACTOR, data=SessionCreate(
+            sessions.start_session(session=s, actor=ACTOR, data=SessionCreate(
                 study_id=study.id, session_date="2026-05-05",
                 groups=[ids[:2], ids[2:4], [ids[5], ids[6]]]))
 
 
 def test_trial_status_moves(seeded: Seeded, database: Database) -> None:
     with database.write() as s:
-        trials = [t for b in sessions.session_detail(db=s, session_id=seeded.session.id).blocks
+        trials = [t for b in sessions.session_detail(session=s, session_id=seeded.session.id).blocks
                   for t in b.trials]
         t0, t1 = trials[0].id, trials[1].id
         with pytest.raises(Conflict):
-            sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
+            sessions.mark_trial(session=s, trial_id=t0, actor=ACTOR,
                                 data=TrialUpdate(status=TrialStatus.interrupted))
-        t = sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
+        t = sessions.mark_trial(session=s, trial_id=t0, actor=ACTOR,
                                 data=TrialUpdate(status=TrialStatus.running))
         assert t.started_at is not None
-        assert sessions.get_session(db=s, session_id=seeded.session.id).status == "running"
+        assert sessions.get_session(session=s, session_id=seeded.session.id).status == "running"
         with pytest.raises(Conflict, match="still running"):
-            sessions.mark_trial(db=s, trial_id=t1, actor=ACTOR,
+            sessions.mark_trial(session=s, trial_id=t1, actor=ACTOR,
                                 data=TrialUpdate(status=TrialStatus.running))
-        sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
+        sessions.mark_trial(session=s, trial_id=t0, actor=ACTOR,
                             data=TrialUpdate(status=TrialStatus.interrupted, notes="battery"))
-        sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR,
+        sessions.mark_trial(session=s, trial_id=t0, actor=ACTOR,
                             data=TrialUpdate(status=TrialStatus.running))
-        t = sessions.mark_trial(db=s, trial_id=t0, actor=ACTOR, data=TrialUpdate(
+        t = sessions.mark_trial(session=s, trial_id=t0, actor=ACTOR, data=TrialUpdate(
             status=TrialStatus.completed, outcome=TrialOutcome.reached_goal))
         assert (t.status, t.outcome, t.notes) == ("completed", "reached_goal", "battery")
         assert t.ended_at is not None and t.ended_at >= t.started_at
@@ -135,11 +135,11 @@ def test_williams_design_balances_after_a_full_cycle(database: Database) -> None
         orders = []
         for k in range(6):  # odd n = 3: a Williams design has 2n = 6 rows
             sess = make_session(s, study=study, people=people[2 * k:2 * k + 2])
-            blocks = sessions.session_blocks(db=s, session_id=sess.id)
-            assert [len(sessions.session_detail(db=s, session_id=sess.id).blocks[0].trials)
+            blocks = sessions.session_blocks(session=s, session_id=sess.id)
+            assert [len(sessions.session_detail(session=s, session_id=sess.id).blocks[0].trials)
                     ] == [2]
             orders.append(tuple(b.condition for b in blocks))
-            bal = sessions.balance(db=s, study_id=study.id)
+            bal = sessions.balance(session=s, study_id=study.id)
             assert bal.balanced == (k == 5)
         assert len(set(orders)) == 6
         # each ordered pair of distinct conditions follows directly exactly twice
@@ -149,14 +149,14 @@ def test_williams_design_balances_after_a_full_cycle(database: Database) -> None
 def test_run_sheet_completes_a_scheduled_trial_directly(seeded: Seeded,
                                                          database: Database) -> None:
     with database.write() as s:
-        trial = sessions.session_detail(db=s, session_id=seeded.session.id).blocks[0].trials[0]
-        t = sessions.mark_trial(db=s, trial_id=trial.id, actor=ACTOR, data=TrialUpdate(
+        trial = sessions.session_detail(session=s, session_id=seeded.session.id).blocks[0].trials[0]
+        t = sessions.mark_trial(session=s, trial_id=trial.id, actor=ACTOR, data=TrialUpdate(
             status=TrialStatus.completed, outcome=TrialOutcome.timeout))
         assert (t.status, t.started_at is None, t.ended_at is not None) == (
             "completed", True, True)
-        assert sessions.get_session(db=s, session_id=seeded.session.id).status == "running"
+        assert sessions.get_session(session=s, session_id=seeded.session.id).status == "running"
         with pytest.raises(Conflict):
-            sessions.mark_trial(db=s, trial_id=trial.id, actor=ACTOR,
+            sessions.mark_trial(session=s, trial_id=trial.id, actor=ACTOR,
                                 data=TrialUpdate(status=TrialStatus.running))
 
 
@@ -166,14 +166,14 @@ def test_session_progress(seeded: Seeded, database: Database) -> None:
 
     with database.write() as s:
         b0, b1 = seeded.blocks[0], seeded.blocks[1]
-        ratings.submit_block_ratings(db=s, token=seeded.tokens[0], block_id=b0.id,
+        ratings.submit_block_ratings(session=s, token=seeded.tokens[0], block_id=b0.id,
                                      values={"naturalness": 3, "comfort": 4},
                                      client_submission_id="prog-0001")
-        ratings.submit_rating(db=s, token=seeded.tokens[1], data=ratings.RatingCreate(
+        ratings.submit_rating(session=s, token=seeded.tokens[1], data=ratings.RatingCreate(
             block_id=b1.id, item="comfort", value=2, client_submission_id="prog-0002"))
-        participants.withdraw_participant(db=s, participant_id=seeded.participants[5].id,
+        participants.withdraw_participant(session=s, participant_id=seeded.participants[5].id,
                                           mode=WithdrawMode.keep, actor=ACTOR)
-        prog = sessions.session_progress(db=s, session_id=seeded.session.id)
+        prog = sessions.session_progress(session=s, session_id=seeded.session.id)
     assert [p.participant_code for p in prog] == [f"T-{i:03d}" for i in range(1, 7)]
     assert [p.group_label for p in prog] == ["A", "A", "B", "B", "C", "C"]
     first = prog[0].blocks
@@ -188,12 +188,12 @@ def test_manual_outcome_is_one_step_and_a_correction_needs_a_reason(
     database: Database, seeded: Seeded
 ) -> None:
     with database.write() as s:
-        block_id = sessions.session_blocks(db=s, session_id=seeded.session.id or 0)[0].id
+        block_id = sessions.session_blocks(session=s, session_id=seeded.session.id or 0)[0].id
         first = s.exec(select(Trial).where(Trial.block_id == block_id)
                        .order_by(col(Trial.seq))).first()
         assert first is not None and first.status is TrialStatus.scheduled
         tid = first.id or 0
-        t = sessions.record_trial_outcome(db=s, trial_id=tid, status=TrialStatus.completed,
+        t = sessions.record_trial_outcome(session=s, trial_id=tid, status=TrialStatus.completed,
                                           outcome=None, notes="fine", reason="", actor=ACTOR)
         assert t.status is TrialStatus.completed and t.notes == "fine"
         rows = s.exec(select(AuditLog).where(AuditLog.entity == "trial",
@@ -202,16 +202,16 @@ def test_manual_outcome_is_one_step_and_a_correction_needs_a_reason(
         assert [(r.field, r.old, r.new) for r in rows] == [
             ("status", '"scheduled"', '"completed"'), ("notes", '""', '"fine"')]
         with pytest.raises(Invalid) as err:
-            sessions.record_trial_outcome(db=s, trial_id=tid, status=TrialStatus.aborted,
+            sessions.record_trial_outcome(session=s, trial_id=tid, status=TrialStatus.aborted,
                                           outcome=None, notes="changed", reason="",
                                           actor=ACTOR)
         assert err.value.field == "reason"
         s.rollback()
-        t = sessions.record_trial_outcome(db=s, trial_id=tid, status=TrialStatus.aborted,
+        t = sessions.record_trial_outcome(session=s, trial_id=tid, status=TrialStatus.aborted,
                                           outcome=None, notes="changed", reason="typo",
                                           actor=ACTOR)
         assert t.status is TrialStatus.completed and t.notes == "changed"  # status kept
         # the JSON route's mark_trial keeps the same rule
         with pytest.raises(Invalid):
-            sessions.mark_trial(db=s, trial_id=tid, actor=ACTOR,
+            sessions.mark_trial(session=s, trial_id=tid, actor=ACTOR,
                                 data=TrialUpdate(status=TrialStatus.completed, notes="x"))

@@ -15,7 +15,7 @@ from tests.factories import ACTOR, make_participants, make_session, make_study
 def test_edit_before_freeze_changes_in_place(database: Database) -> None:
     with database.write() as s:
         study = make_study(s)
-        edited = studies.edit_study(db=s, study_id=study.id, actor=ACTOR,
+        edited = studies.edit_study(session=s, study_id=study.id, actor=ACTOR,
                                     data=StudyUpdate(name="Renamed"))
     assert edited.id == study.id and edited.version == 1 and edited.name == "Renamed"
 
@@ -27,21 +27,21 @@ def test_first_session_freezes_and_edit_makes_new_version(database: Database) ->
         session = make_session(s, study=study, people=[p for p, _ in people])
         assert study.frozen_at is not None
         proto = paper_protocol(seed=7).model_copy(update={"trials_per_block": 4})
-        v2 = studies.edit_study(db=s, study_id=study.id, actor=ACTOR,
+        v2 = studies.edit_study(session=s, study_id=study.id, actor=ACTOR,
                                 data=StudyUpdate(protocol=proto, reason="4 trials"))
         assert (v2.id != study.id, v2.version, v2.key, v2.supersedes_id) == (
             True, 2, study.key, study.id)
         assert v2.frozen_at is None
         assert v2.get_protocol().trials_per_block == 4
         # the old version and its session are unchanged
-        old = studies.get_study(db=s, study_id=study.id)
+        old = studies.get_study(session=s, study_id=study.id)
         assert old.get_protocol().trials_per_block == 3
-        assert sessions.get_session(db=s, session_id=session.id).study_id == study.id
+        assert sessions.get_session(session=s, session_id=session.id).study_id == study.id
         with pytest.raises(Conflict, match="latest version"):
-            studies.edit_study(db=s, study_id=study.id, actor=ACTOR,
+            studies.edit_study(session=s, study_id=study.id, actor=ACTOR,
                                data=StudyUpdate(name="again"))
-        assert [v.version for v in studies.list_versions(db=s, key=study.key)] == [1, 2]
-        assert [v.id for v in studies.list_studies(db=s)] == [v2.id]
+        assert [v.version for v in studies.list_versions(session=s, key=study.key)] == [1, 2]
+        assert [v.id for v in studies.list_studies(session=s)] == [v2.id]
 
 
 def test_next_session_after_new_version_continues_rows(database: Database) -> None:
@@ -49,7 +49,7 @@ def test_next_session_after_new_version_continues_rows(database: Database) -> No
         study = make_study(s)
         people = make_participants(s, study_id=study.id, n=12)
         make_session(s, study=study, people=[p for p, _ in people[:6]])
-        v2 = studies.edit_study(db=s, study_id=study.id, actor=ACTOR,
+        v2 = studies.edit_study(session=s, study_id=study.id, actor=ACTOR,
                                 data=StudyUpdate(description="v2"))
         second = make_session(s, study=v2, people=[p for p, _ in people[6:]])
         assert (second.study_id, second.cb_row) == (v2.id, 1)

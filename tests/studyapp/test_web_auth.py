@@ -87,7 +87,7 @@ def test_wrong_password_then_throttled(db_path):
 
     lockout_s = 120.0
     app = create_app(make_settings(db_path, login_max_failures=3, login_lockout_s=lockout_s))
-    add_console_accounts(app.state.db)
+    add_console_accounts(app.state.database)
     with TestClient(app) as c:
         for _ in range(3):
             page = c.get("/login")

@@ -16,9 +16,10 @@ def list_entries(session: SessionDep, _user: Reader, entity: str | None = None,
                  entity_id: str | None = None, limit: int = 1000,
                  offset: int = 0) -> list[AuditLogPublic]:
     return [AuditLogPublic.model_validate(e) for e in svc.list_entries(
-        db=session, entity=entity, entity_id=entity_id, limit=min(limit, 10_000), offset=offset)]
+        session=session, entity=entity, entity_id=entity_id, limit=min(limit, 10_000),
+        offset=offset)]
 
 
 @router.get("/verify")
 def verify(session: SessionDep, _user: Reader) -> AuditVerification:
-    return svc.verify_chain(db=session)
+    return svc.verify_chain(session=session)

@@ -26,7 +26,7 @@ class LoginResponse(BaseModel):
 @router.post("/login")
 def login(body: LoginRequest, request: Request, session: SessionDep,
           settings: SettingsDep) -> LoginResponse:
-    user = svc.authenticate(db=session, settings=settings, username=body.username,
+    user = svc.authenticate(session=session, settings=settings, username=body.username,
                             password=body.password, client_ip=client_ip(request))
     login_session(request, user.id or 0)
     return LoginResponse(experimenter=ExperimenterPublic.model_validate(user),

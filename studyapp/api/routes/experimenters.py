@@ -13,18 +13,18 @@ router = APIRouter(prefix="/api/experimenters", tags=["experimenters"])
 
 @router.get("")
 def list_experimenters(session: SessionDep, _user: Admin) -> list[ExperimenterPublic]:
-    return [ExperimenterPublic.model_validate(u) for u in svc.list_experimenters(db=session)]
+    return [ExperimenterPublic.model_validate(u) for u in svc.list_experimenters(session=session)]
 
 
 @router.post("", status_code=201)
 def create_experimenter(body: ExperimenterCreate, session: SessionDep,
                         user: Admin) -> ExperimenterPublic:
     return ExperimenterPublic.model_validate(
-        svc.create_experimenter(db=session, data=body, actor=actor_of(user)))
+        svc.create_experimenter(session=session, data=body, actor=actor_of(user)))
 
 
 @router.patch("/{experimenter_id}")
 def update_experimenter(experimenter_id: int, body: ExperimenterUpdate, session: SessionDep,
                         user: Admin) -> ExperimenterPublic:
     return ExperimenterPublic.model_validate(svc.update_experimenter(
-        db=session, experimenter_id=experimenter_id, data=body, actor=actor_of(user)))
+        session=session, experimenter_id=experimenter_id, data=body, actor=actor_of(user)))

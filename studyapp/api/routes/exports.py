@@ -22,13 +22,14 @@ def codebook() -> dict[str, list[dict[str, Any]]]:
 @router.get("/studies/{study_id}/export/{table}.{fmt}")
 def export_table(study_id: int, table: svc.TableName, fmt: svc.Format, session: SessionDep,
                  _user: Reader) -> Response:
-    data = svc.to_bytes(svc.table_frame(db=session, study_id=study_id, table=table), fmt)
+    data = svc.to_bytes(svc.table_frame(session=session, study_id=study_id, table=table), fmt)
     return Response(data, media_type=_MEDIA[fmt], headers={
         "Content-Disposition": f'attachment; filename="study{study_id}-{table}.{fmt}"'})
 
 
 @router.get("/studies/{study_id}/bundle.zip")
 def export_bundle(study_id: int, session: SessionDep, _user: Reader) -> Response:
-    return Response(svc.study_bundle(db=session, study_id=study_id), media_type="application/zip",
+    return Response(svc.study_bundle(session=session, study_id=study_id),
+                    media_type="application/zip",
                     headers={"Content-Disposition":
                              f'attachment; filename="study{study_id}-bundle.zip"'})

@@ -21,18 +21,18 @@ router = APIRouter(prefix="/api/participants", tags=["participants"])
 def list_participants(session: SessionDep, _user: Reader,
                       study_id: int | None = None) -> list[ParticipantPublic]:
     return [ParticipantPublic.model_validate(p)
-            for p in svc.list_participants(db=session, study_id=study_id)]
+            for p in svc.list_participants(session=session, study_id=study_id)]
 
 
 @router.post("", status_code=201)
 def register(body: ParticipantCreate, session: SessionDep, user: Writer) -> ParticipantRegistered:
-    p, token = svc.register_participant(db=session, data=body, actor=actor_of(user))
+    p, token = svc.register_participant(session=session, data=body, actor=actor_of(user))
     return ParticipantRegistered(**ParticipantPublic.model_validate(p).model_dump(), token=token)
 
 
 @router.get("/{participant_id}")
 def get_participant(participant_id: int, session: SessionDep, _user: Reader) -> ParticipantPublic:
-    return ParticipantPublic.model_validate(svc.get_participant(db=session,
+    return ParticipantPublic.model_validate(svc.get_participant(session=session,
                                                                 participant_id=participant_id))
 
 
@@ -40,12 +40,12 @@ def get_participant(participant_id: int, session: SessionDep, _user: Reader) -> 
 def update_participant(participant_id: int, body: ParticipantUpdate, session: SessionDep,
                        user: Writer) -> ParticipantPublic:
     return ParticipantPublic.model_validate(svc.update_participant(
-        db=session, participant_id=participant_id, data=body, actor=actor_of(user)))
+        session=session, participant_id=participant_id, data=body, actor=actor_of(user)))
 
 
 @router.post("/{participant_id}/withdraw")
 def withdraw(participant_id: int, body: Withdrawal, session: SessionDep,
              user: Writer) -> ParticipantPublic:
     return ParticipantPublic.model_validate(svc.withdraw_participant(
-        db=session, participant_id=participant_id, mode=body.mode, reason=body.reason,
+        session=session, participant_id=participant_id, mode=body.mode, reason=body.reason,
         actor=actor_of(user)))

@@ -26,7 +26,7 @@ _request_session = asynccontextmanager(get_db)
 async def _hot_session(request: Request) -> AsyncIterator[Session]:
     """:data:`SessionDep` (the same :func:`get_db`) without its sync ``get_database``
     sub-dependency, which FastAPI runs in a worker thread: one thread hop less per rating."""
-    async with _request_session(request, request.app.state.db) as session:
+    async with _request_session(request, request.app.state.database) as session:
         yield session
 
 
@@ -37,7 +37,7 @@ HotSessionDep = Annotated[Session, Depends(_hot_session, scope="function")]
 async def submit_rating(token: str, body: RatingCreate, session: HotSessionDep) -> RatingPublic:
     # async on purpose: the write (about a millisecond, one writer at a time anyway) runs on
     # the event loop, which saves the thread hops that dominated the load benchmark
-    rating, _created = svc.submit_rating(db=session, token=token, data=body)
+    rating, _created = svc.submit_rating(session=session, token=token, data=body)
     return rating
 
 
@@ -47,7 +47,7 @@ async def submit_block_ratings(token: str, block_id: int, body: BlockRatingsCrea
     """One rating screen (the participant form): every item of the block, all or nothing
     (a 4xx stores none of them); a repeat of the same ``client_submission_id`` answers the
     stored rows."""
-    return svc.submit_block_ratings(db=session, token=token, block_id=block_id,
+    return svc.submit_block_ratings(session=session, token=token, block_id=block_id,
                                     values=body.values,
                                     client_submission_id=body.client_submission_id)
 
@@ -55,4 +55,4 @@ async def submit_block_ratings(token: str, block_id: int, body: BlockRatingsCrea
 @router.get("/api/ratings")
 def list_ratings(session: SessionDep, _user: Reader,
                  session_id: int | None = None) -> list[RatingPublic]:
-    return svc.list_ratings(db=session, session_id=session_id)
+    return svc.list_ratings(session=session, session_id=session_id)

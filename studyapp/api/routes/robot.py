@@ -37,7 +37,7 @@ def link_of(app: FastAPI) -> tuple[svc.LinkConfig, svc.Heartbeats]:
     if not hasattr(state, "robot_heartbeats"):
         config = getattr(state, "robot_link_config", None) or svc.LinkConfig()
         state.robot_link_config = config
-        state.robot_heartbeats = svc.Heartbeats(state.db, config)
+        state.robot_heartbeats = svc.Heartbeats(state.database, config)
     return state.robot_link_config, state.robot_heartbeats
 
 
@@ -63,8 +63,8 @@ async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
     token = _bearer(request)
     try:
         async with database.loop_write_queue(), database.write_async() as s:
-            result = telemetry.ingest_batch(db=s, token=token, batch=batch)
-            svc.settle_from_batch(db=s, result=result)
+            result = telemetry.ingest_batch(session=s, token=token, batch=batch)
+            svc.settle_from_batch(session=s, result=result)
     except SeqGap as exc:
         return JSONResponse({"detail": exc.message, "expected_seq": exc.expected_seq},
                             status_code=409)
@@ -74,14 +74,14 @@ async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
 
 # --------------------------------------------------------------------------- settings
 @router.get("/studies/{study_id}/robot")
-def get_robot(study_id: int, db: SessionDep, _user: Reader) -> RobotSettingsPublic:
-    return svc.settings_public(svc.require_settings(db=db, study_id=study_id))
+def get_robot(study_id: int, session: SessionDep, _user: Reader) -> RobotSettingsPublic:
+    return svc.settings_public(svc.require_settings(session=session, study_id=study_id))
 
 
 @router.put("/studies/{study_id}/robot")
-def put_robot(study_id: int, body: RobotSettingsUpdate, db: SessionDep,
+def put_robot(study_id: int, body: RobotSettingsUpdate, session: SessionDep,
               user: Writer) -> RobotSettingsPublic:
-    return svc.settings_public(svc.set_settings(db=db, study_id=study_id, data=body,
+    return svc.settings_public(svc.set_settings(session=session, study_id=study_id, data=body,
                                                 actor=actor_of(user)))
 
 
@@ -89,7 +89,7 @@ def put_robot(study_id: int, body: RobotSettingsUpdate, db: SessionDep,
 def check_robot(request: Request, study_id: int, database: DatabaseDep,
                 _user: Writer) -> ConnectionCheck:
     with database.read() as s:
-        row = svc.require_settings(db=s, study_id=study_id)
+        row = svc.require_settings(session=s, study_id=study_id)
     return svc.check_connection(row=row, config=link_of(request.app)[0])
 
 
@@ -103,7 +103,7 @@ async def start_run(request: Request, trial_id: int, database: DatabaseDep,
     def work() -> RunPublic:
         with database.write() as s:
             return svc.run_public(svc.start_trial_run(
-                db=s, trial_id=trial_id, telemetry_url=telemetry_url(request),
+                session=s, trial_id=trial_id, telemetry_url=telemetry_url(request),
                 actor=actor_of(user), config=config))
 
     run = await anyio.to_thread.run_sync(work)
@@ -112,13 +112,13 @@ async def start_run(request: Request, trial_id: int, database: DatabaseDep,
 
 
 @router.get("/trials/{trial_id}/runs")
-def list_runs(trial_id: int, db: SessionDep, _user: Reader) -> list[RunPublic]:
-    return [svc.run_public(r) for r in svc.trial_runs(db=db, trial_id=trial_id)]
+def list_runs(trial_id: int, session: SessionDep, _user: Reader) -> list[RunPublic]:
+    return [svc.run_public(r) for r in svc.trial_runs(session=session, trial_id=trial_id)]
 
 
 @router.get("/runs/{run_pk}")
-def get_run(run_pk: int, db: SessionDep, _user: Reader) -> RunPublic:
-    return svc.run_public(svc.get_run(db=db, run_pk=run_pk))
+def get_run(run_pk: int, session: SessionDep, _user: Reader) -> RunPublic:
+    return svc.run_public(svc.get_run(session=session, run_pk=run_pk))
 
 
 @router.post("/runs/{run_pk}/{action}")
@@ -129,7 +129,7 @@ async def run_action(request: Request, run_pk: int, action: Literal["stop", "est
 
     def work() -> dict[str, object]:
         with database.read() as s:
-            return svc.ACTIONS[action](db=s, run_pk=run_pk, config=config)
+            return svc.ACTIONS[action](session=s, run_pk=run_pk, config=config)
 
     answer = await anyio.to_thread.run_sync(work)
     if action == "resume":
@@ -138,14 +138,14 @@ async def run_action(request: Request, run_pk: int, action: Literal["stop", "est
 
 
 @router.get("/runs/{run_pk}/metrics")
-def run_metrics(run_pk: int, db: SessionDep, _user: Reader) -> TrialMetrics:
-    return svc.run_metrics(db=db, run_pk=run_pk)
+def run_metrics(run_pk: int, session: SessionDep, _user: Reader) -> TrialMetrics:
+    return svc.run_metrics(session=session, run_pk=run_pk)
 
 
 @router.post("/trials/{trial_id}/outcome")
-def correct_outcome(trial_id: int, body: OutcomeCorrection, db: SessionDep,
+def correct_outcome(trial_id: int, body: OutcomeCorrection, session: SessionDep,
                     user: Writer) -> dict[str, object]:
-    t = svc.correct_outcome(db=db, trial_id=trial_id, outcome=body.outcome,
+    t = svc.correct_outcome(session=session, trial_id=trial_id, outcome=body.outcome,
                             reason=body.reason, actor=actor_of(user))
     return {"trial_id": t.id, "status": t.status.value,
             "outcome": t.outcome.value if t.outcome else None}
@@ -153,18 +153,18 @@ def correct_outcome(trial_id: int, body: OutcomeCorrection, db: SessionDep,
 
 # --------------------------------------------------------------------------- logs
 @router.get("/trials/{trial_id}/log.csv")
-def trial_log_csv(trial_id: int, db: SessionDep, _user: Reader) -> Response:
-    samples, _events = telemetry.log_frames(db=db, trial_ids=[trial_id])
+def trial_log_csv(trial_id: int, session: SessionDep, _user: Reader) -> Response:
+    samples, _events = telemetry.log_frames(session=session, trial_ids=[trial_id])
     return Response(samples.to_csv(index=False, na_rep=""), media_type="text/csv",
                     headers={"Content-Disposition":
                              f'attachment; filename="trial{trial_id}-log.csv"'})
 
 
 @router.get("/runs/{run_pk}/bag")
-def run_bag(run_pk: int, db: SessionDep, _user: Reader,
+def run_bag(run_pk: int, session: SessionDep, _user: Reader,
             storage: Annotated[bags.Storage, Query()] = "mcap") -> Response:
     """The run as a zipped ROS 2 bag folder (``metadata.yaml`` + the storage file)."""
-    data = bags.export_run_zip(db=db, run_pk=run_pk, storage=storage)
+    data = bags.export_run_zip(session=session, run_pk=run_pk, storage=storage)
     return Response(data, media_type="application/zip", headers={
         "Content-Disposition": f'attachment; filename="run{run_pk}-{storage}.zip"'})
 
@@ -179,7 +179,7 @@ async def import_bag(trial_id: int, upload: UploadFile, database: DatabaseDep,
 
     def work() -> RunPublic:
         with database.write() as s:
-            return svc.run_public(bags.import_upload(db=s, trial_id=trial_id, filename=name,
+            return svc.run_public(bags.import_upload(session=s, trial_id=trial_id, filename=name,
                                                      data=data, actor=actor_of(user)))
 
     return await anyio.to_thread.run_sync(work)

@@ -21,27 +21,27 @@ router = APIRouter(prefix="/api/sessions", tags=["sessions"])
 def list_sessions(session: SessionDep, _user: Reader,
                   study_id: int | None = None) -> list[SessionPublic]:
     return [SessionPublic.model_validate(s)
-            for s in svc.list_sessions(db=session, study_id=study_id)]
+            for s in svc.list_sessions(session=session, study_id=study_id)]
 
 
 @router.post("", status_code=201)
 def start_session(body: SessionCreate, session: SessionDep, user: Writer) -> SessionDetail:
-    s = svc.start_session(db=session, data=body, actor=actor_of(user))
-    return svc.session_detail(db=session, session_id=s.id or 0)
+    s = svc.start_session(session=session, data=body, actor=actor_of(user))
+    return svc.session_detail(session=session, session_id=s.id or 0)
 
 
 @router.get("/{session_id}")
 def get_session(session_id: int, session: SessionDep, _user: Reader) -> SessionDetail:
-    return svc.session_detail(db=session, session_id=session_id)
+    return svc.session_detail(session=session, session_id=session_id)
 
 
 @router.get("/{session_id}/progress")
 def get_progress(session_id: int, session: SessionDep, _user: Reader) -> list[ParticipantProgress]:
-    return svc.session_progress(db=session, session_id=session_id)
+    return svc.session_progress(session=session, session_id=session_id)
 
 
 @router.patch("/{session_id}")
 def update_session(session_id: int, body: SessionUpdate, session: SessionDep,
                    user: Writer) -> SessionPublic:
-    return SessionPublic.model_validate(svc.update_session(db=session, session_id=session_id,
+    return SessionPublic.model_validate(svc.update_session(session=session, session_id=session_id,
                                                            data=body, actor=actor_of(user)))

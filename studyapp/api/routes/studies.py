@@ -15,31 +15,32 @@ router = APIRouter(prefix="/api/studies", tags=["studies"])
 @router.get("")
 def list_studies(session: SessionDep, _user: Reader,
                  all_versions: bool = False) -> list[StudyPublic]:
-    return [svc.to_public(s) for s in svc.list_studies(db=session, latest_only=not all_versions)]
+    return [svc.to_public(s) for s in svc.list_studies(session=session,
+                                                       latest_only=not all_versions)]
 
 
 @router.post("", status_code=201)
 def create_study(body: StudyCreate, session: SessionDep, user: Writer) -> StudyPublic:
-    return svc.to_public(svc.create_study(db=session, data=body, actor=actor_of(user)))
+    return svc.to_public(svc.create_study(session=session, data=body, actor=actor_of(user)))
 
 
 @router.get("/{study_id}")
 def get_study(study_id: int, session: SessionDep, _user: Reader) -> StudyPublic:
-    return svc.to_public(svc.get_study(db=session, study_id=study_id))
+    return svc.to_public(svc.get_study(session=session, study_id=study_id))
 
 
 @router.patch("/{study_id}")
 def edit_study(study_id: int, body: StudyUpdate, session: SessionDep, user: Writer) -> StudyPublic:
-    return svc.to_public(svc.edit_study(db=session, study_id=study_id, data=body,
+    return svc.to_public(svc.edit_study(session=session, study_id=study_id, data=body,
                                         actor=actor_of(user)))
 
 
 @router.get("/{study_id}/versions")
 def list_versions(study_id: int, session: SessionDep, _user: Reader) -> list[StudyPublic]:
-    key = svc.get_study(db=session, study_id=study_id).key
-    return [svc.to_public(s) for s in svc.list_versions(db=session, key=key)]
+    key = svc.get_study(session=session, study_id=study_id).key
+    return [svc.to_public(s) for s in svc.list_versions(session=session, key=key)]
 
 
 @router.get("/{study_id}/balance")
 def balance(study_id: int, session: SessionDep, _user: Reader) -> BalancePublic:
-    return session_svc.balance(db=session, study_id=study_id)
+    return session_svc.balance(session=session, study_id=study_id)

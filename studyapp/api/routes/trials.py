@@ -13,10 +13,10 @@ router = APIRouter(prefix="/api/trials", tags=["trials"])
 
 @router.get("/{trial_id}")
 def get_trial(trial_id: int, session: SessionDep, _user: Reader) -> TrialPublic:
-    return TrialPublic.model_validate(svc.get_trial(db=session, trial_id=trial_id))
+    return TrialPublic.model_validate(svc.get_trial(session=session, trial_id=trial_id))
 
 
 @router.patch("/{trial_id}")
 def mark_trial(trial_id: int, body: TrialUpdate, session: SessionDep, user: Writer) -> TrialPublic:
-    return TrialPublic.model_validate(svc.mark_trial(db=session, trial_id=trial_id, data=body,
+    return TrialPublic.model_validate(svc.mark_trial(session=session, trial_id=trial_id, data=body,
                                                      actor=actor_of(user)))

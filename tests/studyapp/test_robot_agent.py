@@ -1,0 +1,176 @@
+"""The console drives the real planner agent (``planners.agent``, sim backend) on 127.0.0.1:
+robot settings, test connection, start trial, telemetry back, outcome from the events, live
+and replay pages, stop, agent lost -> interrupted, re-run as a new attempt."""
+
+from __future__ import annotations
+
+import re
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+import uvicorn
+from fastapi import FastAPI
+
+from planners.agent.app import create_agent_app
+from planners.agent.backends import make_backend
+from planners.agent.settings import AgentSettings
+from studyapp.core.db import Database
+from studyapp.models import TrialStatus
+from studyapp.robot_models import LIVE_STATES, RobotRun, RunState
+from studyapp.services import robot, sessions, telemetry
+from tests.factories import PASSWORD, Seeded, make_experimenter
+from tests.studyapp.conftest import free_port
+from tests.studyapp.robot_helpers import TOKEN
+
+CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
+
+
+class Served:
+    """An ASGI app on a real uvicorn in a thread (stoppable)."""
+
+    def __init__(self, app: FastAPI) -> None:
+        self.port = free_port()
+        self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=self.port,
+                                                    log_level="warning", lifespan="on"))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+        self.thread.start()
+        deadline = time.monotonic() + 10
+        while not self.server.started:
+            assert time.monotonic() < deadline and self.thread.is_alive(), "no start"
+            time.sleep(0.02)
+        self.url = f"http://127.0.0.1:{self.port}"
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(timeout=15)
+
+
+@pytest.fixture
+def agent(tmp_path: Path) -> Iterator[Served]:
+    settings = AgentSettings(token=TOKEN, realtime=True, telemetry_batch_s=0.2,
+                             spool_path=tmp_path / "spool.sqlite")
+    served = Served(create_agent_app(settings, make_backend))
+    yield served
+    served.stop()
+
+
+@pytest.fixture
+def console(live_server: str, database: Database) -> Iterator[httpx.Client]:
+    with database.write() as s:
+        make_experimenter(s, username="exp")
+    c = httpx.Client(base_url=live_server, timeout=30, follow_redirects=False)
+    token = CSRF.search(c.get("/login").text).group(1)  # type: ignore[union-attr]
+    r = c.post("/login", data={"csrf_token": token, "username": "exp", "password": PASSWORD})
+    assert r.status_code == 303
+    c.headers["X-Test"] = "1"
+    yield c
+    c.close()
+
+
+def _csrf(c: httpx.Client, url: str) -> str:
+    return CSRF.search(c.get(url).text).group(1)  # type: ignore[union-attr]
+
+
+def _wait(database: Database, run_pk: int, until: float = 90.0) -> RobotRun:
+    deadline = time.monotonic() + until
+    while time.monotonic() < deadline:
+        with database.read() as s:
+            run = robot.get_run(session=s, run_pk=run_pk)
+        if run.state not in LIVE_STATES:
+            return run
+        time.sleep(0.2)
+    raise AssertionError(f"run {run_pk} still {run.state} after {until} s")
+
+
+def test_console_runs_a_trial_on_the_sim_agent(console: httpx.Client, agent: Served,
+                                               seeded: Seeded, database: Database) -> None:
+    study = f"/console/studies/{seeded.study.id}/robot"
+    csrf = _csrf(console, study)
+    r = console.post(study, data={"csrf_token": csrf, "agent_url": agent.url, "token": TOKEN})
+    assert r.status_code == 303
+    page = console.get(study).text
+    assert TOKEN not in page and "stored; leave empty to keep it" in page
+    assert TOKEN not in console.get(f"/api/studies/{seeded.study.id}/robot").text
+    page = console.post(f"{study}/check", data={"csrf_token": csrf}).text
+    assert "badge ok" in page and "\"robot\": \"sim\"" in page, page[-1500:]
+
+    session_page = f"/console/sessions/{seeded.session.id}/robot"
+    with database.read() as s:
+        first = robot.next_trial(session=s, session_id=seeded.session.id or 0)
+    assert first is not None
+    r = console.post(f"/console/trials/{first.id}/robot/start", data={"csrf_token": csrf})
+    assert r.status_code == 303, r.text
+    live_url = r.headers["location"]
+    run_pk = int(live_url.split("/")[3])
+    live = console.get(live_url).text
+    assert 'id="estop"' in live and 'id="stop"' in live
+    # the SSE stream answers with frames while the run goes
+    with console.stream("GET", f"/console/runs/{run_pk}/stream") as sse:
+        lines = []
+        for line in sse.iter_lines():
+            if line.startswith("data: "):
+                lines.append(line)
+            if len(lines) >= 3:
+                break
+    assert '"state"' in lines[0]
+    run = _wait(database, run_pk)
+    with database.read() as s:
+        trial = sessions.get_trial(session=s, trial_id=run.trial_id)
+        n = telemetry.sample_count(session=s, run_pk=run_pk)
+        metrics = robot.run_metrics(session=s, run_pk=run_pk)
+    status = httpx.get(f"{agent.url}/runs/{run.run_id}",
+                       headers={"Authorization": f"Bearer {TOKEN}"}).json()
+    assert run.state.value == status["state"]
+    assert abs(n - status["steps"]) <= 1 and n > 10
+    assert trial.status in (TrialStatus.completed, TrialStatus.aborted)
+    assert trial.outcome is not None
+    assert metrics.duration_s == pytest.approx(status["t_s"], abs=0.25)
+    if run.planner == "crowdattn-rl" and status.get("planner_stand_in"):
+        assert run.planner_stand_in == status["planner_stand_in"]
+        assert f"stand-in: {run.planner_stand_in}" in console.get(session_page).text
+    assert "replay" in console.get(session_page).text
+    assert console.get(f"/console/runs/{run_pk}/replay").status_code == 200
+    log = console.get(f"/console/runs/{run_pk}/log.json").json()
+    assert len(log["samples"]) == n
+
+
+def test_stop_then_agent_lost_then_rerun(console: httpx.Client, agent: Served, seeded: Seeded,
+                                         database: Database, live_server: str) -> None:
+    with database.write() as s:
+        robot.set_settings(session=s, study_id=seeded.study.id or 0, actor="t",
+                           data=robot.RobotSettingsUpdate(agent_url=agent.url, token=TOKEN))
+        first = robot.next_trial(session=s, session_id=seeded.session.id or 0)
+    csrf = _csrf(console, f"/console/sessions/{seeded.session.id}/robot")
+    r = console.post(f"/console/trials/{first.id}/robot/start",  # type: ignore[union-attr]
+                     data={"csrf_token": csrf})
+    run_pk = int(r.headers["location"].split("/")[3])
+    # a second start while it is live: 409, nothing started
+    r2 = console.post(f"/console/trials/{first.id}/robot/start",  # type: ignore[union-attr]
+                      data={"csrf_token": csrf})
+    assert r2.status_code == 409
+    assert f"trial {first.id} is running; only a scheduled" in r2.text  # type: ignore[union-attr]
+    time.sleep(0.5)
+    r = console.post(f"/console/runs/{run_pk}/stop", data={"csrf_token": csrf})
+    assert r.status_code == 303
+    run = _wait(database, run_pk, until=20)
+    with database.read() as s:
+        trial = sessions.get_trial(session=s, trial_id=run.trial_id)
+    assert run.state is RunState.stopped
+    assert trial.status is TrialStatus.aborted and trial.outcome.value == "intervention"  # type: ignore[union-attr]
+    # re-run: a new attempt of the same trial, both kept
+    r = console.post(f"/console/trials/{trial.id}/robot/start", data={"csrf_token": csrf})
+    assert r.status_code == 303, r.text
+    run2_pk = int(r.headers["location"].split("/")[3])
+    time.sleep(0.5)
+    agent.stop()  # the agent process goes away mid-run
+    run2 = _wait(database, run2_pk, until=30)
+    with database.read() as s:
+        runs = robot.trial_runs(session=s, trial_id=trial.id or 0)
+        t = sessions.get_trial(session=s, trial_id=trial.id or 0)
+    assert [r.attempt for r in runs] == [1, 2]
+    assert run2.state is RunState.interrupted and "unreachable" in (run2.error or "")
+    assert t.status is TrialStatus.interrupted
