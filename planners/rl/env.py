@@ -212,7 +212,9 @@ class VecCrowdEnv:
         vel = np.zeros((b, p, 2))
         present = np.zeros((b, p), bool)
         for i, crowd in enumerate(self._crowds):
-            n = 0 if crowd is None else crowd.pos_m.shape[0]
+            if crowd is None:
+                continue
+            n = crowd.pos_m.shape[0]
             if n:
                 pos[i, :n] = crowd.pos_m
                 vel[i, :n] = crowd.vel_mps
@@ -282,7 +284,7 @@ class VecCrowdEnv:
         timeout = ~r.collided & ~r.reached & (self.steps >= self.time_limit_steps)
         done = r.collided | r.reached | timeout
         finished: list[EpisodeRecord] = []
-        for i in np.flatnonzero(done):
+        for i in map(int, np.flatnonzero(done)):
             outcome = (
                 Outcome.COLLISION if r.collided[i]
                 else Outcome.SUCCESS if r.reached[i] else Outcome.TIMEOUT
@@ -292,6 +294,6 @@ class VecCrowdEnv:
                 float(self.episode_return[i]), int(self.steps[i]),
             ))
             self.episode_counters[i] += 1
-            self._start(int(i))
+            self._start(i)
         obs = self.observe(None if done.any() else (traj_m, present))
         return obs, r.reward.astype(np.float32), done, finished

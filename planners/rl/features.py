@@ -103,8 +103,8 @@ def action_to_world(action: np.ndarray, ex: np.ndarray, v_max_mps: np.ndarray) -
 def holonomic_to_unicycle(
     vel_mps: np.ndarray,
     heading_rad: np.ndarray,
-    v_max_mps: np.ndarray,
-    omega_max_radps: np.ndarray,
+    v_max_mps: np.ndarray | float,
+    omega_max_radps: np.ndarray | float,
     dt_s: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Turn desired world velocities into differential-drive commands.
@@ -141,10 +141,10 @@ def robot_state(
     heading_rad: np.ndarray,
     goal_m: np.ndarray,
     *,
-    v_max_mps: np.ndarray,
-    radius_m: np.ndarray,
-    unicycle: np.ndarray,
-    omega_max_radps: np.ndarray,
+    v_max_mps: np.ndarray | float,
+    radius_m: np.ndarray | float,
+    unicycle: np.ndarray | bool,
+    omega_max_radps: np.ndarray | float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The 9-value robot state (see the module docstring) and the goal frames.
 

@@ -66,14 +66,16 @@ class CrowdAttnPolicy(nn.Module):
         self.norm = nn.LayerNorm(e)
         self.cross_attn = nn.MultiheadAttention(e, 1, batch_first=True)
         self.gru = nn.GRUCell(2 * e, config.hidden_dim)
-        self.actor = nn.Sequential(nn.Linear(config.hidden_dim, 64), nn.Tanh(), nn.Linear(64, 2))
+        actor_out = nn.Linear(64, 2)
+        nn.init.orthogonal_(actor_out.weight, gain=0.01)  # start near the zero action
+        nn.init.zeros_(actor_out.bias)
+        self.actor = nn.Sequential(nn.Linear(config.hidden_dim, 64), nn.Tanh(), actor_out)
         self.critic = nn.Sequential(nn.Linear(config.hidden_dim, 64), nn.Tanh(), nn.Linear(64, 1))
         self.log_std = nn.Parameter(torch.full((2,), config.init_log_std))
-        nn.init.orthogonal_(self.actor[-1].weight, gain=0.01)
-        nn.init.zeros_(self.actor[-1].bias)
         # robot state scaling: distance and speeds in units of pos_scale_m and 1 m/s
         scale = torch.ones(ROBOT_STATE_DIM)
         scale[0] = 1.0 / config.pos_scale_m
+        self.robot_scale: torch.Tensor
         self.register_buffer("robot_scale", scale)
 
     def initial_state(self, batch: int) -> torch.Tensor:

@@ -27,7 +27,13 @@ import torch
 
 from planners.errors import ConfigError
 from planners.rl.checkpoint import env_config_from_dict, env_config_to_dict, read_checkpoint
-from planners.rl.env import EVAL_STREAM, PolicyInput, TrainEnvConfig, VecCrowdEnv
+from planners.rl.env import (
+    EVAL_STREAM,
+    EpisodeRecord,
+    PolicyInput,
+    TrainEnvConfig,
+    VecCrowdEnv,
+)
 from planners.rl.policy import CrowdAttnPolicy, PolicyConfig, as_tensors
 from planners.rl.ppo import Batch, PPOConfig, compute_gae, gaussian_log_prob, ppo_update
 from planners.types import Outcome
@@ -95,7 +101,7 @@ def evaluate(
     env = VecCrowdEnv(env_config, n_envs, seed, stream=stream)
     obs = env.reset()
     hidden = policy.initial_state(n_envs)
-    records = []
+    records: list[EpisodeRecord] = []
     with torch.inference_mode():
         while len(records) < episodes:
             action, _, _, hidden = _act(policy, obs, hidden, None)
