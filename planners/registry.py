@@ -216,6 +216,13 @@ def register(spec: PlannerSpec) -> PlannerSpec:
     return spec
 
 
+def unregister(name: str) -> PlannerSpec:
+    """Remove ``name`` from the registry and return its spec (a lab's temporary planner)."""
+    spec = get_spec(name)
+    del _REGISTRY[name]
+    return spec
+
+
 def get_spec(name: str) -> PlannerSpec:
     """The spec registered as ``name``; raises UnknownPlannerError listing the known names."""
     try:

@@ -7,11 +7,12 @@ arrival time of every command the robot got).
 from __future__ import annotations
 
 import time
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
 
-from planners.registry import PlannerSpec, register
+from planners.registry import PlannerSpec, register, unregister
 from planners.types import HolonomicAction, Observation, PlanResult
 from tests.agent.helpers import Receiver, serve, wait_for
 from tests.agent.test_api import RUN, live_agent
@@ -42,10 +43,17 @@ class FaultyPlanner:
         return PlanResult(HolonomicAction(v[0], v[1]), {"mpc": 0.0})
 
 
-register(PlannerSpec(name="test-raises", perceptions=("perfect",),
-                     build=lambda spec: FaultyPlanner(spec.name, fail_at=6)))
-register(PlannerSpec(name="test-slow", perceptions=("perfect",),
-                     build=lambda spec: FaultyPlanner(spec.name, fail_at=6, sleep_s=0.15)))
+@pytest.fixture(autouse=True)
+def faulty_planners() -> Iterator[None]:
+    """Two planners that fail on purpose, registered only while a test of this module runs
+    (the registry's contract tests must never see them)."""
+    register(PlannerSpec(name="test-raises", perceptions=("perfect",),
+                         build=lambda spec: FaultyPlanner(spec.name, fail_at=6)))
+    register(PlannerSpec(name="test-slow", perceptions=("perfect",),
+                         build=lambda spec: FaultyPlanner(spec.name, fail_at=6, sleep_s=0.15)))
+    yield
+    unregister("test-raises")
+    unregister("test-slow")
 
 
 def first_zero_after(log, t0: float):

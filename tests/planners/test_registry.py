@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from planners.errors import CrowdNavError, PerceptionMismatchError, UnknownPlannerError
-from planners.registry import PLANNERS, get_spec, make_planner
+from planners.registry import PLANNERS, get_spec, make_planner, register, unregister
 from planners.types import STAGES, HolonomicAction, Observation, Planner, UnicycleAction
 from tests.factories import lidar_scan
 
@@ -126,6 +126,19 @@ def test_unknown_name_lists_the_known_ones():
         make_planner("nope")
     for name in ("edge-mpc", "group-linear", "straight"):
         assert name in str(info.value)
+
+
+def test_register_then_unregister_a_lab_planner():
+    spec = dataclasses.replace(get_spec("straight"), name="lab-straight")
+    assert "lab-straight" not in PLANNERS
+    register(spec)
+    try:
+        assert make_planner("lab-straight").name == "lab-straight"
+    finally:
+        assert unregister("lab-straight") is spec
+    assert "lab-straight" not in PLANNERS
+    with pytest.raises(UnknownPlannerError):
+        unregister("lab-straight")
 
 
 def test_overrides_and_describe():
