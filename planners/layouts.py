@@ -7,7 +7,10 @@ shapes with ``at_steps``.
 
 * ``ped`` (:class:`EggRepresentation`): every entity is its egg (``n_points`` boundary points);
   each egg moves rigidly with its entity's forecast (its shape and heading stay the current
-  ones).
+  ones). By default (the paper's rule) the layout also gives the entities' forecast centres,
+  and the MPC scores the distance to the nearest centre with the eggs as a hit test
+  (``centres_at_steps``); ``centre_distance=False`` (``ped-boundary``) scores the signed
+  distance to the egg boundaries.
 * ``hull`` (:class:`HullRepresentation`): a group is the convex hull of its members' eggs
   (G-MPC). When every member of a group has the same forecast displacement (no prediction;
   the group's mean velocity, the paper's "shift by the group's mean velocity") the hull moves
@@ -70,10 +73,15 @@ class EggLayout:
     eggs_m: np.ndarray  # (n, V, 2)
     tracked: np.ndarray
     tracked_vel: np.ndarray
+    centre_distance: bool = True
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         disp = np.transpose(future_m - self.pos_m[:, None, :], (1, 0, 2))  # (K, n, 2)
         return self.eggs_m[None] + disp[:, :, None, :]
+
+    def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+        """(K, n, 2) the entities' forecast positions (every entity is tracked), or None."""
+        return np.transpose(future_m, (1, 0, 2)) if self.centre_distance else None
 
 
 def _pad_vertices(polys: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -95,6 +103,9 @@ class HullLayout:
     hulls_m: np.ndarray  # (G, V, 2) now
     tracked: np.ndarray
     tracked_vel: np.ndarray
+
+    def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+        return None  # scored by signed distance to the shapes
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         disp = future_m - self.pos_m[:, None, :]  # (n, K, 2)
@@ -134,6 +145,9 @@ class EdgeLayout:
     egg: EggSpec
     offset_m: float
 
+    def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+        return None  # scored by signed distance to the shapes
+
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         G = self.keys.shape[0]
         K = future_m.shape[1]
@@ -155,14 +169,17 @@ class EdgeLayout:
 
 
 class EggRepresentation:
-    """``ped``: one egg per entity (no grouping needed)."""
+    """``ped``: one egg per entity (no grouping needed); ``centre_distance`` as in
+    :class:`EggLayout`."""
 
-    def __init__(self, egg: EggSpec) -> None:
+    def __init__(self, egg: EggSpec, *, centre_distance: bool = True) -> None:
         self.egg = egg
+        self.centre_distance = centre_distance
 
     def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> EggLayout:
         pos, vel = entities.pos_m, entities.vel_mps
-        return EggLayout(pos, self.egg.boundary(pos, vel), np.arange(entities.n), vel)
+        return EggLayout(pos, self.egg.boundary(pos, vel), np.arange(entities.n), vel,
+                         self.centre_distance)
 
 
 class HullRepresentation:

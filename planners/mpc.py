@@ -24,6 +24,13 @@ the robot position after ``k`` steps, ``D_k`` the signed distance (negative insi
 point before the first point that is inside a shape; when the first point is already inside,
 ``p_last_free`` is the robot's current position (so that entering a space buys no progress).
 With no shapes the collision term is 0. Ties go to the lowest rollout index.
+
+Pedestrian rule (the paper's ped-* and lidar-* baselines, REFERENCE §1.7): given the centre
+of every shape (``centres_m``), ``D_k`` is the distance from ``p_k`` to the nearest centre and
+the shapes (eggs) are only a hit test: from the first step whose point lies inside any egg on,
+``D_k`` is negated for that step and every later one (:func:`proximity_distances`). The paper's
+code tests the egg of the nearest pedestrian only; we test every egg (a point inside a farther
+pedestrian's elongated egg counts as a hit too).
 """
 
 from __future__ import annotations
@@ -206,6 +213,43 @@ def unicycle_rollouts(
     return unicycle_fan(v_max_mps, omega_max_radps, horizon, dt_s, heading_rad).offsets_m
 
 
+def discount_weights(discount: float, horizon: int) -> np.ndarray:
+    """(horizon,) weights of the proximity term at rollout steps 1..K: ``discount ** k``."""
+    return discount ** np.arange(1, horizon + 1, dtype=float)
+
+
+def nearest_centre_distance(points_m: np.ndarray, centres_m: np.ndarray) -> np.ndarray:
+    """(R, K, 2) rollout points, (K, S, 2) centres per step -> (R, K) distance to the nearest
+    centre of the same step (m); S >= 1."""
+    pts = np.asarray(points_m, float)
+    cen = np.asarray(centres_m, float)
+    K, S = cen.shape[:2]
+    if pts.shape[0] * S <= 20_000:  # brute force over a few dozen pedestrians
+        diff = pts[:, :, None, :] - cen[None]
+        return np.sqrt(np.min(np.einsum("rksi,rksi->rks", diff, diff), axis=2))
+    from scipy.spatial import cKDTree  # hundreds of scan points
+
+    return np.stack([cKDTree(cen[k]).query(pts[:, k])[0] for k in range(K)], axis=1)
+
+
+def proximity_distances(
+    points_m: np.ndarray, shapes: np.ndarray, centres_m: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """``D_k`` of every rollout point and where it counts as inside: two (R, K) arrays.
+
+    Without ``centres_m``: the signed distance to the nearest shape of step k (the group
+    methods). With ``centres_m`` (K, S, 2), one centre per shape (the paper's pedestrian
+    methods): the distance to the nearest centre, the shapes only a hit test: from the first
+    step whose point is inside any shape on, every later step of the rollout is negated too.
+    """
+    d = nearest_signed_distance(points_m, shapes)
+    if centres_m is None:
+        return d, d < 0.0
+    hit = np.logical_or.accumulate(d < 0.0, axis=1)
+    dc = nearest_centre_distance(points_m, centres_m)
+    return np.where(hit, -dc, dc), hit
+
+
 def rollout_costs(
     rollouts_world: np.ndarray,
     shapes: np.ndarray,
@@ -213,6 +257,7 @@ def rollout_costs(
     config: MpcConfig,
     *,
     start_m: np.ndarray | None = None,
+    centres_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """The MPC cost of every rollout (see the module docstring).
 
@@ -224,6 +269,8 @@ def rollout_costs(
     config : weights and discount.
     start_m : (2,) robot position now, the ``p_last_free`` of a rollout whose first point is
         inside a shape; when omitted, that rollout's first point is used instead.
+    centres_m : (K, S, 2) the centre of each shape (a pedestrian's position) for the paper's
+        pedestrian rule (:func:`proximity_distances`); None: signed distance to the shapes.
 
     Returns
     -------
@@ -237,10 +284,8 @@ def rollout_costs(
         collision = np.zeros(R)
         last_free = pts[:, -1]
     else:
-        d = nearest_signed_distance(pts, shp)  # (R, K)
-        gammas = config.discount ** np.arange(1, K + 1, dtype=float)
-        collision = np.exp(-d) @ gammas
-        inside = d < 0.0
+        d, inside = proximity_distances(pts, shp, centres_m)  # (R, K) each
+        collision = np.exp(-d) @ discount_weights(config.discount, K)
         entered = inside.any(axis=1)
         first_in = np.argmax(inside, axis=1)  # first inside step (0 if none)
         last_idx = np.where(entered, first_in - 1, K - 1)
@@ -325,8 +370,11 @@ ROLLOUT_FANS: Mapping[Kinematics, Callable[[MpcConfig], RolloutFan]] = MappingPr
 })
 """The fan of each kinematics, built from the MPC options."""
 
-CostFunction = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
-"""``cost(rollouts_world (R, K, 2), shapes (K, S, V, 2), goal (2,), start_m (2,)) -> (R,)``."""
+CostFunction = Callable[
+    [np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None], np.ndarray
+]
+"""``cost(rollouts_world (R, K, 2), shapes (K, S, V, 2), goal (2,), start_m (2,),
+centres_m (K, S, 2) or None) -> (R,)``; ``centres_m`` selects the pedestrian rule."""
 
 
 @dataclass(frozen=True)
@@ -337,9 +385,11 @@ class RolloutCost:
 
     def __call__(
         self, rollouts_world: np.ndarray, shapes: np.ndarray, goal: np.ndarray,
-        start_m: np.ndarray,
+        start_m: np.ndarray, centres_m: np.ndarray | None = None,
     ) -> np.ndarray:
-        return rollout_costs(rollouts_world, shapes, goal, self.config, start_m=start_m)
+        return rollout_costs(
+            rollouts_world, shapes, goal, self.config, start_m=start_m, centres_m=centres_m
+        )
 
 
 class SamplingMpc:
@@ -384,7 +434,11 @@ class SamplingMpc:
         return self.fan.world(robot)
 
     def command(
-        self, robot_state: RobotState, shapes_over_time: np.ndarray, goal: np.ndarray
+        self,
+        robot_state: RobotState,
+        shapes_over_time: np.ndarray,
+        goal: np.ndarray,
+        centres_m: np.ndarray | None = None,
     ) -> Action:
         """The first command of the cheapest rollout.
 
@@ -393,9 +447,11 @@ class SamplingMpc:
         robot_state : the robot's position (and heading for the unicycle).
         shapes_over_time : (K, S, V, 2) predicted shapes for steps 1..K (S may be 0).
         goal : (2,) goal position.
+        centres_m : (K, S, 2) each shape's centre (the pedestrian rule of
+            :func:`proximity_distances`), or None (signed distance to the shapes).
         """
         pts = self.fan.world(robot_state)
-        costs = self.cost(pts, shapes_over_time, goal, robot_state.pos_m)
+        costs = self.cost(pts, shapes_over_time, goal, robot_state.pos_m, centres_m)
         best = int(np.argmin(costs))
         self.last_costs_, self.last_index_ = costs, best
         return self.fan.action(best)

@@ -186,6 +186,14 @@ _MPC_METHODS: dict[str, tuple[tuple[str, ...], PipelineStages]] = {
 # lidar: a new predictor factory in a pipeline spec); it registers through ``register`` like
 # any other spec.
 
+# Variants (not paper methods): the pedestrian baselines scored by the signed distance to the
+# egg boundary instead of the paper's centre distance with the egg as a hit test.
+_EGG_BOUNDARY = Eggs(centre_distance=False)
+for _name in ("ped-nopred", "ped-linear", "ped-sgan", "lidar-nopred", "lidar-linear"):
+    _perceptions, _stages = _MPC_METHODS[_name]
+    _MPC_METHODS[f"{_name}-boundary"] = (_perceptions, replace(_stages,
+                                                                representation=_EGG_BOUNDARY))
+
 for _name, (_perceptions, _stages) in _MPC_METHODS.items():
     _REGISTRY[_name] = pipeline_spec(_name, _perceptions, _stages)
 

@@ -88,6 +88,11 @@ class Layout(Protocol):
         """(T, K, 2) forecasts of the tracked entities -> (K, S, V, 2) shapes."""
         ...
 
+    def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+        """(K, S, 2) the centre of every shape when the MPC scores centre distances (the
+        paper's pedestrian rule, :func:`planners.mpc.proximity_distances`), else None."""
+        ...
+
 
 class RepresentationStage(Protocol):
     def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> Layout: ...
@@ -115,7 +120,11 @@ class PredictionStage(Protocol):
 
 class ControllerStage(Protocol):
     def command(
-        self, robot_state: RobotState, shapes_over_time: np.ndarray, goal: np.ndarray
+        self,
+        robot_state: RobotState,
+        shapes_over_time: np.ndarray,
+        goal: np.ndarray,
+        centres_m: np.ndarray | None = None,
     ) -> Action: ...
 
 
@@ -264,10 +273,18 @@ class NestedDbscan:
 
 @dataclass(frozen=True)
 class Eggs:
-    name: ClassVar[str] = "ped"
+    """One egg per entity. ``centre_distance`` (default, the paper's ped-* rule): the MPC
+    scores the distance to the nearest entity's centre, the egg only a hit test (``ped``);
+    False: the signed distance to the egg boundary (``ped-boundary``)."""
+
+    centre_distance: bool = True
+
+    @property
+    def name(self) -> str:
+        return "ped" if self.centre_distance else "ped-boundary"
 
     def __call__(self, ctx: StageContext) -> RepresentationStage:
-        return EggRepresentation(ctx.egg())
+        return EggRepresentation(ctx.egg(), centre_distance=self.centre_distance)
 
 
 @dataclass(frozen=True)
@@ -377,7 +394,8 @@ def _by_name(*factories: StageFactory) -> Mapping[str, Any]:
 
 CATALOGUES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     "grouping": _by_name(Ungrouped(), NestedDbscan()),
-    "representation": _by_name(Eggs(), ConvexHulls(), VisibleEdges()),
+    "representation": _by_name(Eggs(), Eggs(centre_distance=False), ConvexHulls(),
+                               VisibleEdges()),
     "predictor": _by_name(NoForecast(), ConstantVelocityForecast(), ModelForecast()),
     "controller": _by_name(SamplingMpcController()),
 })

@@ -173,7 +173,7 @@ def test_rollouts_and_cost_are_injected():
     assert default.n_rollouts == 2
     assert default.command(robot, shapes, goal) == HolonomicAction(1.0, 0.0)  # towards the goal
 
-    def westward(pts, shapes, goal, start):  # prefers the rollout ending furthest west
+    def westward(pts, shapes, goal, start, centres):  # prefers the rollout ending furthest west
         return pts[:, -1, 0]
 
     mpc = SamplingMpc(rollouts=fan, cost=westward)
