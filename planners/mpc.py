@@ -18,8 +18,9 @@ current heading) + stop = 82 rollouts; the command is ``(v, omega)``.
 
 Cost (REFERENCE §1.6, paper eq. 1-4)
 ------------------------------------
-``J = 0.65 * sum_{k=1..K} 0.9^k exp(-D_k) + 0.35 * ||goal - p_last_free||``, where ``p_k`` is
-the robot position after ``k`` steps, ``D_k`` the signed distance (negative inside) from
+``J = 0.65 * sum_{k=1..K} 0.9^(k-1) exp(-D_k) + 0.35 * ||goal - p_last_free||`` (the first
+rollout point weighted 0.9^0 = 1, as the paper's code does), where ``p_k`` is the robot position
+after ``k`` steps, ``D_k`` the signed distance (negative inside) from
 ``p_k`` to the nearest shape predicted for step ``k``, and ``p_last_free`` the last rollout
 point before the first point that is inside a shape; when the first point is already inside,
 ``p_last_free`` is the robot's current position (so that entering a space buys no progress).
@@ -214,8 +215,9 @@ def unicycle_rollouts(
 
 
 def discount_weights(discount: float, horizon: int) -> np.ndarray:
-    """(horizon,) weights of the proximity term at rollout steps 1..K: ``discount ** k``."""
-    return discount ** np.arange(1, horizon + 1, dtype=float)
+    """(horizon,) weights of the proximity term: ``discount ** k`` for k = 0..K-1, so the first
+    rollout point (the robot after one step) is weighted 1, as in the paper's code."""
+    return discount ** np.arange(horizon, dtype=float)
 
 
 def nearest_centre_distance(points_m: np.ndarray, centres_m: np.ndarray) -> np.ndarray:

@@ -12,6 +12,7 @@ from planners.mpc import (
     MpcConfig,
     RobotState,
     SamplingMpc,
+    discount_weights,
     holonomic_fan,
     holonomic_rollouts,
     rollout_costs,
@@ -104,7 +105,7 @@ def test_cost_by_hand():
     shapes = np.broadcast_to(sq, (8, 1, 4, 2))
     # signed distances: x=0.5 ->1.5, 1->1, 1.5->0.5, 2->0, 2.5->-0.5, 3->0, 3.5->0.5, 4->1
     d = np.array([1.5, 1.0, 0.5, 0.0, -0.5, 0.0, 0.5, 1.0])
-    collision = sum(0.9 ** (k + 1) * math.exp(-d[k]) for k in range(8))
+    collision = sum(0.9**k * math.exp(-d[k]) for k in range(8))  # first point weighted 1
     # first inside point is k=5 (x = 2.5); last free point x = 2.0; goal at (6, 3)
     goal = np.array([6.0, 3.0])
     expected = 0.65 * collision + 0.35 * math.hypot(4.0, 3.0)
@@ -179,3 +180,27 @@ def test_rollouts_and_cost_are_injected():
     mpc = SamplingMpc(rollouts=fan, cost=westward)
     assert mpc.command(robot, shapes, goal) == HolonomicAction(-1.0, 0.0)
     np.testing.assert_allclose(mpc.last_costs_, [0.8, -0.8])
+
+
+def test_discount_weights_start_at_one():
+    w = discount_weights(0.9, 8)
+    np.testing.assert_allclose(w, [1.0, 0.9, 0.81, 0.729, 0.6561, 0.59049, 0.531441, 0.4782969])
+
+
+def test_pedestrian_rule_by_hand():
+    """A rollout enters an egg at its third point: from there on the centre distance is negated."""
+    cfg = MpcConfig()
+    pts = np.array([[[0.5 * k, 0.0] for k in range(1, 9)]])  # x = 0.5 .. 4.0
+    centre = np.array([1.5, 0.2])
+    egg = _square((1.5, 0.2), 0.3)  # x in [1.2, 1.8], y in [-0.1, 0.5]: holds (1.5, 0) only
+    shapes = np.broadcast_to(egg, (8, 1, 4, 2))
+    centres = np.broadcast_to(centre, (8, 1, 2))
+    dc = [math.hypot(0.5 * k - 1.5, 0.2) for k in range(1, 9)]
+    d = [dc[0], dc[1]] + [-x for x in dc[2:]]  # inside at k = 3, and every later step counts
+    goal = np.array([6.0, 3.0])
+    expected = 0.65 * sum(0.9**i * math.exp(-d[i]) for i in range(8)) + 0.35 * math.hypot(5.0, 3.0)
+    c = rollout_costs(pts, shapes, goal, cfg, start_m=np.zeros(2), centres_m=centres)
+    assert c[0] == pytest.approx(expected, rel=1e-12)
+    # the boundary rule on the same case: signed distance, leaves the square at x = 2
+    b = rollout_costs(pts, shapes, goal, cfg, start_m=np.zeros(2))
+    assert b[0] != pytest.approx(c[0])
