@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 from planners.errors import ConfigError
-from planners.mpc import MpcConfig
+from planners.mpc import ArcTurn, MpcConfig
 from planners.types import Kinematics
 
 UNIV_SIZE_CONST = 0.25
@@ -31,7 +31,7 @@ class PipelineConfig:
 
     Attributes
     ----------
-    kinematics, v_max_mps, omega_max_radps, horizon : the MPC (:class:`MpcConfig`).
+    kinematics, v_max_mps, omega_max_radps, horizon, arc_turn : the MPC (:class:`MpcConfig`).
     n_egg_points : boundary points per egg (20).
     edge_offset_m : depth of the pentagon behind the visible edge (1.0 m).
     lidar_egg_offset_m : egg shrink for scan points (0.5 m).
@@ -50,6 +50,7 @@ class PipelineConfig:
     v_max_mps: float = 1.75
     omega_max_radps: float = math.pi / 4
     horizon: int = 8
+    arc_turn: ArcTurn = "shared-radius"
     n_egg_points: int = 20
     edge_offset_m: float = 1.0
     lidar_egg_offset_m: float = 0.5
@@ -78,6 +79,7 @@ class PipelineConfig:
             omega_max_radps=self.omega_max_radps,
             horizon=self.horizon,
             dt_s=dt_s,
+            arc_turn=self.arc_turn,
         )
 
     def size_const_of(self, scene: str) -> float:

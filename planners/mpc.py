@@ -5,12 +5,15 @@ Rollouts (REFERENCE §1.6)
 *Holonomic* (simulation, ``v_max`` 1.75 m/s, horizon K = 8 steps of 0.1 s): 12 headings
 ``linspace(-180, 180, 12)`` degrees measured counter-clockwise from the world +y axis (so
 11 distinct directions: -180 and 180 coincide; we keep both to match the paper's count) x
-3 speeds ``{1, 2/3, 1/3} v_max`` x 3 shapes ``{straight, left quarter-arc, right quarter-arc}``
-+ standing still = 109 rollouts. A *quarter-arc over the horizon* keeps its speed and turns
-its heading at a constant rate by 90 degrees over the K steps (rate ``(pi/2) / (K dt)``, left =
-counter-clockwise); its points lie exactly on that circular arc. The command executed is the
-velocity of the first step, ``p_1 / dt`` (for an arc the chord of its first 0.1 s), so that
-executing it lands the robot on the rollout's first point.
+3 speeds ``{1, 2/3, 1/3} v_max`` x 3 shapes ``{straight, left arc, right arc}`` + standing
+still = 109 rollouts. An arc keeps its speed and lies exactly on a circle (left =
+counter-clockwise). ``arc_turn="shared-radius"`` (default, the paper's code): every speed turns
+on the same radius ``R = v_max dt (K - 1) / (pi / 2)``, so over the K steps the full-speed arc
+turns ``(pi/2) K / (K - 1)`` (102.9 deg for K = 8), the 2/3 and 1/3 speed arcs 68.6 and 34.3
+deg. ``arc_turn="quarter-turn"`` (our earlier fan): every arc turns by 90 deg over the horizon
+(rate ``(pi/2) / (K dt)`` at every speed). The command executed is the velocity of the first
+step, ``p_1 / dt`` (for an arc the chord of its first 0.1 s), so that executing it lands the
+robot on the rollout's first point.
 
 *Unicycle* (the real robot: 0.8 m/s, 45 deg/s): 9 forward speeds ``linspace(0, v_max, 10)[1:]``
 x 9 yaw rates ``linspace(-omega_max, omega_max, 9)`` held over the horizon (exact arcs from the
@@ -40,13 +43,17 @@ import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import NamedTuple, Protocol
+from typing import Literal, NamedTuple, Protocol
 
 import numpy as np
 
 from planners.errors import ConfigError
 from planners.geometry.polygon import nearest_signed_distance
 from planners.types import Action, HolonomicAction, Kinematics, Observation, UnicycleAction
+
+ArcTurn = Literal["shared-radius", "quarter-turn"]
+ARC_TURNS: tuple[ArcTurn, ...] = ("shared-radius", "quarter-turn")
+"""How the holonomic arcs turn (see the module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -65,6 +72,8 @@ class MpcConfig:
     discount : gamma of the proximity term (0.9).
     n_headings : holonomic headings over [-180, 180] deg (12).
     speed_fractions : holonomic speeds as fractions of v_max.
+    arc_turn : holonomic arcs: ``shared-radius`` (one radius for every speed, the paper's) or
+        ``quarter-turn`` (every arc turns 90 deg over the horizon).
     n_linear, n_angular : unicycle speed and yaw-rate samples (9 x 9).
     """
 
@@ -78,6 +87,7 @@ class MpcConfig:
     discount: float = 0.9
     n_headings: int = 12
     speed_fractions: tuple[float, ...] = (1.0, 2.0 / 3.0, 1.0 / 3.0)
+    arc_turn: ArcTurn = "shared-radius"
     n_linear: int = 9
     n_angular: int = 9
 
@@ -94,6 +104,9 @@ class MpcConfig:
             raise ConfigError("rollout sample counts must be >= 1")
         if not self.speed_fractions or not all(0 < f <= 1 for f in self.speed_fractions):
             raise ConfigError("speed_fractions must be in (0, 1]")
+        if self.arc_turn not in ARC_TURNS:
+            raise ConfigError(f"arc_turn must be one of {', '.join(ARC_TURNS)}, not "
+                              f"{self.arc_turn!r}")
 
 
 class Rollouts(NamedTuple):
@@ -139,10 +152,13 @@ def holonomic_fan(
     *,
     n_headings: int = 12,
     speed_fractions: tuple[float, ...] = (1.0, 2.0 / 3.0, 1.0 / 3.0),
+    arc_turn: ArcTurn = "shared-radius",
 ) -> Rollouts:
     """The holonomic fan: headings x speeds x {straight, left arc, right arc} + standing still.
 
     Order: heading-major, then speed, then shape (straight, left, right); standing still last.
+    ``arc_turn``: one turning radius ``v_max dt (K - 1) / (pi / 2)`` for every speed (the
+    paper's), or ``quarter-turn`` (every arc turns 90 deg over the horizon).
 
     Returns
     -------
@@ -152,8 +168,12 @@ def holonomic_fan(
     phi = np.deg2rad(np.linspace(-180.0, 180.0, n_headings))  # from +y, counter-clockwise
     heading = phi + np.pi / 2  # from +x
     speeds = v_max_mps * np.asarray(speed_fractions, float)
-    turn = (np.pi / 2) / (horizon * dt_s)
-    h, s, w = np.meshgrid(heading, speeds, np.array([0.0, turn, -turn]), indexing="ij")
+    h, s, side = np.meshgrid(heading, speeds, np.array([0.0, 1.0, -1.0]), indexing="ij")
+    if arc_turn == "shared-radius":
+        radius = v_max_mps * dt_s * max(horizon - 1, 1) / (np.pi / 2)
+        w = side * s / radius  # yaw rate of a speed on that radius
+    else:
+        w = side * (np.pi / 2) / (horizon * dt_s)
     times = dt_s * np.arange(1, horizon + 1, dtype=float)
     moving = _arc_offsets(s.ravel(), h.ravel(), w.ravel(), times)
     offsets = np.concatenate([moving, np.zeros((1, horizon, 2))])
@@ -332,7 +352,7 @@ class HolonomicFan:
     @classmethod
     def from_config(cls, c: MpcConfig) -> HolonomicFan:
         return cls(holonomic_fan(c.v_max_mps, c.horizon, c.dt_s, n_headings=c.n_headings,
-                                 speed_fractions=c.speed_fractions))
+                                 speed_fractions=c.speed_fractions, arc_turn=c.arc_turn))
 
     def world(self, robot: RobotState) -> np.ndarray:
         return np.asarray(robot.pos_m, float)[None, None, :] + self.rollouts.offsets_m

@@ -52,9 +52,10 @@ def test_holonomic_count_and_end_points():
     ends = np.linalg.norm(ro.offsets_m[:-1, -1], axis=1).reshape(12, 3, 3)
     # every straight rollout ends at 8 * 0.1 * speed
     np.testing.assert_allclose(ends[:, :, 0], np.broadcast_to([1.4, 1.4 * 2 / 3, 1.4 / 3], (12, 3)))
-    # a quarter arc of length L has radius r = 2L / pi and chord r * sqrt(2)
+    # quarter-turn fan: a quarter arc of length L has radius r = 2L / pi and chord r * sqrt(2)
+    quarter = holonomic_fan(arc_turn="quarter-turn").offsets_m[:-1, -1]
     chord = 2 * 1.4 / math.pi * math.sqrt(2)
-    np.testing.assert_allclose(ends[:, 0, 1:], chord)
+    np.testing.assert_allclose(np.linalg.norm(quarter, axis=1).reshape(12, 3, 3)[:, 0, 1:], chord)
     # 11 distinct directions: -180 and +180 coincide
     straight_dirs = np.round(ro.offsets_m[:-1:9, -1], 9)
     assert len({tuple(p) for p in straight_dirs}) == 11
@@ -76,6 +77,29 @@ def test_holonomic_arcs_turn_left_and_right():
     # arc speed is constant: every step's displacement is the same chord
     steps = np.diff(np.concatenate([np.zeros((1, 2)), ro.offsets_m[base + 1]]), axis=0)
     np.testing.assert_allclose(np.linalg.norm(steps, axis=1), np.linalg.norm(steps[0]))
+
+
+@pytest.mark.parametrize("fraction, turn_deg", [(1.0, 720 / 7), (2 / 3, 480 / 7), (1 / 3, 240 / 7)])
+def test_shared_radius_arc_end_headings(fraction, turn_deg):
+    """Every speed turns on R = v_max dt (K - 1) / (pi / 2): 102.9, 68.6 and 34.3 deg over K = 8."""
+    ro = holonomic_fan()
+    speed_idx = [1.0, 2 / 3, 1 / 3].index(fraction)
+    radius = 1.75 * 0.1 * 7 / (math.pi / 2)
+    for heading_idx in (0, 4, 7):
+        straight = ro.offsets_m[9 * heading_idx + 3 * speed_idx]
+        h0 = math.atan2(straight[-1, 1], straight[-1, 0])
+        for shape, sign in ((1, 1.0), (2, -1.0)):  # left, right
+            arc = ro.offsets_m[9 * heading_idx + 3 * speed_idx + shape]
+            # end heading = h0 + turn; the chord to the end point points at h0 + turn / 2
+            seg = arc[-1] - arc[-2]
+            chord_dir = math.atan2(arc[-1, 1], arc[-1, 0])
+            turn = math.degrees(2 * ((chord_dir - h0 + math.pi) % (2 * math.pi) - math.pi))
+            assert turn == pytest.approx(sign * turn_deg, abs=1e-9)
+            end_heading = math.atan2(seg[1], seg[0])  # last chord: heading at step 7.5
+            expected = h0 + sign * math.radians(turn_deg) * 7.5 / 8
+            assert math.cos(end_heading - expected) == pytest.approx(1.0, abs=1e-12)
+            chord = 2 * radius * math.sin(math.radians(turn_deg) / 2)
+            assert np.linalg.norm(arc[-1]) == pytest.approx(chord, rel=1e-12)
 
 
 def test_unicycle_count_and_ends():
