@@ -11,7 +11,7 @@ from __future__ import annotations
 
 # name -> one-line help; the module is crowdnav.commands.<name> (imported only when used)
 COMMANDS: dict[str, str] = {
-    "demo": "the main job: a short benchmark on the embedded synthetic scene (bench demo)",
+    "demo": "the main job: the study app and a sim robot agent, the demo study (--auto: run it)",
     "bench": "run the simulation benchmark grid (bench demo: the short synthetic demo)",
     "speed": "benchmark: simulator steps/s and LiDAR scans/s",
     "steptime": "benchmark: per-planner step time with stage breakdown",
@@ -22,6 +22,7 @@ COMMANDS: dict[str, str] = {
     "loadtest": "benchmark: concurrent rating submissions to a real uvicorn",
     "bench-telemetry": "benchmark: robot telemetry batches ingested per second (real uvicorn)",
     "agent": "the onboard planner agent (crowdnav agent --robot sim --port 8100)",
+    "report": "HTML reports: report bench DIR, report study --db URL --study ID",
 }
 
 
