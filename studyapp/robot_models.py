@@ -13,10 +13,9 @@ are UTC (``UTCDateTime``) like the rest of the app.
 
 import datetime as dt
 from enum import StrEnum
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-import numpy as np
-from pydantic import BaseModel, field_validator
+from pydantic import BaseModel
 from pydantic import Field as PydField
 from sqlalchemy import Column, Index, LargeBinary, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
@@ -216,28 +215,23 @@ TERMINAL_EVENTS: dict[str, RunState] = {
 }
 
 
-def _points(value: Any, width: int, what: str) -> np.ndarray:
-    """``value`` as an (N, width) float array (N may be 0); ValueError naming ``what``."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{what}: numbers in rows of {width} expected") from exc
-    if arr.size == 0:
-        return arr.reshape(0, width)
-    if arr.ndim != 2 or arr.shape[1] != width or not np.isfinite(arr).all():
-        raise ValueError(f"{what}: finite numbers in rows of {width} expected")
-    return arr
+#: a finite float (no NaN or infinity), checked by pydantic's core while parsing
+Finite = Annotated[float, PydField(allow_inf_nan=False)]
+#: an [x, y] point in metres
+Point = tuple[Finite, Finite]
+#: a tracked person [id, x, y, vx, vy] (m, m/s)
+PersonRow = tuple[Finite, Finite, Finite, Finite, Finite]
 
 
 class SampleIn(BaseModel):
     """One control step as the agent sends it (docs/robot-link.md, ``Sample``).
 
     ``groups`` (polygons of [x, y]), ``people`` ([id, x, y, vx, vy] rows) and ``scan``
-    ([x, y] rows) are checked as numeric arrays (one vectorised check per sample, not one
-    validator per number: this is the telemetry hot path) and kept as float arrays.
+    ([x, y] rows) are typed down to the number, so pydantic's core checks them (row widths,
+    finite numbers) in the same pass that parses the JSON: no Python validator runs per
+    sample (this is the telemetry hot path); a bad value is a 422 naming its place, e.g.
+    ``samples.3.groups.0.5.1``. ``people`` None is read as no people.
     """
-
-    model_config = {"arbitrary_types_allowed": True}
 
     k: int = PydField(ge=0)
     t_s: float
@@ -246,24 +240,9 @@ class SampleIn(BaseModel):
     cmd: tuple[float, float]
     cmd_kind: CmdKind
     step_ms: float | None = None
-    groups: list[Any] = []
-    people: Any = PydField(default=None, validate_default=True)
-    scan: Any = None
-
-    @field_validator("groups", mode="after")
-    @classmethod
-    def _groups(cls, v: list[Any]) -> list[np.ndarray]:
-        return [_points(poly, 2, "group polygon") for poly in v]
-
-    @field_validator("people", mode="after")
-    @classmethod
-    def _people(cls, v: Any) -> np.ndarray:
-        return _points([] if v is None else v, 5, "people")
-
-    @field_validator("scan", mode="after")
-    @classmethod
-    def _scan(cls, v: Any) -> np.ndarray | None:
-        return None if v is None else _points(v, 2, "scan")
+    groups: list[list[Point]] = []
+    people: list[PersonRow] | None = None
+    scan: list[Point] | None = None
 
 
 class EventIn(BaseModel):

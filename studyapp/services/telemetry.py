@@ -7,50 +7,44 @@ stored); ``seq == acked_seq + 1`` is stored and acknowledged; anything further i
 the study the run belongs to: a token of no study -> 401; a token of another study, or an
 unknown run -> 404.
 
-The hot path uses prebuilt Core statements and one ``executemany`` per batch (no ORM objects);
-a batch with a terminal event also settles the run's outcome (:func:`robot.finish_run`).
+The hot path: the batch is parsed and checked in one pydantic pass (:class:`TelemetryBatchIn`,
+no Python validator per sample), samples go in as one ``executemany`` of prepared SQL on the
+session's connection (no ORM objects), group spaces, people and scan packed per sample
+(:func:`pack_extra`); a batch with a terminal event also settles the run's outcome
+(:func:`robot.finish_run`).
 """
 
 from __future__ import annotations
 
+import functools
 import hmac
 import json
-from collections.abc import Iterable
+import sqlite3
+import sys
+from array import array
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from sqlalchemy import func, insert, select, update
-from sqlmodel import Session, col
+from sqlalchemy import Dialect, func, text
+from sqlmodel import Session, col, select
 
 from studyapp.errors import Conflict, NotFound, Unauthorized
 from studyapp.exports import Column
-from studyapp.models import utcnow
+from studyapp.models import UTCDateTime, utcnow
 from studyapp.robot_models import (
     TERMINAL_EVENTS,
     RobotEvent,
     RobotRun,
     RobotSample,
-    RobotSettings,
     SampleIn,
-    TelemetryBatch,
     TelemetryBatchIn,
 )
 
-_SAMPLES = RobotSample.__table__  # type: ignore[attr-defined]
-_EVENTS = RobotEvent.__table__  # type: ignore[attr-defined]
-_BATCHES = TelemetryBatch.__table__  # type: ignore[attr-defined]
-_RUNS = RobotRun.__table__  # type: ignore[attr-defined]
-_SETTINGS = RobotSettings.__table__  # type: ignore[attr-defined]
-
-_RUN_BY_ID = (
-    select(_RUNS.c.id, _RUNS.c.acked_seq, _RUNS.c.n_samples, _SETTINGS.c.token)
-    .select_from(_RUNS.outerjoin(_SETTINGS, _SETTINGS.c.study_key == _RUNS.c.study_key))
-)
-_INSERT_SAMPLES = insert(_SAMPLES)
-_INSERT_EVENTS = insert(_EVENTS)
-_INSERT_BATCH = insert(_BATCHES)
+_SAMPLES = RobotSample.__table__  # type: ignore[attr-defined]  # SQLModel sets it at class creation
 
 #: the columns of :func:`samples_frame`, in order (units in :class:`RobotSample`)
 SAMPLE_COLUMNS: tuple[str, ...] = (
@@ -83,28 +77,31 @@ class IngestResult:
     terminal_detail: str = ""
 
 
-def _token_ok(given: str | None, stored: str | None) -> bool:
-    return bool(given) and stored is not None and hmac.compare_digest(
-        given.encode(), stored.encode())
+# --------------------------------------------------------------------------- packing
+_flat = chain.from_iterable
+_SWAP = sys.byteorder != "little"  # the blob is little-endian; array writes native order
+assert array("i").itemsize == 4 and array("f").itemsize == 4
 
 
-def _known_token(session: Session, token: str | None) -> bool:
-    if not token:
-        return False
-    return any(_token_ok(token, t) for t in session.exec(select(_SETTINGS.c.token)).scalars())
-
-
-def pack_extra(groups: list[np.ndarray], people: np.ndarray, scan: np.ndarray | None) -> bytes:
-    """Groups (polygons (M_i, 2)), people (P, 5) and scan (S, 2) or None as one blob:
-    int32 header ``[n_groups, M_0, ..., M_{n-1}, P, S or -1]`` then the float32 values in
-    that order (little-endian)."""
-    header = np.array([len(groups), *(len(g) for g in groups), len(people),
-                       -1 if scan is None else len(scan)], dtype="<i4")
-    parts = [header.tobytes(), *(np.asarray(g, "<f4").tobytes() for g in groups),
-             np.asarray(people, "<f4").tobytes()]
+def pack_extra(groups: Sequence[Sequence[Sequence[float]]],
+               people: Sequence[Sequence[float]] | None,
+               scan: Sequence[Sequence[float]] | None) -> bytes:
+    """Groups (polygons of M_i [x, y] points), people (P rows [id, x, y, vx, vy]; None: none)
+    and scan (S [x, y] points, or None: not recorded) as one blob: int32 header
+    ``[n_groups, M_0, ..., M_{n-1}, P, S or -1]`` then the float32 values in that order
+    (little-endian). Lists or arrays; rows must have their widths (2, 5, 2): the caller
+    validated them (:class:`SampleIn` does)."""
+    people = () if people is None else people
+    header = array("i", [len(groups), *map(len, groups), len(people),
+                         -1 if scan is None else len(scan)])
+    values = array("f", _flat(_flat(groups)))
+    values.extend(_flat(people))
     if scan is not None:
-        parts.append(np.asarray(scan, "<f4").tobytes())
-    return b"".join(parts)
+        values.extend(_flat(scan))
+    if _SWAP:
+        header.byteswap()
+        values.byteswap()
+    return header.tobytes() + values.tobytes()
 
 
 def unpack_extra(blob: bytes) -> tuple[list[Any], list[Any], list[Any] | None]:
@@ -126,51 +123,105 @@ def unpack_extra(blob: bytes) -> tuple[list[Any], list[Any], list[Any] | None]:
     return groups, people, scan
 
 
-_SAMPLE_SQL = ("INSERT INTO robot_sample (run_pk, k, t_s, x_m, y_m, heading_rad, vx_mps, vy_mps, "
-               "cmd_a, cmd_b, cmd_kind, step_ms, extra) VALUES (?,?,?,?,?,?,?,?,?,?,?,?,?)")
+# --------------------------------------------------------------------------- the hot path
+# Plain SQL with named parameters, prepared once: on SQLite it runs straight on the session's
+# sqlite3 connection (inside the session's transaction; SQLAlchemy's statement machinery cost
+# more per batch than the inserts), on any other database through ``text()``.
+_SQL_RUN = ("SELECT r.id AS id, r.acked_seq AS acked_seq, r.n_samples AS n_samples, "
+            "s.token AS token FROM robot_run r "
+            "LEFT JOIN robot_settings s ON s.study_key = r.study_key WHERE r.run_id = :run_id")
+_SQL_TOKENS = "SELECT token FROM robot_settings"
+_SAMPLE_FIELDS = ("run_pk", "k", "t_s", "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps",
+                  "cmd_a", "cmd_b", "cmd_kind", "step_ms", "extra")
+_SQL_SAMPLE = (f"INSERT INTO robot_sample ({', '.join(_SAMPLE_FIELDS)}) "
+               f"VALUES ({', '.join(':' + f for f in _SAMPLE_FIELDS)})")
+_SQL_EVENT = ("INSERT INTO robot_event (run_pk, t_s, kind, detail) "
+              "VALUES (:run_pk, :t_s, :kind, :detail)")
+_SQL_BATCH = ("INSERT INTO telemetry_batch (run_pk, seq, n_samples, n_events, received_at) "
+              "VALUES (:run_pk, :seq, :n_samples, :n_events, :received_at)")
+_SQL_ACK = ("UPDATE robot_run SET acked_seq = :seq, n_samples = n_samples + :n "
+            "WHERE id = :run_pk")
 
 
-def sample_tuple(run_pk: int, s: SampleIn) -> tuple[object, ...]:
-    """The ``robot_sample`` row of one validated sample, in :data:`_SAMPLE_SQL` order."""
-    return (run_pk, s.k, s.t_s, s.pose[0], s.pose[1], s.pose[2], s.vel[0], s.vel[1], s.cmd[0],
-            s.cmd[1], s.cmd_kind, s.step_ms, pack_extra(s.groups, s.people, s.scan))
+class _Statements:
+    """The session's connection for the hot path's SQL: its sqlite3 connection on SQLite (the
+    session's transaction begun), ``text()`` through the session elsewhere."""
+
+    def __init__(self, session: Session) -> None:
+        conn = session.connection()
+        self.session, self.dialect = session, conn.dialect
+        raw = conn.connection.driver_connection if conn.dialect.name == "sqlite" else None
+        assert raw is None or isinstance(raw, sqlite3.Connection)
+        self.raw: sqlite3.Connection | None = raw
+
+    def fetch(self, sql: str, params: Mapping[str, object]) -> list[Mapping[str, Any]]:
+        if self.raw is None:
+            return [dict(r) for r in self.session.execute(text(sql), params).mappings()]
+        cur = self.raw.cursor()
+        cur.row_factory = sqlite3.Row
+        return list(cur.execute(sql, params))
+
+    def write(self, sql: str, rows: list[dict[str, object]]) -> None:
+        """One statement over ``rows`` (``executemany``)."""
+        if self.raw is None:
+            self.session.execute(text(sql), rows)
+        elif len(rows) == 1:
+            self.raw.execute(sql, rows[0])
+        else:
+            self.raw.executemany(sql, rows)
 
 
-def _insert_samples(session: Session, run_pk: int, samples: list[SampleIn]) -> None:
-    rows = [sample_tuple(run_pk, s) for s in samples]
-    conn = session.connection()
-    if conn.dialect.name == "sqlite":  # straight executemany on sqlite3: the hot path
-        conn.connection.driver_connection.executemany(_SAMPLE_SQL, rows)  # type: ignore[union-attr]
-        return
-    names = ("run_pk", "k", "t_s", "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps", "cmd_a",
-             "cmd_b", "cmd_kind", "step_ms", "extra")
-    session.execute(_INSERT_SAMPLES, [dict(zip(names, r, strict=True)) for r in rows])
+@functools.cache
+def _time_binder(dialect: Dialect) -> Callable[[Any], Any]:
+    """How this dialect stores a :class:`UTCDateTime` (the ORM's own conversion)."""
+    proc = UTCDateTime().bind_processor(dialect)
+    assert proc is not None  # a TypeDecorator always has one (its process_bind_param)
+    return proc
+
+
+def sample_row(run_pk: int, s: SampleIn) -> dict[str, object]:
+    """The ``robot_sample`` row of one validated sample (:data:`_SQL_SAMPLE` parameters)."""
+    return {"run_pk": run_pk, "k": s.k, "t_s": s.t_s, "x_m": s.pose[0], "y_m": s.pose[1],
+            "heading_rad": s.pose[2], "vx_mps": s.vel[0], "vy_mps": s.vel[1],
+            "cmd_a": s.cmd[0], "cmd_b": s.cmd[1], "cmd_kind": s.cmd_kind, "step_ms": s.step_ms,
+            "extra": pack_extra(s.groups, s.people, s.scan)}
+
+
+def _token_ok(given: str | None, stored: str | None) -> bool:
+    if not given or stored is None:
+        return False
+    return hmac.compare_digest(given.encode(), stored.encode())
+
+
+def _known_token(sql: _Statements, token: str | None) -> bool:
+    return bool(token) and any(_token_ok(token, r["token"]) for r in sql.fetch(_SQL_TOKENS, {}))
 
 
 def ingest_batch(*, session: Session, token: str | None, batch: TelemetryBatchIn) -> IngestResult:
     """Store ``batch`` once (one commit), see the module doc; raises :class:`Unauthorized`,
     :class:`NotFound` or :class:`SeqGap`. Call in a write session."""
-    row = session.execute(_RUN_BY_ID.where(_RUNS.c.run_id == batch.run_id)).first()
-    if row is None or not _token_ok(token, row.token):
-        if not _known_token(session, token):
+    sql = _Statements(session)
+    found = sql.fetch(_SQL_RUN, {"run_id": batch.run_id})
+    row = found[0] if found else None
+    if row is None or not _token_ok(token, row["token"]):
+        if not _known_token(sql, token):
             raise Unauthorized("wrong or missing robot token")
         raise NotFound(f"run {batch.run_id} not found for this robot")
-    run_pk, acked = int(row.id), int(row.acked_seq)
+    run_pk, acked = int(row["id"]), int(row["acked_seq"])
     if batch.seq <= acked:
         return IngestResult(run_pk=run_pk, acked_seq=acked, stored=False)
     if batch.seq > acked + 1:
         raise SeqGap(f"batch {batch.seq} of run {batch.run_id} arrived before {acked + 1}",
                      expected_seq=acked + 1)
     if batch.samples:
-        _insert_samples(session, run_pk, batch.samples)
+        sql.write(_SQL_SAMPLE, [sample_row(run_pk, s) for s in batch.samples])
     if batch.events:
-        session.execute(_INSERT_EVENTS, [{"run_pk": run_pk, "t_s": e.t_s, "kind": e.kind,
-                                     "detail": e.detail} for e in batch.events])
-    session.execute(_INSERT_BATCH, {"run_pk": run_pk, "seq": batch.seq,
-                               "n_samples": len(batch.samples), "n_events": len(batch.events),
-                               "received_at": utcnow()})
-    session.execute(update(_RUNS).where(_RUNS.c.id == run_pk).values(
-        acked_seq=batch.seq, n_samples=int(row.n_samples) + len(batch.samples)))
+        sql.write(_SQL_EVENT, [{"run_pk": run_pk, "t_s": e.t_s, "kind": e.kind,
+                                "detail": e.detail} for e in batch.events])
+    received = _time_binder(sql.dialect)(utcnow())
+    sql.write(_SQL_BATCH, [{"run_pk": run_pk, "seq": batch.seq, "n_samples": len(batch.samples),
+                            "n_events": len(batch.events), "received_at": received}])
+    sql.write(_SQL_ACK, [{"seq": batch.seq, "n": len(batch.samples), "run_pk": run_pk}])
     terminal = next((e for e in reversed(batch.events) if e.kind in TERMINAL_EVENTS), None)
     result = IngestResult(run_pk=run_pk, acked_seq=batch.seq, stored=True,
                           terminal=terminal.kind if terminal else None,
@@ -213,7 +264,7 @@ def samples_frame(*, session: Session, run_pk: int, after_id: int = 0,
 def run_events(*, session: Session, run_pk: int) -> list[RobotEvent]:
     """The run's events in time order."""
     return list(session.exec(select(RobotEvent).where(col(RobotEvent.run_pk) == run_pk)
-                        .order_by(col(RobotEvent.t_s), col(RobotEvent.id))).scalars())
+                        .order_by(col(RobotEvent.t_s), col(RobotEvent.id))))
 
 
 def sample_count(*, session: Session, run_pk: int) -> int:
@@ -224,7 +275,7 @@ def sample_count(*, session: Session, run_pk: int) -> int:
 def store_samples(*, session: Session, run_pk: int, samples: list[SampleIn]) -> None:
     """Insert samples (no commit): the bag import's path into the same table."""
     if samples:
-        _insert_samples(session, run_pk, samples)
+        _Statements(session).write(_SQL_SAMPLE, [sample_row(run_pk, s) for s in samples])
 
 
 # --------------------------------------------------------------------------- log tables
@@ -277,7 +328,7 @@ def _coerce_log(df: pd.DataFrame, table: str) -> pd.DataFrame:
 
 def _runs_of(session: Session, trial_ids: list[int]) -> list[RobotRun]:
     return list(session.exec(select(RobotRun).where(col(RobotRun.trial_id).in_(trial_ids))
-                        .order_by(col(RobotRun.trial_id), col(RobotRun.attempt))).scalars())
+                        .order_by(col(RobotRun.trial_id), col(RobotRun.attempt))))
 
 
 def log_frames(*, session: Session, trial_ids: list[int]) -> tuple[pd.DataFrame, pd.DataFrame]:

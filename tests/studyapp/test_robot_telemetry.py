@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import struct
+
 from fastapi.testclient import TestClient
 
 from studyapp.core.db import Database
@@ -75,6 +78,46 @@ def test_bad_batch_422_names_field(client: TestClient, seeded: Seeded,
     body = batch("run-a", 0)
     del body["seq"]
     assert _post(client, body).json()["detail"][0]["loc"] == ["body", "seq"]
+
+
+def test_bad_numbers_422_name_their_place_nothing_stored(client: TestClient, seeded: Seeded,
+                                                         database: Database) -> None:
+    run_pk = _setup(database, seeded)
+    body = batch("run-a", 0)
+    body["samples"][1]["groups"][0][2] = [6.0, 6.0, 1.0]  # a point of three numbers
+    r = _post(client, body)
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "samples", 1, "groups", 0, 2]
+    body = batch("run-a", 0)
+    body["samples"][3]["people"][1] = [2, 5.5, 7.5, 0.1]  # a person row of four: vy missing
+    detail = _post(client, body).json()["detail"][0]
+    assert (detail["loc"], detail["type"]) == (["body", "samples", 3, "people", 1, 4], "missing")
+    body = batch("run-a", 0, scan=True)
+    body["samples"][4]["scan"][1][0] = float("inf")  # sent as the JSON extension Infinity
+    r = client.post(URL, content=json.dumps(body), headers={"Authorization": f"Bearer {TOKEN}",
+                                                          "Content-Type": "application/json"})
+    assert r.status_code == 422
+    assert r.json()["detail"][0]["loc"] == ["body", "samples", 4, "scan", 1, 0]
+    assert r.json()["detail"][0]["type"] == "finite_number"
+    with database.read() as s:
+        assert telemetry.sample_count(session=s, run_pk=run_pk) == 0
+        assert robot.get_run(session=s, run_pk=run_pk).acked_seq == -1
+    assert _post(client, batch("run-a", 0)).json() == {"acked_seq": 0}
+
+
+def test_pack_extra_layout_by_hand() -> None:
+    groups = [[(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)]]
+    people = [(3.0, 2.5, 1.0, 0.1, -0.2)]
+    blob = telemetry.pack_extra(groups, people, None)
+    # int32 header [1 group, 3 points, 1 person, -1 = no scan], then 6 + 5 float32 values
+    assert blob[:16] == struct.pack("<4i", 1, 3, 1, -1)
+    assert blob[16:] == struct.pack("<11f", 0, 0, 1, 0, 1, 1, 3, 2.5, 1, 0.1, -0.2)
+    assert telemetry.unpack_extra(blob) == (
+        [[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]], [[3.0, 2.5, 1.0, 0.1, -0.2]], None)
+    # an empty scan is recorded (S = 0), unlike None; no people is P = 0
+    empty = telemetry.pack_extra([], None, [])
+    assert empty == struct.pack("<3i", 0, 0, 0)
+    assert telemetry.unpack_extra(empty) == ([], [], [])
 
 
 def test_goal_event_fills_trial_outcome(client: TestClient, seeded: Seeded,

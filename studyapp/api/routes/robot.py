@@ -57,8 +57,10 @@ async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
     try:
         batch = TelemetryBatchIn.model_validate_json(await request.body())
     except ValidationError as exc:
+        # without the input: it may be a whole sample, or a number JSON cannot carry back (inf)
         raise RequestValidationError(
-            [{**e, "loc": ("body", *e["loc"])} for e in exc.errors(include_url=False)]
+            [{**e, "loc": ("body", *e["loc"])}
+             for e in exc.errors(include_url=False, include_input=False)]
         ) from exc
     token = _bearer(request)
     try:
