@@ -235,7 +235,8 @@ def read_table(source: str | Path | bytes, *, table: TableName, fmt: Format) -> 
 def _all_tables() -> dict[str, tuple[Column, ...]]:
     from studyapp.services.telemetry import LOG_CODEBOOK  # the robot trial logs
 
-    return {**CODEBOOK, **LOG_CODEBOOK}
+    tables: dict[str, tuple[Column, ...]] = {name: cols for name, cols in CODEBOOK.items()}
+    return tables | LOG_CODEBOOK
 
 
 def codebook_dict() -> dict[str, list[dict[str, object]]]:

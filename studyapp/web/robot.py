@@ -189,8 +189,8 @@ def _session_page(request: Request, user: str, database: DatabaseDep, session_id
                 for r in svc.session_runs(session=s, session_id=session_id)]
         nxt = svc.next_trial(session=s, session_id=session_id)
         configured = svc.get_settings(session=s, study_id=session.study_id) is not None
-    next_view = None
-    if nxt is not None:
+    next_view: dict[str, object] | None = None
+    if nxt is not None and nxt.id is not None:  # a stored trial always has its id
         b = blocks[nxt.id]
         next_view = {"id": nxt.id, "seq": nxt.seq, "scenario": b.scenario,
                      "planner": b.condition, "code": b.code, "status": nxt.status.value,
