@@ -5,6 +5,13 @@ planner x setting x trial) and returns one row per planner x mode x perception. 
 each metric is the mean over the scenarios (scene x task; 10 for the full benchmark) of the
 per-scenario means, so a scenario with many trials (ZARA2 Cross) weighs as much as one with few.
 All trials enter every metric (MinD and PL of failed trials included).
+
+MinD is the paper's: the smallest robot-pedestrian centre distance over every pedestrian in
+every frame, t = 0 and pedestrians that just appeared included (the per-trial
+``min_ped_dist_all_m``). ``MinD_collidable_m`` is the same over the pedestrians that can collide
+(past their 1 s appearance grace, ``min_ped_dist_m``), an extra column: it is 0.1-0.25 m larger
+where pedestrians appear next to the robot. Reports read the per-trial column of a summary
+column from :data:`METRICS` / :data:`EXTRA_METRICS` (e.g. ``METRICS["MinD_m"]``).
 """
 
 from __future__ import annotations
@@ -18,17 +25,21 @@ SCENARIO: tuple[str, ...] = ("scene", "task")
 
 METRICS: dict[str, str] = {
     "SR": "success",
-    "MinD_m": "min_ped_dist_m",
+    "MinD_m": "min_ped_dist_all_m",
     "PL_m": "path_length_m",
     "time_s": "planner_time_mean_s",
 }
-"""Summary column -> per-trial column it averages."""
+"""Summary column -> per-trial column it averages (the paper's metrics; MinD over everyone)."""
+
+EXTRA_METRICS: dict[str, str] = {"MinD_collidable_m": "min_ped_dist_m"}
+"""Extra summary columns -> per-trial column: MinD over the pedestrians past their grace."""
 
 SUMMARY_COLUMNS: tuple[str, ...] = (
     *SETTING,
     "n_scenarios",
     "n_trials",
     *METRICS,
+    *EXTRA_METRICS,
     "collisions",
     "timeouts",
 )
@@ -40,17 +51,19 @@ def summary_table(trials_df: pd.DataFrame) -> pd.DataFrame:
     Parameters
     ----------
     trials_df : one row per trial with columns ``planner, mode, perception, scene, task,
-        success, collision, timeout, min_ped_dist_m, path_length_m, planner_time_mean_s``
-        (booleans may be bool or 0/1).
+        success, collision, timeout, min_ped_dist_all_m, min_ped_dist_m, path_length_m,
+        planner_time_mean_s`` (booleans may be bool or 0/1).
 
     Returns
     -------
     DataFrame with columns :data:`SUMMARY_COLUMNS`: ``n_scenarios`` (scene x task cells),
-    ``n_trials``, ``SR`` (success rate), ``MinD_m`` (m), ``PL_m`` (m), ``time_s`` (planner
-    seconds per step), ``collisions`` and ``timeouts`` (counts over all trials). Rows keep the
-    order in which the settings first appear.
+    ``n_trials``, ``SR`` (success rate), ``MinD_m`` (m, over every pedestrian), ``PL_m`` (m),
+    ``time_s`` (planner seconds per step), ``MinD_collidable_m`` (m, pedestrians past their
+    grace), ``collisions`` and ``timeouts`` (counts over all trials). Rows keep the order in
+    which the settings first appear.
     """
-    needed = {*SETTING, *SCENARIO, *METRICS.values(), "collision", "timeout"}
+    averaged = {**METRICS, **EXTRA_METRICS}
+    needed = {*SETTING, *SCENARIO, *averaged.values(), "collision", "timeout"}
     missing = sorted(needed - set(trials_df.columns))
     if missing:
         raise ValueError(f"trials table lacks columns: {', '.join(missing)}")
@@ -60,9 +73,9 @@ def summary_table(trials_df: pd.DataFrame) -> pd.DataFrame:
     for col in ("success", "collision", "timeout"):
         df[col] = df[col].astype(float)
     keys = list(SETTING)
-    per_scenario = df.groupby([*keys, *SCENARIO], sort=False)[list(METRICS.values())].mean()
+    per_scenario = df.groupby([*keys, *SCENARIO], sort=False)[list(averaged.values())].mean()
     means = per_scenario.groupby(level=keys, sort=False).mean()
-    means = means.rename(columns={v: k for k, v in METRICS.items()})
+    means = means.rename(columns={v: k for k, v in averaged.items()})
     grouped = df.groupby(keys, sort=False)
     counts = pd.DataFrame(
         {

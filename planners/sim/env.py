@@ -18,10 +18,13 @@ One step (``dt_s`` = one 10 Hz frame):
    ``trial.start_frame``; *online* they are ORCA agents (:mod:`planners.sim.orca`) that see the
    robot's position at the start of the step and its mean velocity over the step.
 3. Checks on the new state, in this order: collision (a robot-pedestrian centre distance
-   ``< collision_dist_m``, ignoring pedestrians that appeared less than ``appear_grace_s`` ago,
-   i.e. fewer than 10 frames before), goal (distance to the goal ``<= goal_tol_m``), time-out
-   (``trial.time_limit_steps`` steps taken). Collision and goal end the episode with
-   ``terminated``; the time-out with ``truncated`` (Gymnasium's convention).
+   ``< collision_dist_m``, ignoring pedestrians that appeared ``appear_grace_s`` ago or less:
+   a pedestrian can collide once more than 10 frames have passed since its first frame, i.e.
+   from 11 frames after it (1.1 s; the frame on which it appeared is 0 frames after), one frame
+   later than our earlier rule and as the paper's code does (issue 13)), goal (distance to the
+   goal ``<= goal_tol_m``), time-out (``trial.time_limit_steps`` steps taken). Collision and
+   goal end the episode with ``terminated``; the time-out with ``truncated`` (Gymnasium's
+   convention).
 
 Collisions are checked at the end of each step only (the states a planner sees), as in the
 reference benchmark.
@@ -80,7 +83,8 @@ class SimConfig:
     omega_max_radps : yaw-rate limit (unicycle only); 45 deg/s as on the paper's robot.
     collision_dist_m : robot-pedestrian centre distance below which they collide.
     goal_tol_m : the goal counts as reached within this distance.
-    appear_grace_s : a pedestrian younger than this cannot collide (nor counts for min_dist_m).
+    appear_grace_s : a pedestrian not older than this cannot collide (nor counts for
+        min_dist_m); it can from ``grace_frames + 1`` frames after its first frame on.
     lidar : scanner settings.
     orca : ORCA settings (online mode).
     """
@@ -118,7 +122,8 @@ class SimConfig:
 
     @property
     def grace_frames(self) -> int:
-        """Appearance grace in whole steps (10 at 1 s and 0.1 s)."""
+        """Appearance grace in whole steps (10 at 1 s and 0.1 s): a pedestrian can collide once
+        more than this many frames have passed since its first frame."""
         return math.ceil(self.appear_grace_s / self.dt_s - 1e-9)
 
 
@@ -278,7 +283,7 @@ class CrowdEnv:
         if self.ped_pos_m.shape[0] == 0:
             return math.inf, math.inf, False
         d = np.hypot(*(self.ped_pos_m - self.robot_pos_m).T)
-        can_collide = (self.frame - self.ped_first_frame) >= self.config.grace_frames
+        can_collide = (self.frame - self.ped_first_frame) > self.config.grace_frames
         min_all = float(d.min())
         if not can_collide.any():
             return math.inf, min_all, False

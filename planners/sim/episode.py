@@ -8,9 +8,10 @@ Definitions:
 
 - ``min_ped_dist_m``: smallest robot-pedestrian centre distance over the whole trial (the
   initial state and every step, the final one included), over the pedestrians that *can*
-  collide, i.e. not those that appeared less than ``appear_grace_s`` ago; a pedestrian spawning
-  next to the robot is excluded here just as it is from the collision check.
-  ``min_ped_dist_all_m`` includes them. NaN when no pedestrian was ever counted.
+  collide, i.e. not those that appeared ``appear_grace_s`` (10 frames) ago or less; a
+  pedestrian spawning next to the robot is excluded here just as it is from the collision check.
+  ``min_ped_dist_all_m`` includes them (the paper's MinD: every pedestrian in every frame, the
+  initial state included). NaN when no pedestrian was ever counted.
 - ``path_length_m``: sum of the robot's step displacements.
 - ``nav_time_s``: ``steps * dt_s`` (the time-out time for time-outs).
 - planner time per step: the sum of the planner's reported ``timings_s`` (its perception,

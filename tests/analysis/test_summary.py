@@ -8,14 +8,22 @@ import pandas as pd
 import pytest
 
 from analysis.paper import compare_to_paper, paper_table
-from analysis.summary import SUMMARY_COLUMNS, format_summary, summary_table, write_summary
+from analysis.summary import (
+    METRICS,
+    SUMMARY_COLUMNS,
+    format_summary,
+    summary_table,
+    write_summary,
+)
 
 
 def _row(planner, mode, scene, task, success, mind, pl, t, *, collision=False, timeout=False):
+    # MinD over everyone is ``mind``; over the pedestrians past their grace 0.25 m more
     return {
         "planner": planner, "mode": mode, "perception": "perfect", "scene": scene, "task": task,
         "success": success, "collision": collision, "timeout": timeout,
-        "min_ped_dist_m": mind, "path_length_m": pl, "planner_time_mean_s": t,
+        "min_ped_dist_all_m": mind, "min_ped_dist_m": mind + 0.25, "path_length_m": pl,
+        "planner_time_mean_s": t,
     }
 
 
@@ -46,6 +54,8 @@ def test_mean_of_scenario_means_differs_from_pooled_mean(trials):
     # scenario means: SR 2/3 and 1 -> 5/6 (pooled would be 3/4)
     assert a["SR"] == pytest.approx(5 / 6)
     assert a.MinD_m == pytest.approx((2.0 + 4.0) / 2)  # pooled 2.5
+    assert a.MinD_collidable_m == pytest.approx((2.25 + 4.25) / 2)
+    assert METRICS["MinD_m"] == "min_ped_dist_all_m"  # the paper's MinD: every pedestrian
     assert a.PL_m == pytest.approx((20.0 + 40.0) / 2)  # pooled 25
     assert a.time_s == pytest.approx((0.2 + 0.5) / 2)  # pooled 0.275
     assert (a.n_scenarios, a.n_trials, a.collisions, a.timeouts) == (2, 4, 1, 0)
@@ -57,6 +67,8 @@ def test_mean_of_scenario_means_differs_from_pooled_mean(trials):
 
 
 def test_summary_rejects_missing_columns(trials):
+    with pytest.raises(ValueError, match="min_ped_dist_all_m"):
+        summary_table(trials.drop(columns=["min_ped_dist_all_m"]))
     with pytest.raises(ValueError, match="min_ped_dist_m"):
         summary_table(trials.drop(columns=["min_ped_dist_m"]))
 

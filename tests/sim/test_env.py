@@ -81,23 +81,25 @@ def test_recently_appeared_pedestrian_cannot_collide():
     traj = make_traj({1: (3, line((0.1, 0), (0.1, 0), 28)), 2: (0, line((0, 30), (0, 30), 40))})
     env = CrowdEnv(traj)
     env.reset(options={"trial": trial()})
-    for k in range(1, 13):  # frames 1..12: ped 1 is 0..9 frames old at frames 3..12
+    for k in range(1, 14):  # frames 1..13: ped 1 is 0..10 frames old at frames 3..13
         _, _, term, _, info = env.step(STOP)
         assert not term, k
         if k >= 3:
             assert math.isinf(info["min_dist_m"]) or info["min_dist_m"] > 20
             assert info["min_dist_all_m"] == pytest.approx(0.1)
-    _, _, term, _, info = env.step(STOP)  # frame 13: 10 frames = 1.0 s old
+    # frame 14: 11 frames after its first frame (more than 1.0 s, as the paper's code)
+    _, _, term, _, info = env.step(STOP)
     assert term and info["outcome"] is Outcome.COLLISION
+    assert SimConfig().grace_frames == 10
 
 
 def test_grace_counts_from_first_frame_before_trial_start():
-    # Appeared at frame 5, trial starts at frame 10: 0.5 s old, collides from frame 15 on.
+    # Appeared at frame 5, trial starts at frame 10: 0.5 s old, collides from frame 16 on.
     traj = make_traj({1: (5, line((0.2, 0), (0.2, 0), 40))})
     env = CrowdEnv(traj)
     env.reset(options={"trial": trial(start_frame=10)})
     k, info = drive(env, STOP)
-    assert k == 5 and info["outcome"] is Outcome.COLLISION
+    assert k == 6 and info["outcome"] is Outcome.COLLISION
 
 
 def test_unicycle_integrates_arcs_exactly():

@@ -89,9 +89,9 @@ def test_collision_and_timeout_outcomes():
     assert (m.timeout, m.outcome, m.steps) == (True, "timeout", 30)
     assert m.nav_time_s == pytest.approx(3.0)
     assert m.path_length_m == pytest.approx(1.5)
-    # The pedestrian appeared at frame 0, so it counts from frame 10 on (robot at y = 0.5);
+    # The pedestrian appeared at frame 0, so it counts from frame 11 on (robot at y = 0.55);
     # min_ped_dist_all_m also counts the start, 3.05 m away.
-    assert m.min_ped_dist_m == pytest.approx(math.hypot(3.05, 0.5))
+    assert m.min_ped_dist_m == pytest.approx(math.hypot(3.05, 0.55))
     assert m.min_ped_dist_all_m == pytest.approx(3.05)
 
 
