@@ -15,6 +15,7 @@ import argparse
 import shlex
 import shutil
 import sys
+from dataclasses import replace
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -32,6 +33,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="out/rl", help="output folder (default out/rl)")
     p.add_argument("--envs", type=int, default=None, help="environments stepped together (32)")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate (3e-4)")
+    p.add_argument("--p-invisible", type=float, default=None,
+                   help="share of episodes whose people do not see the robot (0.3); with "
+                   "--resume it replaces the stored value, with --eval it sets the test crowd")
+    p.add_argument("--predicted-weight", type=float, default=None,
+                   help="weight of the predicted-collision penalty (0.1); with --resume it "
+                   "replaces the stored value")
     p.add_argument("--checkpoint-every", type=float, default=180.0,
                    help="seconds between OUT/last.pt writes (180)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1)")
@@ -54,13 +61,16 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from planners.rl.checkpoint import load_policy
-    from planners.rl.train import TrainConfig, evaluate, train
+    from planners.rl.train import TrainConfig, evaluate, train, with_settings
 
     torch.set_num_threads(args.threads)
     out = Path(args.out)
     if args.eval or args.export:
         path = Path(args.checkpoint) if args.checkpoint else out / "best.pt"
         policy, env_config, ckpt = load_policy(path)
+        if args.p_invisible is not None:
+            env_config = replace(env_config, scenario=replace(
+                env_config.scenario, p_robot_invisible=args.p_invisible))
         metrics = evaluate(policy, env_config, episodes=args.episodes)
         print(f"{path}: {_format(metrics)}")
         if args.export:
@@ -69,14 +79,15 @@ def run(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in (("n_envs", args.envs),) if v is not None}
     config = TrainConfig(steps=args.steps, seed=args.seed,
                          checkpoint_every_s=args.checkpoint_every, **overrides)
-    if args.lr is not None:
-        from dataclasses import replace
-
-        config = replace(config, ppo=replace(config.ppo, lr=args.lr))
     if args.steps < 1:
         raise ConfigError("--steps must be >= 1")
+
+    def adjust(c: TrainConfig) -> TrainConfig:
+        return with_settings(c, lr=args.lr, p_robot_invisible=args.p_invisible,
+                             predicted_weight=args.predicted_weight)
+
     last = train(config, out, resume=args.resume, progress=not args.no_progress,
-                 threads=args.threads)
+                 threads=args.threads, adjust=adjust)
     print(f"wrote {last} (best: {out / 'best.pt'}, curve: {out / 'curve.png'})")
     return 0
 

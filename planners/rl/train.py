@@ -18,7 +18,8 @@ from __future__ import annotations
 import csv
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -116,6 +117,21 @@ def evaluate(
     return out
 
 
+def with_settings(
+    config: TrainConfig, *, lr: float | None = None, p_robot_invisible: float | None = None,
+    predicted_weight: float | None = None,
+) -> TrainConfig:
+    """``config`` with the given settings replaced (None keeps a value)."""
+    if lr is not None:
+        config = replace(config, ppo=replace(config.ppo, lr=lr))
+    env = config.env
+    if p_robot_invisible is not None:
+        env = replace(env, scenario=replace(env.scenario, p_robot_invisible=p_robot_invisible))
+    if predicted_weight is not None:
+        env = replace(env, reward=replace(env.reward, predicted_weight=predicted_weight))
+    return replace(config, env=env)
+
+
 def _train_config_dict(config: TrainConfig) -> dict[str, Any]:
     d = asdict(config)
     d["env"] = env_config_to_dict(config.env)
@@ -171,11 +187,14 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
 
 def train(
     config: TrainConfig, out_dir: str | Path = "out/rl", resume: bool = False,
-    progress: bool = True, threads: int = 1,
+    *, progress: bool = True, threads: int = 1,
+    adjust: Callable[[TrainConfig], TrainConfig] | None = None,
 ) -> Path:
     """Train (or resume) into ``out_dir``; returns the path of ``last.pt`` (module docstring).
 
-    On ``resume`` the stored training config is used, except ``steps`` (the new target).
+    On ``resume`` the stored training config is used, except ``steps`` (the new target) and
+    whatever ``adjust`` changes in it (e.g. the learning rate or an environment setting for a
+    second phase; the changed config is stored with the following checkpoints).
     """
     torch.set_num_threads(threads)
     out = Path(out_dir)
@@ -190,15 +209,26 @@ def train(
             raise ConfigError(f"--resume: no {last_path} to resume from")
         ckpt = read_checkpoint(last_path)
         config = train_config_from_dict({**ckpt["train_config"], "steps": config.steps})
+        if adjust is not None:
+            config = adjust(config)
         torch.manual_seed(config.seed)
         policy = CrowdAttnPolicy(config.policy)
         policy.load_state_dict(ckpt["policy_state"])
         optimizer = torch.optim.Adam(policy.parameters(), lr=config.ppo.lr, eps=1e-5)
         optimizer.load_state_dict(ckpt["optimizer_state"])
+        for group in optimizer.param_groups:
+            group["lr"] = config.ppo.lr
         generator.set_state(ckpt["generator_state"])
         counters = np.array(ckpt["episode_counters"], np.int64)
         state.update({k: ckpt[k] for k in ("env_steps", "update", "wall_s", "best", "window")})
+        if csv_path.is_file():  # drop curve rows written after the checkpoint
+            rows = list(csv.reader(csv_path.open()))
+            kept = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= state["update"]]
+            with csv_path.open("w", newline="") as f:
+                csv.writer(f).writerows(kept)
     else:
+        if adjust is not None:
+            config = adjust(config)
         torch.manual_seed(config.seed)  # initial weights
         policy = CrowdAttnPolicy(config.policy)
         optimizer = torch.optim.Adam(policy.parameters(), lr=config.ppo.lr, eps=1e-5)

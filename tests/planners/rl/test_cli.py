@@ -15,10 +15,14 @@ def test_train_resume_and_evaluate(tmp_path, capsys):
     assert main([*common, "--steps", "256", "--seed", "3"]) == 0
     first = torch.load(out / "last.pt", weights_only=True)
     assert first["env_steps"] == 256 and first["update"] == 1
-    assert main([*common, "--steps", "512", "--resume"]) == 0
+    with (out / "curve.csv").open("a") as f:  # a row written after the checkpoint (a crash)
+        f.write("2,512,9.9,1,1,0,0,1,1,0,0,0,0\n")
+    assert main([*common, "--steps", "512", "--resume", "--p-invisible", "0.6"]) == 0
     second = torch.load(out / "last.pt", weights_only=True)
     assert second["env_steps"] == 512 and second["update"] == 2
-    assert second["train_config"]["seed"] == 3  # the stored config is reused
+    assert second["train_config"]["seed"] == 3  # the stored config is reused ...
+    assert first["train_config"]["env"]["scenario"]["p_robot_invisible"] == 0.3
+    assert second["train_config"]["env"]["scenario"]["p_robot_invisible"] == 0.6  # ... or set
     # episode counters go on from the checkpoint (no held-over seed is replayed)
     assert all(b >= a for a, b in zip(first["episode_counters"], second["episode_counters"],
                                       strict=True))
