@@ -10,8 +10,10 @@ Two sources, both returned as :class:`planners.types.Trajectories` (long format,
   converts UCY pixels to metres and interpolates every track to 10 Hz on the scene's true time
   base (frame ``k`` is ``k * 0.1`` s after video frame 0).
 
-Velocities are finite differences of the returned positions (central inside a track,
-one-sided at its ends, zero for a single sample); see ``docs/data.md``.
+Velocities: ETH and HOTEL (``obsmat.txt``) carry annotated velocities, which are used,
+interpolated to 10 Hz like the positions (as the paper's code uses the file's velocities);
+UCY has none, so its velocities are finite differences of the returned positions (central
+inside a track, one-sided at its ends, zero for a single sample); see ``docs/data.md``.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -38,6 +41,9 @@ SGAN_SPLITS: tuple[str, ...] = ("train", "val", "test")
 SGAN_HELDOUT: tuple[str, ...] = ("eth", "hotel", "zara1", "zara2", "univ")
 SIM_DT_S = 0.1
 """Time step of the interpolated raw scenes."""
+VelocitySource = Literal["annotated", "finite-difference"]
+VELOCITY_SOURCES: tuple[VelocitySource, ...] = ("annotated", "finite-difference")
+"""Where a raw scene's velocities come from (:func:`load_scene`)."""
 
 
 # --------------------------------------------------------------------------- helpers
@@ -302,11 +308,12 @@ def ucy_pixels_to_metres(px: np.ndarray) -> np.ndarray:
 
 
 def _read_obsmat(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """ETH ``obsmat.txt`` -> ``(video_frame (N,), ped_id (N,), pos_m (N, 2))``."""
+    """ETH ``obsmat.txt`` (``frame ped x z y vx vz vy``) -> ``(video_frame (N,), ped_id (N,),
+    pos_vel (N, 4))`` with columns ``x, y`` (m) and ``vx, vy`` (m/s)."""
     table, linenos = _read_numeric_table(path, 8, sep=None)
     frame = _as_int(table[:, 0], path, "frame number", linenos)
     ped = _as_int(table[:, 1], path, "pedestrian id", linenos)
-    return frame, ped, table[:, [2, 4]]
+    return frame, ped, table[:, [2, 4, 5, 7]]
 
 
 def _read_vsp(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -383,11 +390,12 @@ def interpolate_tracks(
     ----------
     t_s : (N,) annotation times in seconds.
     ped_id : (N,) pedestrian ids.
-    pos_m : (N, 2) annotated positions.
+    pos_m : (N, d) annotated values, each column interpolated alike (positions, and
+        velocities where annotated).
 
     Returns
     -------
-    ``(frame (M,), ped_id (M,), pos_m (M, 2))``, grouped by pedestrian.
+    ``(frame (M,), ped_id (M,), values (M, d))``, grouped by pedestrian.
     """
     order = np.lexsort((t_s, ped_id))
     t_s, ped_id, pos_m = t_s[order], ped_id[order], pos_m[order]
@@ -405,21 +413,24 @@ def interpolate_tracks(
         tk = k * dt_s
         out_f.append(k.astype(np.int64))
         out_p.append(np.full(k.size, ped_id[a], np.int64))
-        out_x.append(np.c_[np.interp(tk, t, p[:, 0]), np.interp(tk, t, p[:, 1])])
+        out_x.append(np.column_stack([np.interp(tk, t, p[:, j]) for j in range(p.shape[1])]))
     if not out_f:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 2))
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, pos_m.shape[1]))
     return np.concatenate(out_f), np.concatenate(out_p), np.concatenate(out_x)
 
 
 @functools.lru_cache(maxsize=32)
-def _load_raw(path: Path, name: str, kind: str, fps: float) -> Trajectories:
+def _load_raw(path: Path, name: str, kind: str, fps: float, annotated_vel: bool) -> Trajectories:
     if kind == "eth":
-        video_frame, ped, pos = _read_obsmat(path)
+        video_frame, ped, values = _read_obsmat(path)
+        if not annotated_vel:
+            values = values[:, :2]
     else:
         video_frame, ped, px = _read_vsp(path)
-        pos = ucy_pixels_to_metres(px)
-    frame, ped, pos = interpolate_tracks(video_frame / fps, ped, pos, SIM_DT_S)
-    return make_trajectories(name, SIM_DT_S, frame, ped, pos)
+        values = ucy_pixels_to_metres(px)
+    frame, ped, values = interpolate_tracks(video_frame / fps, ped, values, SIM_DT_S)
+    vel = values[:, 2:4] if values.shape[1] == 4 else None
+    return make_trajectories(name, SIM_DT_S, frame, ped, values[:, :2], vel_mps=vel)
 
 
 def load_scene(
@@ -428,6 +439,7 @@ def load_scene(
     *,
     seed: int = 0,
     video_fps: float | None = None,
+    velocity: VelocitySource = "annotated",
 ) -> Trajectories:
     """Pedestrian tracks of a benchmark scene at 10 Hz.
 
@@ -440,12 +452,17 @@ def load_scene(
     video_fps : frame rate used to turn annotation frame numbers into seconds; default the
         scene's true rate (eth 15, hotel 25, UCY 25). ``video_fps=15`` for hotel reproduces
         the reference code's stretched time base.
+    velocity : ``annotated`` (default): the file's velocities where it has them (ETH and
+        HOTEL ``obsmat.txt``, at the scene's true frame rate only; with another
+        ``video_fps`` they would not match the stretched positions), interpolated like the
+        positions; finite differences elsewhere (UCY). ``finite-difference``: finite
+        differences of the interpolated positions for every scene.
 
     Returns
     -------
     :class:`Trajectories` with ``dt_s = 0.1``: frame ``k`` is ``k * 0.1`` s after video
-    frame 0; every track is linearly interpolated between its annotations; velocities are
-    finite differences of the interpolated positions. The result is cached and read-only.
+    frame 0; every track is linearly interpolated between its annotations; velocities as
+    ``velocity`` says. The result is cached and read-only.
 
     Raises
     ------
@@ -457,26 +474,36 @@ def load_scene(
         from planners.sim.synthetic import synthetic_scene
 
         return synthetic_scene(seed=seed)
-    return load_spec(spec, root, video_fps=video_fps)
+    return load_spec(spec, root, video_fps=video_fps, velocity=velocity)
 
 
 def load_spec(
-    spec: SceneSpec, root: str | Path | None = None, *, video_fps: float | None = None
+    spec: SceneSpec,
+    root: str | Path | None = None,
+    *,
+    video_fps: float | None = None,
+    velocity: VelocitySource = "annotated",
 ) -> Trajectories:
     """:func:`load_scene` for a :class:`SceneSpec` with a raw file (eth or ucy kind)."""
     if spec.kind == "synthetic":
         raise CrowdNavError(f"scene {spec.name!r} has no raw file; use load_scene")
+    if velocity not in VELOCITY_SOURCES:
+        raise CrowdNavError(
+            f"velocity must be one of {', '.join(VELOCITY_SOURCES)}, not {velocity!r}"
+        )
     fps = float(spec.video_fps if video_fps is None else video_fps)
     if fps <= 0:
         raise CrowdNavError(f"video_fps must be positive, got {fps}")
     path = (resolve_root(root) / spec.raw_path).resolve()
-    return _load_raw(path, spec.name, spec.kind, fps)
+    annotated = velocity == "annotated" and fps == float(spec.video_fps)
+    return _load_raw(path, spec.name, spec.kind, fps, annotated)
 
 
 __all__: Sequence[str] = (
     "SGAN_DT_S",
     "SIM_DT_S",
     "UCY_HOMOGRAPHY",
+    "VELOCITY_SOURCES",
     "apply_homography",
     "finite_difference_velocity",
     "fit_homography",

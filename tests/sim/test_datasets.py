@@ -8,7 +8,12 @@ import pytest
 from planners.errors import ConfigError, CrowdNavError, DataFileError
 from planners.paths import dataset_root
 from planners.sim import datasets
-from planners.sim.datasets import finite_difference_velocity, load_scene, load_sgan_split
+from planners.sim.datasets import (
+    finite_difference_velocity,
+    load_scene,
+    load_sgan_split,
+    resolve_root,
+)
 
 needs_data = pytest.mark.skipif(dataset_root() is None, reason="shared ETH/UCY data absent")
 
@@ -164,15 +169,23 @@ def _eth_root(tmp_path, text: str):
 def test_obsmat_small_file_at_15_fps(tmp_path) -> None:
     root = _eth_root(
         tmp_path,
-        "  6 1 1.0 0 2.0 0 0 0\n 12 1 2.0 0 2.0 0 0 0\n 12 2 5.0 0 5.0 0 0 0\n",
+        "  6 1 1.0 0 2.0 2.0 0 -1.0\n 12 1 2.0 0 2.0 3.0 0 1.0\n 12 2 5.0 0 5.0 0 0 0\n",
     )
     traj = load_scene("eth", root=root)
     # frames 6 and 12 at 15 fps are 0.4 s and 0.8 s: 10 Hz frames 4..8 for ped 1
     f, p, v = traj.track(1)
     np.testing.assert_array_equal(f, [4, 5, 6, 7, 8])
     np.testing.assert_allclose(p[:, 0], [1.0, 1.25, 1.5, 1.75, 2.0])
-    np.testing.assert_allclose(v[:, 0], 2.5)
+    # the annotated velocities (vx column 6, vy column 8), interpolated like the positions
+    np.testing.assert_allclose(
+        v, [[2.0, -1.0], [2.25, -0.5], [2.5, 0.0], [2.75, 0.5], [3.0, 1.0]], atol=1e-12
+    )
     assert traj.frame.flags.writeable is False
+    # finite differences of the positions instead
+    _, _, v_fd = load_scene("eth", root=root, velocity="finite-difference").track(1)
+    np.testing.assert_allclose(v_fd, [[2.5, 0.0]] * 5)
+    with pytest.raises(CrowdNavError, match="velocity must be one of"):
+        load_scene("eth", root=root, velocity="guess")
 
 
 @pytest.mark.parametrize(
@@ -274,8 +287,11 @@ def test_eth_annotated_row_maps_exactly() -> None:
     np.testing.assert_allclose(p[0], [8.4568443, 3.5880664])
     np.testing.assert_allclose(p[4], [9.1255301, 3.6585832])
     np.testing.assert_allclose(p[2], [(8.4568443 + 9.1255301) / 2, (3.5880664 + 3.6585832) / 2])
-    # inside the first 0.4 s the finite difference equals the annotated v (1.6717144, 0.1762918)
-    np.testing.assert_allclose(v[1], [1.6717144, 0.17629183], atol=1e-6)
+    # the annotated velocity at the annotated frame (1.6717144, 0.1762918) ...
+    np.testing.assert_allclose(v[0], [1.6717144, 0.17629183], atol=1e-6)
+    # ... is the forward difference: inside the first 0.4 s the finite difference equals it
+    _, _, v_fd = load_scene("eth", velocity="finite-difference").track(1)
+    np.testing.assert_allclose(v_fd[1], [1.6717144, 0.17629183], atol=1e-6)
 
 
 @needs_data
@@ -287,7 +303,15 @@ def test_hotel_on_true_25_fps_base() -> None:
     np.testing.assert_allclose(p[0], [1.3983781 + 0.15 * (1.2675450 - 1.3983781),
                                       -5.7433032 + 0.15 * (-6.4154175 + 5.7433032)])
     # the annotated velocity (-0.32708274, -1.6802858) is the 0.4 s difference: true base
-    np.testing.assert_allclose(v, [[-0.32708274, -1.6802858]] * 4, atol=1e-6)
+    _, _, v_fd = load_scene("hotel", velocity="finite-difference").track(1)
+    np.testing.assert_allclose(v_fd, [[-0.32708274, -1.6802858]] * 4, atol=1e-6)
+    # by default the annotated velocities of frames 1 and 11, interpolated at t = 0.1 .. 0.4 s
+    raw = np.loadtxt(resolve_root(None) / "raw/ewap_dataset/seq_hotel/obsmat.txt")
+    rows = raw[raw[:, 1] == 1][:2]
+    assert rows[:, 0].tolist() == [1.0, 11.0]
+    w = (np.array([0.1, 0.2, 0.3, 0.4]) - 0.04)[:, None] / 0.4
+    np.testing.assert_allclose(v, (1 - w) * rows[0, [5, 7]] + w * rows[1, [5, 7]], atol=1e-9)
+    # with the reference's 15 fps the annotated values would not match: finite differences
     f15, _, v15 = load_scene("hotel", video_fps=15.0).track(1)
     np.testing.assert_array_equal(f15, np.arange(1, 8))  # t = 1/15 .. 11/15 s
     np.testing.assert_allclose(v15[0], [-0.32708274 * 0.6, -1.6802858 * 0.6], atol=1e-6)
