@@ -1,4 +1,10 @@
-"""Error hierarchy of :mod:`planners` (and :mod:`planners.sim`)."""
+"""Error hierarchy of :mod:`planners` (with :mod:`planners.sim` and the planner agent,
+:mod:`planners.agent`), under :class:`crowdnav.errors.CrowdNavError`.
+
+The agent's HTTP app maps its errors: :class:`RunConflictError` -> 409,
+:class:`RunNotFoundError` -> 404, :class:`RequestFieldError` -> 422 naming the field; a bag
+that cannot be replayed is a :class:`BagFileError` (``path: what was expected``).
+"""
 
 from __future__ import annotations
 
@@ -7,11 +13,16 @@ from pathlib import Path
 from crowdnav.errors import CrowdNavError
 
 __all__ = [
+    "AgentError",
+    "BagFileError",
     "ConfigError",
     "CrowdNavError",
     "DataFileError",
     "PerceptionMismatchError",
     "PlannerNotResetError",
+    "RequestFieldError",
+    "RunConflictError",
+    "RunNotFoundError",
     "UnknownPlannerError",
 ]
 
@@ -46,3 +57,31 @@ class PerceptionMismatchError(CrowdNavError, ValueError):
 
 class PlannerNotResetError(CrowdNavError, RuntimeError):
     """A planner was asked to act before ``reset`` started a trial."""
+
+
+# --------------------------------------------------------------------------- the planner agent
+class AgentError(CrowdNavError):
+    """Base of the planner agent's errors."""
+
+
+class RunConflictError(AgentError):
+    """The request conflicts with the agent's state (a live run, a latched e-stop, ...)."""
+
+
+class RunNotFoundError(AgentError, KeyError):
+    """No run with that id."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+class RequestFieldError(AgentError, ValueError):
+    """A run request field the agent cannot honour; ``field`` names it (``planner``, ...)."""
+
+    def __init__(self, field: str, message: str) -> None:
+        self.field = field
+        super().__init__(message)
+
+
+class BagFileError(DataFileError):
+    """A ROS 2 bag that cannot be replayed (missing, truncated, without a needed topic)."""

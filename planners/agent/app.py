@@ -21,13 +21,12 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from pydantic import BaseModel, Field, field_validator
 
 from planners.agent.backends.base import RobotBackend, RunSetup
-from planners.agent.errors import RequestFieldError, RunConflictError, RunNotFoundError
 from planners.agent.field import FIELD
 from planners.agent.planning import registered_name, resolve_planner
 from planners.agent.runner import Agent
 from planners.agent.settings import AgentSettings
 from planners.agent.spool import TelemetrySender, TelemetrySpool
-from planners.errors import ConfigError
+from planners.errors import ConfigError, RequestFieldError, RunConflictError, RunNotFoundError
 
 __all__ = ["BackendFactory", "RunRequest", "create_agent_app", "start_run_from_request"]
 

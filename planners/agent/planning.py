@@ -24,10 +24,9 @@ from typing import Any, Literal
 import numpy as np
 
 from planners.agent.backends.base import People, RobotObservation
-from planners.agent.errors import RequestFieldError
 from planners.agent.settings import AgentSettings
 from planners.agent.tracking import TrackedScan
-from planners.errors import ConfigError, UnknownPlannerError
+from planners.errors import ConfigError, RequestFieldError, UnknownPlannerError
 from planners.registry import PLANNERS, get_spec, make_planner
 from planners.types import Observation, Planner
 

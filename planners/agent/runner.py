@@ -45,12 +45,12 @@ from planners.agent.backends.base import (
     RunSetup,
 )
 from planners.agent.drive import holonomic_to_unicycle
-from planners.agent.errors import RunConflictError, RunNotFoundError
 from planners.agent.planning import PLANNER_SCENE, OnboardPlanner, build_observation
 from planners.agent.settings import AgentSettings
 from planners.agent.spool import TelemetrySender, TelemetrySpool
 from planners.agent.telemetry import TelemetryRecorder, downsample_scan, make_sample, polygons
 from planners.agent.tracking import ScanTracker
+from planners.errors import RunConflictError, RunNotFoundError
 from planners.types import Action, HolonomicAction, Observation, Planner
 
 __all__ = ["Agent", "Run", "RunState"]
@@ -257,7 +257,6 @@ class Agent:
 
     # ------------------------------------------------------------------ the loop
     def _loop(self, run: Run, planner: Planner, recorder: TelemetryRecorder) -> None:
-        period = self.settings.dt_s
         tracker = ScanTracker()
         next_tick = time.monotonic()
         try:
@@ -266,6 +265,8 @@ class Agent:
                     delay = next_tick - time.monotonic()
                     if delay > 0:
                         time.sleep(delay)
+                    period = self.settings.dt_s / (
+                        self.settings.speed if run.state is RunState.RUNNING else 1.0)
                     next_tick = max(next_tick + period, time.monotonic())
                 self._step(run, planner, tracker, recorder)
         except Exception as exc:  # a backend fault: the robot must stop all the same

@@ -15,9 +15,9 @@ from planners.agent.app import RunRequest, start_run_from_request
 from planners.agent.backends import make_backend
 from planners.agent.backends.bag import BagBackend, read_bag
 from planners.agent.backends.base import EndOfRecording, RunSetup
-from planners.agent.errors import BagFileError
 from planners.agent.runner import Agent
 from planners.agent.spool import TelemetrySpool
+from planners.errors import BagFileError
 from planners.types import UnicycleAction
 from tests.agent.bags import write_field_bag
 from tests.agent.helpers import TOKEN

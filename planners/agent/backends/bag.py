@@ -3,7 +3,7 @@
 The bag (a bag directory with ``metadata.yaml``, or a single ``.mcap`` / ``.db3`` file; MCAP or
 sqlite3 storage, read with ``rosbags``) must hold ``sensor_msgs/msg/LaserScan`` on ``/scan``
 and ``nav_msgs/msg/Odometry`` on ``/odom``. Everything is read and checked when the backend is
-built, so a bad bag fails at start-up with :class:`planners.agent.errors.BagFileError` naming
+built, so a bad bag fails at start-up with :class:`planners.errors.BagFileError` naming
 the file and the topic (a missing topic, a wrong type, no messages, a truncated or unreadable
 file).
 
@@ -35,7 +35,7 @@ from planners.agent.backends.base import (
     RobotObservation,
     RunSetup,
 )
-from planners.agent.errors import BagFileError
+from planners.errors import BagFileError
 from planners.types import Action, Kinematics
 
 __all__ = ["BagBackend", "BagRecording", "read_bag"]

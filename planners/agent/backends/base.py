@@ -40,7 +40,12 @@ ZERO = UnicycleAction(0.0, 0.0)
 
 
 class EndOfRecording(Exception):  # noqa: N818 (a signal, like StopIteration)
-    """Raised by ``observe`` of a replaying backend when its recording has ended."""
+    """Raised by ``observe`` of a replaying backend when its recording has ended.
+
+    A control-flow signal, not an error (hence not a :class:`crowdnav.errors.CrowdNavError`):
+    the end of a bag is how a replay run ends normally, and the runner turns it into the
+    run's "stop" event; deriving it from the error base would let an ``except CrowdNavError``
+    report a finished replay as a failure."""
 
 
 @dataclass(frozen=True, eq=False)
