@@ -11,6 +11,9 @@ resetting the trial whenever it ends), on the first trial of the scene's generat
 LiDAR: :func:`planners.sim.lidar.simulate_scan` for 30 pedestrians placed uniformly at random
 (fixed seed) in a 16 m x 16 m square around the scanner, at least 1 m from it, with noise, against
 the loop-over-rays reference :func:`planners.sim.lidar.simulate_scan_naive` in the same process.
+Perception: scan -> entities -> groups -> pentagons per control step
+(:func:`analysis.benchmarks.perception.scan_to_pentagons`, ``--peds`` pedestrians, ``--steps``
+steps; the median step).
 Every figure is the median over ``--repeats`` timed runs (after one warm-up run); the load
 average is printed because other processes on the machine slow the figures down.
 """
@@ -188,6 +191,12 @@ def run(config: SpeedConfig) -> int:
     rows.append(SpeedRow("lidar loop-over-rays", *naive, "scans/s", config.repeats, note))
     rows.append(SpeedRow("lidar speed-up", fast[0] / naive[0], fast[1] / naive[1], "x",
                          config.repeats, "simulate_scan / loop-over-rays"))
+    from analysis.benchmarks.perception import scan_to_pentagons
+
+    per = scan_to_pentagons(config.peds, config.steps, seed=config.seed)
+    rows.append(SpeedRow("perception scan->pentagons", per["hz"], 1.0 / per["cpu_median_s"],
+                         "steps/s", 1, f"{config.peds} peds, median of {config.steps} steps, "
+                         f"{per['points']:.0f} points, {per['groups']:.1f} groups"))
 
     width = max(len(r.what) for r in rows)
     print(f"{'':<{width}}  {'per wall s':>11} {'per CPU s':>11}")

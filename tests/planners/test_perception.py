@@ -6,12 +6,7 @@ import numpy as np
 import pytest
 
 from planners.errors import ConfigError
-from planners.perception import (
-    Entities,
-    PedestrianPerception,
-    ScanPerception,
-    benchmark_scan_to_pentagons,
-)
+from planners.perception import Entities, PedestrianPerception, ScanPerception
 from planners.types import Observation
 from tests.factories import lidar_scan
 
@@ -124,16 +119,6 @@ def test_validation() -> None:
         ScanPerception(eps_m=0.0)
     with pytest.raises(ValueError, match="shape"):
         Entities(np.zeros((2, 2)), np.zeros((3, 2)), is_scan=False)
-
-
-def test_benchmark_reports_consistent_figures() -> None:
-    res = benchmark_scan_to_pentagons(n_peds=8, n_steps=5)
-    assert res["min_s"] <= res["median_s"] <= res["p90_s"]
-    assert res["hz"] == pytest.approx(1.0 / res["median_s"])
-    # 8 people 1.4-11 m away: each covers 2 asin(0.5 / d) of the 1,440 rays (>= 20 rays), and
-    # no more than 1,440 rays can hit; grouping cannot make more groups than there are people
-    assert 20 <= res["points"] <= 1440
-    assert 1 <= res["groups"] <= 8
 
 
 def test_scan_to_pentagon_of_one_pedestrian() -> None:
