@@ -17,7 +17,7 @@ _FLAGS: dict[str, str] = {
     "robot": "robot", "host": "host", "port": "port", "token": "token", "bag": "bag_path",
     "spool": "spool_path", "heartbeat_timeout_s": "heartbeat_timeout_s",
     "step_deadline_ms": "step_deadline_ms", "control_rate_hz": "control_rate_hz",
-    "goal_radius_m": "goal_radius_m",
+    "goal_radius_m": "goal_radius_m", "speed": "speed",
 }
 
 
@@ -32,6 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--step-deadline-ms", type=float, help="planner step deadline (100)")
     parser.add_argument("--control-rate-hz", type=float, help="control rate (10)")
     parser.add_argument("--goal-radius-m", type=float, help="goal radius (0.5)")
+    parser.add_argument("--speed", type=float,
+                        help="real-time factor of the control loop (1; e.g. 4 for sim rehearsals)")
     parser.add_argument("--log-level", default="warning", help="uvicorn log level")
 
 

@@ -1,20 +1,44 @@
-"""``crowdnav demo``: the main job for a fresh machine, today ``crowdnav bench demo``.
+"""``crowdnav demo``: the platform on one machine (the main job).
 
-The same flags and behaviour as ``crowdnav bench demo`` (:mod:`analysis.bench.demo`): a short
-benchmark on the embedded synthetic scene, no shared data needed; a planner that raises makes
-it fail, naming the planner and its error.
+Starts the study app (``crowdnav serve``) and a simulated robot's planner agent (``crowdnav
+agent --robot sim``) as two processes on 127.0.0.1, on a fresh SQLite file with the demo study
+(the paper's design, 6 simulated participants, the robot configured with a generated token),
+and prints the console URL and the login; Ctrl-C or SIGTERM stops both. ``--auto`` runs every
+trial of the schedule headless through the agent, the simulated participants rate each block,
+and the study's export bundle, one trial CSV and one MCAP bag are written to ``--out``
+(:mod:`crowdnav.platform`). The benchmark demo is ``crowdnav bench demo``.
 """
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from crowdnav.commands.bench import add_demo_arguments, run_demo_command
+from crowdnav.platform import DemoConfig, run_demo
+
+#: sim real-time factor of ``--auto`` when ``--speed`` is not given
+AUTO_SPEED = 4.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    add_demo_arguments(parser)
+    parser.add_argument("--port", type=int, default=8000, help="study app port (8000)")
+    parser.add_argument("--agent-port", type=int, default=8100, help="agent port (8100)")
+    parser.add_argument("--db", type=Path, default=None,
+                        help="SQLite file, made fresh (default OUT/demo.sqlite)")
+    parser.add_argument("--out", type=Path, default=Path("out/demo"),
+                        help="output folder: database, logs, exports (out/demo)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="counterbalancing and simulated ratings seed (0)")
+    parser.add_argument("--auto", action="store_true",
+                        help="run the whole study headless, then write the exports")
+    parser.add_argument("--speed", type=float, default=None,
+                        help=f"sim real-time factor (default 1; {AUTO_SPEED:g} with --auto)")
+    parser.add_argument("--trials", type=int, default=None,
+                        help="--auto: stop after this many trials (default: all)")
 
 
 def run(args: argparse.Namespace) -> int:
-    return run_demo_command(args)
+    speed = args.speed if args.speed is not None else (AUTO_SPEED if args.auto else 1.0)
+    return run_demo(DemoConfig(port=args.port, agent_port=args.agent_port, db_path=args.db,
+                               out_dir=args.out, seed=args.seed, auto=args.auto, speed=speed,
+                               max_trials=args.trials))

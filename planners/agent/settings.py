@@ -30,6 +30,10 @@ class AgentSettings(BaseSettings):
     realtime : pace the loop by the wall clock; False steps as fast as the planner allows
         (rehearsals and tests on the simulator; the safety watchdog still uses wall time, and
         a paused run is paced by the wall clock all the same).
+    speed : real-time factor of a ``realtime`` loop: a step every ``1 / (control_rate_hz *
+        speed)`` wall seconds (``sim`` rehearsals faster than real time, e.g. ``crowdnav demo
+        --auto --speed 4``; the run's clock ``t_s`` still advances one control period a step,
+        the heartbeat watchdog and a paused run stay on the wall clock). 1 on a robot.
     goal_radius_m : the goal counts as reached within this distance of the robot's centre
         (0.5 m: the field robot stops at its goal, not 1 m before it as in the benchmark).
     collision_dist_m : a robot-person centre distance below this is a collision (sim only).
@@ -57,6 +61,7 @@ class AgentSettings(BaseSettings):
     step_deadline_ms: float = Field(100.0, gt=0)
     control_rate_hz: float = Field(10.0, gt=0, le=100)
     realtime: bool = True
+    speed: float = Field(1.0, gt=0, le=20)
     goal_radius_m: float = Field(0.5, gt=0)
     collision_dist_m: float = Field(0.5, gt=0)
     v_max_mps: float = Field(0.8, gt=0)

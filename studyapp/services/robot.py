@@ -73,17 +73,20 @@ class AgentError(StudyAppError):
 @dataclass(frozen=True)
 class LinkConfig:
     """Timing of the link (app side): heartbeat period, how long failed heartbeats last
-    before a live run counts as ``interrupted``, and the HTTP timeout per agent call."""
+    before a live run counts as ``interrupted``, the HTTP timeout per agent call, and the
+    longer one of ``POST /runs`` (the agent builds and warms up the planner before it answers:
+    3.5 s for edge-mpc's first run, model loading included)."""
 
     heartbeat_interval_s: float = 0.25
     agent_lost_after_s: float = 3.0
     request_timeout_s: float = 3.0
+    start_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
         if not 0 < self.heartbeat_interval_s < self.agent_lost_after_s:
             raise ValueError("need 0 < heartbeat_interval_s < agent_lost_after_s")
-        if self.request_timeout_s <= 0:
-            raise ValueError("request_timeout_s must be > 0")
+        if self.request_timeout_s <= 0 or self.start_timeout_s <= 0:
+            raise ValueError("request_timeout_s and start_timeout_s must be > 0")
 
 
 # --------------------------------------------------------------------------- settings
@@ -265,7 +268,7 @@ def start_trial_run(*, session: Session, trial_id: int, telemetry_url: str, acto
                               .where(RobotRun.trial_id == trial_id)).one())
     seed = study.get_protocol().seed * 1000 + trial.seq * 10 + attempt
     body = run_request(trial=trial, block=block, telemetry_url=telemetry_url, seed=seed)
-    with AgentClient(row.agent_url, row.token, timeout_s=config.request_timeout_s,
+    with AgentClient(row.agent_url, row.token, timeout_s=config.start_timeout_s,
                      transport=transport) as agent:
         run_id = str(agent.call("POST", "/runs", body)["run_id"])
         try:

@@ -1,7 +1,7 @@
-"""Helpers of the agent tests: real uvicorn servers on 127.0.0.1 in threads.
+"""Helpers of the agent tests (servers, ports and polling come from :mod:`tests.servers`).
 
-- ``serve(app)``: a context manager that runs ``app`` under uvicorn on a socket bound to a free
-  port of 127.0.0.1 and yields its base URL.
+- ``RUN``: a valid run request; ``live_agent(settings)``: the agent app on a real uvicorn with
+  an authenticated client.
 - :class:`Receiver`: a tiny study-app stand-in for telemetry (a FastAPI app): it stores each
   (run, seq) once, in order, acknowledges ``acked_seq`` as the app does, answers 409 with
   ``expected_seq`` on a gap, and can be told to refuse (503) everything.
@@ -9,43 +9,35 @@
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
 
-import uvicorn
+import httpx
 from fastapi import FastAPI, Header, Request
 from fastapi.responses import JSONResponse
+
+from planners.agent.app import create_agent_app
+from planners.agent.backends import make_backend
+from planners.agent.settings import AgentSettings
+from tests.servers import free_port, serve, wait_for
+
+__all__ = ["RUN", "TOKEN", "Receiver", "auth", "free_port", "live_agent", "serve", "wait_for"]
 
 TOKEN = "robot-token-1"
 
 
+RUN = {"trial_id": 3, "planner": "ped-linear", "scenario": "cross",
+       "start_positions": [2, 0, 1], "seed": 4, "time_limit_s": 30.0}
+
+
 @contextmanager
-def serve(app: FastAPI, port: int = 0) -> Iterator[str]:
-    """Run ``app`` under a real uvicorn on 127.0.0.1 (lifespan on; a free port unless
-    ``port``); yields the base URL."""
-    sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind(("127.0.0.1", port))
-    port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(app, log_level="warning", lifespan="on"))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            raise RuntimeError("uvicorn did not start")
-        time.sleep(0.01)
-    try:
-        yield f"http://127.0.0.1:{port}"
-    finally:
-        server.should_exit = True
-        thread.join(timeout=15)
-        sock.close()
+def live_agent(settings: AgentSettings) -> Iterator[tuple[httpx.Client, FastAPI]]:
+    """The agent app (sim backend) on a real uvicorn; yields (client with the token, app)."""
+    app = create_agent_app(settings, make_backend)
+    with serve(app) as url, httpx.Client(base_url=url, headers=auth(), timeout=60) as client:
+        yield client, app
 
 
 @dataclass
@@ -91,22 +83,5 @@ class Receiver:
         return app
 
 
-def free_port() -> int:
-    """A port of 127.0.0.1 that nothing listens on (now)."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def auth(token: str = TOKEN) -> dict[str, str]:
     return {"Authorization": f"Bearer {token}"}
-
-
-def wait_for(predicate, timeout_s: float = 30.0, every_s: float = 0.02) -> bool:
-    """Poll ``predicate()`` until true or ``timeout_s``; returns its last value."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(every_s)
-    return bool(predicate())

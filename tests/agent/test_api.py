@@ -6,27 +6,13 @@ import signal
 import subprocess
 import sys
 from collections.abc import Iterator
-from contextlib import contextmanager
 
 import httpx
 import pytest
 from fastapi import FastAPI
 
-from planners.agent.app import create_agent_app
-from planners.agent.backends import make_backend
-from planners.agent.settings import AgentSettings
 from planners.registry import PLANNERS
-from tests.agent.helpers import TOKEN, auth, free_port, serve, wait_for
-
-RUN = {"trial_id": 3, "planner": "ped-linear", "scenario": "cross",
-       "start_positions": [2, 0, 1], "seed": 4, "time_limit_s": 30.0}
-
-
-@contextmanager
-def live_agent(settings: AgentSettings) -> Iterator[tuple[httpx.Client, FastAPI]]:
-    app = create_agent_app(settings, make_backend)
-    with serve(app) as url, httpx.Client(base_url=url, headers=auth(), timeout=60) as client:
-        yield client, app
+from tests.agent.helpers import RUN, TOKEN, auth, free_port, live_agent, wait_for
 
 
 @pytest.fixture

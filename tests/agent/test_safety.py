@@ -14,8 +14,7 @@ import pytest
 
 from planners.registry import PlannerSpec, register, unregister
 from planners.types import HolonomicAction, Observation, PlanResult
-from tests.agent.helpers import Receiver, serve, wait_for
-from tests.agent.test_api import RUN, live_agent
+from tests.agent.helpers import RUN, Receiver, live_agent, serve, wait_for
 
 
 class FaultyPlanner:

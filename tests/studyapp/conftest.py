@@ -10,7 +10,7 @@
   ``X-CSRF-Token`` header set for JSON writes.
 - ``seeded``: a paper study with a started session of 6 participants (:class:`Seeded`).
 - ``live_server``: the same ``app`` served by a real uvicorn on 127.0.0.1 (free port) in a
-  thread; yields the base URL.
+  thread (:func:`tests.servers.serve`); yields the base URL.
 - HTML console: ``web_accounts`` (accounts ``exp`` and ``obs``), ``anon`` (a client without a
   login, the accounts exist), ``console`` (a :class:`tests.factories.Console` logged in as
   ``exp``).
@@ -18,14 +18,10 @@
 
 from __future__ import annotations
 
-import socket
-import threading
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-import uvicorn
 from argon2 import PasswordHasher
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
@@ -46,6 +42,7 @@ from tests.factories import (
     migrated_db,
     seed_study,
 )
+from tests.servers import serve
 
 
 @pytest.fixture(autouse=True)
@@ -106,27 +103,10 @@ def seeded(database: Database) -> Seeded:
         return seed_study(s)
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 @pytest.fixture
 def live_server(app: FastAPI) -> Iterator[str]:
-    port = free_port()
-    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port,
-                                           log_level="warning", lifespan="on"))
-    thread = threading.Thread(target=server.run, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 10
-    while not server.started:
-        if time.monotonic() > deadline or not thread.is_alive():
-            raise RuntimeError("uvicorn did not start")
-        time.sleep(0.02)
-    yield f"http://127.0.0.1:{port}"
-    server.should_exit = True
-    thread.join(timeout=10)
+    with serve(app) as url:
+        yield url
 
 
 # --------------------------------------------------------------------------- console (HTML)

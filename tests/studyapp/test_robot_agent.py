@@ -1,19 +1,18 @@
-"""The console drives the real planner agent (``planners.agent``, sim backend) on 127.0.0.1:
-robot settings, test connection, start trial, telemetry back, outcome from the events, live
-and replay pages, stop, agent lost -> interrupted, re-run as a new attempt."""
+"""The console drives the real planner agent (``planners.agent``, sim backend, a real uvicorn
+in a thread) on 127.0.0.1: robot settings, test connection, start trial, telemetry back,
+outcome from the events, live and replay pages, stop, a second start refused, re-run as a new
+attempt. The same with both sides as real processes, and the faults (app killed, agent
+killed, heartbeat loss, e-stop): ``tests/e2e/``."""
 
 from __future__ import annotations
 
 import re
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-import uvicorn
-from fastapi import FastAPI
 
 from planners.agent.app import create_agent_app
 from planners.agent.backends import make_backend
@@ -23,39 +22,18 @@ from studyapp.models import TrialStatus
 from studyapp.robot_models import LIVE_STATES, RobotRun, RunState
 from studyapp.services import robot, sessions, telemetry
 from tests.factories import PASSWORD, Seeded, make_experimenter
-from tests.studyapp.conftest import free_port
+from tests.servers import serve
 from tests.studyapp.robot_helpers import TOKEN
 
 CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
 
 
-class Served:
-    """An ASGI app on a real uvicorn in a thread (stoppable)."""
-
-    def __init__(self, app: FastAPI) -> None:
-        self.port = free_port()
-        self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=self.port,
-                                                    log_level="warning", lifespan="on"))
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-        self.thread.start()
-        deadline = time.monotonic() + 10
-        while not self.server.started:
-            assert time.monotonic() < deadline and self.thread.is_alive(), "no start"
-            time.sleep(0.02)
-        self.url = f"http://127.0.0.1:{self.port}"
-
-    def stop(self) -> None:
-        self.server.should_exit = True
-        self.thread.join(timeout=15)
-
-
 @pytest.fixture
-def agent(tmp_path: Path) -> Iterator[Served]:
+def agent(tmp_path: Path) -> Iterator[str]:
     settings = AgentSettings(token=TOKEN, realtime=True, telemetry_batch_s=0.2,
                              spool_path=tmp_path / "spool.sqlite")
-    served = Served(create_agent_app(settings, make_backend))
-    yield served
-    served.stop()
+    with serve(create_agent_app(settings, make_backend)) as url:
+        yield url
 
 
 @pytest.fixture
@@ -86,11 +64,11 @@ def _wait(database: Database, run_pk: int, until: float = 90.0) -> RobotRun:
     raise AssertionError(f"run {run_pk} still {run.state} after {until} s")
 
 
-def test_console_runs_a_trial_on_the_sim_agent(console: httpx.Client, agent: Served,
+def test_console_runs_a_trial_on_the_sim_agent(console: httpx.Client, agent: str,
                                                seeded: Seeded, database: Database) -> None:
     study = f"/console/studies/{seeded.study.id}/robot"
     csrf = _csrf(console, study)
-    r = console.post(study, data={"csrf_token": csrf, "agent_url": agent.url, "token": TOKEN})
+    r = console.post(study, data={"csrf_token": csrf, "agent_url": agent, "token": TOKEN})
     assert r.status_code == 303
     page = console.get(study).text
     assert TOKEN not in page and "stored; leave empty to keep it" in page
@@ -122,7 +100,7 @@ def test_console_runs_a_trial_on_the_sim_agent(console: httpx.Client, agent: Ser
         trial = sessions.get_trial(session=s, trial_id=run.trial_id)
         n = telemetry.sample_count(session=s, run_pk=run_pk)
         metrics = robot.run_metrics(session=s, run_pk=run_pk)
-    status = httpx.get(f"{agent.url}/runs/{run.run_id}",
+    status = httpx.get(f"{agent}/runs/{run.run_id}",
                        headers={"Authorization": f"Bearer {TOKEN}"}).json()
     assert run.state.value == status["state"]
     assert abs(n - status["steps"]) <= 1 and n > 10
@@ -138,21 +116,20 @@ def test_console_runs_a_trial_on_the_sim_agent(console: httpx.Client, agent: Ser
     assert len(log["samples"]) == n
 
 
-def test_stop_then_agent_lost_then_rerun(console: httpx.Client, agent: Served, seeded: Seeded,
-                                         database: Database, live_server: str) -> None:
+def test_stop_then_second_start_refused_then_rerun(console: httpx.Client, agent: str,
+                                                  seeded: Seeded, database: Database) -> None:
     with database.write() as s:
         robot.set_settings(session=s, study_id=seeded.study.id or 0, actor="t",
-                           data=robot.RobotSettingsUpdate(agent_url=agent.url, token=TOKEN))
+                           data=robot.RobotSettingsUpdate(agent_url=agent, token=TOKEN))
         first = robot.next_trial(session=s, session_id=seeded.session.id or 0)
+    assert first is not None
     csrf = _csrf(console, f"/console/sessions/{seeded.session.id}/robot")
-    r = console.post(f"/console/trials/{first.id}/robot/start",  # type: ignore[union-attr]
-                     data={"csrf_token": csrf})
+    r = console.post(f"/console/trials/{first.id}/robot/start", data={"csrf_token": csrf})
     run_pk = int(r.headers["location"].split("/")[3])
     # a second start while it is live: 409, nothing started
-    r2 = console.post(f"/console/trials/{first.id}/robot/start",  # type: ignore[union-attr]
-                      data={"csrf_token": csrf})
+    r2 = console.post(f"/console/trials/{first.id}/robot/start", data={"csrf_token": csrf})
     assert r2.status_code == 409
-    assert f"trial {first.id} is running; only a scheduled" in r2.text  # type: ignore[union-attr]
+    assert f"trial {first.id} is running; only a scheduled" in r2.text
     time.sleep(0.5)
     r = console.post(f"/console/runs/{run_pk}/stop", data={"csrf_token": csrf})
     assert r.status_code == 303
@@ -160,17 +137,17 @@ def test_stop_then_agent_lost_then_rerun(console: httpx.Client, agent: Served, s
     with database.read() as s:
         trial = sessions.get_trial(session=s, trial_id=run.trial_id)
     assert run.state is RunState.stopped
-    assert trial.status is TrialStatus.aborted and trial.outcome.value == "intervention"  # type: ignore[union-attr]
+    assert trial.status is TrialStatus.aborted
+    assert trial.outcome is not None and trial.outcome.value == "intervention"
     # re-run: a new attempt of the same trial, both kept
     r = console.post(f"/console/trials/{trial.id}/robot/start", data={"csrf_token": csrf})
     assert r.status_code == 303, r.text
     run2_pk = int(r.headers["location"].split("/")[3])
-    time.sleep(0.5)
-    agent.stop()  # the agent process goes away mid-run
-    run2 = _wait(database, run2_pk, until=30)
+    time.sleep(0.3)
+    assert console.post(f"/console/runs/{run2_pk}/stop",
+                        data={"csrf_token": csrf}).status_code == 303
+    run2 = _wait(database, run2_pk, until=20)
     with database.read() as s:
         runs = robot.trial_runs(session=s, trial_id=trial.id or 0)
-        t = sessions.get_trial(session=s, trial_id=trial.id or 0)
     assert [r.attempt for r in runs] == [1, 2]
-    assert run2.state is RunState.interrupted and "unreachable" in (run2.error or "")
-    assert t.status is TrialStatus.interrupted
+    assert run2.state is RunState.stopped and run2.id != run.id

@@ -1,0 +1,437 @@
+"""The platform on one machine: the study app and a planner agent as two real processes.
+
+- :class:`ManagedProcess`: one ``crowdnav ...`` subcommand as a child process (its output in a
+  log file), started and waited for until its ready URL answers, stopped with SIGINT (then
+  SIGTERM, then SIGKILL) or killed; it runs in its own session, so a Ctrl-C in the terminal
+  reaches the parent only, which stops its children in order (a SIGKILLed parent cannot: then
+  they keep running). The end-to-end tests start their processes with it too.
+- :func:`app_process`, :func:`agent_process`: ``crowdnav serve`` and ``crowdnav agent --robot
+  sim`` on 127.0.0.1.
+- :class:`DemoRun`: ``crowdnav demo``: migrate and seed the demo study
+  (:func:`studyapp.services.demo.seed_demo_platform`), start both processes, print the console
+  URL and login; with ``auto`` drive every trial of the schedule through the app's JSON API
+  (the same routes the console uses), have the simulated participants rate each block through
+  the rating API, and write the exports.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import TracebackType
+from typing import Any, TextIO
+
+import httpx
+import numpy as np
+
+from crowdnav.errors import CrowdNavError
+
+#: run states of the app in which a run is still going (``studyapp.robot_models.LIVE_STATES``)
+LIVE = ("starting", "running", "paused")
+#: a trial's sim time limit (the app's ``run_request`` default) and the wall-clock margin the
+#: demo gives a run on top of it to start and settle before it gives up
+TRIAL_LIMIT_S = 60.0
+SETTLE_MARGIN_S = 30.0
+
+
+class PlatformError(CrowdNavError):
+    """A platform process did not start, died, or the app refused a demo step."""
+
+
+def crowdnav_argv(*args: str) -> list[str]:
+    """The command line of ``crowdnav ARGS`` with this interpreter."""
+    return [sys.executable, "-m", "crowdnav.cli", *args]
+
+
+@dataclass
+class ManagedProcess:
+    """One child process serving HTTP at ``url`` (ready when ``url + ready_path`` answers
+    200). ``argv`` is the full command line; stdout and stderr go to ``log_path``."""
+
+    name: str
+    argv: Sequence[str]
+    url: str
+    log_path: Path
+    ready_path: str = "/health"
+    env: Mapping[str, str] | None = None
+    proc: subprocess.Popen[bytes] | None = field(default=None, init=False)
+
+    def start(self, timeout_s: float = 60.0) -> ManagedProcess:
+        """Start the process and wait until it is ready; :class:`PlatformError` (with the
+        log's tail) if it exits first or is not ready within ``timeout_s``."""
+        self.log_path.parent.mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, **(self.env or {})}
+        with self.log_path.open("ab") as log:
+            self.proc = subprocess.Popen(
+                list(self.argv), stdout=log, stderr=subprocess.STDOUT, env=env,
+                start_new_session=True)  # Ctrl-C reaches the parent only; it stops the child
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if self.proc.poll() is not None:
+                raise PlatformError(f"{self.name} exited ({self.proc.returncode}) while "
+                                    f"starting:\n{self.log_tail()}")
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(self.url + self.ready_path, timeout=1.0).status_code == 200:
+                    return self
+            if time.monotonic() > deadline:
+                self.kill()
+                raise PlatformError(f"{self.name} not ready at {self.url} after "
+                                    f"{timeout_s:g} s:\n{self.log_tail()}")
+            time.sleep(0.05)
+
+    @property
+    def pid(self) -> int:
+        assert self.proc is not None, "not started"
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def kill(self) -> None:
+        """SIGKILL (a crash: no shutdown code runs) and reap."""
+        if self.alive():
+            assert self.proc is not None
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+
+    def stop(self, timeout_s: float = 15.0) -> int | None:
+        """SIGINT (uvicorn's clean shutdown), SIGTERM after ``timeout_s``, SIGKILL after
+        another 5 s; the exit status (None if never started)."""
+        if self.proc is None:
+            return None
+        for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 5.0)):
+            if self.proc.poll() is not None:
+                break
+            self.proc.send_signal(sig)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self.proc.wait(timeout=wait_s)
+        self.kill()
+        return self.proc.returncode
+
+    def log_tail(self, n_chars: int = 3000) -> str:
+        try:
+            return self.log_path.read_text(errors="replace")[-n_chars:]
+        except OSError:
+            return ""
+
+    def __enter__(self) -> ManagedProcess:
+        return self.start() if self.proc is None else self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()
+
+
+def sqlite_url(path: Path) -> str:
+    return f"sqlite:///{path.resolve()}"
+
+
+def app_process(*, db_path: Path, port: int, log_path: Path,
+                secret_key: str | None = None) -> ManagedProcess:
+    """``crowdnav serve`` on 127.0.0.1:``port`` on the (migrated) SQLite file ``db_path``."""
+    return ManagedProcess(
+        "study app", crowdnav_argv("serve", "--db", sqlite_url(db_path), "--port", str(port),
+                                   "--log-level", "warning"),
+        url=f"http://127.0.0.1:{port}", log_path=log_path, ready_path="/login",
+        env={"CROWDNAV_SECRET_KEY": secret_key or secrets.token_urlsafe(32)})
+
+
+def agent_process(*, token: str, port: int, spool_path: Path, log_path: Path,
+                  speed: float = 1.0, extra: Sequence[str] = ()) -> ManagedProcess:
+    """``crowdnav agent --robot sim`` on 127.0.0.1:``port`` (``speed``: real-time factor)."""
+    return ManagedProcess(
+        "planner agent", crowdnav_argv("agent", "--robot", "sim", "--port", str(port),
+                                       "--token", token, "--spool", str(spool_path),
+                                       "--speed", f"{speed:g}", *extra),
+        url=f"http://127.0.0.1:{port}", log_path=log_path)
+
+
+# --------------------------------------------------------------------------- the demo
+@dataclass(frozen=True)
+class DemoConfig:
+    """``crowdnav demo`` options: ports, the SQLite file (``None``: ``out_dir/demo.sqlite``,
+    made fresh), the output folder, the seed (protocol and ratings), ``auto`` (run the whole
+    study headless), the sim's real-time factor ``speed``, ``max_trials`` (``auto`` stops
+    after this many trials; None: every trial of the schedule)."""
+
+    port: int = 8000
+    agent_port: int = 8100
+    db_path: Path | None = None
+    out_dir: Path = Path("out/demo")
+    seed: int = 0
+    auto: bool = False
+    speed: float = 1.0
+    max_trials: int | None = None
+    poll_s: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.port == self.agent_port:
+            raise PlatformError(f"--port and --agent-port are both {self.port}")
+        if not 0 < self.speed <= 20:
+            raise PlatformError(f"--speed {self.speed:g}: need 0 < speed <= 20")
+        if self.max_trials is not None and self.max_trials < 1:
+            raise PlatformError("--trials must be >= 1")
+
+    @property
+    def db(self) -> Path:
+        return self.db_path or self.out_dir / "demo.sqlite"
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """One trial the demo ran: schedule position, block, planner, scenario, the run's final
+    state, the trial's outcome, the sample count."""
+
+    seq: int
+    block: int
+    planner: str
+    scenario: str
+    run_pk: int
+    state: str
+    outcome: str | None
+    n_samples: int
+
+
+@dataclass
+class DemoReport:
+    """What ``--auto`` did: wall time, the trials, the ratings stored, the export files."""
+
+    wall_s: float = 0.0
+    trials: list[TrialResult] = field(default_factory=list)
+    ratings: int = 0
+    exports: dict[str, Path] = field(default_factory=dict)
+
+    def outcome_counts(self) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for t in self.trials:
+            counts[t.outcome or "none"] = counts.get(t.outcome or "none", 0) + 1
+        return counts
+
+
+class DemoRun:
+    """``crowdnav demo`` (see the module docstring); ``print_fn`` gets each line of output."""
+
+    def __init__(self, config: DemoConfig, print_fn: Callable[[str], None] = print) -> None:
+        self.config = config
+        self.say = print_fn
+        self.token = secrets.token_urlsafe(24)
+        self.app: ManagedProcess | None = None
+        self.agent: ManagedProcess | None = None
+
+    # ------------------------------------------------------------------ set-up
+    def prepare(self) -> Any:
+        """A fresh migrated database with the demo study (``DemoPlatform``)."""
+        from studyapp.core import migrate
+        from studyapp.core.db import Database, make_engine
+        from studyapp.services.demo import seed_demo_platform
+
+        c = self.config
+        c.out_dir.mkdir(parents=True, exist_ok=True)
+        for path in (c.db, c.db.with_name(c.db.name + "-wal"), c.db.with_name(c.db.name + "-shm"),
+                     c.out_dir / "spool.sqlite"):
+            path.unlink(missing_ok=True)
+        url = sqlite_url(c.db)
+        migrate.upgrade(url)
+        database = Database(make_engine(url))
+        try:
+            with database.write() as s:
+                return seed_demo_platform(session=s, agent_url=f"http://127.0.0.1:{c.agent_port}",
+                                          robot_token=self.token, seed=c.seed)
+        finally:
+            database.dispose()
+
+    def start(self) -> None:
+        """Start the agent, then the app (both on 127.0.0.1)."""
+        c, logs = self.config, self.config.out_dir / "logs"
+        self.agent = agent_process(token=self.token, port=c.agent_port,
+                                   spool_path=c.out_dir / "spool.sqlite",
+                                   log_path=logs / "agent.log", speed=c.speed).start()
+        self.app = app_process(db_path=c.db, port=c.port, log_path=logs / "app.log").start()
+
+    def stop(self) -> None:
+        """Stop the app, then the agent (clean shutdown; killed if they hang)."""
+        for proc in (self.app, self.agent):
+            if proc is not None:
+                proc.stop()
+
+    def run(self) -> DemoReport | None:
+        """The whole demo; stops both processes on the way out (also on Ctrl-C / SIGTERM)."""
+        c = self.config
+        seeded = self.prepare()
+        try:
+            self.start()
+            assert self.app is not None and self.agent is not None
+            self.say(f"study app   {self.app.url}/console   (pid {self.app.pid}, "
+                     f"log {self.app.log_path})")
+            self.say(f"sim agent   {self.agent.url}   (pid {self.agent.pid}, speed "
+                     f"{c.speed:g}x, log {self.agent.log_path})")
+            self.say(f"login       {seeded.username} / {seeded.password}")
+            self.say(f"study       {seeded.study_id}, session {seeded.session_id}: 6 simulated "
+                     "participants SIM-001..SIM-006; robot configured (token generated)")
+            self.say(f"database    {c.db}")
+            if not c.auto:
+                self.say("Ctrl-C stops both processes.")
+                self.wait()
+                return None
+            return self.auto(seeded)
+        finally:
+            self.stop()
+
+    def wait(self) -> None:
+        """Until Ctrl-C / SIGTERM, or until one process dies (then :class:`PlatformError`)."""
+        while True:
+            for proc in (self.app, self.agent):
+                if proc is not None and not proc.alive():
+                    raise PlatformError(f"{proc.name} exited:\n{proc.log_tail()}")
+            time.sleep(0.5)
+
+    # ------------------------------------------------------------------ --auto
+    def auto(self, seeded: Any) -> DemoReport:
+        """Every trial of the session in schedule order, each a real run on the sim robot;
+        after each block the simulated participants rate it; then the exports."""
+        from studyapp.services.demo import simulated_ratings
+
+        c, report, t0 = self.config, DemoReport(), time.monotonic()
+        assert self.app is not None
+        rng = np.random.default_rng(c.seed)
+        with httpx.Client(base_url=self.app.url, timeout=30.0) as api:
+            login = _ok(api.post("/api/auth/login", json={"username": seeded.username,
+                                                          "password": seeded.password}))
+            api.headers["X-CSRF-Token"] = login["csrf_token"]
+            items = [i["key"] for i in _ok(api.get(f"/api/studies/{seeded.study_id}"))
+                     ["protocol"]["rating_items"]]
+            detail = _ok(api.get(f"/api/sessions/{seeded.session_id}"))
+            blocks = sorted(detail["blocks"], key=lambda b: b["order"])
+            n_total = sum(len(b["trials"]) for b in blocks)
+            for block in blocks:
+                for trial in sorted(block["trials"], key=lambda t: t["seq"]):
+                    if c.max_trials is not None and len(report.trials) >= c.max_trials:
+                        break
+                    result = self._run_trial(api, trial, block)
+                    report.trials.append(result)
+                    self.say(f"trial {result.seq + 1:2d}/{n_total} block {block['order'] + 1} "
+                             f"{result.planner:12s} {result.scenario:5s} -> {result.state:9s} "
+                             f"outcome {result.outcome}, {result.n_samples} samples")
+                else:
+                    for i, (code, token) in enumerate(seeded.participants):
+                        values = simulated_ratings(rng=rng, condition=block["condition"],
+                                                   items=items)
+                        _ok(api.post(f"/api/p/{token}/blocks/{block['id']}/ratings", json={
+                            "values": values,
+                            "client_submission_id": f"demo-{block['id']}-{i}-{code}"}))
+                        report.ratings += len(values)
+                    continue
+                break
+            report.exports = self._exports(api, seeded.study_id, report.trials)
+        report.wall_s = time.monotonic() - t0
+        self._print_report(report)
+        return report
+
+    def _run_trial(self, api: httpx.Client, trial: Mapping[str, Any],
+                   block: Mapping[str, Any]) -> TrialResult:
+        run = _ok(api.post(f"/api/trials/{trial['id']}/runs"))
+        deadline = time.monotonic() + TRIAL_LIMIT_S / self.config.speed + SETTLE_MARGIN_S
+        while run["state"] in LIVE:
+            time.sleep(self.config.poll_s)
+            assert self.agent is not None
+            if not self.agent.alive():
+                raise PlatformError(f"the agent died during trial {trial['seq'] + 1}:\n"
+                                    f"{self.agent.log_tail()}")
+            if time.monotonic() > deadline:
+                raise PlatformError(
+                    f"trial {trial['seq'] + 1} (run {run['run_id']}) still {run['state']} "
+                    f"after {TRIAL_LIMIT_S:g} s at {self.config.speed:g}x + "
+                    f"{SETTLE_MARGIN_S:g} s; the agent's telemetry error: "
+                    f"{self._agent_telemetry_error()}; app log: {self.config.out_dir}/logs")
+            run = _ok(api.get(f"/api/runs/{run['id']}"))
+        settled = _ok(api.get(f"/api/trials/{trial['id']}"))
+        return TrialResult(seq=trial["seq"], block=block["order"], planner=block["condition"],
+                           scenario=block["scenario"], run_pk=run["id"], state=run["state"],
+                           outcome=settled["outcome"], n_samples=run["n_samples"])
+
+    def _agent_telemetry_error(self) -> str | None:
+        assert self.agent is not None
+        with contextlib.suppress(httpx.HTTPError, ValueError):
+            r = httpx.get(f"{self.agent.url}/status", timeout=3.0,
+                          headers={"Authorization": f"Bearer {self.token}"})
+            return str(r.json().get("telemetry_error"))
+        return "(agent status unavailable)"
+
+    def _exports(self, api: httpx.Client, study_id: int,
+                 trials: Sequence[TrialResult]) -> dict[str, Path]:
+        out = self.config.out_dir
+        first = trials[0]
+        files = {"bundle": out / f"study{study_id}-bundle.zip",
+                 "trial_csv": out / f"trial{first.seq + 1}-log.csv"}
+        files["bundle"].write_bytes(_get(api, f"/api/studies/{study_id}/bundle.zip"))
+        trial_id = _ok(api.get(f"/api/runs/{first.run_pk}"))["trial_id"]
+        files["trial_csv"].write_bytes(_get(api, f"/api/trials/{trial_id}/log.csv"))
+        bag_dir = out / f"run{first.run_pk}-bag"
+        with zipfile.ZipFile(io.BytesIO(_get(api, f"/api/runs/{first.run_pk}/bag"))) as z:
+            z.extractall(bag_dir)
+        files["mcap"] = next(bag_dir.rglob("*.mcap"))
+        return files
+
+    def _print_report(self, report: DemoReport) -> None:
+        outcomes = ", ".join(f"{k} {v}" for k, v in sorted(report.outcome_counts().items()))
+        self.say(f"done: {len(report.trials)} trials in {report.wall_s:.1f} s wall "
+                 f"(sim speed {self.config.speed:g}x); outcomes: {outcomes}; "
+                 f"{report.ratings} ratings stored")
+        for name, path in report.exports.items():
+            self.say(f"export {name:9s} {path} ({path.stat().st_size / 1024:.1f} kB)")
+
+
+def _ok(r: httpx.Response) -> Any:
+    if r.status_code >= 300:
+        raise PlatformError(f"{r.request.method} {r.request.url.path}: {r.status_code} "
+                            f"{r.text[:500]}")
+    return r.json()
+
+
+def _get(api: httpx.Client, path: str) -> bytes:
+    r = api.get(path)
+    if r.status_code != 200:
+        raise PlatformError(f"GET {path}: {r.status_code} {r.text[:300]}")
+    return r.content
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Inside: SIGTERM raises :class:`KeyboardInterrupt` like Ctrl-C, so clean-up runs."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def run_demo(config: DemoConfig, out: TextIO = sys.stdout) -> int:
+    """``crowdnav demo`` with ``config``; exit status 0 (130 after Ctrl-C / SIGTERM)."""
+
+    def say(line: str) -> None:
+        print(line, file=out, flush=True)
+
+    try:
+        with sigterm_as_interrupt():
+            report = DemoRun(config, say).run()
+    except KeyboardInterrupt:
+        say("stopped: both processes shut down")
+        return 130
+    if report is not None and any(t.outcome is None for t in report.trials):
+        say("error: a trial has no outcome")
+        return 1
+    return 0
