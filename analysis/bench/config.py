@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from analysis.errors import BenchConfigError
 from planners.registry import get_spec
@@ -15,6 +17,38 @@ SYNTHETIC_SCENES: tuple[str, ...] = ("synthetic",)
 """Scenes built into the code (no shared data needed); they have generated trials only."""
 ALL_SCENES: tuple[str, ...] = SCENES + SYNTHETIC_SCENES
 TRIAL_SOURCES: tuple[str, ...] = ("gmpc", "generated")
+EXECUTORS: tuple[str, ...] = ("local", "dask")
+"""``local``: this process or a local process pool; ``dask``: a Dask distributed cluster."""
+DATA_MODES: tuple[str, ...] = ("scatter", "path")
+"""How a cluster's workers get the data: ``scatter`` (sent once by this process) or ``path``
+(each worker reads the dataset and checkpoint paths itself)."""
+
+Sweep = tuple[tuple[str, tuple[Any, ...]], ...]
+"""``((key, (v1, v2, ...)), ...)``: each key a planner config field (``horizon``) or one planner's
+field (``edge-mpc.edge_offset_m``); the grid runs every combination of the values."""
+
+
+def parse_value(text: str) -> Any:
+    """A sweep value: JSON (``1``, ``0.5``, ``true``, ``null``, ``"x"``), else the plain string."""
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def parse_sweep(text: str) -> tuple[str, tuple[Any, ...]]:
+    """``"key=v1,v2,..."`` -> ``(key, (v1, v2, ...))``; BenchConfigError naming what is wrong."""
+    key, sep, values = text.partition("=")
+    key = key.strip()
+    if not sep or not key or not values.strip():
+        raise BenchConfigError(f"--sweep {text!r}: expected key=v1,v2,... "
+                               "(e.g. edge-mpc.edge_offset_m=0.5,1.0,1.5)")
+    parsed = tuple(parse_value(v.strip()) for v in values.split(","))
+    if any(v == "" for v in parsed):
+        raise BenchConfigError(f"--sweep {text!r}: an empty value")
+    if len({json.dumps(v, sort_keys=True) for v in parsed}) != len(parsed):
+        raise BenchConfigError(f"--sweep {text!r}: a value is listed twice")
+    return key, parsed
 
 @dataclass(frozen=True)
 class BenchConfig:
@@ -33,7 +67,16 @@ class BenchConfig:
         generated list) is listed (None: all).
     time_factor : time limit = factor x straight-line travel time at v_max (paper: 6).
     seed : base seed; each job's seed is derived from ``(seed, scene, trial_id)``.
-    workers : worker processes; 1 runs every job in this process.
+    workers : worker processes; 1 runs every job in this process (``local``); the number of
+        workers of the local Dask cluster started without ``address`` (``dask``).
+    sweep : planner config values to run in every combination (:data:`Sweep`); each row stores
+        its combination (``sweep`` column, JSON) and the resolved config.
+    executor : ``local`` or ``dask`` (:data:`EXECUTORS`).
+    address : the Dask scheduler to connect to (``tcp://host:8786``); None starts a local
+        cluster of ``workers`` processes.
+    retries : how often a job that raised is retried (Dask; a job whose worker was lost is
+        rescheduled anyway).
+    data : ``scatter`` or ``path`` (:data:`DATA_MODES`, Dask only).
     dataset_root : ETH/UCY root (None: ``planners.paths.dataset_root()``).
     out : output directory (``trials.parquet``, ``rows/``, ``summary.csv``).
     """
@@ -51,6 +94,11 @@ class BenchConfig:
     workers: int = 1
     dataset_root: str | None = None
     out: str = "out/bench"
+    sweep: Sweep = ()
+    executor: str = "local"
+    address: str | None = None
+    retries: int = 2
+    data: str = "scatter"
 
     def __post_init__(self) -> None:
         for name in ("planners", "scenes", "tasks", "modes", "perceptions"):
@@ -85,6 +133,19 @@ class BenchConfig:
             raise BenchConfigError(f"time_factor must be > 0, got {self.time_factor}")
         if self.workers < 1:
             raise BenchConfigError(f"workers must be >= 1, got {self.workers}")
+        _check_names("executor", (self.executor,), EXECUTORS)
+        _check_names("data mode", (self.data,), DATA_MODES)
+        if self.address is not None and self.executor != "dask":
+            raise BenchConfigError("--address needs --executor dask")
+        if self.retries < 0:
+            raise BenchConfigError(f"retries must be >= 0, got {self.retries}")
+        sweep = tuple((str(k), tuple(v)) for k, v in self.sweep)
+        keys = [k for k, _ in sweep]
+        if len(set(keys)) != len(keys):
+            raise BenchConfigError(f"--sweep lists a key twice: {', '.join(keys)}")
+        if any(not v for _, v in sweep):
+            raise BenchConfigError("--sweep: a key without values")
+        object.__setattr__(self, "sweep", sweep)
 
     @property
     def out_dir(self) -> Path:

@@ -5,24 +5,30 @@ from __future__ import annotations
 import dataclasses
 import enum
 import hashlib
+import itertools
 import json
 import subprocess
 import zlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from analysis.bench.config import BenchConfig
+from analysis.bench.config import BenchConfig, Sweep
 from analysis.errors import BenchConfigError
+from planners.errors import ConfigError
 from planners.registry import PLANNERS, get_spec
 from planners.types import BenchmarkTrial
 
 
 @dataclass(frozen=True)
 class Job:
-    """One episode to run: a planner in one setting on one trial."""
+    """One episode to run: a planner in one setting on one trial.
+
+    ``overrides`` are the planner config entries of a sweep combination (``(field, value)``
+    pairs, sorted by field; empty without a sweep); ``config_json`` already includes them.
+    """
 
     planner: str
     mode: str
@@ -34,6 +40,20 @@ class Job:
     config_json: str
     dataset_root: str | None = None
     code_version: str = ""
+    overrides: tuple[tuple[str, Any], ...] = ()
+
+    def describe(self) -> str:
+        """The job in words, for error messages (``edge-mpc offline/perfect on eth flow trial 3``,
+        plus the sweep combination if any)."""
+        t = self.trial
+        combo = "".join(f" {k}={v!r}" for k, v in self.overrides)
+        return f"{self.planner}{combo} {self.mode}/{self.perception} on {t.scene} {t.task} " \
+               f"trial {t.trial_id}"
+
+    @property
+    def sweep_json(self) -> str:
+        """The sweep combination as sorted JSON (``{}`` without a sweep)."""
+        return json.dumps(dict(self.overrides), sort_keys=True, default=_json_default)
 
     @property
     def key(self) -> str:
@@ -128,9 +148,58 @@ def select_trials(
     return selected
 
 
-def planner_config_json(name: str) -> str:
-    """The planner's resolved configuration (``PlannerSpec.describe()``) as sorted JSON."""
-    return json.dumps(get_spec(name).describe(), sort_keys=True, default=_json_default)
+def planner_config_json(name: str, overrides: Mapping[str, Any] | None = None) -> str:
+    """The planner's resolved configuration (``PlannerSpec.describe()`` of the spec with
+    ``overrides``) as sorted JSON."""
+    spec = get_spec(name).with_overrides(**dict(overrides or {}))
+    return json.dumps(spec.describe(), sort_keys=True, default=_json_default)
+
+
+def sweep_combinations(name: str, sweep: Sweep) -> list[tuple[tuple[str, Any], ...]]:
+    """The override combinations of planner ``name`` for ``sweep``, in value order.
+
+    A key ``field`` applies to every planner whose config takes it, ``planner.field`` to that
+    planner only. Each combination is built once here, so a field the planner does not take or a
+    value its config refuses is a BenchConfigError naming the key before anything runs. Returns
+    ``[()]`` when no key applies.
+    """
+    keys: list[tuple[str, str, tuple[Any, ...]]] = []  # (sweep key, field, values)
+    for key, values in sweep:
+        target, dot, field = key.partition(".")
+        if dot and target in PLANNERS:
+            if target == name:
+                keys.append((key, field, values))
+        elif _takes(name, key, values[0]):
+            keys.append((key, key, values))
+    combos: list[tuple[tuple[str, Any], ...]] = []
+    for values in itertools.product(*(v for _, _, v in keys)):
+        combo = tuple(sorted(zip((f for _, f, _ in keys), values, strict=True)))
+        _check_build(name, combo, keys)
+        combos.append(combo)
+    return combos
+
+
+def _build_error(name: str, overrides: Mapping[str, Any]) -> Exception | None:
+    spec = get_spec(name).with_overrides(**overrides)
+    try:
+        spec.build(spec)
+    except (TypeError, ValueError, ConfigError) as exc:
+        return exc
+    return None
+
+
+def _takes(name: str, field: str, value: Any) -> bool:
+    """Whether planner ``name`` takes config ``field`` (a TypeError: an unknown keyword)."""
+    return not isinstance(_build_error(name, {field: value}), TypeError)
+
+
+def _check_build(name: str, combo: tuple[tuple[str, Any], ...],
+                 keys: Sequence[tuple[str, str, tuple[Any, ...]]]) -> None:
+    exc = _build_error(name, dict(combo))
+    if exc is not None:
+        named = ", ".join(k for k, _, _ in keys)
+        raise BenchConfigError(f"--sweep {named}: planner {name} refuses {dict(combo)}: "
+                               f"{type(exc).__name__}: {exc}") from exc
 
 
 def _json_default(value: Any) -> Any:
@@ -150,7 +219,8 @@ def _json_default(value: Any) -> Any:
 def expand_jobs(
     config: BenchConfig, trials: Sequence[BenchmarkTrial], *, code_version: str = ""
 ) -> tuple[list[Job], list[str]]:
-    """The grid as jobs (planner x mode x perception x trial, in that nesting order).
+    """The grid as jobs (planner x sweep combination x mode x perception x trial, in that
+    nesting order; see :func:`sweep_combinations`).
 
     ``trials`` must already be selected (:func:`select_trials`). Returns ``(jobs, excluded)``;
     ``excluded`` names each planner/perception pair left out because the planner's spec does not
@@ -160,28 +230,43 @@ def expand_jobs(
     excluded: list[str] = []
     for name in config.planners:
         spec = PLANNERS[name]
-        cfg = planner_config_json(name)
-        for perception in config.perceptions:
-            if perception not in spec.perceptions:
-                excluded.append(f"{name}/{perception}")
-                continue
-            for mode in config.modes:
-                for t in trials:
-                    jobs.append(
-                        Job(
-                            planner=name,
-                            mode=mode,
-                            perception=perception,
-                            trial=t,
-                            time_factor=config.time_factor,
-                            base_seed=config.seed,
-                            seed=job_seed(config.seed, t.scene, t.trial_id),
-                            config_json=cfg,
-                            dataset_root=config.dataset_root,
-                            code_version=code_version,
-                        )
+        kept = [p for p in config.perceptions if p in spec.perceptions]
+        excluded.extend(f"{name}/{p}" for p in config.perceptions if p not in kept)
+        combos = sweep_combinations(name, config.sweep) if config.sweep and kept else [()]
+        for combo in combos:
+            cfg = planner_config_json(name, dict(combo))
+            for perception, mode, t in itertools.product(kept, config.modes, trials):
+                jobs.append(
+                    Job(
+                        planner=name,
+                        mode=mode,
+                        perception=perception,
+                        trial=t,
+                        time_factor=config.time_factor,
+                        base_seed=config.seed,
+                        seed=job_seed(config.seed, t.scene, t.trial_id),
+                        config_json=cfg,
+                        dataset_root=config.dataset_root,
+                        code_version=code_version,
+                        overrides=combo,
                     )
+                )
+    _check_sweep_applies(config, {k for j in jobs for k, _ in j.overrides})
     return jobs, excluded
+
+
+def _check_sweep_applies(config: BenchConfig, used: set[str]) -> None:
+    """Every sweep key names a planner of the grid and a field some planner takes."""
+    for key, _ in config.sweep:
+        target, dot, field = key.partition(".")
+        if dot and target in PLANNERS:
+            if target not in config.planners:
+                raise BenchConfigError(f"--sweep {key}: planner {target} is not in --planners")
+            if field not in used:
+                raise BenchConfigError(f"--sweep {key}: planner {target} does not take {field}")
+        elif key not in used:
+            raise BenchConfigError(f"--sweep {key}: no planner of {', '.join(config.planners)} "
+                                   "takes it")
 
 
 def code_version() -> str:

@@ -1,10 +1,10 @@
-"""Running the grid: one episode per job, in-process or in worker processes, resumable."""
+"""Running the grid: one episode per job, on an executor (:mod:`analysis.bench.executor`),
+resumable."""
 
 from __future__ import annotations
 
 import functools
-from collections.abc import Callable, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -12,6 +12,7 @@ from typing import Any
 import pandas as pd
 
 from analysis.bench.config import BenchConfig
+from analysis.bench.executor import run_dask, run_local
 from analysis.bench.jobs import Job, plan_jobs
 from analysis.bench.store import TRIALS_FILE, consolidate, done_keys, rows_dir, write_part
 from analysis.errors import BenchConfigError, BenchJobError, CrowdNavError
@@ -39,15 +40,33 @@ def _trajectories(scene: str, root: str | None, seed: int) -> Trajectories:
     return load_scene(scene, root, seed=seed)
 
 
+def load_trajectories(scene: str, root: str | None, seed: int) -> Trajectories:
+    """The pedestrian tracks of ``scene`` (cached per process): what a job's simulator replays."""
+    return _trajectories(scene, root, seed)
+
+
+class _Same:
+    """Hashes and compares by identity (an lru_cache key for one loaded Trajectories object)."""
+
+    __slots__ = ("obj",)
+
+    def __init__(self, obj: Trajectories) -> None:
+        self.obj = obj
+
+    def __hash__(self) -> int:
+        return id(self.obj)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, _Same) and other.obj is self.obj
+
+
 @functools.lru_cache(maxsize=4)
-def _env(
-    scene: str, root: str | None, seed: int, *, mode: str, perception: str, kinematics: str
-) -> Any:
+def _env_of(trajectories: _Same, *, mode: str, perception: str, kinematics: str) -> Any:
     """One simulator per scene and setting in each process (``reset`` starts every trial)."""
     from planners.sim.env import CrowdEnv, SimConfig
 
     sim = SimConfig(mode=mode, perception=perception, kinematics=kinematics)  # type: ignore[arg-type]
-    return CrowdEnv(_trajectories(scene, root, seed), sim)
+    return CrowdEnv(trajectories.obj, sim)
 
 
 def trial_fields(t: BenchmarkTrial) -> dict[str, Any]:
@@ -66,14 +85,20 @@ def trial_fields(t: BenchmarkTrial) -> dict[str, Any]:
     }
 
 
-def run_job(job: Job) -> dict[str, Any]:
-    """Run one episode and return its result row (the planner is built fresh)."""
+def run_job(job: Job, trajectories: Trajectories | None = None) -> dict[str, Any]:
+    """Run one episode and return its result row (the planner is built fresh).
+
+    ``trajectories``: the scene's tracks as sent by the caller (a cluster's scattered copy);
+    None loads them here from ``job.dataset_root``.
+    """
     from planners.registry import make_planner
     from planners.sim.episode import run_episode
 
-    planner = make_planner(job.planner)
-    env = _env(job.trial.scene, job.dataset_root, job.base_seed, mode=job.mode,
-               perception=job.perception, kinematics=planner.kinematics)
+    planner = make_planner(job.planner, **dict(job.overrides))
+    tracks = trajectories if trajectories is not None else _trajectories(
+        job.trial.scene, job.dataset_root, job.base_seed)
+    env = _env_of(_Same(tracks), mode=job.mode, perception=job.perception,
+                  kinematics=planner.kinematics)
     result = run_episode(env, planner, job.trial, seed=job.seed)
     row: dict[str, Any] = {
         "planner": job.planner,
@@ -83,6 +108,7 @@ def run_job(job: Job) -> dict[str, Any]:
         "time_factor": float(job.time_factor),
         **result.metrics.as_row(),
         "planner_config": job.config_json,
+        "sweep": job.sweep_json,
         "base_seed": int(job.base_seed),
         "seed": int(job.seed),
         "code_version": job.code_version,
@@ -125,13 +151,16 @@ def run_bench(
     if n_skipped:
         note(f"resuming: {n_skipped} of {len(unique)} jobs already stored in {rows_dir(out)}")
     bar = tqdm(total=len(todo), desc="bench", unit="trial", disable=not progress, leave=True)
+
+    def store(row: dict[str, Any]) -> None:
+        write_part(out, row)
+
     try:
-        if config.workers == 1 or len(todo) <= 1:
-            for j in todo:
-                write_part(out, _run_named(j))
-                bar.update(1)
+        if config.executor == "dask" and todo:
+            run_dask(todo, config, run_one=run_named, store=store, bar=bar,
+                     load=load_trajectories, log=note)
         else:
-            _run_pool(todo, config.workers, out, bar)
+            run_local(todo, config.workers, run_one=run_named, store=store, bar=bar)
     finally:
         bar.close()
     df = consolidate(out, list(unique), fresh=[j.key for j in todo])
@@ -146,41 +175,11 @@ def run_bench(
     )
 
 
-def _describe_job(j: Job) -> str:
-    t = j.trial
-    return f"{j.planner} {j.mode}/{j.perception} on {t.scene} {t.task} trial {t.trial_id}"
-
-
-def _run_named(j: Job) -> dict[str, Any]:
+def run_named(j: Job, trajectories: Trajectories | None = None) -> dict[str, Any]:
+    """:func:`run_job` whose failures are a BenchJobError naming the job (what executors run)."""
     try:
-        return run_job(j)
+        return run_job(j) if trajectories is None else run_job(j, trajectories)
     except CrowdNavError:
         raise
     except Exception as exc:
-        raise BenchJobError(f"{_describe_job(j)} failed: {type(exc).__name__}: {exc}") from exc
-
-
-def _run_pool(todo: Sequence[Job], workers: int, out: Path, bar: Any) -> None:
-    import multiprocessing as mp
-
-    # fork keeps planners registered at run time (and the loaded modules) in the workers.
-    methods = mp.get_all_start_methods()
-    ctx = mp.get_context("fork" if "fork" in methods else None)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-    try:
-        futures: list[Future[dict[str, Any]]] = [pool.submit(_run_named, j) for j in todo]
-        stored: set[Future[dict[str, Any]]] = set()
-        for fut in as_completed(futures):  # each result is stored as soon as it arrives
-            if fut.exception() is not None:
-                for other in futures:  # keep what else has finished, then fail
-                    if other not in stored and other.done() and not other.cancelled() \
-                            and other.exception() is None:
-                        write_part(out, other.result())
-                raise fut.exception()  # type: ignore[misc]
-            write_part(out, fut.result())
-            stored.add(fut)
-            bar.update(1)
-    except BaseException:
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
+        raise BenchJobError(f"{j.describe()} failed: {type(exc).__name__}: {exc}") from exc

@@ -7,6 +7,9 @@ Example::
 
 Writes ``DIR/trials.parquet`` (one row per planner x setting x trial), ``DIR/summary.csv`` and
 keeps ``DIR/rows/`` (one part per finished job) so an interrupted run resumes where it stopped.
+``--executor dask`` runs the jobs on a Dask cluster (``--address tcp://host:8786``, or a local
+one of ``--workers`` processes); ``--sweep edge-mpc.edge_offset_m=0.5,1.0 --sweep horizon=6,8``
+runs every combination of planner config values (docs/scale-out.md).
 ``crowdnav bench demo [--trials N --planners ... --out DIR]`` runs :mod:`analysis.bench.demo`
 (synthetic scene, no shared data needed) and fails, naming each planner and its error, if a
 planner raises.
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from typing import Any
 
 from analysis.bench import (
     ALL_SCENES,
@@ -26,6 +30,7 @@ from analysis.bench import (
     done_keys,
     run_bench,
 )
+from analysis.bench.config import DATA_MODES, EXECUTORS, parse_sweep
 from analysis.bench.demo import DEMO_CANDIDATES, demo_config, run_demo
 from analysis.summary import format_summary, write_summary
 from crowdnav.commands.argtypes import ints, names, positive_int
@@ -59,6 +64,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output directory (default out/bench)")
     parser.add_argument("--dataset-root", default=None, metavar="PATH",
                         help="ETH/UCY root (default: $CROWDNAV_DATASET_ROOT or ../shared)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="local",
+                        help="local processes (default) or a Dask distributed cluster")
+    parser.add_argument("--address", default=None, metavar="URL",
+                        help="Dask scheduler to connect to (default: start a local cluster of "
+                             "--workers processes)")
+    parser.add_argument("--retries", type=int, default=2, metavar="N",
+                        help="retries of a job that raised, on the cluster (default 2)")
+    parser.add_argument("--data", choices=DATA_MODES, default="scatter",
+                        help="how cluster workers get data and checkpoints: scatter (sent once, "
+                             "default) or path (each worker reads its own paths)")
+    parser.add_argument("--sweep", type=sweep_arg, action="append", default=[],
+                        metavar="KEY=V1,V2,...",
+                        help="planner config values to run in every combination; KEY is a "
+                             "config field (horizon) or planner.field (edge-mpc.edge_offset_m); "
+                             "repeatable")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     sub = parser.add_subparsers(dest="bench_command", metavar="demo")
     demo = sub.add_parser("demo", help="the short benchmark on the embedded synthetic scene",
@@ -77,6 +97,14 @@ def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override the planner list (default: " + ", ".join(
                             DEMO_CANDIDATES) + " where registered)")
     parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+
+
+def sweep_arg(text: str) -> tuple[str, tuple[Any, ...]]:
+    """argparse type of ``--sweep``: :func:`analysis.bench.config.parse_sweep`."""
+    try:
+        return parse_sweep(text)
+    except BenchConfigError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def config_from_args(args: argparse.Namespace) -> BenchConfig:
@@ -98,6 +126,11 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
         workers=args.workers,
         dataset_root=args.dataset_root,
         out=args.out,
+        sweep=tuple(args.sweep),
+        executor=args.executor,
+        address=args.address,
+        retries=args.retries,
+        data=args.data,
     )
 
 
@@ -117,7 +150,10 @@ def run(args: argparse.Namespace) -> int:
         _note(f"interrupted; {stored} finished jobs are stored in {config.out_dir / 'rows'}: "
               "run the same command again to resume")
         return 130
-    summary, path = write_summary(result.trials, config.out_dir)
+    table = result.trials
+    if config.sweep:  # one summary row per planner and combination
+        table = table.assign(planner=table["planner"] + " " + table["sweep"])
+    summary, path = write_summary(table, config.out_dir)
     print(format_summary(summary))
     print(f"jobs: {result.n_jobs} ({result.n_run} run, {result.n_skipped} already stored)")
     print(f"wrote {result.trials_path} ({len(result.trials)} rows) and {path}")

@@ -1,0 +1,168 @@
+"""Where the grid's jobs run: ``local`` (this process or a process pool) or ``dask``.
+
+Both executors take the jobs still to run and two callables, ``run_one(job, trajectories)``
+(one episode -> its row; :func:`analysis.bench.runner.run_named`) and ``store(row)`` (writes
+the row's part file): rows are stored by this process as they arrive, so ``DIR/rows/``, resume
+and ``trials.parquet`` are the same whatever ran the jobs, and workers need no access to
+``DIR``.
+
+Dask distributed (``executor="dask"``): without ``address`` a :class:`distributed.LocalCluster`
+of ``workers`` single-threaded worker processes is started for the run; with it the run
+connects to that scheduler. Each job is one task keyed by its job key (a job is submitted once,
+so no row can be computed twice into the table). A task that raises is retried ``retries``
+times; the tasks of a worker that dies are rescheduled on the others by the scheduler. The
+progress bar counts finished jobs of the cluster and shows its current worker count.
+
+What workers need besides the code (``data``):
+
+- ``scatter`` (default): this process loads each scene's pedestrian tracks once and scatters
+  them to every worker (``broadcast``); the official Social-GAN checkpoints (when this process
+  has them) go to every worker once, by a worker plugin that writes them to a worker-local
+  temporary folder and points ``CROWDNAV_SGAN_ROOT`` there (a worker started later, or
+  restarted after a crash, gets them too). The project's own checkpoints are inside the
+  installed package. No shared filesystem is needed.
+- ``path``: each worker reads the dataset and checkpoints itself, from ``job.dataset_root`` or
+  its own ``CROWDNAV_*`` settings: a path every worker has (a shared or copied folder).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
+from contextlib import ExitStack
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from analysis.bench.jobs import Job
+from analysis.errors import BenchConfigError, BenchJobError
+
+if TYPE_CHECKING:
+    from analysis.bench.config import BenchConfig
+    from planners.types import Trajectories
+
+RunOne = Callable[..., dict[str, Any]]
+"""``run_one(job)`` or ``run_one(job, trajectories)`` -> the job's result row."""
+Store = Callable[[dict[str, Any]], None]
+Load = Callable[[str, "str | None", int], "Trajectories"]
+"""``load(scene, dataset_root, seed)`` -> the scene's tracks (scattered by ``dask``)."""
+
+PLUGIN_NAME = "crowdnav-shipped-files"
+
+
+# --------------------------------------------------------------------------- local
+
+
+def run_local(todo: Sequence[Job], workers: int, *, run_one: RunOne, store: Store,
+              bar: Any) -> None:
+    """Run ``todo`` in this process (``workers == 1``) or in a pool of forked processes."""
+    if workers == 1 or len(todo) <= 1:
+        for j in todo:
+            store(run_one(j))
+            bar.update(1)
+        return
+    import multiprocessing as mp
+
+    # fork keeps planners registered at run time (and the loaded modules) in the workers.
+    methods = mp.get_all_start_methods()
+    ctx = mp.get_context("fork" if "fork" in methods else None)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    try:
+        futures: list[Future[dict[str, Any]]] = [pool.submit(run_one, j) for j in todo]
+        stored: set[Future[dict[str, Any]]] = set()
+        for fut in as_completed(futures):  # each result is stored as soon as it arrives
+            if fut.exception() is not None:
+                for other in futures:  # keep what else has finished, then fail
+                    if other not in stored and other.done() and not other.cancelled() \
+                            and other.exception() is None:
+                        store(other.result())
+                raise fut.exception()  # type: ignore[misc]
+            store(fut.result())
+            stored.add(fut)
+            bar.update(1)
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+
+
+# --------------------------------------------------------------------------- dask
+
+
+def shipped_files(root: Path | None) -> dict[str, bytes]:
+    """Every file under ``root`` as relative path -> bytes (empty for None or a missing root)."""
+    if root is None or not root.is_dir():
+        return {}
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file()}
+
+
+def connect(config: BenchConfig, stack: ExitStack) -> Any:
+    """A :class:`distributed.Client` on ``config.address``, or on a local cluster of
+    ``config.workers`` single-threaded worker processes (closed with ``stack``)."""
+    from distributed import Client, LocalCluster
+
+    if config.address is None:
+        cluster = stack.enter_context(LocalCluster(  # type: ignore[no-untyped-call]
+            n_workers=config.workers, threads_per_worker=1, processes=True,
+            dashboard_address=None, silence_logs=logging.ERROR))
+        return stack.enter_context(Client(cluster))  # type: ignore[no-untyped-call]
+    try:
+        return stack.enter_context(
+            Client(config.address, timeout=30))  # type: ignore[no-untyped-call]
+    except OSError as exc:
+        raise BenchConfigError(f"--address {config.address}: no Dask scheduler answered "
+                               f"({exc})") from exc
+
+
+def run_dask(todo: Sequence[Job], config: BenchConfig, *, run_one: RunOne, store: Store,
+             bar: Any, load: Load, log: Callable[[str], None]) -> None:
+    """Run ``todo`` on a Dask cluster (module docstring); rows are stored as they arrive."""
+    from distributed import as_completed as dask_completed
+
+    with ExitStack() as stack:
+        client = connect(config, stack)
+        n_workers = len(client.nthreads())
+        log(f"dask: {n_workers} workers at {client.scheduler.address}, data by {config.data}")
+        tracks: dict[tuple[str, str | None, int], Any] = {}
+        if config.data == "scatter":
+            from planners.paths import ENV_SGAN, sgan_models_root
+
+            for j in todo:
+                where = (j.trial.scene, j.dataset_root, j.base_seed)
+                if where not in tracks:
+                    tracks[where] = client.scatter(load(*where), broadcast=True, hash=False)
+            sgan = shipped_files(sgan_models_root())
+            if sgan:
+                from analysis.bench.dask_plugin import ShippedFiles
+
+                client.register_plugin(ShippedFiles({ENV_SGAN: sgan}), name=PLUGIN_NAME)
+        futures = {}
+        for j in todo:
+            data = tracks.get((j.trial.scene, j.dataset_root, j.base_seed))
+            args = (j,) if data is None else (j, data)
+            fut = client.submit(run_one, *args, key=f"bench-{j.key}", retries=config.retries)
+            futures[fut] = j
+        shown = time.monotonic()
+        for fut in dask_completed(list(futures)):  # type: ignore[no-untyped-call]
+            if fut.status != "finished":
+                failure = _failure(fut, futures[fut])
+                client.cancel([f for f in futures if not f.done()])
+                raise failure
+            store(fut.result())
+            bar.update(1)
+            if time.monotonic() - shown > 1.0:  # the cluster's size, at most once a second
+                bar.set_postfix(workers=len(client.nthreads()), refresh=False)
+                shown = time.monotonic()
+
+
+def _failure(fut: Any, job: Job) -> BaseException:
+    """The error of a failed task: the job's own BenchJobError, or one naming the job."""
+    try:
+        exc = fut.exception()
+    except BaseException as err:  # a cancelled future raises instead of returning
+        exc = err
+    if isinstance(exc, BenchJobError):
+        return exc
+    return BenchJobError(f"{job.describe()} failed on the cluster: {type(exc).__name__}: {exc}")
