@@ -6,6 +6,12 @@ JSON API under ``/api`` (OpenAPI at ``/docs``), the HTML console and rating form
 Start-up refuses a database that is not at the latest migration (``crowdnav db upgrade``)
 unless ``settings.auto_migrate``. The console is part of the app: if :mod:`studyapp.web`
 does not import, neither does this module.
+
+Errors: under ``/api`` JSON (422 in FastAPI's shape but without the ``input`` echo); console
+pages get an HTML error page (:mod:`studyapp.web.errors`). Every study-scoped router runs the
+membership check :func:`studyapp.api.deps.study_access`. The outer
+:class:`~studyapp.core.middleware.GuardMiddleware` applies the body limit, id bound, proxy
+rule and security headers; :func:`studyapp.api.openapi.build_openapi` documents it all.
 """
 
 from __future__ import annotations
@@ -13,11 +19,15 @@ from __future__ import annotations
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
-from fastapi import FastAPI, Request
-from fastapi.responses import JSONResponse
+from fastapi import Depends, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse, Response
+from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.sessions import SessionMiddleware
 
 from studyapp import web
+from studyapp.api.deps import study_access
+from studyapp.api.openapi import build_openapi
 from studyapp.api.routes import (
     audit,
     auth,
@@ -33,7 +43,9 @@ from studyapp.api.routes import (
 from studyapp.core import migrate
 from studyapp.core.config import Settings
 from studyapp.core.db import Database
+from studyapp.core.middleware import GuardMiddleware
 from studyapp.errors import Invalid, LoginLocked, StudyAppError
+from studyapp.web.responses import error_page, wants_html
 
 
 def error_response(exc: StudyAppError) -> JSONResponse:
@@ -48,9 +60,39 @@ def error_response(exc: StudyAppError) -> JSONResponse:
     return JSONResponse({"detail": body}, status_code=exc.status_code, headers=headers)
 
 
-async def _handle(_request: Request, exc: Exception) -> JSONResponse:
+async def _handle(request: Request, exc: Exception) -> Response:
     assert isinstance(exc, StudyAppError)
+    if wants_html(request):
+        return error_page(request, exc.status_code, exc.message)
     return error_response(exc)
+
+
+def validation_errors(errors: object) -> list[dict[str, object]]:
+    """FastAPI's validation errors without the offending input (never echoed back)."""
+    out: list[dict[str, object]] = []
+    for e in errors if isinstance(errors, list | tuple) else []:
+        if isinstance(e, dict):
+            out.append({"loc": list(e.get("loc", ())), "msg": str(e.get("msg", ""))[:300],
+                        "type": e.get("type", "value_error")})
+    return out
+
+
+async def _handle_validation(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, RequestValidationError)
+    errors = validation_errors(exc.errors())
+    if wants_html(request):
+        lines = [f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors]  # type: ignore[call-overload]
+        return error_page(request, 422, "the request does not parse", errors=lines)
+    return JSONResponse({"detail": errors}, status_code=422)
+
+
+async def _handle_http(request: Request, exc: Exception) -> Response:
+    assert isinstance(exc, StarletteHTTPException)
+    if exc.status_code >= 400 and wants_html(request):
+        detail = exc.detail if isinstance(exc.detail, str) else ""
+        return error_page(request, exc.status_code, detail, headers=exc.headers)
+    return JSONResponse({"detail": exc.detail}, status_code=exc.status_code,
+                        headers=exc.headers)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -84,12 +126,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         session_cookie=settings.session_cookie,
         max_age=settings.session_max_age_s,
         same_site="lax",
-        https_only=settings.https_only,
+        https_only=settings.cookie_secure,
     )
+    app.add_middleware(GuardMiddleware, settings=settings)
     app.add_exception_handler(StudyAppError, _handle)
-    for module in (auth, experimenters, studies, participants, sessions, trials, ratings,
-                   exports, audit, robot):
+    app.add_exception_handler(RequestValidationError, _handle_validation)
+    app.add_exception_handler(StarletteHTTPException, _handle_http)
+    member_check = [Depends(study_access)]
+    for module in (auth, experimenters, audit):
         app.include_router(module.router)
-    app.include_router(web.router)
+    for module in (studies, participants, sessions, trials, ratings, exports, robot):
+        app.include_router(module.router, dependencies=member_check)
+    app.include_router(web.router, dependencies=member_check)
     web.mount_static(app)
+    app.openapi = lambda: build_openapi(app)  # type: ignore[method-assign]
     return app

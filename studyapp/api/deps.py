@@ -11,10 +11,15 @@
   ``X-CSRF-Token`` header (403 otherwise).
 - :func:`require_role`: ``Depends(require_role(Role.admin))`` -> 403 for other roles.
   Roles: ``admin`` everything; ``experimenter`` everything but accounts; ``observer`` reads.
+- :func:`study_access`: the per-study membership check, added to every study-scoped router
+  in :func:`studyapp.main.create_app`: the study behind the id a route names (path, query or
+  JSON body ``study_id``) must be one the user is a member of (404 otherwise), with a
+  non-observer role for unsafe methods (403), see :mod:`studyapp.services.memberships`.
 """
 
 from __future__ import annotations
 
+import json
 from collections.abc import AsyncIterator, Callable
 from typing import Annotated
 
@@ -23,10 +28,10 @@ from sqlmodel import Session
 
 from studyapp.core.config import Settings
 from studyapp.core.db import Database
-from studyapp.core.security import CSRF_HEADER, session_user_id, verify_csrf
-from studyapp.errors import Forbidden, NotFound, Unauthorized
+from studyapp.core.security import CSRF_HEADER, logout_session, session_login_key, verify_csrf
+from studyapp.errors import Forbidden, Invalid, Unauthorized
 from studyapp.models import Experimenter, Role
-from studyapp.services.experimenters import get_experimenter
+from studyapp.services import accounts, memberships
 
 _SAFE = {"GET", "HEAD", "OPTIONS"}
 
@@ -72,19 +77,22 @@ def signed_in_experimenter(request: Request, database: DatabaseDep) -> Experimen
 
     The one login check of the app: the JSON API (:data:`CurrentExperimenter`, 401) and the
     console (:data:`studyapp.web.deps.CurrentUser`, 303 to ``/login``) both build on it. A
-    cookie naming an unknown or deactivated account is cleared.
+    cookie naming an ended (logged out, revoked, expired) login session or a deactivated
+    account is cleared.
     """
-    uid = session_user_id(request)
-    if uid is None:
-        return None
-    with database.read() as session:
-        try:
-            user: Experimenter | None = get_experimenter(session=session, experimenter_id=uid)
-        except NotFound:
-            user = None
-    if user is None or not user.active:
-        request.session.clear()
-        return None
+    if "user" in request.state._state:
+        cached: Experimenter | None = request.state.user
+        return cached
+    key = session_login_key(request)
+    user: Experimenter | None = None
+    if key is not None:
+        with database.read() as session:
+            user = accounts.resolve_login(
+                session=session, key=key,
+                max_age_s=request.app.state.settings.session_max_age_s)
+        if user is None:
+            request.session.clear()
+    request.state.user = user
     return user
 
 
@@ -120,10 +128,74 @@ Admin = Annotated[Experimenter, Depends(require_role(Role.admin))]
 Reader = CurrentExperimenter
 
 
+def end_login(request: Request, database: Database) -> None:
+    """Logout: end the server-side login session, then clear the cookie (API and console)."""
+    key = session_login_key(request)
+    if key is not None:
+        with database.write() as session:
+            accounts.close_login(session=session, key=key)
+    logout_session(request)
+
+
 def actor_of(user: Experimenter) -> str:
     """The audit-log actor string of an experimenter (JSON API and console alike)."""
     return f"experimenter:{user.username}"
 
 
 def client_ip(request: Request) -> str:
+    """The client address (a trusted proxy's ``X-Forwarded-For`` already applied by
+    :class:`studyapp.core.middleware.GuardMiddleware`)."""
     return request.client.host if request.client else "unknown"
+
+
+#: lists that non-admins must narrow to one study (path -> the query parameter)
+_LISTS_NEEDING_STUDY = {"/api/participants": "study_id", "/api/sessions": "study_id",
+                        "/api/ratings": "session_id"}
+#: participant routes (a rating token, not a login): no membership check
+_PARTICIPANT_PREFIXES = ("/api/p/", "/r/")
+
+
+async def _named_ids(request: Request) -> list[tuple[str, int]]:
+    """The (parameter, id) pairs of the request that name study-scoped rows."""
+    found: list[tuple[str, int]] = []
+    for source in (request.path_params, request.query_params):
+        for name in memberships.ID_PARAMS:
+            raw = source.get(name)
+            if isinstance(raw, str) and raw.isdigit() and len(raw) <= 19:
+                found.append((name, int(raw)))
+    if request.method not in _SAFE and request.headers.get("content-type", "").startswith(
+            "application/json"):
+        try:
+            body = json.loads(await request.body() or b"null")
+        except ValueError:
+            body = None
+        ident = body.get("study_id") if isinstance(body, dict) else None
+        if isinstance(ident, int) and not isinstance(ident, bool) and 0 < ident < 2**63:
+            found.append(("study_id", ident))
+    return found
+
+
+async def check_study_access(request: Request, database: Database,
+                             user: Experimenter) -> None:
+    """Membership check of one request (shared by the JSON API and the console)."""
+    path = request.url.path
+    if path.startswith(_PARTICIPANT_PREFIXES):
+        return
+    named = await _named_ids(request)
+    if (not named and user.role is not Role.admin and request.method in _SAFE
+            and path in _LISTS_NEEDING_STUDY):
+        raise Invalid("required unless you are an admin", field=_LISTS_NEEDING_STUDY[path],
+                      loc=("query",))
+    with database.read() as session:
+        for param, ident in named:
+            key = memberships.study_key_of(session, param, ident)
+            if key is not None:  # a missing row is the route's own 404
+                memberships.check_access(session=session, user=user, study_key=key,
+                                         write=request.method not in _SAFE)
+
+
+async def study_access(request: Request, database: DatabaseDep, user: SignedIn) -> None:
+    """Router dependency: :func:`check_study_access` for a signed-in user (the routes' own
+    dependencies answer 401 without one)."""
+    if user is not None:
+        await check_study_access(request, database, user)

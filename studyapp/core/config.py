@@ -7,11 +7,12 @@ Every field can be set from the environment with the ``CROWDNAV_`` prefix, e.g.
 from __future__ import annotations
 
 import os
+import re
 import secrets
 import sys
 from pathlib import Path
 
-from pydantic import Field, SecretStr, field_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from sqlalchemy.engine import make_url
 
@@ -47,7 +48,29 @@ class Settings(BaseSettings):
     )
     session_max_age_s: int = Field(default=8 * 3600, ge=60)
     session_cookie: str = "crowdnav_session"
-    https_only: bool = Field(default=False, description="mark the session cookie Secure")
+    https_only: bool = Field(
+        default=False, description="mark the session cookie Secure (also implied by TLS "
+        "files or an https public_base_url, see :attr:`cookie_secure`)")
+    public_base_url: str | None = Field(
+        default=None, description="the address participants reach the app at, e.g. "
+        "https://study.lab.example:8443 (participant links and QR codes); default: the "
+        "address of the request")
+    tls_certfile: Path | None = Field(default=None, description="PEM certificate: serve HTTPS")
+    tls_keyfile: Path | None = Field(default=None, description="PEM private key of tls_certfile")
+    trusted_proxies: list[str] = Field(
+        default_factory=list, description="addresses of reverse proxies whose "
+        "X-Forwarded-For / X-Forwarded-Proto headers are believed (none by default)")
+    max_body_bytes: int = Field(
+        default=64 * 1024, ge=1024, description="largest request body accepted (413 above); "
+        "robot telemetry has its own limit, robot_max_body_bytes")
+    robot_max_body_bytes: int = Field(default=8 * 1024 * 1024, ge=1024)
+    audit_key: SecretStr | None = Field(
+        default=None, description="HMAC key of the audit chain; when unset, read from (or "
+        "generated into) audit.key in the data folder (see :func:`studyapp.services.audit"
+        ".resolve_key`)")
+    login_account_max_failures: int = Field(
+        default=20, ge=1, description="failed logins for one account from any address "
+        "within login_window_s that lock the account for login_lockout_s")
     login_max_failures: int = Field(default=5, ge=1)
     login_window_s: float = Field(default=15 * 60, gt=0)
     login_lockout_s: float = Field(default=15 * 60, gt=0)
@@ -78,6 +101,38 @@ class Settings(BaseSettings):
         if len(v.get_secret_value()) < 16:
             raise ValueError("secret_key must be at least 16 characters")
         return v
+
+    @field_validator("public_base_url")
+    @classmethod
+    def _base_url(cls, v: str | None) -> str | None:
+        if v is None or v == "":
+            return None
+        if not re.match(r"^https?://[^/\s?#]+(/[^\s?#]*)?$", v):
+            raise ValueError(f"public_base_url must be http(s)://host[:port][/path], got {v!r}")
+        return v.rstrip("/")
+
+    @model_validator(mode="after")
+    def _tls_pair(self) -> Settings:
+        if (self.tls_certfile is None) != (self.tls_keyfile is None):
+            raise ValueError("tls_certfile and tls_keyfile go together")
+        return self
+
+    @property
+    def tls(self) -> bool:
+        """Whether ``crowdnav serve`` speaks HTTPS itself."""
+        return self.tls_certfile is not None
+
+    @property
+    def cookie_secure(self) -> bool:
+        """Cookies get ``Secure`` whenever the app is reached over HTTPS."""
+        return bool(self.https_only or self.tls
+                    or (self.public_base_url or "").startswith("https://"))
+
+    def data_dir(self) -> Path:
+        """The folder of the SQLite file, else the per-user data folder (audit.key lives
+        here)."""
+        path = self.sqlite_path()
+        return path.parent if path is not None else user_data_dir()
 
     @property
     def is_sqlite(self) -> bool:

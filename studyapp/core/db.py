@@ -68,8 +68,11 @@ def make_engine(db_url: str, *, busy_timeout_ms: int = 5000, echo: bool = False)
 class Database:
     """The app's engine plus session factories (``app.state.database``)."""
 
-    def __init__(self, engine: Engine, *, lock_timeout_s: float = 30.0) -> None:
+    def __init__(self, engine: Engine, *, lock_timeout_s: float = 30.0,
+                 audit_key: bytes | None = None) -> None:
         self.engine = engine
+        # sessions carry the audit chain's HMAC key (studyapp.services.audit.session_key)
+        self._info: dict[str, object] = {"audit_key": audit_key} if audit_key else {}
         self.lock_timeout_s = lock_timeout_s
         self.is_sqlite = engine.dialect.name == "sqlite"
         self._write_engine = engine.execution_options(**{_IMMEDIATE: True})
@@ -86,13 +89,15 @@ class Database:
 
     @classmethod
     def from_settings(cls, settings: Settings) -> Database:
+        from studyapp.core.security import audit_key
+
         return cls(make_engine(settings.db_url, busy_timeout_ms=settings.sqlite_busy_timeout_ms),
-                   lock_timeout_s=settings.write_lock_timeout_s)
+                   lock_timeout_s=settings.write_lock_timeout_s, audit_key=audit_key(settings))
 
     @contextmanager
     def read(self) -> Iterator[Session]:
         """A session for reads (a plain deferred transaction)."""
-        with Session(self.engine, expire_on_commit=False) as s:
+        with Session(self.engine, expire_on_commit=False, info=dict(self._info)) as s:
             yield s
 
     @contextmanager
@@ -134,7 +139,8 @@ class Database:
     def _locked_session(self) -> Iterator[Session]:
         """A write session; releases the (already acquired, SQLite) write lock at the end."""
         try:
-            with Session(self._write_engine, expire_on_commit=False) as s:
+            with Session(self._write_engine, expire_on_commit=False,
+                         info=dict(self._info)) as s:
                 try:
                     yield s
                 except BaseException:

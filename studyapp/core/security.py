@@ -3,9 +3,12 @@
 - Passwords: argon2id (argon2-cffi ``PasswordHasher`` defaults).
 - Participant rating tokens: ``secrets.token_urlsafe(32)``; only ``sha256(token)`` is stored
   and compared with :func:`hmac.compare_digest`.
-- Login sessions: Starlette ``SessionMiddleware`` (itsdangerous-signed cookie, HttpOnly,
-  ``SameSite=Lax``, ``Secure`` when ``settings.https_only``), holding the experimenter id and a
-  per-session CSRF token. See :func:`login_session` / :func:`logout_session`.
+- Login sessions: server-side rows (:class:`~studyapp.models.LoginSession`, see
+  :mod:`studyapp.services.accounts`) named by a random key; the Starlette ``SessionMiddleware``
+  cookie (itsdangerous-signed, HttpOnly, ``SameSite=Lax``, ``Secure`` whenever served over
+  HTTPS: ``settings.cookie_secure``) holds that key and a per-session CSRF token. Logout or an
+  admin's revoke ends the row, so a copied cookie stops working. See :func:`login_session`.
+- The audit chain's HMAC key: :func:`audit_key`.
 - CSRF: :func:`csrf_token` (create or read the session's token) and :func:`verify_csrf`
   (raises :class:`~studyapp.errors.Forbidden` -> 403) for HTML forms; the JSON API also
   accepts the token in the ``X-CSRF-Token`` header for cookie-authenticated writes.
@@ -15,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import os
 import secrets
 from typing import Any
 
@@ -22,6 +26,7 @@ from argon2 import PasswordHasher
 from argon2.exceptions import InvalidHashError, VerificationError, VerifyMismatchError
 from starlette.requests import Request
 
+from studyapp.core.config import Settings
 from studyapp.errors import Forbidden
 
 _hasher = PasswordHasher()
@@ -34,7 +39,7 @@ def _dummy_hash() -> str:
         _dummy["hash"] = _hasher.hash("not-a-real-password-used-for-timing")
     return _dummy["hash"]
 
-SESSION_USER_KEY = "experimenter_id"
+SESSION_KEY_KEY = "login_key"
 SESSION_CSRF_KEY = "csrf"
 CSRF_HEADER = "X-CSRF-Token"
 CSRF_FORM_FIELD = "csrf_token"
@@ -76,21 +81,16 @@ def token_matches(token: str, token_hash: str) -> bool:
 
 
 # --------------------------------------------------------------------------- login session
-def login_session(request: Request, experimenter_id: int) -> None:
-    """Start a fresh login session (drops whatever the cookie held, new CSRF token)."""
+def login_session(request: Request, login_key: str) -> None:
+    """Start a fresh cookie session for ``login_key`` (drops whatever the cookie held, new
+    CSRF token)."""
     request.session.clear()
-    request.session[SESSION_USER_KEY] = int(experimenter_id)
+    request.session[SESSION_KEY_KEY] = login_key
     request.session[SESSION_CSRF_KEY] = secrets.token_urlsafe(32)
 
 
 def logout_session(request: Request) -> None:
     request.session.clear()
-
-
-def session_user_id(request: Request) -> int | None:
-    """The logged-in experimenter id from the session cookie, if any."""
-    value: Any = request.session.get(SESSION_USER_KEY) if "session" in request.scope else None
-    return int(value) if isinstance(value, int) else None
 
 
 # --------------------------------------------------------------------------- CSRF
@@ -112,3 +112,41 @@ def verify_csrf(request: Request, form_token: str | None) -> None:
         or not hmac.compare_digest(expected.encode(), form_token.encode())
     ):
         raise Forbidden("CSRF token missing or wrong; reload the page and try again")
+
+
+def new_login_key() -> str:
+    """A fresh server-side login-session key (the cookie holds it; the database its hash)."""
+    return secrets.token_urlsafe(32)
+
+
+def session_login_key(request: Request) -> str | None:
+    """The login-session key of the request's cookie, if any."""
+    value: Any = request.session.get(SESSION_KEY_KEY) if "session" in request.scope else None
+    return value if isinstance(value, str) and value else None
+
+
+# --------------------------------------------------------------------------- audit key
+AUDIT_KEY_FILE = "audit.key"
+
+
+def audit_key(settings: Settings) -> bytes:
+    """The HMAC key of the audit chain: ``settings.audit_key``, else the contents of
+    ``<data folder>/audit.key``, which is generated (32 random bytes, hex, mode 0600) on first
+    use. Keep the file with the database: without it old rows no longer verify."""
+    if settings.audit_key is not None:
+        return settings.audit_key.get_secret_value().encode("utf-8")
+    path = settings.data_dir() / AUDIT_KEY_FILE
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(secrets.token_hex(32) + "\n")
+    key = path.read_text().strip()
+    if len(key) < 32:
+        raise ValueError(f"{path}: the audit key must be at least 32 characters")
+    return key.encode("utf-8")
+
+
+def audit_key_for_url(db_url: str) -> bytes:
+    """:func:`audit_key` for a database URL (``CROWDNAV_AUDIT_KEY`` from the environment)."""
+    return audit_key(Settings(db_url=db_url))

@@ -1,11 +1,21 @@
-"""Audit log: append-only, hash-chained.
+"""Audit log: append-only, hash-chained, keyed.
 
-Each row's ``hash`` is ``sha256(canonical_json(row) + prev_hash)`` where ``canonical_json``
+Each row's ``hash`` is ``HMAC-SHA256(key, canonical_json(row) + prev_hash)`` (hex), the key
+being the server's audit key (:func:`studyapp.core.security.audit_key`: the ``audit_key``
+setting, else ``audit.key`` in the data folder, generated on first start). ``canonical_json``
 covers every column except ``hash`` (``id``, ``at`` as ISO-8601 UTC with microseconds,
 ``utc_offset_min``, ``actor``, ``entity``, ``entity_id``, ``field``, ``old``, ``new``,
-``reason``, ``prev_hash``) serialised with sorted keys and no spaces; the first row's
-``prev_hash`` is 64 zeros. Editing, deleting or reordering any row breaks the chain at that
-row, which :func:`verify_chain` reports.
+``reason``, ``prev_hash``, ``keyed``) serialised with sorted keys and no spaces; the first
+row's ``prev_hash`` is 64 zeros. Rows written before migration 0004 carry ``keyed = false``
+and a plain ``sha256`` (their canonical JSON has no ``keyed``); they may only precede keyed
+rows, and the first keyed row's HMAC pins them. Without the key nobody can write a row that
+verifies, so editing, deleting or reordering any row breaks the chain at that row.
+
+Values: a trial's ``outcome`` row holds the outcome itself; a rating's ``value`` row holds a
+:func:`seal` of the value (an HMAC of entity, id and value, so the log keeps no personal data
+that a withdrawal must delete). :func:`verify_chain` checks every stored rating and trial
+outcome against its latest audited value, and, given an exported :class:`AuditHead`, that the
+chain still reaches that head (a deleted tail is detected).
 
 :func:`append` does not commit: it joins the caller's transaction, so a change and its audit
 rows are stored together or not at all.
@@ -15,13 +25,23 @@ from __future__ import annotations
 
 import datetime as dt
 import hashlib
+import hmac
 import json
 from typing import Any
 
-from sqlalchemy import insert
+from sqlalchemy import func, insert
 from sqlmodel import Session, col, select
 
-from studyapp.models import AuditLog, AuditVerification, local_utc_offset_min, utcnow
+from studyapp.core.security import audit_key_for_url
+from studyapp.models import (
+    AuditHead,
+    AuditLog,
+    AuditVerification,
+    Rating,
+    Trial,
+    local_utc_offset_min,
+    utcnow,
+)
 
 GENESIS_HASH = "0" * 64
 _LAST = select(AuditLog.id, AuditLog.hash).order_by(col(AuditLog.id).desc()).limit(1) \
@@ -44,6 +64,17 @@ def _iso(at: dt.datetime) -> str:
 
 _HASHED = ("id", "at", "utc_offset_min", "actor", "entity", "entity_id", "field", "old", "new",
            "reason", "prev_hash")
+AUDIT_KEY_INFO = "audit_key"  # Session.info entry holding the key (set by Database)
+
+
+def session_key(session: Session) -> bytes:
+    """The audit key of ``session`` (``session.info``, else resolved from its database URL)."""
+    key = session.info.get(AUDIT_KEY_INFO)
+    if not isinstance(key, bytes):
+        bind = session.get_bind()
+        key = audit_key_for_url(bind.engine.url.render_as_string(hide_password=False))
+        session.info[AUDIT_KEY_INFO] = key
+    return key
 
 
 def canonical_json(entry: AuditLog | dict[str, Any]) -> str:
@@ -51,12 +82,31 @@ def canonical_json(entry: AuditLog | dict[str, Any]) -> str:
     row = entry if isinstance(entry, dict) else entry.model_dump()
     payload = {k: row[k] for k in _HASHED}
     payload["at"] = _iso(row["at"])
+    if row.get("keyed"):
+        payload["keyed"] = True
     return json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
 
 
-def compute_hash(entry: AuditLog | dict[str, Any]) -> str:
-    prev = entry["prev_hash"] if isinstance(entry, dict) else entry.prev_hash
-    return hashlib.sha256((canonical_json(entry) + prev).encode("utf-8")).hexdigest()
+def compute_hash(entry: AuditLog | dict[str, Any], key: bytes | None = None) -> str:
+    """The row's hash: HMAC-SHA256 with ``key`` for keyed rows, sha256 for legacy rows."""
+    row = entry if isinstance(entry, dict) else entry.model_dump()
+    data = (canonical_json(row) + row["prev_hash"]).encode("utf-8")
+    if row.get("keyed"):
+        if key is None:
+            raise ValueError("a keyed audit row needs the audit key")
+        return hmac.new(key, data, hashlib.sha256).hexdigest()
+    return hashlib.sha256(data).hexdigest()
+
+
+def seal(key: bytes, *, entity: str, entity_id: object, value: Any) -> str:
+    """``hmac:<32 hex>``: the audited form of a value the log must not hold in the clear."""
+    msg = f"{entity}:{entity_id}:{encode_value(value)}".encode()
+    return "hmac:" + hmac.new(key, msg, hashlib.sha256).hexdigest()[:32]
+
+
+def seal_value(*, session: Session, entity: str, entity_id: object, value: Any) -> str:
+    """:func:`seal` with the session's key."""
+    return seal(session_key(session), entity=entity, entity_id=entity_id, value=value)
 
 
 def append(
@@ -90,29 +140,85 @@ def append(
         "new": encode_value(new),
         "reason": reason,
         "prev_hash": last_hash,
+        "keyed": True,
     }
-    row["hash"] = compute_hash(row)
+    row["hash"] = compute_hash(row, session_key(session))
     session.execute(_INSERT, row)
     return int(row["id"])
 
 
-def verify_chain(*, session: Session) -> AuditVerification:
-    """Walk the log in id order; report the first row whose link or hash is wrong."""
+def head(*, session: Session) -> AuditHead:
+    """The chain's last row (id, hash) and row count, to keep outside the database."""
+    last = session.exec(select(AuditLog).order_by(col(AuditLog.id).desc()).limit(1)).first()
+    if last is None:
+        return AuditHead(rows=0, last_id=0, head_hash=GENESIS_HASH)
+    rows = session.exec(select(func.count()).select_from(AuditLog)).one()
+    return AuditHead(rows=int(rows), last_id=last.id or 0, head_hash=last.hash, at=last.at)
+
+
+def _chain_problem(entry: AuditLog, prev_id: int, prev_hash: str, seen_keyed: bool,
+                   key: bytes) -> str | None:
+    if entry.id != prev_id + 1:
+        return f"id {entry.id} follows {prev_id}: a row is missing"
+    if entry.prev_hash != prev_hash:
+        return "prev_hash does not match the previous row's hash"
+    if seen_keyed and not entry.keyed:
+        return "an unkeyed row after keyed rows"
+    if not hmac.compare_digest(compute_hash(entry, key), entry.hash):
+        return "hash does not match the row's contents (or the audit key is not this server's)"
+    return None
+
+
+def _value_problems(*, session: Session, key: bytes,
+                    latest: dict[tuple[str, str, str], AuditLog]) -> str | None:
+    """The first stored rating value or trial outcome that differs from its audited value."""
+    for rating in session.exec(select(Rating).order_by(col(Rating.id))):
+        entry = latest.get(("rating", str(rating.id), "value"))
+        if entry is None:
+            return f"rating {rating.id} has no audit row"
+        if entry.keyed and entry.new != seal(key, entity="rating", entity_id=rating.id,
+                                             value=rating.value):
+            return f"rating {rating.id}: stored value differs from the audited value"
+    for trial in session.exec(select(Trial).order_by(col(Trial.id))):
+        entry = latest.get(("trial", str(trial.id), "outcome"))
+        stored = encode_value(trial.outcome)
+        audited = entry.new if entry is not None else None
+        if stored != audited:
+            return f"trial {trial.id}: stored outcome {stored} differs from the audited {audited}"
+    return None
+
+
+def verify_chain(*, session: Session, expected_head: AuditHead | None = None,
+                 key: bytes | None = None) -> AuditVerification:
+    """Walk the log in id order; report the first row whose link or hash is wrong, then any
+    rating value or trial outcome that differs from its audited value, then whether the
+    chain still holds ``expected_head`` (an exported head: a shorter chain lost its tail)."""
+    key = key if key is not None else session_key(session)
     rows = 0
-    prev_hash = GENESIS_HASH
-    prev_id = 0
+    prev_hash, prev_id, seen_keyed = GENESIS_HASH, 0, False
+    latest: dict[tuple[str, str, str], AuditLog] = {}
+    hashes: dict[int, str] = {}
     for entry in session.exec(select(AuditLog).order_by(col(AuditLog.id))):
         rows += 1
-        problem = None
-        if entry.id != prev_id + 1:
-            problem = f"id {entry.id} follows {prev_id}: a row is missing"
-        elif entry.prev_hash != prev_hash:
-            problem = "prev_hash does not match the previous row's hash"
-        elif compute_hash(entry) != entry.hash:
-            problem = "hash does not match the row's contents"
+        problem = _chain_problem(entry, prev_id, prev_hash, seen_keyed, key)
         if problem:
             return AuditVerification(ok=False, rows=rows, first_broken_id=entry.id, problem=problem)
-        prev_hash, prev_id = entry.hash, entry.id or 0
+        latest[(entry.entity, entry.entity_id, entry.field)] = entry
+        prev_hash, prev_id, seen_keyed = entry.hash, entry.id or 0, seen_keyed or entry.keyed
+        if expected_head is not None and entry.id == expected_head.last_id:
+            hashes[prev_id] = entry.hash
+    problem = _value_problems(session=session, key=key, latest=latest)
+    if problem:
+        return AuditVerification(ok=False, rows=rows, problem=problem)
+    if expected_head is not None and expected_head.last_id > 0:
+        got = hashes.get(expected_head.last_id)
+        if got is None:
+            return AuditVerification(ok=False, rows=rows, problem=(
+                f"the exported head is row {expected_head.last_id} but the log ends at row "
+                f"{prev_id}: its tail was deleted"))
+        if got != expected_head.head_hash:
+            return AuditVerification(ok=False, rows=rows, first_broken_id=expected_head.last_id,
+                                     problem="row of the exported head has another hash now")
     return AuditVerification(ok=True, rows=rows)
 
 

@@ -3,14 +3,20 @@
 Throttling: each failed login for (username, client address) is stored; when the most recent
 ``settings.login_max_failures`` failures fall within ``settings.login_window_s``, that pair is
 locked until ``settings.login_lockout_s`` after the last of them (:class:`LoginLocked`, 429),
-even for the right password. A successful login clears the pair's failures.
+even for the right password. The account alone is throttled the same way with
+``settings.login_account_max_failures`` failures from any address (so rotating addresses does
+not help a guesser). A successful login clears the pair's failures.
+
+The last active admin can be neither demoted nor deactivated (409); deactivating an account
+revokes its login sessions.
 """
 
 from __future__ import annotations
 
 import datetime as dt
+from typing import Any
 
-from sqlalchemy import delete
+from sqlalchemy import delete, func
 from sqlalchemy.exc import IntegrityError
 from sqlmodel import Session, col, select
 
@@ -22,9 +28,10 @@ from studyapp.models import (
     ExperimenterCreate,
     ExperimenterUpdate,
     LoginAttempt,
+    Role,
     utcnow,
 )
-from studyapp.services import audit
+from studyapp.services import accounts, audit
 from studyapp.services.common import get_or_404, set_audited
 
 
@@ -58,10 +65,25 @@ def list_experimenters(*, session: Session) -> list[Experimenter]:
     return list(session.exec(select(Experimenter).order_by(col(Experimenter.id))))
 
 
+def _is_last_admin(session: Session, user: Experimenter) -> bool:
+    if user.role is not Role.admin or not user.active:
+        return False
+    admins = session.exec(select(func.count()).select_from(Experimenter).where(
+        Experimenter.role == Role.admin, col(Experimenter.active).is_(True))).one()
+    return int(admins) <= 1
+
+
 def update_experimenter(
     *, session: Session, experimenter_id: int, data: ExperimenterUpdate, actor: str
 ) -> Experimenter:
+    """Change role, active flag or password (audited); 409 for the last active admin's
+    demotion or deactivation."""
     user = get_experimenter(session=session, experimenter_id=experimenter_id)
+    demotes = data.role is not None and data.role is not Role.admin
+    if (demotes or data.active is False) and _is_last_admin(session, user):
+        raise Conflict(f"{user.username} is the last active admin: make another admin first")
+    if data.active is False:
+        accounts.revoke_all(session=session, experimenter_id=user.id or 0)
     for name in ("role", "active"):
         value = getattr(data, name)
         if value is not None:
@@ -78,15 +100,18 @@ def update_experimenter(
 def _lock_remaining_s(
     *, session: Session, settings: Settings, username: str, client_ip: str, now: dt.datetime
 ) -> float:
-    n = settings.login_max_failures
-    recent = list(
-        session.exec(
-            select(LoginAttempt.at)
-            .where(LoginAttempt.username == username, LoginAttempt.client_ip == client_ip)
-            .order_by(col(LoginAttempt.at).desc())
-            .limit(n)
-        )
-    )
+    """Seconds left of the longer lock: the (account, address) pair's or the account's."""
+    pair = _remaining(session, settings, now, settings.login_max_failures,
+                      LoginAttempt.username == username, LoginAttempt.client_ip == client_ip)
+    account = _remaining(session, settings, now, settings.login_account_max_failures,
+                         LoginAttempt.username == username)
+    return max(pair, account)
+
+
+def _remaining(session: Session, settings: Settings, now: dt.datetime, n: int,
+               *where: Any) -> float:
+    recent = list(session.exec(
+        select(LoginAttempt.at).where(*where).order_by(col(LoginAttempt.at).desc()).limit(n)))
     if len(recent) < n:
         return 0.0
     last, first = recent[0], recent[-1]

@@ -22,7 +22,7 @@ from studyapp.models import (
     local_utc_offset_min,
     utcnow,
 )
-from studyapp.services import audit
+from studyapp.services import audit, memberships
 from studyapp.services.common import get_or_404
 
 
@@ -32,8 +32,10 @@ def to_public(study: Study) -> StudyPublic:
     )
 
 
-def create_study(*, session: Session, data: StudyCreate, actor: str) -> Study:
-    """A new study (version 1) with a fresh ``key``."""
+def create_study(*, session: Session, data: StudyCreate, actor: str,
+                 owner_id: int | None = None) -> Study:
+    """A new study (version 1) with a fresh ``key``; ``owner_id`` becomes its owner
+    (:mod:`studyapp.services.memberships`)."""
     now = utcnow()
     study = Study(
         key=uuid.uuid4().hex[:12],
@@ -49,6 +51,8 @@ def create_study(*, session: Session, data: StudyCreate, actor: str) -> Study:
     audit.append(session=session, actor=actor, entity="study", entity_id=study.id, field="*",
                  new={"name": study.name, "key": study.key, "version": 1,
                       "protocol": study.protocol})
+    if owner_id is not None:
+        memberships.add_owner(session=session, study_key=study.key, experimenter_id=owner_id)
     session.commit()
     return study
 
@@ -66,9 +70,14 @@ def latest_version(*, session: Session, key: str) -> Study:
     return study
 
 
-def list_studies(*, session: Session, latest_only: bool = True) -> list[Study]:
-    """All studies by id; with ``latest_only`` one row (the newest version) per key."""
-    rows = list(session.exec(select(Study).order_by(col(Study.key), col(Study.version))))
+def list_studies(*, session: Session, latest_only: bool = True,
+                 keys: set[str] | None = None) -> list[Study]:
+    """All studies by id; with ``latest_only`` one row (the newest version) per key; only
+    those with a key in ``keys`` unless it is None (:func:`memberships.visible_keys`)."""
+    q = select(Study)
+    if keys is not None:
+        q = q.where(col(Study.key).in_(keys))
+    rows = list(session.exec(q.order_by(col(Study.key), col(Study.version))))
     if latest_only:
         newest: dict[str, Study] = {}
         for r in rows:

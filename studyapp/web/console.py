@@ -13,11 +13,14 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
-from studyapp.core.security import csrf_token, login_session, logout_session
+from studyapp.core.security import csrf_token, login_session
 from studyapp.errors import LoginLocked, Unauthorized
+from studyapp.api.deps import client_ip as client_ip_of
+from studyapp.services import accounts as accounts_svc
 from studyapp.services import experimenters as experimenters_svc
+from studyapp.services import memberships
 from studyapp.web import views
-from studyapp.web.deps import CheckedForm, CurrentUser, DatabaseDep, safe_next
+from studyapp.web.deps import CheckedForm, CurrentUser, DatabaseDep, end_login, safe_next
 from studyapp.web.forms import text
 from studyapp.web.pages import DashboardPage, LoginPage
 from studyapp.web.participants import router as participants_router
@@ -44,7 +47,7 @@ def login(request: Request, database: DatabaseDep, form: CheckedForm) -> Respons
     username = text(form, "username")
     password = form.get("password")
     next_url = safe_next(text(form, "next"))
-    client_ip = request.client.host if request.client else "unknown"
+    client_ip = client_ip_of(request)
     try:
         with database.write() as session:
             user = experimenters_svc.authenticate(
@@ -54,6 +57,9 @@ def login(request: Request, database: DatabaseDep, form: CheckedForm) -> Respons
                 password=password if isinstance(password, str) else "",
                 client_ip=client_ip,
             )
+            key = accounts_svc.open_login(session=session, experimenter_id=user.id or 0,
+                                          client_ip=client_ip,
+                                          user_agent=request.headers.get("user-agent", ""))
     except (Unauthorized, LoginLocked) as exc:
         page = LoginPage(
             csrf_token=csrf_token(request), next_url=next_url, username=username,
@@ -63,20 +69,22 @@ def login(request: Request, database: DatabaseDep, form: CheckedForm) -> Respons
         if isinstance(exc, LoginLocked):
             resp.headers["Retry-After"] = str(int(exc.retry_after_s) + 1)
         return resp
-    login_session(request, user.id or 0)
+    login_session(request, key)
     return see_other(next_url)
 
 
 @router.post("/logout")
-def logout(request: Request, user: CurrentUser, form: CheckedForm) -> RedirectResponse:
-    logout_session(request)
+def logout(request: Request, user: CurrentUser, form: CheckedForm,
+           database: DatabaseDep) -> RedirectResponse:
+    end_login(request, database)
     return see_other("/login")
 
 
 @router.get("/console", response_class=HTMLResponse)
 def dashboard(request: Request, user: CurrentUser, database: DatabaseDep) -> HTMLResponse:
     with database.read() as session:
-        rows = views.study_rows(session=session)
+        rows = views.study_rows(session=session,
+                                keys=memberships.visible_keys(session=session, user=user))
     return render(
         request, DashboardPage(user=user.username, csrf_token=csrf_token(request), studies=rows)
     )

@@ -18,13 +18,14 @@ from urllib.parse import quote
 from fastapi import Depends, HTTPException, Request
 from starlette.datastructures import FormData
 
-from studyapp.api.deps import DatabaseDep, SignedIn, actor_of
+from studyapp.api.deps import DatabaseDep, SignedIn, actor_of, end_login
 from studyapp.core.security import csrf_token, verify_csrf
 from studyapp.errors import Forbidden
 from studyapp.models import Experimenter, Role
 
 __all__ = ["CheckedForm", "CurrentUser", "CurrentWriter", "DatabaseDep", "actor",
-           "checked_form", "current_user", "current_writer", "page_csrf", "safe_next"]
+           "checked_form", "current_user", "current_writer", "end_login", "page_csrf",
+           "safe_next"]
 
 
 def _login_redirect(request: Request) -> HTTPException:

@@ -32,6 +32,8 @@ def render(
         context["csrf_token"] = page.csrf_token
     elif hasattr(page, "csrf_token"):
         context["csrf_token"] = page.csrf_token
+    if "user" not in context and getattr(page, "user", None):
+        context["user"] = page.user
     response = templates.TemplateResponse(
         request, template or page.template, context, status_code=status_code
     )

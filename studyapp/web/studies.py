@@ -40,7 +40,8 @@ def study_create(request: Request, user: CurrentWriter, database: DatabaseDep,
     try:
         data = parse_study_create(form)
         with database.write() as session:
-            study = studies_svc.create_study(session=session, data=data, actor=actor(user))
+            study = studies_svc.create_study(session=session, data=data, actor=actor(user),
+                                             owner_id=user.id)
     except (FormError, Invalid) as exc:
         page = StudyFormPage(
             user=user.username, csrf_token=csrf_token(request), study_id=None,

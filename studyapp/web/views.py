@@ -225,9 +225,10 @@ def export_links(study: Study) -> list[ExportLink]:
     ]
 
 
-def study_rows(*, session: Session) -> list[StudyRow]:
+def study_rows(*, session: Session, keys: set[str] | None = None) -> list[StudyRow]:
+    """The dashboard's rows: the studies with a key in ``keys`` (all when None)."""
     out = []
-    for st in studies_svc.list_studies(session=session):
+    for st in studies_svc.list_studies(session=session, keys=keys):
         sessions = session_rows(session=session, study=st)
         out.append(
             StudyRow(

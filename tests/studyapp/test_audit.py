@@ -3,20 +3,22 @@
 from __future__ import annotations
 
 import hashlib
+import hmac
 import json
 import sqlite3
 from pathlib import Path
 
 import pytest
 
+from studyapp.core.config import Settings
 from studyapp.core.db import Database
 from studyapp.models import AuditLog
 from studyapp.services import audit
 from tests.factories import Seeded
 
 
-def test_chain_verifies_and_hash_is_sha256_of_canonical_json(
-    seeded: Seeded, database: Database
+def test_chain_verifies_and_hash_is_hmac_of_canonical_json(
+    seeded: Seeded, database: Database, settings: Settings
 ) -> None:
     with database.read() as s:
         result = audit.verify_chain(session=s)
@@ -29,10 +31,13 @@ def test_chain_verifies_and_hash_is_sha256_of_canonical_json(
         "id": 1, "at": first.at.isoformat(timespec="microseconds"),
         "utc_offset_min": first.utc_offset_min, "actor": first.actor, "entity": "study",
         "entity_id": first.entity_id, "field": "*", "old": None, "new": first.new,
-        "reason": first.reason, "prev_hash": "0" * 64,
+        "reason": first.reason, "prev_hash": "0" * 64, "keyed": True,
     }
     text = json.dumps(payload, sort_keys=True, separators=(",", ":"), ensure_ascii=False)
-    assert first.hash == hashlib.sha256((text + "0" * 64).encode()).hexdigest()
+    key = (settings.data_dir() / "audit.key").read_text().strip().encode()
+    assert first.keyed
+    assert first.hash == hmac.new(key, (text + "0" * 64).encode(), hashlib.sha256).hexdigest()
+    assert first.hash != hashlib.sha256((text + "0" * 64).encode()).hexdigest()
 
 
 def test_every_change_is_audited(seeded: Seeded, database: Database) -> None:

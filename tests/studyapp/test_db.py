@@ -73,11 +73,11 @@ def test_upgrade_from_empty_gives_all_tables(tmp_path: Path) -> None:
     url = sqlite_url(tmp_path / "new.sqlite")
     migrate.upgrade(url)
     engine = make_engine(url)
-    assert migrate.current_revision(engine) == migrate.head_revision() == "0003"
+    assert migrate.current_revision(engine) == migrate.head_revision()
     tables = set(inspect(engine).get_table_names())
     assert {"study", "experimenter", "participant", "study_session", "session_group",
-            "group_member", "block", "trial", "rating", "audit_log",
-            "alembic_version"} <= tables
+            "group_member", "block", "trial", "rating", "audit_log", "study_member",
+            "login_session", "alembic_version"} <= tables
     engine.dispose()
 
 

@@ -7,21 +7,24 @@ from fastapi import APIRouter
 from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
 from studyapp.models import BalancePublic, StudyCreate, StudyPublic, StudyUpdate
 from studyapp.services import sessions as session_svc
+from studyapp.services import memberships
 from studyapp.services import studies as svc
 
 router = APIRouter(prefix="/api/studies", tags=["studies"])
 
 
 @router.get("")
-def list_studies(session: SessionDep, _user: Reader,
+def list_studies(session: SessionDep, user: Reader,
                  all_versions: bool = False) -> list[StudyPublic]:
+    keys = memberships.visible_keys(session=session, user=user)
     return [svc.to_public(s) for s in svc.list_studies(session=session,
-                                                       latest_only=not all_versions)]
+                                                       latest_only=not all_versions, keys=keys)]
 
 
 @router.post("", status_code=201)
 def create_study(body: StudyCreate, session: SessionDep, user: Writer) -> StudyPublic:
-    return svc.to_public(svc.create_study(session=session, data=body, actor=actor_of(user)))
+    return svc.to_public(svc.create_study(session=session, data=body, actor=actor_of(user),
+                                          owner_id=user.id))
 
 
 @router.get("/{study_id}")

@@ -1,0 +1,101 @@
+"""The OpenAPI document of the JSON API: FastAPI's, completed with what the server enforces.
+
+- Security schemes: ``cookieAuth`` (the login cookie), ``csrfHeader`` (``X-CSRF-Token``,
+  required with the cookie on POST/PUT/PATCH/DELETE) and ``robotBearer`` (the study's robot
+  token, for the agent's telemetry); each operation names the ones it needs.
+- Statuses: every operation lists what the shared layers can answer besides its own: 401/403
+  (login, role, CSRF, membership), 404 (an id in the path), 409 (writes), 413 (body over the
+  limit), 422 (validation), 429 (login throttling), 503 (database busy).
+- Integer ids: ``minimum 0, maximum 2**63 - 1`` (:data:`studyapp.core.middleware.MAX_ID`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from studyapp.core.middleware import MAX_ID
+
+_UNSAFE = {"post", "put", "patch", "delete"}
+_ERROR = {"type": "object", "properties": {"detail": {}}, "required": ["detail"]}
+_PUBLIC = ("/api/p/", "/api/codebook", "/api/auth/login")
+_BEARER = ("/api/robot/telemetry",)
+_TEXT = {
+    401: "Not logged in (or the robot token is wrong)",
+    403: "Not allowed: role, study membership or CSRF token",
+    404: "Not found, or not visible to you",
+    409: "Conflicts with the stored state",
+    413: "Request body over the limit",
+    422: "Validation error (the body names the field)",
+    429: "Too many failed logins",
+    503: "Database busy: retry",
+}
+
+
+def _statuses(path: str, method: str, op: dict[str, Any]) -> list[int]:
+    codes = [422]
+    if not path.startswith(_PUBLIC):
+        codes += [401, 403]
+    if "{" in path or any(p.get("in") == "query" and p["name"].endswith("_id")
+                          for p in op.get("parameters", [])):
+        codes += [404]
+    if method in _UNSAFE:
+        codes += [409, 413, 503]
+    if path == "/api/auth/login":
+        codes += [401, 429]
+    return codes
+
+
+def _bound_ints(op: dict[str, Any]) -> None:
+    for param in op.get("parameters", []):
+        schema = param.get("schema", {})
+        for option in [schema, *schema.get("anyOf", [])]:
+            if option.get("type") == "integer":
+                option.setdefault("maximum", MAX_ID)
+                if param.get("in") == "path":
+                    option.setdefault("minimum", 0)
+
+
+def build_openapi(app: FastAPI) -> dict[str, Any]:
+    """The app's OpenAPI document (built once, then cached on ``app.openapi_schema``)."""
+    if app.openapi_schema:
+        return app.openapi_schema
+    doc = get_openapi(title=app.title, version=app.version, summary=app.summary,
+                      routes=app.routes)
+    cookie = app.state.settings.session_cookie
+    components = doc.setdefault("components", {})
+    components["securitySchemes"] = {
+        "cookieAuth": {"type": "apiKey", "in": "cookie", "name": cookie,
+                       "description": "the login session (POST /api/auth/login)"},
+        "csrfHeader": {"type": "apiKey", "in": "header", "name": "X-CSRF-Token",
+                       "description": "the csrf_token of the login answer; writes only"},
+        "robotBearer": {"type": "http", "scheme": "bearer",
+                        "description": "the study's robot token (agent telemetry)"},
+    }
+    components.setdefault("schemas", {})["Error"] = _ERROR
+    for path, item in doc.get("paths", {}).items():
+        for method, op in item.items():
+            if method not in _UNSAFE | {"get"}:
+                continue
+            if path.startswith(_BEARER):
+                op["security"] = [{"robotBearer": []}]
+            elif path.startswith(_PUBLIC):
+                op["security"] = []
+            elif method in _UNSAFE:
+                op["security"] = [{"cookieAuth": [], "csrfHeader": []}]
+            else:
+                op["security"] = [{"cookieAuth": []}]
+            responses = op.setdefault("responses", {})
+            for code in _statuses(path, method, op):
+                responses.setdefault(str(code), {
+                    "description": _TEXT[code],
+                    "content": {"application/json": {
+                        "schema": {"$ref": "#/components/schemas/Error"}}}})
+            if "422" in responses:  # FastAPI's own 422 schema lists "input": ours never does
+                responses["422"]["content"] = {"application/json": {
+                    "schema": {"$ref": "#/components/schemas/Error"}}}
+            _bound_ints(op)
+    app.openapi_schema = doc
+    return doc

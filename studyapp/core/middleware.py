@@ -1,0 +1,164 @@
+"""The app's outer ASGI layer (one pass per request, before routing): field-deployment guards.
+
+- Proxies: ``X-Forwarded-For`` / ``X-Forwarded-Proto`` are believed only when the direct peer
+  is in ``settings.trusted_proxies``; the client becomes the right-most forwarded address that
+  is not itself a trusted proxy. Everything else (login throttling, audit) reads
+  ``request.client`` and so sees the same address.
+- Ids: a path segment of digits above ``2**63 - 1`` (the largest SQLite/PostgreSQL integer)
+  answers 404 before a route could overflow the database driver.
+- Body size: a body above ``settings.max_body_bytes`` (``robot_max_body_bytes`` for the
+  agent's telemetry and bag uploads under ``/api/robot`` and ``.../bag``) answers 413, by
+  ``Content-Length`` or while streaming.
+- Headers: ``Content-Security-Policy`` (same-origin scripts, styles, images; no framing),
+  ``X-Frame-Options: DENY``, ``Referrer-Policy: same-origin``, ``X-Content-Type-Options``,
+  and ``Strict-Transport-Security`` when the request came over HTTPS.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+from collections.abc import Awaitable, Callable, MutableMapping
+from typing import Any
+
+from studyapp.core.config import Settings
+
+Scope = MutableMapping[str, Any]
+Message = MutableMapping[str, Any]
+Receive = Callable[[], Awaitable[Message]]
+Send = Callable[[Message], Awaitable[None]]
+ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
+
+MAX_ID = 2**63 - 1
+CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; style-src-attr 'unsafe-inline'; "
+       "img-src 'self' data:; "
+       "connect-src 'self'; frame-ancestors 'none'; base-uri 'self'; form-action 'self'; "
+       "object-src 'none'")
+_HEADERS = [
+    (b"content-security-policy", CSP.encode()),
+    (b"x-frame-options", b"DENY"),
+    (b"referrer-policy", b"same-origin"),
+    (b"x-content-type-options", b"nosniff"),
+]
+#: the API docs page loads its script and styles from a CDN (FastAPI's default)
+_DOCS_CSP = (b"default-src 'self'; script-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; "
+             b"style-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; img-src 'self' data: "
+             b"https://fastapi.tiangolo.com; frame-ancestors 'none'")
+
+
+class BodyTooLarge(Exception):  # noqa: N818
+    """Raised inside ``receive`` when a streamed body passes the limit."""
+
+
+def oversized_id(path: str) -> bool:
+    """Whether a segment of ``path`` is a decimal number above :data:`MAX_ID`."""
+    return any(seg.isdigit() and (len(seg) > 19 or int(seg) > MAX_ID)
+               for seg in path.split("/"))
+
+
+def _in(address: str, networks: list[ipaddress.IPv4Network | ipaddress.IPv6Network]) -> bool:
+    try:
+        ip = ipaddress.ip_address(address)
+    except ValueError:
+        return False
+    return any(ip in net for net in networks)
+
+
+class GuardMiddleware:
+    """The guards above, configured once from ``settings``."""
+
+    def __init__(self, app: ASGIApp, settings: Settings) -> None:
+        self.app = app
+        self.max_body = settings.max_body_bytes
+        self.robot_max_body = settings.robot_max_body_bytes
+        self.proxies = [ipaddress.ip_network(p, strict=False) for p in settings.trusted_proxies]
+
+    def _body_limit(self, path: str) -> int:
+        if path.startswith("/api/robot/") or path.endswith("/bag"):
+            return self.robot_max_body
+        return self.max_body
+
+    def _unproxy(self, scope: Scope) -> None:
+        client = scope.get("client")
+        if not self.proxies or not client or not _in(client[0], self.proxies):
+            return
+        headers = {k.lower(): v.decode("latin-1") for k, v in scope["headers"]}
+        hops = [h.strip() for h in headers.get(b"x-forwarded-for", "").split(",") if h.strip()]
+        for hop in reversed(hops):
+            if not _in(hop, self.proxies):
+                scope["client"] = (hop, 0)
+                break
+        proto = headers.get(b"x-forwarded-proto", "").strip().lower()
+        if proto in ("http", "https"):
+            scope["scheme"] = proto
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        self._unproxy(scope)
+        path: str = scope["path"]
+        https = scope.get("scheme") == "https"
+        docs = path in ("/docs", "/redoc")
+
+        async def send_with_headers(message: Message) -> None:
+            if message["type"] == "http.response.start":
+                headers = list(message.get("headers", []))
+                present = {k.lower() for k, _ in headers}
+                for name, value in _HEADERS:
+                    if name not in present:
+                        headers.append((name, _DOCS_CSP if docs and name ==
+                                        b"content-security-policy" else value))
+                if https:
+                    headers.append((b"strict-transport-security", b"max-age=31536000"))
+                message["headers"] = headers
+            await send(message)
+
+        if oversized_id(path):
+            await _plain(send_with_headers, 404, path, "no such id (ids are at most 2**63 - 1)")
+            return
+        limit = self._body_limit(path)
+        for key, value in scope["headers"]:
+            if key.lower() == b"content-length" and value.isdigit() and int(value) > limit:
+                await _plain(send_with_headers, 413, path,
+                             f"request body over the limit of {limit} bytes")
+                return
+        seen = 0
+
+        async def counted() -> Message:
+            nonlocal seen
+            message = await receive()
+            if message["type"] == "http.request":
+                seen += len(message.get("body", b""))
+                if seen > limit:
+                    raise BodyTooLarge
+            return message
+
+        started = False
+
+        async def track(message: Message) -> None:
+            nonlocal started
+            started = started or message["type"] == "http.response.start"
+            await send_with_headers(message)
+
+        try:
+            await self.app(scope, counted, track)
+        except BodyTooLarge:
+            if not started:
+                await _plain(send_with_headers, 413, path,
+                             f"request body over the limit of {limit} bytes")
+
+
+async def _plain(send: Send, status: int, path: str, message: str) -> None:
+    """A small error response: JSON under ``/api``, a minimal HTML page elsewhere."""
+    if path.startswith("/api"):
+        body = json.dumps({"detail": message}).encode()
+        ctype = b"application/json"
+    else:
+        body = (f"<!doctype html><title>{status}</title><h1>{status}</h1><p>{message}</p>"
+                ).encode()
+        ctype = b"text/html; charset=utf-8"
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", ctype),
+                            (b"content-length", str(len(body)).encode())]})
+    await send({"type": "http.response.body", "body": body})
