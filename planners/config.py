@@ -34,6 +34,10 @@ class PipelineConfig:
     kinematics, v_max_mps, omega_max_radps, horizon, arc_turn : the MPC (:class:`MpcConfig`).
     n_egg_points : boundary points per egg (20).
     edge_offset_m : depth of the pentagon behind the visible edge (1.0 m).
+    edge_guard_m : edge-MPC (guarded): entities within this of the robot add their eggs to
+        the obstacle set, besides the key members (1.5 m).
+    edge_hysteresis_m : edge-MPC (guarded): last step's closest member of a group stays the
+        closest while at most this much further than the nearest member (0.3 m).
     lidar_egg_offset_m : egg shrink for scan points (0.5 m).
     size_const : egg size constant; None = per scene (UNIV 0.25, else 0.35).
     scan_velocity_mode : ``true`` (simulator velocities) or ``tracking``.
@@ -53,6 +57,8 @@ class PipelineConfig:
     arc_turn: ArcTurn = "shared-radius"
     n_egg_points: int = 20
     edge_offset_m: float = 1.0
+    edge_guard_m: float = 1.5
+    edge_hysteresis_m: float = 0.3
     lidar_egg_offset_m: float = 0.5
     size_const: float | None = None
     scan_velocity_mode: Literal["true", "tracking"] = "true"
@@ -61,7 +67,8 @@ class PipelineConfig:
     sgan_options: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.n_egg_points < 3 or self.edge_offset_m < 0 or self.lidar_egg_offset_m < 0:
+        if self.n_egg_points < 3 or min(self.edge_offset_m, self.lidar_egg_offset_m,
+                                        self.edge_guard_m, self.edge_hysteresis_m) < 0:
             raise ConfigError("need n_egg_points >= 3 and non-negative offsets")
         if self.size_const is not None and not self.size_const > 0:
             raise ConfigError(f"size_const must be positive, got {self.size_const}")

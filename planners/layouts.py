@@ -19,11 +19,17 @@ shapes with ``at_steps``.
   members (left, closest, right, :func:`planners.representations.group_keypoints`) are chosen
   now and keep their roles; their forecasts are turned back into a pentagon at every step,
   seen from the robot's current position, eggs with the members' current velocities.
+  Safe by default (``guarded``): the eggs of the key members and of every entity within
+  ``guard_m`` of the robot join the obstacle set, moved by their forecasts (from inside an egg
+  the pentagon is built behind the robot and no longer covers the person, REFERENCE §4), and
+  the closest-member role has hysteresis (last step's closest member keeps it while it is at
+  most ``hysteresis_m`` further than the closest, so the pentagon does not flip between two
+  members every step). ``edge-pure`` (``guarded=False``) is the paper's method.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -134,16 +140,20 @@ class HullLayout:
 
 @dataclass(frozen=True, eq=False)
 class EdgeLayout:
-    """``edge``: three key members per group, turned into a pentagon per forecast step."""
+    """``edge``: three key members per group, turned into a pentagon per forecast step, and
+    the eggs of the guarded entities (none for ``edge-pure``) after the pentagons."""
 
     robot_xy: np.ndarray
     keys: np.ndarray  # (G, 3) indices into the entities
     key_vel: np.ndarray  # (G, 3, 2)
-    tracked: np.ndarray  # unique key indices
+    tracked: np.ndarray  # unique key and guarded indices
     tracked_vel: np.ndarray
     inverse: np.ndarray  # (G * 3,) position of each key in ``tracked``
     egg: EggSpec
     offset_m: float
+    guard_inverse: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # (E,)
+    guard_pos_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (E, 2)
+    guard_eggs_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 2)))  # (E, V, 2)
 
     def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
         return None  # scored by signed distance to the shapes
@@ -165,7 +175,14 @@ class EdgeLayout:
             egg_offset_m=self.egg.offset_m,
             n_points=self.egg.n_points,
         )
-        return np.broadcast_to(pent, (K, G, 5, 2)) if static else pent
+        pent = np.broadcast_to(pent, (K, G, 5, 2)) if static else pent
+        E = self.guard_inverse.size
+        if E == 0:
+            return pent
+        disp = np.transpose(future_m[self.guard_inverse] - self.guard_pos_m[:, None, :], (1, 0, 2))
+        eggs = self.guard_eggs_m[None] + disp[:, :, None, :]  # (K, E, V, 2)
+        V = max(5, eggs.shape[2])
+        return np.concatenate([_pad_vertices(pent, V), _pad_vertices(eggs, V)], axis=1)
 
 
 class EggRepresentation:
@@ -198,17 +215,64 @@ class HullRepresentation:
 
 
 class EdgeRepresentation:
-    """``edge``: each group's visible-edge pentagon, ``offset_m`` deep."""
+    """``edge``: each group's visible-edge pentagon, ``offset_m`` deep.
 
-    def __init__(self, egg: EggSpec, offset_m: float) -> None:
+    Parameters
+    ----------
+    egg, offset_m : the egg model and the pentagon depth (1.0 m).
+    guarded : add the eggs of the key members and of every entity within ``guard_m`` of the
+        robot to the obstacle set, and keep last step's closest member within
+        ``hysteresis_m`` (the safe default); False: the paper's pure method.
+    guard_m : radius around the robot whose entities' eggs join (m).
+    hysteresis_m : margin of the closest-member hysteresis (m).
+    dt_s : planner step, to carry last step's closest members forward (s).
+    match_m : a member within this of where last step's closest member is expected now is
+        that member (m; pedestrians and scan points alike, no ids needed).
+    """
+
+    def __init__(
+        self,
+        egg: EggSpec,
+        offset_m: float,
+        *,
+        guarded: bool = True,
+        guard_m: float = 1.5,
+        hysteresis_m: float = 0.3,
+        dt_s: float = 0.1,
+        match_m: float = 0.3,
+    ) -> None:
         self.egg = egg
         self.offset_m = offset_m
+        self.guarded = guarded
+        self.guard_m = guard_m
+        self.hysteresis_m = hysteresis_m
+        self.dt_s = dt_s
+        self.match_m = match_m
+        self._last_closest_m = np.zeros((0, 2))  # where last step's closest members are now
+
+    def _preferred(self, pos: np.ndarray) -> np.ndarray | None:
+        last = self._last_closest_m
+        if not self.guarded or last.shape[0] == 0 or pos.shape[0] == 0:
+            return None
+        d2 = np.sum((pos[:, None, :] - last[None, :, :]) ** 2, axis=-1)
+        return d2.min(axis=1) <= self.match_m**2
 
     def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> EdgeLayout:
         pos, vel = entities.pos_m, entities.vel_mps
-        keys = group_keypoints(robot_xy, pos, labels)  # (G, 3)
-        tracked, inverse = np.unique(keys.ravel(), return_inverse=True)
+        robot = np.asarray(robot_xy, float)
+        keys = group_keypoints(robot, pos, labels, prefer=self._preferred(pos),
+                               margin_m=self.hysteresis_m)  # (G, 3)
+        if not self.guarded:
+            tracked, inverse = np.unique(keys.ravel(), return_inverse=True)
+            return EdgeLayout(robot, keys, vel[keys], tracked, vel[tracked],
+                              inverse.reshape(-1), self.egg, self.offset_m)
+        closest = keys[:, 1]
+        self._last_closest_m = pos[closest] + vel[closest] * self.dt_s
+        near = np.flatnonzero(np.sum((pos - robot) ** 2, axis=1) < self.guard_m**2)
+        guard = np.union1d(keys.ravel(), near)
+        tracked, inverse = np.unique(np.concatenate([keys.ravel(), guard]), return_inverse=True)
+        n_keys = keys.size
         return EdgeLayout(
-            np.asarray(robot_xy, float), keys, vel[keys], tracked, vel[tracked],
-            inverse.reshape(-1), self.egg, self.offset_m,
+            robot, keys, vel[keys], tracked, vel[tracked], inverse[:n_keys], self.egg,
+            self.offset_m, inverse[n_keys:], pos[guard], self.egg.boundary(pos[guard], vel[guard]),
         )

@@ -178,7 +178,7 @@ _MPC_METHODS: dict[str, tuple[tuple[str, ...], PipelineStages]] = {
     "group-nopred": (_BOTH, PipelineStages(_GROUP, _HULL, _NONE)),
     "group-linear": (_BOTH, PipelineStages(_GROUP, _HULL, _LINEAR)),  # hull: the group's mean v
     "group-sgan": (_PERFECT, PipelineStages(_GROUP, _HULL, _SGAN)),
-    "edge-mpc": (_BOTH, PipelineStages(_GROUP, _EDGE, _SGAN)),
+    "edge-mpc": (_BOTH, PipelineStages(_GROUP, _EDGE, _SGAN)),  # guarded: see edge-mpc-pure
     "lidar-nopred": (_LIDAR, PipelineStages(_PED, _EGG, _NONE)),
     "lidar-linear": (_LIDAR, PipelineStages(_PED, _EGG, _LINEAR)),
 }
@@ -193,6 +193,9 @@ for _name in ("ped-nopred", "ped-linear", "ped-sgan", "lidar-nopred", "lidar-lin
     _perceptions, _stages = _MPC_METHODS[_name]
     _MPC_METHODS[f"{_name}-boundary"] = (_perceptions, replace(_stages,
                                                                 representation=_EGG_BOUNDARY))
+
+# The paper's edge-MPC as published: pentagons only, no personal spaces from inside an egg.
+_MPC_METHODS["edge-mpc-pure"] = (_BOTH, PipelineStages(_GROUP, VisibleEdges(guarded=False), _SGAN))
 
 for _name, (_perceptions, _stages) in _MPC_METHODS.items():
     _REGISTRY[_name] = pipeline_spec(_name, _perceptions, _stages)

@@ -50,7 +50,14 @@ def _bearing(points: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return np.arctan2(d[..., 1], d[..., 0])
 
 
-def group_keypoints(robot_xy: np.ndarray, pos_m: np.ndarray, labels: np.ndarray) -> np.ndarray:
+def group_keypoints(
+    robot_xy: np.ndarray,
+    pos_m: np.ndarray,
+    labels: np.ndarray,
+    *,
+    prefer: np.ndarray | None = None,
+    margin_m: float = 0.0,
+) -> np.ndarray:
     """Key members (left, closest, right) of every group, seen from the robot.
 
     Parameters
@@ -59,12 +66,17 @@ def group_keypoints(robot_xy: np.ndarray, pos_m: np.ndarray, labels: np.ndarray)
     pos_m : (n, 2) entity positions, metres.
     labels : (n,) group labels 0..G-1, every label used (as from
         :func:`planners.grouping.group_labels`).
+    prefer : (n,) bool, members to keep as the closest (hysteresis: last step's closest);
+        a preferred member no more than ``margin_m`` further than the group's closest member
+        is taken as the closest instead.
+    margin_m : the hysteresis margin (m).
 
     Returns
     -------
     (G, 3) int64 member indices ``[i_left, i_closest, i_right]`` per group; the closest is the
-    smallest centre distance, left / right the largest / smallest bearing relative to the
-    closest member's bearing (ties go to the lower index).
+    smallest centre distance (or a preferred member within the margin), left / right the
+    largest / smallest bearing relative to the closest member's bearing (ties go to the lower
+    index).
     """
     pos = np.asarray(pos_m, dtype=float).reshape(-1, 2)
     lab = np.asarray(labels, dtype=np.int64).reshape(-1)
@@ -84,6 +96,13 @@ def group_keypoints(robot_xy: np.ndarray, pos_m: np.ndarray, labels: np.ndarray)
         return order[np.searchsorted(lab[order], firsts)]
 
     closest = first_by(dist)
+    if prefer is not None and margin_m > 0:
+        pref = np.asarray(prefer, dtype=bool).reshape(-1)
+        if pref.shape != lab.shape:
+            raise ValueError(f"prefer {pref.shape} does not match pos_m {pos.shape}")
+        eligible = pref & (dist <= dist[closest][lab] + margin_m)
+        if eligible.any():
+            closest = first_by(np.where(eligible, dist - (dist.max() + margin_m + 1.0), dist))
     bearing = _bearing(pos, robot)
     rel = _wrap(bearing - bearing[closest][lab])
     return np.stack([first_by(-rel), closest, first_by(rel)], axis=1)

@@ -297,10 +297,21 @@ class ConvexHulls:
 
 @dataclass(frozen=True)
 class VisibleEdges:
-    name: ClassVar[str] = "edge"
+    """The visible-edge pentagons; ``guarded`` (default, ``edge``): the key members' and the
+    nearby entities' eggs join the obstacle set and the closest role has hysteresis
+    (:class:`~planners.layouts.EdgeRepresentation`); False (``edge-pure``): the paper's."""
+
+    guarded: bool = True
+
+    @property
+    def name(self) -> str:
+        return "edge" if self.guarded else "edge-pure"
 
     def __call__(self, ctx: StageContext) -> RepresentationStage:
-        return EdgeRepresentation(ctx.egg(), ctx.config.edge_offset_m)
+        c = ctx.config
+        return EdgeRepresentation(ctx.egg(), c.edge_offset_m, guarded=self.guarded,
+                                  guard_m=c.edge_guard_m, hysteresis_m=c.edge_hysteresis_m,
+                                  dt_s=ctx.dt_s)
 
 
 @dataclass(frozen=True)
@@ -395,7 +406,7 @@ def _by_name(*factories: StageFactory) -> Mapping[str, Any]:
 CATALOGUES: Mapping[str, Mapping[str, Any]] = MappingProxyType({
     "grouping": _by_name(Ungrouped(), NestedDbscan()),
     "representation": _by_name(Eggs(), Eggs(centre_distance=False), ConvexHulls(),
-                               VisibleEdges()),
+                               VisibleEdges(), VisibleEdges(guarded=False)),
     "predictor": _by_name(NoForecast(), ConstantVelocityForecast(), ModelForecast()),
     "controller": _by_name(SamplingMpcController()),
 })

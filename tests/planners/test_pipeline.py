@@ -84,13 +84,26 @@ def test_hull_is_one_group_shifted_by_mean_velocity():
 def test_edge_pentagon_per_group():
     groups = PAIR[0] + [[-3.0, 6.0]]
     vel = PAIR[1] + [[1.0, 0.0]]
-    p = _planner("edge", "linear")
-    p.act(_obs(groups, vel))
-    s = p.last_shapes_
+    pure = _planner("edge-pure", "linear")
+    pure.act(_obs(groups, vel))
+    s = pure.last_shapes_
     assert s.shape == (8, 2, 5, 2)  # two groups, pentagons
     # the pair's pentagon lies behind its members as seen from the robot (x grows)
     pair = s[0, np.argmin(np.abs(s[0, :, 0, 0] - 4.0))]
     assert pair[:, 0].min() < 4.0 < pair[:, 0].max()
+    # guarded (the default): the same pentagons (padded to 20 vertices), then the eggs of the
+    # three key members (the pair's two, the walker), moved by their forecasts
+    p = _planner("edge", "linear")
+    p.act(_obs(groups, vel))
+    g = p.last_shapes_
+    assert g.shape == (8, 5, 20, 2)
+    np.testing.assert_allclose(g[:, :2, :5], s)
+    np.testing.assert_allclose(g[:, :2, 5:], np.broadcast_to(s[:, :, -1:], (8, 2, 15, 2)))
+    centres = np.array(groups)
+    for k in range(8):
+        moved = centres + (k + 1) * 0.1 * np.array(vel)
+        for shape in g[k, 2:]:
+            assert (signed_distance_static(moved, shape[None]) < 0).sum() == 1
 
 
 def test_lidar_eggs_shrink_by_offset():
@@ -196,7 +209,8 @@ def test_edge_linear_closed_loop_with_walkers():
 
 
 def test_config_validation():
-    with pytest.raises(ConfigError, match="representation must be one of edge, hull, ped"):
+    known = "edge, edge-pure, hull, ped, ped-boundary"
+    with pytest.raises(ConfigError, match=f"representation must be one of {known}"):
         make_planner("edge-mpc", representation="blob")
     with pytest.raises(ConfigError, match="predictor must be one of linear, none, sgan"):
         make_planner("edge-mpc", predictor="oracle")
@@ -241,3 +255,20 @@ def test_lidar_keeps_a_long_crowd_cluster():
     p = _planner("ped", "none", perceptions=("lidar",))
     p.act(_obs([], [], scan=scan))
     assert p.last_shapes_.shape[1] == scan[0].shape[0]
+
+
+@pytest.mark.parametrize("goal", [(10.0, 0.0), (10.0, 3.0), (0.0, 10.0)])
+def test_edge_mpc_from_inside_a_walkers_egg_moves_away(goal):
+    """Robot inside a single walker's egg, the walker closing in: the step increases the gap."""
+    walker, walker_vel = np.array([0.6, 0.0]), np.array([-1.0, 0.0])  # front of the egg 0.84 m
+    obs = _obs([walker], [walker_vel], goal=goal, ids=[7])
+    gaps = {}
+    for name in ("edge-mpc", "edge-mpc-pure"):
+        p = make_planner(name, predictor="linear")
+        p.reset(scene="eth", goal_m=np.array(goal), dt_s=0.1)
+        a = p.act(obs).action
+        robot_next = np.array([a.vx_mps, a.vy_mps]) * 0.1
+        gaps[name] = float(np.linalg.norm(walker + 0.1 * walker_vel - robot_next))
+    assert gaps["edge-mpc"] > 0.6
+    # the pure method's pentagon lies behind the robot, so it drives on towards the walker
+    assert gaps["edge-mpc-pure"] < gaps["edge-mpc"]
