@@ -129,15 +129,36 @@ def _check_groups(
                 raise Invalid(f"participant {p.code} has withdrawn", field="groups")
             row.append(p)
         out.append(row)
-    busy = session.exec(
-        select(Participant.code)
-        .join(GroupMember, col(GroupMember.participant_id) == col(Participant.id))
-        .join(StudySession, col(StudySession.id) == col(GroupMember.session_id))
-        .where(col(GroupMember.participant_id).in_(flat), col(StudySession.status).in_(COUNTED))
-    ).all()
+    busy = _in_counted_session(session, flat)
     if busy:
-        raise Conflict(f"already in a session: {', '.join(sorted(busy))}")
+        raise Conflict(f"already in a session: "
+                       f"{', '.join(sorted(p.code for p in found.values() if p.id in busy))}")
     return out
+
+
+def _in_counted_session(session: Session, participant_ids: Sequence[int] | None = None,
+                        ) -> set[int]:
+    """Ids of the participants (of ``participant_ids``, or all) already in a counted session
+    (scheduled, running or completed): they cannot join another."""
+    q = (select(GroupMember.participant_id)
+         .join(StudySession, col(StudySession.id) == col(GroupMember.session_id))
+         .where(col(StudySession.status).in_(COUNTED)))
+    if participant_ids is not None:
+        q = q.where(col(GroupMember.participant_id).in_(participant_ids))
+    return set(session.exec(q).all())
+
+
+def joinable_participants(*, session: Session, study_id: int) -> list[Participant]:
+    """The participants of the study (all its versions) who can join a new session: not
+    withdrawn and in no counted session; the rule :func:`start_session` enforces."""
+    study = get_study(session=session, study_id=study_id)
+    people = session.exec(
+        select(Participant)
+        .where(col(Participant.study_id).in_(_study_ids(session, study.key)),
+               col(Participant.withdrawn_at).is_(None))
+        .order_by(col(Participant.id))).all()
+    busy = _in_counted_session(session, [p.id for p in people if p.id is not None])
+    return [p for p in people if p.id not in busy]
 
 
 def start_session(*, session: Session, data: SessionCreate, actor: str) -> StudySession:

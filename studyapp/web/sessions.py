@@ -11,7 +11,6 @@ from fastapi.responses import HTMLResponse, Response
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, FormError, Invalid, NotFound
 from studyapp.models import SessionCreate, SessionStatus, SessionUpdate, TrialOutcome, TrialStatus
-from studyapp.services import participants as participants_svc
 from studyapp.services import sessions as sessions_svc
 from studyapp.services import studies as studies_svc
 from studyapp.web import views
@@ -39,12 +38,8 @@ def _session_new_page(request: Request, user: str, database: DatabaseDep, study_
         except NotFound as exc:
             raise http_error(exc) from exc
         proto = study.get_protocol()
-        people = [
-            (p.id or 0, p.code)
-            for p in participants_svc.list_participants(session=session, study_id=study_id)
-            if p.withdrawn_at is None and sessions_svc.participant_session(
-                session=session, participant_id=p.id or 0) is None
-        ]
+        people = [(p.id or 0, p.code) for p in
+                  sessions_svc.joinable_participants(session=session, study_id=study_id)]
     return SessionNewPage(
         user=user, csrf_token=csrf_token(request), study_id=study_id, study_name=study.name,
         n_groups=proto.n_groups, group_size=proto.group_size, participants=people,
