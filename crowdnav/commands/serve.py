@@ -5,12 +5,18 @@ data folder. The embedded default is created and migrated on first run (what a u
 a local app expects); an explicit database is never migrated implicitly: the app refuses to
 start and names the ``crowdnav db upgrade`` command (``--migrate`` does it here).
 ``--demo`` also creates an admin account and the paper's study and prints the login.
+
+Field use (docs/deployment.md): ``--host 0.0.0.0`` for a LAN, ``--public-base-url`` for the
+participant links, HTTPS with ``--tls-cert``/``--tls-key`` or behind a reverse proxy named in
+``CROWDNAV_TRUSTED_PROXIES``. uvicorn's own proxy-header handling is off: the app decides which
+``X-Forwarded-For`` to believe (:mod:`studyapp.core.middleware`).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+from typing import Any
 
 from crowdnav.commands.db import print_demo_login
 from studyapp.core import migrate
@@ -26,6 +32,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="upgrade the database schema before starting")
     parser.add_argument("--demo", action="store_true",
                         help="create an admin account and the paper's study; print the login")
+    parser.add_argument("--public-base-url", metavar="URL", default=None,
+                        help="address participants reach the app at (links, QR codes)")
+    parser.add_argument("--tls-cert", metavar="PEM", default=None,
+                        help="certificate file: serve HTTPS (with --tls-key)")
+    parser.add_argument("--tls-key", metavar="PEM", default=None, help="private key file")
     parser.add_argument("--log-level", default="info")
 
 
@@ -38,9 +49,23 @@ def build_settings(args: argparse.Namespace) -> tuple[Settings, bool]:
         overrides["host"] = args.host
     if args.port is not None:
         overrides["port"] = args.port
+    for flag, name in (("public_base_url", "public_base_url"), ("tls_cert", "tls_certfile"),
+                       ("tls_key", "tls_keyfile")):
+        if getattr(args, flag, None):
+            overrides[name] = getattr(args, flag)
     settings = Settings(**overrides)  # type: ignore[arg-type]
     embedded = not args.db and not os.environ.get("CROWDNAV_DB_URL")
     return settings, embedded
+
+
+def uvicorn_options(settings: Settings) -> dict[str, Any]:
+    """uvicorn's options for ``settings``: bind address, TLS files, no proxy headers."""
+    options: dict[str, Any] = {"host": settings.host, "port": settings.port,
+                               "proxy_headers": False, "server_header": False}
+    if settings.tls:
+        options["ssl_certfile"] = str(settings.tls_certfile)
+        options["ssl_keyfile"] = str(settings.tls_keyfile)
+    return options
 
 
 def run(args: argparse.Namespace) -> int:
@@ -61,7 +86,10 @@ def run(args: argparse.Namespace) -> int:
     if not os.environ.get("CROWDNAV_SECRET_KEY"):
         print("note: CROWDNAV_SECRET_KEY is not set; a random key is used, so logins end "
               "when the server stops")
-    print(f"crowdnav study app on http://{settings.host}:{settings.port}/ "
+    scheme = "https" if settings.tls else "http"
+    print(f"crowdnav study app on {scheme}://{settings.host}:{settings.port}/ "
           f"(API docs /docs); database {settings.db_url}")
-    uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level)
+    if settings.public_base_url:
+        print(f"participant links use {settings.public_base_url}")
+    uvicorn.run(app, log_level=args.log_level, **uvicorn_options(settings))
     return 0

@@ -1,0 +1,60 @@
+"""Per-study membership: non-members get 404 (list filtered), observers members read only."""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
+
+from studyapp.core.db import Database
+from studyapp.models import Role, StudyMemberCreate, StudyRole, paper_protocol
+from studyapp.services import memberships
+from tests.factories import ACTOR, PASSWORD, make_experimenter
+
+
+def _client(app: FastAPI, username: str) -> TestClient:
+    c = TestClient(app)
+    r = c.post("/api/auth/login", json={"username": username, "password": PASSWORD})
+    assert r.status_code == 200, r.text
+    c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+    return c
+
+
+def test_only_members_see_a_study(app: FastAPI, database: Database) -> None:
+    with database.write() as s:
+        for name in ("ann", "bob"):
+            make_experimenter(s, username=name, role=Role.experimenter)
+    ann, bob = _client(app, "ann"), _client(app, "bob")
+    body = {"name": "Ann's study", "protocol": paper_protocol(seed=1).model_dump(mode="json")}
+    r = ann.post("/api/studies", json=body)
+    assert r.status_code == 201, r.text
+    sid = r.json()["id"]
+    assert [s["id"] for s in ann.get("/api/studies").json()] == [sid]
+    assert bob.get("/api/studies").json() == []
+    assert bob.get(f"/api/studies/{sid}").status_code == 404
+    assert bob.get(f"/console/studies/{sid}").status_code == 404
+    assert bob.get(f"/api/participants?study_id={sid}").status_code == 404
+    assert bob.get("/api/participants").status_code == 422  # must name a study
+    assert bob.patch(f"/api/studies/{sid}", json={"name": "mine"}).status_code == 404
+    with database.write() as s:
+        bob_id = memberships.list_members(session=s, study_id=sid)[0].experimenter_id + 1
+        memberships.set_member(session=s, study_id=sid, actor=ACTOR, data=StudyMemberCreate(
+            experimenter_id=bob_id, role=StudyRole.observer))
+    assert bob.get(f"/api/studies/{sid}").status_code == 200
+    assert bob.patch(f"/api/studies/{sid}", json={"name": "mine"}).status_code == 403
+    assert ann.patch(f"/api/studies/{sid}", json={"name": "Ann's, renamed"}).status_code == 200
+
+
+def test_last_owner_stays(app: FastAPI, database: Database) -> None:
+    with database.write() as s:
+        ann = make_experimenter(s, username="ann", role=Role.experimenter)
+    c = _client(app, "ann")
+    sid = c.post("/api/studies", json={"name": "x", "protocol": paper_protocol().model_dump(
+        mode="json")}).json()["id"]
+    with database.write() as s:
+        try:
+            memberships.remove_member(session=s, study_id=sid, experimenter_id=ann.id or 0,
+                                      actor=ACTOR)
+            status = 200
+        except Exception as exc:  # noqa: BLE001
+            status = getattr(exc, "status_code", 0)
+    assert status == 409
