@@ -153,7 +153,9 @@ def _store(
               "utc_offset_min": local_utc_offset_min(now)}
     rid = int(conn.execute(_INSERT, values).scalar_one())
     audit.append(session=session, actor=f"participant:{ctx.participant_code}", entity="rating",
-                 entity_id=rid, field="value", new="stored",
+                 entity_id=rid, field="value",
+                 new=audit.seal_value(session=session, entity="rating", entity_id=rid,
+                                      value=value),
                  reason=f"block {ctx.block_id} item {item}")  # no value: see participants
     return RatingPublic(id=rid, participant_code=ctx.participant_code, block_id=ctx.block_id,
                         item=item, value=value, client_submission_id=cid,

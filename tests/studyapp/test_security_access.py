@@ -55,6 +55,6 @@ def test_last_owner_stays(app: FastAPI, database: Database) -> None:
             memberships.remove_member(session=s, study_id=sid, experimenter_id=ann.id or 0,
                                       actor=ACTOR)
             status = 200
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             status = getattr(exc, "status_code", 0)
     assert status == 409

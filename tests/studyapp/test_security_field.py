@@ -13,7 +13,6 @@ from fastapi.testclient import TestClient
 from sqlmodel import select
 
 from crowdnav.commands.serve import uvicorn_options
-
 from studyapp.core.config import Settings
 from studyapp.core.db import Database
 from studyapp.main import create_app
@@ -100,14 +99,14 @@ def test_login_throttle_per_account_across_addresses(database: Database,
             try:
                 experimenters.authenticate(session=s, settings=cfg, username="carol",
                                            password="wrong", client_ip=f"10.0.0.{i}")
-            except Exception as exc:  # noqa: BLE001 - the status is what we check
+            except Exception as exc:
                 assert getattr(exc, "status_code", None) == 401
     with database.write() as s:
         try:
             experimenters.authenticate(session=s, settings=cfg, username="carol",
                                        password=PASSWORD, client_ip="10.9.9.9")
             status = 200
-        except Exception as exc:  # noqa: BLE001
+        except Exception as exc:
             status = getattr(exc, "status_code", 0)
     assert status == 429
 
@@ -169,7 +168,7 @@ def test_last_admin_cannot_be_demoted_or_deactivated(database: Database) -> None
                 experimenters.update_experimenter(session=s, experimenter_id=admin.id or 0,
                                                   data=change, actor=ACTOR)
                 status = 200
-            except Exception as exc:  # noqa: BLE001
+            except Exception as exc:
                 status = getattr(exc, "status_code", 0)
         assert status == 409
     with database.write() as s:
