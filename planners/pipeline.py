@@ -125,18 +125,53 @@ class PipelinePlanner:
         )
 
     def reset(self, *, scene: str, goal_m: np.ndarray, dt_s: float) -> None:
-        """Start a trial: build the stages for ``scene`` (per-scene parameters, checkpoint)."""
+        """Start a trial: build the stages for ``scene`` (per-scene parameters, checkpoint).
+
+        The first reset for a scene also warms the planner up (:meth:`_warm_up`), so that no
+        step of the trial pays for loading or compiling; the trial then starts from fresh
+        stages and a reset predictor, as if there had been no warm-up.
+        """
         self._dt_s = float(dt_s)
         ctx = self._context(scene, self.perceptions[0])
-        if scene not in self._predictions:
+        warm = scene not in self._predictions
+        if warm:
             self._predictions[scene] = self.stages.predictor(ctx)
         prediction = self._predictions[scene]
-        prediction.reset()
         self._prediction = prediction
-        self._controller = self.stages.controller(ctx)
+        if warm:
+            self._start(scene, prediction)
+            self._warm_up(scene)
+        prediction.reset()
+        self._start(scene, prediction)
+
+    def _start(self, scene: str, prediction: PredictionStage) -> None:
+        self._controller = self.stages.controller(self._context(scene, self.perceptions[0]))
         self._modes = {
             p: self._mode(self._context(scene, p), prediction) for p in self.perceptions
         }
+
+    def _warm_up(self, scene: str) -> None:
+        """Two steps per perception on a small made-up crowd (two walking pairs and a walker in
+        front of the robot): imports, numba kernels and the predictor's first call happen here
+        instead of in the first real step (a robot would otherwise stand still for 0.3-1 s)."""
+        pos = np.array([[2.0, 0.6], [2.0, -0.6], [3.5, 2.0], [3.5, 3.0], [1.0, -2.0]])
+        vel = np.array([[-1.0, 0.0], [-1.0, 0.0], [0.0, -1.2], [0.0, -1.2], [0.5, 0.8]])
+        for perception in self.perceptions:
+            for k in range(2):
+                now = pos + k * self._dt_s * vel
+                base = dict(t_s=k * self._dt_s, dt_s=self._dt_s, robot_pos_m=np.zeros(2),
+                            robot_vel_mps=np.zeros(2), robot_heading_rad=0.0,
+                            goal_m=np.array([6.0, 0.0]), scene=scene)
+                if perception == "lidar":
+                    from planners.sim.lidar import simulate_scan
+
+                    scan, hit = simulate_scan(np.zeros(2), now)
+                    obs = Observation(**base, scan_m=scan, scan_vel_mps=vel[hit])
+                else:
+                    obs = Observation(**base, ped_ids=np.arange(len(pos)), ped_pos_m=now,
+                                      ped_vel_mps=vel)
+                self.act(obs)
+        self.last_shapes_ = None
 
     # ---------------------------------------------------------------- one step
     def act(self, obs: Observation) -> PlanResult:

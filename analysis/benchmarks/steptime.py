@@ -9,8 +9,10 @@ representation, prediction, MPC; medians, so they need not add up to the total),
 ratio of each planner's median to group-linear's measured in the same run. For LiDAR it also
 prints edge-MPC's scan -> pentagons rate: 1 / median(perception + grouping + representation).
 
-Each planner first runs a few unmeasured steps (numba compilation, checkpoint loading). The
-machine may be shared: compare ratios rather than absolute times, and rerun on a quiet one.
+Each planner first runs a few unmeasured steps (``--warmup``; 0 measures the process's very
+first step too: the MPC planners warm up in ``reset`` themselves). ``first ms`` is the slowest
+first step of a trial (the step right after ``reset``). The machine may be shared: compare
+ratios rather than absolute times, and rerun on a quiet one.
 ``--out FILE`` writes the per-step rows (CSV or Parquet by extension).
 """
 
@@ -96,6 +98,12 @@ def summarise(rows: pd.DataFrame, by: Sequence[str]) -> pd.DataFrame:
     cols = ["total_ms"] + [f"{s}_ms" for s in STAGES]
     med = rows.groupby([*by, "planner"], sort=False)[cols].median().reset_index()
     med["steps"] = rows.groupby([*by, "planner"], sort=False).size().to_numpy()
+    # the worst first step of a trial (right after reset; with --warmup 0 the process's first)
+    if "step" in rows:
+        first = rows[rows["step"] == 0].groupby([*by, "planner"], sort=False)["total_ms"].max()
+        med = med.merge(first.rename("first_ms").reset_index(), on=[*by, "planner"], how="left")
+    else:
+        med["first_ms"] = np.nan
     ref = med.loc[med["planner"] == REFERENCE_PLANNER, [*by, "total_ms"]]
     med = med.merge(ref.rename(columns={"total_ms": "ref_ms"}), on=list(by), how="left")
     med["ratio_to_group_linear"] = med["total_ms"] / med["ref_ms"]
@@ -113,14 +121,14 @@ def scan_rate(rows: pd.DataFrame) -> float:
 
 
 def _print_table(df: pd.DataFrame, by: Sequence[str], file: TextIO = sys.stdout) -> None:
-    header = [*by, "planner", "steps", "median ms", *STAGES, "x group-linear"]
+    header = [*by, "planner", "steps", "median ms", "first ms", *STAGES, "x group-linear"]
     widths = [max(8, len(h)) for h in header]
     widths[len(by)] = 13
     print("  ".join(h.rjust(w) if i > len(by) else h.ljust(w)
                     for i, (h, w) in enumerate(zip(header, widths, strict=True))), file=file)
     for _, r in df.iterrows():
         cells = [str(r[b]) for b in by] + [str(r["planner"]), str(int(r["steps"])),
-                                            f"{r['total_ms']:.2f}"]
+                                            f"{r['total_ms']:.2f}", f"{r['first_ms']:.2f}"]
         cells += [f"{r[f'{s}_ms']:.2f}" for s in STAGES]
         ratio = r["ratio_to_group_linear"]
         cells.append("-" if not np.isfinite(ratio) else f"{ratio:.2f}")

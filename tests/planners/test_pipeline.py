@@ -272,3 +272,23 @@ def test_edge_mpc_from_inside_a_walkers_egg_moves_away(goal):
     assert gaps["edge-mpc"] > 0.6
     # the pure method's pentagon lies behind the robot, so it drives on towards the walker
     assert gaps["edge-mpc-pure"] < gaps["edge-mpc"]
+
+
+def test_reset_warms_up_and_leaves_no_trace():
+    """The first reset runs warm-up steps (numba compiled, imports done) that change nothing."""
+    walkers = [[2.0, 0.5], [2.0, -0.5], [4.0, 2.0]]
+    vel = [[-1.0, 0.0], [-1.0, 0.0], [0.0, -1.0]]
+    steps = [_obs(np.array(walkers) + 0.1 * k * np.array(vel), vel, robot=(0.1 * k, 0.0),
+                  t=0.1 * k) for k in range(4)]
+
+    def trial(planner):
+        planner.reset(scene="eth", goal_m=np.array([10.0, 0.0]), dt_s=0.1)
+        return [planner.act(o).action for o in steps]
+
+    p = make_planner("edge-mpc", predictor="linear")
+    first = trial(p)  # the warm-up ran in this reset
+    assert trial(p) == first  # a second trial (no warm-up) is the same
+    from planners.geometry import polygon
+
+    if polygon._nearest_compiled is not None:
+        assert polygon._nearest_compiled.signatures  # compiled before the first real step
