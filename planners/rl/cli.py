@@ -74,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
         metrics = evaluate(policy, env_config, episodes=args.episodes)
         print(f"{path}: {_format(metrics)}")
         if args.export:
-            _export(path, ckpt, metrics, out)
+            _export(path, ckpt, metrics, out,
+                    p_invisible=env_config.scenario.p_robot_invisible)
         return 0
     overrides = {k: v for k, v in (("n_envs", args.envs),) if v is not None}
     config = TrainConfig(steps=args.steps, seed=args.seed,
@@ -92,7 +93,8 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _export(path: Path, ckpt: dict[str, Any], metrics: dict[str, float], out: Path) -> None:
+def _export(path: Path, ckpt: dict[str, Any], metrics: dict[str, float], out: Path, *,
+            p_invisible: float) -> None:
     """Slim copy + record + curve into ``planners/checkpoints/`` (module docstring)."""
     import torch
 
@@ -104,6 +106,7 @@ def _export(path: Path, ckpt: dict[str, Any], metrics: dict[str, float], out: Pa
     record = {
         "source": str(path), "env_steps": ckpt.get("env_steps"), "update": ckpt.get("update"),
         "wall_s": ckpt.get("wall_s"), "seed": tc.get("seed"), "heldout": metrics,
+        "heldout_p_invisible": p_invisible,
         "exported": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
     torch.save(slim(ckpt, record), dest)
@@ -128,7 +131,8 @@ def _export(path: Path, ckpt: dict[str, Any], metrics: dict[str, float], out: Pa
         f"wall time {float(record['wall_s'] or 0) / 60:.1f} min on the 2-core CPU machine, "
         "1 torch thread)\n"
         f"- training config: `{tc}`\n"
-        f"- held-out evaluation ({metrics['episodes']:.0f} episodes, seed stream 1, mean "
+        f"- held-out evaluation ({metrics['episodes']:.0f} episodes, seed stream 1, "
+        f"{p_invisible:.0%} of crowds blind to the robot, mean "
         f"action): success {metrics['success']:.3f}, collision {metrics['collision']:.3f}, "
         f"time-out {metrics['timeout']:.3f}, mean return {metrics['mean_return']:.2f}\n"
         f"- curve: `{curve_dest.name}`\n- size: {dest.stat().st_size / 1e6:.2f} MB\n"
