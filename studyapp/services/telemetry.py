@@ -17,6 +17,7 @@ session's connection (no ORM objects), group spaces, people and scan packed per 
 from __future__ import annotations
 
 import functools
+import gc
 import hmac
 import json
 import sqlite3
@@ -195,6 +196,22 @@ def _token_ok(given: str | None, stored: str | None) -> bool:
 
 def _known_token(sql: _Statements, token: str | None) -> bool:
     return bool(token) and any(_token_ok(token, r["token"]) for r in sql.fetch(_SQL_TOKENS, {}))
+
+
+def parse_batch(body: bytes) -> TelemetryBatchIn:
+    """``body`` (JSON) as a checked batch; pydantic's ``ValidationError`` if it is not one.
+
+    The cyclic garbage collector is paused while pydantic builds the batch: a 200-sample
+    batch is ~40,000 new lists and tuples, which set off collections that walk the whole
+    app's heap (measured 75 -> 45 us of CPU per sample, parse + store, in the app's
+    process). The objects hold no reference cycles, and collection resumes right after."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return TelemetryBatchIn.model_validate_json(body)
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def ingest_batch(*, session: Session, token: str | None, batch: TelemetryBatchIn) -> IngestResult:

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import struct
 
+import pytest
 from fastapi.testclient import TestClient
+from pydantic import ValidationError
 
 from studyapp.core.db import Database
 from studyapp.models import StudyProtocol, TrialOutcome, TrialStatus, paper_protocol
@@ -103,6 +106,22 @@ def test_bad_numbers_422_name_their_place_nothing_stored(client: TestClient, see
         assert telemetry.sample_count(session=s, run_pk=run_pk) == 0
         assert robot.get_run(session=s, run_pk=run_pk).acked_seq == -1
     assert _post(client, batch("run-a", 0)).json() == {"acked_seq": 0}
+
+
+def test_parse_batch_leaves_the_collector_as_it_found_it() -> None:
+    body = json.dumps(batch("run-a", 3, per=2)).encode()
+    assert gc.isenabled()
+    parsed = telemetry.parse_batch(body)
+    assert gc.isenabled() and (parsed.seq, [s.k for s in parsed.samples]) == (3, [6, 7])
+    with pytest.raises(ValidationError) as info:
+        telemetry.parse_batch(body.replace(b'"unicycle"', b'"tank"', 1))
+    assert gc.isenabled() and info.value.errors()[0]["loc"] == ("samples", 0, "cmd_kind")
+    gc.disable()
+    try:
+        telemetry.parse_batch(body)
+        assert not gc.isenabled()  # not switched on behind the caller's back
+    finally:
+        gc.enable()
 
 
 def test_pack_extra_layout_by_hand() -> None:

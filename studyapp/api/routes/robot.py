@@ -20,7 +20,6 @@ from studyapp.robot_models import (
     RobotSettingsPublic,
     RobotSettingsUpdate,
     RunPublic,
-    TelemetryBatchIn,
     TrialMetrics,
 )
 from studyapp.services import robot as svc
@@ -55,7 +54,7 @@ def _bearer(request: Request) -> str | None:
 async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
     """A telemetry batch from the agent (bearer = the study's robot token)."""
     try:
-        batch = TelemetryBatchIn.model_validate_json(await request.body())
+        batch = telemetry.parse_batch(await request.body())
     except ValidationError as exc:
         # without the input: it may be a whole sample, or a number JSON cannot carry back (inf)
         raise RequestValidationError(
