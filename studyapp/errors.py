@@ -35,6 +35,15 @@ class Conflict(StudyAppError):  # noqa: N818
     status_code = 409
 
 
+class AlreadyRegistered(Conflict):
+    """A registration resent with a ``registration_key`` already used: HTTP 409 (no new
+    participant); ``participant_id`` is the one registered the first time."""
+
+    def __init__(self, message: str, *, participant_id: int) -> None:
+        super().__init__(message)
+        self.participant_id = participant_id
+
+
 class Invalid(StudyAppError):  # noqa: N818
     """A value is out of range or inconsistent with the study: HTTP 422 naming ``field``."""
 

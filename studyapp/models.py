@@ -24,6 +24,10 @@ from sqlmodel import Field, SQLModel
 SCALE_MIN = 1
 SCALE_MAX = 7
 AGE_BANDS: tuple[str, ...] = ("18-24", "25-34", "35-44", "45-54", "55-64", "65+")
+#: protocol size bounds: planners, scenarios, and trials in one session
+MAX_CONDITIONS = 8
+MAX_SCENARIOS = 8
+MAX_TRIALS_PER_SESSION = 200
 _KEY_RE = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
 
 
@@ -127,6 +131,43 @@ class RatingItem(BaseModel):
         return dict(sorted(v.items()))
 
 
+class DemographicItem(BaseModel):
+    """One demographic question asked at registration: a choice among ``choices``.
+
+    ``key`` is the export column (``age_band``); ``choices`` the allowed answers in display
+    order (the answer is optional: a participant may leave it blank).
+    """
+
+    model_config = ConfigDict(frozen=True)
+
+    key: str
+    label: str = Field(min_length=1, max_length=200)
+    choices: list[str] = Field(min_length=1, max_length=32)
+
+    @field_validator("key")
+    @classmethod
+    def _key(cls, v: str) -> str:
+        if not _KEY_RE.match(v):
+            raise ValueError("key must be lower-case letters, digits, _ (start with a letter)")
+        return v
+
+    @field_validator("choices")
+    @classmethod
+    def _choices(cls, v: list[str]) -> list[str]:
+        if len(set(v)) != len(v) or any(not c.strip() or len(c) > 64 for c in v):
+            raise ValueError("choices must be unique, non-empty, at most 64 characters")
+        return v
+
+
+#: what registration asks by default: the age band and familiarity with robots (1-7)
+DEFAULT_DEMOGRAPHICS: tuple[DemographicItem, ...] = (
+    DemographicItem(key="age_band", label="Age band", choices=list(AGE_BANDS)),
+    DemographicItem(key="robot_familiarity",
+                    label="Familiarity with robots (1 none - 7 daily work)",
+                    choices=[str(i) for i in range(SCALE_MIN, SCALE_MAX + 1)]),
+)
+
+
 class StudyProtocol(BaseModel):
     """The design of a study (stored as JSON on :class:`Study`).
 
@@ -134,20 +175,31 @@ class StudyProtocol(BaseModel):
     (scenario, condition) pair with ``trials_per_block`` trials; participants come in
     ``n_groups`` groups of ``group_size``; ``counterbalancing`` picks the block order scheme
     (``paper``: scenario order and per-scenario planner order rotated; ``williams``: a Williams
-    Latin square over all blocks), see :mod:`studyapp.schedule`.
+    Latin square over all blocks), see :mod:`studyapp.schedule`. ``sessions_planned`` is how
+    many sessions the study means to run: the design is checked for balance over that many
+    (:func:`studyapp.services.design.planned_balance`); the default ``flip``
+    (``within_session``) is balanced for any number of sessions, one included.
+    ``demographics`` are the questions asked at registration (exported per participant).
+
+    Sizes are bounded: at most :data:`MAX_CONDITIONS` planners, :data:`MAX_SCENARIOS`
+    scenarios and :data:`MAX_TRIALS_PER_SESSION` trials per session
+    (planners x scenarios x trials_per_block).
     """
 
     model_config = ConfigDict(frozen=True)
 
-    conditions: list[str] = Field(min_length=1)
-    scenarios: list[str] = Field(min_length=1)
+    conditions: list[str] = Field(min_length=1, max_length=MAX_CONDITIONS)
+    scenarios: list[str] = Field(min_length=1, max_length=MAX_SCENARIOS)
     trials_per_block: int = Field(ge=1, le=100)
     n_groups: int = Field(ge=1, le=26)
     group_size: int = Field(ge=1, le=50)
     rating_items: list[RatingItem] = Field(min_length=1)
     counterbalancing: Literal["paper", "williams"] = "paper"
-    flip: Literal["between_sessions", "within_session"] = "between_sessions"
+    flip: Literal["between_sessions", "within_session"] = "within_session"
     seed: int = 0
+    sessions_planned: int = Field(default=1, ge=1, le=1000)
+    demographics: list[DemographicItem] = Field(
+        default_factory=lambda: list(DEFAULT_DEMOGRAPHICS), max_length=16)
 
     @model_validator(mode="after")
     def _unique(self) -> "StudyProtocol":
@@ -158,6 +210,14 @@ class StudyProtocol(BaseModel):
         keys = [i.key for i in self.rating_items]
         if len(set(keys)) != len(keys):
             raise ValueError("rating item keys must be unique")
+        dkeys = [d.key for d in self.demographics]
+        if len(set(dkeys)) != len(dkeys):
+            raise ValueError("demographic keys must be unique")
+        n_trials = len(self.conditions) * len(self.scenarios) * self.trials_per_block
+        if n_trials > MAX_TRIALS_PER_SESSION:
+            raise ValueError(
+                f"trials_per_block: planners x scenarios x trials_per_block = {n_trials} trials "
+                f"per session, at most {MAX_TRIALS_PER_SESSION}")
         return self
 
     @property
@@ -296,10 +356,19 @@ class ParticipantBase(SQLModel):
 
 
 class ParticipantCreate(ParticipantBase):
+    """``demographics`` answers the study's demographic items (key -> one of its choices;
+    a key left out is unanswered); ``age_band`` / ``robot_familiarity`` are the same answers
+    for the default items, kept for older clients."""
+
     study_id: int
     consent_version: str = Field(min_length=1, max_length=64)
     consent_given: bool
     code: str | None = Field(default=None, min_length=2, max_length=16, regex=r"^[A-Z0-9-]+$")
+    demographics: dict[str, str] = Field(default_factory=dict, max_length=16)
+    registration_key: str | None = Field(default=None, min_length=8, max_length=64,
+                                         regex=r"^[A-Za-z0-9_-]+$",
+                                         description="a resent registration with the same "
+                                         "key adds no participant (409)")
 
 
 class ParticipantUpdate(ParticipantBase):
@@ -317,6 +386,9 @@ class Participant(ParticipantBase, table=True):
     data_deleted: bool = False
     token_hash: str = Field(unique=True, index=True, max_length=64)
     created_at: dt.datetime = _time_field()
+    demographics: dict[str, str] = Field(
+        default_factory=dict, sa_column=Column(JSON, nullable=False, server_default="{}"))
+    registration_key: str | None = Field(default=None, unique=True, max_length=64)
 
 
 class ParticipantPublic(ParticipantBase):
@@ -327,6 +399,7 @@ class ParticipantPublic(ParticipantBase):
     consented_at: dt.datetime
     withdrawn_at: dt.datetime | None
     data_deleted: bool
+    demographics: dict[str, str] = Field(default_factory=dict)
 
 
 class ParticipantRegistered(ParticipantPublic):
@@ -359,9 +432,17 @@ class SessionCreate(SessionBase):
 
 
 class SessionUpdate(SQLModel):
+    """``confirm_unmarked``: end the session although some trials are not marked (then a
+    ``reason`` is required too)."""
+
     status: SessionStatus | None = None
     notes: str | None = Field(default=None, max_length=5000)
     reason: str = Field(default="", max_length=2000)
+    confirm_unmarked: bool = False
+
+
+class SessionReopen(SQLModel):
+    reason: str = Field(min_length=1, max_length=2000)
 
 
 class StudySession(SessionBase, table=True):
@@ -456,6 +537,28 @@ class Trial(SQLModel, table=True):
     repetition: int = Field(ge=0)
     start_positions: list[int] = Field(sa_column=Column(JSON, nullable=False))
     status: TrialStatus = TrialStatus.scheduled
+    outcome: TrialOutcome | None = None
+    started_at: dt.datetime | None = _time_field(nullable=True)
+    ended_at: dt.datetime | None = _time_field(nullable=True)
+    utc_offset_min: int = 0
+    notes: str = Field(default="", max_length=5000)
+
+
+class TrialAttempt(SQLModel, table=True):
+    """One attempt at a trial (1, 2, ... per trial; every attempt is kept): written by
+    :func:`studyapp.services.sessions.mark_trial` on each start (``Start``, a re-run of an
+    aborted or interrupted trial, a robot run) and closed when the trial ends. A trial marked
+    without a start (run sheet filled in afterwards) gets one attempt with no ``started_at``.
+    ``status`` is the trial's status when the attempt ended (``running`` while it runs)."""
+
+    __tablename__ = "trial_attempt"
+    __table_args__ = (UniqueConstraint("trial_id", "attempt", name="uq_trial_attempt"),)
+
+    id: int | None = Field(default=None, primary_key=True)
+    trial_id: int = Field(foreign_key="trial.id", index=True)
+    session_id: int = Field(foreign_key="study_session.id", index=True)
+    attempt: int = Field(ge=1)
+    status: TrialStatus = TrialStatus.running
     outcome: TrialOutcome | None = None
     started_at: dt.datetime | None = _time_field(nullable=True)
     ended_at: dt.datetime | None = _time_field(nullable=True)

@@ -303,20 +303,30 @@ def paper_schedule(
     trials_per_block: int = 3,
     n_groups: int = 3,
     seed: int,
-    flip: FlipMode = "between_sessions",
+    flip: FlipMode = "within_session",
 ) -> Schedule:
     """The paper's design: two planners, counterbalanced within each scenario.
 
-    The study seed decides the base planner order and the blind codes (the same for every
-    session of the study); ``(seed, session_index)`` decides the scenario order and the
-    groups' initial positions in each block.
+    All groups of a session walk together, so inside one session every participant meets the
+    planners in the same order; balance comes from the scenarios and from the sessions.
 
-    ``flip="between_sessions"``: every scenario of a session uses the same planner order, and
-    the order flips from one session to the next (sessions 0, 2, ... the base order; 1, 3, ...
-    reversed). ``flip="within_session"``: the order flips between the scenarios of a session
-    (the 1st, 3rd, ... scenario *as listed* gets the session's order, the 2nd, 4th, ... its
-    reverse, whichever runs first), and the session's order flips between sessions, so over
-    two sessions every scenario sees both orders.
+    The study seed decides the base planner order ``o``, the blind codes and the scenarios'
+    base order ``S`` (the same for every session of the study). Session ``i`` runs the
+    scenarios in ``S`` rotated by ``i`` (two scenarios: the first scenario alternates from
+    session to session) and takes the planner order ``o_i = o`` for ``i // len(S)`` even, its
+    reverse otherwise.
+
+    ``flip="within_session"`` (default): the k-th scenario run in the session gets ``o_i`` for
+    even k and its reverse for odd k (Cross A->B then Flow B->A: A B B A), so one session of
+    two scenarios is already balanced (each planner once first, once second; A->B and B->A
+    once each). Over two sessions each scenario sees both orders; over four the session's
+    first planner is balanced as well.
+
+    ``flip="between_sessions"``: every scenario of session ``i`` uses the planner order
+    ``o`` for even ``i`` and its reverse for odd ``i``: balanced only over an even number of
+    sessions (one session alone runs the same planner first in every scenario).
+
+    ``(seed, session_index)`` decides the groups' initial positions in each block.
     """
     scenarios_t = _check_names("scenarios", scenarios)
     conditions_t = _check_names("conditions", conditions)
@@ -336,15 +346,18 @@ def paper_schedule(
     if study_rng.integers(2):
         base.reverse()
     codes = _codes(conditions_t, study_rng)
+    listed = [scenarios_t[int(i)] for i in study_rng.permutation(len(scenarios_t))]
+    n_s = len(listed)
+    rot = session_index % n_s
+    scen_order = listed[rot:] + listed[:rot]
 
-    session_rng, scen_order = _session_draws(seed, session_index, scenarios_t)
-    session_order = base if session_index % 2 == 0 else base[::-1]
     block_order: list[tuple[str, str]] = []
-    for scenario in scen_order:
-        order = session_order
-        if flip == "within_session" and scenarios_t.index(scenario) % 2 == 1:
-            order = session_order[::-1]
-        block_order += [(scenario, c) for c in order]
+    for k, scenario in enumerate(scen_order):
+        if flip == "within_session":
+            reverse = (session_index // n_s + k) % 2 == 1
+        else:
+            reverse = session_index % 2 == 1
+        block_order += [(scenario, c) for c in (base[::-1] if reverse else base)]
 
     return _build(
         design="paper",
@@ -357,7 +370,7 @@ def paper_schedule(
         trials_per_block=trials_per_block,
         codes=codes,
         block_order=block_order,
-        session_rng=session_rng,
+        session_rng=np.random.default_rng([seed, session_index]),
     )
 
 

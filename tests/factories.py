@@ -33,6 +33,8 @@ from studyapp.models import (
     StudyCreate,
     StudyProtocol,
     StudySession,
+    TrialOutcome,
+    TrialStatus,
     paper_protocol,
 )
 from studyapp.services import experimenters, participants, sessions, studies
@@ -126,6 +128,18 @@ class Seeded:
         return self.study.get_protocol().item_keys
 
 
+def end_all_trials(session: Session, session_id: int,
+                   outcome: TrialOutcome = TrialOutcome.reached_goal) -> None:
+    """Mark every unmarked trial of the session completed with ``outcome`` (blocks can then
+    be rated: ratings wait until a block's trials have ended)."""
+    for b in sessions.session_detail(session=session, session_id=session_id).blocks:
+        for t in b.trials:
+            if t.status not in ("completed", "aborted"):
+                sessions.record_trial_outcome(session=session, trial_id=t.id,
+                                              status=TrialStatus.completed, outcome=outcome,
+                                              notes="", reason="", actor=ACTOR)
+
+
 def seed_study(session: Session, *, prefix: str = "T", protocol: StudyProtocol | None = None,
                ) -> Seeded:
     study = make_study(session, protocol=protocol)
@@ -150,7 +164,8 @@ PAPER_FORM = {
     "n_groups": "3",
     "group_size": "2",
     "counterbalancing": "paper",
-    "flip": "between_sessions",
+    "flip": "within_session",
+    "sessions_planned": "1",
     "seed": "7",
 }
 
@@ -192,11 +207,12 @@ class Console:
         """Register one participant; returns (participant page URL, rating link path)."""
         r = self.post(f"{study_url}/participants", {"consent_version": "v1",
                                                    "consent_given": "yes"})
-        assert r.status_code == 200, r.text
+        assert r.status_code == 303, r.text  # POST-redirect-GET
+        page_url = r.headers["location"]
+        r = self.get(page_url)
         link = re.search(r'id="rating-link" class="code" href="[^"]*?(/r/[\w-]+)"', r.text)
         assert link, "no rating link after registration"
-        page = r.context["page"]  # type: ignore[attr-defined]
-        return f"/console/participants/{page.participant_id}", link.group(1)
+        return page_url, link.group(1)
 
     def start_session(self, study_url: str) -> str:
         r = self.get(f"{study_url}/sessions/new")
@@ -213,7 +229,8 @@ class Console:
         page = self.get(session_url).context["page"]  # type: ignore[attr-defined]
         for row in page.rows:
             r = self.post(f"/console/trials/{row.trial_id}/mark",
-                          {"status": status, "notes": f"trial {row.seq + 1}"})
+                          {"status": status, "outcome": "reached_goal",
+                           "notes": f"trial {row.seq + 1}"})
             assert r.status_code == 303, r.text
 
 

@@ -19,12 +19,14 @@ from sqlalchemy import delete, func
 from sqlmodel import Session, col, select
 
 from studyapp.core.security import hash_token, new_token, token_matches
-from studyapp.errors import Conflict, Invalid, NotFound
+from studyapp.errors import AlreadyRegistered, Conflict, Invalid, NotFound
 from studyapp.models import (
+    AGE_BANDS,
     Participant,
     ParticipantCreate,
     ParticipantUpdate,
     Rating,
+    StudyProtocol,
     WithdrawMode,
     local_utc_offset_min,
     utcnow,
@@ -40,13 +42,45 @@ def new_code() -> str:
     return "P-" + "".join(secrets.choice(_CODE_ALPHABET) for _ in range(5))
 
 
+def demographic_answers(protocol: StudyProtocol, data: ParticipantCreate) -> dict[str, str]:
+    """``data``'s answers to the protocol's demographic items (422 naming the key of an
+    unknown item or of an answer that is not one of its choices); ``age_band`` and
+    ``robot_familiarity`` given as their own fields count as answers to those keys."""
+    answers = {k: v.strip() for k, v in data.demographics.items() if v.strip()}
+    legacy = {"age_band": data.age_band, "robot_familiarity": data.robot_familiarity}
+    items = {d.key: d for d in protocol.demographics}
+    for key, value in legacy.items():
+        if value is not None and key in items:
+            answers.setdefault(key, str(value))
+    for key, value in answers.items():
+        if key not in items:
+            raise Invalid(f"not a demographic item of this study ({', '.join(items)})",
+                          field=key, loc=("body", "demographics"))
+        if value not in items[key].choices:
+            raise Invalid(f"one of {', '.join(items[key].choices)}", field=key,
+                          loc=("body", "demographics"))
+    return answers
+
+
 def register_participant(
     *, session: Session, data: ParticipantCreate, actor: str
 ) -> tuple[Participant, str]:
-    """Register with consent; returns ``(participant, token)`` (the token is not stored)."""
+    """Register with consent; returns ``(participant, token)`` (the token is not stored).
+
+    The study's demographic answers are checked (:func:`demographic_answers`) and stored;
+    a ``registration_key`` used before raises :class:`AlreadyRegistered` (a resent form adds
+    no participant)."""
     if not data.consent_given:
         raise Invalid("consent is required to take part", field="consent_given")
-    get_study(session=session, study_id=data.study_id)
+    study = get_study(session=session, study_id=data.study_id)
+    if data.registration_key is not None:
+        prior = session.exec(select(Participant).where(
+            Participant.registration_key == data.registration_key)).first()
+        if prior is not None:
+            raise AlreadyRegistered(f"already registered as {prior.code}",
+                                    participant_id=prior.id or 0)
+    answers = demographic_answers(study.get_protocol(), data)
+    familiarity = answers.get("robot_familiarity")
     code = data.code
     if code is not None:
         if session.exec(select(Participant).where(Participant.code == code)).first():
@@ -60,8 +94,10 @@ def register_participant(
     p = Participant(
         code=code,
         study_id=data.study_id,
-        age_band=data.age_band,
-        robot_familiarity=data.robot_familiarity,
+        age_band=answers.get("age_band") if answers.get("age_band") in AGE_BANDS else None,
+        robot_familiarity=int(familiarity) if familiarity and familiarity.isdigit() else None,
+        demographics=answers,
+        registration_key=data.registration_key,
         consent_version=data.consent_version,
         consented_at=now,
         utc_offset_min=local_utc_offset_min(now),
@@ -156,6 +192,11 @@ def withdraw_participant(
                 audit.append(session=session, actor=actor, entity="participant", entity_id=p.id,
                              field=name, old="***", new=None, reason="withdrawal: delete data")
                 setattr(p, name, None)
+        if p.demographics:
+            audit.append(session=session, actor=actor, entity="participant", entity_id=p.id,
+                         field="demographics", old="***", new=None,
+                         reason="withdrawal: delete data")
+            p.demographics = {}
         p.data_deleted = True
     session.add(p)
     session.commit()

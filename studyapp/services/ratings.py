@@ -2,7 +2,9 @@
 
 Checks, in order: the token names a participant who has not withdrawn (else 404); the block
 exists (else 422 on ``block_id``); the block belongs to a session the participant is in
-(else 404: a token never reveals other participants' blocks); ``item`` is one of the study
+(else 404: a token never reveals other participants' blocks); the block's trials have all
+ended (completed or aborted) and its session is not over (completed, aborted, no-show), else
+409 (:data:`RATE_AFTER_RUNS`, :data:`SESSION_OVER`); ``item`` is one of the study
 version's rating items (422 on ``item``); ``value`` is an int 1..7 (422 on ``value``; 0, 8,
 3.5, "x", true are all refused). A ``client_submission_id`` seen before returns the stored row
 (``created=False``) when it is the same rating, 409 when it is not; a second rating of the
@@ -35,10 +37,20 @@ from studyapp.models import (
     RatingPublic,
     Study,
     StudySession,
+    Trial,
+    TrialStatus,
     local_utc_offset_min,
     utcnow,
 )
 from studyapp.services import audit
+
+#: the 409 for a block whose trials have not all ended (the form shows it as it is)
+RATE_AFTER_RUNS = "rate after the robot's runs: the trials of this block have not all ended"
+#: the 409 for a block of a session that is over
+SESSION_OVER = "this session is over: its ratings are closed"
+#: trial statuses after which its block may be rated, and session statuses that close ratings
+_ENDED = (TrialStatus.completed.name, TrialStatus.aborted.name)
+_OVER = ("completed", "aborted", "no_show")
 
 
 def parse_value(raw: object, *, field: str = "value") -> int:
@@ -73,6 +85,7 @@ _G: Table = cast(Table, sa_inspect(GroupMember).local_table)
 _S: Table = cast(Table, sa_inspect(StudySession).local_table)
 _ST: Table = cast(Table, sa_inspect(Study).local_table)
 _R: Table = cast(Table, sa_inspect(Rating).local_table)
+_T: Table = cast(Table, sa_inspect(Trial).local_table)
 
 _BY_TOKEN = core_select(_P.c.id, _P.c.code, _P.c.token_hash, _P.c.withdrawn_at).where(
     _P.c.token_hash == bindparam("digest"))
@@ -86,6 +99,10 @@ _BY_TOKEN_AND_BLOCK = core_select(
     .where(_B.c.id == bindparam("block_id")).scalar_subquery().label("protocol"),
     core_select(_G.c.group_id).where(_G.c.session_id == _BLOCK_SESSION.scalar_subquery(),
                                 _G.c.participant_id == _P.c.id).exists().label("in_session"),
+    core_select(_S.c.status).where(_S.c.id == _BLOCK_SESSION.scalar_subquery())
+    .scalar_subquery().label("session_status"),
+    core_select(_T.c.id).where(_T.c.block_id == bindparam("block_id"),
+                               _T.c.status.not_in(_ENDED)).exists().label("open_trials"),
 ).where(_P.c.token_hash == bindparam("digest"))
 # the row with this client_submission_id and/or the row of this (participant, block, item):
 # both checks in one statement (each side is a unique index)
@@ -101,7 +118,8 @@ _INSERT = insert(_R).returning(_R.c.id)
 
 def rating_context(*, session: Session, token: str, block_id: object) -> RatingContext:
     """Check token and block: the block exists (422 ``block_id``) and belongs to a session the
-    token's participant is in (404); returns the study version's item keys."""
+    token's participant is in (404), that session is not over and the block's trials have all
+    ended (409); returns the study version's item keys."""
     conn = session.connection()
     digest = hash_token(token)
     is_id = isinstance(block_id, int) and not isinstance(block_id, bool)
@@ -119,6 +137,10 @@ def rating_context(*, session: Session, token: str, block_id: object) -> RatingC
         raise Invalid(f"block {block_id} does not exist", field="block_id")
     if not row.in_session:
         raise NotFound(f"block {block_id} not found for this participant")
+    if str(row.session_status) in _OVER:
+        raise Conflict(SESSION_OVER)
+    if row.open_trials:
+        raise Conflict(RATE_AFTER_RUNS)
     keys = tuple(str(i["key"]) for i in row.protocol["rating_items"])
     return RatingContext(participant_id=int(row.id), participant_code=str(row.code),
                          block_id=block_id, item_keys=keys)

@@ -45,7 +45,7 @@ from studyapp.models import (
     utcnow,
 )
 from studyapp.models import SessionGroup as GroupRow
-from studyapp.services import audit
+from studyapp.services import attempts, audit
 from studyapp.services.common import get_or_404, set_audited
 from studyapp.services.studies import freeze, get_study
 
@@ -257,13 +257,22 @@ def update_session(
     *, session: Session, session_id: int, data: SessionUpdate, actor: str
 ) -> StudySession:
     """Change status (scheduled -> running|no_show|aborted, running -> completed|aborted)
-    and/or notes; 409 on an impossible move."""
+    and/or notes; 409 on an impossible move. Ending a session (completed, aborted) while
+    trials are unmarked needs ``data.confirm_unmarked`` (409 otherwise) and a ``reason``
+    (422 on ``reason``)."""
     s = get_session(session=session, session_id=session_id)
     now = utcnow()
     if data.status is not None and data.status != s.status:
         if data.status not in _SESSION_MOVES[s.status]:
             raise Conflict(f"session {s.id} is {s.status.value}; cannot become "
                            f"{data.status.value}")
+        unmarked = unmarked_trials(session=session, session_id=s.id or 0)
+        if data.status in (SessionStatus.completed, SessionStatus.aborted) and unmarked:
+            if not data.confirm_unmarked:
+                raise Conflict(f"{unmarked} trial(s) of session {s.id} are not marked: "
+                               "confirm ending with unmarked trials and say why")
+            if not data.reason.strip():
+                raise Invalid("say why the session ends with unmarked trials", field="reason")
         audit.append(session=session, actor=actor, entity="session", entity_id=s.id, field="status",
                      old=s.status.value, new=data.status.value, reason=data.reason)
         if data.status is SessionStatus.running:
@@ -279,6 +288,32 @@ def update_session(
     return s
 
 
+def unmarked_trials(*, session: Session, session_id: int) -> int:
+    """How many trials of the session are neither completed nor aborted."""
+    return int(session.exec(select(func.count()).select_from(Trial).where(
+        Trial.session_id == session_id, col(Trial.status).not_in(MARKED))).one())
+
+
+def reopen_session(*, session: Session, session_id: int, reason: str, actor: str) -> StudySession:
+    """An ended session (completed or aborted) back to ``running`` (the caller checks that an
+    admin asks); the reason is required (422 on ``reason``) and audited; 409 otherwise."""
+    s = get_session(session=session, session_id=session_id)
+    if s.status not in (SessionStatus.completed, SessionStatus.aborted):
+        raise Conflict(f"session {s.id} is {s.status.value}; only an ended session reopens")
+    if not reason.strip():
+        raise Invalid("say why the session reopens (it is audited)", field="reason")
+    audit.append(session=session, actor=actor, entity="session", entity_id=s.id, field="status",
+                 old=s.status.value, new=SessionStatus.running.value,
+                 reason=f"reopened: {reason}")
+    audit.append(session=session, actor=actor, entity="session", entity_id=s.id,
+                 field="ended_at", old=s.ended_at.isoformat() if s.ended_at else None, new=None,
+                 reason="reopened")
+    s.status, s.ended_at = SessionStatus.running, None
+    session.add(s)
+    session.commit()
+    return s
+
+
 def get_trial(*, session: Session, trial_id: int) -> Trial:
     return get_or_404(session, Trial, trial_id, "trial")
 
@@ -288,12 +323,18 @@ def mark_trial(*, session: Session, trial_id: int, data: TrialUpdate, actor: str
     completed|aborted|interrupted, interrupted -> running|aborted); running or completing a
     trial starts a scheduled session. 409 on a bad move; one running trial per session.
     On a marked trial (completed, aborted) that keeps its status, a change of outcome or
-    notes needs ``data.reason`` (422 on ``reason``)."""
+    notes needs ``data.reason`` (422 on ``reason``).
+
+    Start and end times are real: ``running`` records the start (a re-run of an aborted or
+    interrupted trial starts a new attempt and clears the trial's outcome and notes, audited;
+    the earlier attempt keeps them, :mod:`studyapp.services.attempts`); every other move
+    records the end."""
     t = get_trial(session=session, trial_id=trial_id)
     s = get_session(session=session, session_id=t.session_id)
     if s.status not in (SessionStatus.scheduled, SessionStatus.running):
         raise Conflict(f"session {s.id} is {s.status.value}")
     now = utcnow()
+    started = data.status is TrialStatus.running and data.status != t.status
     if data.status != t.status:
         if data.status not in _TRIAL_MOVES[t.status]:
             raise Conflict(f"trial {t.id} is {t.status.value}; cannot become "
@@ -303,7 +344,15 @@ def mark_trial(*, session: Session, trial_id: int, data: TrialUpdate, actor: str
                                                    Trial.status == TrialStatus.running)).first()
             if other is not None:
                 raise Conflict(f"trial {other} of this session is still running")
-            t.started_at = t.started_at or now
+            if t.status is not TrialStatus.scheduled:  # a re-run: the attempt before keeps them
+                if t.outcome is not None:
+                    audit.append(session=session, actor=actor, entity="trial", entity_id=t.id,
+                                 field="outcome", old=t.outcome.value, new=None,
+                                 reason=f"re-run after {t.status.value}")
+                    t.outcome = None
+                set_audited(session, t, entity="trial", field="notes", value="", actor=actor,
+                            reason=f"re-run after {t.status.value}")
+            t.started_at, t.ended_at = now, None
         else:
             t.ended_at = now
         if s.status is SessionStatus.scheduled and data.status in (TrialStatus.running,
@@ -330,6 +379,8 @@ def mark_trial(*, session: Session, trial_id: int, data: TrialUpdate, actor: str
         set_audited(session, t, entity="trial", field="notes", value=data.notes, actor=actor,
                     reason=data.reason)
     session.add(t)
+    session.flush()
+    attempts.follow(session, t, started=started, now=now)
     session.commit()
     return t
 
@@ -341,7 +392,8 @@ def record_trial_outcome(
     """The run sheet's manual outcome of a trial, in one step (one audit row per change).
 
     An unmarked trial (scheduled, running, interrupted) becomes ``status``, completed or
-    aborted (422 on ``status`` otherwise). A trial already marked keeps its status; its
+    aborted (422 on ``status`` otherwise), with an ``outcome`` (422 on ``outcome`` without
+    one): the console's "End". A trial already marked keeps its status; its
     outcome and notes change only with a ``reason`` (422 on ``reason``, see
     :func:`mark_trial`).
     """
@@ -350,6 +402,8 @@ def record_trial_outcome(
     t = get_trial(session=session, trial_id=trial_id)
     if t.status in MARKED:
         status = t.status
+    elif outcome is None:
+        raise Invalid("choose the trial's outcome", field="outcome")
     return mark_trial(session=session, trial_id=trial_id, actor=actor,
                       data=TrialUpdate(status=status, outcome=outcome, notes=notes,
                                        reason=reason))

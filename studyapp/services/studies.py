@@ -13,10 +13,11 @@ import uuid
 
 from sqlmodel import Session, col, select
 
-from studyapp.errors import Conflict, NotFound
+from studyapp.errors import Conflict, Invalid, NotFound
 from studyapp.models import (
     Study,
     StudyCreate,
+    StudyProtocol,
     StudyPublic,
     StudyUpdate,
     local_utc_offset_min,
@@ -32,10 +33,23 @@ def to_public(study: Study) -> StudyPublic:
     )
 
 
+def check_protocol(protocol: StudyProtocol) -> None:
+    """422 on ``conditions`` when a planner name is not in :data:`planners.registry.PLANNERS`
+    (the sizes are bounded by :class:`StudyProtocol` itself)."""
+    from planners.registry import PLANNERS  # the registry imports the planners: load late
+
+    unknown = [c for c in protocol.conditions if c not in PLANNERS]
+    if unknown:
+        raise Invalid(f"unknown planner(s) {', '.join(map(repr, unknown))}; registered: "
+                      f"{', '.join(sorted(PLANNERS))}", field="conditions",
+                      loc=("body", "protocol"))
+
+
 def create_study(*, session: Session, data: StudyCreate, actor: str,
                  owner_id: int | None = None) -> Study:
-    """A new study (version 1) with a fresh ``key``; ``owner_id`` becomes its owner
-    (:mod:`studyapp.services.memberships`)."""
+    """A new study (version 1) with a fresh ``key``; its planners must be registered;
+    ``owner_id`` becomes its owner (:mod:`studyapp.services.memberships`)."""
+    check_protocol(data.protocol)
     now = utcnow()
     study = Study(
         key=uuid.uuid4().hex[:12],
@@ -115,6 +129,7 @@ def edit_study(*, session: Session, study_id: int, data: StudyUpdate, actor: str
     if data.description is not None and data.description != study.description:
         changes["description"] = data.description
     if data.protocol is not None:
+        check_protocol(data.protocol)
         proto = data.protocol.model_dump(mode="json")
         if proto != study.protocol:
             changes["protocol"] = proto

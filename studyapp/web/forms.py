@@ -8,7 +8,15 @@ from pydantic import ValidationError
 from starlette.datastructures import FormData
 
 from studyapp.errors import FormError
-from studyapp.models import RatingItem, StudyCreate, StudyProtocol, StudyUpdate, paper_protocol
+from studyapp.models import (
+    DEFAULT_DEMOGRAPHICS,
+    DemographicItem,
+    RatingItem,
+    StudyCreate,
+    StudyProtocol,
+    StudyUpdate,
+    paper_protocol,
+)
 from studyapp.web.pages import StudyFormValues
 
 
@@ -42,10 +50,31 @@ def study_values(form: FormData) -> StudyFormValues:
         n_groups=_int(form, "n_groups", errors, 3),
         group_size=_int(form, "group_size", errors, 2),
         counterbalancing=text(form, "counterbalancing", "paper") or "paper",
-        flip=text(form, "flip") or "between_sessions",
+        flip=text(form, "flip") or "within_session",
         seed=_int(form, "seed", errors, 0),
+        sessions_planned=_int(form, "sessions_planned", errors, 1),
+        demographics=text(form, "demographics"),
         reason=text(form, "reason"),
     )
+
+
+def demographics_text(items: list[DemographicItem] | tuple[DemographicItem, ...]) -> str:
+    """Demographic items as the study form writes them: ``key | question | a, b, c`` lines."""
+    return "\n".join(f"{d.key} | {d.label} | {', '.join(d.choices)}" for d in items)
+
+
+def parse_demographics(raw: str) -> list[dict[str, object]]:
+    """The study form's demographics lines (``key | question | choice, choice``) as item
+    dicts; :class:`FormError` on ``demographics`` naming the line that does not parse."""
+    out: list[dict[str, object]] = []
+    for n, line in enumerate(raw.splitlines(), start=1):
+        if not line.strip():
+            continue
+        parts = [p.strip() for p in line.split("|")]
+        if len(parts) != 3 or not all(parts):
+            raise FormError({"demographics": f"line {n}: expected key | question | choices"})
+        out.append({"key": parts[0], "label": parts[1], "choices": _names(parts[2])})
+    return out
 
 
 def values_from_protocol(name: str, description: str, p: StudyProtocol) -> StudyFormValues:
@@ -60,6 +89,8 @@ def values_from_protocol(name: str, description: str, p: StudyProtocol) -> Study
         counterbalancing=p.counterbalancing,
         flip=p.flip,
         seed=p.seed,
+        sessions_planned=p.sessions_planned,
+        demographics=demographics_text(p.demographics),
     )
 
 
@@ -82,8 +113,12 @@ def parse_protocol(
         n_groups=_int(form, "n_groups", errors),
         group_size=_int(form, "group_size", errors),
         counterbalancing=text(form, "counterbalancing", "paper") or "paper",
-        flip=text(form, "flip") or "between_sessions",
+        flip=text(form, "flip") or "within_session",
         seed=_int(form, "seed", errors),
+        sessions_planned=_int(form, "sessions_planned", errors, 1) if text(
+            form, "sessions_planned") else 1,
+        demographics=(parse_demographics(text(form, "demographics"))
+                      if "demographics" in form else list(DEFAULT_DEMOGRAPHICS)),
         rating_items=rating_items if rating_items is not None else paper_protocol().rating_items,
     )
     if errors:

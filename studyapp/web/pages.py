@@ -48,6 +48,7 @@ class StudyRow:
     n_participants: int
     n_sessions: int
     complete: bool
+    status_label: str = "in progress"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -72,8 +73,10 @@ class StudyFormValues:
     n_groups: int = 3
     group_size: int = 2
     counterbalancing: str = "paper"
-    flip: str = "between_sessions"
+    flip: str = "within_session"
     seed: int = 0
+    sessions_planned: int = 1
+    demographics: str = ""
     reason: str = ""
 
 
@@ -132,13 +135,23 @@ class BalanceView:
 
 @dataclass(frozen=True, kw_only=True)
 class StudyStatusView:
-    """``complete`` when every trial of every session is marked and all ratings are in."""
+    """``complete`` when every trial of every session is marked and all ratings are in;
+    ``unbalanced`` says what the planner-order balance lacks ("" when balanced). ``label``:
+    "study complete" only for a complete, balanced study; "complete, unbalanced: ..." when
+    the balance lacks something; else "in progress"."""
 
     trials_marked: int
     trials_total: int
     ratings_in: int
     ratings_expected: int
     complete: bool
+    unbalanced: str = ""
+
+    @property
+    def label(self) -> str:
+        if not self.complete:
+            return "in progress"
+        return f"complete, unbalanced: {self.unbalanced}" if self.unbalanced else "study complete"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -164,6 +177,10 @@ class StudyPage(ConsoleContext):
     status: StudyStatusView
     exports: list[ExportLink]
     errors: dict[str, str] = field(default_factory=dict)
+    #: the register form: the study's demographic questions as (key, label, choices), and a
+    #: fresh key per rendered form (a resent form adds no participant)
+    demographics: list[tuple[str, str, list[str]]] = field(default_factory=list)
+    registration_key: str = ""
 
 
 # --------------------------------------------------------------------------- participant
@@ -193,7 +210,10 @@ class SessionNewPage(ConsoleContext):
     """``console/session_new.html``: pick the date and form ``n_groups`` groups of
     ``group_size`` from the study's active participants not yet in a session
     (``participants``: (id, code)). ``assignment`` (participant id -> group index) preselects
-    the groups; without one, the first ``n_groups * group_size`` fill the groups in order."""
+    the groups; without one, the first ``n_groups * group_size`` fill the groups in order.
+    ``balance_warning``: what stays unbalanced if this session and the rest of the planned
+    ones run (:func:`studyapp.services.design.start_warning`); starting then needs the
+    ``start_unbalanced`` box ticked."""
 
     template: ClassVar[str] = "console/session_new.html"
     study_id: int
@@ -204,6 +224,7 @@ class SessionNewPage(ConsoleContext):
     session_date: str
     assignment: dict[int, int] = field(default_factory=dict)
     errors: dict[str, str] = field(default_factory=dict)
+    balance_warning: str | None = None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -236,6 +257,11 @@ class RunSheetRow:
     @property
     def marked(self) -> bool:
         return self.status in ("completed", "aborted")
+
+    @property
+    def rerunnable(self) -> bool:
+        """Aborted or interrupted: Re-run starts a new attempt (the earlier one is kept)."""
+        return self.status in ("aborted", "interrupted")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -275,7 +301,11 @@ class RunSheetPage(ConsoleContext):
     """``console/run_sheet.html``: the day's trials in order, the next one highlighted with
     who stands where, mark-trial forms, and the live rating progress. ``blind`` hides planner
     names (the view for participants' eyes). ``status_moves``: the session statuses it can
-    move to now (the end-session form; empty once it ended)."""
+    move to now (the end-session form; empty once it ended); no move is preselected.
+    ``unmarked``: trials neither completed nor aborted (ending then needs the confirmation
+    box); ``can_reopen``: the session ended and the user is an admin (the reopen form).
+    Each row's form: Start (scheduled), End with an outcome (running, or afterwards),
+    Re-run (aborted, interrupted: a new attempt), correct (marked)."""
 
     template: ClassVar[str] = "console/run_sheet.html"
     study_id: int
@@ -289,6 +319,8 @@ class RunSheetPage(ConsoleContext):
     progress: ProgressView
     status_moves: list[str] = field(default_factory=list)
     refresh_ms: int = 3000
+    unmarked: int = 0
+    can_reopen: bool = False
 
 
 # --------------------------------------------------------------------------- rating form
@@ -305,7 +337,8 @@ class RatingScale:
 @dataclass(frozen=True, kw_only=True)
 class RatingBlockView:
     """One rating screen. ``state``: ``open`` (trials marked, not rated), ``saved`` (the
-    server has it), ``pending`` (its trials are not all marked yet)."""
+    server has it), ``pending`` (its trials are not all marked yet), ``closed`` (the session
+    is over and it was not rated)."""
 
     block_id: int
     order: int
@@ -331,6 +364,11 @@ class RatingPage:
     def all_done(self) -> bool:
         """Every screen saved (False before the participant's session exists)."""
         return bool(self.blocks) and all(b.state == "saved" for b in self.blocks)
+
+    @property
+    def closed(self) -> bool:
+        """The session is over and some screen was never saved (no more ratings)."""
+        return any(b.state == "closed" for b in self.blocks)
 
     @property
     def waiting_for(self) -> int:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
+from pydantic import ValidationError
 
 from studyapp.core.security import csrf_token
-from studyapp.errors import Conflict, Invalid, NotFound
+from studyapp.errors import AlreadyRegistered, Conflict, Invalid, NotFound
 from studyapp.models import ParticipantCreate, WithdrawMode
 from studyapp.services import participants as participants_svc
 from studyapp.services import ratings as ratings_svc
@@ -50,11 +51,17 @@ def participant_page(request: Request, user: str, database: DatabaseDep, partici
     )
 
 
+#: the login-session key holding a just-issued rating link until the participant page shows it
+NEW_LINK_KEY = "new_rating_link"
+
+
 @router.post("/console/studies/{study_id}/participants", response_class=HTMLResponse)
 def participant_register(request: Request, study_id: int, user: CurrentWriter,
                          database: DatabaseDep, form: CheckedForm) -> Response:
-    """Register with consent; the answer (200, not a redirect) shows the rating link and its
-    QR code once: the token is not stored, so it never goes into a URL or a log."""
+    """Register with consent and the study's demographics, then redirect (303) to the
+    participant page (POST-redirect-GET): the rating link waits in the signed login-session
+    cookie, never in a URL or a log, and the page shows it (and its QR code) once. A resent
+    form (same ``registration_key``) adds nobody and leads to the first registration."""
     consent_version = text(form, "consent_version")
     errors: dict[str, str] = {}
     if text(form, "consent_given") != "yes":
@@ -66,25 +73,43 @@ def participant_register(request: Request, study_id: int, user: CurrentWriter,
             with database.write() as session:
                 p, token = participants_svc.register_participant(
                     session=session,
-                    data=ParticipantCreate(study_id=study_id, consent_version=consent_version,
-                                           consent_given=True),
+                    data=ParticipantCreate(
+                        study_id=study_id, consent_version=consent_version, consent_given=True,
+                        demographics={k.removeprefix("demo_"): v for k, v in form.items()
+                                      if k.startswith("demo_") and isinstance(v, str)},
+                        registration_key=text(form, "registration_key") or None),
                     actor=actor(user),
                 )
         except NotFound as exc:
             raise http_error(exc) from exc
+        except AlreadyRegistered as exc:
+            return see_other(f"/console/participants/{exc.participant_id}")
         except Invalid as exc:
             errors[exc.field] = exc.reason
+        except ValidationError as exc:
+            errors["registration_key"] = exc.errors()[0]["msg"]
     if errors:
         page = study_page(request, user.username, database, study_id, errors=errors)
         return render(request, page, status_code=422)
-    return render(request, participant_page(request, user.username, database, p.id or 0,
-                                            token=token, flash=f"Registered {p.code}."))
+    request.session[NEW_LINK_KEY] = {"participant_id": p.id, "token": token}
+    return see_other(f"/console/participants/{p.id}")
 
 
 @router.get("/console/participants/{participant_id}", response_class=HTMLResponse)
 def participant_detail(request: Request, participant_id: int, user: CurrentUser,
                        database: DatabaseDep) -> HTMLResponse:
-    return render(request, participant_page(request, user.username, database, participant_id))
+    """The participant page; right after registration it shows the new rating link once
+    (taken out of the login session, so a reload no longer shows it)."""
+    fresh = request.session.get(NEW_LINK_KEY)
+    token = None
+    if isinstance(fresh, dict) and fresh.get("participant_id") == participant_id:
+        token = str(request.session.pop(NEW_LINK_KEY)["token"])
+    page = participant_page(request, user.username, database, participant_id, token=token,
+                            flash="Registered; give the participant this link." if token
+                            else None)
+    resp = render(request, page)
+    resp.headers["Cache-Control"] = "no-store"
+    return resp
 
 
 @router.post("/console/participants/{participant_id}/link", response_class=HTMLResponse)

@@ -10,7 +10,16 @@ from fastapi.responses import HTMLResponse, Response
 
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, FormError, Invalid, NotFound
-from studyapp.models import SessionCreate, SessionStatus, SessionUpdate, TrialOutcome, TrialStatus
+from studyapp.models import (
+    Role,
+    SessionCreate,
+    SessionStatus,
+    SessionUpdate,
+    TrialOutcome,
+    TrialStatus,
+    TrialUpdate,
+)
+from studyapp.services import design as design_svc
 from studyapp.services import sessions as sessions_svc
 from studyapp.services import studies as studies_svc
 from studyapp.web import views
@@ -40,11 +49,12 @@ def _session_new_page(request: Request, user: str, database: DatabaseDep, study_
         proto = study.get_protocol()
         people = [(p.id or 0, p.code) for p in
                   sessions_svc.joinable_participants(session=session, study_id=study_id)]
+        warning = design_svc.start_warning(session=session, study_id=study_id)
     return SessionNewPage(
         user=user, csrf_token=csrf_token(request), study_id=study_id, study_name=study.name,
         n_groups=proto.n_groups, group_size=proto.group_size, participants=people,
         session_date=dt.date.today().isoformat(), errors=errors or {},
-        assignment=assignment or {},
+        assignment=assignment or {}, balance_warning=warning,
     )
 
 
@@ -59,6 +69,9 @@ def session_start(request: Request, study_id: int, user: CurrentWriter, database
                   form: CheckedForm) -> Response:
     page = _session_new_page(request, user.username, database, study_id)
     try:
+        if page.balance_warning and text(form, "start_unbalanced") != "yes":
+            raise FormError({"start_unbalanced": "the design would end unbalanced: tick the "
+                             "box to start anyway"})
         groups = parse_groups(form, participant_ids=[pid for pid, _ in page.participants],
                               n_groups=page.n_groups)
         data = SessionCreate(study_id=study_id, session_date=parse_date(form), groups=groups)
@@ -104,6 +117,9 @@ def run_sheet(request: Request, session_id: int, user: CurrentUser, database: Da
         next_trial=next((r for r in rows if not r.marked), None),
         progress=progress,
         status_moves=SESSION_MOVES.get(study_session.status.value, []),
+        unmarked=sum(not r.marked for r in rows),
+        can_reopen=user.role is Role.admin and study_session.status in (
+            SessionStatus.completed, SessionStatus.aborted),
     )
     return render(request, page)
 
@@ -138,10 +154,43 @@ def session_status(request: Request, session_id: int, user: CurrentWriter,
     try:
         with database.write() as session:
             sessions_svc.update_session(session=session, session_id=session_id, actor=actor(user),
-                                        data=SessionUpdate(status=status, reason=reason))
-    except (NotFound, Conflict) as exc:
+                                        data=SessionUpdate(
+                status=status, reason=reason,
+                confirm_unmarked=text(form, "confirm_unmarked") == "yes"))
+    except (NotFound, Conflict, Invalid) as exc:
         raise http_error(exc) from exc
     return see_other(f"/console/sessions/{session_id}")
+
+
+@router.post("/console/sessions/{session_id}/reopen")
+def session_reopen(request: Request, session_id: int, user: CurrentWriter,
+                   database: DatabaseDep, form: CheckedForm) -> Response:
+    """An admin reopens an ended session (reason required, audited); 403 for others."""
+    if user.role is not Role.admin:
+        raise HTTPException(status_code=403, detail="only an admin can reopen a session")
+    try:
+        with database.write() as session:
+            sessions_svc.reopen_session(session=session, session_id=session_id,
+                                        reason=text(form, "reason"), actor=actor(user))
+    except (NotFound, Conflict, Invalid) as exc:
+        raise http_error(exc) from exc
+    return see_other(f"/console/sessions/{session_id}")
+
+
+@router.post("/console/trials/{trial_id}/start")
+def trial_start(request: Request, trial_id: int, user: CurrentWriter, database: DatabaseDep,
+                form: CheckedForm) -> Response:
+    """Start a trial, or re-run an aborted or interrupted one as a new attempt: records the
+    start time (:func:`studyapp.services.sessions.mark_trial` to ``running``)."""
+    blind = text(form, "blind", "1") or "1"
+    try:
+        with database.write() as session:
+            trial = sessions_svc.mark_trial(session=session, trial_id=trial_id, actor=actor(user),
+                                            data=TrialUpdate(status=TrialStatus.running,
+                                                             reason=text(form, "reason")))
+    except (NotFound, Conflict, Invalid) as exc:
+        raise http_error(exc) from exc
+    return see_other(f"/console/sessions/{trial.session_id}?blind={blind}#next-trial")
 
 
 @router.post("/console/trials/{trial_id}/mark")

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import secrets
+
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, FormError, Invalid, NotFound
 from studyapp.models import paper_protocol
+from studyapp.services import sessions as sessions_svc
 from studyapp.services import studies as studies_svc
 from studyapp.web import views
 from studyapp.web.deps import CheckedForm, CurrentUser, CurrentWriter, DatabaseDep, actor
@@ -73,9 +76,13 @@ def study_page(request: Request, user: str, database: DatabaseDep, study_id: int
             participants=views.participant_rows(session=session, study_id=study.id or 0),
             sessions=sessions,
             balance=views.balance_view(session=session, study_id=study.id or 0),
-            status=views.study_status(sessions),
+            status=views.study_status(sessions, sessions_svc.balance(
+                session=session, study_id=study.id or 0)),
             exports=views.export_links(study),
             errors=errors or {},
+            demographics=[(d.key, d.label, list(d.choices))
+                          for d in study.get_protocol().demographics],
+            registration_key=secrets.token_urlsafe(16),
         )
 
 

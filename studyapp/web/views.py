@@ -14,8 +14,9 @@ import qrcode.image.svg
 from markupsafe import Markup
 from sqlmodel import Session
 
-from studyapp.models import SessionDetail, Study
+from studyapp.models import BalancePublic, SessionDetail, SessionStatus, Study
 from studyapp.schedule import SCENARIO_POSITIONS
+from studyapp.services import design as design_svc
 from studyapp.services import participants as participants_svc
 from studyapp.services import ratings as ratings_svc
 from studyapp.services import sessions as sessions_svc
@@ -150,8 +151,9 @@ def session_rows(*, session: Session, study: Study) -> list[SessionRow]:
     return out
 
 
-def study_status(rows: Sequence[SessionRow]) -> StudyStatusView:
-    """Complete once there is a session and every counted one is fully marked and rated."""
+def study_status(rows: Sequence[SessionRow], balance: BalancePublic) -> StudyStatusView:
+    """Complete once there is a session and every counted one is fully marked and rated;
+    ``unbalanced`` names what the planner-order ``balance`` lacks."""
     counted = [r for r in rows if r.status in {s.value for s in COUNTED}]
     marked = sum(r.trials_marked for r in counted)
     total = sum(r.trials_total for r in counted)
@@ -163,6 +165,9 @@ def study_status(rows: Sequence[SessionRow]) -> StudyStatusView:
         ratings_in=rin,
         ratings_expected=rexp,
         complete=bool(counted) and marked == total and rin == rexp,
+        unbalanced="" if balance.balanced else design_svc.imbalance(
+            sorted(balance.position_counts), balance.position_counts,
+            balance.sessions_to_balance),
     )
 
 
@@ -206,6 +211,7 @@ def protocol_summary(study: Study) -> list[tuple[str, str]]:
         ("Trials per planner and scenario", str(p.trials_per_block)),
         ("Groups", f"{p.n_groups} of {p.group_size}"),
         ("Counterbalancing", f"{p.counterbalancing} ({p.flip.replace('_', ' ')})"),
+        ("Sessions planned", str(p.sessions_planned)),
         ("Seed", str(p.seed)),
         ("Ratings", ", ".join(f"{i.key} (1-7)" for i in p.rating_items)),
     ]
@@ -230,6 +236,8 @@ def study_rows(*, session: Session, keys: set[str] | None = None) -> list[StudyR
     out = []
     for st in studies_svc.list_studies(session=session, keys=keys):
         sessions = session_rows(session=session, study=st)
+        status = study_status(sessions, sessions_svc.balance(session=session,
+                                                             study_id=st.id or 0))
         out.append(
             StudyRow(
                 id=st.id or 0,
@@ -239,7 +247,8 @@ def study_rows(*, session: Session, keys: set[str] | None = None) -> list[StudyR
                 n_participants=len(participants_svc.list_participants(session=session,
                                                                       study_id=st.id or 0)),
                 n_sessions=len(sessions),
-                complete=study_status(sessions).complete,
+                complete=status.complete,
+                status_label=status.label,
             )
         )
     return out
@@ -257,16 +266,19 @@ def rating_blocks(
     *, session: Session, participant_id: int, detail: SessionDetail | None, item_keys: Sequence[str]
 ) -> list[RatingBlockView]:
     """The participant's rating screens in block order (``pending`` until its trials are
-    marked, ``saved`` once every item is stored)."""
+    marked, ``saved`` once every item is stored, ``closed`` when the session is over and
+    the screen was not saved: the rule of :func:`studyapp.services.ratings.rating_context`)."""
     if detail is None:
         return []
     keys = set(item_keys)
+    over = detail.status not in COUNTED or detail.status is SessionStatus.completed
     out = []
     for b in detail.blocks:
         marked = all(t.status in MARKED for t in b.trials)
         done = keys <= set(ratings_svc.rated_items(session=session, participant_id=participant_id,
                                                    block_id=b.id))
-        state = "saved" if done else ("open" if marked else "pending")
+        state = ("saved" if done else "closed" if over
+                 else "open" if marked else "pending")
         out.append(
             RatingBlockView(
                 block_id=b.id,

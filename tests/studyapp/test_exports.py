@@ -14,23 +14,24 @@ from studyapp import exports
 from studyapp.core.db import Database
 from studyapp.models import TrialOutcome, TrialStatus, TrialUpdate, WithdrawMode
 from studyapp.services import participants, ratings, sessions
-from tests.factories import ACTOR, Seeded
+from tests.factories import ACTOR, Seeded, end_all_trials
 
 
 @pytest.fixture
 def rated(seeded: Seeded, database: Database) -> Seeded:
     with database.write() as s:
+        first = sessions.session_detail(session=s, session_id=seeded.session.id).blocks[0].trials[0]
+        sessions.mark_trial(session=s, trial_id=first.id, actor=ACTOR,
+                            data=TrialUpdate(status=TrialStatus.running))
+        sessions.mark_trial(session=s, trial_id=first.id, actor=ACTOR, data=TrialUpdate(
+            status=TrialStatus.completed, outcome=TrialOutcome.collision, notes='a, "b"'))
+        end_all_trials(s, seeded.session.id)
         for i, token in enumerate(seeded.tokens[:3]):
             for j, b in enumerate(seeded.blocks):
                 ratings.submit_block_ratings(
                     session=s, token=token, block_id=b.id,
                     values={"naturalness": 1 + (i + j) % 7, "comfort": 7 - (i * j) % 7},
                     client_submission_id=f"exp-{i}-{j:04d}")
-        first = sessions.session_detail(session=s, session_id=seeded.session.id).blocks[0].trials[0]
-        sessions.mark_trial(session=s, trial_id=first.id, actor=ACTOR,
-                            data=TrialUpdate(status=TrialStatus.running))
-        sessions.mark_trial(session=s, trial_id=first.id, actor=ACTOR, data=TrialUpdate(
-            status=TrialStatus.completed, outcome=TrialOutcome.collision, notes='a, "b"'))
         participants.withdraw_participant(session=s, participant_id=seeded.participants[2].id,
                                           mode=WithdrawMode.keep, actor=ACTOR)
     return seeded
@@ -59,7 +60,8 @@ def test_table_contents(rated: Seeded, database: Database) -> None:
     first = t.iloc[0]
     assert (first["status"], first["outcome"], first["notes"]) == ("completed", "collision",
                                                                     'a, "b"')
-    assert pd.isna(t.iloc[1]["outcome"]) and pd.isna(t.iloc[1]["started_at"])
+    # ended without a Start: an end time and outcome, no start time
+    assert t.iloc[1]["outcome"] == "reached_goal" and pd.isna(t.iloc[1]["started_at"])
     assert str(r["submitted_at"].dtype) == "datetime64[us, UTC]"
     # values match the database
     with database.read() as s:

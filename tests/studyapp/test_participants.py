@@ -11,11 +11,12 @@ from studyapp.core.security import hash_token
 from studyapp.errors import Conflict, Invalid, NotFound
 from studyapp.models import ParticipantCreate, ParticipantUpdate, Rating, WithdrawMode
 from studyapp.services import audit, participants, ratings
-from tests.factories import ACTOR, Seeded
+from tests.factories import ACTOR, Seeded, end_all_trials
 
 
 def _rate_all(database: Database, seeded: Seeded, who: int) -> None:
     with database.write() as s:
+        end_all_trials(s, seeded.session.id or 0)
         for b in seeded.blocks:
             ratings.submit_block_ratings(session=s, token=seeded.tokens[who], block_id=b.id,
                                          values={"naturalness": 5, "comfort": 2},
@@ -100,6 +101,7 @@ def test_deleted_data_does_not_survive_in_the_audit_log(
     seeded: Seeded, database: Database
 ) -> None:
     with database.write() as s:
+        end_all_trials(s, seeded.session.id or 0)
         ratings.submit_block_ratings(session=s, token=seeded.tokens[0],
                                      block_id=seeded.blocks[0].id,
                                      values={"naturalness": 6, "comfort": 2},

@@ -11,7 +11,18 @@ from studyapp.core.db import Database
 from studyapp.errors import Invalid, NotFound
 from studyapp.models import Rating, RatingCreate, WithdrawMode
 from studyapp.services import participants, ratings
-from tests.factories import ACTOR, Seeded
+from tests.factories import ACTOR, Seeded, end_all_trials
+
+
+@pytest.fixture(autouse=True)
+def _trials_ended(request: pytest.FixtureRequest) -> None:
+    """Every trial of the seeded session ended: its blocks can be rated (tests of the 409
+    before that are in test_design_rating_gate.py)."""
+    if "seeded" in request.fixturenames:
+        seeded: Seeded = request.getfixturevalue("seeded")
+        database: Database = request.getfixturevalue("database")
+        with database.write() as s:
+            end_all_trials(s, seeded.session.id or 0)
 
 
 def n_ratings(database: Database) -> int:

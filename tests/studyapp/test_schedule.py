@@ -69,9 +69,9 @@ def test_paper_positions_rotate():
 
 
 def test_paper_between_sessions_flip():
-    s0 = paper_schedule(session_index=0, seed=5)
-    s1 = paper_schedule(session_index=1, seed=5)
-    s2 = paper_schedule(session_index=2, seed=5)
+    s0 = paper_schedule(session_index=0, seed=5, flip="between_sessions")
+    s1 = paper_schedule(session_index=1, seed=5, flip="between_sessions")
+    s2 = paper_schedule(session_index=2, seed=5, flip="between_sessions")
     o0 = set(s0.orders.values())
     o1 = set(s1.orders.values())
     assert len(o0) == 1 and len(o1) == 1  # same order in both scenarios of a session

@@ -18,8 +18,15 @@ from studyapp.models import (
     TrialStatus,
     TrialUpdate,
 )
-from studyapp.services import sessions
-from tests.factories import ACTOR, Seeded, make_participants, make_session, make_study
+from studyapp.services import attempts, sessions
+from tests.factories import (
+    ACTOR,
+    Seeded,
+    end_all_trials,
+    make_participants,
+    make_session,
+    make_study,
+)
 
 
 def test_paper_session_layout(seeded: Seeded, database: Database) -> None:
@@ -104,8 +111,14 @@ def test_trial_status_moves(seeded: Seeded, database: Database) -> None:
                             data=TrialUpdate(status=TrialStatus.running))
         t = sessions.mark_trial(session=s, trial_id=t0, actor=ACTOR, data=TrialUpdate(
             status=TrialStatus.completed, outcome=TrialOutcome.reached_goal))
-        assert (t.status, t.outcome, t.notes) == ("completed", "reached_goal", "battery")
+        # the re-run is attempt 2; attempt 1 keeps how it ended (notes included)
+        assert (t.status, t.outcome, t.notes) == ("completed", "reached_goal", "")
         assert t.ended_at is not None and t.ended_at >= t.started_at
+        rows = attempts.list_attempts(session=s, trial_ids=[t0])
+        assert [(a.attempt, a.status, a.outcome, a.notes) for a in rows] == [
+            (1, "interrupted", None, "battery"), (2, "completed", "reached_goal", "")]
+        assert rows[0].ended_at is not None and rows[0].ended_at <= rows[1].started_at
+        assert rows[1].started_at == t.started_at and rows[1].ended_at == t.ended_at
 
 
 def test_session_api(admin_client: TestClient, seeded: Seeded) -> None:
@@ -126,7 +139,8 @@ def test_williams_design_balances_after_a_full_cycle(database: Database) -> None
     from studyapp.models import RatingItem, StudyProtocol
 
     proto = StudyProtocol(
-        conditions=["a", "b", "c"], scenarios=["open"], trials_per_block=2, n_groups=2,
+        conditions=["straight", "ped-linear", "edge-mpc"], scenarios=["open"],
+        trials_per_block=2, n_groups=2,
         group_size=1, counterbalancing="williams", seed=5,
         rating_items=[RatingItem(key="comfort", prompt="?", anchors={1: "lo", 7: "hi"})])
     with database.write() as s:
@@ -165,6 +179,7 @@ def test_session_progress(seeded: Seeded, database: Database) -> None:
     from studyapp.services import participants, ratings
 
     with database.write() as s:
+        end_all_trials(s, seeded.session.id)
         b0, b1 = seeded.blocks[0], seeded.blocks[1]
         ratings.submit_block_ratings(session=s, token=seeded.tokens[0], block_id=b0.id,
                                      values={"naturalness": 3, "comfort": 4},
@@ -193,14 +208,19 @@ def test_manual_outcome_is_one_step_and_a_correction_needs_a_reason(
                        .order_by(col(Trial.seq))).first()
         assert first is not None and first.status is TrialStatus.scheduled
         tid = first.id or 0
-        t = sessions.record_trial_outcome(session=s, trial_id=tid, status=TrialStatus.completed,
+        with pytest.raises(Invalid, match="outcome"):  # End needs an outcome
+            sessions.record_trial_outcome(session=s, trial_id=tid, status=TrialStatus.completed,
                                           outcome=None, notes="fine", reason="", actor=ACTOR)
+        t = sessions.record_trial_outcome(session=s, trial_id=tid, status=TrialStatus.completed,
+                                          outcome=TrialOutcome.reached_goal, notes="fine",
+                                          reason="", actor=ACTOR)
         assert t.status is TrialStatus.completed and t.notes == "fine"
         rows = s.exec(select(AuditLog).where(AuditLog.entity == "trial",
                                              AuditLog.entity_id == str(tid))).all()
         # one status row (scheduled -> completed, no detour through running) and the notes
         assert [(r.field, r.old, r.new) for r in rows] == [
-            ("status", '"scheduled"', '"completed"'), ("notes", '""', '"fine"')]
+            ("status", '"scheduled"', '"completed"'), ("outcome", None, '"reached_goal"'),
+            ("notes", '""', '"fine"')]
         with pytest.raises(Invalid) as err:
             sessions.record_trial_outcome(session=s, trial_id=tid, status=TrialStatus.aborted,
                                           outcome=None, notes="changed", reason="",

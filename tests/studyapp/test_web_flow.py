@@ -69,7 +69,7 @@ def test_no_show_session_does_not_count(console):
     # marking a trial of an ended session is refused
     row = console.get(session).context["page"].rows[0]
     assert console.post(f"/console/trials/{row.trial_id}/mark",
-                        {"status": "completed"}).status_code == 409
+                        {"status": "completed", "outcome": "reached_goal"}).status_code == 409
 
 
 def test_resubmission_is_stored_once(console):

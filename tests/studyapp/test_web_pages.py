@@ -114,8 +114,10 @@ def test_study_page(console):
     assert page.status == pages.StudyStatusView(
         trials_marked=0, trials_total=12, ratings_in=0, ratings_expected=24, complete=False
     )
+    assert page.status.label == "in progress"
     assert page.balance.n_sessions == 1
-    assert not page.balance.balanced  # one session: each planner first in one position only
+    # one session of the default design: Cross and Flow run the planners in opposite orders
+    assert page.balance.balanced
     assert {c for _, c, _ in page.balance.cells} == {"edge-mpc", "crowdattn-rl"}
     assert dict(page.protocol_summary)["Scenarios"] == "cross, flow"
     for e in page.exports:
@@ -126,6 +128,8 @@ def test_study_page(console):
 def test_participant_page_shows_link_and_qr_once(console, database):
     study = console.create_paper_study()
     r = console.post(f"{study}/participants", {"consent_version": "v2", "consent_given": "yes"})
+    assert r.status_code == 303  # POST-redirect-GET
+    r = console.get(r.headers["location"])
     page = r.context["page"]
     assert isinstance(page, pages.ParticipantPage)
     assert page.consent_version == "v2"
@@ -203,7 +207,7 @@ def test_run_sheet(console):
     assert "edge-mpc" in r.text
     # marking moves "next"
     console.post(f"/console/trials/{page.rows[0].trial_id}/mark",
-                 {"status": "aborted", "notes": "robot stopped"})
+                 {"status": "aborted", "outcome": "intervention", "notes": "robot stopped"})
     page = console.get(session).context["page"]
     assert page.rows[0].status == "aborted" and page.rows[0].notes == "robot stopped"
     assert page.next_trial == page.rows[1]
@@ -243,7 +247,8 @@ def test_rating_page_blocks_open_after_marking(console):
     # mark the first block's three trials
     rows = console.get(session).context["page"].rows
     for row in rows[:3]:
-        console.post(f"/console/trials/{row.trial_id}/mark", {"status": "completed"})
+        console.post(f"/console/trials/{row.trial_id}/mark",
+                     {"status": "completed", "outcome": "reached_goal"})
     r = client.get(links[0][1])
     page = r.context["page"]
     assert [b.state for b in page.blocks] == ["open", "pending", "pending", "pending"]
