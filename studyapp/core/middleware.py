@@ -21,6 +21,7 @@ import json
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
+from crowdnav.errors import CrowdNavError
 from studyapp.core.config import Settings
 
 Scope = MutableMapping[str, Any]
@@ -46,8 +47,9 @@ _DOCS_CSP = (b"default-src 'self'; script-src 'self' 'unsafe-inline' https://cdn
              b"https://fastapi.tiangolo.com; frame-ancestors 'none'")
 
 
-class BodyTooLarge(Exception):  # noqa: N818
-    """Raised inside ``receive`` when a streamed body passes the limit."""
+class BodyTooLarge(CrowdNavError):  # noqa: N818
+    """Raised inside ``receive`` when a streamed body passes the limit (caught by the body
+    limit middleware, which answers 413; not a StudyAppError, so no app handler takes it)."""
 
 
 def oversized_id(path: str) -> bool:
