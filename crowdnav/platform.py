@@ -67,14 +67,23 @@ class ManagedProcess:
     proc: subprocess.Popen[bytes] | None = field(default=None, init=False)
 
     def start(self, timeout_s: float = 60.0) -> ManagedProcess:
-        """Start the process and wait until it is ready; :class:`PlatformError` (with the
-        log's tail) if it exits first or is not ready within ``timeout_s``."""
+        """Start the process and wait until it is ready (:meth:`launch`, :meth:`wait_ready`)."""
+        return self.launch().wait_ready(timeout_s)
+
+    def launch(self) -> ManagedProcess:
+        """Start the process (not waiting for it)."""
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         env = {**os.environ, **(self.env or {})}
         with self.log_path.open("ab") as log:
             self.proc = subprocess.Popen(
                 list(self.argv), stdout=log, stderr=subprocess.STDOUT, env=env,
                 start_new_session=True)  # Ctrl-C reaches the parent only; it stops the child
+        return self
+
+    def wait_ready(self, timeout_s: float = 60.0) -> ManagedProcess:
+        """Wait until ``url + ready_path`` answers 200; :class:`PlatformError` (with the log's
+        tail) if the process exits first or is not ready within ``timeout_s`` (then killed)."""
+        assert self.proc is not None, "not launched"
         deadline = time.monotonic() + timeout_s
         while True:
             if self.proc.poll() is not None:
@@ -107,16 +116,7 @@ class ManagedProcess:
     def stop(self, timeout_s: float = 15.0) -> int | None:
         """SIGINT (uvicorn's clean shutdown), SIGTERM after ``timeout_s``, SIGKILL after
         another 5 s; the exit status (None if never started)."""
-        if self.proc is None:
-            return None
-        for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 5.0)):
-            if self.proc.poll() is not None:
-                break
-            self.proc.send_signal(sig)
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(timeout=wait_s)
-        self.kill()
-        return self.proc.returncode
+        return stop_all([self], timeout_s)[0]
 
     def log_tail(self, n_chars: int = 3000) -> str:
         try:
@@ -130,6 +130,24 @@ class ManagedProcess:
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
         self.stop()
+
+
+def stop_all(procs: Sequence[ManagedProcess], timeout_s: float = 15.0) -> list[int | None]:
+    """Stop every process at once: SIGINT to all, then SIGTERM to those still running after
+    ``timeout_s``, SIGKILL 5 s later; their exit statuses (None: never started)."""
+    for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 5.0)):
+        running = [p.proc for p in procs if p.alive()]
+        for proc in running:
+            assert proc is not None
+            proc.send_signal(sig)
+        deadline = time.monotonic() + wait_s
+        for proc in running:
+            assert proc is not None
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        p.kill()
+    return [p.proc.returncode if p.proc is not None else None for p in procs]
 
 
 def sqlite_url(path: Path) -> str:
@@ -251,18 +269,18 @@ class DemoRun:
             database.dispose()
 
     def start(self) -> None:
-        """Start the agent, then the app (both on 127.0.0.1)."""
+        """Start the agent and the app (both on 127.0.0.1), and wait until both answer."""
         c, logs = self.config, self.config.out_dir / "logs"
         self.agent = agent_process(token=self.token, port=c.agent_port,
                                    spool_path=c.out_dir / "spool.sqlite",
-                                   log_path=logs / "agent.log", speed=c.speed).start()
-        self.app = app_process(db_path=c.db, port=c.port, log_path=logs / "app.log").start()
+                                   log_path=logs / "agent.log", speed=c.speed).launch()
+        self.app = app_process(db_path=c.db, port=c.port, log_path=logs / "app.log").launch()
+        self.agent.wait_ready()
+        self.app.wait_ready()
 
     def stop(self) -> None:
-        """Stop the app, then the agent (clean shutdown; killed if they hang)."""
-        for proc in (self.app, self.agent):
-            if proc is not None:
-                proc.stop()
+        """Stop both (clean shutdown; killed if they hang)."""
+        stop_all([p for p in (self.app, self.agent) if p is not None])
 
     def run(self) -> DemoReport | None:
         """The whole demo; stops both processes on the way out (also on Ctrl-C / SIGTERM)."""

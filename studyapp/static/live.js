@@ -7,18 +7,19 @@
   var state = document.getElementById("state"), clock = document.getElementById("clock");
   var steptime = document.getElementById("steptime"), controls = document.getElementById("live-controls");
   var resume = document.getElementById("resume-form"), done = document.getElementById("done");
-  field.draw(path, null);
+  field.draw(path, null, "waiting for the robot ...");
   var es = new EventSource(canvas.dataset.stream);
   es.onmessage = function (ev) {
     var m = JSON.parse(ev.data);
     m.samples.forEach(function (f) { path.push([f.x, f.y]); last = f; });
     state.textContent = m.state + (m.error ? " (" + m.error + ")" : "");
+    state.className = "run-state " + m.state;
     if (last) {
       clock.textContent = last.t.toFixed(1) + " s, " + m.n + " samples";
-      if (last.ms !== null) steptime.textContent = "planner step " + last.ms.toFixed(1) + " ms";
+      if (last.ms !== null) steptime.textContent = " · planner step " + last.ms.toFixed(1) + " ms";
     }
     resume.hidden = m.state !== "paused";
     if (!m.live) { controls.hidden = true; done.hidden = false; es.close(); }
-    field.draw(path, last);
+    field.draw(path, last, last ? "t = " + last.t.toFixed(1) + " s · " + m.state : m.state);
   };
 })();

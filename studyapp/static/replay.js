@@ -7,8 +7,10 @@
   var play = document.getElementById("play"), clock = document.getElementById("clock");
   var frames = [], timer = null;
   function show(i) {
-    var f = frames[i]; if (!f) { field.draw([], null); return; }
-    field.draw(frames.slice(0, i + 1).map(function (q) { return [q.x, q.y]; }), f);
+    var f = frames[i]; if (!f) { field.draw([], null, "no samples"); return; }
+    var end = frames[frames.length - 1].t;
+    field.draw(frames.slice(0, i + 1).map(function (q) { return [q.x, q.y]; }), f,
+               "replay t = " + f.t.toFixed(1) + " s of " + end.toFixed(1) + " s");
     clock.textContent = f.t.toFixed(1) + " s";
   }
   function stop() { if (timer) { clearInterval(timer); timer = null; play.textContent = "Play"; } }

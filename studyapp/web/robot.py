@@ -31,6 +31,9 @@ from studyapp.web.render import render
 
 router = APIRouter()
 FIELD_M = (10.0, 9.0)
+#: the robot's goal drawn on the field: the agent's field default (``planners.agent.field``),
+#: which every run gets since ``svc.run_request`` sends no goal
+GOAL_M = (9.0, 4.5)
 STREAM_PERIOD_S = 0.1
 
 
@@ -103,6 +106,7 @@ class LivePage(ConsoleContext):
     session_id: int
     stream_url: str
     field_m: tuple[float, float] = FIELD_M
+    goal_m: tuple[float, float] = GOAL_M
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,6 +118,7 @@ class ReplayPage(ConsoleContext):
     session_id: int
     log_url: str
     field_m: tuple[float, float] = FIELD_M
+    goal_m: tuple[float, float] = GOAL_M
 
 
 def _http(exc: StudyAppError) -> HTTPException:

@@ -1,0 +1,34 @@
+"""Playwright with Debian's Chromium for the end-to-end tests: the declared capability
+("/usr/bin/chromium and the playwright package installed") and the launch options.
+
+:func:`require_browser` is called at a test module's import: outside CI a missing capability
+skips the module; with ``CROWDNAV_REQUIRE_BROWSER=1`` (CI) it fails instead.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update",
+                 "--disable-sync"]
+DESKTOP = {"viewport": {"width": 1280, "height": 1000}}
+#: where the screenshots go (docs/img/ holds the committed copies)
+SCREENS = Path(__file__).resolve().parents[2] / "out" / "screens"
+
+
+def require_browser() -> None:
+    missing = [what for what, present in (
+        (str(CHROMIUM), CHROMIUM.exists()),
+        ("the playwright package", importlib.util.find_spec("playwright") is not None),
+    ) if not present]
+    if not missing:
+        return
+    if os.environ.get("CROWDNAV_REQUIRE_BROWSER") == "1":
+        raise RuntimeError(f"CROWDNAV_REQUIRE_BROWSER=1 but missing: {', '.join(missing)}")
+    pytest.skip(f"not installed: {', '.join(missing)}", allow_module_level=True)

@@ -1,0 +1,159 @@
+"""Faults of the robot link with real processes (app and sim agent on 127.0.0.1).
+
+- The app is SIGKILLed mid-run and restarted on the same database: the agent resends from its
+  spool; the run's batches are stored with seqs 0..n, no gap, no repeat, its samples with
+  steps 0..m once each, as many as the agent ran.
+- The heartbeats stop with the app: the robot's commanded speed is 0 within 1.0 s + one 0.1 s
+  step of the kill (measured from the agent's ``/status`` and the stored commands).
+- The agent process dies (SIGKILL): the trial ends ``interrupted`` with its data so far.
+- E-stop from the console (the live view's form): latency to the first zero command, measured.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import httpx
+
+from studyapp.models import TrialOutcome, TrialStatus
+from studyapp.robot_models import RunState
+from studyapp.services import sessions
+from tests.e2e.stack import Stack
+from tests.factories import csrf_of
+from tests.servers import wait_for
+
+HEARTBEAT_TIMEOUT_S = 1.0
+STEP_S = 0.1
+
+
+def _start(stack: Stack, api: httpx.Client) -> dict[str, object]:
+    r = api.post(f"/api/trials/{stack.first_trial_id()}/runs")
+    assert r.status_code == 201, r.text
+    return dict(r.json())
+
+
+def _poll_agent(agent: httpx.Client, run_id: str, until: str, timeout_s: float,
+                every_s: float = 0.005) -> float:
+    """Poll ``GET /runs/{run_id}`` until its state is ``until``; the monotonic time seen."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if agent.get(f"/runs/{run_id}").json()["state"] == until:
+            return time.monotonic()
+        time.sleep(every_s)
+    raise AssertionError(f"agent run {run_id} not {until} after {timeout_s} s")
+
+
+def test_app_killed_mid_run_then_restarted_resends_without_gap_or_repeat(stack: Stack) -> None:
+    with stack.api() as api:
+        run = _start(stack, api)
+    run_pk, run_id = int(run["id"]), str(run["run_id"])  # type: ignore[call-overload]
+    stack.wait_samples(run_pk, 15)
+    assert stack.app is not None
+    with stack.agent_client() as agent:
+        stack.app.kill()
+        killed = time.monotonic()
+        # heartbeats stopped with the app: the agent pauses, zero velocity
+        paused = _poll_agent(agent, run_id, "paused", timeout_s=5)
+        status = agent.get("/status").json()
+        stop_s = paused - killed
+        print(f"\nheartbeat loss: robot stopped {stop_s:.3f} s after the app was killed "
+              f"(bound {HEARTBEAT_TIMEOUT_S + STEP_S:.1f} s)")
+        assert stop_s <= HEARTBEAT_TIMEOUT_S + STEP_S + 0.05  # + polling and HTTP slack
+        assert status["paused_reason"] == "link lost"
+        time.sleep(1.0)  # the agent keeps logging (and spooling) the paused steps
+        assert agent.get("/status").json()["spool_pending"] > 0
+        stack.start_app()  # same port, same database
+        # the agent's sender retries with back-off (<= 5 s) and resends its spool
+        assert wait_for(lambda: agent.get("/status").json()["spool_pending"] == 0, 30, 0.1)
+        with stack.api() as api:
+            r = api.post(f"/api/runs/{run_pk}/resume")  # the experimenter's click
+            assert r.status_code == 200, r.text
+        settled = stack.wait_settled(run_pk, timeout_s=90)
+        steps = agent.get(f"/runs/{run_id}").json()["steps"]
+    assert settled.state is RunState.goal, (settled.state, settled.error)
+    seqs = [r.seq for r in stack.rows(
+        "SELECT seq FROM telemetry_batch WHERE run_pk = :pk ORDER BY seq", pk=run_pk)]
+    assert seqs == list(range(len(seqs))) and settled.acked_seq == seqs[-1]
+    ks = [r.k for r in stack.rows(
+        "SELECT k FROM robot_sample WHERE run_pk = :pk ORDER BY id", pk=run_pk)]
+    assert ks == list(range(steps))  # every step once, in order, none lost
+    kinds = [r.kind for r in stack.rows(
+        "SELECT kind FROM robot_event WHERE run_pk = :pk ORDER BY id", pk=run_pk)]
+    assert kinds == ["start", "link_lost", "resumed", "goal"]
+    # the commands while paused are zero, and the robot stands still
+    cmds = stack.rows("SELECT k, cmd_a, cmd_b, vx_mps, vy_mps, x_m, y_m FROM robot_sample "
+                      "WHERE run_pk = :pk ORDER BY k", pk=run_pk)
+    t_lost = stack.rows("SELECT t_s FROM robot_event WHERE run_pk = :pk AND kind = "
+                        "'link_lost'", pk=run_pk)[0].t_s
+    t_resumed = stack.rows("SELECT t_s FROM robot_event WHERE run_pk = :pk AND kind = "
+                           "'resumed'", pk=run_pk)[0].t_s
+    k_lost, k_resumed = round(t_lost / STEP_S), round(t_resumed / STEP_S)
+    paused_rows = cmds[k_lost:k_resumed]
+    assert len(paused_rows) >= 20  # at least 2 s paused (the restart)
+    assert all(r.cmd_a == 0 and r.cmd_b == 0 for r in paused_rows)
+    assert all(r.x_m == paused_rows[1].x_m for r in paused_rows[1:])
+    print(f"SIGKILL/restart: {len(seqs)} batches, seqs 0..{seqs[-1]} contiguous; "
+          f"{len(ks)} samples, k 0..{ks[-1]} once each; paused {len(paused_rows)} steps")
+
+
+def test_agent_killed_mid_run_ends_the_trial_interrupted_with_its_data(stack: Stack) -> None:
+    with stack.api() as api:
+        run = _start(stack, api)
+    run_pk = int(run["id"])  # type: ignore[call-overload]
+    before = stack.wait_samples(run_pk, 15)
+    assert stack.agent is not None
+    stack.agent.kill()
+    killed = time.monotonic()
+    settled = stack.wait_settled(run_pk, timeout_s=20)
+    print(f"\nagent killed: run {settled.state.value} {time.monotonic() - killed:.1f} s later "
+          f"(app's agent_lost_after_s 3 s), {settled.n_samples} samples kept")
+    assert settled.state is RunState.interrupted
+    assert "unreachable" in (settled.error or "")
+    with stack.database.read() as s:
+        trial = sessions.get_trial(session=s, trial_id=settled.trial_id)
+    assert trial.status is TrialStatus.interrupted
+    ks = [r.k for r in stack.rows("SELECT k FROM robot_sample WHERE run_pk = :pk ORDER BY k",
+                                  pk=run_pk)]
+    assert len(ks) >= before and ks == list(range(len(ks)))  # the data so far, intact
+    with stack.api() as api:  # and the trial can be sent again as attempt 2
+        assert api.get(f"/api/runs/{run_pk}/metrics").json()["n_samples"] == len(ks)
+
+
+def test_estop_from_the_console_zero_command_latency(stack: Stack) -> None:
+    with stack.api() as api:
+        run = _start(stack, api)
+        run_pk, run_id = int(run["id"]), str(run["run_id"])  # type: ignore[call-overload]
+        stack.wait_samples(run_pk, 10)
+        live = api.get(f"/console/runs/{run_pk}/live")
+        assert 'id="estop"' in live.text
+        csrf = csrf_of(live.text)
+        seen: dict[str, float] = {}
+        with stack.agent_client() as agent:
+            watcher = threading.Thread(target=lambda: seen.setdefault(
+                "aborted", _poll_agent(agent, run_id, "aborted", timeout_s=10, every_s=0.002)))
+            watcher.start()
+            t0 = time.monotonic()
+            r = api.post(f"/console/runs/{run_pk}/estop", data={"csrf_token": csrf},
+                         follow_redirects=False)
+            sent = time.monotonic()
+            watcher.join(timeout=15)
+            assert r.status_code == 303, r.text
+            status = agent.get("/status").json()
+            assert status["estop"] is True and status["state"] == "estopped"
+            assert agent.post("/estop/reset").status_code == 200
+    latency, after_answer = seen["aborted"] - t0, seen["aborted"] - sent
+    print(f"\ne-stop: first zero command {1e3 * latency:.0f} ms after the click (the console's "
+          f"request app -> agent took {1e3 * (sent - t0):.0f} ms; then "
+          f"{1e3 * after_answer:.0f} ms to the control step)")
+    # the agent latched it before the console answered: zero at its next 0.1 s step
+    assert after_answer <= STEP_S + 0.05
+    assert latency < 0.5  # the whole chain, with room for a loaded 2-core machine
+    settled = stack.wait_settled(run_pk, timeout_s=20)
+    assert settled.state is RunState.aborted
+    last = stack.rows("SELECT cmd_a, cmd_b FROM robot_sample WHERE run_pk = :pk "
+                      "ORDER BY k DESC LIMIT 1", pk=run_pk)[0]
+    assert last.cmd_a == 0 and last.cmd_b == 0
+    with stack.database.read() as s:
+        trial = sessions.get_trial(session=s, trial_id=settled.trial_id)
+    assert trial.status is TrialStatus.aborted and trial.outcome is TrialOutcome.intervention
