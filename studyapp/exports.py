@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Literal
 
 import pandas as pd
+from sqlalchemy import func
 from sqlmodel import Session, col, select
 
 from studyapp.models import (
@@ -32,6 +33,7 @@ from studyapp.models import (
     Study,
     StudySession,
     Trial,
+    TrialAttempt,
     TrialOutcome,
     TrialStatus,
 )
@@ -39,9 +41,9 @@ from studyapp.models import SessionGroup as GroupRow
 from studyapp.services.audit import verify_chain
 from studyapp.services.studies import get_study
 
-TableName = Literal["ratings", "trials"]
+TableName = Literal["ratings", "trials", "attempts", "participants"]
 Format = Literal["csv", "parquet"]
-TABLES: tuple[TableName, ...] = ("ratings", "trials")
+TABLES: tuple[TableName, ...] = ("ratings", "trials", "attempts", "participants")
 FORMATS: tuple[Format, ...] = ("csv", "parquet")
 
 
@@ -70,6 +72,9 @@ _SESSION_COLS = (
     Column("condition", "str", "planner of the block (e.g. edge-mpc, crowdattn-rl)"),
     Column("condition_code", "str", "blind code the participants saw", allowed="A, B, ..."),
 )
+_BLOCK_FLAG = Column("block_trials_completed", "int",
+                     "1 if every trial of the block completed; 0 flags a block with an aborted, "
+                     "interrupted or unmarked trial", allowed="0, 1")
 
 CODEBOOK: dict[TableName, tuple[Column, ...]] = {
     "ratings": (
@@ -86,6 +91,7 @@ CODEBOOK: dict[TableName, tuple[Column, ...]] = {
         Column("participant_withdrawn", "int", "1 if the participant withdrew (kept data)",
                allowed="0, 1"),
         Column("client_submission_id", "str", "idempotency key sent by the rating form"),
+        _BLOCK_FLAG,
     ),
     "trials": (
         Column("trial_id", "int", "trial id"),
@@ -104,6 +110,37 @@ CODEBOOK: dict[TableName, tuple[Column, ...]] = {
         Column("utc_offset_min", "int", "local UTC offset at the last status change",
                unit="minutes"),
         Column("notes", "str", "experimenter notes"),
+        Column("attempts", "int", "how many times the trial was started (re-runs included)",
+               allowed=">= 0"),
+        _BLOCK_FLAG,
+    ),
+    "attempts": (
+        Column("trial_id", "int", "trial id"),
+        Column("session_id", "int", "session id"),
+        Column("attempt", "int", "1, 2, ... per trial; every attempt is kept", allowed=">= 1"),
+        Column("status", "str", "how the attempt ended (running while it runs)",
+               allowed=", ".join(s.value for s in TrialStatus)),
+        Column("outcome", "str", "outcome of the attempt", nullable=True,
+               allowed=", ".join(o.value for o in TrialOutcome)),
+        Column("started_at", "datetime", "Start of the attempt (empty: recorded afterwards)",
+               unit="UTC", nullable=True),
+        Column("ended_at", "datetime", "End of the attempt", unit="UTC", nullable=True),
+        Column("notes", "str", "experimenter notes on the attempt"),
+    ),
+    "participants": (
+        Column("participant_code", "str", "pseudonymous participant code", allowed="P-XXXXX"),
+        Column("study_key", "str", "stable id shared by all versions of the study"),
+        Column("consent_version", "str", "version of the consent text agreed to"),
+        Column("consented_at", "datetime", "when consent was recorded", unit="UTC"),
+        Column("withdrawn_at", "datetime", "when the participant withdrew", unit="UTC",
+               nullable=True),
+        Column("data_deleted", "int", "1 if the data were deleted at withdrawal",
+               allowed="0, 1"),
+        Column("session_id", "int", "the participant's session", nullable=True),
+        Column("group_label", "str", "the participant's group in the session",
+               allowed="A, B, C"),
+        Column("demographics", "str", "answers to the study's demographic items (protocol "
+               "demographics), a JSON object key -> answer; unanswered keys are absent"),
     ),
 }
 
@@ -154,6 +191,7 @@ def _block_cols(meta: dict[str, object], b: Block) -> dict[str, object]:
 def ratings_frame(*, session: Session, study_id: int) -> pd.DataFrame:
     """One row per rating of the study (every version), in rating id order."""
     _ids, meta = _session_meta(session, study_id)
+    flags = _block_flags(session, list(meta))
     labels = {
         (m.session_id, m.participant_id): g.label
         for m, g in session.exec(select(GroupMember, GroupRow).join(
@@ -175,6 +213,7 @@ def ratings_frame(*, session: Session, study_id: int) -> pd.DataFrame:
             "utc_offset_min": r.utc_offset_min,
             "participant_withdrawn": int(p.withdrawn_at is not None),
             "client_submission_id": r.client_submission_id,
+            "block_trials_completed": flags.get(b.id or 0, 0),
         })
     return coerce(pd.DataFrame(rows, columns=[c.name for c in CODEBOOK["ratings"]]), "ratings")
 
@@ -182,6 +221,11 @@ def ratings_frame(*, session: Session, study_id: int) -> pd.DataFrame:
 def trials_frame(*, session: Session, study_id: int) -> pd.DataFrame:
     """One row per trial of the study (every version), by session then seq."""
     _ids, meta = _session_meta(session, study_id)
+    flags = _block_flags(session, list(meta))
+    n_attempts = dict(session.exec(
+        select(TrialAttempt.trial_id, func.count()).where(
+            col(TrialAttempt.session_id).in_(list(meta))).group_by(col(TrialAttempt.trial_id))
+    ).all())
     rows = []
     for t, b in session.exec(
         select(Trial, Block).join(Block, col(Block.id) == col(Trial.block_id))
@@ -195,13 +239,64 @@ def trials_frame(*, session: Session, study_id: int) -> pd.DataFrame:
             "status": t.status.value, "outcome": t.outcome.value if t.outcome else None,
             "started_at": t.started_at, "ended_at": t.ended_at,
             "utc_offset_min": t.utc_offset_min, "notes": t.notes,
+            "attempts": n_attempts.get(t.id or 0, 0),
+            "block_trials_completed": flags.get(b.id or 0, 0),
         })
     return coerce(pd.DataFrame(rows, columns=[c.name for c in CODEBOOK["trials"]]), "trials")
 
 
+def _block_flags(session: Session, session_ids: list[int]) -> dict[int, int]:
+    """Block id -> 1 if every trial of the block completed, else 0."""
+    flags: dict[int, int] = {}
+    for block_id, status in session.exec(select(Trial.block_id, Trial.status).where(
+            col(Trial.session_id).in_(session_ids))):
+        ok = int(status is TrialStatus.completed)
+        flags[block_id] = min(flags.get(block_id, 1), ok)
+    return flags
+
+
+def attempts_frame(*, session: Session, study_id: int) -> pd.DataFrame:
+    """One row per attempt at a trial of the study (every version), by trial then attempt."""
+    from studyapp.services.attempts import list_attempts
+
+    _ids, meta = _session_meta(session, study_id)
+    trial_ids = [t for t in session.exec(select(Trial.id).where(
+        col(Trial.session_id).in_(list(meta)))) if t is not None]
+    rows = [{"trial_id": a.trial_id, "session_id": a.session_id, "attempt": a.attempt,
+             "status": a.status.value, "outcome": a.outcome.value if a.outcome else None,
+             "started_at": a.started_at, "ended_at": a.ended_at, "notes": a.notes}
+            for a in list_attempts(session=session, trial_ids=trial_ids)]
+    return coerce(pd.DataFrame(rows, columns=[c.name for c in CODEBOOK["attempts"]]),
+                  "attempts")
+
+
+def participants_frame(*, session: Session, study_id: int) -> pd.DataFrame:
+    """One row per participant of the study (every version), by id: consent, withdrawal,
+    session and group, demographics."""
+    ids, meta = _session_meta(session, study_id)
+    study = get_study(session=session, study_id=study_id)
+    where = {}
+    for m, g in session.exec(select(GroupMember, GroupRow).join(
+            GroupRow, col(GroupRow.id) == col(GroupMember.group_id))
+            .where(col(GroupMember.session_id).in_(list(meta))).order_by(col(GroupRow.id))):
+        where[m.participant_id] = (m.session_id, g.label)
+    rows = []
+    for p in session.exec(select(Participant).where(col(Participant.study_id).in_(ids))
+                          .order_by(col(Participant.id))):
+        sid, label = where.get(p.id or 0, (None, ""))
+        rows.append({"participant_code": p.code, "study_key": study.key,
+                     "consent_version": p.consent_version, "consented_at": p.consented_at,
+                     "withdrawn_at": p.withdrawn_at, "data_deleted": int(p.data_deleted),
+                     "session_id": sid, "group_label": label,
+                     "demographics": json.dumps(p.demographics, sort_keys=True)})
+    return coerce(pd.DataFrame(rows, columns=[c.name for c in CODEBOOK["participants"]]),
+                  "participants")
+
+
 def table_frame(*, session: Session, study_id: int, table: TableName) -> pd.DataFrame:
-    return (ratings_frame if table == "ratings" else trials_frame)(session=session,
-                                                                   study_id=study_id)
+    build = {"ratings": ratings_frame, "trials": trials_frame, "attempts": attempts_frame,
+             "participants": participants_frame}[table]
+    return build(session=session, study_id=study_id)
 
 
 def to_bytes(df: pd.DataFrame, fmt: Format) -> bytes:

@@ -253,3 +253,28 @@ def test_demographics_are_checked_against_the_study(seeded: Seeded, database: Da
             study_id=seeded.study.id or 0, consent_version="v1", consent_given=True,
             demographics={"age_band": "12-17"}))
     assert err.value.field == "age_band"
+
+
+# --------------------------------------------------------------------------- exports
+def test_exports_flag_incomplete_blocks_and_hold_attempts_and_participants(
+    seeded: Seeded, database: Database
+) -> None:
+    from studyapp import exports
+
+    with database.write() as s:
+        first = seeded_trial(s, seeded.session.id or 0)
+        sessions.mark_trial(session=s, trial_id=first, actor=ACTOR,
+                            data=TrialUpdate(status=TrialStatus.running))
+        sessions.record_trial_outcome(session=s, trial_id=first, status=TrialStatus.aborted,
+                                      outcome="intervention", notes="", reason="", actor=ACTOR)
+        end_all_trials(s, seeded.session.id or 0)
+        trials = exports.trials_frame(session=s, study_id=seeded.study.id or 0)
+        att = exports.attempts_frame(session=s, study_id=seeded.study.id or 0)
+        people = exports.participants_frame(session=s, study_id=seeded.study.id or 0)
+    flags = trials.groupby("block_order")["block_trials_completed"].first().tolist()
+    assert flags == [0, 1, 1, 1]  # block 0 holds the aborted trial
+    assert len(att) == 12 and att.iloc[0]["status"] == "aborted"
+    assert people["participant_code"].tolist() == [p.code for p in seeded.participants]
+    assert set(people["consent_version"]) == {"v1"} and people["consented_at"].notna().all()
+    assert people.iloc[0]["demographics"] == '{"age_band": "25-34", "robot_familiarity": "3"}'
+    assert sorted(people["group_label"]) == ["A", "A", "B", "B", "C", "C"]

@@ -78,6 +78,7 @@ def test_bundle(admin_client: TestClient, rated: Seeded) -> None:
     z = zipfile.ZipFile(io.BytesIO(r.content))
     assert set(z.namelist()) == {
         "ratings.csv", "ratings.parquet", "trials.csv", "trials.parquet", "codebook.json",
+        "attempts.csv", "attempts.parquet", "participants.csv", "participants.parquet",
         "codebook.md", "protocol.json", "audit_log.csv", "audit_verification.json",
         "robot_samples.parquet", "robot_events.parquet"}
     assert json.loads(z.read("audit_verification.json"))["ok"] is True
