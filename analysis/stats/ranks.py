@@ -9,8 +9,8 @@ Small samples (6 participants) are the normal case, so p-values are exact:
 - tied absolute differences get mid-ranks, and the exact null distribution is then the
   *conditional* one: all 2^n sign flips of those mid-ranks enumerated
   (``scipy.stats.PermutationMethod(n_resamples=inf)``), ``method = "exact-conditional"``;
-- above :data:`EXACT_MAX_N` non-zero differences, the normal approximation
-  (``method = "asymptotic"``, with continuity correction).
+- more non-zero differences than that (50 without ties, :data:`EXACT_MAX_N` with ties): the
+  normal approximation (``method = "asymptotic"``, with continuity correction).
 """
 
 from __future__ import annotations
@@ -25,8 +25,10 @@ from statsmodels.stats.multitest import multipletests
 
 from analysis.stats.paired import paired_values
 
-EXACT_MAX_N = 20
-"""Up to this many non-zero differences the p-value is exact (2^20 sign patterns at most)."""
+EXACT_MAX_N = 16
+"""With tied |d|, up to this many non-zero differences the sign flips are all enumerated
+(2^16); without ties scipy's exact distribution is used up to 50 (its own limit)."""
+
 
 WILCOXON_COLUMNS: tuple[str, ...] = (
     "a", "b", "n", "n_zero", "n_nonzero", "ties", "median_a", "median_b", "median_diff",
@@ -62,6 +64,26 @@ def holm(pvalues: Sequence[float]) -> np.ndarray:
     return out
 
 
+def wilcoxon_method(nonzero: np.ndarray, *, max_enumerate: int = EXACT_MAX_N,
+                    rng: np.random.Generator | None = None,
+                    n_resamples: int = 4000) -> tuple[Any, str]:
+    """The scipy ``method`` for the non-zero differences and its label (module doc).
+
+    With ties and more than ``max_enumerate`` differences: a Monte Carlo sign-flip p-value
+    (``n_resamples`` flips from ``rng``, label ``monte-carlo``) when ``rng`` is given, else
+    the normal approximation.
+    """
+    n = int(nonzero.size)
+    ties = len(np.unique(np.abs(nonzero))) < n
+    if not ties:
+        return ("exact", "exact") if n <= 50 else ("asymptotic", "asymptotic")
+    if n <= max_enumerate:
+        return sps.PermutationMethod(n_resamples=np.inf), "exact-conditional"
+    if rng is not None:
+        return sps.PermutationMethod(n_resamples=n_resamples, rng=rng), "monte-carlo"
+    return "asymptotic", "asymptotic"
+
+
 def wilcoxon_paired(
     data: pd.DataFrame, *, dv: str, within: str, subject: str | Sequence[str], a: str, b: str,
 ) -> pd.DataFrame:
@@ -93,13 +115,7 @@ def wilcoxon_paired(
     if nz.size == 0:
         row.update(p=np.nan, method="none")
     else:
-        method: Any
-        if nz.size > EXACT_MAX_N:
-            method, label = "asymptotic", "asymptotic"
-        elif ties:
-            method, label = sps.PermutationMethod(n_resamples=np.inf), "exact-conditional"
-        else:
-            method, label = "exact", "exact"
+        method, label = wilcoxon_method(nz)
         res = sps.wilcoxon(nz, zero_method="wilcox", method=method,
                            correction=label == "asymptotic")
         row.update(p=float(res.pvalue), method=label)

@@ -127,3 +127,23 @@ def study_edit(request: Request, study_id: int, user: CurrentWriter, database: D
         )
         return render(request, page, status_code=409 if isinstance(exc, Conflict) else 422)
     return see_other(f"/console/studies/{study.id}")
+
+
+@router.get("/console/studies/{study_id}/report", response_class=HTMLResponse)
+def study_report(study_id: int, user: CurrentUser, database: DatabaseDep,
+                 download: bool = False) -> Response:
+    """The study report (``analysis.report.study``) in the browser, or as a file to save."""
+    import tempfile
+    from pathlib import Path
+
+    from analysis.report.study import build_study_report
+
+    with database.read() as session, tempfile.TemporaryDirectory() as tmp:
+        try:
+            path = build_study_report(session, study_id, Path(tmp) / "report.html")
+        except NotFound as exc:
+            raise http_error(exc) from exc
+        html = path.read_text(encoding="utf-8")
+    headers = ({"Content-Disposition": f'attachment; filename="study-{study_id}-report.html"'}
+               if download else {})
+    return HTMLResponse(html, headers=headers)
