@@ -133,9 +133,17 @@ def test_paper_study_in_the_browser(served, browser):
     assert "edge-mpc" not in page.inner_text("main")  # blind run sheet
     _shot(page, "04-run-sheet-blind")
 
-    # ---- mark the 12 trials from the "next" box
+    # ---- run the 12 trials from the "next" box: Start, then End with an outcome and notes
+    outcomes = {5: "collision", 9: "timeout"}
     for n in range(1, 13):
-        page.click(f"#next-trial button:has-text('Mark trial {n}')")
+        page.click(f"#next-trial button:has-text('Start trial {n}')")
+        page.wait_for_load_state("load")
+        if n == 1:
+            _shot(page, "04b-trial-running")
+        page.select_option("#next-trial select[name=outcome]",
+                           outcomes.get(n, "reached_goal"))
+        page.fill("#next-trial input[name=notes]", f"trial {n} ok")
+        page.click(f"#next-trial button:has-text('End trial {n}')")
         page.wait_for_load_state("load")
     assert "All trials are marked" in page.inner_text("#next-trial")
     assert page.inner_text("#trials-marked").strip() == "12 / 12"
