@@ -1,4 +1,5 @@
-"""``crowdnav bench``, ``crowdnav bench demo`` / ``crowdnav demo`` through the real dispatcher."""
+"""``crowdnav bench`` and ``crowdnav bench demo`` through the real dispatcher (the platform
+``crowdnav demo``: ``tests/e2e/test_demo.py``)."""
 
 from __future__ import annotations
 
@@ -86,7 +87,7 @@ def test_bench_end_to_end_on_synthetic(capsys, tmp_path):
 
 def test_demo_writes_table_and_figure(capsys, tmp_path):
     out = tmp_path / "demo"
-    assert main(["demo", "--planners", "straight", "--trials", "1", "--out", str(out),
+    assert main(["bench", "demo", "--planners", "straight", "--trials", "1", "--out", str(out),
                  "--no-progress"]) == 0
     printed = capsys.readouterr().out
     df = pd.read_parquet(out / "trials.parquet")
@@ -109,7 +110,7 @@ def _register_broken(monkeypatch, name: str) -> None:
     monkeypatch.setitem(registry._REGISTRY, name, spec)
 
 
-@pytest.mark.parametrize("argv", [["demo"], ["bench", "demo"]], ids=["demo", "bench-demo"])
+@pytest.mark.parametrize("argv", [["bench", "demo"]], ids=["bench-demo"])
 def test_demo_fails_naming_a_planner_that_raises(argv, capsys, monkeypatch, tmp_path):
     _register_broken(monkeypatch, "broken")
     out = tmp_path / "d"
@@ -123,18 +124,9 @@ def test_demo_fails_naming_a_planner_that_raises(argv, capsys, monkeypatch, tmp_
 
 def test_default_demo_fails_when_a_default_planner_raises(capsys, monkeypatch, tmp_path):
     _register_broken(monkeypatch, "group-linear")  # one of the demo's default planners
-    assert main(["demo", "--trials", "1", "--out", str(tmp_path / "d"), "--no-progress"]) == 2
+    assert main(["bench", "demo", "--trials", "1", "--out", str(tmp_path / "d"),
+                 "--no-progress"]) == 2
     assert "group-linear: ImportError: no checkpoint here" in _err_line(capsys)
-
-
-def test_bench_demo_equals_demo(tmp_path, capsys):
-    common = ["--planners", "straight", "--trials", "1", "--no-progress"]
-    assert main(["demo", *common, "--out", str(tmp_path / "a")]) == 0
-    assert main(["bench", "demo", *common, "--out", str(tmp_path / "b")]) == 0
-    a = pd.read_parquet(tmp_path / "a" / "trials.parquet")
-    b = pd.read_parquet(tmp_path / "b" / "trials.parquet")
-    same = ["job_key", "seed", "success", "outcome", "min_ped_dist_m", "path_length_m", "steps"]
-    pd.testing.assert_frame_equal(a[same], b[same])
 
 
 def test_bench_needs_planners_without_demo(capsys):

@@ -47,6 +47,8 @@ window.CrowdField = (function () {
       grid();
       if (label) banner(label);
       if (!f) return;
+      var o = px(0, H);  // draw inside the field outline only
+      ctx.save(); ctx.beginPath(); ctx.rect(o[0], o[1], W * s, H * s); ctx.clip();
       (f.g || []).forEach(function (shape) {
         if (!shape.length) return;
         poly(shape); ctx.closePath(); ctx.fillStyle = "rgba(240,160,64,0.25)"; ctx.fill();
@@ -67,6 +69,7 @@ window.CrowdField = (function () {
       ctx.strokeStyle = "#0b2f66"; ctx.lineWidth = 2; ctx.stroke();
       ctx.beginPath(); ctx.moveTo(r[0], r[1]); ctx.lineTo(r[0] + 1.9 * R * Math.cos(f.h), r[1] - 1.9 * R * Math.sin(f.h));
       ctx.strokeStyle = "#0b2f66"; ctx.lineWidth = 4; ctx.stroke();
+      ctx.restore();
     }
     return { draw: draw };
   }
