@@ -180,7 +180,8 @@ class DemoConfig:
     """``crowdnav demo`` options: ports, the SQLite file (``None``: ``out_dir/demo.sqlite``,
     made fresh), the output folder, the seed (protocol and ratings), ``auto`` (run the whole
     study headless), the sim's real-time factor ``speed``, ``max_trials`` (``auto`` stops
-    after this many trials; None: every trial of the schedule)."""
+    after this many trials; None: every trial of the schedule), the agent's planner step
+    deadline ``step_deadline_ms`` (None: the agent's 100 ms)."""
 
     port: int = 8000
     agent_port: int = 8100
@@ -190,6 +191,7 @@ class DemoConfig:
     auto: bool = False
     speed: float = 1.0
     max_trials: int | None = None
+    step_deadline_ms: float | None = None
     poll_s: float = 0.2
 
     def __post_init__(self) -> None:
@@ -271,9 +273,12 @@ class DemoRun:
     def start(self) -> None:
         """Start the agent and the app (both on 127.0.0.1), and wait until both answer."""
         c, logs = self.config, self.config.out_dir / "logs"
+        extra = () if c.step_deadline_ms is None else (
+            "--step-deadline-ms", f"{c.step_deadline_ms:g}")
         self.agent = agent_process(token=self.token, port=c.agent_port,
                                    spool_path=c.out_dir / "spool.sqlite",
-                                   log_path=logs / "agent.log", speed=c.speed).launch()
+                                   log_path=logs / "agent.log", speed=c.speed,
+                                   extra=extra).launch()
         self.app = app_process(db_path=c.db, port=c.port, log_path=logs / "app.log").launch()
         self.agent.wait_ready()
         self.app.wait_ready()

@@ -35,10 +35,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"sim real-time factor (default 1; {AUTO_SPEED:g} with --auto)")
     parser.add_argument("--trials", type=int, default=None,
                         help="--auto: stop after this many trials (default: all)")
+    parser.add_argument("--step-deadline-ms", type=float, default=None,
+                        help="the agent's planner step deadline (default its 100 ms; a loaded "
+                        "machine may need more)")
 
 
 def run(args: argparse.Namespace) -> int:
     speed = args.speed if args.speed is not None else (AUTO_SPEED if args.auto else 1.0)
     return run_demo(DemoConfig(port=args.port, agent_port=args.agent_port, db_path=args.db,
                                out_dir=args.out, seed=args.seed, auto=args.auto, speed=speed,
-                               max_trials=args.trials))
+                               max_trials=args.trials, step_deadline_ms=args.step_deadline_ms))
