@@ -54,6 +54,8 @@ from studyapp.models import (
     Rating,
     SessionCreate,
     StudyCreate,
+    TrialOutcome,
+    TrialStatus,
     paper_protocol,
 )
 from studyapp.services import participants, sessions, studies
@@ -71,7 +73,10 @@ class LoadtestConfig:
     requests : total submissions; clients : concurrent keep-alive connections; rate : open
     loop total arrival rate in req/s (Poisson), None for closed loop; duration_s : no new
     request after this many seconds; duplicates : fraction of requests that repeat an earlier
-    ``client_submission_id``; seed : seeds the plan; keep : keep the temporary database.
+    ``client_submission_id``; seed : seeds the plan; keep : keep the temporary database;
+    pg_url : a PostgreSQL server (its user may create databases): the same run on a fresh
+    database there too, reported beside SQLite's; servers : app processes on the database,
+    the clients split between them.
     """
 
     requests: int = 3000
@@ -81,10 +86,17 @@ class LoadtestConfig:
     duplicates: float = 0.1
     seed: int = 0
     keep: bool = False
+    pg_url: str | None = None
+    servers: int = 1
 
     def __post_init__(self) -> None:
         if self.requests < 1 or self.clients < 1 or not 0 <= self.duplicates < 1:
             raise AnalysisError("--requests and --clients must be >= 1, --duplicates in [0, 1)")
+        if not 1 <= self.servers <= self.clients:
+            raise AnalysisError("--servers must be between 1 and --clients")
+        if self.pg_url is not None and not self.pg_url.startswith("postgresql"):
+            raise AnalysisError(f"--pg-url must be a postgresql+psycopg:// URL, got "
+                                f"{self.pg_url!r}")
         if self.rate is not None and self.rate <= 0:
             raise AnalysisError("--rate must be > 0 req/s")
         if self.duration_s <= 0:
@@ -123,6 +135,11 @@ def seed(database: Database, n_unique: int) -> list[Job]:
                       for g in range(proto.n_groups)]
             session = sessions.start_session(session=s, actor=ACTOR, data=SessionCreate(
                 study_id=study.id or 0, session_date=dt.date(2026, 6, 1), groups=groups))
+            for block in sessions.session_detail(session=s, session_id=session.id or 0).blocks:
+                for t in block.trials:  # ratings wait until a block's trials have ended
+                    sessions.record_trial_outcome(
+                        session=s, trial_id=t.id, status=TrialStatus.completed,
+                        outcome=TrialOutcome.reached_goal, notes="", reason="", actor=ACTOR)
             for b in sessions.session_blocks(session=s, session_id=session.id or 0):
                 for i, (p, token) in enumerate(people):
                     for item in proto.item_keys:
@@ -391,10 +408,45 @@ def report(config: LoadtestConfig, out: Outcome, rows: Counter[str], n_audit: in
     return ok
 
 
-def run(config: LoadtestConfig) -> int:
-    """Run the benchmark of ``config`` and print its report; 0 if the database checks hold."""
-    tmp = Path(tempfile.mkdtemp(prefix="crowdnav-loadtest-"))
-    url = f"sqlite:///{tmp / 'loadtest.sqlite'}"
+async def drive_servers(ports: list[int], jobs: list[Job], n_clients: int, *,
+                        rate: float | None, duration_s: float, rng: np.random.Generator,
+                        pids: list[int]) -> Outcome:
+    """:func:`drive` against several app processes at once: server ``k`` gets every
+    ``len(ports)``-th job and its share of the clients (repeats can land on another process)."""
+    n = len(ports)
+    if n == 1:
+        return await drive(ports[0], jobs, n_clients, rate=rate, duration_s=duration_s,
+                           rng=rng, server_pid=pids[0])
+    parts = await asyncio.gather(*(
+        drive(port, jobs[k::n], n_clients // n + (k < n_clients % n),
+              rate=None if rate is None else rate / n, duration_s=duration_s, rng=rng,
+              server_pid=pid) for k, (port, pid) in enumerate(zip(ports, pids, strict=True))))
+    out = Outcome(wall_s=max(p.wall_s for p in parts),
+                  client_cpu_s=max(p.client_cpu_s for p in parts))
+    for p in parts:
+        out.latencies += p.latencies
+        out.send_lags += p.send_lags
+        out.codes.update(p.codes)
+        out.errors.update(p.errors)
+        out.sent += p.sent
+    cpus = [p.server_cpu_s for p in parts]
+    out.server_cpu_s = None if None in cpus else sum(c or 0.0 for c in cpus)
+    return out
+
+
+@dataclass(frozen=True)
+class BackendResult:
+    """One backend's figures for the side-by-side table."""
+
+    backend: str
+    req_per_s: float
+    p50_ms: float
+    p99_ms: float
+    ok: bool
+
+
+def run_backend(config: LoadtestConfig, url: str, backend: str) -> BackendResult:
+    """The benchmark on the migrated, empty database ``url``; prints its report."""
     migrate.upgrade(url)
     db = Database(make_engine(url))
     n_unique = max(1, round(config.requests * (1 - config.duplicates)))
@@ -402,34 +454,80 @@ def run(config: LoadtestConfig) -> int:
     t0 = time.perf_counter()
     unique = seed(db, n_unique)
     jobs = plan(unique, config.requests, config.duplicates, rng)
-    print(f"seeded {len(unique)} rating slots in {time.perf_counter() - t0:.1f} s; "
+    print(f"[{backend}] seeded {len(unique)} rating slots in {time.perf_counter() - t0:.1f} s; "
           f"{len(jobs)} requests ({len(jobs) - len(unique)} repeats)")
-    port = free_port()
-    proc = start_server(url, port)
+    ports = [free_port() for _ in range(config.servers)]
+    procs = [start_server(url, port) for port in ports]
     try:
-        wait_ready(port, proc, 60)
-        print(f"server: uvicorn pid {proc.pid} (1 process, uvloop + httptools) on "
-              f"{HOST}:{port}; clients: pid {os.getpid()}, {config.clients} keep-alive "
-              f"connections")
+        for port, proc in zip(ports, procs, strict=True):
+            wait_ready(port, proc, 60)
+        print(f"server: {len(procs)} uvicorn process(es) (uvloop + httptools) on {HOST}, "
+              f"ports {', '.join(map(str, ports))}; clients: pid {os.getpid()}, "
+              f"{config.clients} keep-alive connections")
         with asyncio.Runner(loop_factory=event_loop_factory()) as runner:
             try:
                 out = runner.run(asyncio.wait_for(
-                    drive(port, jobs, config.clients, rate=config.rate,
-                          duration_s=config.duration_s, rng=rng, server_pid=proc.pid),
+                    drive_servers(ports, jobs, config.clients, rate=config.rate,
+                                  duration_s=config.duration_s, rng=rng,
+                                  pids=[p.pid for p in procs]),
                     config.duration_s + STALL_S))
             except TimeoutError:
                 raise CrowdNavError(f"requests still unanswered {STALL_S:g} s after "
                                     f"--duration; the server stalled") from None
     finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.wait(timeout=30)
     rows, n_audit = stored(db)
     db.dispose()
     ok = report(config, out, rows, n_audit)
+    lat = np.asarray(out.latencies) * 1000 if out.latencies else np.asarray([np.inf])
+    return BackendResult(backend, len(out.latencies) / out.wall_s, float(np.percentile(lat, 50)),
+                         float(np.percentile(lat, 99)), ok)
+
+
+def run(config: LoadtestConfig) -> int:
+    """Run the benchmark of ``config`` on SQLite (and PostgreSQL with ``pg_url``), print each
+    report and the side-by-side table; 0 if every database check holds."""
+    tmp = Path(tempfile.mkdtemp(prefix="crowdnav-loadtest-"))
+    url = f"sqlite:///{tmp / 'loadtest.sqlite'}"
+    results = [run_backend(config, url, "sqlite")]
     if config.keep:
         print(f"database kept: {url}")
     else:
         for f in tmp.iterdir():
             f.unlink()
         tmp.rmdir()
-    return 0 if ok else 1
+    if config.pg_url is not None:
+        results.append(_run_postgres(config, config.pg_url))
+    print(f"{'backend':<12}{'req/s':>8}{'p50 ms':>9}{'p99 ms':>9}  check   "
+          f"(load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs)")
+    for r in results:
+        print(f"{r.backend:<12}{r.req_per_s:>8.0f}{r.p50_ms:>9.1f}{r.p99_ms:>9.1f}  "
+              f"{'OK' if r.ok else 'MISMATCH'}")
+    return 0 if all(r.ok for r in results) else 1
+
+
+def _run_postgres(config: LoadtestConfig, server_url: str) -> BackendResult:
+    """:func:`run_backend` on a fresh database of the server, dropped afterwards."""
+    from sqlalchemy import text
+    from sqlalchemy.engine import make_url
+
+    name = f"crowdnav_loadtest_{os.getpid()}_{int(time.time())}"
+    admin = make_engine(server_url)
+
+    def ddl(sql: str) -> None:
+        with admin.connect().execution_options(isolation_level="AUTOCOMMIT") as c:
+            c.execute(text(sql))
+
+    ddl(f'CREATE DATABASE "{name}"')
+    url = make_url(server_url).set(database=name).render_as_string(hide_password=False)
+    try:
+        return run_backend(config, url, "postgresql")
+    finally:
+        if config.keep:
+            print(f"database kept: {make_url(url).render_as_string(hide_password=True)}")
+        else:
+            ddl(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+        admin.dispose()

@@ -26,10 +26,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fraction of requests that repeat an earlier submission id")
     parser.add_argument("--seed", type=int, default=D.seed)
     parser.add_argument("--keep", action="store_true", help="keep the temporary database")
+    parser.add_argument("--pg-url", default=None, metavar="URL",
+                        help="also run on a fresh database of this PostgreSQL server "
+                             "(postgresql+psycopg://user@host:port/db; the user may create "
+                             "databases) and print both side by side")
+    parser.add_argument("--servers", type=int, default=D.servers,
+                        help="app processes on the database (default 1)")
 
 
 def run(args: argparse.Namespace) -> int:
     return run_loadtest(LoadtestConfig(
         requests=args.requests, clients=args.clients, rate=args.rate, duration_s=args.duration,
-        duplicates=args.duplicates, seed=args.seed, keep=args.keep,
+        duplicates=args.duplicates, seed=args.seed, keep=args.keep, pg_url=args.pg_url,
+        servers=args.servers,
     ))

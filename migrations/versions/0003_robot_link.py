@@ -110,3 +110,5 @@ def downgrade() -> None:
     op.drop_table("robot_run")
     op.drop_index("ix_robot_settings_study_key", table_name="robot_settings")
     op.drop_table("robot_settings")
+    if op.get_context().dialect.name == "postgresql":  # its enum type outlives the table
+        op.execute("DROP TYPE IF EXISTS runstate")

@@ -56,3 +56,5 @@ def downgrade() -> None:
     op.drop_index("ix_study_member_experimenter_id", table_name="study_member")
     op.drop_index("ix_study_member_study_key", table_name="study_member")
     op.drop_table("study_member")
+    if op.get_context().dialect.name == "postgresql":  # its enum type outlives the table
+        op.execute("DROP TYPE IF EXISTS studyrole")

@@ -4,8 +4,16 @@ SQLite: every new connection gets ``journal_mode=WAL``, ``busy_timeout`` and
 ``synchronous=NORMAL`` and ``foreign_keys=ON``; pysqlite's own transaction handling is turned
 off so that SQLAlchemy's ``BEGIN`` is real, and sessions from :meth:`Database.write` start with
 ``BEGIN IMMEDIATE`` (the write lock is taken up front, so concurrent writers queue on
-``busy_timeout`` instead of failing on a read-to-write upgrade). Any other SQLAlchemy URL
-(PostgreSQL, ...) is used as is.
+``busy_timeout`` instead of failing on a read-to-write upgrade).
+
+PostgreSQL (``postgresql+psycopg://...``): a pool of :data:`PG_POOL_SIZE` connections (plus
+:data:`PG_MAX_OVERFLOW` on demand, checked with a ping before use, recycled after
+:data:`PG_POOL_RECYCLE_S`), each with ``lock_timeout`` = the busy timeout. The write path's
+``BEGIN IMMEDIATE`` becomes ``pg_advisory_xact_lock(PG_WRITE_LOCK)`` as the
+transaction's first statement: one writer at a time across every app process on the database,
+held until commit or rollback, so the audit chain's read-last-then-append stays a single
+sequence; a lock not granted within ``lock_timeout`` is :class:`DatabaseBusy` (HTTP 503). Any
+other SQLAlchemy URL is used as is.
 """
 
 from __future__ import annotations
@@ -28,11 +36,17 @@ from studyapp.core.config import Settings
 from studyapp.errors import DatabaseBusy
 
 _IMMEDIATE = "crowdnav_begin_immediate"
+PG_WRITE_LOCK = 0x63726F77  # "crow": the advisory lock id of the write path
+PG_POOL_SIZE = 10
+PG_MAX_OVERFLOW = 30  # with the pool: one connection per worker thread of the app at most
+PG_POOL_RECYCLE_S = 1800
 
 
 def make_engine(db_url: str, *, busy_timeout_ms: int = 5000, echo: bool = False) -> Engine:
-    """A new engine for ``db_url`` with the SQLite connection set-up described above."""
+    """A new engine for ``db_url`` with the SQLite or PostgreSQL set-up described above."""
     url = make_url(db_url)
+    if url.get_backend_name() == "postgresql":
+        return _postgres_engine(db_url, lock_timeout_ms=busy_timeout_ms, echo=echo)
     if url.get_backend_name() != "sqlite":
         return create_engine(url, echo=echo, pool_pre_ping=True)
     if url.database and url.database != ":memory:":
@@ -65,6 +79,29 @@ def make_engine(db_url: str, *, busy_timeout_ms: int = 5000, echo: bool = False)
     return engine
 
 
+def _postgres_engine(db_url: str, *, lock_timeout_ms: int, echo: bool) -> Engine:
+    engine = create_engine(
+        db_url, echo=echo, pool_pre_ping=True, pool_size=PG_POOL_SIZE,
+        max_overflow=PG_MAX_OVERFLOW, pool_recycle=PG_POOL_RECYCLE_S,
+        connect_args={"options": f"-c lock_timeout={int(lock_timeout_ms)}"})
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Any) -> None:
+        if not conn.get_execution_options().get(_IMMEDIATE, False):
+            return
+        import psycopg
+
+        # the driver opens the transaction with this statement (psycopg is not in autocommit)
+        try:
+            conn.connection.driver_connection.execute(
+                "SELECT pg_advisory_xact_lock(%s)", (PG_WRITE_LOCK,))
+        except psycopg.errors.LockNotAvailable as exc:
+            raise DatabaseBusy(f"the database's write lock was not granted within "
+                               f"{lock_timeout_ms} ms; retry") from exc
+
+    return engine
+
+
 class Database:
     """The app's engine plus session factories (``app.state.database``)."""
 
@@ -76,8 +113,9 @@ class Database:
         self.lock_timeout_s = lock_timeout_s
         self.is_sqlite = engine.dialect.name == "sqlite"
         self._write_engine = engine.execution_options(**{_IMMEDIATE: True})
-        # one writer at a time in this process (SQLite has one anyway): waiting here is a
-        # FIFO wake-up instead of SQLite's sleeping busy handler
+        # one writer at a time in this process (the database has one anyway: SQLite's lock, or
+        # the advisory lock on PostgreSQL): waiting here is a FIFO wake-up instead of a
+        # sleeping busy handler, and holds no pooled connection
         self._write_lock = threading.Lock()
         self._queues: weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, asyncio.Lock] = (
             weakref.WeakKeyDictionary())
@@ -105,10 +143,10 @@ class Database:
         """A session whose transactions take the write lock first (``BEGIN IMMEDIATE``).
 
         Services commit themselves (one commit per change); anything left open is rolled back.
-        On SQLite the session also holds the database's in-process write lock: do not nest
+        The session also holds the database's in-process write lock: do not nest
         write sessions (the inner one would wait for the outer forever).
         """
-        if self.is_sqlite and not self._write_lock.acquire(timeout=self.lock_timeout_s):
+        if not self._write_lock.acquire(timeout=self.lock_timeout_s):
             raise self._busy()
         with self._locked_session() as s:
             yield s
@@ -117,7 +155,7 @@ class Database:
     async def write_async(self) -> AsyncIterator[Session]:
         """:meth:`write` for the event loop: waits for the lock in a worker thread only when
         it is taken (the free case costs no thread hop); the session itself is synchronous."""
-        if self.is_sqlite and not self._write_lock.acquire(blocking=False):
+        if not self._write_lock.acquire(blocking=False):
             acquired = False
 
             def take() -> None:
@@ -137,7 +175,7 @@ class Database:
 
     @contextmanager
     def _locked_session(self) -> Iterator[Session]:
-        """A write session; releases the (already acquired, SQLite) write lock at the end."""
+        """A write session; releases the (already acquired) in-process write lock at the end."""
         try:
             with Session(self._write_engine, expire_on_commit=False,
                          info=dict(self._info)) as s:
@@ -147,8 +185,7 @@ class Database:
                     s.rollback()
                     raise
         finally:
-            if self.is_sqlite:
-                self._write_lock.release()
+            self._write_lock.release()
 
     def _busy(self) -> DatabaseBusy:
         return DatabaseBusy(f"the database stayed busy for {self.lock_timeout_s:g} s; retry")

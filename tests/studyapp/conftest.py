@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -41,8 +42,10 @@ from tests.factories import (
     make_settings,
     migrated_db,
     seed_study,
+    sqlite_url,
 )
 from tests.servers import serve
+from tests.studyapp.pg import PgDatabases
 
 
 @pytest.fixture(autouse=True)
@@ -62,9 +65,64 @@ def db_path(tmp_path: Path, migrated_template: Path) -> Path:
     return migrated_db(tmp_path / "study.sqlite", template=migrated_template)
 
 
+# --------------------------------------------------------------------------- backends
+PG_ENV = "CROWDNAV_TEST_PG_URL"
+"""A PostgreSQL server URL whose user may create databases (``.ci/run`` starts one and sets it,
+e.g. ``postgresql+psycopg://postgres@127.0.0.1:55432/postgres``)."""
+
+
+def pg_server_url() -> str | None:
+    return os.environ.get(PG_ENV) or None
+
+
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    """``db_backend``: sqlite, plus postgresql when :data:`PG_ENV` is set, for every test that
+    does not ask for the SQLite file itself (``db_path``)."""
+    if "db_backend" not in metafunc.fixturenames:
+        return
+    backends = ["sqlite"]
+    if pg_server_url() and "db_path" not in metafunc.fixturenames:
+        backends.append("postgresql")
+    metafunc.parametrize("db_backend", backends, indirect=True)
+
+
 @pytest.fixture
-def settings(db_path: Path) -> Settings:
-    return make_settings(db_path)
+def db_backend(request: pytest.FixtureRequest) -> str:
+    return str(getattr(request, "param", "sqlite"))
+
+
+@pytest.fixture(scope="session")
+def pg_databases(worker_id: str) -> Iterator[PgDatabases | None]:
+    """Fresh PostgreSQL databases cloned from one migrated template (None without a server)."""
+    url = pg_server_url()
+    if url is None:
+        yield None
+        return
+    dbs = PgDatabases(url, prefix=f"crowdnav_{worker_id}_{os.getpid()}")
+    try:
+        yield dbs
+    finally:
+        dbs.close()
+
+
+@pytest.fixture
+def db_url(db_backend: str, request: pytest.FixtureRequest,
+           pg_databases: PgDatabases | None) -> Iterator[str]:
+    """The test's database: a migrated SQLite file (``db_path``) or a fresh PostgreSQL one."""
+    if db_backend == "sqlite":
+        yield sqlite_url(request.getfixturevalue("db_path"))
+        return
+    assert pg_databases is not None
+    url = pg_databases.create()
+    try:
+        yield url
+    finally:
+        pg_databases.drop(url)
+
+
+@pytest.fixture
+def settings(db_url: str, tmp_path: Path) -> Settings:
+    return make_settings(tmp_path / "unused.sqlite", db_url=db_url)
 
 
 @pytest.fixture
