@@ -19,12 +19,13 @@ shapes with ``at_steps``.
   members (left, closest, right, :func:`planners.representations.group_keypoints`) are chosen
   now and keep their roles; their forecasts are turned back into a pentagon at every step,
   seen from the robot's current position, eggs with the members' current velocities.
-  Safe by default (``guarded``): the eggs of the key members and of every entity within
-  ``guard_m`` of the robot join the obstacle set, moved by their forecasts (from inside an egg
-  the pentagon is built behind the robot and no longer covers the person, REFERENCE §4), and
-  the closest-member role has hysteresis (last step's closest member keeps it while it is at
-  most ``hysteresis_m`` further than the closest, so the pentagon does not flip between two
-  members every step). ``edge-pure`` (``guarded=False``) is the paper's method.
+  Safe by default (``guarded``): the eggs of the key members and of the entities within
+  ``guard_m`` of the robot (at most the 3 nearest of each group) join the obstacle set, moved
+  by their forecasts (from inside an egg the pentagon is built behind the robot and no longer
+  covers the person, REFERENCE §4), and the closest-member role has hysteresis (last step's
+  closest member keeps it while it is at most ``hysteresis_m`` further than the closest, so the
+  pentagon does not flip between two members every step). ``edge-pure`` (``guarded=False``)
+  is the paper's method.
 """
 
 from __future__ import annotations
@@ -220,10 +221,11 @@ class EdgeRepresentation:
     Parameters
     ----------
     egg, offset_m : the egg model and the pentagon depth (1.0 m).
-    guarded : add the eggs of the key members and of every entity within ``guard_m`` of the
+    guarded : add the eggs of the key members and of the entities within ``guard_m`` of the
         robot to the obstacle set, and keep last step's closest member within
         ``hysteresis_m`` (the safe default); False: the paper's pure method.
     guard_m : radius around the robot whose entities' eggs join (m).
+    guard_per_group : at most this many of them per group, the nearest (3).
     hysteresis_m : margin of the closest-member hysteresis (m).
     dt_s : planner step, to carry last step's closest members forward (s).
     match_m : a member within this of where last step's closest member is expected now is
@@ -237,6 +239,7 @@ class EdgeRepresentation:
         *,
         guarded: bool = True,
         guard_m: float = 1.5,
+        guard_per_group: int = 3,
         hysteresis_m: float = 0.3,
         dt_s: float = 0.1,
         match_m: float = 0.3,
@@ -245,6 +248,7 @@ class EdgeRepresentation:
         self.offset_m = offset_m
         self.guarded = guarded
         self.guard_m = guard_m
+        self.guard_per_group = guard_per_group
         self.hysteresis_m = hysteresis_m
         self.dt_s = dt_s
         self.match_m = match_m
@@ -257,6 +261,19 @@ class EdgeRepresentation:
         d2 = np.sum((pos[:, None, :] - last[None, :, :]) ** 2, axis=-1)
         return d2.min(axis=1) <= self.match_m**2
 
+    def _near(self, pos: np.ndarray, labels: np.ndarray, robot: np.ndarray) -> np.ndarray:
+        """Entities within ``guard_m`` of the robot, at most ``guard_per_group`` nearest of
+        each group (a person seen by the LiDAR is dozens of scan points close together)."""
+        d2 = np.sum((pos - robot) ** 2, axis=1)
+        near = np.flatnonzero(d2 < self.guard_m**2)
+        if near.size == 0:
+            return near
+        lab = np.asarray(labels, np.int64)[near]
+        order = np.lexsort((d2[near], lab))
+        first = np.r_[0, np.flatnonzero(np.diff(lab[order])) + 1]
+        rank = np.arange(order.size) - np.repeat(first, np.diff(np.r_[first, order.size]))
+        return near[order[rank < self.guard_per_group]]
+
     def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> EdgeLayout:
         pos, vel = entities.pos_m, entities.vel_mps
         robot = np.asarray(robot_xy, float)
@@ -268,8 +285,7 @@ class EdgeRepresentation:
                               inverse.reshape(-1), self.egg, self.offset_m)
         closest = keys[:, 1]
         self._last_closest_m = pos[closest] + vel[closest] * self.dt_s
-        near = np.flatnonzero(np.sum((pos - robot) ** 2, axis=1) < self.guard_m**2)
-        guard = np.union1d(keys.ravel(), near)
+        guard = np.union1d(keys.ravel(), self._near(pos, labels, robot))
         tracked, inverse = np.unique(np.concatenate([keys.ravel(), guard]), return_inverse=True)
         n_keys = keys.size
         return EdgeLayout(

@@ -292,3 +292,14 @@ def test_reset_warms_up_and_leaves_no_trace():
 
     if polygon._nearest_compiled is not None:
         assert polygon._nearest_compiled.signatures  # compiled before the first real step
+
+
+def test_guarded_edge_on_lidar_adds_a_few_eggs_per_group():
+    """Dozens of scan points on a person near the robot add at most 3 eggs (+ the keys)."""
+    rng = np.random.default_rng(0)
+    scan = lidar_scan(np.zeros(2), np.array([[1.0, 0.0]]), np.array([[-0.5, 0.0]]), rng)
+    assert scan[0].shape[0] > 20
+    p = _planner("edge", "linear", perceptions=("lidar",))
+    p.act(_obs([], [], scan=scan))
+    n_groups = 1
+    assert n_groups + 3 <= p.last_shapes_.shape[1] <= n_groups + 3 + 3
