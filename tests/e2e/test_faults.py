@@ -116,7 +116,7 @@ def test_agent_killed_mid_run_ends_the_trial_interrupted_with_its_data(stack: St
     ks = [r.k for r in stack.rows("SELECT k FROM robot_sample WHERE run_pk = :pk ORDER BY k",
                                   pk=run_pk)]
     assert len(ks) >= before and ks == list(range(len(ks)))  # the data so far, intact
-    with stack.api() as api:  # and the trial can be sent again as attempt 2
+    with stack.api() as api:  # the metrics of the data so far
         assert api.get(f"/api/runs/{run_pk}/metrics").json()["n_samples"] == len(ks)
 
 
