@@ -96,19 +96,20 @@ def test_planner_sees_what_the_training_env_showed(planner):
 
 
 def test_trained_policy_beats_an_untrained_one():
-    """12 fixed held-out episodes (shorter routes and time limits than in training, to keep
-    the test fast): the committed policy must be far better than a random initialisation."""
+    """12 fixed held-out episodes (routes of 6-8 m at 1.2-1.75 m/s, the short end of training,
+    to keep the test fast): the committed policy must be far better than a random
+    initialisation (which stands about until the time-out)."""
     trained, env_config, _ = load_policy(DEFAULT_CHECKPOINT)
-    env_config = replace(
-        env_config, time_limit_factor=2.0, min_time_limit_s=8.0,
-        scenario=replace(env_config.scenario, route_length_m=(6.0, 8.0), v_max_mps=(1.2, 1.75)),
-    )
+    env_config = replace(env_config, scenario=replace(
+        env_config.scenario, route_length_m=(6.0, 8.0), v_max_mps=(1.2, 1.75),
+        p_robot_invisible=0.3))
     torch.manual_seed(0)
     untrained = CrowdAttnPolicy(trained.config).eval()
     good = evaluate(trained, env_config, episodes=12, n_envs=12, seed=123)
     bad = evaluate(untrained, env_config, episodes=12, n_envs=12, seed=123)
     assert good["success"] >= 0.6
     assert good["success"] >= bad["success"] + 0.5
+    assert good["mean_return"] >= bad["mean_return"] + 10.0
 
 
 def test_missing_checkpoint_is_a_clear_error(tmp_path):
