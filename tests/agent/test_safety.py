@@ -64,8 +64,14 @@ def first_zero_after(log, t0: float):
     return None
 
 
+# The heartbeat and e-stop tests measure the stop, not the planner's deadline: on a loaded CI
+# machine an edge-mpc step can exceed the default 100 ms, which would end the run "failed"
+# before the rule under test fires. The deadline rule has its own test below.
+LENIENT = {"step_deadline_ms": 2000.0}
+
+
 def test_heartbeat_loss_stops_the_robot_within_timeout_plus_one_step(agent_settings) -> None:
-    with live_agent(agent_settings()) as (client, app):
+    with live_agent(agent_settings(**LENIENT)) as (client, app):
         backend = app.state.agent.backend
         run_id = client.post("/runs", json={**RUN, "planner": "edge-mpc"}).json()["run_id"]
         for _ in range(6):  # 1.5 s of a live link
@@ -105,7 +111,7 @@ def test_heartbeat_loss_stops_the_robot_within_timeout_plus_one_step(agent_setti
 
 def test_estop_zero_at_next_step_aborts_and_latches(agent_settings) -> None:
     receiver = Receiver()
-    with serve(receiver.app()) as app_url, live_agent(agent_settings()) as (client, app):
+    with serve(receiver.app()) as app_url, live_agent(agent_settings(**LENIENT)) as (client, app):
         backend = app.state.agent.backend
         body = {**RUN, "planner": "edge-mpc", "telemetry_url": f"{app_url}/api/robot/telemetry"}
         run_id = client.post("/runs", json=body).json()["run_id"]
