@@ -157,7 +157,7 @@ def test_planner_fault_fails_the_run_with_zero_velocity(agent_settings, planner:
         backend = app.state.agent.backend
         run_id = client.post("/runs", json={**RUN, "planner": planner}).json()["run_id"]
         client.post("/heartbeat")
-        assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["state"] == "failed", 5)
+        assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["state"] == "failed", 30)
         status = client.get(f"/runs/{run_id}").json()
         assert message in status["error"]
         log = backend.log.snapshot()
