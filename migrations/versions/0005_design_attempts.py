@@ -56,7 +56,11 @@ def upgrade() -> None:
 
 
 def downgrade() -> None:
-    with op.batch_alter_table("participant", schema=None) as batch_op:
+    # no table copy: on SQLite (>= 3.35, native DROP COLUMN) copying ``participant`` would drop
+    # a table that rating and group_member rows reference, which
+    # ``foreign_keys=ON`` refuses (and the pragma cannot change inside the migration's
+    # transaction)
+    with op.batch_alter_table("participant", schema=None, recreate="never") as batch_op:
         batch_op.drop_index("ix_participant_registration_key")
         batch_op.drop_column("registration_key")
         batch_op.drop_column("demographics")

@@ -13,7 +13,8 @@ verifies, so editing, deleting or reordering any row breaks the chain at that ro
 
 Values: a trial's ``outcome`` row holds the outcome itself; a rating's ``value`` row holds a
 :func:`seal` of the value (an HMAC of entity, id and value, so the log keeps no personal data
-that a withdrawal must delete). :func:`verify_chain` checks every stored rating and trial
+that a withdrawal must delete), stored like every ``new`` through :func:`encode_value` (a JSON
+string). :func:`verify_chain` checks every stored rating and trial
 outcome against its latest audited value, and, given an exported :class:`AuditHead`, that the
 chain still reaches that head (a deleted tail is detected).
 
@@ -176,8 +177,8 @@ def _value_problems(*, session: Session, key: bytes,
         entry = latest.get(("rating", str(rating.id), "value"))
         if entry is None:
             return f"rating {rating.id} has no audit row"
-        if entry.keyed and entry.new != seal(key, entity="rating", entity_id=rating.id,
-                                             value=rating.value):
+        if entry.keyed and entry.new != encode_value(
+                seal(key, entity="rating", entity_id=rating.id, value=rating.value)):
             return f"rating {rating.id}: stored value differs from the audited value"
     for trial in session.exec(select(Trial).order_by(col(Trial.id))):
         entry = latest.get(("trial", str(trial.id), "outcome"))

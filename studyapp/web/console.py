@@ -13,9 +13,9 @@ from __future__ import annotations
 from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
+from studyapp.api.deps import client_ip as client_ip_of
 from studyapp.core.security import csrf_token, login_session
 from studyapp.errors import LoginLocked, Unauthorized
-from studyapp.api.deps import client_ip as client_ip_of
 from studyapp.services import accounts as accounts_svc
 from studyapp.services import experimenters as experimenters_svc
 from studyapp.services import memberships

@@ -8,12 +8,14 @@ import httpx
 
 from studyapp.core.db import Database
 from studyapp.services import ratings
-from tests.factories import Seeded
+from tests.factories import Seeded, end_all_trials
 
 
 def test_concurrent_submissions_over_http(live_server: str, seeded: Seeded,
                                           database: Database) -> None:
     block = seeded.blocks[1]
+    with database.write() as s:  # ratings wait until the block's trials have ended
+        end_all_trials(s, seeded.session.id or 0)
 
     async def main() -> list[int]:
         async with httpx.AsyncClient(base_url=live_server, timeout=10) as c:

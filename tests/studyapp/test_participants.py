@@ -116,4 +116,7 @@ def test_deleted_data_does_not_survive_in_the_audit_log(
     logged = " ".join(f"{e.old} {e.new}" for e in rows if e.entity == "rating" or
                       e.field in ("age_band", "robot_familiarity"))
     assert "65+" not in logged and "25-34" not in logged
-    assert all(e.new == '"stored"' for e in rows if e.entity == "rating")
+    sealed = [e for e in rows if e.entity == "rating"]
+    assert len(sealed) == 2  # the audit rows stay, holding seals, not values
+    assert all(e.new is not None and e.new.startswith('"hmac:') and len(e.new) == 2 + 5 + 32
+               for e in sealed)

@@ -7,8 +7,8 @@ from pathlib import Path
 
 from studyapp.core.db import Database
 from studyapp.models import AuditHead, TrialOutcome, TrialStatus, TrialUpdate
-from studyapp.services import audit, sessions
-from tests.factories import ACTOR, Seeded
+from studyapp.services import audit, ratings, sessions
+from tests.factories import ACTOR, Seeded, end_all_trials
 
 
 def _drop_triggers(con: sqlite3.Connection) -> None:
@@ -37,6 +37,25 @@ def test_edited_trial_outcome_is_detected(seeded: Seeded, database: Database,
     with database.read() as s:
         result = audit.verify_chain(session=s)
     assert not result.ok and f"trial {trial_id}" in (result.problem or "")
+
+
+def test_edited_rating_value_is_detected(seeded: Seeded, database: Database,
+                                         db_path: Path) -> None:
+    with database.write() as s:
+        end_all_trials(s, seeded.session.id or 0)
+        stored = ratings.submit_block_ratings(
+            session=s, token=seeded.tokens[0], block_id=seeded.blocks[0].id,
+            values={"naturalness": 6, "comfort": 2}, client_submission_id="edit-check-1")
+    with database.read() as s:
+        assert audit.verify_chain(session=s).ok  # the sealed values match what is stored
+    con = sqlite3.connect(db_path)
+    con.execute("UPDATE rating SET value = 7 WHERE id = ?", (stored[0].id,))
+    con.commit()
+    con.close()
+    with database.read() as s:
+        result = audit.verify_chain(session=s)
+    assert not result.ok and result.problem == (
+        f"rating {stored[0].id}: stored value differs from the audited value")
 
 
 def test_rewritten_row_without_the_key_is_detected(seeded: Seeded, database: Database,

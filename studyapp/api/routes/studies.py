@@ -6,8 +6,8 @@ from fastapi import APIRouter
 
 from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
 from studyapp.models import BalancePublic, StudyCreate, StudyPublic, StudyUpdate
-from studyapp.services import sessions as session_svc
 from studyapp.services import memberships
+from studyapp.services import sessions as session_svc
 from studyapp.services import studies as svc
 
 router = APIRouter(prefix="/api/studies", tags=["studies"])
