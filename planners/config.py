@@ -31,7 +31,8 @@ class PipelineConfig:
 
     Attributes
     ----------
-    kinematics, v_max_mps, omega_max_radps, horizon, arc_turn : the MPC (:class:`MpcConfig`).
+    kinematics, v_max_mps, omega_max_radps, horizon, arc_turn, clearance_m : the MPC
+        (:class:`MpcConfig`).
     n_egg_points : boundary points per egg (20).
     edge_offset_m : depth of the pentagon behind the visible edge (1.0 m).
     edge_guard_m : edge-MPC (guarded): entities within this of the robot add their eggs to
@@ -55,6 +56,7 @@ class PipelineConfig:
     omega_max_radps: float = math.pi / 4
     horizon: int = 8
     arc_turn: ArcTurn = "shared-radius"
+    clearance_m: float = 0.6
     n_egg_points: int = 20
     edge_offset_m: float = 1.0
     edge_guard_m: float = 1.5
@@ -87,6 +89,7 @@ class PipelineConfig:
             horizon=self.horizon,
             dt_s=dt_s,
             arc_turn=self.arc_turn,
+            clearance_m=self.clearance_m,
         )
 
     def size_const_of(self, scene: str) -> float:

@@ -90,6 +90,9 @@ class EggLayout:
         """(K, n, 2) the entities' forecast positions (every entity is tracked), or None."""
         return np.transpose(future_m, (1, 0, 2)) if self.centre_distance else None
 
+    def people_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+        return None  # no first-step safety filter
+
 
 def _pad_vertices(polys: np.ndarray, n_vertices: int) -> np.ndarray:
     """(..., V, 2) -> (..., n_vertices, 2) by repeating the last vertex (a copy)."""
@@ -113,6 +116,9 @@ class HullLayout:
 
     def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
         return None  # scored by signed distance to the shapes
+
+    def people_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+        return None  # no first-step safety filter
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         disp = future_m - self.pos_m[:, None, :]  # (n, K, 2)
@@ -155,9 +161,18 @@ class EdgeLayout:
     guard_inverse: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # (E,)
     guard_pos_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (E, 2)
     guard_eggs_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 2)))  # (E, V, 2)
+    guarded: bool = False
 
     def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
         return None  # scored by signed distance to the shapes
+
+    def people_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+        """(K, E, 2) forecast positions of the guarded entities (the first-step safety filter
+        of :meth:`planners.mpc.SamplingMpc.command`); None for ``edge-pure`` and for LiDAR
+        points (they lie on a person's edge, not at the centre the clearance is measured to)."""
+        if not self.guarded or self.egg.offset_m > 0:  # scan points lie on a person's edge
+            return None
+        return np.transpose(future_m[self.guard_inverse], (1, 0, 2))
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         G = self.keys.shape[0]
@@ -291,4 +306,5 @@ class EdgeRepresentation:
         return EdgeLayout(
             robot, keys, vel[keys], tracked, vel[tracked], inverse[:n_keys], self.egg,
             self.offset_m, inverse[n_keys:], pos[guard], self.egg.boundary(pos[guard], vel[guard]),
+            guarded=True,
         )

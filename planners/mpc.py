@@ -74,6 +74,9 @@ class MpcConfig:
     speed_fractions : holonomic speeds as fractions of v_max.
     arc_turn : holonomic arcs: ``shared-radius`` (one radius for every speed, the paper's) or
         ``quarter-turn`` (every arc turns 90 deg over the horizon).
+    clearance_m : first-step safety filter (guarded edge-MPC): the least centre distance the
+        robot's next position keeps from the forecast people (0.6 m: the 0.5 m collision
+        distance and a margin); 0 turns it off.
     n_linear, n_angular : unicycle speed and yaw-rate samples (9 x 9).
     """
 
@@ -88,6 +91,7 @@ class MpcConfig:
     n_headings: int = 12
     speed_fractions: tuple[float, ...] = (1.0, 2.0 / 3.0, 1.0 / 3.0)
     arc_turn: ArcTurn = "shared-radius"
+    clearance_m: float = 0.6
     n_linear: int = 9
     n_angular: int = 9
 
@@ -104,6 +108,8 @@ class MpcConfig:
             raise ConfigError("rollout sample counts must be >= 1")
         if not self.speed_fractions or not all(0 < f <= 1 for f in self.speed_fractions):
             raise ConfigError("speed_fractions must be in (0, 1]")
+        if self.clearance_m < 0:
+            raise ConfigError(f"clearance_m must be >= 0, got {self.clearance_m}")
         if self.arc_turn not in ARC_TURNS:
             raise ConfigError(f"arc_turn must be one of {', '.join(ARC_TURNS)}, not "
                               f"{self.arc_turn!r}")
@@ -461,6 +467,7 @@ class SamplingMpc:
         shapes_over_time: np.ndarray,
         goal: np.ndarray,
         centres_m: np.ndarray | None = None,
+        people_m: np.ndarray | None = None,
     ) -> Action:
         """The first command of the cheapest rollout.
 
@@ -471,9 +478,16 @@ class SamplingMpc:
         goal : (2,) goal position.
         centres_m : (K, S, 2) each shape's centre (the pedestrian rule of
             :func:`proximity_distances`), or None (signed distance to the shapes).
+        people_m : (K, E, 2) forecast positions to keep clear of (safety filter): only the
+            rollouts whose first point is at least ``config.clearance_m`` from every one of
+            them at step 1 are eligible; if none is, the rollout with the largest clearance.
         """
         pts = self.fan.world(robot_state)
         costs = self.cost(pts, shapes_over_time, goal, robot_state.pos_m, centres_m)
+        if people_m is not None and people_m.shape[1] and self.config.clearance_m > 0:
+            gap = np.min(np.linalg.norm(pts[:, None, 0] - people_m[0][None], axis=-1), axis=1)
+            safe = gap >= self.config.clearance_m
+            costs = np.where(safe, costs, np.inf) if safe.any() else -gap
         best = int(np.argmin(costs))
         self.last_costs_, self.last_index_ = costs, best
         return self.fan.action(best)

@@ -208,10 +208,11 @@ class PipelinePlanner:
         t4 = clock()
         shapes = layout.at_steps(future)
         centres = layout.centres_at_steps(future)
+        people = layout.people_at_steps(future)
         t5 = clock()
         action = controller.command(
             RobotState(robot_xy, float(obs.robot_heading_rad)), shapes, np.asarray(obs.goal_m),
-            centres,
+            centres, people,
         )
         t6 = clock()
         self.last_shapes_ = shapes

@@ -93,6 +93,11 @@ class Layout(Protocol):
         paper's pedestrian rule, :func:`planners.mpc.proximity_distances`), else None."""
         ...
 
+    def people_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+        """(K, E, 2) forecast positions the first rollout step must keep clear of (the safety
+        filter of guarded edge-MPC), else None."""
+        ...
+
 
 class RepresentationStage(Protocol):
     def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> Layout: ...
@@ -125,6 +130,7 @@ class ControllerStage(Protocol):
         shapes_over_time: np.ndarray,
         goal: np.ndarray,
         centres_m: np.ndarray | None = None,
+        people_m: np.ndarray | None = None,
     ) -> Action: ...
 
 

@@ -228,3 +228,25 @@ def test_pedestrian_rule_by_hand():
     # the boundary rule on the same case: signed distance, leaves the square at x = 2
     b = rollout_costs(pts, shapes, goal, cfg, start_m=np.zeros(2))
     assert b[0] != pytest.approx(c[0])
+
+
+def test_first_step_safety_filter_keeps_clear_of_people():
+    """No shapes, goal straight ahead, a person where the best first step would land."""
+    mpc = SamplingMpc()
+    robot, goal = RobotState(np.zeros(2)), np.array([10.0, 0.0])
+    free = np.zeros((8, 0, 4, 2))
+    mpc.command(robot, free, goal)
+    first = mpc.rollouts_world(robot)[mpc.last_index_, 0]
+    person = np.broadcast_to([0.7, 0.0], (8, 1, 2))  # 0.53 m ahead of that first point
+    assert np.linalg.norm(first - person[0, 0]) < 0.6
+    mpc.command(robot, free, goal, None, person)
+    chosen = mpc.rollouts_world(robot)[mpc.last_index_, 0]
+    assert np.linalg.norm(chosen - person[0, 0]) >= 0.6
+    # everyone too close: the rollout with the largest clearance (standing still is 0.17 m away)
+    crowd = np.broadcast_to(np.zeros((1, 2)), (8, 1, 2)) + [0.3, 0.0]
+    mpc.command(robot, free, goal, None, crowd)
+    gaps = np.linalg.norm(mpc.rollouts_world(robot)[:, 0] - [0.3, 0.0], axis=1)
+    assert mpc.last_index_ == int(np.argmax(gaps))
+    off = SamplingMpc(MpcConfig(clearance_m=0.0))
+    off.command(robot, free, goal, None, person)
+    assert np.allclose(off.rollouts_world(robot)[off.last_index_, 0], first)
