@@ -171,7 +171,8 @@ def test_empty_scene_heads_for_the_goal(name, perception):
                      ped_vel_mps=np.zeros((0, 2)))
     else:
         empty = dict(scan_m=np.zeros((0, 2)), scan_vel_mps=np.zeros((0, 2)))
-    a = planner.act(dataclasses.replace(obs, **empty)).action
+    for _ in range(3):  # a recurrent policy (crowdattn-rl) starts slowly from rest
+        a = planner.act(dataclasses.replace(obs, **empty)).action
     assert a.vx_mps > 1.0  # the goal is at +x
 
 
