@@ -6,6 +6,7 @@
 - Statuses: every operation lists what the shared layers can answer besides its own: 401/403
   (login, role, CSRF, membership), 404 (an id in the path), 409 (writes), 413 (body over the
   limit), 422 (validation), 429 (login throttling), 503 (database busy).
+- Files: :func:`file_responses` declares the real content types of an export route's 200.
 - Integer ids: ``minimum 0, maximum 2**63 - 1`` (:data:`studyapp.core.middleware.MAX_ID`).
 """
 
@@ -34,12 +35,27 @@ _TEXT = {
 }
 
 
-def _statuses(path: str, method: str, op: dict[str, Any]) -> list[int]:
+def file_responses(*media_types: str) -> dict[int | str, dict[str, Any]]:
+    """``responses=`` of a route answering a file: its 200 in each of ``media_types``."""
+    binary = {"type": "string", "format": "binary"}
+    return {200: {"description": "the file",
+                  "content": {m: {"schema": binary} for m in media_types}}}
+
+
+def _body_names_an_id(op: dict[str, Any], schemas: dict[str, Any]) -> bool:
+    """Whether the JSON body has a field ``*_id`` (a row it refers to may not exist)."""
+    body = op.get("requestBody", {}).get("content", {}).get("application/json", {})
+    ref = str(body.get("schema", {}).get("$ref", ""))
+    fields = schemas.get(ref.rsplit("/", 1)[-1], {}).get("properties", {})
+    return any(name.endswith("_id") for name in fields)
+
+
+def _statuses(path: str, method: str, op: dict[str, Any], schemas: dict[str, Any]) -> list[int]:
     codes = [422]
     if not path.startswith(_PUBLIC):
         codes += [401, 403]
     if "{" in path or any(p.get("in") == "query" and p["name"].endswith("_id")
-                          for p in op.get("parameters", [])):
+                          for p in op.get("parameters", [])) or _body_names_an_id(op, schemas):
         codes += [404]
     if method in _UNSAFE:
         codes += [409, 413, 503]
@@ -88,7 +104,7 @@ def build_openapi(app: FastAPI) -> dict[str, Any]:
             else:
                 op["security"] = [{"cookieAuth": []}]
             responses = op.setdefault("responses", {})
-            for code in _statuses(path, method, op):
+            for code in _statuses(path, method, op, components["schemas"]):
                 responses.setdefault(str(code), {
                     "description": _TEXT[code],
                     "content": {"application/json": {

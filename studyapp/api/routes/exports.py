@@ -8,6 +8,7 @@ from fastapi import APIRouter, Response
 
 from studyapp import exports as svc
 from studyapp.api.deps import Reader, SessionDep
+from studyapp.api.openapi import file_responses
 
 router = APIRouter(prefix="/api", tags=["exports"])
 
@@ -19,7 +20,8 @@ def codebook() -> dict[str, list[dict[str, Any]]]:
     return svc.codebook_dict()
 
 
-@router.get("/studies/{study_id}/export/{table}.{fmt}")
+@router.get("/studies/{study_id}/export/{table}.{fmt}", response_class=Response,
+            responses=file_responses(*_MEDIA.values()))
 def export_table(study_id: int, table: svc.TableName, fmt: svc.Format, session: SessionDep,
                  _user: Reader) -> Response:
     data = svc.to_bytes(svc.table_frame(session=session, study_id=study_id, table=table), fmt)
@@ -27,7 +29,8 @@ def export_table(study_id: int, table: svc.TableName, fmt: svc.Format, session: 
         "Content-Disposition": f'attachment; filename="study{study_id}-{table}.{fmt}"'})
 
 
-@router.get("/studies/{study_id}/bundle.zip")
+@router.get("/studies/{study_id}/bundle.zip", response_class=Response,
+            responses=file_responses("application/zip"))
 def export_bundle(study_id: int, session: SessionDep, _user: Reader) -> Response:
     return Response(svc.study_bundle(session=session, study_id=study_id),
                     media_type="application/zip",

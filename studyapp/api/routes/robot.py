@@ -13,6 +13,7 @@ from pydantic import ValidationError
 
 from studyapp import bags
 from studyapp.api.deps import DatabaseDep, Reader, SessionDep, Writer, actor_of
+from studyapp.api.openapi import file_responses
 from studyapp.robot_models import (
     Ack,
     ConnectionCheck,
@@ -153,7 +154,8 @@ def correct_outcome(trial_id: int, body: OutcomeCorrection, session: SessionDep,
 
 
 # --------------------------------------------------------------------------- logs
-@router.get("/trials/{trial_id}/log.csv")
+@router.get("/trials/{trial_id}/log.csv", response_class=Response,
+            responses=file_responses("text/csv"))
 def trial_log_csv(trial_id: int, session: SessionDep, _user: Reader) -> Response:
     samples, _events = telemetry.log_frames(session=session, trial_ids=[trial_id])
     return Response(samples.to_csv(index=False, na_rep=""), media_type="text/csv",
