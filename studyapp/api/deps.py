@@ -148,6 +148,14 @@ def client_ip(request: Request) -> str:
     return request.client.host if request.client else "unknown"
 
 
+def public_url(request: Request, path: str) -> str:
+    """``path`` (``/r/<token>``, ...) under the app's public address: the ``public_base_url``
+    setting when set (a LAN or proxy address participants and the robot reach), else the
+    address this request came in at."""
+    base = get_settings(request).public_base_url or str(request.base_url)
+    return base.rstrip("/") + path
+
+
 #: lists that non-admins must narrow to one study (path -> the query parameter)
 _LISTS_NEEDING_STUDY = {"/api/participants": "study_id", "/api/sessions": "study_id",
                         "/api/ratings": "session_id"}

@@ -6,6 +6,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, Response
 from pydantic import ValidationError
 
+from studyapp.api.deps import public_url
 from studyapp.core.security import csrf_token
 from studyapp.errors import AlreadyRegistered, Conflict, Invalid, NotFound
 from studyapp.models import ParticipantCreate, WithdrawMode
@@ -32,7 +33,7 @@ def participant_page(request: Request, user: str, database: DatabaseDep, partici
         except NotFound as exc:
             raise http_error(exc) from exc
         n_ratings = ratings_svc.count_ratings(session=session, participant_id=participant_id)
-    url = str(request.base_url).rstrip("/") + f"/r/{token}" if token else None
+    url = public_url(request, f"/r/{token}") if token else None
     return ParticipantPage(
         user=user,
         csrf_token=csrf_token(request),

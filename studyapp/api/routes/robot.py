@@ -12,7 +12,7 @@ from fastapi.responses import JSONResponse
 from pydantic import ValidationError
 
 from studyapp import bags
-from studyapp.api.deps import DatabaseDep, Reader, SessionDep, Writer, actor_of
+from studyapp.api.deps import DatabaseDep, Reader, SessionDep, Writer, actor_of, public_url
 from studyapp.api.openapi import file_responses
 from studyapp.robot_models import (
     Ack,
@@ -42,7 +42,7 @@ def link_of(app: FastAPI) -> tuple[svc.LinkConfig, svc.Heartbeats]:
 
 
 def telemetry_url(request: Request) -> str:
-    return str(request.base_url).rstrip("/") + "/api/robot/telemetry"
+    return public_url(request, "/api/robot/telemetry")
 
 
 def _bearer(request: Request) -> str | None:
