@@ -299,15 +299,46 @@ def table_frame(*, session: Session, study_id: int, table: TableName) -> pd.Data
     return build(session=session, study_id=study_id)
 
 
+#: a text cell starting with one of these is a formula to a spreadsheet (or, after a quote,
+#: pasted as one): CSV exports write it behind an apostrophe
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+FORMULA_NOTE = ("CSV text cells that begin with = + - @, a tab, a carriage return or an apostrophe "
+                "are written with one leading apostrophe (') so that spreadsheets do not run them "
+                "as formulas; drop that one apostrophe from a text cell that begins with one to "
+                "get the value (read_table does); Parquet holds the values as they are.")
+
+
+def formula_safe(value: object) -> object:
+    """``value`` with a leading ``'`` when it is text starting like a formula (or with ``'``,
+    so that reading back is unambiguous)."""
+    if isinstance(value, str) and value.startswith((*FORMULA_STARTS, "'")):
+        return "'" + value
+    return value
+
+
+def _formula_unsafe(value: object) -> object:
+    """The inverse of :func:`formula_safe` on a CSV cell read back."""
+    if isinstance(value, str) and value.startswith("'"):
+        return value[1:]
+    return value
+
+
+def csv_text(df: pd.DataFrame) -> str:
+    """The frame as CSV text: ISO-8601 times, empty = missing, formula-safe text cells."""
+    out = df.copy()
+    for name in out.columns:
+        if isinstance(out[name].dtype, pd.DatetimeTZDtype):
+            out[name] = out[name].map(lambda v: v.isoformat() if pd.notna(v) else None)
+        elif out[name].dtype == object or isinstance(out[name].dtype, pd.StringDtype):
+            out[name] = out[name].map(formula_safe)
+    return str(out.to_csv(index=False, na_rep=""))
+
+
 def to_bytes(df: pd.DataFrame, fmt: Format) -> bytes:
-    """The frame as CSV (UTF-8, ISO-8601 times, empty = missing) or Parquet bytes."""
+    """The frame as CSV (UTF-8, see :func:`csv_text`) or Parquet bytes."""
     buf = io.BytesIO()
     if fmt == "csv":
-        out = df.copy()
-        for name in out.columns:
-            if isinstance(out[name].dtype, pd.DatetimeTZDtype):
-                out[name] = out[name].map(lambda v: v.isoformat() if pd.notna(v) else None)
-        buf.write(out.to_csv(index=False, na_rep="").encode("utf-8"))
+        buf.write(csv_text(df).encode("utf-8"))
     else:
         df.to_parquet(buf, index=False, engine="pyarrow")
     return buf.getvalue()
@@ -319,6 +350,7 @@ def read_table(source: str | Path | bytes, *, table: TableName, fmt: Format) -> 
     if fmt == "csv":
         df = pd.read_csv(data, dtype=str, keep_default_na=False)
         df = df.replace({"": None}) if not df.empty else df
+        df = df.map(_formula_unsafe) if not df.empty else df
         for c in CODEBOOK[table]:
             if c.type == "str" and not c.nullable and c.name in df:
                 df[c.name] = df[c.name].fillna("")
@@ -340,7 +372,8 @@ def codebook_dict() -> dict[str, list[dict[str, object]]]:
 
 
 def codebook_markdown() -> str:
-    lines = ["# Codebook", "", "Missing values: empty in CSV, null in Parquet. Times: UTC.", ""]
+    lines = ["# Codebook", "", "Missing values: empty in CSV, null in Parquet. Times: UTC.", "",
+             FORMULA_NOTE, ""]
     for t, cols in _all_tables().items():
         lines += [f"## {t}", "", "| column | type | unit | allowed values | description |",
                   "|---|---|---|---|---|"]
@@ -382,7 +415,7 @@ def study_bundle(*, session: Session, study_id: int) -> bytes:
              "description": v.description, "frozen_at":
              v.frozen_at.isoformat() if v.frozen_at else None, "protocol": v.protocol}
             for v in versions], indent=2))
-        z.writestr("audit_log.csv", audit_frame(session=session).to_csv(index=False))
+        z.writestr("audit_log.csv", csv_text(audit_frame(session=session)))
         z.writestr("audit_verification.json",
                    verify_chain(session=session).model_dump_json(indent=2))
     return buf.getvalue()

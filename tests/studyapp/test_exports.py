@@ -94,3 +94,23 @@ def test_bundle(admin_client: TestClient, rated: Seeded) -> None:
     # identity only as the pseudonymous code: no token hash anywhere in the bundle
     blob = b"".join(z.read(n) for n in z.namelist())
     assert all(p.token_hash.encode() not in blob for p in rated.participants)
+
+
+@pytest.mark.parametrize("notes", ["=HYPERLINK(\"http://x\")", "+1+1", "-2+3", "@SUM(A1)",
+                                   "\tcmd", "'=already quoted"])
+def test_csv_cells_are_formula_safe(seeded: Seeded, database: Database, notes: str) -> None:
+    with database.write() as s:
+        trial = sessions.session_detail(session=s, session_id=seeded.session.id).blocks[0].trials[0]
+        sessions.mark_trial(session=s, trial_id=trial.id, actor=ACTOR, data=TrialUpdate(
+            status=TrialStatus.completed, outcome=TrialOutcome.other, notes=notes))
+    with database.read() as s:
+        df = exports.table_frame(session=s, study_id=seeded.study.id, table="trials")
+    data = exports.to_bytes(df, "csv")
+    cells = pd.read_csv(io.BytesIO(data), dtype=str, keep_default_na=False)
+    row = cells[cells["trial_id"] == str(trial.id)].iloc[0]
+    assert row["notes"] == "'" + notes  # a spreadsheet shows it as text, never runs it
+    assert all(not c.startswith(exports.FORMULA_STARTS) for c in cells.to_numpy().ravel()
+               if not c.lstrip("-").replace(".", "", 1).isdigit())  # numbers stay numbers
+    back = exports.read_table(data, table="trials", fmt="csv")
+    assert back.loc[back["trial_id"] == trial.id, "notes"].iloc[0] == notes
+    assert exports.FORMULA_NOTE in exports.codebook_markdown()

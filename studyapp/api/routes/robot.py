@@ -14,6 +14,7 @@ from pydantic import ValidationError
 from studyapp import bags
 from studyapp.api.deps import DatabaseDep, Reader, SessionDep, Writer, actor_of, public_url
 from studyapp.api.openapi import file_responses
+from studyapp.exports import csv_text
 from studyapp.robot_models import (
     Ack,
     ConnectionCheck,
@@ -158,7 +159,7 @@ def correct_outcome(trial_id: int, body: OutcomeCorrection, session: SessionDep,
             responses=file_responses("text/csv"))
 def trial_log_csv(trial_id: int, session: SessionDep, _user: Reader) -> Response:
     samples, _events = telemetry.log_frames(session=session, trial_ids=[trial_id])
-    return Response(samples.to_csv(index=False, na_rep=""), media_type="text/csv",
+    return Response(csv_text(samples), media_type="text/csv",
                     headers={"Content-Disposition":
                              f'attachment; filename="trial{trial_id}-log.csv"'})
 
