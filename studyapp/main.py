@@ -22,6 +22,7 @@ from contextlib import asynccontextmanager
 from fastapi import Depends, FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse, Response
+from sqlalchemy.exc import DataError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.middleware.sessions import SessionMiddleware
 
@@ -44,7 +45,7 @@ from studyapp.core import migrate
 from studyapp.core.config import Settings
 from studyapp.core.db import Database
 from studyapp.core.middleware import GuardMiddleware
-from studyapp.errors import Invalid, LoginLocked, StudyAppError
+from studyapp.errors import Invalid, LoginLocked, NotFound, StudyAppError
 from studyapp.web.responses import error_page, wants_html
 
 
@@ -84,6 +85,27 @@ async def _handle_validation(request: Request, exc: Exception) -> Response:
         lines = [f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors]  # type: ignore[call-overload]
         return error_page(request, 422, "the request does not parse", errors=lines)
     return JSONResponse({"detail": errors}, status_code=422)
+
+
+#: SQLSTATE numeric_value_out_of_range: PostgreSQL's ids are INTEGER (int4), so an id the API
+#: accepts (<= 2**63 - 1) may not fit the column; no row has it
+_OUT_OF_RANGE = "22003"
+
+
+#: psycopg's refusal of a NUL character in a text parameter (PostgreSQL text cannot hold one)
+_NUL = "cannot contain NUL (0x00)"
+
+
+async def _handle_data_error(request: Request, exc: Exception) -> Response:
+    """The database refused a value: an id beyond its range is 404, a NUL in text 422."""
+    assert isinstance(exc, DataError)
+    if getattr(exc.orig, "sqlstate", None) == _OUT_OF_RANGE:
+        return await _handle(request, NotFound("no row has this id (beyond the database's "
+                                               "range)"))
+    if _NUL in str(exc.orig):
+        return await _handle(request, Invalid("must not contain NUL (0x00) characters",
+                                              field="text", loc=("request",)))
+    raise exc
 
 
 async def _handle_http(request: Request, exc: Exception) -> Response:
@@ -132,6 +154,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(StudyAppError, _handle)
     app.add_exception_handler(RequestValidationError, _handle_validation)
     app.add_exception_handler(StarletteHTTPException, _handle_http)
+    app.add_exception_handler(DataError, _handle_data_error)
     member_check = [Depends(study_access)]
     for module in (auth, experimenters, audit):
         app.include_router(module.router)

@@ -51,6 +51,23 @@ def test_huge_ids_answer_404_never_500(admin_client: TestClient) -> None:
                 "/api/trials/9223372036854775807", "/console/studies/9223372036854775808"):
         r = admin_client.get(url)
         assert r.status_code == 404, (url, r.status_code)
+    # an id in a body or query that fits 64 bits but not PostgreSQL's INTEGER column
+    r = admin_client.post("/api/participants", json={
+        "study_id": 2**40, "consent_version": "v1", "consent_given": True})
+    assert r.status_code == 404, r.text
+    assert admin_client.get(f"/api/trials/{2**40}").status_code == 404
+
+
+def test_nul_characters_and_huge_pages_answer_422_or_a_page_never_500(
+        admin_client: TestClient) -> None:
+    """PostgreSQL text holds no NUL and its LIMIT/OFFSET are INTEGER: neither is a 500."""
+    r = admin_client.get("/api/audit", params={"entity": "study\x00"})
+    assert r.status_code in (200, 422) and (r.status_code == 200 or "NUL" in r.text), r.text
+    r = admin_client.post("/api/auth/login", json={"username": "a\x00b", "password": "x" * 12})
+    assert r.status_code in (401, 422), r.text
+    r = admin_client.get("/api/audit", params={"limit": 2**40, "offset": 2**40})
+    assert r.status_code == 200 and r.json() == []
+    assert admin_client.get("/api/audit", params={"offset": -1}).status_code == 422
 
 
 def test_console_errors_are_html_pages(admin_client: TestClient) -> None:

@@ -2,22 +2,27 @@
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated
+
+from fastapi import APIRouter, Query
 
 from studyapp.api.deps import Reader, SessionDep
 from studyapp.models import AuditLogPublic, AuditVerification
 from studyapp.services import audit as svc
 
 router = APIRouter(prefix="/api/audit", tags=["audit"])
+#: the largest page and offset passed on (beyond it no log has rows; PostgreSQL's LIMIT and
+#: OFFSET parameters are INTEGER here)
+_MAX_PAGE, _MAX_OFFSET = 10_000, 2**31 - 1
 
 
 @router.get("")
 def list_entries(session: SessionDep, _user: Reader, entity: str | None = None,
-                 entity_id: str | None = None, limit: int = 1000,
-                 offset: int = 0) -> list[AuditLogPublic]:
+                 entity_id: str | None = None, limit: Annotated[int, Query(ge=0)] = 1000,
+                 offset: Annotated[int, Query(ge=0)] = 0) -> list[AuditLogPublic]:
     return [AuditLogPublic.model_validate(e) for e in svc.list_entries(
-        session=session, entity=entity, entity_id=entity_id, limit=min(limit, 10_000),
-        offset=offset)]
+        session=session, entity=entity, entity_id=entity_id, limit=min(limit, _MAX_PAGE),
+        offset=min(offset, _MAX_OFFSET))]
 
 
 @router.get("/verify")
