@@ -104,3 +104,8 @@ class FormError(StudyAppError):
     def __init__(self, errors: dict[str, str]) -> None:
         super().__init__("; ".join(f"{k}: {v}" for k, v in errors.items()))
         self.errors = errors
+
+
+class HeadFileError(StudyAppError):
+    """An exported audit head file (``crowdnav audit verify --head FILE``) that does not read:
+    the message names the file (and the line of a JSON error)."""

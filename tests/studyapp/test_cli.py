@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sqlite3
 from pathlib import Path
 
@@ -46,6 +47,40 @@ def test_db_upgrade_current_seed_and_audit_verify(
 
     assert main(["db", "downgrade", "--db", url]) == 0
     assert f"revision {previous}" in capsys.readouterr().out
+
+
+def test_audit_head_exported_then_a_deleted_tail_is_detected(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    url = sqlite_url(tmp_path / "head.sqlite")
+    assert main(["db", "upgrade", "--db", url]) == 0
+    assert main(["db", "seed-demo", "--db", url, "--password", "demo-password"]) == 0
+    head_file = tmp_path / "head.json"
+    capsys.readouterr()
+    assert main(["audit", "head", "--db", url, "--out", str(head_file)]) == 0
+    exported = json.loads(head_file.read_text())
+    assert exported["rows"] == exported["last_id"] == 2 and len(exported["head_hash"]) == 64
+    assert main(["audit", "head", "--db", url]) == 0
+    assert json.loads(capsys.readouterr().out.split("\n", 1)[1]) == exported  # same head
+    assert main(["audit", "verify", "--db", url, "--head", str(head_file)]) == 0
+
+    con = sqlite3.connect(tmp_path / "head.sqlite")
+    con.execute("DROP TRIGGER audit_log_no_delete")
+    con.execute("DELETE FROM audit_log WHERE id = 2")
+    con.commit()
+    con.close()
+    capsys.readouterr()
+    assert main(["audit", "verify", "--db", url]) == 0  # the shorter chain is self-consistent
+    assert main(["audit", "verify", "--db", url, "--head", str(head_file)]) == 1
+    assert "tail was deleted" in capsys.readouterr().out
+
+    bad = tmp_path / "bad.json"
+    bad.write_text('{\n  "rows": 2,\n  "last_id": \n}')
+    assert main(["audit", "verify", "--db", url, "--head", str(bad)]) == 2
+    assert f"{bad}:4: not JSON" in capsys.readouterr().err  # the value missing before "}"
+    bad.write_text('{"rows": 2}')
+    assert main(["audit", "verify", "--db", url, "--head", str(bad)]) == 2
+    assert "not an audit head: last_id" in capsys.readouterr().err
 
 
 def test_serve_settings(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import sqlite3
 from pathlib import Path
 
+from fastapi.testclient import TestClient
+
 from studyapp.core.db import Database
 from studyapp.models import AuditHead, TrialOutcome, TrialStatus, TrialUpdate
 from studyapp.services import audit, ratings, sessions
@@ -106,3 +108,14 @@ def test_rating_value_is_sealed_not_stored() -> None:
     assert all(s.startswith("hmac:") and len(s) == 5 + 32 for s in sealed.values())
     assert audit.seal(key, entity="rating", entity_id=6, value=3) != sealed[3]
     assert audit.seal(b"j" * 32, entity="rating", entity_id=5, value=3) != sealed[3]
+
+
+def test_audit_head_over_the_api_matches_the_chain(admin_client: TestClient,
+                                                   seeded: Seeded, database: Database) -> None:
+    r = admin_client.get("/api/audit/head")
+    assert r.status_code == 200, r.text
+    got = AuditHead.model_validate(r.json())
+    with database.read() as s:
+        rows = audit.list_entries(session=s)
+        assert audit.verify_chain(session=s, expected_head=got).ok
+    assert (got.rows, got.last_id, got.head_hash) == (len(rows), rows[-1].id, rows[-1].hash)

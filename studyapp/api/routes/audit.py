@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from studyapp.api.deps import Reader, SessionDep
-from studyapp.models import AuditLogPublic, AuditVerification
+from studyapp.models import AuditHead, AuditLogPublic, AuditVerification
 from studyapp.services import audit as svc
 
 router = APIRouter(prefix="/api/audit", tags=["audit"])
@@ -23,6 +23,13 @@ def list_entries(session: SessionDep, _user: Reader, entity: str | None = None,
     return [AuditLogPublic.model_validate(e) for e in svc.list_entries(
         session=session, entity=entity, entity_id=entity_id, limit=min(limit, _MAX_PAGE),
         offset=min(offset, _MAX_OFFSET))]
+
+
+@router.get("/head")
+def audit_head(session: SessionDep, _user: Reader) -> AuditHead:
+    """The chain's last row (id, hash) and row count: keep it outside the database, check it
+    later with ``crowdnav audit verify --head FILE``."""
+    return svc.head(session=session)
 
 
 @router.get("/verify")
