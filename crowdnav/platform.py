@@ -403,6 +403,10 @@ class DemoRun:
         with zipfile.ZipFile(io.BytesIO(_get(api, f"/api/runs/{first.run_pk}/bag"))) as z:
             z.extractall(bag_dir)
         files["mcap"] = next(bag_dir.rglob("*.mcap"))
+        # the study report (issue 9): the same page the console serves, as a file
+        files["report"] = out / "study-report.html"
+        files["report"].write_bytes(
+            _get(api, f"/console/studies/{study_id}/report?download=1"))
         return files
 
     def _print_report(self, report: DemoReport) -> None:

@@ -71,7 +71,9 @@ def test_demo_auto_runs_the_trials_rates_the_block_and_writes_the_exports(tmp_pa
     assert len(csv) - 1 == first_samples > 30  # header + one row per sample
     mcap = next(out.rglob("*.mcap"))
     assert mcap.stat().st_size > 10_000
-    for name in ("bundle", "trial_csv", "mcap"):
+    report = (out / "study-report.html").read_text()
+    assert "simulated" in report.lower() and "Wilcoxon" in report  # the study report, written
+    for name in ("bundle", "trial_csv", "mcap", "report"):
         assert f"export {name}" in done.stdout
 
 
