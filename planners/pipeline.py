@@ -25,6 +25,7 @@ plus ``at_steps``), ``prediction`` (incl. history), ``mpc``), measured with ``pe
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 
@@ -159,17 +160,18 @@ class PipelinePlanner:
         for perception in self.perceptions:
             for k in range(2):
                 now = pos + k * self._dt_s * vel
-                base = dict(t_s=k * self._dt_s, dt_s=self._dt_s, robot_pos_m=np.zeros(2),
-                            robot_vel_mps=np.zeros(2), robot_heading_rad=0.0,
-                            goal_m=np.array([6.0, 0.0]), scene=scene)
+                base = Observation(t_s=k * self._dt_s, dt_s=self._dt_s,
+                                   robot_pos_m=np.zeros(2), robot_vel_mps=np.zeros(2),
+                                   robot_heading_rad=0.0, goal_m=np.array([6.0, 0.0]),
+                                   scene=scene)
                 if perception == "lidar":
                     from planners.sim.lidar import simulate_scan
 
                     scan, hit = simulate_scan(np.zeros(2), now)
-                    obs = Observation(**base, scan_m=scan, scan_vel_mps=vel[hit])
+                    obs = dataclasses.replace(base, scan_m=scan, scan_vel_mps=vel[hit])
                 else:
-                    obs = Observation(**base, ped_ids=np.arange(len(pos)), ped_pos_m=now,
-                                      ped_vel_mps=vel)
+                    obs = dataclasses.replace(base, ped_ids=np.arange(len(pos)), ped_pos_m=now,
+                                              ped_vel_mps=vel)
                 self.act(obs)
         self.last_shapes_ = None
 

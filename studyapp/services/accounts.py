@@ -48,7 +48,7 @@ def close_login(*, session: Session, key: str) -> None:
     """End the login session ``key`` (logout); nothing happens for an unknown key."""
     session.exec(update(LoginSession).where(col(LoginSession.key_hash) == hash_token(key),
                                             col(LoginSession.revoked_at).is_(None))
-                 .values(revoked_at=utcnow()))  # type: ignore[call-overload]
+                 .values(revoked_at=utcnow()))
     session.commit()
 
 
@@ -82,7 +82,7 @@ def revoke_login(*, session: Session, login_id: int, actor: str) -> LoginSession
 
 def revoke_all(*, session: Session, experimenter_id: int) -> int:
     """Revoke every open login session of an account (no commit); how many."""
-    result = session.exec(update(LoginSession).where(  # type: ignore[call-overload]
+    result = session.exec(update(LoginSession).where(
         col(LoginSession.experimenter_id) == experimenter_id,
         col(LoginSession.revoked_at).is_(None)).values(revoked_at=utcnow()))
     return int(result.rowcount or 0)
