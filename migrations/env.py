@@ -13,7 +13,7 @@ from alembic import context
 from sqlalchemy import DateTime
 from sqlmodel import SQLModel
 
-import studyapp.models  # noqa: F401  (registers the tables)
+import studyapp.models
 import studyapp.robot_models  # noqa: F401  (the robot-link tables)
 from studyapp.core.config import Settings
 from studyapp.core.db import make_engine
