@@ -14,9 +14,16 @@ Identity: participants are known by a pseudonymous ``code`` only; no names are s
 import datetime as dt
 import re
 from enum import StrEnum
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, StrictInt, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    StrictInt,
+    field_validator,
+    model_validator,
+)
 from sqlalchemy import JSON, Column, DateTime, Index, UniqueConstraint
 from sqlalchemy.types import TypeDecorator
 from sqlmodel import Field, SQLModel
@@ -29,6 +36,16 @@ MAX_CONDITIONS = 8
 MAX_SCENARIOS = 8
 MAX_TRIALS_PER_SESSION = 200
 _KEY_RE = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
+
+
+def check_key(v: str) -> str:
+    """A rating item's or demographic question's key: lower-case letters, digits, ``_``."""
+    if not _KEY_RE.match(v):
+        raise ValueError("key must be lower-case letters, digits, _ (start with a letter)")
+    return v
+
+
+ItemKey = Annotated[str, AfterValidator(check_key)]
 
 
 # --------------------------------------------------------------------------- time helpers
@@ -109,16 +126,10 @@ class RatingItem(BaseModel):
 
     model_config = ConfigDict(frozen=True)
 
-    key: str
+    key: ItemKey
     prompt: str
     anchors: dict[int, str]
 
-    @field_validator("key")
-    @classmethod
-    def _key(cls, v: str) -> str:
-        if not _KEY_RE.match(v):
-            raise ValueError("key must be lower-case letters, digits, _ (start with a letter)")
-        return v
 
     @field_validator("anchors")
     @classmethod
@@ -140,16 +151,10 @@ class DemographicItem(BaseModel):
 
     model_config = ConfigDict(frozen=True)
 
-    key: str
+    key: ItemKey
     label: str = Field(min_length=1, max_length=200)
     choices: list[str] = Field(min_length=1, max_length=32)
 
-    @field_validator("key")
-    @classmethod
-    def _key(cls, v: str) -> str:
-        if not _KEY_RE.match(v):
-            raise ValueError("key must be lower-case letters, digits, _ (start with a letter)")
-        return v
 
     @field_validator("choices")
     @classmethod
