@@ -7,8 +7,6 @@ Skipped when /usr/bin/chromium or Playwright is missing; with ``CROWDNAV_REQUIRE
 
 from __future__ import annotations
 
-import importlib.util
-import os
 from pathlib import Path
 
 import pytest
@@ -16,16 +14,9 @@ import pytest
 from analysis.report.bench import BenchReportOptions, build_bench_report
 from analysis.report.study import build_study_report
 from tests.analysis.report_fixtures import ARTIFACTS, small_bench, study_database
+from tests.browser import CHROMIUM, require_browser
 
-CHROMIUM = Path("/usr/bin/chromium")
-_MISSING = [what for what, present in (
-    (str(CHROMIUM), CHROMIUM.exists()),
-    ("the playwright package", importlib.util.find_spec("playwright") is not None),
-) if not present]
-if _MISSING:
-    if os.environ.get("CROWDNAV_REQUIRE_BROWSER") == "1":
-        raise RuntimeError(f"CROWDNAV_REQUIRE_BROWSER=1 but missing: {', '.join(_MISSING)}")
-    pytest.skip(f"not installed: {', '.join(_MISSING)}", allow_module_level=True)
+require_browser()
 
 import numpy as np  # noqa: E402
 import playwright.sync_api as pw  # noqa: E402  (after the capability check)

@@ -23,7 +23,7 @@ from rosbags.highlevel import AnyReader
 
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.services import sessions
-from tests.e2e.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, SCREENS, require_browser
+from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, SCREENS, require_browser
 from tests.e2e.stack import TOKEN, USER, Stack
 from tests.factories import PASSWORD
 

@@ -13,13 +13,13 @@ Skipped when /usr/bin/chromium or Playwright is missing; with ``CROWDNAV_REQUIRE
 
 from __future__ import annotations
 
-import importlib.util
-import os
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from tests.browser import require_browser
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "browser"
@@ -40,14 +40,7 @@ pytestmark = pytest.mark.browser
 
 # The declared capability is "Chromium and Playwright installed". Outside CI its absence
 # skips the module; with CROWDNAV_REQUIRE_BROWSER=1 (CI) it fails collection instead.
-_MISSING = [what for what, present in (
-    (str(CHROMIUM), CHROMIUM.exists()),
-    ("the playwright package", importlib.util.find_spec("playwright") is not None),
-) if not present]
-if _MISSING:
-    if os.environ.get("CROWDNAV_REQUIRE_BROWSER") == "1":
-        raise RuntimeError(f"CROWDNAV_REQUIRE_BROWSER=1 but missing: {', '.join(_MISSING)}")
-    pytest.skip(f"not installed: {', '.join(_MISSING)}", allow_module_level=True)
+require_browser()
 
 import playwright.sync_api as playwright_sync  # noqa: E402  (after the capability check)
 

@@ -1,5 +1,6 @@
-"""Playwright with Debian's Chromium for the end-to-end tests: the declared capability
-("/usr/bin/chromium and the playwright package installed") and the launch options.
+"""Playwright with Debian's Chromium for the browser tests (study app, reports, end to end):
+the declared capability ("/usr/bin/chromium and the playwright package installed") and the
+launch options.
 
 :func:`require_browser` is called at a test module's import: outside CI a missing capability
 skips the module; with ``CROWDNAV_REQUIRE_BROWSER=1`` (CI) it fails instead.
@@ -19,7 +20,7 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-
                  "--disable-sync"]
 DESKTOP = {"viewport": {"width": 1280, "height": 1000}}
 #: where the screenshots go (docs/img/ holds the committed copies)
-SCREENS = Path(__file__).resolve().parents[2] / "out" / "screens"
+SCREENS = Path(__file__).resolve().parents[1] / "out" / "screens"
 
 
 def require_browser() -> None:
