@@ -41,7 +41,6 @@ def run(args: argparse.Namespace) -> int:
             dataset_root=args.dataset_root))
     else:
         from analysis.report.study import StudyReportOptions, build_study_report
-
         from crowdnav.commands.db import resolve_url
         from studyapp.core.db import Database, make_engine
 
