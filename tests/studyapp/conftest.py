@@ -45,7 +45,7 @@ from tests.factories import (
     sqlite_url,
 )
 from tests.servers import serve
-from tests.studyapp.pg import PgDatabases
+from tests.studyapp.pg import PgDatabases, pg_server_url
 
 
 @pytest.fixture(autouse=True)
@@ -66,15 +66,6 @@ def db_path(tmp_path: Path, migrated_template: Path) -> Path:
 
 
 # --------------------------------------------------------------------------- backends
-PG_ENV = "CROWDNAV_TEST_PG_URL"
-"""A PostgreSQL server URL whose user may create databases (``.ci/run`` starts one and sets it,
-e.g. ``postgresql+psycopg://postgres@127.0.0.1:55432/postgres``)."""
-
-
-def pg_server_url() -> str | None:
-    return os.environ.get(PG_ENV) or None
-
-
 def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
     """``db_backend``: sqlite, plus postgresql when :data:`PG_ENV` is set, for every test that
     does not ask for the SQLite file itself (``db_path``)."""

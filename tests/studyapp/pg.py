@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import os
 
 from sqlalchemy import Engine, text
 from sqlalchemy.engine import make_url
@@ -63,3 +64,12 @@ class PgDatabases:
             self._run(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
         self._made.clear()
         self._admin.dispose()
+
+
+PG_ENV = "CROWDNAV_TEST_PG_URL"
+"""A PostgreSQL server URL whose user may create databases (``.ci/run`` starts one and sets it,
+e.g. ``postgresql+psycopg://postgres@127.0.0.1:55432/postgres``)."""
+
+
+def pg_server_url() -> str | None:
+    return os.environ.get(PG_ENV) or None

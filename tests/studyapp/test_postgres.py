@@ -19,7 +19,7 @@ from studyapp.core import migrate
 from studyapp.core.db import Database, make_engine
 from studyapp.errors import DatabaseBusy
 from studyapp.services import audit
-from tests.studyapp.conftest import PG_ENV, pg_server_url
+from tests.studyapp.pg import PG_ENV, pg_server_url
 
 pytestmark = pytest.mark.skipif(pg_server_url() is None,
                                 reason=f"no PostgreSQL server ({PG_ENV} unset)")
