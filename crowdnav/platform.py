@@ -36,7 +36,7 @@ import numpy as np
 
 from crowdnav.errors import CrowdNavError
 
-#: run states of the app in which a run is still going (``studyapp.robot_models.LIVE_STATES``)
+#: run states of the app in which a run is still going (``studyapp.models.robot.LIVE_STATES``)
 LIVE = ("starting", "running", "paused")
 #: a trial's sim time limit (the app's ``run_request`` default) and the wall-clock margin the
 #: demo gives a run on top of it to start and settle before it gives up

@@ -14,7 +14,7 @@ from sqlalchemy import DateTime
 from sqlmodel import SQLModel
 
 import studyapp.models
-import studyapp.robot_models  # noqa: F401  (the robot-link tables)
+import studyapp.models.robot  # noqa: F401  (the robot-link tables)
 from studyapp.core.config import Settings
 from studyapp.core.db import make_engine
 from studyapp.models import UTCDateTime

@@ -40,7 +40,7 @@ from sqlmodel import Session, select
 
 from studyapp.errors import Conflict, Invalid
 from studyapp.models import Block, utcnow
-from studyapp.robot_models import RobotRun, RunState, SampleIn
+from studyapp.models.robot import RobotRun, RunState, SampleIn
 from studyapp.services import audit, telemetry
 from studyapp.services.common import get_or_404
 from studyapp.services.robot import get_run

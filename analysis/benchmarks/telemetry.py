@@ -48,7 +48,7 @@ from analysis.errors import AnalysisError
 from studyapp.core import migrate
 from studyapp.core.db import Database, make_engine
 from studyapp.models import ParticipantCreate, SessionCreate, StudyCreate, paper_protocol, utcnow
-from studyapp.robot_models import RobotRun, RobotSample, RobotSettingsUpdate, RunState
+from studyapp.models.robot import RobotRun, RobotSample, RobotSettingsUpdate, RunState
 from studyapp.services import participants, robot, sessions, studies
 
 ACTOR = "bench:telemetry"

@@ -26,7 +26,7 @@ from studyapp.models import (
     StudySession,
     paper_protocol,
 )
-from studyapp.robot_models import RobotSettingsUpdate
+from studyapp.models.robot import RobotSettingsUpdate
 from studyapp.services.experimenters import create_experimenter
 from studyapp.services.participants import register_participant
 from studyapp.services.robot import set_settings

@@ -29,7 +29,7 @@ from studyapp.models import (
     Trial,
     utcnow,
 )
-from studyapp.robot_models import RobotRun
+from studyapp.models.robot import RobotRun
 from studyapp.services import audit
 from studyapp.services.common import get_or_404
 

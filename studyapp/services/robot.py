@@ -30,7 +30,7 @@ from sqlmodel import Session, col, select
 
 from studyapp.errors import Conflict, Invalid, StudyAppError
 from studyapp.models import Block, Trial, TrialOutcome, TrialStatus, TrialUpdate, utcnow
-from studyapp.robot_models import (
+from studyapp.models.robot import (
     LIVE_STATES,
     TERMINAL_EVENTS,
     ConnectionCheck,

@@ -36,7 +36,7 @@ from sqlmodel import Session, col, select
 from studyapp.errors import Conflict, NotFound, Unauthorized
 from studyapp.exports import Column
 from studyapp.models import UTCDateTime, utcnow
-from studyapp.robot_models import (
+from studyapp.models.robot import (
     TERMINAL_EVENTS,
     RobotEvent,
     RobotRun,

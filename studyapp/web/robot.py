@@ -19,7 +19,7 @@ from studyapp.api.routes.robot import link_of, telemetry_url
 from studyapp.core.security import csrf_token
 from studyapp.errors import StudyAppError
 from studyapp.models import TrialOutcome
-from studyapp.robot_models import LIVE_STATES, RobotRun, RobotSettingsUpdate
+from studyapp.models.robot import LIVE_STATES, RobotRun, RobotSettingsUpdate
 from studyapp.services import robot as svc
 from studyapp.services import sessions as sessions_svc
 from studyapp.services import telemetry

@@ -17,7 +17,10 @@ from tests.agent.helpers import RUN, TOKEN, auth, free_port, live_agent, wait_fo
 
 @pytest.fixture
 def agent(agent_settings) -> Iterator[tuple[httpx.Client, FastAPI]]:
-    with live_agent(agent_settings()) as pair:
+    # The API tests are not about the watchdogs (tests/agent/test_safety.py is): a loaded CI
+    # machine must not pause a run (1 s without heartbeat) or fail it (100 ms step) mid-test.
+    settings = agent_settings(heartbeat_timeout_s=60.0, step_deadline_ms=5000.0)
+    with live_agent(settings) as pair:
         yield pair
 
 

@@ -79,7 +79,7 @@ def study_database(path: Path) -> tuple[object, int]:
     with telemetry (one reaching its goal, one colliding). Returns (database, study id)."""
     from studyapp.core.db import Database, make_engine
     from studyapp.models import TrialStatus, TrialUpdate
-    from studyapp.robot_models import TelemetryBatchIn
+    from studyapp.models.robot import TelemetryBatchIn
     from studyapp.services import ratings, robot, sessions, telemetry
     from tests.factories import (
         ACTOR,

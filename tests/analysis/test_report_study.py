@@ -87,7 +87,7 @@ def test_run_metrics_equal_the_logs(study: tuple[object, int, Path, str]) -> Non
     database, _sid, _path, html = study
     from sqlmodel import select
 
-    from studyapp.robot_models import RobotRun
+    from studyapp.models.robot import RobotRun
     from studyapp.services import robot
 
     cells = _rows(html, "runs-table")

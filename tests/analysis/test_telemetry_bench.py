@@ -7,7 +7,7 @@ import pytest
 
 from analysis.benchmarks.telemetry import Payloads, window_rates
 from analysis.errors import AnalysisError
-from studyapp.robot_models import TelemetryBatchIn
+from studyapp.models.robot import TelemetryBatchIn
 from studyapp.services.telemetry import parse_batch
 
 

@@ -20,7 +20,7 @@ import httpx
 
 from studyapp.core.db import Database, make_engine
 from studyapp.models import paper_protocol
-from studyapp.robot_models import LIVE_STATES, RobotRun
+from studyapp.models.robot import LIVE_STATES, RobotRun
 from studyapp.services import robot
 from tests.factories import PASSWORD, Seeded, make_experimenter, seed_study
 from tests.servers import (

@@ -17,7 +17,7 @@ import time
 import httpx
 
 from studyapp.models import TrialOutcome, TrialStatus
-from studyapp.robot_models import RunState
+from studyapp.models.robot import RunState
 from studyapp.services import sessions
 from tests.e2e.stack import Stack
 from tests.factories import csrf_of

@@ -8,7 +8,7 @@ from typing import Any
 from sqlmodel import Session
 
 from studyapp.models import TrialStatus, TrialUpdate, utcnow
-from studyapp.robot_models import RobotRun, RobotSettingsUpdate, RunState
+from studyapp.models.robot import RobotRun, RobotSettingsUpdate, RunState
 from studyapp.services import robot, sessions
 from tests.factories import ACTOR, Seeded
 

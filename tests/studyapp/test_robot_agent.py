@@ -19,7 +19,7 @@ from planners.agent.backends import make_backend
 from planners.agent.settings import AgentSettings
 from studyapp.core.db import Database
 from studyapp.models import TrialStatus
-from studyapp.robot_models import LIVE_STATES, RobotRun, RunState
+from studyapp.models.robot import LIVE_STATES, RobotRun, RunState
 from studyapp.services import robot, sessions, telemetry
 from tests.factories import PASSWORD, Seeded, make_experimenter
 from tests.servers import serve
@@ -30,8 +30,10 @@ CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
 
 @pytest.fixture
 def agent(tmp_path: Path) -> Iterator[str]:
+    # a lenient step deadline: on a loaded machine an edge-mpc step can pass 100 ms and end the
+    # run "failed" after a few samples (the deadline rule is tested in tests/agent)
     settings = AgentSettings(token=TOKEN, realtime=True, telemetry_batch_s=0.2,
-                             spool_path=tmp_path / "spool.sqlite")
+                             step_deadline_ms=5000.0, spool_path=tmp_path / "spool.sqlite")
     with serve(create_agent_app(settings, make_backend)) as url:
         yield url
 

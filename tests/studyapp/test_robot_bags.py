@@ -15,7 +15,7 @@ from sqlmodel import select
 
 from studyapp import bags
 from studyapp.core.db import Database
-from studyapp.robot_models import RobotRun
+from studyapp.models.robot import RobotRun
 from studyapp.services import robot, telemetry
 from tests.factories import ACTOR, Seeded
 from tests.studyapp.robot_helpers import TOKEN, add_robot, add_run, batch

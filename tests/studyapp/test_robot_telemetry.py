@@ -12,7 +12,7 @@ from pydantic import ValidationError
 
 from studyapp.core.db import Database
 from studyapp.models import StudyProtocol, TrialOutcome, TrialStatus, paper_protocol
-from studyapp.robot_models import RunState
+from studyapp.models.robot import RunState
 from studyapp.services import robot, sessions, telemetry
 from tests.factories import Seeded, seed_study
 from tests.studyapp.robot_helpers import TOKEN, add_robot, add_run, batch

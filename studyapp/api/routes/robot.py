@@ -15,7 +15,7 @@ from studyapp import bags
 from studyapp.api.deps import DatabaseDep, Reader, SessionDep, Writer, actor_of, public_url
 from studyapp.api.openapi import file_responses
 from studyapp.exports import csv_text
-from studyapp.robot_models import (
+from studyapp.models.robot import (
     Ack,
     ConnectionCheck,
     OutcomeCorrection,

@@ -13,18 +13,14 @@ are UTC (``UTCDateTime``) like the rest of the app.
 
 import datetime as dt
 from enum import StrEnum
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel
 from pydantic import Field as PydField
 from sqlalchemy import Column, Index, LargeBinary, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-from studyapp.models import UTCDateTime
-
-
-def _time_field(nullable: bool = False) -> Any:
-    return Field(default=None, sa_type=UTCDateTime, nullable=nullable)
+from studyapp.models.common import _time_field
 
 
 class RunState(StrEnum):

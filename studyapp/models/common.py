@@ -1,0 +1,101 @@
+"""Shared pieces: the rating scale, protocol bounds, item keys, UTC time columns, enums."""
+
+import datetime as dt
+import re
+from enum import StrEnum
+from typing import Annotated, Any
+
+from pydantic import (
+    AfterValidator,
+)
+from sqlalchemy import DateTime
+from sqlalchemy.types import TypeDecorator
+from sqlmodel import Field
+
+SCALE_MIN = 1
+SCALE_MAX = 7
+AGE_BANDS: tuple[str, ...] = ("18-24", "25-34", "35-44", "45-54", "55-64", "65+")
+#: protocol size bounds: planners, scenarios, and trials in one session
+MAX_CONDITIONS = 8
+MAX_SCENARIOS = 8
+MAX_TRIALS_PER_SESSION = 200
+_KEY_RE = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
+
+
+def check_key(v: str) -> str:
+    """A rating item's or demographic question's key: lower-case letters, digits, ``_``."""
+    if not _KEY_RE.match(v):
+        raise ValueError("key must be lower-case letters, digits, _ (start with a letter)")
+    return v
+
+
+ItemKey = Annotated[str, AfterValidator(check_key)]
+
+
+# --------------------------------------------------------------------------- time helpers
+class UTCDateTime(TypeDecorator[dt.datetime]):
+    """A ``DateTime`` that only accepts aware datetimes, stores UTC, returns aware UTC."""
+
+    impl = DateTime
+    cache_ok = True
+
+    def process_bind_param(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            raise ValueError("naive datetime: pass an aware datetime (UTC)")
+        return value.astimezone(dt.UTC).replace(tzinfo=None)
+
+    def process_result_value(self, value: dt.datetime | None, dialect: Any) -> dt.datetime | None:
+        if value is None:
+            return None
+        if value.tzinfo is None:
+            return value.replace(tzinfo=dt.UTC)
+        return value.astimezone(dt.UTC)
+
+
+def utcnow() -> dt.datetime:
+    """Now, as an aware UTC datetime."""
+    return dt.datetime.now(dt.UTC)
+
+
+def local_utc_offset_min(at: dt.datetime | None = None) -> int:
+    """The local UTC offset in minutes (east positive) at ``at`` (default now)."""
+    at = at or utcnow()
+    off = at.astimezone().utcoffset()
+    return int(off.total_seconds() // 60) if off is not None else 0
+
+
+def _time_field(nullable: bool = False) -> Any:
+    return Field(default=None, sa_type=UTCDateTime, nullable=nullable)
+
+
+# --------------------------------------------------------------------------- enums
+class Role(StrEnum):
+    admin = "admin"
+    experimenter = "experimenter"
+    observer = "observer"
+
+
+class SessionStatus(StrEnum):
+    scheduled = "scheduled"
+    running = "running"
+    completed = "completed"
+    no_show = "no_show"
+    aborted = "aborted"
+
+
+class TrialStatus(StrEnum):
+    scheduled = "scheduled"
+    running = "running"
+    completed = "completed"
+    aborted = "aborted"
+    interrupted = "interrupted"
+
+
+class TrialOutcome(StrEnum):
+    reached_goal = "reached_goal"
+    collision = "collision"
+    timeout = "timeout"
+    intervention = "intervention"
+    other = "other"
