@@ -35,7 +35,6 @@ from typing import Any, Literal
 import numpy as np
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
-from sqlalchemy import func
 from sqlmodel import Session, select
 
 from studyapp.errors import Conflict, Invalid
@@ -43,7 +42,7 @@ from studyapp.models import Block, utcnow
 from studyapp.models.robot import RobotRun, RunState, SampleIn
 from studyapp.services import audit, telemetry
 from studyapp.services.common import get_or_404
-from studyapp.services.robot import get_run
+from studyapp.services.robot import get_run, next_run_attempt
 from studyapp.services.sessions import get_session, get_trial
 from studyapp.services.studies import get_study
 
@@ -310,8 +309,7 @@ def import_bag(*, session: Session, trial_id: int, folder: Path, name: str, dige
     study_session = get_session(session=session, session_id=trial.session_id)
     study = get_study(session=session, study_id=study_session.study_id)
     block = get_or_404(session, Block, trial.block_id, "block")
-    attempt = 1 + int(session.exec(select(func.count()).select_from(RobotRun)
-                              .where(RobotRun.trial_id == trial_id)).one())
+    attempt = next_run_attempt(session=session, trial_id=trial_id)
     now = utcnow()
     run = RobotRun(run_id=run_id, study_key=study.key, trial_id=trial_id, attempt=attempt,
                    planner=block.condition, state=RunState.imported, source=f"bag:{name}",

@@ -244,6 +244,13 @@ def run_request(*, trial: Trial, block: Block, telemetry_url: str, seed: int,
             "time_limit_s": time_limit_s, "telemetry_url": telemetry_url}
 
 
+def next_run_attempt(*, session: Session, trial_id: int) -> int:
+    """The attempt number of the trial's next robot run (1, 2, ...; every run is kept), for a
+    run started through the agent and for a bag attached afterwards alike."""
+    return 1 + int(session.exec(select(func.count()).select_from(RobotRun)
+                                .where(RobotRun.trial_id == trial_id)).one())
+
+
 def start_trial_run(*, session: Session, trial_id: int, telemetry_url: str, actor: str,
                     config: LinkConfig, transport: httpx.BaseTransport | None = None,
                     ) -> RobotRun:
@@ -264,8 +271,7 @@ def start_trial_run(*, session: Session, trial_id: int, telemetry_url: str, acto
     study = get_study(session=session, study_id=study_session.study_id)
     row = require_settings(session=session, study_id=study.id or 0)
     block = get_or_404(session, Block, trial.block_id, "block")
-    attempt = 1 + int(session.exec(select(func.count()).select_from(RobotRun)
-                              .where(RobotRun.trial_id == trial_id)).one())
+    attempt = next_run_attempt(session=session, trial_id=trial_id)
     seed = study.get_protocol().seed * 1000 + trial.seq * 10 + attempt
     body = run_request(trial=trial, block=block, telemetry_url=telemetry_url, seed=seed)
     with AgentClient(row.agent_url, row.token, timeout_s=config.start_timeout_s,
