@@ -11,9 +11,9 @@ migrates a SQLite file, serves the app on a free 127.0.0.1 port and fetches the 
 
 from __future__ import annotations
 
+import fcntl
 import json
 import os
-import socket
 import subprocess
 import sys
 import sysconfig
@@ -23,6 +23,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from tests.servers import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGES = ("crowdnav", "planners", "studyapp", "analysis")
@@ -38,12 +40,6 @@ def _run(cmd: list[str], *, cwd: Path, env: dict[str, str],
     return proc
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def _get(url: str) -> tuple[int, str, bytes]:
     with urllib.request.urlopen(url, timeout=10) as resp:
         return resp.status, resp.headers.get("content-type", ""), resp.read()
@@ -57,8 +53,12 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, 
            if k not in ("PYTHONPATH", "VIRTUAL_ENV") and not k.startswith("CROWDNAV_")}
     env["PIP_DISABLE_PIP_VERSION_CHECK"] = "1"
     dist = root / "dist"
-    _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(dist), str(REPO)],
-         cwd=root, env=env)
+    # pip builds in the checkout's build/ folder: two xdist workers building at once would race
+    # there, so the build holds a lock (a file beside the workers' shared temp root)
+    with (tmp_path_factory.getbasetemp().parent / "crowdnav-wheel.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        _run([sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "-w", str(dist),
+              str(REPO)], cwd=root, env=env)
     (wheel,) = dist.glob("crowdnav_study-*.whl")
     venv = root / "venv"
     _run([sys.executable, "-m", "venv", "--without-pip", str(venv)], cwd=root, env=env)
@@ -99,7 +99,7 @@ def test_db_upgrade_and_serve_from_the_wheel(installed: tuple[Path, Path, dict])
     revision, head = current.rsplit("revision ", 1)[1].split(" (head ")
     assert revision == head.rstrip(")\n") and revision != "(none)"
 
-    port = _free_port()
+    port = free_port()
     env = {**env, "CROWDNAV_SECRET_KEY": "packaging-test-secret-key-0123456789"}
     server = subprocess.Popen([crowdnav, "serve", "--db", url, "--port", str(port),
                                "--log-level", "warning"], cwd=work, env=env,
