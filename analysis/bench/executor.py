@@ -146,7 +146,10 @@ def run_dask(todo: Sequence[Job], config: BenchConfig, *, run_one: RunOne, store
             futures[fut] = j
         shown = time.monotonic()
         for fut in dask_completed(list(futures)):  # type: ignore[no-untyped-call]
-            if fut.status != "finished":
+            # only an error or a cancellation fails the grid: a finished result that a killed
+            # worker took with it reads "lost"/"pending" here, and result() waits while the
+            # scheduler recomputes it elsewhere
+            if fut.status in ("error", "cancelled"):
                 failure = _failure(fut, futures[fut])
                 client.cancel([f for f in futures if not f.done()])
                 raise failure
