@@ -1,7 +1,8 @@
 """Alembic environment on ``SQLModel.metadata`` (the study app's models).
 
 The URL comes from the Alembic config (``studyapp.core.migrate.alembic_config``, or
-``sqlalchemy.url`` in ``alembic.ini``), else ``CROWDNAV_DB_URL``, else the app default.
+``sqlalchemy.url`` in ``alembic.ini``), else ``CROWDNAV_DATABASE_URL``
+(or ``CROWDNAV_DB_URL``), else the app default.
 SQLite gets ``render_as_batch=True`` so ALTERs become table copies.
 """
 

@@ -338,7 +338,7 @@ def wait_ready(port: int, proc: subprocess.Popen[bytes], timeout_s: float) -> No
 
 
 def start_server(url: str, port: int) -> subprocess.Popen[bytes]:
-    env = {**os.environ, "CROWDNAV_DB_URL": url}
+    env = {**os.environ, "CROWDNAV_DATABASE_URL": url}
     return subprocess.Popen(
         [sys.executable, "-m", "uvicorn", "--factory", "studyapp.main:create_app",
          "--host", HOST, "--port", str(port), "--loop", "uvloop", "--http", "httptools",

@@ -15,12 +15,14 @@ from studyapp.core.db import Database, make_engine
 def add_db_option(parser: argparse.ArgumentParser) -> None:
     """``--db URL`` (shared by the db and audit subcommands)."""
     parser.add_argument("--db", metavar="URL", default=None,
-                        help="SQLAlchemy database URL (default: $CROWDNAV_DB_URL or the "
+                        help="SQLAlchemy database URL (default: $CROWDNAV_DATABASE_URL, "
+                        "$CROWDNAV_DB_URL or the "
                         "embedded SQLite file in the user data folder)")
 
 
 def resolve_url(db: str | None) -> str:
-    """``--db`` if given, else the settings' URL ($CROWDNAV_DB_URL or the embedded file)."""
+    """``--db`` if given, else the settings' URL ($CROWDNAV_DATABASE_URL,
+    $CROWDNAV_DB_URL or the embedded file)."""
     return db if db else Settings().db_url
 
 

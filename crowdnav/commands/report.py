@@ -22,7 +22,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="ETH/UCY root for the reruns (default: ../shared/datasets/eth_ucy)")
     study = sub.add_parser("study", help="field-study report of one study")
     study.add_argument("--db", metavar="URL", default=None,
-                       help="SQLAlchemy database URL (default: $CROWDNAV_DB_URL or the "
+                       help="SQLAlchemy database URL (default: $CROWDNAV_DATABASE_URL, "
+                       "$CROWDNAV_DB_URL or the "
                        "embedded SQLite file)")
     study.add_argument("--study", type=int, required=True, metavar="ID", help="study id")
     study.add_argument("--out", default="study-report.html", help="HTML file")

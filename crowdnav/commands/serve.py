@@ -1,9 +1,10 @@
 """``crowdnav serve``: the study app (``create_app``) under uvicorn (127.0.0.1:8000 by default).
 
-Database: ``--db URL``, else ``$CROWDNAV_DB_URL``, else the embedded SQLite file in the user
-data folder. The embedded default is created and migrated on first run (what a user starting
-a local app expects); an explicit database is never migrated implicitly: the app refuses to
-start and names the ``crowdnav db upgrade`` command (``--migrate`` does it here).
+Database: ``--db URL``, else ``$CROWDNAV_DATABASE_URL`` (or ``$CROWDNAV_DB_URL``), else the
+embedded SQLite file in the user data folder. The embedded default is created and migrated on
+first run (what a user starting a local app expects); an explicit database is never migrated
+implicitly: the app refuses to start and names the ``crowdnav db upgrade`` command
+(``--migrate`` does it here).
 ``--demo`` also creates an admin account and the paper's study and prints the login.
 
 Field use (docs/deployment.md): ``--host 0.0.0.0`` for a LAN, ``--public-base-url`` for the
@@ -54,7 +55,7 @@ def build_settings(args: argparse.Namespace) -> tuple[Settings, bool]:
         if getattr(args, flag, None):
             overrides[name] = getattr(args, flag)
     settings = Settings(**overrides)  # type: ignore[arg-type]
-    embedded = not args.db and not os.environ.get("CROWDNAV_DB_URL")
+    embedded = not args.db and not Settings.db_url_in_env()
     return settings, embedded
 
 

@@ -1,7 +1,9 @@
 """Settings of the study app: one pydantic-settings object, passed to ``create_app(settings)``.
 
 Every field can be set from the environment with the ``CROWDNAV_`` prefix, e.g.
-``CROWDNAV_DB_URL=postgresql+psycopg://...`` or ``CROWDNAV_PORT=8080``.
+``CROWDNAV_PORT=8080``. The database URL is ``CROWDNAV_DATABASE_URL`` (the documented name)
+or, as before, ``CROWDNAV_DB_URL`` (:data:`DB_URL_ENV`; the first one set wins), e.g.
+``CROWDNAV_DATABASE_URL=postgresql+psycopg://...``.
 """
 
 from __future__ import annotations
@@ -12,11 +14,13 @@ import secrets
 import sys
 from pathlib import Path
 
-from pydantic import Field, SecretStr, field_validator, model_validator
+from pydantic import AliasChoices, Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 from sqlalchemy.engine import make_url
 
 DB_FILENAME = "crowdnav-study.sqlite"
+#: environment variables of the database URL, in order of precedence
+DB_URL_ENV = ("CROWDNAV_DATABASE_URL", "CROWDNAV_DB_URL")
 
 
 def user_data_dir() -> Path:
@@ -38,9 +42,13 @@ def default_db_url() -> str:
 class Settings(BaseSettings):
     """Study-app settings (env prefix ``CROWDNAV_``); validated when constructed."""
 
-    model_config = SettingsConfigDict(env_prefix="CROWDNAV_", extra="ignore")
+    model_config = SettingsConfigDict(env_prefix="CROWDNAV_", extra="ignore",
+                                      populate_by_name=True)
 
-    db_url: str = Field(default_factory=default_db_url)
+    db_url: str = Field(
+        default_factory=default_db_url, validation_alias=AliasChoices(*DB_URL_ENV),
+        description="SQLAlchemy database URL; from CROWDNAV_DATABASE_URL, else "
+        "CROWDNAV_DB_URL, else the embedded SQLite file in the user data folder")
     secret_key: SecretStr = Field(
         default_factory=lambda: SecretStr(secrets.token_urlsafe(32)),
         description="signs session cookies; random per process when unset (logins then end "
@@ -133,6 +141,11 @@ class Settings(BaseSettings):
         here)."""
         path = self.sqlite_path()
         return path.parent if path is not None else user_data_dir()
+
+    @staticmethod
+    def db_url_in_env() -> bool:
+        """Whether the environment names a database URL (one of :data:`DB_URL_ENV`)."""
+        return any(os.environ.get(name) for name in DB_URL_ENV)
 
     @property
     def is_sqlite(self) -> bool:

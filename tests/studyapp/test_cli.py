@@ -12,6 +12,7 @@ from alembic.script import ScriptDirectory
 from crowdnav.cli import main
 from crowdnav.commands.serve import add_arguments, build_settings
 from studyapp.core import migrate
+from studyapp.core.config import DB_URL_ENV
 from tests.factories import sqlite_url
 
 
@@ -86,7 +87,8 @@ def test_audit_head_exported_then_a_deleted_tail_is_detected(
 def test_serve_settings(monkeypatch: pytest.MonkeyPatch) -> None:
     import argparse
 
-    monkeypatch.delenv("CROWDNAV_DB_URL", raising=False)
+    for name in DB_URL_ENV:
+        monkeypatch.delenv(name, raising=False)
     p = argparse.ArgumentParser()
     add_arguments(p)
     settings, embedded = build_settings(p.parse_args([]))
@@ -94,6 +96,11 @@ def test_serve_settings(monkeypatch: pytest.MonkeyPatch) -> None:
     assert settings.db_url.endswith("crowdnav-study.sqlite")
     settings, embedded = build_settings(p.parse_args(["--db", "sqlite:///x.db", "--port", "9"]))
     assert (settings.db_url, settings.port, embedded) == ("sqlite:///x.db", 9, False)
+    # either variable names an explicit database (never migrated implicitly)
+    for name in DB_URL_ENV:
+        monkeypatch.setenv(name, f"sqlite:///{name}.db")
+        settings, embedded = build_settings(p.parse_args([]))
+        assert (settings.db_url, embedded) == (f"sqlite:///{DB_URL_ENV[0]}.db", False)
 
 
 def test_seed_demo_rejects_a_short_password(tmp_path: Path,

@@ -51,6 +51,7 @@ def test_write_session_failure_stores_nothing(database: Database) -> None:
 
 
 def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("CROWDNAV_DATABASE_URL", raising=False)
     monkeypatch.setenv("CROWDNAV_DB_URL", sqlite_url(tmp_path / "x.sqlite"))
     monkeypatch.setenv("CROWDNAV_PORT", "8123")
     s = Settings()
@@ -58,6 +59,27 @@ def test_settings_from_environment(monkeypatch: pytest.MonkeyPatch, tmp_path: Pa
     assert s.sqlite_path() == tmp_path / "x.sqlite"
     with pytest.raises(ValidationError, match="secret_key"):
         Settings(secret_key="short")
+
+
+def test_database_url_from_either_variable(monkeypatch: pytest.MonkeyPatch,
+                                           tmp_path: Path) -> None:
+    """CROWDNAV_DATABASE_URL (documented) and CROWDNAV_DB_URL (older) both set the URL; the
+    documented one wins when both are set; the field name still works in code."""
+    for name in ("CROWDNAV_DATABASE_URL", "CROWDNAV_DB_URL"):
+        monkeypatch.delenv(name, raising=False)
+    assert not Settings.db_url_in_env()
+    monkeypatch.setenv("CROWDNAV_DB_URL", sqlite_url(tmp_path / "old.sqlite"))
+    assert Settings().sqlite_path() == tmp_path / "old.sqlite"
+    assert Settings.db_url_in_env()
+    monkeypatch.setenv("CROWDNAV_DATABASE_URL", sqlite_url(tmp_path / "new.sqlite"))
+    assert Settings().sqlite_path() == tmp_path / "new.sqlite"
+    monkeypatch.delenv("CROWDNAV_DB_URL")
+    assert Settings().sqlite_path() == tmp_path / "new.sqlite"
+    assert Settings(db_url=sqlite_url(tmp_path / "arg.sqlite")).sqlite_path() == (
+        tmp_path / "arg.sqlite")
+    monkeypatch.setenv("CROWDNAV_DATABASE_URL", "not a url")
+    with pytest.raises(ValidationError, match="not an SQLAlchemy database URL"):
+        Settings()
     with pytest.raises(ValidationError, match="port"):
         Settings(port=70000)
     with pytest.raises(ValidationError, match="db_url"):
