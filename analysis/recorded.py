@@ -14,6 +14,7 @@ scene (:mod:`planners.sim.synthetic`).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -113,8 +114,10 @@ def record_scene(
     max_steps: int = 60,
     root: str | None = None,
     seed: int = 0,
+    trial_ids: Sequence[int] | None = None,
 ) -> list[RecordedTrial]:
-    """Recordings of ``n_trials`` trials spread evenly over the scene's trial list.
+    """Recordings of ``n_trials`` trials spread evenly over the scene's trial list, or of the
+    trials ``trial_ids`` of the scene (rows of the G-MPC list; ids of other scenes are ignored).
 
     Parameters
     ----------
@@ -123,15 +126,21 @@ def record_scene(
     n_trials, max_steps : how many trials, and steps per trial at most.
     root : dataset root (default :func:`planners.paths.dataset_root`).
     seed : LiDAR noise and synthetic-scene seed.
+    trial_ids : record these trials instead (``n_trials`` is then ignored).
     """
     from planners.sim.datasets import load_scene
     from planners.sim.trials import trials_for
 
     traj = load_scene(scene, root, seed=seed)
     trials = trials_for(scene, root=root, seed=seed)
-    if not trials:
+    if trial_ids is not None:
+        wanted = {int(i) for i in trial_ids}
+        trials = [t for t in trials if int(t.trial_id) in wanted]
+        picks = np.arange(len(trials))
+    elif not trials:
         return []
-    picks = np.unique(np.linspace(0, len(trials) - 1, max(1, n_trials)).round().astype(int))
+    else:
+        picks = np.unique(np.linspace(0, len(trials) - 1, max(1, n_trials)).round().astype(int))
     rng = np.random.default_rng(seed)
     return [
         record_trial(traj, trials[i], perception, rng=rng, max_steps=max_steps) for i in picks

@@ -13,7 +13,9 @@ Each planner first runs a few unmeasured steps (``--warmup``; 0 measures the pro
 first step too: the MPC planners warm up in ``reset`` themselves). ``first ms`` is the slowest
 first step of a trial (the step right after ``reset``). The machine may be shared: compare
 ratios rather than absolute times, and rerun on a quiet one.
-``--out FILE`` writes the per-step rows (CSV or Parquet by extension).
+``--out FILE`` writes the per-step rows (CSV or Parquet by extension). ``--trial-ids I,J,...``
+records those trials (rows of the G-MPC list, as ``crowdnav bench --trial-ids``) instead of
+``--trials`` spread over each scene's list.
 """
 
 from __future__ import annotations
@@ -45,7 +47,8 @@ class SteptimeConfig:
     eth, zara1, univ with the dataset, else synthetic; perception : ``perfect`` and/or
     ``lidar`` (each planner only where it runs); trials : recorded trials per scene; steps :
     steps per trial at most; warmup : unmeasured steps per planner; data_root : ETH/UCY root;
-    out : write the per-step rows (.csv or .parquet).
+    out : write the per-step rows (.csv or .parquet); trial_ids : record these trials of the
+    scenes instead of ``trials`` per scene (an id in none of the scenes is an error).
     """
 
     planners: tuple[str, ...] | None = None
@@ -57,8 +60,11 @@ class SteptimeConfig:
     data_root: str | None = None
     seed: int = 0
     out: str | None = None
+    trial_ids: tuple[int, ...] | None = None
 
     def __post_init__(self) -> None:
+        if self.trial_ids is not None and not self.trial_ids:
+            raise AnalysisError("--trial-ids is empty")
         for p in self.perception:
             if p not in ("perfect", "lidar"):
                 raise AnalysisError(f"--perception must be perfect and/or lidar, not {p!r}")
@@ -150,9 +156,16 @@ def run(config: SteptimeConfig) -> int:
     t0 = time.perf_counter()
     recordings = {
         (scene, p): record_scene(scene, p, n_trials=config.trials, max_steps=config.steps,
-                                 root=config.data_root, seed=config.seed)
+                                 root=config.data_root, seed=config.seed,
+                                 trial_ids=config.trial_ids)
         for scene in scenes for p in config.perception
     }
+    if config.trial_ids is not None:
+        found = {r.trial_id for recs in recordings.values() for r in recs}
+        missing = sorted(set(config.trial_ids) - found)
+        if missing:
+            raise AnalysisError(f"--trial-ids {', '.join(map(str, missing))}: not a trial of "
+                                f"the scenes {', '.join(scenes)}")
     print(f"recorded {sum(len(r.observations) for v in recordings.values() for r in v)} "
           f"observations ({', '.join(scenes)}; {', '.join(config.perception)}) in "
           f"{time.perf_counter() - t0:.1f} s; one torch thread; the machine may be shared")

@@ -78,3 +78,19 @@ def test_loadtest_plan_has_the_asked_repeats():
 def test_configs_reject_bad_values(make, match):
     with pytest.raises(AnalysisError, match=match):
         make()
+
+
+def test_steptime_records_the_asked_trial_ids():
+    from analysis.benchmarks.steptime import run
+    from analysis.recorded import record_scene
+
+    recs = record_scene("synthetic", "perfect", trial_ids=[7, 2, 40], max_steps=3)
+    assert [r.trial_id for r in recs] == [2, 7, 40]  # in list order
+    assert all(0 < len(r.observations) <= 3 for r in recs)
+    spread = record_scene("synthetic", "perfect", n_trials=3, max_steps=3)
+    assert [r.trial_id for r in spread] != [2, 7, 40]
+    with pytest.raises(AnalysisError, match="--trial-ids is empty"):
+        SteptimeConfig(trial_ids=())
+    with pytest.raises(AnalysisError, match=r"--trial-ids 9999: not a trial of the scenes synth"):
+        run(SteptimeConfig(planners=("group-linear",), scenes=("synthetic",),
+                           perception=("perfect",), trial_ids=(2, 9999), steps=2))
