@@ -21,11 +21,15 @@ with equal ``L``. Direction and speed components are found by sorting (a 1-D or 
 eps-graph's components are the runs between gaps larger than eps); positions use a k-d tree
 (every pair within eps for small sets; from 128 points, as for scans, a grid of eps / sqrt(2)
 cells that needs only O(n) edges, see :func:`_components_grid`).
+Below 128 entities (a planner step with perfect perception: about ten people) the three passes
+run in one compiled kernel over all pairs (:func:`_nested_dense_kernel`), which gives the same
+labels without the per-call costs of sorting, k-d trees and sparse graphs.
 The tests check the result against scikit-learn's DBSCAN run pass by pass.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -346,6 +350,94 @@ def _components_radius(points: np.ndarray, eps: float, within: np.ndarray) -> np
     return _components_pairs(points, eps, within)
 
 
+def _dense_union_kernel(
+    feat: np.ndarray, eps: float, within: np.ndarray, parent: np.ndarray
+) -> None:  # pragma: no cover - compiled by numba; checked against scikit-learn in tests
+    """Eps-graph components over all pairs, restricted to equal ``within``, into ``parent``.
+
+    ``feat`` (n, d) features; two points join when their Euclidean distance is ``<= eps``.
+    ``parent`` (n,) is overwritten with the lowest member index of each point's component.
+    """
+    n, d = feat.shape[0], feat.shape[1]
+    for i in range(n):
+        parent[i] = i
+    for i in range(n):
+        for j in range(i + 1, n):
+            if within[i] != within[j]:
+                continue
+            d2 = 0.0
+            for c in range(d):
+                diff = feat[i, c] - feat[j, c]
+                d2 += diff * diff
+            if math.sqrt(d2) > eps:
+                continue
+            ri = i
+            while parent[ri] != ri:
+                ri = parent[ri]
+            rj = j
+            while parent[rj] != rj:
+                rj = parent[rj]
+            if ri < rj:
+                parent[rj] = ri
+            elif rj < ri:
+                parent[ri] = rj
+    for i in range(n):
+        r = i
+        while parent[r] != r:
+            r = parent[r]
+        parent[i] = r
+
+
+def _nested_dense_kernel(
+    pos: np.ndarray, vel: np.ndarray, eps: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled by numba; checked against scikit-learn in tests
+    """The three nested passes of :func:`group_labels` over all pairs; (n,) int64 labels.
+
+    ``pos``, ``vel`` (n, 2); ``eps`` (4,): direction eps, speed eps (m/s), position eps (m),
+    ``slow_mps``. Features as :func:`direction_speed_features`; labels 0..G-1 numbered in
+    order of each group's first member (as :func:`_relabel`).
+    """
+    slow_mps = eps[3]
+    n = pos.shape[0]
+    direction = np.zeros((n, 2))
+    speed = np.zeros((n, 1))
+    for i in range(n):
+        s = math.hypot(vel[i, 0], vel[i, 1])
+        if s >= slow_mps and s > 0:
+            direction[i, 0] = vel[i, 0] / s
+            direction[i, 1] = vel[i, 1] / s
+            speed[i, 0] = s
+    keys = np.zeros(n, dtype=np.int64)
+    parent = np.empty(n, dtype=np.int64)
+    _dense_union(direction, eps[0], keys, parent)
+    keys[:] = parent
+    _dense_union(speed, eps[1], keys, parent)
+    keys[:] = parent
+    _dense_union(pos, eps[2], keys, parent)
+    labels = np.full(n, -1, dtype=np.int64)
+    nxt = 0
+    for i in range(n):  # roots are the lowest member index, so they come first
+        r = parent[i]
+        if labels[r] < 0:
+            labels[r] = nxt
+            nxt += 1
+        labels[i] = labels[r]
+    return labels
+
+
+_DENSE_MAX_POINTS = 128
+"""Below this many entities, :func:`group_labels` runs :func:`_nested_dense_kernel`."""
+
+_nested_dense: Callable[..., np.ndarray] | None
+try:  # compiled on first use (cached on disk), as the cell kernel above
+    import numba
+
+    _dense_union = numba.njit(cache=True, nogil=True)(_dense_union_kernel)
+    _nested_dense = numba.njit(cache=True, nogil=True)(_nested_dense_kernel)
+except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
+    _nested_dense = None
+
+
 def cluster_points(points_m: np.ndarray, eps_m: float) -> np.ndarray:
     """DBSCAN with ``min_samples=1`` of a point set: connected components at ``<= eps_m``.
 
@@ -386,6 +478,14 @@ def group_labels(
         raise ValueError(f"pos_m {pos.shape} and vel_mps {vel.shape} must have the same shape")
     if pos.shape[0] == 0:
         return np.zeros(0, dtype=np.int64)
+    if _nested_dense is not None and pos.shape[0] < _DENSE_MAX_POINTS:
+        eps = np.array([p.direction_eps, p.speed_mps, p.pos_m, p.slow_mps])
+        return _nested_dense(np.ascontiguousarray(pos), np.ascontiguousarray(vel), eps)
+    return _nested_sorted(pos, vel, p)
+
+
+def _nested_sorted(pos: np.ndarray, vel: np.ndarray, p: GroupingParams) -> np.ndarray:
+    """:func:`group_labels` by sorting and k-d trees (any size; no numba needed)."""
     direction, speed = direction_speed_features(vel, p.slow_mps)
     by_direction = _components_direction(direction, p.direction_eps)
     by_speed = _components_1d(speed, p.speed_mps, by_direction)
