@@ -38,7 +38,7 @@ from studyapp.models import (
     TrialStatus,
 )
 from studyapp.models import SessionGroup as GroupRow
-from studyapp.services.audit import verify_chain
+from studyapp.services.audit import list_entries, verify_chain
 from studyapp.services.studies import get_study
 
 TableName = Literal["ratings", "trials", "attempts", "participants"]
@@ -373,7 +373,7 @@ def codebook_dict() -> dict[str, list[dict[str, object]]]:
 
 def codebook_markdown() -> str:
     lines = ["# Codebook", "", "Missing values: empty in CSV, null in Parquet. Times: UTC.", "",
-             FORMULA_NOTE, ""]
+             FORMULA_NOTE, "", AUDIT_NOTE, ""]
     for t, cols in _all_tables().items():
         lines += [f"## {t}", "", "| column | type | unit | allowed values | description |",
                   "|---|---|---|---|---|"]
@@ -384,15 +384,32 @@ def codebook_markdown() -> str:
     return "\n".join(lines)
 
 
-def audit_frame(*, session: Session) -> pd.DataFrame:
-    rows = [e.model_dump() for e in session.exec(select(AuditLog).order_by(col(AuditLog.id)))]
+AUDIT_NOTE = ("audit_log.csv holds the audit rows attributed to this study (study_id is one of "
+              "its versions' ids; rows about accounts and login sessions are not in it). They "
+              "are a subset of the server's one global hash chain, so ids have gaps: each row "
+              "carries its own hash (HMAC-SHA256 with the server's audit key over the row and "
+              "its prev_hash) and the prev_hash of the row before it in the whole chain. To "
+              "check the subset, run `crowdnav audit verify --head HEAD.json` on the server "
+              "(with an exported head, `crowdnav audit head`) and compare: every exported row's "
+              "id and hash must be in the verified log. study_id itself is not hashed. "
+              "audit_verification.json is that check of the whole chain at export time.")
+
+
+def audit_frame(*, session: Session, study_id: int) -> pd.DataFrame:
+    """The audit rows attributed to the study (any of its versions), in id order."""
+    study = get_study(session=session, study_id=study_id)
+    versions = [v for v in session.exec(select(Study.id).where(Study.key == study.key))
+                if v is not None]
+    rows = [e.model_dump() for e in list_entries(session=session, study_ids=versions,
+                                                 limit=None)]
     return pd.DataFrame(rows, columns=list(AuditLog.model_fields))
 
 
 def study_bundle(*, session: Session, study_id: int) -> bytes:
     """A zip: ratings and trials (CSV + Parquet), robot_samples and robot_events (the trial
     logs, Parquet), codebook (JSON + Markdown), protocol.json
-    (every version), audit_log.csv and audit_verification.json."""
+    (every version), audit_log.csv (the study's audit rows, :data:`AUDIT_NOTE`) and
+    audit_verification.json (the whole chain's check)."""
     study = get_study(session=session, study_id=study_id)
     versions = list(session.exec(select(Study).where(Study.key == study.key)
                             .order_by(col(Study.version))))
@@ -415,7 +432,7 @@ def study_bundle(*, session: Session, study_id: int) -> bytes:
              "description": v.description, "frozen_at":
              v.frozen_at.isoformat() if v.frozen_at else None, "protocol": v.protocol}
             for v in versions], indent=2))
-        z.writestr("audit_log.csv", csv_text(audit_frame(session=session)))
+        z.writestr("audit_log.csv", csv_text(audit_frame(session=session, study_id=study_id)))
         z.writestr("audit_verification.json",
                    verify_chain(session=session).model_dump_json(indent=2))
     return buf.getvalue()

@@ -32,6 +32,9 @@ class AuditLog(SQLModel, table=True):
     prev_hash: str = Field(max_length=64)
     hash: str = Field(max_length=64, unique=True)
     keyed: bool = False  # HMAC-SHA256 with the server's audit key (rows before 0004: sha256)
+    #: the study the row is about (set by :func:`studyapp.services.audit.append`; NULL for
+    #: accounts and login sessions); not hashed: the export's filter, see the service
+    study_id: int | None = Field(default=None, index=True)
 
 
 class AuditLogPublic(SQLModel):
@@ -47,6 +50,7 @@ class AuditLogPublic(SQLModel):
     reason: str
     prev_hash: str
     hash: str
+    study_id: int | None = None
 
 
 class AuditVerification(SQLModel):

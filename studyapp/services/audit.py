@@ -20,6 +20,15 @@ chain still reaches that head (a deleted tail is detected).
 
 :func:`append` does not commit: it joins the caller's transaction, so a change and its audit
 rows are stored together or not at all.
+
+Study attribution: :func:`append` stores in ``study_id`` the study the row is about (given by
+the caller, else derived from the entity by :func:`studyapp.services.scope.study_of_entity`;
+NULL for accounts and login sessions), so a study's export holds only its rows
+(:func:`list_entries` with ``study_ids``). ``study_id`` is not part of the hashed payload
+(migration 0006 back-filled it on rows already hashed); the chain stays one global chain, and
+an exported subset is checked row by row against it: each row carries its ``hash`` and
+``prev_hash``, and the full log (``crowdnav audit verify``, with an exported head) proves
+every hash in it.
 """
 
 from __future__ import annotations
@@ -28,6 +37,7 @@ import datetime as dt
 import hashlib
 import hmac
 import json
+from collections.abc import Sequence
 from typing import Any
 
 from sqlalchemy import func, insert
@@ -43,6 +53,7 @@ from studyapp.models import (
     local_utc_offset_min,
     utcnow,
 )
+from studyapp.services.scope import study_of_entity
 
 GENESIS_HASH = "0" * 64
 _LAST = select(AuditLog.id, AuditLog.hash).order_by(col(AuditLog.id).desc()).limit(1) \
@@ -120,8 +131,12 @@ def append(
     old: Any = None,
     new: Any = None,
     reason: str = "",
+    study_id: int | None = None,
 ) -> int:
     """Add one audit row to the current transaction (no commit); returns its id.
+
+    ``study_id``: the study the row is about; derived from ``entity`` / ``entity_id`` when
+    not given (:func:`studyapp.services.scope.study_of_entity`).
 
     Call inside a write session (``BEGIN IMMEDIATE`` on SQLite) so the last row read here is
     still the last row at commit; on other back-ends the last row is read ``FOR UPDATE``.
@@ -142,6 +157,8 @@ def append(
         "reason": reason,
         "prev_hash": last_hash,
         "keyed": True,
+        "study_id": study_id if study_id is not None else study_of_entity(
+            session, entity, entity_id),
     }
     row["hash"] = compute_hash(row, session_key(session))
     session.execute(_INSERT, row)
@@ -228,13 +245,18 @@ def list_entries(
     session: Session,
     entity: str | None = None,
     entity_id: object | None = None,
-    limit: int = 1000,
+    study_ids: Sequence[int] | None = None,
+    limit: int | None = 1000,
     offset: int = 0,
 ) -> list[AuditLog]:
-    """Audit rows in id order, optionally for one entity (and id)."""
+    """Audit rows in id order, optionally for one entity (and id) and/or attributed to one of
+    ``study_ids`` (the versions of a study); ``limit=None``: all."""
     q = select(AuditLog)
+    if study_ids is not None:
+        q = q.where(col(AuditLog.study_id).in_(list(study_ids)))
     if entity is not None:
         q = q.where(AuditLog.entity == entity)
     if entity_id is not None:
         q = q.where(AuditLog.entity_id == str(entity_id))
-    return list(session.exec(q.order_by(col(AuditLog.id)).offset(offset).limit(limit)))
+    q = q.order_by(col(AuditLog.id)).offset(offset)
+    return list(session.exec(q.limit(limit) if limit is not None else q))

@@ -7,7 +7,8 @@ everything but the members, ``observer`` reads. The account's global role still 
 global ``observer`` never writes). The creator of a study becomes its owner.
 
 :func:`study_key_of` finds the study behind any id a route names (study, participant, session,
-block, trial, robot run), so one check (:func:`check_access`) guards every study-scoped route.
+block, trial, robot run; :func:`studyapp.services.scope.study_id_of`), so one check
+(:func:`check_access`) guards every study-scoped route.
 """
 
 from __future__ import annotations
@@ -16,52 +17,21 @@ from sqlmodel import Session, col, select
 
 from studyapp.errors import Conflict, Forbidden, NotFound
 from studyapp.models import (
-    Block,
     Experimenter,
-    Participant,
     Role,
     Study,
     StudyMember,
     StudyMemberCreate,
     StudyMemberPublic,
     StudyRole,
-    StudySession,
-    Trial,
     utcnow,
 )
-from studyapp.models.robot import RobotRun
 from studyapp.services import audit
 from studyapp.services.common import get_or_404
+from studyapp.services.scope import ID_PARAMS, study_id_of
 
-#: path or query parameter -> how to reach the study from it
-ID_PARAMS = ("study_id", "participant_id", "session_id", "block_id", "trial_id", "run_pk")
-
-
-def _session_study(session: Session, session_id: int | None) -> int | None:
-    row = session.get(StudySession, session_id) if session_id else None
-    return row.study_id if row else None
-
-
-def study_id_of(session: Session, param: str, ident: int) -> int | None:
-    """The study id behind ``param=ident`` (``None`` when the row does not exist)."""
-    if param == "study_id":
-        return ident if session.get(Study, ident) else None
-    if param == "participant_id":
-        p = session.get(Participant, ident)
-        return p.study_id if p else None
-    if param == "session_id":
-        return _session_study(session, ident)
-    if param == "block_id":
-        b = session.get(Block, ident)
-        return _session_study(session, b.session_id) if b else None
-    if param == "trial_id":
-        t = session.get(Trial, ident)
-        return _session_study(session, t.session_id) if t else None
-    if param == "run_pk":
-        r = session.get(RobotRun, ident)
-        t = session.get(Trial, r.trial_id) if r else None
-        return _session_study(session, t.session_id) if t else None
-    raise ValueError(f"unknown id parameter {param!r}")
+__all__ = ["ID_PARAMS", "add_owner", "check_access", "list_members", "remove_member",
+           "role_in", "set_member", "study_id_of", "study_key_of", "visible_keys"]
 
 
 def study_key_of(session: Session, param: str, ident: int) -> str | None:

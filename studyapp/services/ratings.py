@@ -74,6 +74,7 @@ class RatingContext:
     participant_code: str
     block_id: int
     item_keys: tuple[str, ...]
+    study_id: int  # the participant's study (the audit rows' attribution)
 
 
 # The hot path's statements, built once on the tables (Core, not ORM entities) and run on the
@@ -87,7 +88,8 @@ _ST: Table = cast(Table, sa_inspect(Study).local_table)
 _R: Table = cast(Table, sa_inspect(Rating).local_table)
 _T: Table = cast(Table, sa_inspect(Trial).local_table)
 
-_BY_TOKEN = core_select(_P.c.id, _P.c.code, _P.c.token_hash, _P.c.withdrawn_at).where(
+_BY_TOKEN = core_select(_P.c.id, _P.c.code, _P.c.token_hash, _P.c.withdrawn_at,
+                        _P.c.study_id).where(
     _P.c.token_hash == bindparam("digest"))
 # token and block in one statement: the participant's row plus the block's study protocol
 # (NULL: no such block) and whether the participant is in the block's session
@@ -143,7 +145,7 @@ def rating_context(*, session: Session, token: str, block_id: object) -> RatingC
         raise Conflict(RATE_AFTER_RUNS)
     keys = tuple(str(i["key"]) for i in row.protocol["rating_items"])
     return RatingContext(participant_id=int(row.id), participant_code=str(row.code),
-                         block_id=block_id, item_keys=keys)
+                         block_id=block_id, item_keys=keys, study_id=int(row.study_id))
 
 
 def _public(row: Any, code: str) -> RatingPublic:
@@ -178,7 +180,8 @@ def _store(
                  entity_id=rid, field="value",
                  new=audit.seal_value(session=session, entity="rating", entity_id=rid,
                                       value=value),
-                 reason=f"block {ctx.block_id} item {item}")  # no value: see participants
+                 reason=f"block {ctx.block_id} item {item}",  # no value: see participants
+                 study_id=ctx.study_id)
     return RatingPublic(id=rid, participant_code=ctx.participant_code, block_id=ctx.block_id,
                         item=item, value=value, client_submission_id=cid,
                         submitted_at=now), True
