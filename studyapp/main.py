@@ -38,6 +38,7 @@ from studyapp.api.routes import (
     ratings,
     robot,
     sessions,
+    simjobs,
     studies,
     trials,
 )
@@ -131,7 +132,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
+        workers = simjobs.start_up(_app, database)  # resumes or fails jobs left running
         yield
+        workers.stop_all()
         database.dispose()
 
     app = FastAPI(
@@ -158,7 +161,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     member_check = [Depends(study_access)]
     for module in (auth, experimenters, audit):
         app.include_router(module.router)
-    for module in (studies, participants, sessions, trials, ratings, exports, robot):
+    for module in (studies, participants, sessions, trials, ratings, exports, robot, simjobs):
         app.include_router(module.router, dependencies=member_check)
     app.include_router(web.router, dependencies=member_check)
     web.mount_static(app)

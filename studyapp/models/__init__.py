@@ -97,6 +97,7 @@ from studyapp.models.sessions import (
     TrialPublic,
     TrialUpdate,
 )
+from studyapp.models.simjobs import SimJob, SimJobCreate, SimJobPublic, SimJobStatus, SimSummaryRow  # noqa: F401
 from studyapp.models.studies import (
     Study,
     StudyBase,

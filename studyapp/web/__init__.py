@@ -21,6 +21,7 @@ from studyapp.web.console import router as console_router
 from studyapp.web.rate import router as rate_router
 from studyapp.web.render import STATIC_DIR, TEMPLATES_DIR
 from studyapp.web.robot import router as robot_router
+from studyapp.web.simjobs import router as simjobs_router
 
 __all__ = ["STATIC_DIR", "TEMPLATES_DIR", "mount_static", "router"]
 
@@ -28,6 +29,7 @@ router = APIRouter(include_in_schema=False)
 router.include_router(console_router)
 router.include_router(rate_router)
 router.include_router(robot_router)
+router.include_router(simjobs_router)
 
 
 def mount_static(app: FastAPI) -> None:

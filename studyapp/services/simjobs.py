@@ -1,0 +1,445 @@
+"""Matching-simulation jobs: start, list, read, cancel; the worker process; start-up recovery.
+
+A job runs :func:`analysis.matching.run_matching` for a study's protocol in a separate
+worker process, ``crowdnav simjob run JOB_ID`` (the database URL in ``CROWDNAV_DB_URL``, never
+on the command line), started by the app (:class:`Workers`) in its own process session. The
+results go to ``<data dir>/simjobs/job-<id>/`` (:func:`jobs_root`).
+
+States: ``queued`` (written, no worker running it) -> ``running`` (a worker took it; it
+writes ``done`` / ``total`` / ``phase`` and ``heartbeat_at`` every :data:`HEARTBEAT_S`) ->
+``done``, ``cancelled`` or ``failed``. One live (queued or running) job per study
+(``study_key``, every version): a second start is :class:`Conflict` (409).
+
+Cancel: ``cancel_requested`` is set and the worker gets SIGTERM; it stops, keeps and
+summarises its partial results, and marks the job ``cancelled`` (a job without a live worker
+is marked at once). The worker also polls ``cancel_requested``, so a cancel from another app
+process reaches it.
+
+App shutdown: the app's own workers get SIGTERM without a cancel; they go back to ``queued``
+("resumes at the next start"). Start-up (:func:`recover`): a live job whose worker is gone (no
+such process, or no heartbeat for :data:`STALE_AFTER_S`) is resumed by a new worker (both parts
+skip the runs already stored) unless it cannot be: its folder is gone, or its worker was lost
+:data:`MAX_LOST` times; then it is marked ``failed`` with the reason. Never silently lost.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import os
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
+from pathlib import Path
+from types import FrameType
+from typing import TYPE_CHECKING, Any
+
+from sqlmodel import Session, col, select
+
+from studyapp.core.config import Settings
+from studyapp.errors import Conflict, Invalid, NotFound
+from studyapp.models import Study, utcnow
+from studyapp.models.simjobs import (
+    LIVE_JOB_STATES,
+    SimJob,
+    SimJobCreate,
+    SimJobPublic,
+    SimJobStatus,
+    SimSummaryRow,
+)
+from studyapp.services.common import get_or_404
+
+if TYPE_CHECKING:
+    from analysis.matching import MatchingConfig
+    from studyapp.core.db import Database
+
+__all__ = ["HEARTBEAT_S", "MAX_LOST", "STALE_AFTER_S", "Workers", "cancel_job", "get_job",
+           "jobs_root", "latest_finished", "list_jobs", "live_job", "matching_config",
+           "pid_alive", "recover", "run_worker", "start_job", "to_public"]
+
+DB_ENV = "CROWDNAV_DB_URL"
+HEARTBEAT_S = 1.0
+STALE_AFTER_S = 60.0
+MAX_LOST = 3
+WORKER_COMMAND = "simjob"
+
+
+def jobs_root(settings: Settings) -> Path:
+    """Where job folders go: ``<data dir>/simjobs`` (the SQLite file's folder)."""
+    return settings.data_dir() / "simjobs"
+
+
+def _study(session: Session, study_id: int) -> Study:
+    return get_or_404(session, Study, study_id, "study")
+
+
+def matching_config(job: SimJob, study: Study) -> MatchingConfig:
+    """The :class:`analysis.matching.MatchingConfig` of ``job`` (``study`` is its version)."""
+    from analysis.matching import MatchingConfig
+
+    proto = study.get_protocol()
+    return MatchingConfig(planners=tuple(proto.conditions), scenarios=tuple(proto.scenarios),
+                          out=job.out_dir, seeds=job.seeds, bench_per_scenario=job.bench_trials,
+                          base_seed=proto.seed, bench_source=job.bench_source,  # type: ignore[arg-type]
+                          )
+
+
+# --------------------------------------------------------------------------- reading
+def to_public(job: SimJob) -> SimJobPublic:
+    """The job with its summary rows (read from its folder's ``summary.csv`` when there)."""
+    from analysis.matching import load_summary
+
+    rows: list[SimSummaryRow] = []
+    if job.out_dir and Path(job.out_dir).is_dir():
+        df = load_summary(job.out_dir)
+        df = df.astype(object).where(df.notna(), None)
+        rows = [SimSummaryRow.model_validate(r) for r in df.to_dict(orient="records")]
+    return SimJobPublic.model_validate({**job.model_dump(), "summary": rows})
+
+
+def list_jobs(*, session: Session, study_id: int) -> list[SimJob]:
+    """The jobs of the study (every version), newest first."""
+    study = _study(session, study_id)
+    return list(session.exec(select(SimJob).where(SimJob.study_key == study.key)
+                             .order_by(col(SimJob.id).desc())))
+
+
+def get_job(*, session: Session, study_id: int, job_id: int) -> SimJob:
+    """Job ``job_id`` of the study (404 when it is another study's)."""
+    study = _study(session, study_id)
+    job = session.get(SimJob, job_id)
+    if job is None or job.study_key != study.key:
+        raise NotFound(f"simulation job {job_id} not found in study {study_id}")
+    return job
+
+
+def live_job(*, session: Session, study_key: str) -> SimJob | None:
+    return session.exec(select(SimJob).where(SimJob.study_key == study_key,
+                                             col(SimJob.status).in_(LIVE_JOB_STATES))).first()
+
+
+def latest_finished(*, session: Session, study_id: int) -> SimJob | None:
+    """The study's newest ``done`` job (None without one)."""
+    study = _study(session, study_id)
+    return session.exec(select(SimJob).where(SimJob.study_key == study.key,
+                                             SimJob.status == SimJobStatus.done)
+                        .order_by(col(SimJob.id).desc())).first()
+
+
+# --------------------------------------------------------------------------- processes
+def pid_alive(pid: int | None) -> bool:
+    """Whether ``pid`` is a running (not zombie) process; on Linux also that it is a
+    ``simjob`` worker (a recycled pid is not)."""
+    if not pid or pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    proc = Path(f"/proc/{pid}")
+    if proc.is_dir():
+        try:
+            state = (proc / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            cmdline = (proc / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            return False
+        return state not in ("Z", "X") and WORKER_COMMAND.encode() in cmdline
+    return True
+
+
+class Workers:
+    """The worker processes one app started (``app.state.simjobs``): launched with
+    :meth:`launch`, reaped by a thread each, sent SIGTERM by :meth:`stop_all` at shutdown."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self._procs: dict[int, subprocess.Popen[bytes]] = {}
+        self._lock = threading.Lock()
+
+    def launch(self, job: SimJob) -> int:
+        """Start ``crowdnav simjob run <id>`` for ``job``; returns its pid."""
+        from crowdnav.platform import crowdnav_argv
+
+        folder = Path(job.out_dir)
+        folder.mkdir(parents=True, exist_ok=True)
+        env = {**os.environ, DB_ENV: self.settings.db_url}
+        with open(folder / "worker.log", "ab") as log:
+            proc = subprocess.Popen(crowdnav_argv(WORKER_COMMAND, "run", str(job.id)), env=env,
+                                    stdin=subprocess.DEVNULL, stdout=log,
+                                    stderr=subprocess.STDOUT, start_new_session=True)
+        with self._lock:
+            self._procs[job.id or 0] = proc
+        threading.Thread(target=proc.wait, name=f"simjob-{job.id}-reaper", daemon=True).start()
+        return proc.pid
+
+    def running(self) -> dict[int, int]:
+        """job id -> pid of this app's workers still running."""
+        with self._lock:
+            return {j: p.pid for j, p in self._procs.items() if p.poll() is None}
+
+    def stop_all(self, timeout_s: float = 10.0) -> None:
+        """SIGTERM to every running worker (each goes back to ``queued``), then wait."""
+        with self._lock:
+            procs = [p for p in self._procs.values() if p.poll() is None]
+        for p in procs:
+            p.send_signal(signal.SIGTERM)
+        for p in procs:
+            try:
+                p.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+# --------------------------------------------------------------------------- changes
+def start_job(*, session: Session, study_id: int, data: SimJobCreate, actor: str,
+              settings: Settings, workers: Workers) -> SimJob:
+    """Create a job for the study's protocol and start its worker.
+
+    409 while another job of the study is queued or running; 422 (``conditions`` or
+    ``scenarios``) when the protocol cannot be simulated.
+    """
+    from analysis.matching import MatchingError
+
+    study = _study(session, study_id)
+    other = live_job(session=session, study_key=study.key)
+    if other is not None:
+        raise Conflict(f"simulation job {other.id} of this study is {other.status.value}; "
+                       "one job at a time per study: wait for it or cancel it")
+    job = SimJob(study_id=study.id or 0, study_key=study.key, seeds=data.seeds,
+                 bench_trials=data.bench_trials, bench_source=data.bench_source,
+                 created_by=actor, created_at=utcnow(), message="waiting for its worker")
+    session.add(job)
+    session.flush()
+    job.out_dir = str((jobs_root(settings) / f"job-{job.id}").resolve())
+    try:
+        config = matching_config(job, study)
+    except MatchingError as exc:
+        field, _, reason = str(exc).partition(": ")
+        raise Invalid(reason or str(exc), field=field if field in ("scenarios", "planners")
+                      else "protocol", loc=("protocol",)) from None
+    job.synthetic = config.synthetic
+    session.commit()
+    session.refresh(job)
+    workers.launch(job)
+    return job
+
+
+def _finish(job: SimJob, status: SimJobStatus, message: str, error: str = "") -> None:
+    job.status = status
+    job.message = message[:2000]
+    job.error = error[:4000]
+    job.pid = None
+    job.finished_at = utcnow()
+
+
+def _collect_quietly(job: SimJob, study: Study) -> None:
+    """Summarise the stored runs of an ended job (best effort: a broken folder is noted by
+    the caller's message, not raised)."""
+    from analysis.matching import collect
+
+    with suppress(Exception):  # the job's end is recorded whatever its folder holds
+        if Path(job.out_dir).is_dir():
+            collect(matching_config(job, study))
+
+
+def cancel_job(*, session: Session, study_id: int, job_id: int) -> SimJob:
+    """Cancel a live job: its worker stops and marks it ``cancelled`` (partial results kept);
+    one without a live worker is marked now. 409 for a job that has ended."""
+    job = get_job(session=session, study_id=study_id, job_id=job_id)
+    if job.status not in LIVE_JOB_STATES:
+        raise Conflict(f"simulation job {job_id} has ended ({job.status.value})")
+    job.cancel_requested = True
+    if pid_alive(job.pid):
+        job.message = "cancelling: the worker is stopping"
+        session.commit()
+        assert job.pid is not None
+        with suppress(ProcessLookupError):
+            os.kill(job.pid, signal.SIGTERM)
+    else:
+        _collect_quietly(job, _study(session, job.study_id))
+        _finish(job, SimJobStatus.cancelled, "cancelled (no worker was running it); its "
+                "stored runs are kept")
+        session.commit()
+    session.refresh(job)
+    return job
+
+
+def _stale(job: SimJob, now: dt.datetime) -> bool:
+    beat = job.heartbeat_at or job.started_at
+    return beat is not None and (now - beat).total_seconds() > STALE_AFTER_S
+
+
+def recover(*, database: Database, workers: Workers) -> list[tuple[int, str]]:
+    """At app start: resume or fail every live job whose worker is gone (see the module
+    docstring); returns (job id, what was done) for each one handled."""
+    done: list[tuple[int, str]] = []
+    now = utcnow()
+    with database.write() as session:
+        jobs = list(session.exec(select(SimJob).where(col(SimJob.status).in_(LIVE_JOB_STATES))))
+        for job in jobs:
+            if pid_alive(job.pid) and not _stale(job, now):
+                continue  # its worker is still at work (it outlived an app that was killed)
+            lost = job.status is SimJobStatus.running  # queued: stopped cleanly, or never ran
+            reason = ""
+            if job.cancel_requested:
+                _collect_quietly(job, _study(session, job.study_id))
+                _finish(job, SimJobStatus.cancelled, "cancelled; its worker ended before "
+                        "marking it")
+                done.append((job.id or 0, "cancelled"))
+                continue
+            if job.attempts > 0 and not Path(job.out_dir).is_dir():
+                reason = f"its results folder {job.out_dir} is gone, nothing to resume"
+            elif lost and job.attempts >= MAX_LOST:
+                reason = f"its worker was lost {job.attempts} times"
+            if reason:
+                _finish(job, SimJobStatus.failed, "failed at app start-up: " + reason,
+                        error=reason)
+                done.append((job.id or 0, "failed: " + reason))
+                continue
+            job.status = SimJobStatus.queued
+            job.pid = None
+            job.message = ("resumed at app start-up: its worker was gone; stored runs are "
+                           "kept" if lost else "resumed at app start-up")
+            session.commit()
+            session.refresh(job)
+            workers.launch(job)
+            done.append((job.id or 0, "resumed"))
+        session.commit()
+    return done
+
+
+# --------------------------------------------------------------------------- the worker
+class _Stop(BaseException):
+    """SIGTERM in the worker: stop where it is (raised in the main thread)."""
+
+
+@contextmanager
+def _sigterm_stops() -> Iterator[None]:
+    def handler(_signum: int, _frame: FrameType | None) -> None:
+        raise _Stop
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+class _Beat(threading.Thread):
+    """The worker's progress thread: counts stored runs, writes progress and heartbeat, and
+    turns a cancel flag set in the database into SIGTERM to its own process."""
+
+    def __init__(self, database: Database, job_id: int, config: MatchingConfig) -> None:
+        super().__init__(name=f"simjob-{job_id}-beat", daemon=True)
+        from analysis.matching import bench_config
+
+        self.database, self.job_id, self.config = database, job_id, config
+        self.phase = "field"
+        self.stop_event = threading.Event()
+        self._signalled = False
+        bc = bench_config(config)
+        if bc is not None:
+            from analysis.bench import plan_jobs
+
+            self._bench: Any = plan_jobs(bc)
+        else:
+            self._bench = None
+
+    def beat(self) -> bool:
+        """One progress write; whether a cancel was requested."""
+        from analysis.matching import progress_counts
+
+        done, total = progress_counts(self.config, self._bench)
+        with self.database.write() as s:
+            job = s.get(SimJob, self.job_id)
+            if job is None:
+                return False
+            job.done, job.total, job.phase = done, total, self.phase
+            job.heartbeat_at = utcnow()
+            cancel = job.cancel_requested
+            s.commit()
+        return cancel
+
+    def run(self) -> None:
+        while not self.stop_event.wait(HEARTBEAT_S):
+            try:
+                if self.beat() and not self._signalled:
+                    self._signalled = True
+                    os.kill(os.getpid(), signal.SIGTERM)
+            except Exception as exc:  # a busy database: try again next beat
+                print(f"simjob {self.job_id}: progress not written: {exc}", file=sys.stderr)
+
+
+def run_worker(*, database: Database, job_id: int) -> int:
+    """The worker's body (``crowdnav simjob run JOB_ID``): take the job, run it, record how
+    it ended. Returns the exit status (0 also for a cancelled job, 1 for a failed one)."""
+    from analysis.matching import MatchingError, collect, run_matching
+
+    with database.write() as s:
+        job = s.get(SimJob, job_id)
+        if job is None:
+            raise NotFound(f"simulation job {job_id} not found")
+        if job.status not in LIVE_JOB_STATES:
+            print(f"simjob {job_id}: already {job.status.value}; nothing to do")
+            return 0
+        if pid_alive(job.pid) and job.pid != os.getpid():
+            print(f"simjob {job_id}: worker {job.pid} is running it; nothing to do")
+            return 0
+        study = _study(s, job.study_id)
+        try:
+            config = matching_config(job, study)
+        except MatchingError as exc:
+            _finish(job, SimJobStatus.failed, "failed: the protocol cannot be simulated",
+                    error=str(exc))
+            s.commit()
+            return 1
+        job.status, job.pid, job.attempts = SimJobStatus.running, os.getpid(), job.attempts + 1
+        job.started_at = job.started_at or utcnow()
+        job.heartbeat_at = utcnow()
+        job.message = f"running (worker {os.getpid()}, start {job.attempts})"
+        s.commit()
+    with _sigterm_stops():
+        beat = _Beat(database, job_id, config)
+        beat.beat()
+        beat.start()
+        status, message, error = SimJobStatus.done, "", ""
+        try:
+            def on_phase(phase: str) -> None:
+                beat.phase = phase
+
+            result = run_matching(config, on_phase=on_phase,
+                                  log=lambda m: print(f"simjob {job_id}: {m}", flush=True))
+            message = (f"done: {result.n_run} runs now, {result.n_skipped} stored before"
+                       + ("; benchmark on the synthetic scene (no ETH/UCY data)"
+                          if config.synthetic and config.bench_per_scenario else ""))
+        except _Stop:
+            status = SimJobStatus.queued  # cancelled or stopped with the app: decided below
+        except Exception as exc:  # recorded as the job's failure
+            status, error = SimJobStatus.failed, f"{type(exc).__name__}: {exc}"
+            message = "failed: " + error
+        finally:
+            beat.stop_event.set()
+            beat.join(timeout=5)
+        if status is not SimJobStatus.done:
+            with suppress(Exception):  # the end is recorded whatever the folder holds
+                collect(config)
+        beat.beat()  # the final counts
+    with database.write() as s:
+        job = s.get(SimJob, job_id)
+        assert job is not None
+        if status is SimJobStatus.queued:
+            if job.cancel_requested:
+                _finish(job, SimJobStatus.cancelled,
+                        f"cancelled after {job.done} of {job.total} runs; those are kept")
+            else:
+                job.status, job.pid = SimJobStatus.queued, None
+                job.message = (f"stopped with the app after {job.done} of {job.total} runs; "
+                               "resumes at its next start")
+        else:
+            _finish(job, status, message, error)
+        s.commit()
+    return 1 if status is SimJobStatus.failed else 0
