@@ -13,12 +13,22 @@ from pathlib import Path
 import pandas as pd
 import pytest
 from fastapi.testclient import TestClient
+from sqlmodel import select
 
 from analysis.matching import BENCH_DIR, FIELD_DIR, SUMMARY_FILE
 from studyapp.core.db import Database
-from studyapp.models import StudyProtocol, paper_protocol
+from studyapp.models import (
+    Experimenter,
+    StudyMemberCreate,
+    StudyProtocol,
+    StudyRole,
+    paper_protocol,
+    utcnow,
+)
+from studyapp.models.simjobs import SimJob, SimJobStatus
+from studyapp.services import memberships, studies
 from studyapp.services import simjobs as svc
-from tests.factories import make_study
+from tests.factories import Console, login, make_study
 from tests.servers import wait_for
 
 PLANNERS = ["straight", "ped-linear"]
@@ -51,7 +61,7 @@ def wait_status(client: TestClient, study_id: int, job_id: int, states: set[str]
 def stop_worker(job: dict, database: Database) -> None:
     """Kill a test's worker if it still runs (tests must not leave processes behind)."""
     with database.read() as s:
-        row = s.get(svc.SimJob, job["id"])
+        row = s.get(SimJob, job["id"])
         pid = row.pid if row is not None else None
     if svc.pid_alive(pid):
         assert pid is not None
@@ -110,3 +120,92 @@ def test_job_end_to_end_summary_equals_rows(admin_client: TestClient, study_id: 
         assert [j["id"] for j in listed] == [job["id"]]
     finally:
         stop_worker(job, database)
+
+
+def test_cancel_stops_the_worker_and_keeps_partial_results(
+        admin_client: TestClient, study_id: int, database: Database) -> None:
+    r = admin_client.post(f"/api/studies/{study_id}/simjobs",
+                          json={**SMALL, "seeds": 10})  # 120 field runs: minutes in all
+    assert r.status_code == 201, r.text
+    job = r.json()
+    try:
+        assert wait_for(lambda: job_of(admin_client, study_id, job["id"])["done"] >= 2,
+                        timeout_s=90, every_s=0.3)
+        with database.read() as s:
+            row = svc.get_job(session=s, study_id=study_id, job_id=job["id"])
+            pid, out = row.pid, Path(row.out_dir)
+        assert svc.pid_alive(pid)
+        c = admin_client.post(f"/api/studies/{study_id}/simjobs/{job['id']}/cancel")
+        assert c.status_code == 200, c.text
+        assert c.json()["cancel_requested"] is True
+        ended = wait_status(admin_client, study_id, job["id"], {"cancelled", "failed"}, 30)
+        assert ended["status"] == "cancelled", ended
+        assert wait_for(lambda: not svc.pid_alive(pid), timeout_s=10)
+        assert 2 <= ended["done"] < ended["total"] == 120 + 4
+        field = pd.read_parquet(out / FIELD_DIR / "trials.parquet")  # partial, summarised
+        assert len(field) == ended["done"]
+        assert sum(r["n"] for r in ended["summary"]) == len(field)
+        again = admin_client.post(f"/api/studies/{study_id}/simjobs/{job['id']}/cancel")
+        assert again.status_code == 409
+    finally:
+        stop_worker(job, database)
+
+
+def test_unknown_job_and_other_study_404(admin_client: TestClient, study_id: int,
+                                         database: Database) -> None:
+    with database.write() as s:
+        other = make_study(s, protocol=small_protocol(), name="Other").id
+    assert admin_client.get(f"/api/studies/{study_id}/simjobs/999").status_code == 404
+    with database.write() as s:
+        key = studies.get_study(session=s, study_id=study_id).key
+        job = SimJob(study_id=study_id, study_key=key, status=SimJobStatus.done,
+                     created_at=utcnow())
+        s.add(job)
+        s.commit()
+        s.refresh(job)
+    assert admin_client.get(f"/api/studies/{study_id}/simjobs/{job.id}").status_code == 200
+    assert admin_client.get(f"/api/studies/{other}/simjobs/{job.id}").status_code == 404
+    bad = admin_client.post(f"/api/studies/{study_id}/simjobs", json={"seeds": 0})
+    assert bad.status_code == 422 and bad.json()["detail"][0]["loc"] == ["body", "seeds"]
+
+
+def test_console_section_start_409_and_observer(console: Console, anon: TestClient,
+                                                database: Database) -> None:
+    with database.write() as s:
+        study = make_study(s, protocol=small_protocol())
+        sid = study.id or 0
+        for name, role in (("exp", StudyRole.experimenter), ("obs", StudyRole.observer)):
+            user = s.exec(select(Experimenter).where(Experimenter.username == name)).one()
+            memberships.set_member(session=s, study_id=sid, actor="test",
+                                   data=StudyMemberCreate(experimenter_id=user.id or 0,
+                                                          role=role))
+    page = console.get(f"/console/studies/{sid}")
+    assert page.status_code == 200, page.text
+    assert 'id="simjobs"' in page.text and 'id="simjob-form"' in page.text
+    assert 'id="simjobs-none"' in page.text
+    r = console.post(f"/console/studies/{sid}/simjobs", {**{k: str(v) for k, v in SMALL.items()},
+                                                         "seeds": "3"})
+    assert r.status_code == 303, r.text
+    with database.read() as s:
+        job = svc.list_jobs(session=s, study_id=sid)[0]
+    try:
+        second = console.post(f"/console/studies/{sid}/simjobs",
+                              {k: str(v) for k, v in SMALL.items()})
+        assert second.status_code == 409
+        assert 'id="error-simjob"' in second.text and "one job at a time" in second.text
+        panel = console.get(f"/console/studies/{sid}/simjobs/panel")
+        assert panel.status_code == 200
+        assert f'id="simjob-{job.id}"' in panel.text and 'id="simjob-cancel"' in panel.text
+        c = console.post(f"/console/studies/{sid}/simjobs/{job.id}/cancel")
+        assert c.status_code == 303
+        assert wait_for(lambda: "cancelled" in console.get(
+            f"/console/studies/{sid}/simjobs/panel").text, timeout_s=30, every_s=0.3)
+    finally:
+        stop_worker({"id": job.id}, database)
+    # the observer sees the jobs, not the form or the buttons, and cannot start
+    console.client.post("/logout", data={"csrf_token": console.csrf})
+    obs = login(anon, "obs")
+    page = obs.get(f"/console/studies/{sid}")
+    assert f'id="simjob-{job.id}"' in page.text and 'id="simjob-form"' not in page.text
+    assert obs.post(f"/console/studies/{sid}/simjobs", {"seeds": "1"}).status_code == 403
+    assert obs.post(f"/console/studies/{sid}/simjobs/{job.id}/cancel").status_code == 403
