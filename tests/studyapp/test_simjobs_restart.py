@@ -1,0 +1,103 @@
+"""Matching-simulation jobs survive a server restart: a real ``crowdnav serve`` process is
+killed (SIGKILL, no shutdown code) together with the job workers (a machine crash), then
+started again on the same database. Job A is resumed by a new worker (the runs stored before
+the crash are kept, not rerun) and finishes; job B, whose results folder was lost, is marked
+failed with that reason."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import httpx
+import pandas as pd
+
+from analysis.matching import FIELD_DIR
+from crowdnav.platform import ManagedProcess
+from studyapp.core.db import Database, make_engine
+from studyapp.models import paper_protocol
+from studyapp.models.simjobs import SimJob
+from studyapp.services import simjobs as svc
+from tests.factories import PASSWORD, SECRET, make_experimenter, make_study
+from tests.servers import app_process, free_port, migrate_file, wait_for
+
+JOB = {"seeds": 2, "bench_trials": 1, "bench_source": "synthetic"}  # 24 field + 4 bench runs
+
+
+@contextmanager
+def _client(base: str) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=base, timeout=20) as c:
+        r = c.post("/api/auth/login", json={"username": "alice", "password": PASSWORD})
+        assert r.status_code == 200, r.text
+        c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+        yield c
+
+
+def _row(database: Database, job_id: int) -> SimJob:
+    with database.read() as s:
+        row = s.get(SimJob, job_id)
+        assert row is not None
+        return row
+
+
+def _app(db: Path, port: int, tmp: Path) -> ManagedProcess:
+    return app_process(db_path=db, port=port, log_path=tmp / "app.log", secret_key=SECRET)
+
+
+def test_restart_resumes_a_lost_job_and_fails_one_it_cannot(tmp_path: Path) -> None:
+    db = migrate_file(tmp_path / "study.sqlite")
+    database = Database(make_engine(f"sqlite:///{db}"))
+    protocol = paper_protocol(seed=5).model_copy(update={"conditions": ["straight",
+                                                                        "ped-linear"]})
+    with database.write() as s:
+        make_experimenter(s)
+        a = make_study(s, protocol=protocol, name="A").id
+        b = make_study(s, protocol=protocol, name="B").id
+    port = free_port()
+    app = _app(db, port, tmp_path).start()
+    jobs: list[int] = []
+    try:
+        with _client(app.url) as c:
+            ja = c.post(f"/api/studies/{a}/simjobs", json=JOB).json()["id"]
+            jb = c.post(f"/api/studies/{b}/simjobs", json=JOB).json()["id"]
+        jobs += [ja, jb]
+        assert wait_for(lambda: _row(database, ja).done >= 3 and _row(database, jb).done >= 1,
+                        timeout_s=90, every_s=0.3)
+        app.kill()  # the server dies: no shutdown code runs
+        for j in (ja, jb):
+            pid = _row(database, j).pid
+            assert pid is not None and svc.pid_alive(pid)  # the workers outlived it
+            os.kill(pid, signal.SIGKILL)  # ... until the machine goes down too
+            assert wait_for(lambda p=pid: not svc.pid_alive(p), timeout_s=10)
+        before = _row(database, ja)
+        assert before.status.value == "running" and before.attempts == 1
+        parts = {p.name: p.stat().st_mtime_ns
+                 for p in (Path(before.out_dir) / FIELD_DIR / "rows").glob("*.parquet")}
+        assert len(parts) >= 3
+        shutil.rmtree(_row(database, jb).out_dir)  # job B's results are lost
+
+        app = _app(db, port, tmp_path).start()  # the restart
+        with _client(app.url) as c:
+            failed = c.get(f"/api/studies/{b}/simjobs/{jb}").json()
+            assert failed["status"] == "failed", failed
+            assert "folder" in failed["error"] and "gone" in failed["error"]
+            assert wait_for(lambda: c.get(f"/api/studies/{a}/simjobs/{ja}").json()["status"]
+                            in ("done", "failed"), timeout_s=120, every_s=0.5)
+            done = c.get(f"/api/studies/{a}/simjobs/{ja}").json()
+        assert done["status"] == "done", done
+        assert done["attempts"] == 2 and done["done"] == done["total"] == 24 + 4
+        after = Path(_row(database, ja).out_dir) / FIELD_DIR
+        kept = {n: (after / "rows" / n).stat().st_mtime_ns for n in parts}
+        assert kept == parts  # stored runs were not run again
+        assert len(pd.read_parquet(after / "trials.parquet")) == 24
+    finally:
+        app.kill()
+        for j in jobs:
+            pid = _row(database, j).pid
+            if pid is not None and svc.pid_alive(pid):
+                os.kill(pid, signal.SIGKILL)
+        database.dispose()
