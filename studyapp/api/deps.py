@@ -14,7 +14,8 @@
 - :func:`study_access`: the per-study membership check, added to every study-scoped router
   in :func:`studyapp.main.create_app`: the study behind the id a route names (path, query or
   JSON body ``study_id``) must be one the user is a member of (404 otherwise), with a
-  non-observer role for unsafe methods (403), see :mod:`studyapp.services.memberships`.
+  non-observer role for unsafe methods (403), see :mod:`studyapp.services.memberships`;
+  :func:`study_permissions` hands the same decision to the console's pages.
 """
 
 from __future__ import annotations
@@ -198,8 +199,17 @@ async def check_study_access(request: Request, database: Database,
         for param, ident in named:
             key = memberships.study_key_of(session, param, ident)
             if key is not None:  # a missing row is the route's own 404
-                memberships.check_access(session=session, user=user, study_key=key,
-                                         write=request.method not in _SAFE)
+                request.state.study_permissions = memberships.check_access(
+                    session=session, user=user, study_key=key,
+                    write=request.method not in _SAFE)
+
+
+def study_permissions(request: Request) -> memberships.StudyPermissions:
+    """What the user may do on the study the request names, as decided by
+    :func:`check_study_access` for this request (:data:`memberships.NO_STUDY` when it names
+    none): the console shows a study's write forms only where this allows them."""
+    can = request.state._state.get("study_permissions")
+    return can if isinstance(can, memberships.StudyPermissions) else memberships.NO_STUDY
 
 
 async def study_access(request: Request, database: DatabaseDep, user: SignedIn) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import datetime as dt
 
-from sqlalchemy import update
+from sqlalchemy import func, update
 from sqlmodel import Session, col, select
 
 from studyapp.core.security import hash_token, new_login_key
@@ -86,3 +86,10 @@ def revoke_all(*, session: Session, experimenter_id: int) -> int:
         col(LoginSession.experimenter_id) == experimenter_id,
         col(LoginSession.revoked_at).is_(None)).values(revoked_at=utcnow()))
     return int(result.rowcount or 0)
+
+
+def last_logins(*, session: Session) -> dict[int, dt.datetime]:
+    """Account id -> when it last logged in (its newest login session); absent: never."""
+    rows = session.exec(select(LoginSession.experimenter_id, func.max(LoginSession.created_at))
+                        .group_by(col(LoginSession.experimenter_id))).all()
+    return {int(eid): at for eid, at in rows if at is not None}

@@ -13,6 +13,8 @@ block, trial, robot run; :func:`studyapp.services.scope.study_id_of`), so one ch
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from sqlmodel import Session, col, select
 
 from studyapp.errors import Conflict, Forbidden, NotFound
@@ -30,8 +32,9 @@ from studyapp.services import audit
 from studyapp.services.common import get_or_404
 from studyapp.services.scope import ID_PARAMS, study_id_of
 
-__all__ = ["ID_PARAMS", "add_owner", "check_access", "list_members", "remove_member",
-           "role_in", "set_member", "study_id_of", "study_key_of", "visible_keys"]
+__all__ = ["ID_PARAMS", "NO_STUDY", "StudyPermissions", "add_owner", "check_access",
+           "list_members", "permissions", "remove_member", "role_in", "set_member",
+           "study_id_of", "study_key_of", "visible_keys"]
 
 
 def study_key_of(session: Session, param: str, ident: int) -> str | None:
@@ -49,19 +52,48 @@ def role_in(session: Session, user: Experimenter, study_key: str) -> StudyRole |
     return row.role if row else None
 
 
-def check_access(*, session: Session, user: Experimenter, study_key: str,
-                 write: bool = False, manage: bool = False) -> StudyRole:
-    """The user's role in the study; :class:`NotFound` (404) for a non-member,
-    :class:`Forbidden` (403) when ``write`` needs more than observer or ``manage`` needs
-    owner."""
+@dataclass(frozen=True)
+class StudyPermissions:
+    """What a user may do on one study: the one decision behind the server's 403s
+    (:func:`check_access`) and the console's forms (shown only where allowed).
+
+    ``role``: the user's role there (``None``: no study in view); ``write``: change the
+    study's data (protocol, participants, sessions, trials, ratings' sessions, robot);
+    ``manage``: its members; ``reopen``: reopen an ended session (admins)."""
+
+    role: StudyRole | None = None
+    write: bool = False
+    manage: bool = False
+    reopen: bool = False
+
+
+#: a page without a study in view: no study forms
+NO_STUDY = StudyPermissions()
+
+
+def permissions(*, session: Session, user: Experimenter, study_key: str) -> StudyPermissions:
+    """The user's permissions on the study; :class:`NotFound` (404) for a non-member.
+
+    A study role ``observer`` or a global ``observer`` account never writes; owners (admins
+    count as owners everywhere) manage members; only admins reopen sessions."""
     role = role_in(session, user, study_key)
     if role is None:
         raise NotFound("study not found (or you are not a member)")
-    if manage and role is not StudyRole.owner:
+    write = role is not StudyRole.observer and user.role is not Role.observer
+    return StudyPermissions(role=role, write=write, manage=write and role is StudyRole.owner,
+                            reopen=user.role is Role.admin)
+
+
+def check_access(*, session: Session, user: Experimenter, study_key: str,
+                 write: bool = False, manage: bool = False) -> StudyPermissions:
+    """:func:`permissions`, refused with :class:`Forbidden` (403) when ``write`` needs more
+    than observer or ``manage`` needs owner."""
+    can = permissions(session=session, user=user, study_key=study_key)
+    if manage and not can.manage:
         raise Forbidden("only the study's owners and admins manage its members")
-    if write and (role is StudyRole.observer or user.role is Role.observer):
+    if write and not can.write:
         raise Forbidden("observers cannot change the study")
-    return role
+    return can
 
 
 def visible_keys(*, session: Session, user: Experimenter) -> set[str] | None:

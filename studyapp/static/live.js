@@ -18,7 +18,7 @@
       clock.textContent = last.t.toFixed(1) + " s, " + m.n + " samples";
       if (last.ms !== null) steptime.textContent = " · planner step " + last.ms.toFixed(1) + " ms";
     }
-    resume.hidden = m.state !== "paused";
+    if (resume) resume.hidden = m.state !== "paused";  // observers get no controls
     if (!m.live) { controls.hidden = true; done.hidden = false; es.close(); }
     field.draw(path, last, last ? "t = " + last.t.toFixed(1) + " s · " + m.state : m.state);
   };

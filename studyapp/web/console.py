@@ -4,8 +4,9 @@ Every page needs a login (else 303 to ``/login``); every POST carries ``csrf_tok
 403). A route parses the form, calls one service inside ``database.write()`` and redirects
 (303) to the page showing the result; a form that does not parse is shown again with its
 errors (422). The study, participant and session pages live in :mod:`studyapp.web.studies`,
-:mod:`studyapp.web.participants` and :mod:`studyapp.web.sessions`; :data:`router` holds
-them all.
+:mod:`studyapp.web.participants` and :mod:`studyapp.web.sessions`, the accounts page in
+:mod:`studyapp.web.accounts`, member management in :mod:`studyapp.web.members`;
+:data:`router` holds them all.
 """
 
 from __future__ import annotations
@@ -20,8 +21,10 @@ from studyapp.services import accounts as accounts_svc
 from studyapp.services import experimenters as experimenters_svc
 from studyapp.services import memberships
 from studyapp.web import views
+from studyapp.web.accounts import router as accounts_router
 from studyapp.web.deps import CheckedForm, CurrentUser, DatabaseDep, end_login, safe_next
 from studyapp.web.forms import text
+from studyapp.web.members import router as members_router
 from studyapp.web.pages import DashboardPage, LoginPage
 from studyapp.web.participants import router as participants_router
 from studyapp.web.render import render
@@ -93,3 +96,5 @@ def dashboard(request: Request, user: CurrentUser, database: DatabaseDep) -> HTM
 router.include_router(studies_router)
 router.include_router(participants_router)
 router.include_router(sessions_router)
+router.include_router(accounts_router)
+router.include_router(members_router)

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import datetime as dt
+from enum import StrEnum
+from typing import TypeVar
 
 from pydantic import ValidationError
 from starlette.datastructures import FormData
@@ -11,6 +13,7 @@ from studyapp.errors import FormError
 from studyapp.models import (
     DEFAULT_DEMOGRAPHICS,
     DemographicItem,
+    ExperimenterCreate,
     RatingItem,
     StudyCreate,
     StudyProtocol,
@@ -18,6 +21,8 @@ from studyapp.models import (
     paper_protocol,
 )
 from studyapp.web.pages import StudyFormValues
+
+E = TypeVar("E", bound=StrEnum)
 
 
 def text(form: FormData, name: str, default: str = "") -> str:
@@ -185,3 +190,34 @@ def parse_date(form: FormData, name: str = "session_date") -> dt.date:
         return dt.date.fromisoformat(raw)
     except ValueError as exc:
         raise FormError({name: f"expected YYYY-MM-DD, got {raw!r}"}) from exc
+
+
+def parse_account_create(form: FormData) -> ExperimenterCreate:
+    """The accounts page's new-account form (username, password, role); :class:`FormError`
+    keyed by field."""
+    try:
+        return ExperimenterCreate(username=text(form, "username"),
+                                  password=str(form.get("password") or ""),
+                                  role=text(form, "role") or "experimenter")  # type: ignore[arg-type]
+    except ValidationError as exc:
+        errors: dict[str, str] = {}
+        _pydantic_errors(exc, errors)
+        raise FormError(errors) from exc
+
+
+def parse_choice(form: FormData, name: str, enum: type[E]) -> E:
+    """One of ``enum``'s values from the form field ``name``; :class:`FormError` otherwise."""
+    raw = text(form, name)
+    try:
+        return enum(raw)
+    except ValueError as exc:
+        allowed = ", ".join(e.value for e in enum)
+        raise FormError({name: f"one of {allowed}, got {raw!r}"}) from exc
+
+
+def parse_id(form: FormData, name: str) -> int:
+    """A row id (1 .. 2^63 - 1) from the form field ``name``; :class:`FormError` otherwise."""
+    raw = text(form, name)
+    if not raw.isdigit() or not 0 < int(raw) < 2**63:
+        raise FormError({name: f"an id is needed, got {raw!r}"})
+    return int(raw)

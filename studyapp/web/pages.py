@@ -161,9 +161,22 @@ class ExportLink:
 
 
 @dataclass(frozen=True, kw_only=True)
+class MemberRow:
+    """One member of a study: account, username, their role in the study."""
+
+    experimenter_id: int
+    username: str
+    role: str
+
+
+@dataclass(frozen=True, kw_only=True)
 class StudyPage(ConsoleContext):
     """``console/study.html``: protocol summary, participants, sessions, balance, status,
-    exports, and the register-participant form (``consent_version`` prefilled)."""
+    exports, the members, and the register-participant form (``consent_version``
+    prefilled). Write forms show only where the template's ``can`` allows (see
+    :func:`studyapp.web.render.render`): register and the protocol/session links with
+    ``can.write``, the member forms with ``can.manage`` (``candidates``: (id, username) of
+    active accounts not yet members, for the add form)."""
 
     template: ClassVar[str] = "console/study.html"
     study_id: int
@@ -181,6 +194,35 @@ class StudyPage(ConsoleContext):
     #: fresh key per rendered form (a resent form adds no participant)
     demographics: list[tuple[str, str, list[str]]] = field(default_factory=list)
     registration_key: str = ""
+    members: list[MemberRow] = field(default_factory=list)
+    candidates: list[tuple[int, str]] = field(default_factory=list)
+    study_roles: tuple[str, ...] = ("owner", "experimenter", "observer")
+
+
+# --------------------------------------------------------------------------- accounts
+@dataclass(frozen=True, kw_only=True)
+class AccountRow:
+    """One account on the accounts page; ``last_login``: ISO time of its newest login
+    session, "" for never."""
+
+    id: int
+    username: str
+    role: str
+    active: bool
+    last_login: str
+
+
+@dataclass(frozen=True, kw_only=True)
+class AccountsPage(ConsoleContext):
+    """``console/accounts.html`` (admins): every account with role, active flag and last
+    login; per account a role form and a deactivate/reactivate form; the new-account form
+    (``errors`` by field, ``values`` typed back after an error)."""
+
+    template: ClassVar[str] = "console/accounts.html"
+    accounts: list[AccountRow]
+    roles: tuple[str, ...] = ("admin", "experimenter", "observer")
+    errors: dict[str, str] = field(default_factory=dict)
+    values: dict[str, str] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------- participant

@@ -10,6 +10,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 
 from crowdnav.resources import data_dir
+from studyapp.api.deps import study_permissions
 from studyapp.web.pages import ConsoleContext
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
@@ -24,12 +25,18 @@ def render(
     """Render ``page`` (a page dataclass) with its template as ``{"page": page}``.
 
     Console pages also expose ``user`` and ``csrf_token`` at the top level for
-    ``base.html`` and the ``_partials/csrf.html`` partial.
+    ``base.html`` and the ``_partials/csrf.html`` partial, ``can`` (the
+    :class:`~studyapp.services.memberships.StudyPermissions` of the study the request names,
+    the decision the server's 403s follow: write forms show only where ``can`` allows) and
+    ``account_role`` (the signed-in account's role: the New study and Accounts links).
     """
     context: dict[str, Any] = {"page": page}
     if isinstance(page, ConsoleContext):
         context["user"] = page.user
         context["csrf_token"] = page.csrf_token
+        context["can"] = study_permissions(request)
+        account = request.state._state.get("user")
+        context["account_role"] = account.role.value if account is not None else ""
     elif hasattr(page, "csrf_token"):
         context["csrf_token"] = page.csrf_token
     if "user" not in context and getattr(page, "user", None):

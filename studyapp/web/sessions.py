@@ -11,7 +11,6 @@ from fastapi.responses import HTMLResponse, Response
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, FormError, Invalid, NotFound
 from studyapp.models import (
-    Role,
     SessionCreate,
     SessionStatus,
     SessionUpdate,
@@ -23,7 +22,15 @@ from studyapp.services import design as design_svc
 from studyapp.services import sessions as sessions_svc
 from studyapp.services import studies as studies_svc
 from studyapp.web import views
-from studyapp.web.deps import CheckedForm, CurrentUser, CurrentWriter, DatabaseDep, actor
+from studyapp.web.deps import (
+    CheckedForm,
+    CurrentUser,
+    CurrentWriter,
+    DatabaseDep,
+    StudyWriter,
+    actor,
+    study_permissions,
+)
 from studyapp.web.forms import parse_date, parse_groups, text
 from studyapp.web.pages import RunSheetPage, SessionNewPage
 from studyapp.web.render import render, templates
@@ -59,7 +66,7 @@ def _session_new_page(request: Request, user: str, database: DatabaseDep, study_
 
 
 @router.get("/console/studies/{study_id}/sessions/new", response_class=HTMLResponse)
-def session_new(request: Request, study_id: int, user: CurrentUser,
+def session_new(request: Request, study_id: int, user: StudyWriter,
                 database: DatabaseDep) -> HTMLResponse:
     return render(request, _session_new_page(request, user.username, database, study_id))
 
@@ -118,7 +125,7 @@ def run_sheet(request: Request, session_id: int, user: CurrentUser, database: Da
         progress=progress,
         status_moves=SESSION_MOVES.get(study_session.status.value, []),
         unmarked=sum(not r.marked for r in rows),
-        can_reopen=user.role is Role.admin and study_session.status in (
+        can_reopen=study_permissions(request).reopen and study_session.status in (
             SessionStatus.completed, SessionStatus.aborted),
     )
     return render(request, page)
@@ -166,7 +173,7 @@ def session_status(request: Request, session_id: int, user: CurrentWriter,
 def session_reopen(request: Request, session_id: int, user: CurrentWriter,
                    database: DatabaseDep, form: CheckedForm) -> Response:
     """An admin reopens an ended session (reason required, audited); 403 for others."""
-    if user.role is not Role.admin:
+    if not study_permissions(request).reopen:
         raise HTTPException(status_code=403, detail="only an admin can reopen a session")
     try:
         with database.write() as session:

@@ -13,7 +13,15 @@ from studyapp.models import paper_protocol
 from studyapp.services import sessions as sessions_svc
 from studyapp.services import studies as studies_svc
 from studyapp.web import views
-from studyapp.web.deps import CheckedForm, CurrentUser, CurrentWriter, DatabaseDep, actor
+from studyapp.web.deps import (
+    CheckedForm,
+    CurrentUser,
+    CurrentWriter,
+    DatabaseDep,
+    StudyWriter,
+    actor,
+    study_permissions,
+)
 from studyapp.web.forms import (
     parse_study_create,
     parse_study_update,
@@ -28,7 +36,7 @@ router = APIRouter()
 
 
 @router.get("/console/studies/new", response_class=HTMLResponse)
-def study_new(request: Request, user: CurrentUser) -> HTMLResponse:
+def study_new(request: Request, user: CurrentWriter) -> HTMLResponse:
     page = StudyFormPage(
         user=user.username, csrf_token=csrf_token(request), study_id=None,
         action_url="/console/studies",
@@ -64,6 +72,8 @@ def study_page(request: Request, user: str, database: DatabaseDep, study_id: int
         except NotFound as exc:
             raise http_error(exc) from exc
         sessions = views.session_rows(session=session, study=study)
+        members, candidates = views.member_views(session=session, study_id=study.id or 0,
+                                                 manage=study_permissions(request).manage)
         return StudyPage(
             user=user,
             csrf_token=csrf_token(request),
@@ -83,6 +93,8 @@ def study_page(request: Request, user: str, database: DatabaseDep, study_id: int
             demographics=[(d.key, d.label, list(d.choices))
                           for d in study.get_protocol().demographics],
             registration_key=secrets.token_urlsafe(16),
+            members=members,
+            candidates=candidates,
         )
 
 
@@ -93,7 +105,7 @@ def study_detail(request: Request, study_id: int, user: CurrentUser,
 
 
 @router.get("/console/studies/{study_id}/edit", response_class=HTMLResponse)
-def study_edit_page(request: Request, study_id: int, user: CurrentUser,
+def study_edit_page(request: Request, study_id: int, user: StudyWriter,
                     database: DatabaseDep) -> HTMLResponse:
     with database.read() as session:
         try:

@@ -17,6 +17,8 @@ from sqlmodel import Session
 from studyapp.models import BalancePublic, SessionDetail, SessionStatus, Study
 from studyapp.schedule import SCENARIO_POSITIONS
 from studyapp.services import design as design_svc
+from studyapp.services import experimenters as experimenters_svc
+from studyapp.services import memberships as memberships_svc
 from studyapp.services import participants as participants_svc
 from studyapp.services import ratings as ratings_svc
 from studyapp.services import sessions as sessions_svc
@@ -25,6 +27,7 @@ from studyapp.services.sessions import COUNTED, MARKED
 from studyapp.web.pages import (
     BalanceView,
     ExportLink,
+    MemberRow,
     ParticipantRow,
     PositionCell,
     ProgressCell,
@@ -288,3 +291,17 @@ def rating_blocks(
             )
         )
     return out
+
+
+def member_views(*, session: Session, study_id: int, manage: bool
+                 ) -> tuple[list[MemberRow], list[tuple[int, str]]]:
+    """The study page's ``members`` and, for a user who manages them, ``candidates``
+    (active accounts not yet members: (id, username))."""
+    members = [MemberRow(experimenter_id=m.experimenter_id, username=m.username,
+                         role=m.role.value)
+               for m in memberships_svc.list_members(session=session, study_id=study_id)]
+    taken = {m.experimenter_id for m in members}
+    candidates = [(a.id or 0, a.username)
+                  for a in experimenters_svc.list_experimenters(session=session)
+                  if manage and a.active and a.id not in taken]
+    return members, candidates
