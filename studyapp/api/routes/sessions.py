@@ -1,15 +1,17 @@
-"""Sessions: start (counterbalancing row, groups, blocks, trials), read, change status."""
+"""Sessions: start (counterbalancing row, groups, blocks, trials), read, change status,
+reopen (admins)."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter
 
-from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
+from studyapp.api.deps import Admin, Reader, SessionDep, Writer, actor_of
 from studyapp.models import (
     ParticipantProgress,
     SessionCreate,
     SessionDetail,
     SessionPublic,
+    SessionReopen,
     SessionUpdate,
 )
 from studyapp.services import sessions as svc
@@ -45,3 +47,13 @@ def update_session(session_id: int, body: SessionUpdate, session: SessionDep,
                    user: Writer) -> SessionPublic:
     return SessionPublic.model_validate(svc.update_session(session=session, session_id=session_id,
                                                            data=body, actor=actor_of(user)))
+
+
+@router.post("/{session_id}/reopen")
+def reopen_session(session_id: int, body: SessionReopen, session: SessionDep,
+                   user: Admin) -> SessionPublic:
+    """An admin reopens an ended (completed or aborted) session: back to ``running``, the
+    reason audited (the console's reopen calls the same service); 409 for a session that
+    has not ended, 403 for other roles."""
+    return SessionPublic.model_validate(svc.reopen_session(
+        session=session, session_id=session_id, reason=body.reason, actor=actor_of(user)))
