@@ -444,3 +444,60 @@ def load_summary(out: str | Path) -> pd.DataFrame:
     if not path.is_file():
         return pd.DataFrame(columns=list(SUMMARY_COLUMNS))
     return pd.read_csv(path)
+
+
+# --------------------------------------------------------------------------- report
+COMPARISON_COLUMNS: tuple[str, ...] = (
+    "planner", "scenario", "field_trials", "field_reached", "field_collisions", "field_runs",
+    "field_duration_s", "field_PL_m", "field_MinD_m", "sim_runs_as", "sim_n", "sim_SR",
+    "sim_collisions", "sim_MinD_m", "sim_PL_m", "sim_duration_s", "sim_step_ms",
+)
+
+
+def field_vs_simulation(trials: pd.DataFrame, run_summary: pd.DataFrame,
+                        summary: pd.DataFrame) -> pd.DataFrame:
+    """Per study planner x scenario: the field trials next to the simulated field scene.
+
+    Parameters
+    ----------
+    trials : the study's trials (``scenario``, ``condition``, ``outcome``; a trial without an
+        outcome is not counted).
+    run_summary : per ``scenario, condition`` the medians of the robot-run metrics
+        (``n``, ``duration_s``, ``path_length_m``, ``min_dist_people_m``), possibly empty.
+    summary : a job's :func:`summary_frame`; its ``field simulation`` rows are used.
+
+    Returns
+    -------
+    DataFrame with :data:`COMPARISON_COLUMNS`: field trial counts (with an outcome,
+    ``reached_goal``, ``collision``), the field runs' medians, and the simulation's ``sim_*``
+    values (means, as in the summary); NaN where one side has no data. One row per
+    (planner, scenario) of either side, field order first.
+    """
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+
+    def row(planner: str, scenario: str) -> dict[str, Any]:
+        return rows.setdefault((planner, scenario.lower()), {
+            c: math.nan for c in COMPARISON_COLUMNS} | {"planner": planner,
+                                                        "scenario": scenario.lower()})
+
+    marked = trials[trials["outcome"].notna()] if not trials.empty else trials
+    for (planner, scenario), g in (marked.groupby(["condition", "scenario"], sort=False)
+                                   if not marked.empty else []):
+        r = row(str(planner), str(scenario))
+        r["field_trials"] = len(g)
+        r["field_reached"] = int((g["outcome"] == "reached_goal").sum())
+        r["field_collisions"] = int((g["outcome"] == "collision").sum())
+    for m in run_summary.itertuples() if not run_summary.empty else []:
+        r = row(str(m.condition), str(m.scenario))
+        r["field_runs"] = int(m.n)
+        r["field_duration_s"] = float(m.duration_s)
+        r["field_PL_m"] = float(m.path_length_m)
+        r["field_MinD_m"] = float(m.min_dist_people_m)
+    sim = summary[summary["part"] == PARTS[0]] if not summary.empty else summary
+    for s in sim.itertuples():
+        r = row(str(s.planner), str(s.scenario))
+        r.update(sim_runs_as=s.runs_as, sim_n=int(s.n), sim_SR=float(s.SR),
+                 sim_collisions=int(s.collisions), sim_MinD_m=float(s.MinD_m),
+                 sim_PL_m=float(s.PL_m), sim_duration_s=float(s.duration_s),
+                 sim_step_ms=float(s.step_ms))
+    return pd.DataFrame(list(rows.values()), columns=list(COMPARISON_COLUMNS))

@@ -105,7 +105,20 @@ def _load(session: Session, study_id: int) -> dict[str, Any]:
             "trials": trials, "runs": pd.DataFrame(runs), "paths": paths,
             "blocks": pd.DataFrame(blocks), "codebook": codebook_dict(),
             "balance": sessions_svc.balance(session=session, study_id=study_id),
-            "n_simulated": sum(sim.values()), "n_real": len(sim) - sum(sim.values())}
+            "n_simulated": sum(sim.values()), "n_real": len(sim) - sum(sim.values()),
+            "simjob": simulation_job(session, study_id)}
+
+
+def simulation_job(session: Session, study_id: int) -> dict[str, Any] | None:
+    """The study's latest finished matching simulation (:mod:`analysis.matching`): the job
+    row and its summary, or None without one."""
+    from analysis.matching import load_summary
+    from studyapp.services.simjobs import latest_finished
+
+    job = latest_finished(session=session, study_id=study_id)
+    if job is None:
+        return None
+    return {"job": job, "summary": load_summary(job.out_dir)}
 
 
 # --------------------------------------------------------------------------- statistics
@@ -284,6 +297,13 @@ def build_study_report(database_or_session: Any, study_id: int, out_path: str | 
         run_summary.insert(2, "n", runs.groupby(["scenario", "condition"], sort=False)
                            .size().to_numpy())
     study = data["study"]
+    simjob = data["simjob"]
+    if simjob is not None:
+        from analysis.matching import PARTS, field_vs_simulation
+
+        summary = simjob["summary"]
+        simjob = {**simjob, "comparison": field_vs_simulation(trials, run_summary, summary),
+                  "bench": summary[summary["part"] == PARTS[1]]}
     return render(
         "study.html", out_path, study=study, protocol=proto, cohorts=cohorts,
         n_real=data["n_real"], n_simulated=data["n_simulated"], outcomes=outcomes,
@@ -291,5 +311,5 @@ def build_study_report(database_or_session: Any, study_id: int, out_path: str | 
         trajectories=trajectories_figure(runs, data["paths"], proto.conditions),
         codebook=data["codebook"], alpha=ALPHA, a=proto.conditions[0],
         b=proto.conditions[-1], n_ratings=len(data["ratings"]),
-        created=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        created=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"), simjob=simjob,
     )

@@ -398,6 +398,7 @@ def run_worker(*, database: Database, job_id: int) -> int:
             s.commit()
             return 1
         job.status, job.pid, job.attempts = SimJobStatus.running, os.getpid(), job.attempts + 1
+        job.synthetic = config.synthetic
         job.started_at = job.started_at or utcnow()
         job.heartbeat_at = utcnow()
         job.message = f"running (worker {os.getpid()}, start {job.attempts})"
