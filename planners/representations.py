@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.geometry.egg import egg_boundary
+from planners.geometry.egg import egg_boundary, egg_offsets
 from planners.geometry.hull import convex_hull_space, pad_polygons
 
 PENTAGON_ORDER: tuple[str, ...] = ("p_l", "p_c", "p_r", "p_ro", "p_lo")
@@ -154,7 +154,9 @@ def edge_points_from_members(
     if key.shape[-2:] != (3, 2):
         raise ValueError(f"key_xy must have shape (..., 3, 2), got {key.shape}")
     robot = np.asarray(robot_xy, dtype=float)
-    eggs = egg_boundary(key, key_vel, n_points, size_const, egg_offset_m)  # (..., 3, n, 2)
+    # the eggs' shapes depend on the velocities only: on their own (often unbatched) shape
+    offsets = egg_offsets(key_vel, n_points, size_const, egg_offset_m)  # (..., 3, n, 2)
+    eggs = key[..., None, :] + offsets  # (..., 3, n, 2)
     r = robot[..., None, None, :]
     ref = _bearing(key[..., 1, :], robot)  # bearing of the closest member
     rel = _wrap(_bearing(eggs, r) - ref[..., None, None])  # (..., 3, n)

@@ -64,6 +64,24 @@ def egg_angles(n_points: int = 20) -> np.ndarray:
     return -np.pi + 2.0 * np.pi * np.arange(n_points) / n_points
 
 
+def egg_offsets(
+    vel_mps: np.ndarray,
+    n_points: int = 20,
+    size_const: float = 0.35,
+    offset_m: float = 0.0,
+) -> np.ndarray:
+    """Boundary points of the personal space relative to the entity: (..., 2) velocities (m/s)
+    -> (..., n_points, 2) offsets (m). :func:`egg_boundary` adds them to the positions; an
+    entity that keeps its velocity keeps these offsets wherever it is forecast to be."""
+    vel = np.asarray(vel_mps, dtype=float)
+    speed = np.hypot(vel[..., 0], vel[..., 1])
+    heading = np.arctan2(vel[..., 1], vel[..., 0])
+    rel = egg_angles(n_points)
+    radius = personal_space(rel, speed[..., None], size_const, offset_m)  # (..., n)
+    world = heading[..., None] + rel
+    return np.stack([radius * np.cos(world), radius * np.sin(world)], axis=-1)
+
+
 def egg_boundary(
     pos_m: np.ndarray,
     vel_mps: np.ndarray,
@@ -81,7 +99,8 @@ def egg_boundary(
     Parameters
     ----------
     pos_m : (..., 2) entity positions, metres.
-    vel_mps : (..., 2) entity velocities, m/s (broadcasts with ``pos_m``).
+    vel_mps : (..., 2) entity velocities, m/s (broadcasts with ``pos_m``; the offsets of
+        :func:`egg_offsets` are computed on its own shape, then added).
     n_points : number of boundary points (20 in the paper).
     size_const, offset_m : as in :func:`personal_space`.
 
@@ -90,12 +109,5 @@ def egg_boundary(
     (..., n_points, 2) boundary points, metres.
     """
     pos = np.asarray(pos_m, dtype=float)
-    vel = np.asarray(vel_mps, dtype=float)
-    pos, vel = np.broadcast_arrays(pos, vel)
-    speed = np.hypot(vel[..., 0], vel[..., 1])
-    heading = np.arctan2(vel[..., 1], vel[..., 0])
-    rel = egg_angles(n_points)
-    radius = personal_space(rel, speed[..., None], size_const, offset_m)  # (..., n)
-    world = heading[..., None] + rel
-    offsets = np.stack([radius * np.cos(world), radius * np.sin(world)], axis=-1)
+    offsets = egg_offsets(vel_mps, n_points, size_const, offset_m)
     return pos[..., None, :] + offsets

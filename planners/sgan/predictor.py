@@ -23,6 +23,8 @@ import torch
 from planners.errors import ConfigError, CrowdNavError
 from planners.paths import ENV_SGAN, sgan_models_root
 from planners.sgan.model import Generator, load_generator
+from planners.sgan.numpy_model import NumpyGenerator
+from planners.threads import ThreadLimit
 from planners.types import SCENES
 
 Source = Literal["auto", "official", "project"]
@@ -45,7 +47,12 @@ class SganPredictor:
     planner_dt_s : the step ``history_steps`` is sized for (0.1 s).
     pad : how unknown (NaN) leading history is filled: ``"cv"`` extrapolates the first known
         velocity backwards, ``"repeat"`` repeats the first known point.
-    num_threads : torch threads during ``predict`` (1 suits a planner step); None leaves them.
+    num_threads : torch and BLAS threads during ``predict`` (1 suits a planner step, see
+        :mod:`planners.threads`); None leaves them.
+    backend : ``"numpy"`` (default): the generator evaluated by
+        :class:`~planners.sgan.numpy_model.NumpyGenerator`, faster on a planner step's few
+        tracks; ``"torch"``: the module itself. Same noise stream, same outputs to float32
+        rounding.
     """
 
     def __init__(
@@ -60,6 +67,7 @@ class SganPredictor:
         planner_dt_s: float = 0.1,
         pad: Literal["cv", "repeat"] = "cv",
         num_threads: int | None = 1,
+        backend: Literal["numpy", "torch"] = "numpy",
     ) -> None:
         if n_samples < 1 or obs_len < 2:
             raise ConfigError("n_samples must be >= 1 and obs_len >= 2")
@@ -67,6 +75,8 @@ class SganPredictor:
             raise ConfigError("time steps must be positive")
         if pad not in ("cv", "repeat"):
             raise ConfigError(f"pad must be 'cv' or 'repeat', not {pad!r}")
+        if backend not in ("numpy", "torch"):
+            raise ConfigError(f"backend must be 'numpy' or 'torch', not {backend!r}")
         self.generator = generator
         self.n_samples = n_samples
         self.obs_len = obs_len
@@ -76,6 +86,9 @@ class SganPredictor:
         self.planner_dt_s = planner_dt_s
         self.pad = pad
         self.num_threads = num_threads
+        self.backend = backend
+        self._numpy = NumpyGenerator(generator) if backend == "numpy" else None
+        self._threads = ThreadLimit(num_threads)
         self.history_steps = (
             int(math.ceil((obs_len - 1) * native_dt_s / planner_dt_s - 1e-9)) + 1
             if resample else obs_len
@@ -131,25 +144,28 @@ class SganPredictor:
         return out
 
     def _mean_forecast(self, obs: np.ndarray, steps: int) -> np.ndarray:
-        """(m, obs_len, 2) positions -> (m, steps, 2) mean of n_samples forecasts."""
+        """(m, obs_len, 2) positions -> (m, steps, 2) mean of n_samples forecasts.
+
+        The encoder runs once per entity, the decoder on k x m rows (sample-major); "global"
+        noise mixing: all entities of a sample share one noise vector, as in one SGAN scene.
+        """
         m, k = obs.shape[0], self.n_samples
-        old = torch.get_num_threads()
-        if self.num_threads is not None and old != self.num_threads:
-            torch.set_num_threads(self.num_threads)
-        try:
-            with torch.inference_mode():
-                t = torch.as_tensor(obs.transpose(1, 0, 2), dtype=torch.float32)  # (T, m, 2)
-                rel = torch.zeros_like(t)
-                rel[1:] = t[1:] - t[:-1]
-                # encoder once per entity, decoder on k x m rows (sample-major); "global" noise
-                # mixing: all entities of a sample share one noise vector, as in one SGAN scene
-                pred = self.generator(rel, samples=k, pred_len=steps, generator=self._torch_gen)
-                mean_rel = pred.view(steps, k, m, 2).mean(dim=1)
-                pos = torch.cumsum(mean_rel, dim=0) + t[-1].unsqueeze(0)
-                return pos.transpose(0, 1).numpy().astype(float)
-        finally:
-            if self.num_threads is not None and old != self.num_threads:
-                torch.set_num_threads(old)
+        t = np.ascontiguousarray(obs.transpose(1, 0, 2), dtype=np.float32)  # (T, m, 2)
+        rel = np.zeros_like(t)
+        rel[1:] = t[1:] - t[:-1]
+        with self._threads:
+            if self._numpy is None:  # the module, as it was before the numpy path
+                with torch.inference_mode():
+                    tt = torch.from_numpy(t)
+                    pred_t = self.generator(torch.from_numpy(rel), samples=k, pred_len=steps,
+                                            generator=self._torch_gen)
+                    mean_t = pred_t.view(steps, k, m, 2).mean(dim=1)
+                    pos_t = torch.cumsum(mean_t, dim=0) + tt[-1].unsqueeze(0)
+                    return pos_t.transpose(0, 1).numpy().astype(float)
+            pred = self._numpy(rel, samples=k, pred_len=steps, generator=self._torch_gen)
+        mean_rel = pred.reshape(steps, k, m, 2).mean(axis=1)
+        pos = np.cumsum(mean_rel, axis=0) + t[-1][None]
+        return pos.transpose(1, 0, 2).astype(float)
 
 
 def fill_leading(h: np.ndarray, *, pad: str = "cv", span: int = 1) -> np.ndarray:
