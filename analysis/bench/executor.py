@@ -54,6 +54,39 @@ PLUGIN_NAME = "crowdnav-shipped-files"
 # --------------------------------------------------------------------------- local
 
 
+LOCAL_WORKER_CONFIG: dict[str, Any] = {
+    # Dask's statistical profiler samples every worker thread's stack every 10 ms; an episode
+    # is a tight Python loop, and the sampling cost it 20-25 % of its speed (measured:
+    # docs/scale-out.md). A benchmark job needs no task profile.
+    "distributed.worker.profile.enabled": False,
+    # The nanny's default environment also sets MALLOC_TRIM_THRESHOLD_=65536, which turns off
+    # glibc's adaptive mmap threshold: every numpy array over 128 KiB is then a fresh mmap and
+    # page faults. Keep the thread limits (one thread per worker, as the forked pool's planners
+    # run), leave malloc alone.
+    "distributed.nanny.pre-spawn-environ": {
+        "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1},
+}
+"""Configuration of the workers of the local cluster ``--executor dask`` starts; for a cluster
+of your own, start its workers the same way (``docs/scale-out.md``)."""
+
+
+def one_thread_per_worker() -> None:
+    """Limit a forked worker's native thread pools (BLAS, OpenMP, torch) to one thread: the
+    setting Dask's nanny gives its workers (``OMP_NUM_THREADS=1``, ...), so that both executors
+    run the same code the same way, and ``workers`` processes never oversubscribe as many
+    cores."""
+    import os
+    import sys
+
+    from threadpoolctl import threadpool_limits
+
+    for var in LOCAL_WORKER_CONFIG["distributed.nanny.pre-spawn-environ"]:
+        os.environ[var] = "1"  # for libraries loaded later in the worker
+    threadpool_limits(1)  # the libraries already loaded (numpy's BLAS, OpenMP)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
 def run_local(todo: Sequence[Job], workers: int, *, run_one: RunOne, store: Store,
               bar: Any) -> None:
     """Run ``todo`` in this process (``workers == 1``) or in a pool of forked processes."""
@@ -67,7 +100,8 @@ def run_local(todo: Sequence[Job], workers: int, *, run_one: RunOne, store: Stor
     # fork keeps planners registered at run time (and the loaded modules) in the workers.
     methods = mp.get_all_start_methods()
     ctx = mp.get_context("fork" if "fork" in methods else None)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                               initializer=one_thread_per_worker)
     try:
         futures: list[Future[dict[str, Any]]] = [pool.submit(run_one, j) for j in todo]
         stored: set[Future[dict[str, Any]]] = set()
@@ -104,9 +138,13 @@ def connect(config: BenchConfig, stack: ExitStack) -> Any:
     from distributed import Client, LocalCluster
 
     if config.address is None:
-        cluster = stack.enter_context(LocalCluster(  # type: ignore[no-untyped-call]
-            n_workers=config.workers, threads_per_worker=1, processes=True,
-            dashboard_address=None, silence_logs=logging.ERROR))
+        import dask
+
+        # The workers inherit this configuration (the nanny sends it to each worker it starts).
+        with dask.config.set(LOCAL_WORKER_CONFIG):
+            cluster = stack.enter_context(LocalCluster(  # type: ignore[no-untyped-call]
+                n_workers=config.workers, threads_per_worker=1, processes=True,
+                dashboard_address=None, silence_logs=logging.ERROR))
         return stack.enter_context(Client(cluster))  # type: ignore[no-untyped-call]
     try:
         return stack.enter_context(

@@ -38,6 +38,29 @@ from planners.types import MODES, PERCEPTIONS, SCENES, TASKS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_grid_arguments(parser)
+    parser.add_argument("--out", default="out/bench", metavar="DIR",
+                        help="output directory (default out/bench)")
+    parser.add_argument("--executor", choices=EXECUTORS, default="local",
+                        help="local processes (default) or a Dask distributed cluster")
+    parser.add_argument("--address", default=None, metavar="URL",
+                        help="Dask scheduler to connect to (default: start a local cluster of "
+                             "--workers processes)")
+    parser.add_argument("--retries", type=int, default=2, metavar="N",
+                        help="retries of a job that raised, on the cluster (default 2)")
+    parser.add_argument("--data", choices=DATA_MODES, default="scatter",
+                        help="how cluster workers get data and checkpoints: scatter (sent once, "
+                             "default) or path (each worker reads its own paths)")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    sub = parser.add_subparsers(dest="bench_command", metavar="demo")
+    demo = sub.add_parser("demo", help="the short benchmark on the embedded synthetic scene",
+                          description="the short benchmark on the embedded synthetic scene")
+    add_demo_arguments(demo)
+
+
+def add_grid_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags that choose the grid (planners, trials, settings, workers, sweeps), also those
+    of ``crowdnav bench-executors``."""
     parser.add_argument("--planners", type=names, default=None,
                         help="comma-separated registry names (required without 'demo')")
     parser.add_argument(
@@ -60,30 +83,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="time limit = F x straight-line travel time (default 6)")
     parser.add_argument("--workers", type=positive_int, default=1, help="worker processes")
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
-    parser.add_argument("--out", default="out/bench", metavar="DIR",
-                        help="output directory (default out/bench)")
     parser.add_argument("--dataset-root", default=None, metavar="PATH",
                         help="ETH/UCY root (default: $CROWDNAV_DATASET_ROOT or ../shared)")
-    parser.add_argument("--executor", choices=EXECUTORS, default="local",
-                        help="local processes (default) or a Dask distributed cluster")
-    parser.add_argument("--address", default=None, metavar="URL",
-                        help="Dask scheduler to connect to (default: start a local cluster of "
-                             "--workers processes)")
-    parser.add_argument("--retries", type=int, default=2, metavar="N",
-                        help="retries of a job that raised, on the cluster (default 2)")
-    parser.add_argument("--data", choices=DATA_MODES, default="scatter",
-                        help="how cluster workers get data and checkpoints: scatter (sent once, "
-                             "default) or path (each worker reads its own paths)")
     parser.add_argument("--sweep", type=sweep_arg, action="append", default=[],
                         metavar="KEY=V1,V2,...",
                         help="planner config values to run in every combination; KEY is a "
                              "config field (horizon) or planner.field (edge-mpc.edge_offset_m); "
                              "repeatable")
-    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
-    sub = parser.add_subparsers(dest="bench_command", metavar="demo")
-    demo = sub.add_parser("demo", help="the short benchmark on the embedded synthetic scene",
-                          description="the short benchmark on the embedded synthetic scene")
-    add_demo_arguments(demo)
 
 
 def add_demo_arguments(parser: argparse.ArgumentParser) -> None:
