@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "audit": "audit log tools (crowdnav audit verify)",
     "loadtest": "benchmark: concurrent rating submissions to a real uvicorn",
     "bench-telemetry": "benchmark: robot telemetry batches ingested per second (real uvicorn)",
+    "bench-executors": "benchmark: one grid on local processes vs a local Dask cluster",
     "agent": "the onboard planner agent (crowdnav agent --robot sim --port 8100)",
     "report": "HTML reports: report bench DIR, report study --db URL --study ID",
     "simjob": "the study app's matching-simulation worker (simjob run JOB_ID)",
