@@ -15,6 +15,7 @@ from types import ModuleType
 TRAINERS: dict[str, str] = {
     "predictor": "crowdnav.commands.train_predictor",
     "rl": "crowdnav.commands.train_rl",
+    "conv": "crowdnav.commands.train_conv",
 }
 
 

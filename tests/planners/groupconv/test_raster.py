@@ -1,0 +1,110 @@
+"""Rasteriser: hand-made images, the round trip polygon -> image -> polygon, IoU."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from matplotlib.path import Path
+
+from planners.geometry.egg import egg_boundary
+from planners.geometry.hull import group_hull_spaces
+from planners.groupconv.predictor import largest_blobs
+from planners.groupconv.raster import Grid, iou, polygons_from_images, rasterise
+
+SMALL = Grid(8, 0.1)  # pixel centres at -0.35, -0.25, ..., 0.35 m
+
+
+def _rect(x0: float, x1: float, y0: float, y1: float) -> np.ndarray:
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]])
+
+
+def test_pixels_of_a_rectangle_by_hand():
+    # x in [0, 0.3] holds the centres 0.05, 0.15, 0.25 (columns 4, 5, 6); y in [-0.3, -0.1]
+    # holds -0.25, -0.15 (rows 1, 2): rows follow +y, columns +x
+    img = rasterise(_rect(0.0, 0.3, -0.3, -0.1)[None], np.zeros(2), SMALL)[0]
+    expected = np.zeros((8, 8), dtype=bool)
+    expected[1:3, 4:7] = True
+    np.testing.assert_array_equal(img, expected)
+    # the same rectangle moved by the grid centre gives the same image
+    moved = rasterise(_rect(5.0, 5.3, 1.7, 1.9)[None], np.array([[5.0, 2.0]]), SMALL)[0]
+    np.testing.assert_array_equal(moved, expected)
+
+
+def test_a_triangle_fills_the_pixels_whose_centre_is_inside():
+    tri = np.array([[-0.4, -0.4], [0.42, -0.4], [-0.4, 0.42]])  # below x + y = 0.02
+    img = rasterise(tri[None], np.zeros(2), SMALL)[0]
+    c = SMALL.offsets_m()
+    expected = (c[None, :] + c[:, None]) < 0.02  # [row (y), col (x)]
+    np.testing.assert_array_equal(img, expected)
+
+
+def test_shapes_and_padding():
+    polys = np.repeat(_rect(-1, 1, -0.5, 0.5)[None, None], 6, axis=0).repeat(3, axis=1)
+    padded = np.concatenate([polys, polys[..., -1:, :]], axis=-2)  # a repeated last vertex
+    g = Grid()
+    a = rasterise(polys, np.zeros((6, 1, 2)), g)
+    assert a.shape == (6, 3, 64, 64) and a.dtype == bool
+    np.testing.assert_array_equal(a, rasterise(padded, np.zeros((6, 1, 2)), g))
+    assert a[0, 0].sum() == 20 * 10  # 2 m x 1 m at 0.1 m/px
+    out, ok = polygons_from_images(a.reshape(-1, 64, 64), np.zeros((18, 2)), g)
+    assert out.ndim == 3 and out.shape[0] == 18 and out.shape[2] == 2 and ok.all()
+
+
+def test_empty_image_is_flagged():
+    img = np.zeros((2, 64, 64), dtype=bool)
+    img[1, 30:34, 30:34] = True
+    polys, ok = polygons_from_images(img, np.array([[1.0, 2.0], [0.0, 0.0]]), Grid())
+    assert ok.tolist() == [False, True]
+    np.testing.assert_allclose(polys[0], np.tile([1.0, 2.0], (polys.shape[1], 1)))
+    # the 4 x 4 block spans pixel edges -0.2 .. 0.2 m: its hull is that square
+    np.testing.assert_allclose(polys[1].min(axis=0), [-0.2, -0.2], atol=1e-12)
+    np.testing.assert_allclose(polys[1].max(axis=0), [0.2, 0.2], atol=1e-12)
+
+
+def test_iou_by_hand_and_against_matplotlib():
+    a = _rect(0, 1, 0, 1)[None]
+    b = _rect(0.5, 1.5, 0, 1)[None]
+    assert abs(iou(a, b)[0] - 1 / 3) < 0.01  # overlap 0.5, union 1.5
+    assert iou(a, a)[0] == 1.0
+    assert iou(a, _rect(3, 4, 3, 4)[None])[0] == 0.0
+    # a triangle against a square, checked with matplotlib's point-in-polygon on a fine grid
+    tri = np.array([[0.0, 0.0], [1.2, 0.1], [0.3, 0.9]])[None]
+    xs = np.linspace(-0.1, 1.3, 701)
+    pts = np.stack(np.meshgrid(xs, xs), -1).reshape(-1, 2)
+    ia, ib = Path(tri[0]).contains_points(pts), Path(a[0]).contains_points(pts)
+    assert abs(iou(tri, a)[0] - (ia & ib).sum() / (ia | ib).sum()) < 0.01
+
+
+def test_largest_blob_is_kept_per_image():
+    img = np.zeros((3, 8, 8), dtype=bool)
+    img[0, 0, 0] = True
+    img[0, 3:5, 2:6] = True  # 8 pixels beat the single one
+    img[2, 7, 7] = True
+    img[2, 0:2, 0] = True
+    img[2, 0, 2] = True  # not 4-connected to the pair
+    kept = largest_blobs(img)
+    assert kept.sum(axis=(1, 2)).tolist() == [8, 0, 2]
+    assert not kept[0, 0, 0] and not kept[2, 7, 7] and kept[2, 1, 0]
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    n=st.integers(1, 4),
+    seed=st.integers(0, 2**32 - 1),
+    speed=st.floats(0.0, 1.8),
+    size_const=st.sampled_from([0.25, 0.35]),
+)
+def test_round_trip_keeps_iou_above_0_9(n, seed, speed, size_const):
+    """A group's hull space (the ``hull`` representation's: convex hull of the members'
+    eggs) survives polygon -> 0.1 m image -> polygon with IoU >= 0.9."""
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-1.2, 1.2, (n, 2))
+    heading = rng.uniform(0, 2 * np.pi)
+    vel = speed * np.array([np.cos(heading), np.sin(heading)]) + rng.normal(0, 0.1, (n, 2))
+    hull = group_hull_spaces([egg_boundary(pos, vel, 20, size_const).reshape(-1, 2)])
+    centre = pos.mean(axis=0)[None] + rng.uniform(-0.05, 0.05, (1, 2))  # off the pixel grid
+    grid = Grid()
+    back, ok = polygons_from_images(rasterise(hull, centre, grid), centre, grid)
+    assert ok.all()
+    assert iou(hull, back)[0] >= 0.9
