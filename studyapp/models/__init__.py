@@ -35,6 +35,7 @@ from studyapp.models.audit import (
 )
 from studyapp.models.common import (
     AGE_BANDS,
+    KEY_PATTERN,
     MAX_CONDITIONS,
     MAX_SCENARIOS,
     MAX_TRIALS_PER_SESSION,
@@ -128,6 +129,7 @@ __all__ = [
     "GroupMember",
     "GroupPublic",
     "ItemKey",
+    "KEY_PATTERN",
     "LoginAttempt",
     "LoginSession",
     "LoginSessionPublic",

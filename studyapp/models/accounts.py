@@ -10,7 +10,8 @@ from studyapp.models.common import Role, _time_field
 
 # --------------------------------------------------------------------------- experimenter
 class ExperimenterBase(SQLModel):
-    username: str = Field(min_length=2, max_length=64, regex=r"^[A-Za-z0-9_.@-]+$")
+    username: str = Field(min_length=2, max_length=64,
+                          schema_extra={"pattern": r"^[A-Za-z0-9_.@-]+$"})
     role: Role = Role.experimenter
 
 

@@ -5,9 +5,7 @@ import re
 from enum import StrEnum
 from typing import Annotated, Any
 
-from pydantic import (
-    AfterValidator,
-)
+from pydantic import AfterValidator, WithJsonSchema
 from sqlalchemy import DateTime
 from sqlalchemy.types import TypeDecorator
 from sqlmodel import Field
@@ -19,7 +17,9 @@ AGE_BANDS: tuple[str, ...] = ("18-24", "25-34", "35-44", "45-54", "55-64", "65+"
 MAX_CONDITIONS = 8
 MAX_SCENARIOS = 8
 MAX_TRIALS_PER_SESSION = 200
-_KEY_RE = re.compile(r"^[a-z][a-z0-9_]{0,31}$")
+#: a rating item's or demographic question's key (declared in the OpenAPI as ``pattern``)
+KEY_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
+_KEY_RE = re.compile(KEY_PATTERN)
 
 
 def check_key(v: str) -> str:
@@ -29,7 +29,8 @@ def check_key(v: str) -> str:
     return v
 
 
-ItemKey = Annotated[str, AfterValidator(check_key)]
+ItemKey = Annotated[str, AfterValidator(check_key),
+                    WithJsonSchema({"type": "string", "pattern": KEY_PATTERN, "maxLength": 32})]
 
 
 # --------------------------------------------------------------------------- time helpers

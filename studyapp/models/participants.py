@@ -2,14 +2,21 @@
 
 import datetime as dt
 from enum import StrEnum
+from typing import Annotated, Any, Literal
 
-from pydantic import (
-    field_validator,
-)
+from pydantic import Field as PydField
+from pydantic import field_validator
 from sqlalchemy import JSON, Column
 from sqlmodel import Field, SQLModel
 
-from studyapp.models.common import AGE_BANDS, SCALE_MAX, SCALE_MIN, _time_field
+from studyapp.models.common import (
+    AGE_BANDS,
+    KEY_PATTERN,
+    SCALE_MAX,
+    SCALE_MIN,
+    ItemKey,
+    _time_field,
+)
 
 
 # --------------------------------------------------------------------------- participant
@@ -25,6 +32,14 @@ class ParticipantBase(SQLModel):
         return v
 
 
+def _answers_schema(schema: dict[str, Any]) -> None:
+    """Demographic answers in the OpenAPI: keys by ``propertyNames`` (every key must match,
+    unlike ``patternProperties``), answers up to 64 characters."""
+    schema.pop("patternProperties", None)
+    schema["propertyNames"] = {"type": "string", "pattern": KEY_PATTERN, "maxLength": 32}
+    schema["additionalProperties"] = {"type": "string", "maxLength": 64}
+
+
 class ParticipantCreate(ParticipantBase):
     """``demographics`` answers the study's demographic items (key -> one of its choices;
     a key left out is unanswered); ``age_band`` / ``robot_familiarity`` are the same answers
@@ -32,11 +47,15 @@ class ParticipantCreate(ParticipantBase):
 
     study_id: int
     consent_version: str = Field(min_length=1, max_length=64)
-    consent_given: bool
-    code: str | None = Field(default=None, min_length=2, max_length=16, regex=r"^[A-Z0-9-]+$")
-    demographics: dict[str, str] = Field(default_factory=dict, max_length=16)
+    consent_given: Literal[True] = Field(
+        description="must be true: nobody takes part without consent (422 otherwise)")
+    code: str | None = Field(default=None, min_length=2, max_length=16,
+                             schema_extra={"pattern": r"^[A-Z0-9-]+$"})
+    demographics: dict[ItemKey, Annotated[str, PydField(max_length=64)]] = Field(
+        default_factory=dict, max_length=16,
+        schema_extra={"json_schema_extra": _answers_schema})
     registration_key: str | None = Field(default=None, min_length=8, max_length=64,
-                                         regex=r"^[A-Za-z0-9_-]+$",
+                                         schema_extra={"pattern": r"^[A-Za-z0-9_-]+$"},
                                          description="a resent registration with the same "
                                          "key adds no participant (409)")
 

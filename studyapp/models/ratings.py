@@ -8,18 +8,19 @@ from pydantic import (
 from sqlalchemy import UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-from studyapp.models.common import SCALE_MAX, SCALE_MIN, _time_field
+from studyapp.models.common import KEY_PATTERN, SCALE_MAX, SCALE_MIN, _time_field
 
 
 # --------------------------------------------------------------------------- rating
 class RatingBase(SQLModel):
     block_id: int
-    item: str = Field(min_length=1, max_length=32)
+    item: str = Field(min_length=1, max_length=32, schema_extra={"pattern": KEY_PATTERN})
     value: StrictInt = Field(ge=SCALE_MIN, le=SCALE_MAX)
 
 
 class RatingCreate(RatingBase):
-    client_submission_id: str = Field(min_length=8, max_length=64, regex=r"^[A-Za-z0-9_.:/-]+$")
+    client_submission_id: str = Field(min_length=8, max_length=64,
+                                      schema_extra={"pattern": r"^[A-Za-z0-9_.:/-]+$"})
 
 
 class BlockRatingsCreate(SQLModel):
@@ -30,7 +31,8 @@ class BlockRatingsCreate(SQLModel):
     """
 
     values: dict[str, StrictInt] = Field(max_length=32)
-    client_submission_id: str = Field(min_length=8, max_length=47, regex=r"^[A-Za-z0-9_.-]+$")
+    client_submission_id: str = Field(min_length=8, max_length=47,
+                                      schema_extra={"pattern": r"^[A-Za-z0-9_.-]+$"})
 
 
 class Rating(SQLModel, table=True):

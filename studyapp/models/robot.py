@@ -20,7 +20,7 @@ from pydantic import Field as PydField
 from sqlalchemy import Column, Index, LargeBinary, Text, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-from studyapp.models.common import _time_field
+from studyapp.models.common import TrialOutcome, _time_field
 
 
 class RunState(StrEnum):
@@ -191,7 +191,7 @@ class TrialMetrics(SQLModel):
 
 
 class OutcomeCorrection(SQLModel):
-    outcome: str = Field(min_length=1, max_length=32)
+    outcome: TrialOutcome
     reason: str = Field(min_length=1, max_length=2000)
 
 

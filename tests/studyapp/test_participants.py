@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from pydantic import ValidationError
 from fastapi.testclient import TestClient
 from sqlmodel import select
 
@@ -56,10 +57,14 @@ def test_withdrawal(seeded: Seeded, database: Database, mode: WithdrawMode) -> N
 def test_register_requires_consent_and_stores_only_token_hash(
     seeded: Seeded, database: Database
 ) -> None:
+    with pytest.raises(ValidationError, match="consent_given"):  # the model (and OpenAPI)
+        ParticipantCreate(study_id=seeded.study.id, consent_version="v1", consent_given=False)
     with database.write() as s:
-        with pytest.raises(Invalid) as err:
-            participants.register_participant(session=s, actor=ACTOR, data=ParticipantCreate(
-                study_id=seeded.study.id, consent_version="v1", consent_given=False))
+        with pytest.raises(Invalid) as err:  # the service's own check, for unvalidated input
+            participants.register_participant(session=s, actor=ACTOR, data=ParticipantCreate
+                                              .model_construct(study_id=seeded.study.id,
+                                                               consent_version="v1",
+                                                               consent_given=False))
         assert err.value.field == "consent_given"
         p, token = participants.register_participant(session=s, actor=ACTOR, data=ParticipantCreate(
             study_id=seeded.study.id, consent_version="v2", consent_given=True))
