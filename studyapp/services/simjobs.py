@@ -30,10 +30,8 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Iterator
-from contextlib import contextmanager, suppress
+from contextlib import suppress
 from pathlib import Path
-from types import FrameType
 from typing import TYPE_CHECKING, Any
 
 from sqlmodel import Session, col, select
@@ -313,22 +311,6 @@ def recover(*, database: Database, workers: Workers) -> list[tuple[int, str]]:
 
 
 # --------------------------------------------------------------------------- the worker
-class _Stop(BaseException):
-    """SIGTERM in the worker: stop where it is (raised in the main thread)."""
-
-
-@contextmanager
-def _sigterm_stops() -> Iterator[None]:
-    def handler(_signum: int, _frame: FrameType | None) -> None:
-        raise _Stop
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-
-
 class _Beat(threading.Thread):
     """The worker's progress thread: counts stored runs, writes progress and heartbeat, and
     turns a cancel flag set in the database into SIGTERM to its own process."""
@@ -378,6 +360,7 @@ def run_worker(*, database: Database, job_id: int) -> int:
     """The worker's body (``crowdnav simjob run JOB_ID``): take the job, run it, record how
     it ended. Returns the exit status (0 also for a cancelled job, 1 for a failed one)."""
     from analysis.matching import MatchingError, collect, run_matching
+    from crowdnav.platform import sigterm_as_interrupt
 
     with database.write() as s:
         job = s.get(SimJob, job_id)
@@ -403,7 +386,7 @@ def run_worker(*, database: Database, job_id: int) -> int:
         job.heartbeat_at = utcnow()
         job.message = f"running (worker {os.getpid()}, start {job.attempts})"
         s.commit()
-    with _sigterm_stops():
+    with sigterm_as_interrupt():  # SIGTERM: KeyboardInterrupt in this (main) thread
         beat = _Beat(database, job_id, config)
         beat.beat()
         beat.start()
@@ -417,7 +400,7 @@ def run_worker(*, database: Database, job_id: int) -> int:
             message = (f"done: {result.n_run} runs now, {result.n_skipped} stored before"
                        + ("; benchmark on the synthetic scene (no ETH/UCY data)"
                           if config.synthetic and config.bench_per_scenario else ""))
-        except _Stop:
+        except KeyboardInterrupt:
             status = SimJobStatus.queued  # cancelled or stopped with the app: decided below
         except Exception as exc:  # recorded as the job's failure
             status, error = SimJobStatus.failed, f"{type(exc).__name__}: {exc}"

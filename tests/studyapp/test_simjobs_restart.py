@@ -101,3 +101,35 @@ def test_restart_resumes_a_lost_job_and_fails_one_it_cannot(tmp_path: Path) -> N
             if pid is not None and svc.pid_alive(pid):
                 os.kill(pid, signal.SIGKILL)
         database.dispose()
+
+
+def test_clean_shutdown_requeues_and_the_next_start_resumes(tmp_path: Path) -> None:
+    """A clean stop of the app stops its workers without cancelling: the job goes back to
+    ``queued`` and the next app start resumes it to the end."""
+    from studyapp.main import create_app
+    from tests.factories import make_settings
+    from tests.servers import serve
+
+    db = migrate_file(tmp_path / "study.sqlite")
+    settings = make_settings(db)
+    first = create_app(settings)
+    database: Database = first.state.database
+    protocol = paper_protocol(seed=9).model_copy(update={"conditions": ["straight"]})
+    with database.write() as s:
+        make_experimenter(s)
+        sid = make_study(s, protocol=protocol).id
+    with serve(first) as url, _client(url) as c:
+        job = c.post(f"/api/studies/{sid}/simjobs", json=JOB).json()["id"]
+        assert wait_for(lambda: _row(database, job).done >= 2, timeout_s=60, every_s=0.3)
+        pid = _row(database, job).pid
+    # the server stopped cleanly: its worker stopped, the job waits for the next start
+    assert pid is not None and not svc.pid_alive(pid)
+    stopped = _row(database, job)
+    assert stopped.status.value == "queued" and "resumes" in stopped.message
+    assert 2 <= stopped.done < stopped.total == 12 + 2
+    second = create_app(settings)
+    with serve(second) as url, _client(url) as c:
+        assert wait_for(lambda: c.get(f"/api/studies/{sid}/simjobs/{job}").json()["status"]
+                        == "done", timeout_s=90, every_s=0.3)
+        done = c.get(f"/api/studies/{sid}/simjobs/{job}").json()
+    assert done["done"] == done["total"] == 14 and done["attempts"] == 2
