@@ -37,7 +37,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -51,10 +51,11 @@ from analysis.bench.store import consolidate, done_keys, write_part
 from analysis.errors import AnalysisError
 
 __all__ = [
-    "BENCH_DIR", "FIELD_DIR", "PARTS", "SUMMARY_COLUMNS", "SUMMARY_FILE", "FieldRun",
-    "FieldUnit", "MatchingConfig", "MatchingError", "MatchingResult", "bench_config",
-    "field_units", "load_summary", "progress_counts", "run_field_unit", "run_matching",
-    "summary_frame",
+    "BENCH_DIR", "COMPARISON_COLUMNS", "FIELD_DIR", "PARTS", "SUMMARY_COLUMNS", "SUMMARY_FILE",
+    "FieldRun", "FieldUnit", "MatchingConfig", "MatchingError", "MatchingResult",
+    "bench_config", "collect", "field_units", "field_vs_simulation", "load_summary",
+    "progress_counts", "run_field_unit", "run_matching", "study_names", "summary_frame",
+    "write_matching_summary",
 ]
 
 FIELD_DIR = "field"
@@ -378,7 +379,7 @@ def run_matching(
         write_summary(bench_df, bc.out_dir)
         n_run += result.n_run
         n_skipped += result.n_skipped
-    summary = write_matching_summary(field_df, bench_df, out)
+    summary = write_matching_summary(field_df, bench_df, out, study_names(config))
     return MatchingResult(config, field_df, bench_df, summary, n_run, n_skipped)
 
 
@@ -391,7 +392,7 @@ def collect(config: MatchingConfig) -> pd.DataFrame:
     if bc is not None:
         keys = sorted({j.key for j in plan_jobs(bc)[0]} & done_keys(bc.out_dir))
         bench_df = consolidate(bc.out_dir, keys) if keys else pd.DataFrame()
-    return write_matching_summary(field_df, bench_df, config.out_dir)
+    return write_matching_summary(field_df, bench_df, config.out_dir, study_names(config))
 
 
 # --------------------------------------------------------------------------- summary
@@ -419,21 +420,32 @@ _BENCH_COLS: dict[str, Any] = {"MinD_m": "min_ped_dist_all_m", "PL_m": "path_len
                                "_ms": 1e3}
 
 
-def summary_frame(field_df: pd.DataFrame, bench_df: pd.DataFrame) -> pd.DataFrame:
+def summary_frame(field_df: pd.DataFrame, bench_df: pd.DataFrame,
+                  aliases: Mapping[str, str] | None = None) -> pd.DataFrame:
     """One row per part x planner x scenario (columns :data:`SUMMARY_COLUMNS`, see the module
     docstring). ``field_df``: :class:`FieldRun` rows; ``bench_df``: benchmark rows (the
-    benchmark's ``task`` is the scenario; the planner is the registered one)."""
+    benchmark's ``task`` is the scenario; its planner, the registered one, is ``runs_as``
+    and ``aliases`` maps it back to the study's name)."""
     rows: list[dict[str, Any]] = []
     if not field_df.empty:
         rows.extend(_rows(field_df, PARTS[0], "scenario", _FIELD_COLS, "runs_as"))
     if not bench_df.empty:
-        rows.extend(_rows(bench_df, PARTS[1], "task", _BENCH_COLS, "planner"))
+        for r in _rows(bench_df, PARTS[1], "task", _BENCH_COLS, "planner"):
+            rows.append(r | {"planner": (aliases or {}).get(r["runs_as"], r["runs_as"])})
     return pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
 
 
-def write_matching_summary(field_df: pd.DataFrame, bench_df: pd.DataFrame,
-                           out: Path) -> pd.DataFrame:
-    summary = summary_frame(field_df, bench_df)
+def study_names(config: MatchingConfig) -> dict[str, str]:
+    """Registered planner -> the study's name for it (a stand-in -> the planner it stands
+    in for)."""
+    from planners.agent.planning import registered_name
+
+    return {registered_name(p)[0]: p for p in config.planners}
+
+
+def write_matching_summary(field_df: pd.DataFrame, bench_df: pd.DataFrame, out: Path,
+                           aliases: Mapping[str, str] | None = None) -> pd.DataFrame:
+    summary = summary_frame(field_df, bench_df, aliases)
     summary.to_csv(out / SUMMARY_FILE, index=False)
     return summary
 

@@ -92,7 +92,7 @@ def test_summary_by_hand() -> None:
         "collision": [False, True], "timeout": [False, False],
         "min_ped_dist_all_m": [0.5, 0.1], "path_length_m": [10.0, 3.0],
         "nav_time_s": [8.0, 2.0], "planner_time_mean_s": [0.002, 0.004]})
-    s = summary_frame(field, bench).set_index(["part", "scenario"])
+    s = summary_frame(field, bench, {"a": "study-a"}).set_index(["part", "scenario"])
     cross = s.loc[(PARTS[0], "cross")]
     assert cross["n"] == 3 and cross["SR"] == pytest.approx(1 / 3)
     assert cross["collisions"] == 1 and cross["timeouts"] == 1
@@ -101,6 +101,7 @@ def test_summary_by_hand() -> None:
     flow = s.loc[(PARTS[0], "flow")]
     assert flow["SR"] == 1.0 and math.isnan(flow["MinD_m"])  # nobody tracked
     b = s.loc[(PARTS[1], "flow")]
+    assert (b["planner"], b["runs_as"]) == ("study-a", "a")  # the study's name, what ran
     assert b["n"] == 2 and b["SR"] == 0.5 and b["collisions"] == 1
     assert b["MinD_m"] == pytest.approx(0.3) and b["PL_m"] == pytest.approx(6.5)
     assert b["duration_s"] == pytest.approx(5.0) and b["step_ms"] == pytest.approx(3.0)
