@@ -4,7 +4,9 @@ A real uvicorn server on 127.0.0.1 (free port, its own migrated SQLite file) run
 the experimenter logs in, creates the paper's study, registers 6 participants, starts the
 session (3 groups of 2), marks the 12 trials; the 6 participants rate all 4 blocks from 6
 phone-sized browser contexts (one of them offline for a while: its submission is queued,
-not "saved", until it is back online); the console then shows the study complete.
+not "saved", until it is back online); the console then shows the study complete, and the
+study's bundle of this run is downloaded and checked: participants (demographics, consent
+version and time), trials (Start/End times, outcomes), ratings as entered, the balanced order.
 Screenshots of each stage go to ``test-artifacts/browser/``.
 
 Skipped when /usr/bin/chromium or Playwright is missing; with ``CROWDNAV_REQUIRE_BROWSER=1``
@@ -13,10 +15,14 @@ Skipped when /usr/bin/chromium or Playwright is missing; with ``CROWDNAV_REQUIRE
 
 from __future__ import annotations
 
+import io
+import json
 import time
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
+import pandas as pd
 import pytest
 
 from tests.browser import CHROMIUM, CHROMIUM_ARGS, require_browser
@@ -25,6 +31,7 @@ ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "browser"
 PHONE = {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 2,
          "is_mobile": True, "has_touch": True}
 DESKTOP = {"viewport": {"width": 1280, "height": 900}}
+AGE_ANSWERS = ("18-24", "35-44", "65+")  # participants 0, 2, 4 answer the age band
 
 pytestmark = pytest.mark.browser
 
@@ -94,17 +101,23 @@ def test_paper_study_in_the_browser(served, browser):
     page.wait_for_url(f"{base}/console/studies/*")
     study_url = page.url
 
-    # ---- register 6 participants with consent; each shows its link and QR once
-    links = []
+    # ---- register 6 participants with consent (half answer the age band); each shows its
+    # link and QR once
+    links, codes, ages = [], [], {}
     for i in range(6):
         page.goto(study_url)
         page.check("#consent_given")
+        if i % 2 == 0:
+            page.select_option("#demo_age_band", AGE_ANSWERS[i // 2])
         page.click("#register-form button[type=submit]")
         page.wait_for_selector("#rating-qr svg")
         links.append(page.get_attribute("#rating-link", "href"))
+        codes.append(page.inner_text("#participant-code").strip())
+        if i % 2 == 0:
+            ages[codes[-1]] = AGE_ANSWERS[i // 2]
         if i == 0:
             _shot(page, "03-participant-qr")
-    assert len(set(links)) == 6
+    assert len(set(links)) == 6 and len(set(codes)) == 6
 
     # ---- start the session: the default selection forms 3 groups of 2
     page.goto(study_url)
@@ -193,11 +206,62 @@ def test_paper_study_in_the_browser(served, browser):
     assert page.inner_text("#study-status") == "study complete"
     _shot(page, "10-study-complete")
 
-    # the server stored every rating exactly once
-    csv = page.request.get(study_url.replace("/console/studies/", "/api/studies/")
-                           + "/export/ratings.csv").text()
-    rows = [ln for ln in csv.splitlines()[1:] if ln.strip()]
-    assert len(rows) == 6 * 4 * 2
+    # ---- the exports of this run, downloaded with the experimenter's login
+    entered: dict[tuple[str, int, str], int] = {}
+    for i, code in enumerate(codes):
+        for order in range(4):
+            nat, com = {(0, 0): (6, 5), (1, 0): (3, 4)}.get(
+                (i, order), (1 + (i + order) % 7, 7 - i))
+            entered[(code, order, "naturalness")] = nat
+            entered[(code, order, "comfort")] = com
+    bundle = page.request.get(study_url.replace("/console/studies/", "/api/studies/")
+                              + "/bundle.zip")
+    assert bundle.ok and bundle.headers["content-type"] == "application/zip"
+    _check_exports(zipfile.ZipFile(io.BytesIO(bundle.body())), codes=codes, ages=ages,
+                   outcomes=outcomes, entered=entered)
     for ctx, _p in phones:
         ctx.close()
     desk.close()
+
+
+def _check_exports(z: zipfile.ZipFile, *, codes: list[str], ages: dict[str, str],
+                   outcomes: dict[int, str], entered: dict[tuple[str, int, str], int]) -> None:
+    """The bundle holds what the browser did: participants (demographics, consent), the
+    trials with Start/End times and outcomes, the ratings as entered, a balanced order."""
+    from studyapp import exports
+
+    def table(name: exports.TableName) -> pd.DataFrame:
+        csv = exports.read_table(z.read(f"{name}.csv"), table=name, fmt="csv")
+        parquet = exports.read_table(z.read(f"{name}.parquet"), table=name, fmt="parquet")
+        pd.testing.assert_frame_equal(csv, parquet)
+        return csv
+
+    people = table("participants").set_index("participant_code")
+    assert sorted(people.index) == sorted(codes)
+    assert (people["consent_version"] == "v1").all() and people["consented_at"].notna().all()
+    assert people["group_label"].value_counts().to_dict() == {"A": 2, "B": 2, "C": 2}
+    for code in codes:
+        answers = json.loads(people.loc[code, "demographics"])
+        assert answers == ({"age_band": ages[code]} if code in ages else {}), code
+
+    trials = table("trials").sort_values("seq")
+    assert len(trials) == 12 and (trials["status"] == "completed").all()
+    assert trials["started_at"].notna().all() and trials["ended_at"].notna().all()
+    assert (trials["ended_at"] >= trials["started_at"]).all()
+    assert list(trials["outcome"]) == [outcomes.get(n, "reached_goal") for n in range(1, 13)]
+    assert list(trials["notes"]) == [f"trial {n} ok" for n in range(1, 13)]
+    assert (trials["attempts"] == 1).all() and (trials["block_trials_completed"] == 1).all()
+
+    ratings = table("ratings")
+    stored = {(r.participant_code, int(r.block_order), r.item): int(r.value)
+              for r in ratings.itertuples(index=False)}
+    assert stored == entered  # every rating once, as the browser entered it
+
+    # the run sheet's order, balanced in one session: each planner first in one scenario,
+    # the two scenarios in opposite planner order
+    blocks = trials.drop_duplicates("block_order").sort_values("block_order")
+    order = {s: list(g["condition"]) for s, g in blocks.groupby("scenario", sort=False)}
+    assert set(order) == {"cross", "flow"}
+    assert order["cross"] == order["flow"][::-1]
+    assert sorted(o[0] for o in order.values()) == ["crowdattn-rl", "edge-mpc"]
+    assert json.loads(z.read("audit_verification.json"))["ok"] is True
