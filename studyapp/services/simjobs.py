@@ -397,8 +397,9 @@ def run_worker(*, database: Database, job_id: int) -> int:
 
             result = run_matching(config, on_phase=on_phase,
                                   log=lambda m: print(f"simjob {job_id}: {m}", flush=True))
+            why = "as asked" if config.bench_source == "synthetic" else "no ETH/UCY data"
             message = (f"done: {result.n_run} runs now, {result.n_skipped} stored before"
-                       + ("; benchmark on the synthetic scene (no ETH/UCY data)"
+                       + (f"; benchmark on the synthetic scene ({why})"
                           if config.synthetic and config.bench_per_scenario else ""))
         except KeyboardInterrupt:
             status = SimJobStatus.queued  # cancelled or stopped with the app: decided below
