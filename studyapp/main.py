@@ -34,6 +34,7 @@ from studyapp.api.routes import (
     auth,
     experimenters,
     exports,
+    members,
     participants,
     ratings,
     robot,
@@ -161,7 +162,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     member_check = [Depends(study_access)]
     for module in (auth, experimenters, audit):
         app.include_router(module.router)
-    for module in (studies, participants, sessions, trials, ratings, exports, robot, simjobs):
+    for module in (studies, members, participants, sessions, trials, ratings, exports, robot,
+                   simjobs):
         app.include_router(module.router, dependencies=member_check)
     app.include_router(web.router, dependencies=member_check)
     web.mount_static(app)

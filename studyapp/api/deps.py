@@ -15,7 +15,8 @@
   in :func:`studyapp.main.create_app`: the study behind the id a route names (path, query or
   JSON body ``study_id``) must be one the user is a member of (404 otherwise), with a
   non-observer role for unsafe methods (403), see :mod:`studyapp.services.memberships`;
-  :func:`study_permissions` hands the same decision to the console's pages.
+  :func:`study_permissions` hands the same decision to the console's pages;
+  :data:`StudyManager` (and the console's ``StudyWriter`` / ``StudyManager``) refuse with it.
 """
 
 from __future__ import annotations
@@ -210,6 +211,28 @@ def study_permissions(request: Request) -> memberships.StudyPermissions:
     none): the console shows a study's write forms only where this allows them."""
     can = request.state._state.get("study_permissions")
     return can if isinstance(can, memberships.StudyPermissions) else memberships.NO_STUDY
+
+
+def require_study_permission(request: Request, *, manage: bool = False) -> None:
+    """403 unless :func:`study_permissions` allows writing (``manage``: managing the
+    members); a request naming no existing study passes (the route answers its 404)."""
+    can = study_permissions(request)
+    if can.role is None:
+        return
+    if manage and not can.manage:
+        raise Forbidden("only the study's owners and admins manage its members")
+    if not can.write:
+        raise Forbidden("observers cannot change the study")
+
+
+def study_manager(request: Request, user: CurrentExperimenter) -> Experimenter:
+    """The signed-in experimenter if they manage the members of the study the request names
+    (403 otherwise)."""
+    require_study_permission(request, manage=True)
+    return user
+
+
+StudyManager = Annotated[Experimenter, Depends(study_manager)]
 
 
 async def study_access(request: Request, database: DatabaseDep, user: SignedIn) -> None:

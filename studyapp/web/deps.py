@@ -8,7 +8,8 @@
 - :data:`CurrentWriter`: as :data:`CurrentUser`, 403 for the read-only ``observer`` role.
 - :data:`StudyWriter`: as :data:`CurrentUser`, 403 unless the user may change the study the
   request names (:func:`studyapp.api.deps.study_permissions`: the pages that only hold a
-  write form, such as the protocol editor, answer an observer with 403).
+  write form, such as the protocol editor, answer an observer with 403);
+  :data:`StudyManager`: 403 unless they manage its members.
 - :data:`CheckedForm`: the POSTed form after :func:`studyapp.core.security.verify_csrf`; a
   missing or wrong ``csrf_token`` field answers 403 before anything else runs.
 """
@@ -21,14 +22,22 @@ from urllib.parse import quote
 from fastapi import Depends, HTTPException, Request
 from starlette.datastructures import FormData
 
-from studyapp.api.deps import DatabaseDep, SignedIn, actor_of, end_login, study_permissions
+from studyapp.api.deps import (
+    DatabaseDep,
+    SignedIn,
+    actor_of,
+    end_login,
+    require_study_permission,
+    study_permissions,
+)
 from studyapp.core.security import csrf_token, verify_csrf
 from studyapp.errors import Forbidden
 from studyapp.models import Experimenter, Role
 
-__all__ = ["CheckedForm", "CurrentUser", "CurrentWriter", "DatabaseDep", "StudyWriter", "actor",
-           "checked_form", "current_user", "current_writer", "end_login", "page_csrf",
-           "safe_next", "study_permissions", "study_writer"]
+__all__ = ["CheckedForm", "CurrentUser", "CurrentWriter", "DatabaseDep", "StudyManager",
+           "StudyWriter", "actor", "checked_form", "current_user", "current_writer",
+           "end_login", "page_csrf", "safe_next", "study_manager", "study_permissions",
+           "study_writer"]
 
 
 def _login_redirect(request: Request) -> HTTPException:
@@ -63,12 +72,21 @@ CurrentWriter = Annotated[Experimenter, Depends(current_writer)]
 def study_writer(request: Request, user: CurrentUser) -> Experimenter:
     """The logged-in experimenter if they may change the study the request names (the
     membership check's decision for this request); 403 otherwise."""
-    if not study_permissions(request).write:
-        raise HTTPException(status_code=403, detail="observers cannot change the study")
+    require_study_permission(request)
     return user
 
 
 StudyWriter = Annotated[Experimenter, Depends(study_writer)]
+
+
+def study_manager(request: Request, user: CurrentUser) -> Experimenter:
+    """The logged-in experimenter if they manage the members of the study the request
+    names; 403 otherwise."""
+    require_study_permission(request, manage=True)
+    return user
+
+
+StudyManager = Annotated[Experimenter, Depends(study_manager)]
 
 
 #: the audit-log actor of a console action (the JSON API's function)

@@ -2,38 +2,25 @@
 role, change a member's role, remove a member.
 
 The membership check of the request (:func:`studyapp.api.deps.study_permissions`) decides:
-without ``manage`` the POST answers 403 (and the page shows no member forms). Each route
+without ``manage`` the POST answers 403 (:data:`studyapp.web.deps.StudyManager`; the page
+shows no member forms). Each route
 calls one service of :mod:`studyapp.services.memberships` (the last owner rule lives there:
 its 409 is shown as the HTML error page) and redirects to the study page (303).
 """
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Depends, HTTPException, Request
+from fastapi import APIRouter, HTTPException
 from fastapi.responses import Response
 
 from studyapp.errors import Conflict, FormError, NotFound
 from studyapp.models import Experimenter, StudyMemberCreate, StudyRole
 from studyapp.services import memberships
-from studyapp.web.deps import CheckedForm, CurrentUser, DatabaseDep, actor, study_permissions
+from studyapp.web.deps import CheckedForm, DatabaseDep, StudyManager, actor
 from studyapp.web.forms import parse_choice, parse_id
 from studyapp.web.responses import http_error, see_other
 
 router = APIRouter()
-
-
-def study_manager(request: Request, user: CurrentUser) -> Experimenter:
-    """The logged-in experimenter if they manage the members of the study the request
-    names; 403 otherwise."""
-    if not study_permissions(request).manage:
-        raise HTTPException(status_code=403,
-                            detail="only the study's owners and admins manage its members")
-    return user
-
-
-StudyManager = Annotated[Experimenter, Depends(study_manager)]
 
 
 def _set(user: Experimenter, database: DatabaseDep, study_id: int, experimenter_id: int,

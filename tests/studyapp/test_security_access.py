@@ -7,7 +7,7 @@ from fastapi.testclient import TestClient
 
 from studyapp.core.db import Database
 from studyapp.models import Role, StudyMemberCreate, StudyRole, paper_protocol
-from studyapp.services import memberships
+from studyapp.services import audit, memberships
 from tests.factories import ACTOR, PASSWORD, make_experimenter
 
 
@@ -58,3 +58,37 @@ def test_last_owner_stays(app: FastAPI, database: Database) -> None:
         except Exception as exc:
             status = getattr(exc, "status_code", 0)
     assert status == 409
+
+
+def test_members_api(app: FastAPI, database: Database) -> None:
+    """Owners (and admins) manage a study's members through the JSON API; members read the
+    list; the last owner stays (409); every change is audited on the study."""
+    with database.write() as s:
+        ann = make_experimenter(s, username="ann", role=Role.experimenter)
+        bob = make_experimenter(s, username="bob", role=Role.experimenter)
+    owner, other = _client(app, "ann"), _client(app, "bob")
+    sid = owner.post("/api/studies", json={"name": "x", "protocol": paper_protocol(
+        ).model_dump(mode="json")}).json()["id"]
+    url = f"/api/studies/{sid}/members"
+    assert other.get(url).status_code == 404  # not a member: the study does not exist
+    r = owner.put(url, json={"experimenter_id": bob.id, "role": "observer"})
+    assert r.status_code == 200 and r.json()["role"] == "observer"
+    assert [(m["username"], m["role"]) for m in other.get(url).json()] == [
+        ("ann", "owner"), ("bob", "observer")]
+    assert other.put(url, json={"experimenter_id": bob.id, "role": "owner"}).status_code == 403
+    assert owner.put(url, json={"experimenter_id": bob.id, "role": "boss"}).status_code == 422
+    assert owner.put(url, json={"experimenter_id": 2**40, "role": "observer"}).status_code == 404
+    r = owner.put(url, json={"experimenter_id": bob.id, "role": "experimenter"})
+    assert r.status_code == 200
+    assert other.delete(f"{url}/{ann.id}").status_code == 403  # experimenters don't manage
+    r = owner.put(url, json={"experimenter_id": ann.id, "role": "observer"})
+    assert r.status_code == 409  # the last owner
+    assert owner.delete(f"{url}/{ann.id}").status_code == 409
+    assert owner.delete(f"{url}/{bob.id}").status_code == 204
+    assert other.get(url).status_code == 404
+    assert owner.delete(f"{url}/{bob.id}").status_code == 404
+    assert owner.get(f"/api/studies/{2**40}/members").status_code == 404
+    with database.read() as s:
+        fields = [e.field for e in audit.list_entries(session=s, entity="study",
+                                                      entity_id=sid)]
+    assert fields.count("member:bob") == 3
