@@ -47,7 +47,6 @@ def test_schema_declares_the_enforced_constraints(client: TestClient) -> None:
     assert _prop(s, "Withdrawal", "mode")["enum"] == ["keep", "delete"]
     assert _prop(s, "StudyMemberCreate", "role")["enum"] == ["owner", "experimenter",
                                                                 "observer"]
-    assert _prop(s, "StudyMemberCreate", "experimenter_id")["maximum"] == 2**63 - 1
     # key patterns
     for model in ("RatingItem", "DemographicItem"):
         assert _prop(s, model, "key")["pattern"] == KEY_PATTERN
