@@ -160,10 +160,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.add_exception_handler(StarletteHTTPException, _handle_http)
     app.add_exception_handler(DataError, _handle_data_error)
     member_check = [Depends(study_access)]
-    for module in (auth, experimenters, audit):
+    for module in (auth, experimenters):
         app.include_router(module.router)
-    for module in (studies, members, participants, sessions, trials, ratings, exports, robot,
-                   simjobs):
+    for module in (audit, studies, members, participants, sessions, trials, ratings, exports,
+                   robot, simjobs):
         app.include_router(module.router, dependencies=member_check)
     app.include_router(web.router, dependencies=member_check)
     web.mount_static(app)

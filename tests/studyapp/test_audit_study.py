@@ -10,15 +10,25 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from fastapi import FastAPI
+from fastapi.testclient import TestClient
 from sqlalchemy import text
 from sqlmodel import Session
 
 from studyapp import exports
 from studyapp.core import migrate
 from studyapp.core.db import Database, make_engine
-from studyapp.models import ExperimenterCreate, Role, WithdrawMode
-from studyapp.services import audit, experimenters, participants, ratings
-from tests.factories import ACTOR, PASSWORD, Seeded, end_all_trials, seed_study, sqlite_url
+from studyapp.models import ExperimenterCreate, Role, StudyMemberCreate, StudyRole, WithdrawMode
+from studyapp.services import audit, experimenters, memberships, participants, ratings
+from tests.factories import (
+    ACTOR,
+    PASSWORD,
+    Seeded,
+    end_all_trials,
+    make_experimenter,
+    seed_study,
+    sqlite_url,
+)
 
 BACKFILLED_FROM = "0006_simjobs"  # the revision before 0007_audit_study
 
@@ -118,3 +128,25 @@ def test_migration_backfills_what_the_service_writes(tmp_path: Path) -> None:
         with pytest.raises(sqlite3.IntegrityError, match="append-only"):
             con.execute(sql)
     con.close()
+
+
+def test_audit_api_shows_members_only_their_studies_rows(
+        app: FastAPI, database: Database, admin_client: TestClient) -> None:
+    with database.write() as s:
+        a, b, _deleted = _two_rated_studies(s)
+        ann = make_experimenter(s, username="ann", role=Role.experimenter)
+        memberships.set_member(session=s, study_id=a.study.id or 0, actor=ACTOR,
+                               data=StudyMemberCreate(experimenter_id=ann.id or 0,
+                                                      role=StudyRole.observer))
+    c = TestClient(app)
+    r = c.post("/api/auth/login", json={"username": "ann", "password": PASSWORD})
+    assert r.status_code == 200
+    rows = c.get("/api/audit", params={"limit": 10_000}).json()
+    assert rows and {e["study_id"] for e in rows} == {a.study.id}
+    assert c.get("/api/audit", params={"study_id": a.study.id}).json() == rows[:1000]
+    assert c.get("/api/audit", params={"study_id": b.study.id}).status_code == 404
+    everything = admin_client.get("/api/audit", params={"limit": 10_000}).json()
+    assert {e["study_id"] for e in everything} == {a.study.id, b.study.id, None}
+    only_b = admin_client.get("/api/audit", params={"study_id": b.study.id,
+                                                    "limit": 10_000}).json()
+    assert only_b and {e["study_id"] for e in only_b} == {b.study.id}

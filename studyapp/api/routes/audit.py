@@ -1,4 +1,9 @@
-"""Audit log: read and verify the hash chain."""
+"""Audit log: read and verify the hash chain.
+
+Admins read every row; other accounts only the rows of the studies they are members of
+(``study_id``; rows about accounts and login sessions are the admins'). ``study_id`` narrows
+the list to one study (every version), 404 for a study the account is not a member of.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +14,7 @@ from fastapi import APIRouter, Query
 from studyapp.api.deps import Reader, SessionDep
 from studyapp.models import AuditHead, AuditLogPublic, AuditVerification
 from studyapp.services import audit as svc
+from studyapp.services import memberships, studies
 
 router = APIRouter(prefix="/api/audit", tags=["audit"])
 #: the largest page and offset passed on (beyond it no log has rows; PostgreSQL's LIMIT and
@@ -17,12 +23,19 @@ _MAX_PAGE, _MAX_OFFSET = 10_000, 2**31 - 1
 
 
 @router.get("")
-def list_entries(session: SessionDep, _user: Reader, entity: str | None = None,
-                 entity_id: str | None = None, limit: Annotated[int, Query(ge=0)] = 1000,
+def list_entries(session: SessionDep, user: Reader, *, entity: str | None = None,
+                 entity_id: str | None = None, study_id: int | None = None,
+                 limit: Annotated[int, Query(ge=0)] = 1000,
                  offset: Annotated[int, Query(ge=0)] = 0) -> list[AuditLogPublic]:
+    keys = memberships.visible_keys(session=session, user=user)
+    if study_id is not None:
+        keys = {studies.get_study(session=session, study_id=study_id).key}
+    study_ids = None if keys is None else [
+        s.id for s in studies.list_studies(session=session, latest_only=False, keys=keys)
+        if s.id is not None]
     return [AuditLogPublic.model_validate(e) for e in svc.list_entries(
-        session=session, entity=entity, entity_id=entity_id, limit=min(limit, _MAX_PAGE),
-        offset=min(offset, _MAX_OFFSET))]
+        session=session, entity=entity, entity_id=entity_id, study_ids=study_ids,
+        limit=min(limit, _MAX_PAGE), offset=min(offset, _MAX_OFFSET))]
 
 
 @router.get("/head")
