@@ -279,8 +279,13 @@ def recover(*, database: Database, workers: Workers) -> list[tuple[int, str]]:
     with database.write() as session:
         jobs = list(session.exec(select(SimJob).where(col(SimJob.status).in_(LIVE_JOB_STATES))))
         for job in jobs:
-            if pid_alive(job.pid) and not _stale(job, now):
-                continue  # its worker is still at work (it outlived an app that was killed)
+            if pid_alive(job.pid):
+                if not _stale(job, now):
+                    continue  # its worker is still at work (it outlived an app that was killed)
+                pid = job.pid
+                assert pid is not None and pid > 0  # (pid_alive): never 0, the process group
+                with suppress(ProcessLookupError):  # alive but silent: hung, replace it
+                    os.kill(pid, signal.SIGKILL)
             lost = job.status is SimJobStatus.running  # queued: stopped cleanly, or never ran
             reason = ""
             if job.cancel_requested:

@@ -133,3 +133,53 @@ def test_clean_shutdown_requeues_and_the_next_start_resumes(tmp_path: Path) -> N
                         == "done", timeout_s=90, every_s=0.3)
         done = c.get(f"/api/studies/{sid}/simjobs/{job}").json()
     assert done["done"] == done["total"] == 14 and done["attempts"] == 2
+
+
+def test_recover_replaces_a_silent_worker_and_fails_a_job_lost_too_often(
+        tmp_path: Path) -> None:
+    """``recover`` directly: a job whose worker process is alive but silent (no heartbeat
+    for longer than STALE_AFTER_S) gets that process killed and a new worker; a job whose
+    worker was lost MAX_LOST times is failed with that reason."""
+    import datetime as dt
+    import subprocess
+    import sys
+
+    from studyapp.models import utcnow
+    from tests.factories import make_settings
+
+    db = migrate_file(tmp_path / "study.sqlite")
+    settings = make_settings(db)
+    database = Database(make_engine(settings.db_url))
+    protocol = paper_protocol(seed=1).model_copy(update={"conditions": ["straight"]})
+    # a stand-in for a hung worker: a live process with "simjob" on its command line
+    hung = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)", "simjob"])
+    workers = svc.Workers(settings)
+    try:
+        with database.write() as s:
+            study = make_study(s, protocol=protocol)
+            sid, key = study.id or 0, study.key
+            old = utcnow() - dt.timedelta(seconds=svc.STALE_AFTER_S + 30)
+            rows = [SimJob(study_id=sid, study_key=key, status=svc.SimJobStatus.running,
+                           seeds=1, bench_trials=0, pid=pid, attempts=n, created_at=old,
+                           started_at=old, heartbeat_at=old) for pid, n in
+                    ((hung.pid, 1), (None, svc.MAX_LOST))]
+            for r in rows:
+                s.add(r)
+            s.flush()
+            for r in rows:
+                r.out_dir = str(tmp_path / f"job-{r.id}")
+                Path(r.out_dir).mkdir()
+            s.commit()
+            silent, lost = rows[0].id or 0, rows[1].id or 0
+        assert svc.pid_alive(hung.pid)
+        done = dict(svc.recover(database=database, workers=workers))
+        assert done[silent] == "resumed" and done[lost].startswith("failed")
+        assert hung.wait(timeout=10) == -signal.SIGKILL
+        assert "lost 3 times" in _row(database, lost).error
+        assert wait_for(lambda: _row(database, silent).status.value == "done", timeout_s=60,
+                        every_s=0.3), _row(database, silent)
+        assert _row(database, silent).done == 6  # 2 scenarios x 3 rotations x 1 seed
+    finally:
+        hung.kill()
+        workers.stop_all()
+        database.dispose()
