@@ -52,10 +52,10 @@ from analysis.errors import AnalysisError
 
 __all__ = [
     "BENCH_DIR", "COMPARISON_COLUMNS", "FIELD_DIR", "PARTS", "SUMMARY_COLUMNS", "SUMMARY_FILE",
-    "FieldRun", "FieldUnit", "MatchingConfig", "MatchingError", "MatchingResult",
-    "bench_config", "collect", "field_units", "field_vs_simulation", "load_summary",
-    "progress_counts", "run_field_unit", "run_matching", "study_names", "summary_frame",
-    "write_matching_summary",
+    "BenchSource", "FieldRun", "FieldUnit", "MatchingConfig", "MatchingError",
+    "MatchingResult", "bench_config", "collect", "field_units", "field_vs_simulation",
+    "load_summary", "progress_counts", "run_field_unit", "run_matching", "study_names",
+    "summary_frame", "write_matching_summary",
 ]
 
 FIELD_DIR = "field"

@@ -32,7 +32,7 @@ import sys
 import threading
 from contextlib import suppress
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from sqlmodel import Session, col, select
 
@@ -75,13 +75,13 @@ def _study(session: Session, study_id: int) -> Study:
 
 def matching_config(job: SimJob, study: Study) -> MatchingConfig:
     """The :class:`analysis.matching.MatchingConfig` of ``job`` (``study`` is its version)."""
-    from analysis.matching import MatchingConfig
+    from analysis.matching import BenchSource, MatchingConfig
 
     proto = study.get_protocol()
     return MatchingConfig(planners=tuple(proto.conditions), scenarios=tuple(proto.scenarios),
                           out=job.out_dir, seeds=job.seeds, bench_per_scenario=job.bench_trials,
-                          base_seed=proto.seed, bench_source=job.bench_source,  # type: ignore[arg-type]
-                          )
+                          base_seed=proto.seed,
+                          bench_source=cast(BenchSource, job.bench_source))
 
 
 # --------------------------------------------------------------------------- reading
