@@ -24,15 +24,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--heldout", choices=_SCENES, default=None,
                    help="held-out scene: train on the other four (required unless --evaluate)")
     p.add_argument("--seed", type=int, default=0, help="seed of data split, order, init")
-    p.add_argument("--steps", type=positive_int, default=2000, help="optimiser steps (2000)")
+    p.add_argument("--steps", type=positive_int, default=1000, help="optimiser steps (1000)")
     p.add_argument("--batch", type=positive_int, default=32, help="sequences per step (32)")
     p.add_argument("--out", default=None,
                    help="folder of the checkpoints and records (default planners/checkpoints)")
     p.add_argument("--dataset-root", default=None, help="ETH/UCY root holding raw/")
     p.add_argument("--evaluate", action="store_true",
                    help="print the IoU table of the checkpoints in --out (no training)")
-    p.add_argument("--sequences", type=positive_int, default=1000,
-                   help="held-out sequences evaluated (seeded subset; 1000)")
+    p.add_argument("--sequences", type=positive_int, default=500,
+                   help="held-out sequences evaluated (seeded subset; 500)")
+    p.add_argument("--cache", default="out/groupconv-cache",
+                   help="folder keeping each scene's extracted sequences (default "
+                        "out/groupconv-cache; '' for none)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -53,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         argv += ["--out", str(args.out)]
     result = train(cfg, out, root=args.dataset_root, progress=not args.no_progress,
-                   command=shlex.join(argv))
+                   command=shlex.join(argv), cache=args.cache or None)
     print(f"wrote {result.checkpoint} ({result.wall_s:.0f} s)")
     print(iou_table(result.metrics))
     return 0
@@ -75,7 +78,7 @@ def _evaluate(args: argparse.Namespace, out: object) -> int:
         predictor = GroupConvPredictor(net)
         stride = int(meta.get("train", {}).get("stride_frames", 4))
         test = load_sequences([scene], predictor.grid, stride_frames=stride,
-                              root=args.dataset_root)
+                              root=args.dataset_root, cache=args.cache or None)
         rng = np.random.default_rng(int(meta.get("train", {}).get("seed", 0)) + 1)
         pick = np.sort(rng.permutation(len(test))[: args.sequences])
         print(f"\n## held-out {scene} ({pick.size} of {len(test)} sequences)\n")

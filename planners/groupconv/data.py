@@ -14,6 +14,7 @@ scene's velocities. A sequence is kept only when it fits the grid (:func:`fits_g
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -106,6 +107,22 @@ class GroupSequences:
         """The sequences ``idx`` (an index array or boolean mask)."""
         return GroupSequences(self.hulls_m[idx], self.centre_m[idx], self.now_m[idx],
                               self.vel_mps[idx], self.scene[idx], self.frame[idx])
+
+    def save(self, path: str | Path) -> Path:
+        """Write the arrays to an ``.npz`` file (the folder is created)."""
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(p, hulls_m=self.hulls_m, centre_m=self.centre_m, now_m=self.now_m,
+                            vel_mps=self.vel_mps, scene=self.scene.astype(str),
+                            frame=self.frame)
+        return p
+
+    @staticmethod
+    def load(path: str | Path) -> GroupSequences:
+        """The sequences :meth:`save` wrote."""
+        with np.load(Path(path), allow_pickle=False) as z:
+            return GroupSequences(z["hulls_m"], z["centre_m"], z["now_m"], z["vel_mps"],
+                                  z["scene"].astype(object), z["frame"])
 
     @staticmethod
     def concat(parts: list[GroupSequences]) -> GroupSequences:

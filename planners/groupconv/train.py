@@ -8,8 +8,8 @@ about the group's centre (the scenes' walking directions differ; the egg is symm
 heading, so a mirrored sequence is a valid one).
 
 Loss: binary cross-entropy of the 8 future images plus a soft-Dice term (1 - soft IoU), Adam,
-learning rate decayed exponentially from ``lr`` to ``lr_final``. One run is short (about 5 min
-for 2,000 steps on one thread), so it is not resumable: rerun it.
+learning rate decayed exponentially from ``lr`` to ``lr_final``. One run is short (1,000 steps:
+about 3 CPU minutes on one thread), so it is not resumable: rerun it.
 
 Metrics: IoU of the predicted polygons (threshold, largest blob, convex hull: what the MPC
 scores) with the true future hulls, per horizon step, next to ``group-linear``'s shift of the
@@ -52,7 +52,7 @@ class TrainConfig:
 
     heldout: str
     seed: int = 0
-    steps: int = 2000
+    steps: int = 1000
     batch: int = 32
     lr: float = 2e-3
     lr_final: float = 2e-4
@@ -60,7 +60,7 @@ class TrainConfig:
     val_fraction: float = 0.05
     log_every: int = 100
     threads: int = 1
-    eval_sequences: int = 1000
+    eval_sequences: int = 500
     dice_weight: float = 1.0
 
     def __post_init__(self) -> None:
@@ -77,12 +77,28 @@ class TrainConfig:
 
 
 def load_sequences(scenes: Sequence[str], grid: Grid, *, stride_frames: int = 4,
-                   root: str | Path | None = None) -> GroupSequences:
-    """The hull sequences of ``scenes`` (10 Hz raw annotations under ``root``)."""
-    return GroupSequences.concat([
-        group_sequences(load_scene(s, root), grid=grid, stride_frames=stride_frames)
-        for s in scenes
-    ])
+                   root: str | Path | None = None, cache: str | Path | None = None
+                   ) -> GroupSequences:
+    """The hull sequences of ``scenes`` (10 Hz raw annotations under ``root``).
+
+    ``cache``: a folder where each scene's sequences are kept as
+    ``sequences_<scene>_<stride>f_<size>px_<res>m.npz`` after the first extraction (the five
+    runs of leave-one-out share them); None extracts afresh.
+    """
+    parts = []
+    for s in scenes:
+        path = None
+        if cache is not None:
+            name = f"sequences_{s}_{stride_frames}f_{grid.size_px}px_{grid.res_m:g}m.npz"
+            path = Path(cache) / name
+        if path is not None and path.is_file():
+            parts.append(GroupSequences.load(path))
+            continue
+        seqs = group_sequences(load_scene(s, root), grid=grid, stride_frames=stride_frames)
+        if path is not None:
+            seqs.save(path)
+        parts.append(seqs)
+    return GroupSequences.concat(parts)
 
 
 def batch_images(hulls_rel_m: np.ndarray, grid: Grid, rng: np.random.Generator | None = None
@@ -187,11 +203,13 @@ class TrainResult:
 
 def train(cfg: TrainConfig, out_dir: str | Path, *, root: str | Path | None = None,
           model: ConvConfig | None = None, progress: bool = True,
-          command: str = "") -> TrainResult:
+          command: str = "", cache: str | Path | None = None,
+          sequences: tuple[GroupSequences, GroupSequences] | None = None) -> TrainResult:
     """Train the held-out-scene model; write checkpoint, curve CSV/PNG and record to ``out_dir``.
 
     ``out_dir/group_conv_<heldout>.{pt,md,csv,png}``. Returns the curve and the held-out
-    metrics (also of an untrained network of the same seed, for comparison).
+    metrics (also of an untrained network of the same seed, for comparison). ``sequences``:
+    ``(train, test)`` sequences to use instead of the scenes' (tests).
     """
     from tqdm.auto import tqdm
 
@@ -200,8 +218,13 @@ def train(cfg: TrainConfig, out_dir: str | Path, *, root: str | Path | None = No
     rng = np.random.default_rng(cfg.seed)
     mconf = model if model is not None else ConvConfig()
     grid = Grid(mconf.size_px, mconf.res_m)
-    data = load_sequences(cfg.train_scenes, grid, stride_frames=cfg.stride_frames, root=root)
-    test = load_sequences([cfg.heldout], grid, stride_frames=cfg.stride_frames, root=root)
+    if sequences is not None:
+        data, test = sequences
+    else:
+        data = load_sequences(cfg.train_scenes, grid, stride_frames=cfg.stride_frames,
+                              root=root, cache=cache)
+        test = load_sequences([cfg.heldout], grid, stride_frames=cfg.stride_frames, root=root,
+                              cache=cache)
     perm = rng.permutation(len(data))
     n_val = max(1, int(round(cfg.val_fraction * len(data))))
     val, tr = data.subset(perm[:n_val]), data.subset(perm[n_val:])
