@@ -26,6 +26,9 @@ shape, e.g. ``(K, G, 3, 2) -> (K, G, 5, 2)``.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+
 import numpy as np
 
 from planners.geometry.egg import egg_boundary, egg_offsets
@@ -156,7 +159,12 @@ def edge_points_from_members(
     robot = np.asarray(robot_xy, dtype=float)
     # the eggs' shapes depend on the velocities only: on their own (often unbatched) shape
     offsets = egg_offsets(key_vel, n_points, size_const, egg_offset_m)  # (..., 3, n, 2)
-    eggs = key[..., None, :] + offsets  # (..., 3, n, 2)
+    return _edge_points(robot, key, key[..., None, :] + offsets)
+
+
+def _edge_points(robot: np.ndarray, key: np.ndarray, eggs: np.ndarray) -> np.ndarray:
+    """(..., 2) robot, (..., 3, 2) key members, (..., 3, n, 2) their eggs -> (..., 3, 2)
+    ``[p_l, p_c, p_r]`` (see :func:`edge_points_from_members`)."""
     r = robot[..., None, None, :]
     ref = _bearing(key[..., 1, :], robot)  # bearing of the closest member
     rel = _wrap(_bearing(eggs, r) - ref[..., None, None])  # (..., 3, n)
@@ -213,6 +221,87 @@ def pentagons_from_keypoints(
     return np.stack([p_l, p_c, p_r, p_r + shift, p_l + shift], axis=-2)
 
 
+def _pentagons_kernel(
+    robot: np.ndarray, key: np.ndarray, offsets: np.ndarray, offset_m: float
+) -> np.ndarray:  # pragma: no cover - compiled by numba; checked against the numpy path in tests
+    """:func:`pentagons_from_members` for one robot position, as scalar loops.
+
+    ``robot`` (2,); ``key`` (N, 3, 2) key members; ``offsets`` (N, 3, n, 2) their egg
+    boundaries relative to them (:func:`~planners.geometry.egg.egg_offsets`). Returns
+    (N, 5, 2): the same operations as :func:`edge_points_from_members` and
+    :func:`pentagons_from_keypoints`, in the same order, without the per-call cost of some 60
+    small array operations.
+    """
+    N, n = key.shape[0], offsets.shape[2]
+    rx, ry = robot[0], robot[1]
+    two_pi = 2.0 * np.pi
+    out = np.empty((N, 5, 2))
+    pts = np.empty((3, 2))
+    for b in range(N):
+        ref = math.atan2(key[b, 1, 1] - ry, key[b, 1, 0] - rx)
+        for j in range(3):  # left: largest relative bearing; closest: nearest; right: smallest
+            best = 0.0
+            best_i = 0
+            for i in range(n):
+                ex = key[b, j, 0] + offsets[b, j, i, 0]
+                ey = key[b, j, 1] + offsets[b, j, i, 1]
+                if j == 1:
+                    dx = ex - rx
+                    dy = ey - ry
+                    val = dx * dx + dy * dy
+                    better = val < best
+                else:
+                    val = (math.atan2(ey - ry, ex - rx) - ref + np.pi) % two_pi - np.pi
+                    better = val > best if j == 0 else val < best
+                if i == 0 or better:
+                    best = val
+                    best_i = i
+            pts[j, 0] = key[b, j, 0] + offsets[b, j, best_i, 0]
+            pts[j, 1] = key[b, j, 1] + offsets[b, j, best_i, 1]
+        lx, ly, cx, cy, qx, qy = pts[0, 0], pts[0, 1], pts[1, 0], pts[1, 1], pts[2, 0], pts[2, 1]
+        if math.hypot(cx - lx, cy - ly) <= _COINCIDE_M or math.hypot(cx - qx, cy - qy) <= (
+            _COINCIDE_M
+        ):
+            cx = 0.5 * (lx + qx)
+            cy = 0.5 * (ly + qy)
+        ex = lx - qx
+        ey = ly - qy
+        e_len = math.hypot(ex, ey)
+        scale = e_len if e_len > 0 else 1.0
+        nx = -ey / scale
+        ny = ex / scale
+        side = nx * (0.5 * (lx + qx) - rx) + ny * (0.5 * (ly + qy) - ry)
+        if side == 0:
+            side = nx * (cx - rx) + ny * (cy - ry)
+        if side < 0:
+            nx = -nx
+            ny = -ny
+        if not e_len > 0:
+            tx = cx - rx
+            ty = cy - ry
+            t_len = math.hypot(tx, ty)
+            t_scale = t_len if t_len > 0 else 1.0
+            nx = tx / t_scale
+            ny = ty / t_scale
+        sx = offset_m * nx
+        sy = offset_m * ny
+        out[b, 0, 0], out[b, 0, 1] = lx, ly
+        out[b, 1, 0], out[b, 1, 1] = cx, cy
+        out[b, 2, 0], out[b, 2, 1] = qx, qy
+        out[b, 3, 0], out[b, 3, 1] = qx + sx, qy + sy
+        out[b, 4, 0], out[b, 4, 1] = lx + sx, ly + sy
+    return out
+
+
+_pentagons_compiled: Callable[..., np.ndarray] | None
+try:  # compiled on first use (cached on disk); the numpy functions otherwise
+    import numba
+
+    _pentagons_compiled = numba.njit(cache=True, nogil=True)(_pentagons_kernel)
+except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
+    _pentagons_compiled = None
+
+
 def pentagons_from_members(
     robot_xy: np.ndarray,
     key_xy: np.ndarray,
@@ -237,7 +326,21 @@ def pentagons_from_members(
     Returns
     -------
     (..., 5, 2) pentagons ``[p_l, p_c, p_r, p_ro, p_lo]``, metres.
+
+    With numba and one robot position (``robot_xy`` of shape (2,)) the compiled
+    :func:`_pentagons_kernel` does the work (the same numbers).
     """
+    robot = np.asarray(robot_xy, dtype=float)
+    key = np.asarray(key_xy, dtype=float)
+    if _pentagons_compiled is not None and robot.shape == (2,) and key.shape[-2:] == (3, 2):
+        offsets = egg_offsets(key_vel, n_points, size_const, egg_offset_m)  # (..., 3, n, 2)
+        batch = np.broadcast_shapes(key.shape[:-2], offsets.shape[:-3])
+        flat_key = np.ascontiguousarray(np.broadcast_to(key, (*batch, 3, 2))).reshape(-1, 3, 2)
+        flat_off = np.ascontiguousarray(
+            np.broadcast_to(offsets, (*batch, *offsets.shape[-3:]))
+        ).reshape(-1, 3, n_points, 2)
+        pent = _pentagons_compiled(robot, flat_key, flat_off, float(offset_m))
+        return pent.reshape(*batch, 5, 2)
     edge = edge_points_from_members(
         robot_xy,
         key_xy,

@@ -172,9 +172,11 @@ def nearest_signed_distance_numpy(points_m: np.ndarray, polygons_m: np.ndarray) 
     return best.reshape(R, K)
 
 
-def _edge_signed_kernel(px: float, py: float, poly: np.ndarray) -> float:  # pragma: no cover
-    """Signed distance from one point to one (V, 2) polygon (scalar loop for numba)."""
-    V = poly.shape[0]
+def _edge_signed_kernel(
+    px: float, py: float, poly: np.ndarray, V: int
+) -> float:  # pragma: no cover - compiled by numba (inlined into the kernel below)
+    """Signed distance from one point to the first ``V`` vertices of a polygon (scalar loop for
+    numba): the padding after them, repeats of vertex ``V - 1``, adds only zero-length edges."""
     d2 = np.inf
     crossings = 0
     for v in range(V):
@@ -199,7 +201,7 @@ def _edge_signed_kernel(px: float, py: float, poly: np.ndarray) -> float:  # pra
 
 
 def _nearest_kernel(
-    pts: np.ndarray, polys: np.ndarray, centre: np.ndarray, radius: np.ndarray
+    pts: np.ndarray, polys: np.ndarray, centre: np.ndarray, radius: np.ndarray, nv: np.ndarray
 ) -> np.ndarray:  # pragma: no cover - compiled by numba; the numpy twin is tested against it
     R, K = pts.shape[0], pts.shape[1]
     S = polys.shape[1]
@@ -237,7 +239,7 @@ def _nearest_kernel(
                 bound = np.inf
                 lowest = np.inf
                 if phase == 1:
-                    best = _edge_signed(px, py, polys[k, nearest])
+                    best = _edge_signed(px, py, polys[k, nearest], nv[k, nearest])
                 for rho in range(rho_end + 1):
                     limit = bound if phase == 0 else best
                     if (rho - 1) * h - r_max >= limit:
@@ -269,18 +271,29 @@ def _nearest_kernel(
                                     if s != nearest and reach > 0.0 and (
                                         ex * ex + ey * ey < reach * reach
                                     ):
-                                        best = min(best, _edge_signed(px, py, polys[k, s]))
+                                        best = min(best, _edge_signed(px, py, polys[k, s],
+                                                                      nv[k, s]))
             out[r, k] = best
     return out
 
 
-def _bounds_kernel(polys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover
-    """Vertex mean (K, S, 2) and farthest-vertex radius (K, S) of (K, S, V, 2) polygons."""
+def _bounds_kernel(
+    polys: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
+    """Vertex mean (K, S, 2), farthest-vertex radius (K, S) and the number of vertices before
+    the padding (K, S) (repeats of the last vertex) of (K, S, V, 2) polygons."""
     K, S, V = polys.shape[0], polys.shape[1], polys.shape[2]
     centre = np.empty((K, S, 2))
     radius = np.empty((K, S))
+    nv = np.empty((K, S), dtype=np.int64)
     for k in range(K):
         for s in range(S):
+            n = V
+            while n > 1 and polys[k, s, n - 2, 0] == polys[k, s, V - 1, 0] and (
+                polys[k, s, n - 2, 1] == polys[k, s, V - 1, 1]
+            ):
+                n -= 1
+            nv[k, s] = n
             mx = 0.0
             my = 0.0
             for v in range(V):
@@ -296,7 +309,7 @@ def _bounds_kernel(polys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragm
             centre[k, s, 0] = mx
             centre[k, s, 1] = my
             radius[k, s] = math.sqrt(r2)
-    return centre, radius
+    return centre, radius, nv
 
 
 _nearest_compiled: Any
@@ -336,13 +349,14 @@ def nearest_signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.
     R, K = pts.shape[:2]
     if polys.shape[1] == 0 or polys.shape[2] == 0:
         return np.full((R, K), np.inf)
-    centre, radius = _bounds_compiled(polys)
+    centre, radius, nv = _bounds_compiled(polys)
     keep = _reachable(pts, centre, radius)
     if not keep.all():
         polys = np.ascontiguousarray(polys[:, keep])
         centre = np.ascontiguousarray(centre[:, keep])
         radius = np.ascontiguousarray(radius[:, keep])
-    return _nearest_compiled(pts, polys, centre, radius)
+        nv = np.ascontiguousarray(nv[:, keep])
+    return _nearest_compiled(pts, polys, centre, radius, nv)
 
 
 def _reachable(pts: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:

@@ -41,6 +41,7 @@ from planners.rl.features import (
     robot_state,
 )
 from planners.rl.policy import as_tensors
+from planners.threads import ThreadLimit
 from planners.types import (
     HolonomicAction,
     Kinematics,
@@ -67,12 +68,15 @@ class CrowdAttnPlanner:
     kinematics : ``holonomic`` or ``unicycle``.
     v_max_mps : speed limit.
     omega_max_radps : yaw-rate limit (unicycle).
+    num_threads : torch and BLAS threads while the network runs (1 suits a planner step: a
+        benchmark worker on the default pool oversubscribes the cores; None leaves them), see
+        :class:`planners.threads.ThreadLimit`.
     """
 
     def __init__(
         self, *, name: str = NAME, checkpoint: str | Path | None = None,
         kinematics: Kinematics = "holonomic", v_max_mps: float = 1.75,
-        omega_max_radps: float = math.pi / 4,
+        omega_max_radps: float = math.pi / 4, num_threads: int | None = 1,
     ) -> None:
         if kinematics not in ("holonomic", "unicycle"):
             raise ConfigError(f"kinematics must be 'holonomic' or 'unicycle', got {kinematics!r}")
@@ -83,6 +87,8 @@ class CrowdAttnPlanner:
         self.v_max_mps = float(v_max_mps)
         self.omega_max_radps = float(omega_max_radps)
         self.checkpoint = Path(checkpoint) if checkpoint is not None else DEFAULT_CHECKPOINT
+        self.num_threads = num_threads
+        self._threads = ThreadLimit(num_threads)
         self.policy_, self.env_config_, _ = load_policy(self.checkpoint)
         self._dt_s = self.env_config_.dt_s
         self._hidden = self.policy_.initial_state(1)
@@ -118,7 +124,7 @@ class CrowdAttnPlanner:
         )
         humans, mask = human_features(robot, ex, traj, np.ones(pos.shape[:2], bool), fc)
         t2 = time.perf_counter()
-        with torch.inference_mode():
+        with self._threads, torch.inference_mode():
             mean, _, _, self._hidden = self.policy_(*as_tensors(state, humans, mask), self._hidden)
         u = action_to_world(mean.numpy().astype(float), ex, np.array([self.v_max_mps]))
         if self.kinematics == "holonomic":

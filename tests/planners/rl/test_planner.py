@@ -119,3 +119,21 @@ def test_missing_checkpoint_is_a_clear_error(tmp_path):
     bad.write_text("not a checkpoint")
     with pytest.raises(DataFileError, match="bad.pt"):
         CrowdAttnPlanner(checkpoint=bad)
+
+
+def test_policy_runs_on_the_threads_setting_and_restores():
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)  # a bench worker's default pool
+    try:
+        for setting, expected in ((1, 1), (None, 2)):
+            seen: list[int] = []
+            planner = CrowdAttnPlanner(num_threads=setting)
+            hook = planner.policy_.register_forward_pre_hook(
+                lambda module, args, seen=seen: seen.append(torch.get_num_threads()))
+            try:
+                planner.act(_obs())
+            finally:
+                hook.remove()
+            assert seen == [expected] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
