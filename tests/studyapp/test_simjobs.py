@@ -209,3 +209,25 @@ def test_console_section_start_409_and_observer(console: Console, anon: TestClie
     assert f'id="simjob-{job.id}"' in page.text and 'id="simjob-form"' not in page.text
     assert obs.post(f"/console/studies/{sid}/simjobs", {"seeds": "1"}).status_code == 403
     assert obs.post(f"/console/studies/{sid}/simjobs/{job.id}/cancel").status_code == 403
+
+
+def test_api_membership_observer_reads_non_member_404(app, study_id: int,
+                                                      database: Database) -> None:
+    from studyapp.models import Role
+    from tests.factories import PASSWORD, make_experimenter
+
+    with database.write() as s:
+        bob = make_experimenter(s, username="bob", role=Role.experimenter)
+        make_experimenter(s, username="carol", role=Role.experimenter)
+        memberships.set_member(session=s, study_id=study_id, actor="test",
+                               data=StudyMemberCreate(experimenter_id=bob.id or 0,
+                                                      role=StudyRole.observer))
+    for name, read, write in (("bob", 200, 403), ("carol", 404, 404)):
+        with TestClient(app) as c:
+            r = c.post("/api/auth/login", json={"username": name, "password": PASSWORD})
+            c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
+            assert c.get(f"/api/studies/{study_id}/simjobs").status_code == read, name
+            assert c.post(f"/api/studies/{study_id}/simjobs",
+                          json=SMALL).status_code == write, name
+    with database.read() as s:
+        assert svc.list_jobs(session=s, study_id=study_id) == []  # nothing was started
