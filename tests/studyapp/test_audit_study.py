@@ -6,7 +6,6 @@ from __future__ import annotations
 import io
 import sqlite3
 import zipfile
-from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -27,7 +26,6 @@ from tests.factories import (
     end_all_trials,
     make_experimenter,
     seed_study,
-    sqlite_url,
 )
 
 BACKFILLED_FROM = "0006_simjobs"  # the revision before 0007_audit_study
@@ -100,9 +98,10 @@ def test_bundle_holds_only_its_studys_audit_rows(database: Database) -> None:
             assert by_id[entry.id - 1].hash == entry.prev_hash
 
 
-def test_migration_backfills_what_the_service_writes(tmp_path: Path) -> None:
-    url = sqlite_url(tmp_path / "m.sqlite")
-    migrate.upgrade(url)
+def test_migration_backfills_what_the_service_writes(db_url: str, db_backend: str) -> None:
+    """On a migrated database (SQLite file or PostgreSQL): rows written by the service, then
+    the column dropped (downgrade) and back-filled (upgrade) hold the same study ids."""
+    url = db_url
     db = Database(make_engine(url))
     with db.write() as s:
         a, b, deleted = _two_rated_studies(s)
@@ -121,8 +120,12 @@ def test_migration_backfills_what_the_service_writes(tmp_path: Path) -> None:
     assert {e.study_id for e in rating_rows if int(e.entity_id) in deleted} == {a.study.id}
     assert b.study.id in set(backfilled.values())
     db.dispose()
+    if db_backend != "sqlite":
+        return
     # the append-only triggers are back
-    con = sqlite3.connect(tmp_path / "m.sqlite")
+    path = make_engine(url).url.database
+    assert path is not None
+    con = sqlite3.connect(path)
     for sql in ("UPDATE audit_log SET study_id = NULL WHERE id = 1",
                 "DELETE FROM audit_log WHERE id = 1"):
         with pytest.raises(sqlite3.IntegrityError, match="append-only"):
