@@ -6,7 +6,7 @@ from enum import StrEnum
 from sqlalchemy import UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-from studyapp.models.common import _time_field
+from studyapp.models.common import STUDY_KEY_PATTERN, _time_field
 
 
 # --------------------------------------------------------------------------- access
@@ -38,7 +38,7 @@ class StudyMember(SQLModel, table=True):
 
 
 class StudyMemberPublic(SQLModel):
-    study_key: str
+    study_key: str = Field(schema_extra={"json_schema_extra": {"pattern": STUDY_KEY_PATTERN}})
     experimenter_id: int
     username: str
     role: StudyRole

@@ -17,6 +17,9 @@ AGE_BANDS: tuple[str, ...] = ("18-24", "25-34", "35-44", "45-54", "55-64", "65+"
 MAX_CONDITIONS = 8
 MAX_SCENARIOS = 8
 MAX_TRIALS_PER_SESSION = 200
+#: a study's key (12 hex digits, :func:`studyapp.services.studies.new_study_key`), shared by
+#: its versions; the server makes it (never an input), the OpenAPI declares its ``pattern``
+STUDY_KEY_PATTERN = r"^[0-9a-f]{12}$"
 #: a rating item's or demographic question's key (declared in the OpenAPI as ``pattern``)
 KEY_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
 _KEY_RE = re.compile(KEY_PATTERN)

@@ -6,7 +6,7 @@ from typing import Any
 from sqlalchemy import JSON, Column, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-from studyapp.models.common import _time_field
+from studyapp.models.common import STUDY_KEY_PATTERN, _time_field
 from studyapp.models.protocol import StudyProtocol
 
 
@@ -47,7 +47,7 @@ class Study(StudyBase, table=True):
 
 class StudyPublic(StudyBase):
     id: int
-    key: str
+    key: str = Field(schema_extra={"json_schema_extra": {"pattern": STUDY_KEY_PATTERN}})
     version: int
     protocol: StudyProtocol
     supersedes_id: int | None

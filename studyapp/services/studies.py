@@ -45,6 +45,11 @@ def check_protocol(protocol: StudyProtocol) -> None:
                       loc=("body", "protocol"))
 
 
+def new_study_key() -> str:
+    """A fresh study key: 12 random hex digits (:data:`studyapp.models.STUDY_KEY_PATTERN`)."""
+    return uuid.uuid4().hex[:12]
+
+
 def create_study(*, session: Session, data: StudyCreate, actor: str,
                  owner_id: int | None = None) -> Study:
     """A new study (version 1) with a fresh ``key``; its planners must be registered;
@@ -52,7 +57,7 @@ def create_study(*, session: Session, data: StudyCreate, actor: str,
     check_protocol(data.protocol)
     now = utcnow()
     study = Study(
-        key=uuid.uuid4().hex[:12],
+        key=new_study_key(),
         version=1,
         name=data.name,
         description=data.description,

@@ -17,7 +17,11 @@ from markupsafe import Markup
 
 @dataclass(frozen=True, kw_only=True)
 class ConsoleContext:
-    """Shared by every console page: the logged-in experimenter and the form CSRF token."""
+    """Shared by every console page: the logged-in experimenter and the form CSRF token.
+
+    :func:`studyapp.web.render.render` adds ``can`` (what the user may do on the study the
+    request names: the same decision as the server's 403s) and ``account_role``; templates
+    show write forms only where ``can`` allows."""
 
     user: str
     csrf_token: str

@@ -35,12 +35,12 @@ def render(
         context["user"] = page.user
         context["csrf_token"] = page.csrf_token
         context["can"] = study_permissions(request)
-        account = request.state._state.get("user")
-        context["account_role"] = account.role.value if account is not None else ""
     elif hasattr(page, "csrf_token"):
         context["csrf_token"] = page.csrf_token
     if "user" not in context and getattr(page, "user", None):
         context["user"] = page.user
+    account = request.state._state.get("user")
+    context["account_role"] = account.role.value if account is not None else ""
     response = templates.TemplateResponse(
         request, template or page.template, context, status_code=status_code
     )

@@ -8,7 +8,8 @@ from typing import Any
 
 from fastapi.testclient import TestClient
 
-from studyapp.models import KEY_PATTERN, SessionStatus, TrialOutcome
+from studyapp.models import KEY_PATTERN, STUDY_KEY_PATTERN, SessionStatus, TrialOutcome
+from studyapp.services.studies import new_study_key
 from tests.factories import Seeded
 
 
@@ -59,6 +60,10 @@ def test_schema_declares_the_enforced_constraints(client: TestClient) -> None:
     assert _prop(s, "ExperimenterCreate", "username")["pattern"] == r"^[A-Za-z0-9_.@-]+$"
     assert re.fullmatch(_prop(s, "BlockRatingsCreate", "client_submission_id")["pattern"],
                         "abc-123.x")
+    for model, name in (("StudyPublic", "key"), ("StudyMemberPublic", "study_key")):
+        assert _prop(s, model, name)["pattern"] == STUDY_KEY_PATTERN
+    keys = {new_study_key() for _ in range(50)}
+    assert len(keys) == 50 and all(re.fullmatch(STUDY_KEY_PATTERN, k) for k in keys)
     # bounds
     assert (_prop(s, "RatingCreate", "value")["minimum"],
             _prop(s, "RatingCreate", "value")["maximum"]) == (1, 7)
