@@ -19,6 +19,7 @@ import numpy as np
 
 from planners.config import PipelineConfig
 from planners.errors import ConfigError, UnknownPlannerError
+from planners.groupconv.stage import ConvHulls, MemberPasts
 from planners.pipeline import PipelinePlanner
 from planners.stages import (
     STAGE_FIELDS,
@@ -181,10 +182,9 @@ _MPC_METHODS: dict[str, tuple[tuple[str, ...], PipelineStages]] = {
     "edge-mpc": (_BOTH, PipelineStages(_GROUP, _EDGE, _SGAN)),  # guarded: see edge-mpc-pure
     "lidar-nopred": (_LIDAR, PipelineStages(_PED, _EGG, _NONE)),
     "lidar-linear": (_LIDAR, PipelineStages(_PED, _EGG, _LINEAR)),
+    # G-MPC's 3D-conv image predictor of the hulls (planners.groupconv.stage)
+    "group-conv": (_BOTH, PipelineStages(_GROUP, ConvHulls(), MemberPasts())),
 }
-# Not yet registered (a later issue): group-conv (G-MPC's 3D-conv image predictor; perfect and
-# lidar: a new predictor factory in a pipeline spec); it registers through ``register`` like
-# any other spec.
 
 # Variants (not paper methods): the pedestrian baselines scored by the signed distance to the
 # egg boundary instead of the paper's centre distance with the egg as a hit test.
