@@ -8,15 +8,8 @@ from fastapi.testclient import TestClient
 from studyapp.core.db import Database
 from studyapp.models import Role, SessionStatus, SessionUpdate, StudyMemberCreate, StudyRole
 from studyapp.services import audit, memberships, sessions
-from tests.factories import ACTOR, PASSWORD, Seeded, make_experimenter
-
-
-def _client(app: FastAPI, username: str) -> TestClient:
-    c = TestClient(app)
-    r = c.post("/api/auth/login", json={"username": username, "password": PASSWORD})
-    assert r.status_code == 200, r.text
-    c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
-    return c
+from tests.factories import ACTOR, Seeded, make_experimenter
+from tests.studyapp.clients import api_client
 
 
 def test_reopen_is_admin_only_and_audited(app: FastAPI, database: Database, seeded: Seeded,
@@ -32,7 +25,7 @@ def test_reopen_is_admin_only_and_audited(app: FastAPI, database: Database, seed
                                data=StudyMemberCreate(experimenter_id=exp.id or 0,
                                                       role=StudyRole.owner))
     # a study owner who is not an admin: 403, nothing changes
-    r = _client(app, "exp").post(url, json={"reason": "rain stopped"})
+    r = api_client(app, "exp").post(url, json={"reason": "rain stopped"})
     assert r.status_code == 403
     r = admin_client.post(url, json={"reason": ""})
     assert r.status_code == 422 and r.json()["detail"][0]["loc"] == ["body", "reason"]

@@ -27,6 +27,7 @@ from tests.factories import (
     make_experimenter,
     seed_study,
 )
+from tests.studyapp.clients import api_client
 
 BACKFILLED_FROM = "0006_simjobs"  # the revision before 0007_audit_study
 
@@ -141,9 +142,7 @@ def test_audit_api_shows_members_only_their_studies_rows(
         memberships.set_member(session=s, study_id=a.study.id or 0, actor=ACTOR,
                                data=StudyMemberCreate(experimenter_id=ann.id or 0,
                                                       role=StudyRole.observer))
-    c = TestClient(app)
-    r = c.post("/api/auth/login", json={"username": "ann", "password": PASSWORD})
-    assert r.status_code == 200
+    c = api_client(app, "ann")
     rows = c.get("/api/audit", params={"limit": 10_000}).json()
     assert rows and {e["study_id"] for e in rows} == {a.study.id}
     assert c.get("/api/audit", params={"study_id": a.study.id}).json() == rows[:1000]

@@ -3,27 +3,19 @@
 from __future__ import annotations
 
 from fastapi import FastAPI
-from fastapi.testclient import TestClient
 
 from studyapp.core.db import Database
 from studyapp.models import Role, StudyMemberCreate, StudyRole, paper_protocol
 from studyapp.services import audit, memberships
-from tests.factories import ACTOR, PASSWORD, make_experimenter
-
-
-def _client(app: FastAPI, username: str) -> TestClient:
-    c = TestClient(app)
-    r = c.post("/api/auth/login", json={"username": username, "password": PASSWORD})
-    assert r.status_code == 200, r.text
-    c.headers["X-CSRF-Token"] = r.json()["csrf_token"]
-    return c
+from tests.factories import ACTOR, make_experimenter
+from tests.studyapp.clients import api_client
 
 
 def test_only_members_see_a_study(app: FastAPI, database: Database) -> None:
     with database.write() as s:
         for name in ("ann", "bob"):
             make_experimenter(s, username=name, role=Role.experimenter)
-    ann, bob = _client(app, "ann"), _client(app, "bob")
+    ann, bob = api_client(app, "ann"), api_client(app, "bob")
     body = {"name": "Ann's study", "protocol": paper_protocol(seed=1).model_dump(mode="json")}
     r = ann.post("/api/studies", json=body)
     assert r.status_code == 201, r.text
@@ -47,7 +39,7 @@ def test_only_members_see_a_study(app: FastAPI, database: Database) -> None:
 def test_last_owner_stays(app: FastAPI, database: Database) -> None:
     with database.write() as s:
         ann = make_experimenter(s, username="ann", role=Role.experimenter)
-    c = _client(app, "ann")
+    c = api_client(app, "ann")
     sid = c.post("/api/studies", json={"name": "x", "protocol": paper_protocol().model_dump(
         mode="json")}).json()["id"]
     with database.write() as s:
@@ -66,7 +58,7 @@ def test_members_api(app: FastAPI, database: Database) -> None:
     with database.write() as s:
         ann = make_experimenter(s, username="ann", role=Role.experimenter)
         bob = make_experimenter(s, username="bob", role=Role.experimenter)
-    owner, other = _client(app, "ann"), _client(app, "bob")
+    owner, other = api_client(app, "ann"), api_client(app, "bob")
     sid = owner.post("/api/studies", json={"name": "x", "protocol": paper_protocol(
         ).model_dump(mode="json")}).json()["id"]
     url = f"/api/studies/{sid}/members"
