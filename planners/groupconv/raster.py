@@ -18,6 +18,9 @@ over the 0.8 s horizon, which stays inside the square for groups up to ~3.5 m ac
   the reconstruction unbiased along the rows (the true boundary lies anywhere between the last
   occupied and the first free centre); the round trip polygon -> image -> polygon keeps IoU
   >= 0.9 for every hull the ``hull`` representation builds (tested).
+* :func:`support_hulls`: convex hulls of many point sets at once (vectorised): the points
+  extreme in each of ``n_dirs`` directions, in direction order; used for the planner's past
+  hulls, where one Qhull call per group and step would cost more than the model.
 * :func:`iou` : intersection over union of convex polygons, computed on a fine raster of this
   module (default 0.02 m/px, 5x finer than the model's grid).
 """
@@ -31,7 +34,7 @@ import numpy as np
 from planners.errors import ConfigError
 from planners.geometry.hull import convex_hull_space, pad_polygons
 
-__all__ = ["Grid", "iou", "polygons_from_images", "rasterise"]
+__all__ = ["Grid", "iou", "polygons_from_images", "rasterise", "support_hulls"]
 
 
 @dataclass(frozen=True)
@@ -134,6 +137,30 @@ def polygons_from_images(
         pts = np.concatenate([np.stack(e, axis=1) for e in ends])
         polys.append(convex_hull_space(pts) + centres[k])
     return pad_polygons(polys, n_vertices), occupied
+
+
+def support_hulls(points_m: np.ndarray, n_dirs: int = 64) -> np.ndarray:
+    """Convex polygons through the points extreme in ``n_dirs`` evenly spaced directions.
+
+    Every vertex is a vertex of the point set's convex hull, counter-clockwise; hull vertices
+    whose exterior angle is narrower than ``2 pi / n_dirs`` may be skipped (they lie almost on
+    the line of their neighbours), and a vertex extreme in several directions repeats
+    (zero-length edges, which :func:`rasterise` and the MPC's signed distance ignore).
+
+    Parameters
+    ----------
+    points_m : (..., M, 2) point sets (m); pad a short set by repeating one of its points.
+    n_dirs : number of directions (64: 5.6 degrees apart).
+
+    Returns
+    -------
+    (..., n_dirs, 2) polygons (m).
+    """
+    pts = np.asarray(points_m, dtype=float)
+    th = np.arange(n_dirs) * (2.0 * np.pi / n_dirs)
+    dirs = np.stack([np.cos(th), np.sin(th)])  # (2, D)
+    best = np.argmax(pts @ dirs, axis=-2)  # (..., D)
+    return np.take_along_axis(pts, best[..., None], axis=-2)
 
 
 def iou(a_m: np.ndarray, b_m: np.ndarray, *, res_m: float = 0.02) -> np.ndarray:

@@ -33,13 +33,13 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from planners.errors import ConfigError
-from planners.geometry.hull import group_hull_spaces
 from planners.layouts import EggSpec, HullLayout, HullRepresentation
 from planners.perception import Entities
 from planners.predictors import group_mean_velocity, shift_shapes
 from planners.stages import PredictionStage, RepresentationStage, StageContext
 
 from .data import HISTORY, fits_grid, history_velocities
+from .raster import support_hulls
 
 if TYPE_CHECKING:  # torch is imported only when a group-conv planner is built
     from .predictor import GroupConvPredictor
@@ -82,12 +82,19 @@ class ConvHullLayout:
         return None  # no first-step safety filter
 
     def past_hulls(self, pasts_m: np.ndarray) -> np.ndarray:
-        """(n, H, 2) entity pasts -> (G, H, V, 2) each group's hull at every past step."""
+        """(n, H, 2) entity pasts -> (G, H, 64, 2) each group's hull at every past step."""
         labels = self.hull.labels
-        G, H = self.hull.hulls_m.shape[0], pasts_m.shape[1]
+        G = self.hull.hulls_m.shape[0]
         eggs = self.egg.boundary(pasts_m, history_velocities(pasts_m, self.dt_s))  # (n,H,P,2)
-        sets = [eggs[labels == g, j].reshape(-1, 2) for g in range(G) for j in range(H)]
-        return group_hull_spaces(sets).reshape(G, H, -1, 2)
+        # members of each group in slots (G, m_max); short groups repeat their first member
+        order = np.argsort(labels, kind="stable")
+        counts = np.bincount(labels, minlength=G)
+        start = np.r_[0, np.cumsum(counts)[:-1]]
+        slot = np.minimum(np.arange(counts.max()), counts[:, None] - 1)  # (G, m_max)
+        members = order[start[:, None] + slot]
+        pts = eggs[members]  # (G, m_max, H, P, 2)
+        pts = np.moveaxis(pts, 2, 1).reshape(G, pasts_m.shape[1], -1, 2)
+        return support_hulls(pts)
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         """(n, 8, 2) the entities' pasts (from :class:`MemberPasts`) -> (K, G, V, 2) shapes."""

@@ -10,7 +10,7 @@ from matplotlib.path import Path
 from planners.geometry.egg import egg_boundary
 from planners.geometry.hull import group_hull_spaces
 from planners.groupconv.predictor import largest_blobs
-from planners.groupconv.raster import Grid, iou, polygons_from_images, rasterise
+from planners.groupconv.raster import Grid, iou, polygons_from_images, rasterise, support_hulls
 
 SMALL = Grid(8, 0.1)  # pixel centres at -0.35, -0.25, ..., 0.35 m
 
@@ -108,3 +108,23 @@ def test_round_trip_keeps_iou_above_0_9(n, seed, speed, size_const):
     back, ok = polygons_from_images(rasterise(hull, centre, grid), centre, grid)
     assert ok.all()
     assert iou(hull, back)[0] >= 0.9
+
+
+def test_support_hulls_match_qhull():
+    rng = np.random.default_rng(4)
+    sets, hulls = [], []
+    for _ in range(40):
+        m = int(rng.integers(1, 5))
+        pts = egg_boundary(rng.uniform(-1.5, 1.5, (m, 2)), rng.normal(0, 1, (m, 2))).reshape(-1, 2)
+        pts = np.concatenate([pts, np.repeat(pts[:1], 80 - len(pts), axis=0)])  # padded to 80
+        sets.append(pts)
+        hulls.append(pts)
+    fast = support_hulls(np.stack(sets))  # (40, 64, 2)
+    exact = group_hull_spaces(hulls)
+    assert fast.shape == (40, 64, 2)
+    assert iou(fast, exact, res_m=0.01).min() > 0.98
+    # every vertex is one of the set's points, and a square's hull is its four corners
+    assert all(np.isin(f.view(complex), s.view(complex)).all() for f, s in zip(fast, sets,
+                                                                                strict=True))
+    square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]]])
+    assert {tuple(v) for v in support_hulls(square)[0]} == {(0, 0), (1, 0), (1, 1), (0, 1)}
