@@ -39,6 +39,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from planners.errors import ConfigError
+from planners.geometry.arrays import kernel_array
 
 _UNIV = "univ"
 
@@ -480,7 +481,7 @@ def group_labels(
         return np.zeros(0, dtype=np.int64)
     if _nested_dense is not None and pos.shape[0] < _DENSE_MAX_POINTS:
         eps = np.array([p.direction_eps, p.speed_mps, p.pos_m, p.slow_mps])
-        return _nested_dense(np.ascontiguousarray(pos), np.ascontiguousarray(vel), eps)
+        return _nested_dense(kernel_array(pos), kernel_array(vel), eps)
     return _nested_sorted(pos, vel, p)
 
 

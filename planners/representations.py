@@ -31,6 +31,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from planners.geometry.arrays import kernel_array
 from planners.geometry.egg import egg_boundary, egg_offsets
 from planners.geometry.hull import convex_hull_space, pad_polygons
 
@@ -335,11 +336,11 @@ def pentagons_from_members(
     if _pentagons_compiled is not None and robot.shape == (2,) and key.shape[-2:] == (3, 2):
         offsets = egg_offsets(key_vel, n_points, size_const, egg_offset_m)  # (..., 3, n, 2)
         batch = np.broadcast_shapes(key.shape[:-2], offsets.shape[:-3])
-        flat_key = np.ascontiguousarray(np.broadcast_to(key, (*batch, 3, 2))).reshape(-1, 3, 2)
-        flat_off = np.ascontiguousarray(
+        flat_key = kernel_array(np.broadcast_to(key, (*batch, 3, 2))).reshape(-1, 3, 2)
+        flat_off = kernel_array(
             np.broadcast_to(offsets, (*batch, *offsets.shape[-3:]))
         ).reshape(-1, 3, n_points, 2)
-        pent = _pentagons_compiled(robot, flat_key, flat_off, float(offset_m))
+        pent = _pentagons_compiled(kernel_array(robot), flat_key, flat_off, float(offset_m))
         return pent.reshape(*batch, 5, 2)
     edge = edge_points_from_members(
         robot_xy,

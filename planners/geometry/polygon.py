@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from planners.geometry.arrays import kernel_array
+
 Edges = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
 
@@ -60,9 +62,10 @@ def _inside(px: np.ndarray, py: np.ndarray, edges: Edges) -> np.ndarray:
 
 
 def _checked(points_m: np.ndarray, polygons_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(R, K, 2) points and (K, S, V, 2) polygons as contiguous float arrays, shapes checked."""
-    pts = np.ascontiguousarray(points_m, dtype=float)
-    polys = np.ascontiguousarray(polygons_m, dtype=float)
+    """(R, K, 2) points and (K, S, V, 2) polygons as contiguous writable float arrays
+    (:func:`~planners.geometry.arrays.kernel_array`), shapes checked."""
+    pts = kernel_array(points_m)
+    polys = kernel_array(polygons_m)
     if pts.ndim != 3 or pts.shape[-1] != 2:
         raise ValueError(f"points_m must have shape (R, K, 2), got {pts.shape}")
     K = pts.shape[1]

@@ -139,3 +139,34 @@ def test_nearest_with_pentagons_and_eggs_padded_together() -> None:
     full = signed_distance(pts, shapes).min(axis=2)
     np.testing.assert_allclose(nearest_signed_distance(pts, shapes), full, rtol=0, atol=1e-12)
     assert (full < 0).any() and (full > 0).any()
+
+
+def test_read_only_inputs_compile_no_second_kernel() -> None:
+    # a simulator's frames are often read-only views; numba would compile a separate kernel
+    # for them (0.2-0.5 s, inside a planner step after the warm-up)
+    import planners.geometry.polygon as polygon
+    import planners.grouping as grouping
+    import planners.representations as representations
+    from planners.grouping import group_labels
+
+    rng = np.random.default_rng(1)
+
+    def frozen(a: np.ndarray) -> np.ndarray:
+        a = np.array(a)
+        a.flags.writeable = False
+        return a
+
+    pos, vel = frozen(rng.uniform(0, 6, (9, 2))), frozen(rng.normal(0, 1, (9, 2)))
+    labels = group_labels(pos, vel)
+    robot = frozen(np.zeros(2))
+    pent, keys = visible_edge_pentagons(robot, pos, vel, labels)
+    pentagons_from_members(robot, frozen(np.broadcast_to(pos[keys], (8, *keys.shape, 2))),
+                           vel[keys])
+    shapes = frozen(np.broadcast_to(pent, (8, *pent.shape)))
+    nearest_signed_distance(frozen(rng.uniform(-6, 6, (5, 8, 2))), shapes)
+    kernels = [grouping._nested_dense, representations._pentagons_compiled,
+               polygon._nearest_compiled, polygon._bounds_compiled]
+    for kernel in kernels:
+        assert kernel is not None and kernel.signatures
+        for signature in kernel.signatures:
+            assert not any(getattr(t, "readonly", False) for t in signature), (kernel, signature)
