@@ -10,10 +10,10 @@ writes ``done`` / ``total`` / ``phase`` and ``heartbeat_at`` every :data:`HEARTB
 ``done``, ``cancelled`` or ``failed``. One live (queued or running) job per study
 (``study_key``, every version): a second start is :class:`Conflict` (409).
 
-Cancel: ``cancel_requested`` is set and the worker gets SIGTERM; it stops, keeps and
-summarises its partial results, and marks the job ``cancelled`` (a job without a live worker
-is marked at once). The worker also polls ``cancel_requested``, so a cancel from another app
-process reaches it.
+Cancel: ``cancel_requested`` is set; the worker's progress thread sees it within
+:data:`HEARTBEAT_S` (from any app process) and sends its own process one SIGTERM; the worker
+stops, keeps and summarises its partial results, and marks the job ``cancelled`` (a job
+without a live worker is marked at once).
 
 App shutdown: the app's own workers get SIGTERM without a cancel; they go back to ``queued``
 ("resumes at the next start"). Start-up (:func:`recover`): a live job whose worker is gone (no
@@ -251,12 +251,9 @@ def cancel_job(*, session: Session, study_id: int, job_id: int) -> SimJob:
     if job.status not in LIVE_JOB_STATES:
         raise Conflict(f"simulation job {job_id} has ended ({job.status.value})")
     job.cancel_requested = True
-    if pid_alive(job.pid):
+    if pid_alive(job.pid):  # its progress thread sees the flag within HEARTBEAT_S
         job.message = "cancelling: the worker is stopping"
         session.commit()
-        assert job.pid is not None
-        with suppress(ProcessLookupError):
-            os.kill(job.pid, signal.SIGTERM)
     else:
         _collect_quietly(job, _study(session, job.study_id))
         _finish(job, SimJobStatus.cancelled, "cancelled (no worker was running it); its "
@@ -361,11 +358,10 @@ class _Beat(threading.Thread):
                 print(f"simjob {self.job_id}: progress not written: {exc}", file=sys.stderr)
 
 
-def run_worker(*, database: Database, job_id: int) -> int:
-    """The worker's body (``crowdnav simjob run JOB_ID``): take the job, run it, record how
-    it ended. Returns the exit status (0 also for a cancelled job, 1 for a failed one)."""
-    from analysis.matching import MatchingError, collect, run_matching
-    from crowdnav.platform import sigterm_as_interrupt
+def _take(database: Database, job_id: int) -> MatchingConfig | int:
+    """Mark the job running in this process; its config, or the exit status when there is
+    nothing to run."""
+    from analysis.matching import MatchingError
 
     with database.write() as s:
         job = s.get(SimJob, job_id)
@@ -391,36 +387,61 @@ def run_worker(*, database: Database, job_id: int) -> int:
         job.heartbeat_at = utcnow()
         job.message = f"running (worker {os.getpid()}, start {job.attempts})"
         s.commit()
-    with sigterm_as_interrupt():  # SIGTERM: KeyboardInterrupt in this (main) thread
+    return config
+
+
+def _run(database: Database, job_id: int,
+         config: MatchingConfig) -> tuple[SimJobStatus, str, str]:
+    """Run the job with its progress thread: (status, message, error); ``queued`` when a
+    SIGTERM (KeyboardInterrupt) stopped it."""
+    from analysis.matching import run_matching
+
+    beat: _Beat | None = None
+    try:
         beat = _Beat(database, job_id, config)
         beat.beat()
         beat.start()
-        status, message, error = SimJobStatus.done, "", ""
-        try:
-            def on_phase(phase: str) -> None:
-                beat.phase = phase
 
-            result = run_matching(config, on_phase=on_phase,
-                                  log=lambda m: print(f"simjob {job_id}: {m}", flush=True))
-            why = "as asked" if config.bench_source == "synthetic" else "no ETH/UCY data"
-            message = (f"done: {result.n_run} runs now, {result.n_skipped} stored before"
-                       + (f"; benchmark on the synthetic scene ({why})"
-                          if config.synthetic and config.bench_per_scenario else ""))
-        except KeyboardInterrupt:
-            status = SimJobStatus.queued  # cancelled or stopped with the app: decided below
-        except Exception as exc:  # recorded as the job's failure
-            status, error = SimJobStatus.failed, f"{type(exc).__name__}: {exc}"
-            message = "failed: " + error
-        finally:
+        def on_phase(phase: str, beat: _Beat = beat) -> None:
+            beat.phase = phase
+
+        result = run_matching(config, on_phase=on_phase,
+                              log=lambda m: print(f"simjob {job_id}: {m}", flush=True))
+    except KeyboardInterrupt:
+        return SimJobStatus.queued, "", ""  # cancelled or stopped with the app: see _settle
+    except Exception as exc:  # recorded as the job's failure
+        error = f"{type(exc).__name__}: {exc}"
+        return SimJobStatus.failed, "failed: " + error, error
+    finally:
+        if beat is not None:
             beat.stop_event.set()
             beat.join(timeout=5)
-        if status is not SimJobStatus.done:
-            with suppress(Exception):  # the end is recorded whatever the folder holds
-                collect(config)
-        beat.beat()  # the final counts
+    why = "as asked" if config.bench_source == "synthetic" else "no ETH/UCY data"
+    return SimJobStatus.done, (
+        f"done: {result.n_run} runs now, {result.n_skipped} stored before"
+        + (f"; benchmark on the synthetic scene ({why})"
+           if config.synthetic and config.bench_per_scenario else "")), ""
+
+
+def _settle(database: Database, job_id: int, config: MatchingConfig,
+            ended: tuple[SimJobStatus, str, str]) -> None:
+    """Record how the run ended: summarise partial results, final counts, final state (a
+    job this process no longer holds is left as it is)."""
+    from analysis.matching import collect, progress_counts
+
+    status, message, error = ended
+    if status is not SimJobStatus.done:
+        with suppress(Exception):  # the end is recorded whatever the folder holds
+            collect(config)
+    counts: tuple[int, int] | None = None
+    with suppress(Exception):  # a broken folder: the last counts written stay
+        counts = progress_counts(config)
     with database.write() as s:
         job = s.get(SimJob, job_id)
-        assert job is not None
+        if job is None or job.pid != os.getpid():
+            return
+        if counts is not None:
+            job.done, job.total = counts
         if status is SimJobStatus.queued:
             if job.cancel_requested:
                 _finish(job, SimJobStatus.cancelled,
@@ -432,4 +453,30 @@ def run_worker(*, database: Database, job_id: int) -> int:
         else:
             _finish(job, status, message, error)
         s.commit()
-    return 1 if status is SimJobStatus.failed else 0
+
+
+def run_worker(*, database: Database, job_id: int) -> int:
+    """The worker's body (``crowdnav simjob run JOB_ID``): take the job, run it, record how
+    it ended. Returns the exit status (0 also for a cancelled job, 1 for a failed one).
+
+    SIGTERM (a cancel, seen by the progress thread, or the app's shutdown) stops the run;
+    once it has, further SIGTERMs are ignored until the end is recorded."""
+    from crowdnav.platform import sigterm_as_interrupt
+
+    config: MatchingConfig | int = 0
+    ended: tuple[SimJobStatus, str, str] = (SimJobStatus.queued, "", "")
+    with sigterm_as_interrupt():  # SIGTERM: KeyboardInterrupt in this (main) thread
+        try:
+            config = _take(database, job_id)
+            if not isinstance(config, int):
+                ended = _run(database, job_id, config)
+        except KeyboardInterrupt:
+            pass  # before the run began: settled below if this process had taken the job
+    if isinstance(config, int):
+        return config
+    previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        _settle(database, job_id, config, ended)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return 1 if ended[0] is SimJobStatus.failed else 0

@@ -58,6 +58,12 @@ def wait_status(client: TestClient, study_id: int, job_id: int, states: set[str]
     return job_of(client, study_id, job_id)
 
 
+def _pid(database: Database, job_id: int) -> int | None:
+    with database.read() as s:
+        row = s.get(SimJob, job_id)
+        return row.pid if row is not None else None
+
+
 def stop_worker(job: dict, database: Database) -> None:
     """Kill a test's worker if it still runs (tests must not leave processes behind)."""
     with database.read() as s:
@@ -196,10 +202,13 @@ def test_console_section_start_409_and_observer(console: Console, anon: TestClie
         panel = console.get(f"/console/studies/{sid}/simjobs/panel")
         assert panel.status_code == 200
         assert f'id="simjob-{job.id}"' in panel.text and 'id="simjob-cancel"' in panel.text
+        assert wait_for(lambda: svc.pid_alive(_pid(database, job.id or 0)), timeout_s=30)
+        pid = _pid(database, job.id or 0)
         c = console.post(f"/console/studies/{sid}/simjobs/{job.id}/cancel")
         assert c.status_code == 303
         assert wait_for(lambda: "cancelled" in console.get(
             f"/console/studies/{sid}/simjobs/panel").text, timeout_s=30, every_s=0.3)
+        assert wait_for(lambda: not svc.pid_alive(pid), timeout_s=10)  # the worker ended
     finally:
         stop_worker({"id": job.id}, database)
     # the observer sees the jobs, not the form or the buttons, and cannot start
