@@ -34,7 +34,8 @@ import numpy as np
 from planners.errors import ConfigError
 from planners.geometry.hull import convex_hull_space, pad_polygons
 
-__all__ = ["Grid", "iou", "polygons_from_images", "rasterise", "support_hulls"]
+__all__ = ["Grid", "group_support_hulls", "iou", "polygons_from_images", "rasterise",
+           "support_hulls"]
 
 
 @dataclass(frozen=True)
@@ -161,6 +162,36 @@ def support_hulls(points_m: np.ndarray, n_dirs: int = 64) -> np.ndarray:
     dirs = np.stack([np.cos(th), np.sin(th)])  # (2, D)
     best = np.argmax(pts @ dirs, axis=-2)  # (..., D)
     return np.take_along_axis(pts, best[..., None], axis=-2)
+
+
+def group_support_hulls(points_m: np.ndarray, members: np.ndarray, n_dirs: int = 64
+                        ) -> np.ndarray:
+    """:func:`support_hulls` of groups of entities' point sets, at every frame.
+
+    The extreme point of a group in a direction is the extreme one of its members' extreme
+    points, so the work is one pass per entity and one per group (not per group x points).
+
+    Parameters
+    ----------
+    points_m : (n, F, P, 2) each entity's points (its egg) at F frames (m).
+    members : (G, m) entity indices of each group; pad a small group by repeating a member.
+    n_dirs : number of directions.
+
+    Returns
+    -------
+    (G, F, n_dirs, 2) polygons (m), as :func:`support_hulls` of each group's points per frame.
+    """
+    pts = np.asarray(points_m, dtype=float)
+    n, f = pts.shape[:2]
+    th = np.arange(n_dirs) * (2.0 * np.pi / n_dirs)
+    dirs = np.stack([np.cos(th), np.sin(th)])  # (2, D)
+    proj = np.einsum("nfpc,cd->nfdp", pts, dirs)  # (n, F, D, P), contiguous in P
+    best_p = np.argmax(proj, axis=-1)  # (n, F, D)
+    value = np.take_along_axis(proj, best_p[..., None], axis=-1)[..., 0]  # (n, F, D)
+    best_m = np.argmax(value[members], axis=1)  # (G, F, D): the winning member's slot
+    who = np.take_along_axis(members[:, None, None, :], best_m[..., None], axis=-1)[..., 0]
+    fi = np.arange(f)[None, :, None]
+    return pts[who, fi, best_p[who, fi, np.arange(n_dirs)]]
 
 
 def iou(a_m: np.ndarray, b_m: np.ndarray, *, res_m: float = 0.02) -> np.ndarray:

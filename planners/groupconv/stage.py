@@ -18,7 +18,7 @@ stage is fed (each entity's tracked past), so the two stages here work as a pair
   warm-up steps at the first reset, torch on one thread), and returns the predicted polygons,
   which the MPC scores with the same signed distance as the other group planners.
 
-A group whose space would leave the model's 6.4 m image within the horizon
+A group whose space now would leave the model's 6.4 m image within the horizon
 (:func:`planners.groupconv.data.fits_grid`), or a step at which the model drew nothing, falls
 back to ``group-linear``'s shift of the hull now by the group's mean velocity (counted in
 ``ConvHullRepresentation.fallback_``). The step-time breakdown books the model under
@@ -39,13 +39,18 @@ from planners.predictors import group_mean_velocity, shift_shapes
 from planners.stages import PredictionStage, RepresentationStage, StageContext
 
 from .data import HISTORY, fits_grid, history_velocities
-from .raster import support_hulls
+from .raster import group_support_hulls
 
 if TYPE_CHECKING:  # torch is imported only when a group-conv planner is built
     from .predictor import GroupConvPredictor
 
 __all__ = ["ConvHullLayout", "ConvHullRepresentation", "ConvHulls", "MemberPasts",
            "MemberPastsStage"]
+
+
+MAX_MEMBERS = 32
+"""Members above which a group's past hulls are built from its outline only."""
+_DIRECTIONS = np.stack([np.cos(np.arange(64) * np.pi / 32), np.sin(np.arange(64) * np.pi / 32)])
 
 
 def _pad_to(polys: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -81,20 +86,30 @@ class ConvHullLayout:
     def people_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
         return None  # no first-step safety filter
 
-    def past_hulls(self, pasts_m: np.ndarray) -> np.ndarray:
-        """(n, H, 2) entity pasts -> (G, H, 64, 2) each group's hull at every past step."""
+    def past_hulls(self, pasts_m: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        """(n, H, 2) entity pasts -> (g, H, 64, 2) the hulls of ``groups`` (g,) at every past
+        step (only their members' eggs are built).
+
+        A group of more than ``MAX_MEMBERS`` entities (scan points: a person is dozens) is
+        represented by its members whose position now is extreme in one of 64 directions (its
+        outline; a group moves nearly rigidly over the 0.7 s of history).
+        """
         labels = self.hull.labels
-        G = self.hull.hulls_m.shape[0]
-        eggs = self.egg.boundary(pasts_m, history_velocities(pasts_m, self.dt_s))  # (n,H,P,2)
-        # members of each group in slots (G, m_max); short groups repeat their first member
-        order = np.argsort(labels, kind="stable")
-        counts = np.bincount(labels, minlength=G)
-        start = np.r_[0, np.cumsum(counts)[:-1]]
-        slot = np.minimum(np.arange(counts.max()), counts[:, None] - 1)  # (G, m_max)
-        members = order[start[:, None] + slot]
-        pts = eggs[members]  # (G, m_max, H, P, 2)
-        pts = np.moveaxis(pts, 2, 1).reshape(G, pasts_m.shape[1], -1, 2)
-        return support_hulls(pts)
+        pos = self.hull.pos_m
+        members: list[np.ndarray] = []
+        for g in groups:
+            m = np.flatnonzero(labels == g)
+            if m.size > MAX_MEMBERS:
+                extreme = np.argmax(pos[m] @ _DIRECTIONS, axis=0)  # (64,)
+                m = m[np.unique(extreme)]
+            members.append(m)
+        width = max(m.size for m in members)
+        # members in slots (g, width); a short group repeats its first member
+        slots = np.stack([np.r_[m, np.repeat(m[:1], width - m.size)] for m in members])
+        used, local = np.unique(slots, return_inverse=True)
+        p = pasts_m[used]
+        eggs = self.egg.boundary(p, history_velocities(p, self.dt_s))  # (u, H, P, 2)
+        return group_support_hulls(eggs, local.reshape(slots.shape))
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         """(n, 8, 2) the entities' pasts (from :class:`MemberPasts`) -> (K, G, V, 2) shapes."""
@@ -113,13 +128,15 @@ class ConvHullLayout:
         centres = np.zeros((G, 2))
         np.add.at(centres, labels, self.hull.pos_m)
         centres /= counts
-        past = self.past_hulls(pasts)
-        fit = fits_grid(past[:, -1] - centres[:, None], np.hypot(*self.group_vel_mps.T),
+        # groups that stay on the image over the horizon (judged on the hull now): only those
+        # are rasterised and forecast
+        fit = fits_grid(now - centres[:, None], np.hypot(*self.group_vel_mps.T),
                         self.predictor.grid, horizon_s=K * self.dt_s)
         use = np.zeros((G, K), dtype=bool)
         conv = np.zeros((K, G, 3, 2))
         if fit.any():
-            polys, ok = self.predictor.forecast(past[fit], centres[fit])  # (K, Gf, Vc, 2)
+            past = self.past_hulls(pasts, np.flatnonzero(fit))
+            polys, ok = self.predictor.forecast(past, centres[fit])  # (K, Gf, Vc, 2)
             conv = np.zeros((K, G, polys.shape[2], 2))
             conv[:, fit] = polys
             use[fit] = ok

@@ -16,6 +16,7 @@ from planners.groupconv.predictor import (
     checkpoint_path,
     load_checkpoint,
 )
+from planners.groupconv.raster import group_support_hulls, iou
 from planners.groupconv.stage import (
     ConvHullRepresentation,
     ConvHulls,
@@ -125,3 +126,20 @@ def test_a_group_too_big_for_the_image_is_shifted_linearly():
     assert shapes.shape[:2] == (8, 2)
     np.testing.assert_allclose(shapes[:, 0, : linear.shape[2]], linear[:, 0])
     assert rep.fallback_[1] == 16 and rep.fallback_[0] >= 8  # group 0 on all 8 steps
+
+
+def test_a_big_group_is_rasterised_from_its_outline():
+    # 120 scan-point-like entities on a disc of radius 1.5 m, walking together: the outline
+    # (members extreme now in 64 directions) gives the same past hulls as every member
+    rng = np.random.default_rng(2)
+    r, a = 1.5 * np.sqrt(rng.random(120)), rng.uniform(0, 2 * np.pi, 120)
+    pos = np.stack([r * np.cos(a), r * np.sin(a)], axis=1)
+    vel = np.tile([0.8, 0.3], (120, 1))
+    rep = ConvHullRepresentation(EggSpec(20, 0.35, 0.5), GroupConvPredictor(GroupConvNet()), 0.1)
+    layout = rep.build(Entities(pos, vel, True), np.zeros(120, np.int64), np.zeros(2))
+    pasts = pos[:, None, :] + 0.1 * np.arange(-7, 1)[None, :, None] * vel[:, None, :]
+    fast = layout.past_hulls(pasts, np.array([0]))
+    eggs = EggSpec(20, 0.35, 0.5).boundary(pasts, np.broadcast_to(vel[:, None], pasts.shape))
+    full = group_support_hulls(eggs, np.arange(120)[None])
+    assert fast.shape == full.shape == (1, 8, 64, 2)
+    assert iou(fast[0], full[0], res_m=0.01).min() > 0.98
