@@ -23,6 +23,7 @@ import pandas as pd
 from scipy import stats as sps
 from statsmodels.stats.multitest import multipletests
 
+from analysis.errors import AnalysisError
 from analysis.stats.paired import paired_values
 
 EXACT_MAX_N = 16
@@ -84,6 +85,27 @@ def wilcoxon_method(nonzero: np.ndarray, *, max_enumerate: int = EXACT_MAX_N,
     return "asymptotic", "asymptotic"
 
 
+def wilcoxon_pvalue(nonzero: np.ndarray) -> tuple[Any, str]:
+    """Two-sided signed-rank p-value of the non-zero differences ``nonzero`` and its method
+    label (:func:`wilcoxon_method`): the one test of the study report and of the power
+    simulation (:mod:`analysis.stats.power`).
+
+    ``nonzero`` of shape ``(n,)`` (n >= 1) gives a float; shape ``(m, n)`` gives the ``(m,)``
+    p-values of its rows in one scipy call (row by row the same values), when every row gets
+    the same method (else :class:`AnalysisError`).
+    """
+    x = np.asarray(nonzero, float)
+    rows = x.reshape(-1, x.shape[-1])
+    labels = {wilcoxon_method(r)[1] for r in rows}
+    if len(labels) != 1:
+        raise AnalysisError(f"wilcoxon_pvalue: rows need one method, got {sorted(labels)}")
+    method, label = wilcoxon_method(rows[0])
+    res = sps.wilcoxon(x, zero_method="wilcox", method=method,
+                       correction=label == "asymptotic", axis=-1)
+    p = np.asarray(res.pvalue, float)
+    return (float(p) if x.ndim == 1 else p), label
+
+
 def wilcoxon_paired(
     data: pd.DataFrame, *, dv: str, within: str, subject: str | Sequence[str], a: str, b: str,
 ) -> pd.DataFrame:
@@ -115,10 +137,8 @@ def wilcoxon_paired(
     if nz.size == 0:
         row.update(p=np.nan, method="none")
     else:
-        method, label = wilcoxon_method(nz)
-        res = sps.wilcoxon(nz, zero_method="wilcox", method=method,
-                           correction=label == "asymptotic")
-        row.update(p=float(res.pvalue), method=label)
+        p, label = wilcoxon_pvalue(nz)
+        row.update(p=p, method=label)
     return pd.DataFrame([row], columns=list(WILCOXON_COLUMNS))
 
 

@@ -1,7 +1,10 @@
 """``crowdnav report``: the reports that go into the paper, as HTML files.
 
-``crowdnav report bench DIR --out report.html`` (:mod:`analysis.report.bench`) and
-``crowdnav report study --db URL --study ID --out report.html`` (:mod:`analysis.report.study`).
+``crowdnav report bench DIR --out report.html`` (:mod:`analysis.report.bench`),
+``crowdnav report study --db URL --study ID --out report.html`` (:mod:`analysis.report.study`),
+``crowdnav report power --db URL --study ID --out power.html`` (:mod:`analysis.report.power`)
+and ``crowdnav report prereg --db URL --study ID --out prereg.html|prereg.md``
+(:mod:`analysis.report.prereg`).
 """
 
 from __future__ import annotations
@@ -28,6 +31,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     study.add_argument("--study", type=int, required=True, metavar="ID", help="study id")
     study.add_argument("--out", default="study-report.html", help="HTML file")
     study.add_argument("--seed", type=int, default=0, help="seed of the power simulation")
+    _add_planning(sub)
+
+
+def _add_planning(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """``report power`` and ``report prereg`` (:mod:`analysis.report.power`, ``.prereg``)."""
+    from crowdnav.commands.argtypes import positive_int
+
+    for name, text, out in (("power", "power / sample size of the paired Wilcoxon design from "
+                             "the study's pilot ratings", "power.html"),
+                            ("prereg", "pre-registration document of one study (.html or .md)",
+                             "prereg.html")):
+        p = sub.add_parser(name, help=text)
+        p.add_argument("--db", metavar="URL", default=None,
+                       help="SQLAlchemy database URL (default: $CROWDNAV_DB_URL or the "
+                       "embedded SQLite file)")
+        p.add_argument("--study", type=int, required=True, metavar="ID", help="study id")
+        p.add_argument("--out", default=out, help="output file" + (
+            " (.md: Markdown, else HTML)" if name == "prereg" else ""))
+        p.add_argument("--alpha", type=float, default=0.05, help="level of each test (0.05)")
+        p.add_argument("--n-max", type=positive_int, default=40, help="largest N (40)")
+        p.add_argument("--reps", type=positive_int, default=2000,
+                       help="simulated studies per N (2000)")
+        p.add_argument("--boot", type=int, default=200,
+                       help="bootstrap pilots for the uncertainty of N (200; 0: none)")
+        p.add_argument("--seed", type=int, default=0, help="seed of the simulation (0)")
+        p.add_argument("--cohort", choices=("auto", "real", "simulated"), default="auto",
+                       help="pilot participants (auto: real ones when any rated)")
+        p.add_argument("--no-holm", action="store_true", help="no Holm correction")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
         path = build_bench_report(args.dir, out, BenchReportOptions(
             seed=args.seed, n_resamples=args.resamples, n_trajectories=args.trajectories,
             dataset_root=args.dataset_root))
+    elif args.report_command in ("power", "prereg"):
+        return _run_planning(args)
     else:
         from analysis.report.study import StudyReportOptions, build_study_report
         from crowdnav.commands.db import resolve_url
@@ -51,5 +84,35 @@ def run(args: argparse.Namespace) -> int:
                                       StudyReportOptions(seed=args.seed))
         finally:
             database.dispose()
+    print(f"wrote {path}")
+    return 0
+
+
+def _run_planning(args: argparse.Namespace) -> int:
+    from analysis.stats.power import PowerOptions
+    from crowdnav.commands.db import resolve_url
+    from studyapp.core.db import Database, make_engine
+
+    options = PowerOptions(alpha=args.alpha, n_max=args.n_max, reps=args.reps,
+                           n_boot=args.boot, holm=not args.no_holm)
+    database = Database(make_engine(resolve_url(args.db)))
+    try:
+        if args.report_command == "power":
+            from analysis.report.power import build_power_report
+
+            path, plan = build_power_report(database, args.study, args.out, options=options,
+                                            seed=args.seed, cohort=args.cohort)
+            for r in plan.result.needed.itertuples():
+                print(f"{r.test}: N for {options.target:.0%} power = {plan.n_text(r.n_needed)}"
+                      f" (bootstrap 95 %: {plan.n_text(r.boot_low)}.."
+                      f"{plan.n_text(r.boot_high)})")
+            print(f"curve {plan.result.curve_s:.1f} s, bootstrap {plan.result.boot_s:.1f} s")
+        else:
+            from analysis.report.prereg import build_prereg
+
+            path = build_prereg(database, args.study, args.out, options=options, seed=args.seed,
+                                cohort=args.cohort)
+    finally:
+        database.dispose()
     print(f"wrote {path}")
     return 0
