@@ -18,6 +18,7 @@ from fastapi import APIRouter, FastAPI
 from fastapi.staticfiles import StaticFiles
 
 from studyapp.web.console import router as console_router
+from studyapp.web.planning import router as planning_router
 from studyapp.web.rate import router as rate_router
 from studyapp.web.render import STATIC_DIR, TEMPLATES_DIR
 from studyapp.web.robot import router as robot_router
@@ -29,6 +30,7 @@ router = APIRouter(include_in_schema=False)
 router.include_router(console_router)
 router.include_router(rate_router)
 router.include_router(robot_router)
+router.include_router(planning_router)
 router.include_router(simjobs_router)
 
 
