@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
@@ -21,6 +22,7 @@ import numpy as np
 import torch
 
 from planners.errors import ConfigError, CrowdNavError
+from planners.geometry.arrays import kernel_array
 from planners.paths import ENV_SGAN, sgan_models_root
 from planners.sgan.model import Generator, load_generator
 from planners.sgan.numpy_model import NumpyGenerator
@@ -220,19 +222,79 @@ def sample_history(h: np.ndarray, obs_len: int, stride: float, *, pad: str = "cv
     Returns
     -------
     (n, obs_len, 2) positions, oldest first. Where the request reaches before the history (or
-    before a track's first known point), positions are padded as :func:`fill_leading`.
+    before a track's first known point), positions are padded as :func:`fill_leading`. With
+    numba, one compiled pass per row does the padding and the reading (:func:`_sample_kernel`,
+    the same numbers as :func:`fill_leading` and the interpolation below).
     """
     n, H, _ = h.shape
     need = int(math.ceil((obs_len - 1) * stride - 1e-9)) + 1
     if need > H:
         h = np.concatenate([np.full((n, need - H, 2), np.nan), h], axis=1)
         H = need
-    h = fill_leading(h, pad=pad, span=max(1, int(round(stride))))
+    span = max(1, int(round(stride)))
     q = (H - 1) - stride * np.arange(obs_len - 1, -1, -1)  # fractional indices, ascending
     i0 = np.clip(np.floor(q).astype(int), 0, H - 1)
     i1 = np.minimum(i0 + 1, H - 1)
-    w = (q - i0)[None, :, None]
+    w = q - i0
+    if _sample_compiled is not None:
+        idx = np.stack([i0, i1]).astype(np.int64)
+        return _sample_compiled(kernel_array(h), idx, np.stack([1.0 - w, w]), span, pad == "cv")
+    h = fill_leading(h, pad=pad, span=span)
+    w = w[None, :, None]
     return h[:, i0] * (1.0 - w) + h[:, i1] * w
+
+
+def _sample_kernel(
+    h: np.ndarray, idx: np.ndarray, weights: np.ndarray, span: int, cv: bool
+) -> np.ndarray:  # pragma: no cover - compiled by numba; checked against the numpy path in tests
+    """:func:`fill_leading` on each row of ``h`` (n, H, 2), then ``h[:, i0] * w0 + h[:, i1] *
+    w1`` with ``idx = (i0, i1)`` (2, J) and ``weights = (w0, w1)`` (2, J), the indices and
+    weights of :func:`sample_history` -> (n, J, 2)."""
+    n, H = h.shape[0], h.shape[1]
+    i0, i1, w0, w1 = idx[0], idx[1], weights[0], weights[1]
+    out = np.empty((n, i0.shape[0], 2))
+    row = np.empty((H, 2))
+    for r in range(n):
+        first = -1
+        for t in range(H):
+            row[t, 0] = h[r, t, 0]
+            row[t, 1] = h[r, t, 1]
+            if first < 0 and not (math.isnan(row[t, 0]) or math.isnan(row[t, 1])):
+                first = t
+        first = max(first, 0)
+        last = 0
+        for t in range(H):  # carry interior gaps forward from the last known point
+            if not (math.isnan(h[r, t, 0]) or math.isnan(h[r, t, 1])):
+                last = t
+            elif t > first:
+                row[t, 0] = h[r, last, 0]
+                row[t, 1] = h[r, last, 1]
+        vx = 0.0
+        vy = 0.0
+        if cv:
+            j = min(first + span, H - 1)
+            steps = max(j - first, 1)
+            vx = (row[j, 0] - row[first, 0]) / steps
+            vy = (row[j, 1] - row[first, 1]) / steps
+        px = row[first, 0]
+        py = row[first, 1]
+        for t in range(first):
+            back = first - t
+            row[t, 0] = px - back * vx
+            row[t, 1] = py - back * vy
+        for o in range(i0.shape[0]):
+            out[r, o, 0] = row[i0[o], 0] * w0[o] + row[i1[o], 0] * w1[o]
+            out[r, o, 1] = row[i0[o], 1] * w0[o] + row[i1[o], 1] * w1[o]
+    return out
+
+
+_sample_compiled: Callable[..., np.ndarray] | None
+try:  # compiled on first use (cached on disk); numpy otherwise
+    import numba
+
+    _sample_compiled = numba.njit(cache=True, nogil=True)(_sample_kernel)
+except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
+    _sample_compiled = None
 
 
 def interp_tracks(track: np.ndarray, t_in: np.ndarray, t_out: np.ndarray) -> np.ndarray:

@@ -156,3 +156,48 @@ def test_predictor_runs_on_one_thread_and_restores(monkeypatch: pytest.MonkeyPat
         assert seen == [1] and torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
+
+
+def _gappy_histories(rng: np.random.Generator, n: int, H: int) -> np.ndarray:
+    h = rng.normal(0.0, 3.0, (n, H, 2))
+    for r in range(n):
+        u = rng.random()
+        if u < 0.3:  # a young track
+            h[r, : int(rng.integers(0, H))] = np.nan
+        elif u < 0.45:  # a track lost and found again
+            gone = rng.random(H) < 0.3
+            gone[-1] = False
+            h[r, gone] = np.nan
+        elif u < 0.5:  # one coordinate missing
+            h[r, rng.random(H) < 0.3, int(rng.integers(0, 2))] = np.nan
+            h[r, -1] = rng.normal(size=2)
+    return h
+
+
+@pytest.mark.parametrize("pad", ["cv", "repeat"])
+def test_compiled_history_sampling_is_the_numpy_path_bit_for_bit(
+    pad: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import planners.sgan.predictor as predictor
+
+    assert predictor._sample_compiled is not None  # numba is a dependency
+    rng = np.random.default_rng(12)
+    cases = [(_gappy_histories(rng, int(rng.integers(1, 20)), int(rng.integers(1, 35))), stride)
+             for _ in range(150) for stride in (4.0, 2.5, 1.0)]
+    fast = [predictor.sample_history(h, 8, stride, pad=pad) for h, stride in cases]
+    monkeypatch.setattr(predictor, "_sample_compiled", None)  # the numpy path
+    for (h, stride), got in zip(cases, fast, strict=True):
+        ref = predictor.sample_history(h, 8, stride, pad=pad)
+        np.testing.assert_array_equal(got, ref)
+        assert got.shape == (h.shape[0], 8, 2)
+
+
+def test_compiled_history_sampling_takes_read_only_histories() -> None:
+    import planners.sgan.predictor as predictor
+
+    h = _gappy_histories(np.random.default_rng(2), 5, 29)
+    h.flags.writeable = False
+    predictor.sample_history(h, 8, 4.0)
+    kernel = predictor._sample_compiled
+    assert kernel is not None
+    assert all(not getattr(t, "readonly", False) for sig in kernel.signatures for t in sig)
