@@ -50,7 +50,9 @@ def sqlite_url(path: Path) -> str:
 
 def make_settings(db_path: Path, **overrides: object) -> Settings:
     """Settings on ``db_path`` with a fixed secret (no environment needed)."""
-    values: dict[str, object] = {"db_url": sqlite_url(db_path), "secret_key": SECRET}
+    # data_folder: a test's files stay in its own folder on PostgreSQL too
+    values: dict[str, object] = {"db_url": sqlite_url(db_path), "secret_key": SECRET,
+                                 "data_folder": db_path.parent}
     values.update(overrides)
     return Settings(**values)  # type: ignore[arg-type]
 

@@ -91,6 +91,9 @@ class Settings(BaseSettings):
         default=False,
         description="create_app upgrades the schema itself instead of refusing to start",
     )
+    data_folder: Path | None = Field(
+        default=None, description="where the app keeps its files (audit.key, matching-"
+        "simulation job folders); default: the SQLite file's folder, else the user data folder")
     consent_version: str = Field(default="v1", min_length=1)
     debug: bool = False
 
@@ -137,8 +140,10 @@ class Settings(BaseSettings):
                     or (self.public_base_url or "").startswith("https://"))
 
     def data_dir(self) -> Path:
-        """The folder of the SQLite file, else the per-user data folder (audit.key lives
-        here)."""
+        """``data_folder`` if set, else the folder of the SQLite file, else the per-user data
+        folder (audit.key and the matching-simulation job folders live here)."""
+        if self.data_folder is not None:
+            return self.data_folder
         path = self.sqlite_path()
         return path.parent if path is not None else user_data_dir()
 

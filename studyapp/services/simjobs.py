@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import datetime as dt
 import os
+import secrets
 import signal
 import subprocess
 import sys
@@ -36,7 +37,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 from sqlmodel import Session, col, select
 
-from studyapp.core.config import Settings
+from studyapp.core.config import DB_URL_ENV, Settings
 from studyapp.errors import Conflict, Invalid, NotFound
 from studyapp.models import Study, utcnow
 from studyapp.models.simjobs import (
@@ -57,7 +58,8 @@ __all__ = ["HEARTBEAT_S", "MAX_LOST", "STALE_AFTER_S", "Workers", "cancel_job", 
            "jobs_root", "latest_finished", "list_jobs", "live_job", "matching_config",
            "pid_alive", "recover", "run_worker", "start_job", "to_public"]
 
-DB_ENV = "CROWDNAV_DB_URL"
+DB_ENV = DB_URL_ENV[0]
+"""The environment variable that hands the worker its database URL (the others are cleared)."""
 HEARTBEAT_S = 1.0
 STALE_AFTER_S = 60.0
 MAX_LOST = 3
@@ -164,7 +166,8 @@ class Workers:
 
         folder = Path(job.out_dir)
         folder.mkdir(parents=True, exist_ok=True)
-        env = {**os.environ, DB_ENV: self.settings.db_url}
+        env = {k: v for k, v in os.environ.items() if k not in DB_URL_ENV}
+        env[DB_ENV] = self.settings.db_url
         with open(folder / "worker.log", "ab") as log:
             proc = subprocess.Popen(crowdnav_argv(WORKER_COMMAND, "run", str(job.id)), env=env,
                                     stdin=subprocess.DEVNULL, stdout=log,
@@ -212,7 +215,9 @@ def start_job(*, session: Session, study_id: int, data: SimJobCreate, actor: str
                  created_by=actor, created_at=utcnow(), message="waiting for its worker")
     session.add(job)
     session.flush()
-    job.out_dir = str((jobs_root(settings) / f"job-{job.id}").resolve())
+    # a random suffix: two databases (or a re-created one) sharing a data folder never share
+    # a job folder
+    job.out_dir = str((jobs_root(settings) / f"job-{job.id}-{secrets.token_hex(4)}").resolve())
     try:
         config = matching_config(job, study)
     except MatchingError as exc:

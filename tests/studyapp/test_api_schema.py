@@ -33,7 +33,10 @@ CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance,
           response_headers_conformance, response_schema_conformance]
 EXAMPLES_PER_OPERATION = 25
 SEED = 20261215
-SKIPPED = {("POST", "/api/auth/logout"), ("POST", "/api/auth/sessions/{login_id}/revoke")}
+# logout / revoke end the test's own login; starting a matching-simulation job launches a real
+# worker process that simulates for minutes (its routes are tested in test_simjobs*.py)
+SKIPPED = {("POST", "/api/auth/logout"), ("POST", "/api/auth/sessions/{login_id}/revoke"),
+           ("POST", "/api/studies/{study_id}/simjobs")}
 
 
 def _login(base: str, admin: Experimenter) -> requests.Session:

@@ -10,7 +10,7 @@ from pydantic import ValidationError
 from sqlalchemy import inspect, text
 
 from studyapp.core import migrate
-from studyapp.core.config import Settings
+from studyapp.core.config import Settings, user_data_dir
 from studyapp.core.db import Database, make_engine
 from studyapp.errors import DatabaseNotMigrated
 from studyapp.main import create_app
@@ -84,6 +84,19 @@ def test_database_url_from_either_variable(monkeypatch: pytest.MonkeyPatch,
         Settings(port=70000)
     with pytest.raises(ValidationError, match="db_url"):
         Settings(db_url="not a url")
+
+
+def test_data_folder_setting(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """The app's files go to CROWDNAV_DATA_FOLDER when set, else beside the SQLite file, else
+    to the user data folder (a PostgreSQL database has no file of its own)."""
+    monkeypatch.delenv("CROWDNAV_DATA_FOLDER", raising=False)
+    db = sqlite_url(tmp_path / "db" / "x.sqlite")
+    assert Settings(db_url=db).data_dir() == tmp_path / "db"
+    pg = "postgresql+psycopg://u@localhost/study"
+    assert Settings(db_url=pg).data_dir() == user_data_dir()
+    monkeypatch.setenv("CROWDNAV_DATA_FOLDER", str(tmp_path / "files"))
+    assert Settings(db_url=pg).data_dir() == tmp_path / "files"
+    assert Settings(db_url=db).data_dir() == tmp_path / "files"
 
 
 def test_postgres_url_is_accepted_without_connecting() -> None:
