@@ -19,9 +19,9 @@ un-patch               ConvTranspose3d (1, 4, 4) / (1,4,4) 1 x 8 x 64 x 64
 ====================== =================================== ========================
 
 The 4x4 patch embedding keeps the 3D convolutions on a 16 x 16 grid: one planner step runs
-the model once for all groups (~1.5 ms per group on one CPU thread), while the decoder still
-draws 0.1 m pixels. The stay prior (the image now, broadcast to every future step, with a
-learned weight) lets the network spend its capacity on how the space moves and deforms.
+the model once for all groups (a few ms per group on one thread of this shared CPU), while the
+decoder still draws 0.1 m pixels. The stay prior (the image now, broadcast to every future step,
+with a learned weight) lets the network spend its capacity on how the space moves and deforms.
 """
 
 from __future__ import annotations
