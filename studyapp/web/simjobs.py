@@ -19,10 +19,10 @@ from fastapi.responses import HTMLResponse, Response
 from markupsafe import Markup
 from pydantic import ValidationError
 
+from studyapp.api.deps import study_permissions
 from studyapp.api.routes.simjobs import workers_of
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, Invalid, NotFound
-from studyapp.models import Role
 from studyapp.models.simjobs import SimJobCreate, SimJobPublic
 from studyapp.services import simjobs as svc
 from studyapp.web.deps import CheckedForm, CurrentUser, CurrentWriter, DatabaseDep, actor
@@ -56,8 +56,10 @@ def panel(request: Request, study_id: int) -> SimJobsPanel:
     user = getattr(request.state, "user", None)
     with request.app.state.database.read() as session:
         jobs = [svc.to_public(j) for j in svc.list_jobs(session=session, study_id=study_id)]
+    # the request's study permission (the decision behind the server's 403), not the global role:
+    # a study observer with an experimenter account sees no cancel button
     return SimJobsPanel(study_id=study_id, csrf_token=csrf_token(request), jobs=jobs,
-                        can_write=user is not None and user.role is not Role.observer)
+                        can_write=user is not None and study_permissions(request).write)
 
 
 def panel_markup(request: Request, study_id: int) -> Markup:
