@@ -173,6 +173,7 @@ class PipelinePlanner:
                     obs = dataclasses.replace(base, ped_ids=np.arange(len(pos)), ped_pos_m=now,
                                               ped_vel_mps=vel)
                 self.act(obs)
+        _compile_kernels()
         self.last_shapes_ = None
 
     # ---------------------------------------------------------------- one step
@@ -228,3 +229,18 @@ class PipelinePlanner:
                 "mpc": t6 - t5,
             },
         )
+
+
+def _compile_kernels() -> None:
+    """Run the compiled kernels that the made-up crowd of the warm-up may not reach: the
+    nearest-shape search over many shapes (a grid; a few shapes are scanned without one) and
+    the grid-cell grouping of 128 and more points (dense scans, large crowds)."""
+    from planners.geometry.polygon import nearest_signed_distance
+    from planners.grouping import cluster_points
+
+    rng = np.random.default_rng(0)
+    square = np.array([[0.0, 0.0], [0.2, 0.0], [0.2, 0.2], [0.0, 0.2]])
+    for n_shapes in (2, 40):
+        shapes = square + rng.uniform(-3.0, 3.0, (1, n_shapes, 1, 2))
+        nearest_signed_distance(rng.uniform(-3.0, 3.0, (5, 1, 2)), shapes)
+    cluster_points(rng.uniform(-3.0, 3.0, (130, 2)), 0.3)

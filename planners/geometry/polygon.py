@@ -280,6 +280,45 @@ def _nearest_kernel(
     return out
 
 
+def _nearest_few_kernel(
+    pts: np.ndarray, polys: np.ndarray, centre: np.ndarray, radius: np.ndarray, nv: np.ndarray
+) -> np.ndarray:  # pragma: no cover - compiled by numba; tested against the full distances
+    """:func:`_nearest_kernel` without the grid, for a few shapes (up to ``_FEW_SHAPES``): every
+    shape's bound is looked at, the exact distance computed for the one with the smallest lower
+    bound and then for those whose bound is still below the best distance (the same values)."""
+    R, K = pts.shape[0], pts.shape[1]
+    S = polys.shape[1]
+    out = np.empty((R, K))
+    for k in range(K):
+        for r in range(R):
+            px = pts[r, k, 0]
+            py = pts[r, k, 1]
+            lowest = np.inf
+            nearest = 0
+            for s in range(S):
+                ex = px - centre[k, s, 0]
+                ey = py - centre[k, s, 1]
+                low = math.sqrt(ex * ex + ey * ey) - radius[k, s]
+                if low < lowest:
+                    lowest = low
+                    nearest = s
+            best = _edge_signed(px, py, polys[k, nearest], nv[k, nearest])
+            for s in range(S):
+                if s == nearest:
+                    continue
+                ex = px - centre[k, s, 0]
+                ey = py - centre[k, s, 1]
+                reach = best + radius[k, s]
+                if reach > 0.0 and ex * ex + ey * ey < reach * reach:
+                    best = min(best, _edge_signed(px, py, polys[k, s], nv[k, s]))
+            out[r, k] = best
+    return out
+
+
+_FEW_SHAPES = 32
+"""Up to this many shapes per step the nearest-shape search scans them all (no grid)."""
+
+
 def _bounds_kernel(
     polys: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover
@@ -316,15 +355,18 @@ def _bounds_kernel(
 
 
 _nearest_compiled: Any
+_nearest_few_compiled: Any
 _bounds_compiled: Any
 try:  # numba compiles the kernel on first use (cached on disk); numpy is the fallback
     import numba
 
     _edge_signed = numba.njit(cache=True, nogil=True, inline="always")(_edge_signed_kernel)
     _nearest_compiled = numba.njit(cache=True, nogil=True)(_nearest_kernel)
+    _nearest_few_compiled = numba.njit(cache=True, nogil=True)(_nearest_few_kernel)
     _bounds_compiled = numba.njit(cache=True, nogil=True)(_bounds_kernel)
 except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
     _nearest_compiled = None
+    _nearest_few_compiled = None
     _bounds_compiled = None
 
 
@@ -359,6 +401,8 @@ def nearest_signed_distance(points_m: np.ndarray, polygons_m: np.ndarray) -> np.
         centre = np.ascontiguousarray(centre[:, keep])
         radius = np.ascontiguousarray(radius[:, keep])
         nv = np.ascontiguousarray(nv[:, keep])
+    if polys.shape[1] <= _FEW_SHAPES:
+        return _nearest_few_compiled(pts, polys, centre, radius, nv)
     return _nearest_compiled(pts, polys, centre, radius, nv)
 
 

@@ -163,10 +163,33 @@ def test_read_only_inputs_compile_no_second_kernel() -> None:
     pentagons_from_members(robot, frozen(np.broadcast_to(pos[keys], (8, *keys.shape, 2))),
                            vel[keys])
     shapes = frozen(np.broadcast_to(pent, (8, *pent.shape)))
-    nearest_signed_distance(frozen(rng.uniform(-6, 6, (5, 8, 2))), shapes)
+    nearest_signed_distance(frozen(rng.uniform(-6, 6, (5, 8, 2))), shapes)  # a few shapes
+    many = frozen(egg_boundary(rng.uniform(-6, 6, (8, 40, 2)), rng.normal(size=(40, 2))))
+    nearest_signed_distance(frozen(rng.uniform(-6, 6, (5, 8, 2))), many)  # the grid search
     kernels = [grouping._nested_dense, representations._pentagons_compiled,
-               polygon._nearest_compiled, polygon._bounds_compiled]
+               polygon._nearest_compiled, polygon._nearest_few_compiled, polygon._bounds_compiled]
     for kernel in kernels:
         assert kernel is not None and kernel.signatures
         for signature in kernel.signatures:
             assert not any(getattr(t, "readonly", False) for t in signature), (kernel, signature)
+
+
+@pytest.mark.parametrize("n_shapes", [1, 3, 12, 32])
+def test_few_shapes_scan_is_the_grid_search_bit_for_bit(n_shapes: int) -> None:
+    import planners.geometry.polygon as polygon
+
+    assert polygon._nearest_few_compiled is not None and n_shapes <= polygon._FEW_SHAPES
+    rng = np.random.default_rng(n_shapes)
+    for _ in range(20):
+        K = 8
+        eggs = egg_boundary(rng.uniform(-5, 5, (K, n_shapes, 2)), rng.normal(size=(n_shapes, 2)))
+        pent = np.concatenate([eggs[:, :, ::4], np.repeat(eggs[:, :, -1:], 15, axis=2)], axis=2)
+        shapes = np.where(rng.random((1, n_shapes, 1, 1)) < 0.5, eggs, pent)  # both kinds
+        pts = rng.uniform(-6, 6, (109, K, 2))
+        polys = np.ascontiguousarray(shapes)
+        centre, radius, nv = polygon._bounds_compiled(polys)
+        few = polygon._nearest_few_compiled(pts, polys, centre, radius, nv)
+        grid = polygon._nearest_compiled(pts, polys, centre, radius, nv)
+        np.testing.assert_array_equal(few, grid)
+        np.testing.assert_allclose(nearest_signed_distance(pts, shapes),
+                                   signed_distance(pts, shapes).min(axis=2), rtol=0, atol=1e-12)

@@ -288,10 +288,15 @@ def test_reset_warms_up_and_leaves_no_trace():
     p = make_planner("edge-mpc", predictor="linear")
     first = trial(p)  # the warm-up ran in this reset
     assert trial(p) == first  # a second trial (no warm-up) is the same
+    from planners import grouping, representations
     from planners.geometry import polygon
 
-    if polygon._nearest_compiled is not None:
-        assert polygon._nearest_compiled.signatures  # compiled before the first real step
+    kernels = [polygon._nearest_compiled, polygon._nearest_few_compiled, polygon._bounds_compiled,
+               grouping._nested_dense, grouping._cell_union, representations._pentagons_compiled]
+    for kernel in kernels:  # compiled (or loaded) before the first real step (Social-GAN's
+        # history kernel too, by the predictor's warm-up calls; this planner has none)
+        if kernel is not None:
+            assert kernel.signatures, kernel
 
 
 def test_guarded_edge_on_lidar_adds_a_few_eggs_per_group():
