@@ -11,6 +11,8 @@ pair observations), pingouin style, and returns a DataFrame with fixed columns.
 - :mod:`analysis.stats.ranks`: Wilcoxon signed-rank (scipy; exact p-values for small samples),
   the matched-pairs rank-biserial correlation, Holm correction (statsmodels
   ``multipletests``), medians and IQR, the per-scenario x item family of the field study.
+- :mod:`analysis.stats.power`: power and sample size of that family by simulation (a pilot's
+  participants resampled, the same test, cached exact null distributions, bootstrap of N).
 """
 
 from __future__ import annotations
@@ -28,6 +30,17 @@ from analysis.stats.paired import (
     pedestrian_planners,
     tost_paired,
 )
+from analysis.stats.power import (
+    NEEDED_COLUMNS,
+    POWER_COLUMNS,
+    AssumedEffect,
+    PilotDifferences,
+    PowerOptions,
+    PowerResult,
+    SignedRankCache,
+    plan_sample_size,
+    power_curve,
+)
 from analysis.stats.ranks import (
     IQR_COLUMNS,
     WILCOXON_COLUMNS,
@@ -39,7 +52,9 @@ from analysis.stats.ranks import (
 )
 
 __all__ = [
-    "BOOT_COLUMNS", "IQR_COLUMNS", "PAPER_MARGINS", "RATIO_COLUMNS", "TOST_COLUMNS",
+    "BOOT_COLUMNS", "IQR_COLUMNS", "NEEDED_COLUMNS", "PAPER_MARGINS", "POWER_COLUMNS",
+    "RATIO_COLUMNS", "TOST_COLUMNS", "AssumedEffect", "PilotDifferences", "PowerOptions",
+    "PowerResult", "SignedRankCache", "plan_sample_size", "power_curve",
     "WILCOXON_COLUMNS", "bootstrap_mean_diff", "equivalence_table", "group_planners", "holm",
     "median_iqr", "mind_ratio", "paired_values", "pedestrian_planners", "rank_biserial",
     "tost_paired", "wilcoxon_family", "wilcoxon_paired",
