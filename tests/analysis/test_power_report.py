@@ -126,6 +126,13 @@ def test_console_pages(study: tuple[object, int, Path]) -> None:
     app = create_app(make_settings(path))
     with app.state.database.write() as s:
         make_experimenter(s, username="planner", role=Role.admin)
+        make_experimenter(s, username="stranger", role=Role.experimenter)
+    with TestClient(app) as client:
+        outsider = login(client, username="stranger")  # not a member of the study: 404
+        for page_url in ("power", "prereg"):
+            r = outsider.get(f"/console/studies/{study_id}/{page_url}?reps=100&boot=0")
+            assert r.status_code == 404
+        client.cookies.clear()
     with TestClient(app) as client:
         console = login(client, username="planner")
         page = console.get(f"/console/studies/{study_id}").text
