@@ -1,7 +1,7 @@
 """The group-conv network: a small 3D-convolutional encoder-decoder over group images.
 
-Input: (B, 1, 8, 64, 64) binary images of one group's space at the 8 planner steps up to now
-(0.1 s apart), on the grid centred on the group's centre now. Output: (B, 1, 8, 64, 64) logits
+Input: (B, 1, 8, 80, 80) binary images of one group's space at the 8 planner steps up to now
+(0.1 s apart), on the grid centred on the group's centre now. Output: (B, 1, 8, 80, 80) logits
 of the group's space at the 8 MPC horizon steps (0.1 .. 0.8 s ahead), same grid.
 
 Layers (channels ``c1``, ``c2``; default 8, 16; ~21 k parameters, a ~0.1 MB checkpoint):
@@ -9,18 +9,18 @@ Layers (channels ``c1``, ``c2``; default 8, 16; ~21 k parameters, a ~0.1 MB chec
 ====================== =================================== ========================
 layer                  kernel / stride                     output (C x T x H x W)
 ====================== =================================== ========================
-patch embedding        Conv3d (1, 4, 4) / (1, 4, 4)        c1 x 8 x 16 x 16
-encoder                Conv3d 3 / 2                        c2 x 4 x 8 x 8
-bottleneck             Conv3d 3 / 1                        c2 x 4 x 8 x 8
-decoder                ConvTranspose3d 4 / 2               c1 x 8 x 16 x 16
-skip + mix             concat patch embedding, Conv3d 3    c1 x 8 x 16 x 16
-un-patch               ConvTranspose3d (1, 4, 4) / (1,4,4) 1 x 8 x 64 x 64
-+ stay prior           learned weight x (2 x image now - 1)  1 x 8 x 64 x 64
+patch embedding        Conv3d (1, 4, 4) / (1, 4, 4)        c1 x 8 x 20 x 20
+encoder                Conv3d 3 / 2                        c2 x 4 x 10 x 10
+bottleneck             Conv3d 3 / 1                        c2 x 4 x 10 x 10
+decoder                ConvTranspose3d 4 / 2               c1 x 8 x 20 x 20
+skip + mix             concat patch embedding, Conv3d 3    c1 x 8 x 20 x 20
+un-patch               ConvTranspose3d (1, 4, 4) / (1,4,4) 1 x 8 x 80 x 80
++ stay prior           learned weight x (2 x image now - 1)  1 x 8 x 80 x 80
 ====================== =================================== ========================
 
-The 4x4 patch embedding keeps the 3D convolutions on a 16 x 16 grid: one planner step runs
+The 4x4 patch embedding keeps the 3D convolutions on a 20 x 20 grid: one planner step runs
 the model once for all groups (a few ms per group on one thread of this shared CPU), while the
-decoder still draws 0.1 m pixels. The stay prior (the image now, broadcast to every future step,
+decoder still draws 0.08 m pixels. The stay prior (the image now, broadcast to every future step,
 with a learned weight) lets the network spend its capacity on how the space moves and deforms.
 """
 
@@ -42,8 +42,8 @@ class ConvConfig:
 
     history: int = 8
     horizon: int = 8
-    size_px: int = 64
-    res_m: float = 0.1
+    size_px: int = 80
+    res_m: float = 0.08
     patch: int = 4
     c1: int = 8
     c2: int = 16

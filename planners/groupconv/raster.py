@@ -6,9 +6,10 @@ centre at::
 
     x = cx + (j - (size_px - 1) / 2) * res_m      y = cy + (i - (size_px - 1) / 2) * res_m
 
-(row index grows with +y). The default grid is 64 px at 0.1 m/px, a 6.4 m square (+-3.2 m):
-one person's egg (about 0.9 m^2) is ~90 pixels, and a group walking at 1.75 m/s moves 1.4 m
-over the 0.8 s horizon, which stays inside the square for groups up to ~3.5 m across.
+(row index grows with +y). The default grid is 80 px at 0.08 m/px, a 6.4 m square
+(+-3.2 m): one person's egg (about 0.85 m^2) is ~130 pixels (at 0.1 m/px the round trip of a
+single egg can fall just below IoU 0.9), and a group walking at 1.75 m/s moves 1.4 m over the
+0.8 s horizon, which stays inside the square for groups up to ~3.5 m across.
 
 * :func:`rasterise` (pure vectorised numpy, one scanline pass): a batch of convex polygons ->
   binary images. A pixel is occupied when its centre is inside the polygon.
@@ -22,7 +23,7 @@ over the 0.8 s horizon, which stays inside the square for groups up to ~3.5 m ac
   extreme in each of ``n_dirs`` directions, in direction order; used for the planner's past
   hulls, where one Qhull call per group and step would cost more than the model.
 * :func:`iou` : intersection over union of convex polygons, computed on a fine raster of this
-  module (default 0.02 m/px, 5x finer than the model's grid).
+  module (default 0.02 m/px, 4x finer than the model's grid).
 """
 
 from __future__ import annotations
@@ -42,8 +43,8 @@ __all__ = ["Grid", "group_support_hulls", "iou", "polygons_from_images", "raster
 class Grid:
     """A square pixel grid: ``size_px`` pixels per side, ``res_m`` metres per pixel."""
 
-    size_px: int = 64
-    res_m: float = 0.1
+    size_px: int = 80
+    res_m: float = 0.08
 
     def __post_init__(self) -> None:
         if self.size_px < 4 or not self.res_m > 0:

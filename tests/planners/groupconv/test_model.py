@@ -23,8 +23,8 @@ from .walkers import walking_groups
 
 def test_input_and_output_shapes():
     net = GroupConvNet()
-    x = torch.zeros(3, 1, 8, 64, 64)
-    assert net(x).shape == (3, 1, 8, 64, 64)
+    s = net.config.size_px
+    assert net(torch.zeros(3, 1, 8, s, s)).shape == (3, 1, 8, s, s)
     small = GroupConvNet(ConvConfig(size_px=32, c1=4, c2=8))
     assert small(torch.zeros(2, 1, 8, 32, 32)).shape == (2, 1, 8, 32, 32)
     params = sum(p.numel() for p in net.parameters())
@@ -68,7 +68,8 @@ def test_checkpoint_round_trip(tmp_path):
     path = save_checkpoint(tmp_path / "group_conv_eth.pt", net, {"note": "test"})
     loaded, meta = load_checkpoint(path)
     assert meta == {"note": "test"}
-    x = torch.rand(2, 1, 8, 64, 64).round()
+    s = net.config.size_px
+    x = torch.rand(2, 1, 8, s, s).round()
     with torch.no_grad():
         torch.testing.assert_close(loaded(x), net.eval()(x))
 

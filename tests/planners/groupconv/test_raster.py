@@ -42,7 +42,7 @@ def test_a_triangle_fills_the_pixels_whose_centre_is_inside():
 def test_shapes_and_padding():
     polys = np.repeat(_rect(-1, 1, -0.5, 0.5)[None, None], 6, axis=0).repeat(3, axis=1)
     padded = np.concatenate([polys, polys[..., -1:, :]], axis=-2)  # a repeated last vertex
-    g = Grid()
+    g = Grid(64, 0.1)
     a = rasterise(polys, np.zeros((6, 1, 2)), g)
     assert a.shape == (6, 3, 64, 64) and a.dtype == bool
     np.testing.assert_array_equal(a, rasterise(padded, np.zeros((6, 1, 2)), g))
@@ -54,7 +54,7 @@ def test_shapes_and_padding():
 def test_empty_image_is_flagged():
     img = np.zeros((2, 64, 64), dtype=bool)
     img[1, 30:34, 30:34] = True
-    polys, ok = polygons_from_images(img, np.array([[1.0, 2.0], [0.0, 0.0]]), Grid())
+    polys, ok = polygons_from_images(img, np.array([[1.0, 2.0], [0.0, 0.0]]), Grid(64, 0.1))
     assert ok.tolist() == [False, True]
     np.testing.assert_allclose(polys[0], np.tile([1.0, 2.0], (polys.shape[1], 1)))
     # the 4 x 4 block spans pixel edges -0.2 .. 0.2 m: its hull is that square
@@ -97,7 +97,7 @@ def test_largest_blob_is_kept_per_image():
 )
 def test_round_trip_keeps_iou_above_0_9(n, seed, speed, size_const):
     """A group's hull space (the ``hull`` representation's: convex hull of the members'
-    eggs) survives polygon -> 0.1 m image -> polygon with IoU >= 0.9."""
+    eggs) survives polygon -> 0.08 m image (the model's grid) -> polygon with IoU >= 0.9."""
     rng = np.random.default_rng(seed)
     pos = rng.uniform(-1.2, 1.2, (n, 2))
     heading = rng.uniform(0, 2 * np.pi)
@@ -105,6 +105,7 @@ def test_round_trip_keeps_iou_above_0_9(n, seed, speed, size_const):
     hull = group_hull_spaces([egg_boundary(pos, vel, 20, size_const).reshape(-1, 2)])
     centre = pos.mean(axis=0)[None] + rng.uniform(-0.05, 0.05, (1, 2))  # off the pixel grid
     grid = Grid()
+    assert (grid.size_px, grid.res_m) == (80, 0.08)
     back, ok = polygons_from_images(rasterise(hull, centre, grid), centre, grid)
     assert ok.all()
     assert iou(hull, back)[0] >= 0.9
