@@ -65,6 +65,16 @@ LOCAL_WORKER_CONFIG: dict[str, Any] = {
     # run), leave malloc alone.
     "distributed.nanny.pre-spawn-environ": {
         "OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1},
+    # Housekeeping timers of the scheduler, nannies and workers: an idle 2-worker cluster used
+    # 9 % of a core with the defaults (event-loop tick 20 ms, memory monitor 100 ms, system
+    # monitor 500 ms, work stealing every 100 ms), taken from the episodes on a machine whose
+    # cores the workers fill; 1.5 % with these. Jobs are queued on the scheduler and handed to
+    # a worker when it is free, so there is nothing to steal; a lost worker's jobs are
+    # rescheduled without it.
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
 }
 """Configuration of the workers of the local cluster ``--executor dask`` starts; for a cluster
 of your own, start its workers the same way (``docs/scale-out.md``)."""
@@ -140,11 +150,12 @@ def connect(config: BenchConfig, stack: ExitStack) -> Any:
     if config.address is None:
         import dask
 
-        # The workers inherit this configuration (the nanny sends it to each worker it starts).
-        with dask.config.set(LOCAL_WORKER_CONFIG):
-            cluster = stack.enter_context(LocalCluster(  # type: ignore[no-untyped-call]
-                n_workers=config.workers, threads_per_worker=1, processes=True,
-                dashboard_address=None, silence_logs=logging.ERROR))
+        # Set for the whole run (the scheduler runs in this process); the workers inherit it
+        # (the nanny sends it to each worker it starts).
+        stack.enter_context(dask.config.set(LOCAL_WORKER_CONFIG))
+        cluster = stack.enter_context(LocalCluster(  # type: ignore[no-untyped-call]
+            n_workers=config.workers, threads_per_worker=1, processes=True,
+            dashboard_address=None, silence_logs=logging.ERROR))
         return stack.enter_context(Client(cluster))  # type: ignore[no-untyped-call]
     try:
         return stack.enter_context(

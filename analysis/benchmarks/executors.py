@@ -125,10 +125,10 @@ def measure_overhead(workers: int, n: int, task_ms: float) -> tuple[dict[float, 
 
     t0 = time.perf_counter()
     out: dict[float, float] = {}
-    with dask.config.set(LOCAL_WORKER_CONFIG):
-        cluster = LocalCluster(  # type: ignore[no-untyped-call]
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
-    with cluster, Client(cluster) as client:  # type: ignore[no-untyped-call]
+    with dask.config.set(LOCAL_WORKER_CONFIG), LocalCluster(  # type: ignore[no-untyped-call]
+            n_workers=workers, threads_per_worker=1, processes=True,
+            dashboard_address=None) as cluster, \
+            Client(cluster) as client:  # type: ignore[no-untyped-call]
         client.submit(_noop, -1, 0.0).result()
         start_s = time.perf_counter() - t0
         for ms in (0.0, task_ms):
