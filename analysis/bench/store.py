@@ -33,6 +33,16 @@ def done_keys(out: str | Path) -> set[str]:
     return {p.stem for p in d.glob("*.parquet")}
 
 
+def read_parts(out: str | Path) -> pd.DataFrame:
+    """Every finished job stored in ``out/rows`` (one row each), whatever run stored it: the
+    table of a folder that several runs added to (e.g. one planner at a time). Reads only."""
+    parts = sorted(rows_dir(out).glob("*.parquet")) if rows_dir(out).is_dir() else []
+    if not parts:
+        return pd.DataFrame()
+    table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="permissive")
+    return table.to_pandas().drop_duplicates("job_key").reset_index(drop=True)
+
+
 def write_part(out: str | Path, row: Mapping[str, Any]) -> Path:
     """Store one finished job atomically (temporary file, then rename)."""
     path = part_path(out, str(row["job_key"]))

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from analysis.bench.store import TRIALS_FILE
+from analysis.bench.store import TRIALS_FILE, read_parts
 from analysis.errors import AnalysisError
 from analysis.paper import compare_to_paper
 from analysis.report.figures import colour, new_figure, to_data_uri
@@ -62,6 +62,9 @@ class BenchReportOptions:
     alpha: float = 0.05
     n_trajectories: int = 2
     dataset_root: str | None = None
+    all_rows: bool = False
+    """Report every finished job in ``DIR/rows`` (runs that added planners one at a time to
+    one folder), not only the last run's ``trials.parquet``."""
 
 
 @dataclass
@@ -88,8 +91,14 @@ class BenchReport:
     mind_column: str = METRICS["MinD_m"]
 
 
-def load_trials(bench_dir: str | Path) -> pd.DataFrame:
-    """``bench_dir/trials.parquet``; :class:`AnalysisError` naming the path if absent/empty."""
+def load_trials(bench_dir: str | Path, *, all_rows: bool = False) -> pd.DataFrame:
+    """``bench_dir/trials.parquet`` (``all_rows``: every part in ``bench_dir/rows``);
+    :class:`AnalysisError` naming the path if absent/empty."""
+    if all_rows:
+        df = read_parts(bench_dir)
+        if df.empty:
+            raise AnalysisError(f"{Path(bench_dir) / 'rows'}: no finished jobs stored there")
+        return df
     path = Path(bench_dir) / TRIALS_FILE
     if not path.is_file():
         raise AnalysisError(f"{path}: no such file (run `crowdnav bench --out {bench_dir}`)")
@@ -232,7 +241,7 @@ def build_bench_report(bench_dir: str | Path, out_path: str | Path,
                        options: BenchReportOptions | None = None) -> Path:
     """Write the benchmark report of ``bench_dir`` to ``out_path``; returns the path."""
     opt = options or BenchReportOptions()
-    trials = load_trials(bench_dir)
+    trials = load_trials(bench_dir, all_rows=opt.all_rows)
     rng = np.random.default_rng(opt.seed)
     summary = summary_table(trials)
     planners = list(dict.fromkeys(trials["planner"]))

@@ -21,6 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help="trials drawn as trajectory figures (rerun; 0: none)")
     bench.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     bench.add_argument("--resamples", type=int, default=9999, help="bootstrap resamples")
+    bench.add_argument("--all-rows", action="store_true",
+                       help="every finished job in DIR/rows (runs that added planners one at a "
+                       "time to DIR), not only the last run's trials.parquet")
     bench.add_argument("--dataset-root", default=None,
                        help="ETH/UCY root for the reruns (default: ../shared/datasets/eth_ucy)")
     study = sub.add_parser("study", help="field-study report of one study")
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         out = args.out or str(Path(args.dir) / "report.html")
         path = build_bench_report(args.dir, out, BenchReportOptions(
             seed=args.seed, n_resamples=args.resamples, n_trajectories=args.trajectories,
-            dataset_root=args.dataset_root))
+            dataset_root=args.dataset_root, all_rows=args.all_rows))
     elif args.report_command in ("power", "prereg"):
         return _run_planning(args)
     else:

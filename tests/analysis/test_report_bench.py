@@ -58,3 +58,20 @@ def test_missing_dir_is_a_clear_error(tmp_path: Path) -> None:
                            str(tmp_path)], capture_output=True, text=True, timeout=120,
                           check=False)
     assert proc.returncode != 0 and "trials.parquet: no such file" in proc.stderr
+
+
+def test_all_rows_reports_every_run_added_to_one_folder(tmp_path: Path) -> None:
+    """Two runs into one folder, one planner each: trials.parquet holds the last run's rows,
+    ``all_rows`` (``--all-rows``) every finished job of the folder."""
+    from analysis.bench import BenchConfig, run_bench
+    from analysis.report.bench import load_trials
+
+    for planner in ("straight", "ped-linear"):
+        run_bench(BenchConfig(planners=(planner,), scenes=("synthetic",), trials="generated",
+                              per_scenario=1, out=str(tmp_path)), progress=False)
+    assert set(load_trials(tmp_path)["planner"]) == {"ped-linear"}
+    both = load_trials(tmp_path, all_rows=True)
+    assert len(both) == 4 and both["job_key"].is_unique  # 2 planners x 1 trial x 2 tasks
+    assert set(both["planner"]) == {"straight", "ped-linear"}
+    with pytest.raises(AnalysisError, match="no finished jobs"):
+        load_trials(tmp_path / "empty", all_rows=True)
