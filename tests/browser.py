@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import importlib.util
 import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -33,3 +36,18 @@ def require_browser() -> None:
     if os.environ.get("CROWDNAV_REQUIRE_BROWSER") == "1":
         raise RuntimeError(f"CROWDNAV_REQUIRE_BROWSER=1 but missing: {', '.join(missing)}")
     pytest.skip(f"not installed: {', '.join(missing)}", allow_module_level=True)
+
+
+@contextmanager
+def chromium() -> Iterator[Any]:
+    """Headless Chromium through Playwright with :data:`CHROMIUM_ARGS` (call after
+    :func:`require_browser`); closed on exit."""
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS,
+                                    headless=True)
+        try:
+            yield browser
+        finally:
+            browser.close()

@@ -22,7 +22,7 @@ from sqlmodel import Session
 
 from analysis.errors import AnalysisError
 from analysis.report.figures import colour, new_figure, to_data_uri
-from analysis.report.render import render
+from analysis.report.render import reading, render
 from analysis.report.study import is_simulated, smallest_p
 from analysis.stats.paired import paired_values
 from analysis.stats.power import (
@@ -145,13 +145,9 @@ def build_power_report(database_or_session: Any, study_id: int, out_path: str | 
     """Write the power report of study ``study_id`` to ``out_path``; returns the path and the
     plan. ``database_or_session``: a :class:`studyapp.core.db.Database` or a ``Session``."""
     opt = options or PowerOptions()
-    if isinstance(database_or_session, Session):
-        plan = plan_for_study(session=database_or_session, study_id=study_id, options=opt,
-                              seed=seed, cohort=cohort)
-    else:
-        with database_or_session.read() as s:
-            plan = plan_for_study(session=s, study_id=study_id, options=opt, seed=seed,
-                                  cohort=cohort)
+    with reading(database_or_session) as s:
+        plan = plan_for_study(session=s, study_id=study_id, options=opt, seed=seed,
+                              cohort=cohort)
     path = render("power.html", out_path, plan=plan, result=plan.result, options=opt,
                   pilot=plan.pilot, pilot_table=plan.pilot.frame(), study_id=study_id,
                   figure=power_figure(plan.result, opt.target), family=FAMILY,

@@ -23,7 +23,7 @@ from sqlmodel import Session
 
 from analysis.errors import AnalysisError
 from analysis.report.power import Cohort, PowerPlan, family_label, plan_for_study, power_figure
-from analysis.report.render import render
+from analysis.report.render import reading, render
 from analysis.report.study import smallest_p
 from analysis.stats.power import FAMILY, PowerOptions
 
@@ -155,12 +155,8 @@ def build_prereg(database_or_session: Any, study_id: int, out_path: str | Path,
     """Write the pre-registration of study ``study_id``: Markdown when ``out_path`` ends in
     ``.md``, else HTML. Returns the path."""
     opt = options or PowerOptions()
-    if isinstance(database_or_session, Session):
-        ctx = prereg_context(session=database_or_session, study_id=study_id, options=opt,
-                             seed=seed, cohort=cohort)
-    else:
-        with database_or_session.read() as s:
-            ctx = prereg_context(session=s, study_id=study_id, options=opt, seed=seed,
-                                 cohort=cohort)
+    with reading(database_or_session) as s:
+        ctx = prereg_context(session=s, study_id=study_id, options=opt, seed=seed,
+                             cohort=cohort)
     template = "prereg.md" if str(out_path).lower().endswith(".md") else "prereg.html"
     return render(template, out_path, c=ctx, options=opt)

@@ -8,6 +8,8 @@ or a reader's script can check the page against the data it was made from.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -83,3 +85,16 @@ def render(template: str, out_path: str | Path, **context: Any) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(html, encoding="utf-8")
     return path
+
+
+@contextmanager
+def reading(database_or_session: Any) -> Iterator[Any]:
+    """A read session: ``database_or_session`` itself when it is a ``Session`` (the caller's,
+    left open), else a new read session of that :class:`studyapp.core.db.Database`."""
+    from sqlmodel import Session
+
+    if isinstance(database_or_session, Session):
+        yield database_or_session
+    else:
+        with database_or_session.read() as session:
+            yield session

@@ -24,7 +24,7 @@ import pandas as pd
 from sqlmodel import Session
 
 from analysis.report.figures import colour, new_figure, to_data_uri
-from analysis.report.render import render
+from analysis.report.render import reading, render
 from analysis.stats import median_iqr, wilcoxon_family
 
 SIMULATED_CONSENT_PREFIX = "simulated"
@@ -63,12 +63,6 @@ class Cohort:
 
 
 # --------------------------------------------------------------------------- data
-def _session_of(database_or_session: Any) -> tuple[Any, bool]:
-    if isinstance(database_or_session, Session):
-        return database_or_session, False
-    return database_or_session.read(), True
-
-
 def _load(session: Session, study_id: int) -> dict[str, Any]:
     from studyapp.exports import codebook_dict, ratings_frame, trials_frame
     from studyapp.services import participants as participants_svc
@@ -275,12 +269,8 @@ def build_study_report(database_or_session: Any, study_id: int, out_path: str | 
     or an open SQLModel ``Session``.
     """
     opt = options or StudyReportOptions()
-    session, owned = _session_of(database_or_session)
-    if owned:
-        with session as s:
-            data = _load(s, study_id)
-    else:
-        data = _load(session, study_id)
+    with reading(database_or_session) as s:
+        data = _load(s, study_id)
     proto = data["protocol"]
     cohorts = [c for c in (_cohort(data, False, opt), _cohort(data, True, opt)) if c]
     trials: pd.DataFrame = data["trials"]

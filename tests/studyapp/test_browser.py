@@ -25,7 +25,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, require_browser
+from tests.browser import chromium, require_browser
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "browser"
 PHONE = {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 2,
@@ -39,7 +39,6 @@ pytestmark = pytest.mark.browser
 # skips the module; with CROWDNAV_REQUIRE_BROWSER=1 (CI) it fails collection instead.
 require_browser()
 
-import playwright.sync_api as playwright_sync  # noqa: E402  (after the capability check)
 
 
 @pytest.fixture
@@ -54,12 +53,8 @@ def served(live_server: str, database) -> str:
 
 @pytest.fixture
 def browser() -> Iterator[object]:
-    with playwright_sync.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
-        try:
-            yield b
-        finally:
-            b.close()
+    with chromium() as b:
+        yield b
 
 
 def _shot(page, name: str) -> None:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, require_browser
+from tests.browser import DESKTOP, chromium, require_browser
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "browser"
 
@@ -22,17 +22,12 @@ pytestmark = pytest.mark.browser
 
 require_browser()
 
-import playwright.sync_api as playwright_sync  # noqa: E402  (after the capability check)
 
 
 @pytest.fixture
 def browser() -> Iterator[object]:
-    with playwright_sync.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS, headless=True)
-        try:
-            yield b
-        finally:
-            b.close()
+    with chromium() as b:
+        yield b
 
 
 def test_start_a_job_and_watch_it_finish(live_server: str, database, browser) -> None:
