@@ -36,8 +36,13 @@ class DataFileError(CrowdNavError):
     def __init__(self, path: str | Path, message: str, line: int | None = None) -> None:
         self.path = Path(path)
         self.line = line
+        self.reason = message
         where = f"{self.path}:{line}" if line is not None else f"{self.path}"
         super().__init__(f"{where}: {message}")
+
+    def __reduce__(self) -> tuple[type[DataFileError], tuple[Path, str, int | None]]:
+        # a worker process's error pickles back to the parent with its own arguments
+        return (type(self), (self.path, self.reason, self.line))
 
 
 class ConfigError(CrowdNavError, ValueError):
@@ -81,6 +86,9 @@ class RequestFieldError(AgentError, ValueError):
     def __init__(self, field: str, message: str) -> None:
         self.field = field
         super().__init__(message)
+
+    def __reduce__(self) -> tuple[type[RequestFieldError], tuple[str, str]]:
+        return (type(self), (self.field, str(self)))
 
 
 class BagFileError(DataFileError):

@@ -52,6 +52,7 @@ from planners.types import Outcome, Trajectories
 
 TRAIN_STREAM = 0
 EVAL_STREAM = 1
+VALIDATION_STREAM = 2  # choosing among checkpoints; the held-out EVAL_STREAM stays unseen
 _STANDING_LAST_FRAME = 10**9  # standing people are held (OrcaConfig.hold_until_track_end)
 
 

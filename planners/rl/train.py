@@ -7,7 +7,12 @@
   the episodes running at the checkpoint are restarted from their next seed);
 - ``best.pt`` whenever the success rate over the last ``window`` training episodes is the
   best so far (with at least ``window`` episodes seen);
-- ``curve.csv`` (one row per update) and ``curve.png``.
+- ``curve.csv`` (one row per update) and ``curve.png``;
+- with ``validate_every`` > 0: every that many updates, ``validate_episodes`` episodes of the
+  validation stream (:data:`~planners.rl.env.VALIDATION_STREAM`, disjoint from training and
+  from the held-out stream) with the mean action, one row each in ``validation.csv``, and
+  ``best_val.pt`` when the validation success is the best so far (fewer collisions break a
+  tie). The held-out episodes stay unseen by every choice made in training.
 
 ``evaluate(policy, env_config, episodes=500)`` runs held-out episodes (seed stream
 :data:`~planners.rl.env.EVAL_STREAM`, never used in training) with the mean action.
@@ -30,6 +35,7 @@ from planners.errors import ConfigError
 from planners.rl.checkpoint import env_config_from_dict, env_config_to_dict, read_checkpoint
 from planners.rl.env import (
     EVAL_STREAM,
+    VALIDATION_STREAM,
     EpisodeRecord,
     PolicyInput,
     TrainEnvConfig,
@@ -39,6 +45,8 @@ from planners.rl.policy import CrowdAttnPolicy, PolicyConfig, as_tensors
 from planners.rl.ppo import Batch, PPOConfig, compute_gae, gaussian_log_prob, ppo_update
 from planners.types import Outcome
 
+VALIDATION_FIELDS = ("update", "env_steps", "wall_s", "success", "collision", "timeout",
+                     "mean_return", "episodes")
 CURVE_FIELDS = (
     "update", "env_steps", "wall_s", "episodes", "success", "collision", "timeout",
     "mean_return", "window_success", "policy_loss", "value_loss", "entropy", "clip_frac",
@@ -56,6 +64,8 @@ class TrainConfig:
     n_envs : B environments stepped together.
     n_steps : steps per environment per update (a rollout of ``n_envs * n_steps`` samples).
     checkpoint_every_s : wall seconds between ``last.pt`` writes.
+    validate_every : updates between validations (0: none); ``validate_episodes`` episodes each,
+        crowds with ``validate_p_invisible`` of them blind to the robot (the held-out setting).
     window : episodes in the running success rate that picks ``best.pt``.
     ppo, env, policy : algorithm, environment and network settings.
     """
@@ -66,6 +76,9 @@ class TrainConfig:
     n_steps: int = 64
     checkpoint_every_s: float = 180.0
     window: int = 300
+    validate_every: int = 0
+    validate_episodes: int = 200
+    validate_p_invisible: float = 0.3
     ppo: PPOConfig = field(default_factory=PPOConfig)
     env: TrainEnvConfig = field(default_factory=TrainEnvConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -73,6 +86,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.steps < 1 or self.n_envs < 1 or self.n_steps < 1:
             raise ConfigError("TrainConfig.steps, n_envs and n_steps must be >= 1")
+        if self.validate_every < 0 or self.validate_episodes < 1:
+            raise ConfigError("TrainConfig.validate_every must be >= 0, validate_episodes >= 1")
 
 
 def _act(policy: CrowdAttnPolicy, obs: PolicyInput, hidden: torch.Tensor,
@@ -119,9 +134,11 @@ def evaluate(
 
 def with_settings(
     config: TrainConfig, *, lr: float | None = None, p_robot_invisible: float | None = None,
-    predicted_weight: float | None = None,
+    predicted_weight: float | None = None, validate_every: int | None = None,
 ) -> TrainConfig:
     """``config`` with the given settings replaced (None keeps a value)."""
+    if validate_every is not None:
+        config = replace(config, validate_every=validate_every)
     if lr is not None:
         config = replace(config, ppo=replace(config.ppo, lr=lr))
     env = config.env
@@ -202,7 +219,7 @@ def train(
     last_path, best_path, csv_path = out / "last.pt", out / "best.pt", out / "curve.csv"
     generator = torch.Generator().manual_seed(config.seed)
     state: dict[str, Any] = {"env_steps": 0, "update": 0, "wall_s": 0.0, "best": -1.0,
-                             "window": []}
+                             "window": [], "best_val": None}
     counters = None
     if resume:
         if not last_path.is_file():
@@ -221,6 +238,7 @@ def train(
         generator.set_state(ckpt["generator_state"])
         counters = np.array(ckpt["episode_counters"], np.int64)
         state.update({k: ckpt[k] for k in ("env_steps", "update", "wall_s", "best", "window")})
+        state["best_val"] = ckpt.get("best_val")
         if csv_path.is_file():  # drop curve rows written after the checkpoint
             rows = list(csv.reader(csv_path.open()))
             kept = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= state["update"]]
@@ -252,8 +270,29 @@ def train(
             "env_steps": state["env_steps"], "update": state["update"],
             "wall_s": time.perf_counter() - t_start, "best": state["best"],
             "window": list(window), "episode_counters": env.episode_counters.tolist(),
+            "best_val": state["best_val"],
             "generator_state": generator.get_state(),
         })
+
+    val_env = replace(config.env, scenario=replace(
+        config.env.scenario, p_robot_invisible=config.validate_p_invisible))
+    val_path = out / "validation.csv"
+
+    def validate() -> None:
+        m = evaluate(policy, val_env, episodes=config.validate_episodes,
+                     stream=VALIDATION_STREAM)
+        new = not val_path.is_file()
+        with val_path.open("a", newline="") as f:
+            w = csv.writer(f)
+            if new:
+                w.writerow(VALIDATION_FIELDS)
+            w.writerow([state["update"], state["env_steps"],
+                        round(time.perf_counter() - t_start, 1)]
+                       + [f"{m[k]:.4g}" for k in VALIDATION_FIELDS[3:]])
+        score = (m["success"], -m["collision"])
+        if state["best_val"] is None or score > tuple(state["best_val"]):
+            state["best_val"] = list(score)
+            save(out / "best_val.pt")
 
     while state["env_steps"] < config.steps:
         buf: dict[str, list[Any]] = {k: [] for k in (
@@ -311,6 +350,8 @@ def train(
         if len(window) == config.window and win > state["best"]:
             state["best"] = win
             save(best_path)
+        if config.validate_every and state["update"] % config.validate_every == 0:
+            validate()
         if time.perf_counter() - t_saved >= config.checkpoint_every_s:
             save(last_path)
             plot_curve(csv_path, out / "curve.png")

@@ -214,3 +214,28 @@ def test_row_is_the_trial_fields_plus_the_episode_metrics(tmp_path):
     assert (row["start_x_m"], row["start_y_m"]) == job.trial.start_m
     assert row["job_key"] == job.key and row["seed"] == job_seed(0, "synthetic", job.trial.trial_id)
     assert row["nav_time_s"] == pytest.approx(row["steps"] * 0.1)
+
+
+def test_a_data_error_in_a_worker_process_reaches_the_caller_whole(tmp_path, monkeypatch):
+    """A worker's DataFileError pickles back with its path and line (it used to break the
+    pool: its __init__ takes more than the message, so unpickling it failed in the parent)."""
+    import pickle
+
+    from planners.errors import BagFileError, DataFileError, RequestFieldError
+
+    for err in (DataFileError("a/b.txt", "bad row", line=7), BagFileError("r.mcap", "cut")):
+        back = pickle.loads(pickle.dumps(err))
+        assert (type(back), str(back), back.path, back.line) == (
+            type(err), str(err), err.path, err.line)
+    back = pickle.loads(pickle.dumps(RequestFieldError("planner", "unknown")))
+    assert (back.field, str(back)) == ("planner", "unknown")
+
+    cfg = _synthetic(tmp_path, per_scenario=2, workers=2)
+    jobs = plan_jobs(cfg)
+
+    def missing(job):
+        raise DataFileError("/data/seq_eth/obsmat.txt", "file not found", line=3)
+
+    monkeypatch.setattr(runner, "run_job", missing)  # the forked workers inherit it
+    with pytest.raises((BenchJobError, DataFileError), match=r"obsmat.txt:3: file not found"):
+        run_bench(cfg, progress=False, jobs=jobs)

@@ -40,3 +40,26 @@ def test_train_resume_and_evaluate(tmp_path, capsys):
 def test_resume_without_a_checkpoint_names_the_file(tmp_path, capsys):
     assert main(["train", "rl", "--resume", "--out", str(tmp_path), "--no-progress"]) == 2
     assert str(tmp_path / "last.pt") in capsys.readouterr().err
+
+
+def test_validation_rows_and_best_checkpoint(tmp_path):
+    from planners.rl.env import EVAL_STREAM, TRAIN_STREAM, VALIDATION_STREAM
+    from planners.rl.train import TrainConfig, train
+
+    assert len({TRAIN_STREAM, EVAL_STREAM, VALIDATION_STREAM}) == 3
+    out = tmp_path / "rl"
+    config = TrainConfig(steps=512, seed=1, n_envs=4, validate_every=1, validate_episodes=4)
+    train(config, out, progress=False)
+    rows = list(csv.DictReader((out / "validation.csv").open()))
+    assert [int(r["update"]) for r in rows] == [1, 2]
+    assert all(float(r["episodes"]) == 4 for r in rows)
+    best = max(rows, key=lambda r: (float(r["success"]), -float(r["collision"])))
+    kept = torch.load(out / "best_val.pt", weights_only=True)
+    # best_val.pt is the update of the best row (the first of equal ones)
+    assert kept["update"] == int(best["update"])
+    # the best score is carried over a resume (a worse validation does not overwrite it)
+    last = torch.load(out / "last.pt", weights_only=True)
+    assert last["best_val"] == [float(best["success"]), -float(best["collision"])]
+    train(TrainConfig(steps=768, seed=1, n_envs=4), out, resume=True, progress=False)
+    rows = list(csv.DictReader((out / "validation.csv").open()))
+    assert [int(r["update"]) for r in rows] == [1, 2, 3]
