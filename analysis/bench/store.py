@@ -43,6 +43,56 @@ def read_parts(out: str | Path) -> pd.DataFrame:
     return table.to_pandas().drop_duplicates("job_key").reset_index(drop=True)
 
 
+PACK_GLOB = "*.parquet"
+
+
+def pack(out: str | Path, dest: str | Path) -> list[Path]:
+    """Add the finished jobs of ``out/rows`` to one file per planner and perception,
+    ``dest/rows/<perception>-<planner>.parquet`` (rows sorted by job key; a file is replaced
+    whole, atomically). Incremental: only the part files whose key no packed file holds yet
+    are read. A packed folder is small enough to commit (a 732-trial setting in both modes is
+    ~0.3 MB against ~18 MB of part files), reads like any run folder (:func:`read_parts`,
+    ``crowdnav report bench DEST --all-rows``) and refills a run folder with :func:`unpack`,
+    so a long run survives the machine it ran on. Returns the files written."""
+    d = rows_dir(dest)
+    packed = sorted(d.glob(PACK_GLOB)) if d.is_dir() else []
+    have: set[str] = set()
+    for path in packed:
+        have.update(pq.read_table(path, columns=["job_key"])["job_key"].to_pylist())
+    new = sorted(done_keys(out) - have)
+    if not new:
+        return []
+    fresh = pa.concat_tables([pq.read_table(part_path(out, k)) for k in new],
+                             promote_options="permissive").to_pandas()
+    d.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    for (perception, planner), part in fresh.groupby(["perception", "planner"], sort=True):
+        path = d / f"{perception}-{planner}.parquet"
+        if path.is_file():
+            table = pa.concat_tables([pq.read_table(path), pa.Table.from_pandas(
+                part, preserve_index=False)], promote_options="permissive")
+            part = table.to_pandas()
+        tmp = path.with_name(f".{path.name}.tmp")
+        part.drop_duplicates("job_key").sort_values("job_key").to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+        written.append(path)
+    return written
+
+
+def unpack(src: str | Path, out: str | Path) -> int:
+    """Write each row of the packed files in ``src/rows`` that ``out`` lacks as its own part
+    file, so a run into ``out`` skips those jobs (resume). Returns the rows written."""
+    have = done_keys(out)
+    n = 0
+    for path in sorted(rows_dir(src).glob(PACK_GLOB)) if rows_dir(src).is_dir() else []:
+        for row in pq.read_table(path).to_pylist():
+            if str(row["job_key"]) not in have:
+                write_part(out, row)
+                have.add(str(row["job_key"]))
+                n += 1
+    return n
+
+
 def write_part(out: str | Path, row: Mapping[str, Any]) -> Path:
     """Store one finished job atomically (temporary file, then rename)."""
     path = part_path(out, str(row["job_key"]))

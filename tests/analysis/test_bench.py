@@ -239,3 +239,25 @@ def test_a_data_error_in_a_worker_process_reaches_the_caller_whole(tmp_path, mon
     monkeypatch.setattr(runner, "run_job", missing)  # the forked workers inherit it
     with pytest.raises((BenchJobError, DataFileError), match=r"obsmat.txt:3: file not found"):
         run_bench(cfg, progress=False, jobs=jobs)
+
+
+def test_pack_and_unpack_keep_every_row_and_resume_skips_them(tmp_path):
+    from analysis.bench import store
+
+    cfg = _synthetic(tmp_path, planners=("straight", "ped-nopred"), per_scenario=2,
+                     modes=("offline", "online"))
+    first = run_bench(replace(cfg, planners=("straight",)), progress=False)
+    packed = tmp_path / "packed"
+    assert [p.name for p in store.pack(cfg.out, packed)] == ["perfect-straight.parquet"]
+    assert store.pack(cfg.out, packed) == []  # nothing new: nothing rewritten
+    run_bench(cfg, progress=False)  # adds ped-nopred
+    assert [p.name for p in store.pack(cfg.out, packed)] == ["perfect-ped-nopred.parquet"]
+    every = store.read_parts(cfg.out).sort_values("job_key").reset_index(drop=True)
+    assert len(every) == 2 * first.n_jobs == 16
+    pd.testing.assert_frame_equal(
+        store.read_parts(packed).sort_values("job_key").reset_index(drop=True), every)
+    # a fresh run folder refilled from the packed files: the same rows, and a run skips them
+    fresh = tmp_path / "fresh"
+    assert store.unpack(packed, fresh) == 16 and store.unpack(packed, fresh) == 0
+    again = run_bench(replace(cfg, out=str(fresh)), progress=False)
+    assert again.n_run == 0 and len(again.trials) == 16
