@@ -1,8 +1,9 @@
 """The power report of a study (``crowdnav report power --db URL --study ID --out power.html``).
 
 The pilot is the study's own ratings: per participant and scenario x item, the difference
-``x_a - x_b`` of the two planners the study report compares (``a`` the protocol's first
-condition, ``b`` its last), paired as :func:`analysis.stats.paired.paired_values` pairs them.
+``x_a - x_b`` of the two planners the study report compares (``a``, ``b`` from
+:func:`analysis.report.study.compared_conditions`), paired as
+:func:`analysis.stats.paired.paired_values` pairs them.
 Real participants are the pilot when there are any; otherwise the simulated ones, and the
 report says so (never both pooled). :func:`analysis.stats.power.plan_sample_size` does the
 rest; the page shows the power curve with its Monte-Carlo band and the target line, the N
@@ -23,7 +24,7 @@ from sqlmodel import Session
 from analysis.errors import AnalysisError
 from analysis.report.figures import colour, new_figure, to_data_uri
 from analysis.report.render import reading, render
-from analysis.report.study import is_simulated, smallest_p
+from analysis.report.study import compared_conditions, is_simulated, smallest_p
 from analysis.stats.paired import paired_values
 from analysis.stats.power import (
     FAMILY,
@@ -67,7 +68,7 @@ def study_pilot(*, session: Session, study_id: int,
     if part.empty:
         raise AnalysisError(f"study {study_id} has no ratings of {cohort} participants: "
                             "a power estimate needs pilot ratings")
-    a, b = proto.conditions[0], proto.conditions[-1]
+    a, b = compared_conditions(proto)
     codes = sorted(set(part["participant_code"]))
     tests, cols = [], []
     for scenario in proto.scenarios:

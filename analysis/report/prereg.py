@@ -2,14 +2,15 @@
 (``crowdnav report prereg --db URL --study ID --out prereg.html|prereg.md``).
 
 Everything in it comes from the study's protocol, the study app's own design services and,
-when the study has ratings, its pilot data: the hypotheses (one per scenario x item, the
-protocol's first vs last planner, two-sided), the within-subject design, the counterbalancing
-plan the design service gives the planned sessions (:func:`studyapp.services.design.
-planned_balance`) and whether it is balanced, the measures (rating items with their anchors,
-the trial outcomes, the robot-run metrics), the analysis plan (exact Wilcoxon signed-rank,
-matched-pairs rank-biserial, Holm over the family, alpha, what the planned n allows) and,
-with pilot ratings, the sample-size justification (:mod:`analysis.report.power`). One context
-(:class:`PreregContext`) feeds the HTML and the Markdown template alike.
+when the study has ratings, its pilot data: the hypotheses (one per scenario x item, the two
+planners of :func:`analysis.report.study.compared_conditions`, two-sided), the within-subject
+design, the counterbalancing plan the design service gives the planned sessions
+(:func:`studyapp.services.design.planned_balance`) and whether it is balanced, the measures
+(rating items with their anchors, the trial outcomes, the robot-run metrics), the analysis plan
+(exact Wilcoxon signed-rank, matched-pairs rank-biserial, Holm over the family, alpha, what the
+planned n allows) and, with pilot ratings, the sample-size justification
+(:mod:`analysis.report.power`). One context (:class:`PreregContext`) feeds the HTML and the
+Markdown template alike.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ from sqlmodel import Session
 from analysis.errors import AnalysisError
 from analysis.report.power import Cohort, PowerPlan, family_label, plan_for_study, power_figure
 from analysis.report.render import reading, render
-from analysis.report.study import smallest_p
+from analysis.report.study import compared_conditions, smallest_p
 from analysis.stats.power import FAMILY, PowerOptions
 
 #: unit tokens of the metric names (``step_ms_mean`` is in ms, ``path_length_m`` in m)
@@ -107,7 +108,7 @@ def prereg_context(*, session: Session, study_id: int, options: PowerOptions, se
 
     study = get_study(session=session, study_id=study_id)
     proto = study.get_protocol()
-    a, b = proto.conditions[0], proto.conditions[-1]
+    a, b = compared_conditions(proto)
     hyps = [Hypothesis(i + 1, s, item, a, b) for i, (s, item) in
             enumerate((s, item) for s in proto.scenarios for item in proto.item_keys)]
     sessions = []

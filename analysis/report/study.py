@@ -40,11 +40,16 @@ def is_simulated(code: str, consent_version: str) -> bool:
         code.upper().startswith(SIMULATED_CODE_PREFIX)
 
 
-@dataclass(frozen=True)
-class StudyReportOptions:
-    """Settings of a study report (``seed``: kept for the planned power simulation)."""
+def compared_conditions(protocol: Any) -> tuple[str, str]:
+    """The two planners a study is analysed on: ``(a, b)`` = the protocol's first and last
+    condition (``protocol.conditions``; the paper's study: edge-mpc, crowdattn-rl).
 
-    seed: int = 0
+    The one place this choice is made: the study report (Wilcoxon of ``a`` vs ``b``), the
+    power report (pilot differences ``x_a - x_b``) and the pre-registration (its hypotheses)
+    all take their pair from here.
+    """
+    conditions = list(protocol.conditions)
+    return conditions[0], conditions[-1]
 
 
 @dataclass
@@ -155,13 +160,13 @@ def _conclusions(wil: pd.DataFrame, n: int, a: str, b: str) -> list[str]:
     return lines
 
 
-def _cohort(data: dict[str, Any], simulated: bool, opt: StudyReportOptions) -> Cohort | None:
+def _cohort(data: dict[str, Any], simulated: bool) -> Cohort | None:
     ratings = data["ratings"]
     part = ratings[ratings["simulated"] == simulated]
     if part.empty:
         return None
     proto = data["protocol"]
-    a, b = proto.conditions[0], proto.conditions[-1]
+    a, b = compared_conditions(proto)
     df = with_position(part.assign(value=part["value"].astype(float)))
     kw: dict[str, Any] = dict(dv="value", subject="participant_code")
     wil = wilcoxon_family(df, within="condition", a=a, b=b, by=["scenario", "item"], **kw)
@@ -261,18 +266,17 @@ def trajectories_figure(runs: pd.DataFrame, paths: dict[int, pd.DataFrame],
 
 
 # --------------------------------------------------------------------------- the report
-def build_study_report(database_or_session: Any, study_id: int, out_path: str | Path,
-                       options: StudyReportOptions | None = None) -> Path:
+def build_study_report(database_or_session: Any, study_id: int, out_path: str | Path) -> Path:
     """Write the report of study ``study_id`` to ``out_path``; returns the path.
 
     ``database_or_session``: a :class:`studyapp.core.db.Database` (read in one read session)
     or an open SQLModel ``Session``.
     """
-    opt = options or StudyReportOptions()
     with reading(database_or_session) as s:
         data = _load(s, study_id)
     proto = data["protocol"]
-    cohorts = [c for c in (_cohort(data, False, opt), _cohort(data, True, opt)) if c]
+    a, b = compared_conditions(proto)
+    cohorts = [c for c in (_cohort(data, False), _cohort(data, True)) if c]
     trials: pd.DataFrame = data["trials"]
     outcomes = (trials.assign(outcome=trials["outcome"].fillna("(none)"))
                 .groupby(["scenario", "condition", "outcome"], sort=False).size()
@@ -299,7 +303,6 @@ def build_study_report(database_or_session: Any, study_id: int, out_path: str | 
         n_real=data["n_real"], n_simulated=data["n_simulated"], outcomes=outcomes,
         runs=runs, run_summary=run_summary, blocks=data["blocks"], balance=data["balance"],
         trajectories=trajectories_figure(runs, data["paths"], proto.conditions),
-        codebook=data["codebook"], alpha=ALPHA, a=proto.conditions[0],
-        b=proto.conditions[-1], n_ratings=len(data["ratings"]),
+        codebook=data["codebook"], alpha=ALPHA, a=a, b=b, n_ratings=len(data["ratings"]),
         created=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"), simjob=simjob,
     )

@@ -33,7 +33,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        "embedded SQLite file)")
     study.add_argument("--study", type=int, required=True, metavar="ID", help="study id")
     study.add_argument("--out", default="study-report.html", help="HTML file")
-    study.add_argument("--seed", type=int, default=0, help="seed of the power simulation")
     _add_planning(sub)
 
 
@@ -77,14 +76,13 @@ def run(args: argparse.Namespace) -> int:
     elif args.report_command in ("power", "prereg"):
         return _run_planning(args)
     else:
-        from analysis.report.study import StudyReportOptions, build_study_report
+        from analysis.report.study import build_study_report
         from crowdnav.commands.db import resolve_url
         from studyapp.core.db import Database, make_engine
 
         database = Database(make_engine(resolve_url(args.db)))
         try:
-            path = build_study_report(database, args.study, args.out,
-                                      StudyReportOptions(seed=args.seed))
+            path = build_study_report(database, args.study, args.out)
         finally:
             database.dispose()
     print(f"wrote {path}")

@@ -89,3 +89,26 @@ def test_without_pilot_data(tmp_path: Path) -> None:
     assert "Over the 6 planner orders" in md
     assert "crowdattn-rl first 3 time(s), edge-mpc first 3 time(s). **Balanced**" in md
     assert md.count("\n| 1 |") == 1 and "\n| 3 |" in md
+
+
+def test_three_planners_compare_the_first_with_the_last(tmp_path: Path) -> None:
+    """With three conditions the hypotheses name the first and the last planner, the pair
+    :func:`compared_conditions` gives every report (study, power, pre-registration)."""
+    from analysis.report.study import compared_conditions
+    from studyapp.core.db import Database, make_engine
+    from studyapp.models import paper_protocol
+    from tests.factories import migrated_db, seed_study, sqlite_url
+
+    protocol = paper_protocol(seed=3).model_copy(
+        update={"conditions": ["edge-mpc", "group-linear", "crowdattn-rl"],
+                "counterbalancing": "williams"})
+    assert compared_conditions(protocol) == ("edge-mpc", "crowdattn-rl")
+    path = migrated_db(tmp_path / "three.db")
+    database = Database(make_engine(sqlite_url(path)))
+    with database.write() as s:
+        study_id = seed_study(s, protocol=protocol).study.id or 0
+    with database.read() as s:
+        ctx = prereg_context(session=s, study_id=study_id, options=SMALL)
+    database.dispose()
+    assert (ctx.a, ctx.b) == ("edge-mpc", "crowdattn-rl")
+    assert {(h.a, h.b) for h in ctx.hypotheses} == {("edge-mpc", "crowdattn-rl")}
