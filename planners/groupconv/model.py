@@ -20,7 +20,11 @@ un-patch               ConvTranspose3d (1, 4, 4) / (1,4,4) 1 x 8 x 80 x 80
 
 The 4x4 patch embedding keeps the 3D convolutions on a 20 x 20 grid: one planner step runs
 the model once for all groups (a few ms per group on one thread of this shared CPU), while the
-decoder still draws 0.08 m pixels. The stay prior (the image now, broadcast to every future step,
+decoder still draws 0.08 m pixels. Outside training (no autograd) the un-patch layer runs as
+what it is, a per-voxel linear map followed by a pixel shuffle (:func:`unpatch`, one matmul):
+torch's CPU ``conv_transpose3d`` spent ~27 ms on it for 17 groups, the matmul ~1 ms. The
+``nn.ConvTranspose3d`` module and its weights stay (the checkpoints load unchanged; training
+and the tests use the module itself). The stay prior (the image now, broadcast to every future step,
 with a learned weight) lets the network spend its capacity on how the space moves and deforms.
 """
 
@@ -33,7 +37,7 @@ from torch import nn
 
 from planners.errors import ConfigError
 
-__all__ = ["ConvConfig", "GroupConvNet"]
+__all__ = ["ConvConfig", "GroupConvNet", "unpatch"]
 
 
 @dataclass(frozen=True)
@@ -60,6 +64,38 @@ class ConvConfig:
         return asdict(self)
 
 
+def unpatch(x: torch.Tensor, layer: nn.ConvTranspose3d) -> torch.Tensor:
+    """``layer(x)`` for a ConvTranspose3d whose kernel equals its stride, ``(1, p, p)``.
+
+    Such a layer maps each input voxel to its own p x p output block: ``out[b, o, t, p y + i,
+    p x + j] = bias[o] + sum_c x[b, c, t, y, x] w[c, o, 0, i, j]``, so it is one matmul over
+    the channels and a pixel shuffle (the same sums as torch's transposed convolution, in
+    another order: equal to float32 rounding).
+
+    Parameters
+    ----------
+    x : (B, C, T, Y, X) float32 features.
+    layer : the transposed convolution (weight (C, O, 1, p, p), stride (1, p, p), no padding,
+        bias or none).
+
+    Returns
+    -------
+    (B, O, T, p Y, p X), as ``layer(x)``.
+    """
+    c, o, kt, p, q = layer.weight.shape
+    if (kt, p, q) != tuple(layer.stride) or layer.padding != (0, 0, 0) or kt != 1 or \
+            layer.output_padding != (0, 0, 0) or layer.groups != 1 or layer.dilation != (1, 1, 1):
+        raise ConfigError(f"unpatch needs kernel == stride == (1, p, p), got {layer}")
+    b, _, t, ny, nx = x.shape
+    w = layer.weight.reshape(c, o * p * q)
+    y = torch.matmul(x.permute(0, 2, 3, 4, 1), w)  # (B, T, Y, X, O p q)
+    y = y.reshape(b, t, ny, nx, o, p, q).permute(0, 4, 1, 2, 5, 3, 6)  # (B, O, T, Y, p, X, q)
+    y = y.reshape(b, o, t, ny * p, nx * q)
+    if layer.bias is not None:
+        y = y + layer.bias[:, None, None, None]
+    return y
+
+
 class GroupConvNet(nn.Module):
     """8 past group images -> logits of 8 future group images (see the module docstring)."""
 
@@ -83,4 +119,6 @@ class GroupConvNet(nn.Module):
         u = self.act(self.up(z))
         m = self.act(self.mix(torch.cat([u, e], dim=1)))
         now = images[:, :, -1:] * 2.0 - 1.0  # (B, 1, 1, S, S), broadcast over the horizon
-        return self.unpatch(m) + self.stay * now
+        # without autograd (the planner, the evaluation) the un-patch layer as one matmul
+        out = self.unpatch(m) if torch.is_grad_enabled() else unpatch(m, self.unpatch)
+        return out + self.stay * now

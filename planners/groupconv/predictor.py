@@ -14,6 +14,7 @@ scene outside the five ETH/UCY scenes uses zara1's (as Social-GAN does).
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ __all__ = [
     "GroupConvPredictor",
     "cached_net",
     "checkpoint_path",
+    "label_largest_blobs",
     "largest_blobs",
     "load_checkpoint",
     "make_group_conv_predictor",
@@ -97,8 +99,87 @@ def cached_net(path: str | Path) -> GroupConvNet:
     return _cached(str(p), p.stat().st_mtime_ns)
 
 
+def _root(parent: np.ndarray, a: int) -> int:  # pragma: no cover - compiled by numba
+    while parent[a] != a:
+        a = parent[a]
+    return a
+
+
+def _largest_blob_kernel(img: np.ndarray, out: np.ndarray, scratch: np.ndarray
+                         ) -> None:  # pragma: no cover - compiled by numba; tested against scipy
+    """Each image's largest 4-connected blob into ``out`` (zeros on entry), by union-find
+    over the row runs of pixels.
+
+    Runs are numbered in row-major order and a union keeps the smaller number, so a blob's
+    root is its first run: the order scipy numbers blobs in; of blobs of equal size the one
+    numbered last is kept, as :func:`label_largest_blobs` does. Two runs of adjacent rows join
+    when they share a column. ``scratch``: (5, L) int64, L >= H (W // 2 + 1), the runs' rows,
+    column ranges, union-find parents and blob sizes.
+    """
+    n, h, w = img.shape
+    row_of, start, stop, parent, size = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
+    for k in range(n):
+        nr = 0
+        prev = 0  # the first run of the row above
+        for i in range(h):
+            row = nr
+            j = 0
+            while j < w:
+                if img[k, i, j]:
+                    row_of[nr] = i
+                    start[nr] = j
+                    while j < w and img[k, i, j]:
+                        j += 1
+                    stop[nr] = j
+                    parent[nr] = nr
+                    nr += 1
+                j += 1
+            a, b = prev, row  # runs of the row above (a) and of this row (b) that overlap
+            while a < row and b < nr:
+                if start[a] < stop[b] and start[b] < stop[a]:
+                    ra = _root(parent, a)
+                    rb = _root(parent, b)
+                    if ra < rb:
+                        parent[rb] = ra
+                    elif rb < ra:
+                        parent[ra] = rb
+                if stop[a] < stop[b]:
+                    a += 1
+                else:
+                    b += 1
+            prev = row
+        for r in range(nr):
+            size[r] = 0
+        for r in range(nr):
+            size[_root(parent, r)] += stop[r] - start[r]
+        best = -1
+        best_size = 0
+        for r in range(nr):
+            if parent[r] == r and size[r] >= best_size:
+                best = r
+                best_size = size[r]
+        for r in range(nr):
+            if _root(parent, r) == best:
+                for j in range(start[r], stop[r]):
+                    out[k, row_of[r], j] = True
+
+
+_largest_blobs: Callable[..., None] | None
+try:  # numba compiles the kernel on first use (cached on disk); scipy otherwise
+    import numba
+
+    _root = numba.njit(cache=True, nogil=True)(_root)
+    _largest_blobs = numba.njit(cache=True, nogil=True)(_largest_blob_kernel)
+except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
+    _largest_blobs = None
+
+
 def largest_blobs(images: np.ndarray) -> np.ndarray:
     """Keep only the largest 4-connected blob of each image.
+
+    A compiled union-find over all images of a call (:func:`_largest_blob_kernel`;
+    hand-written because ``scipy.ndimage.label`` plus the bookkeeping of
+    :func:`label_largest_blobs`, the reference, cost ~15 ms a UNIV step): the same pixels.
 
     Parameters
     ----------
@@ -108,6 +189,20 @@ def largest_blobs(images: np.ndarray) -> np.ndarray:
     -------
     (N, H, W) bool (an empty image stays empty).
     """
+    img = np.ascontiguousarray(images, dtype=bool)
+    if _largest_blobs is None:  # pragma: no cover - numba is a dependency
+        return label_largest_blobs(img)
+    n, h, w = img.shape
+    out = np.zeros_like(img)
+    scratch = np.empty((5, h * (w // 2 + 1)), np.int64)
+    _largest_blobs(img, out, scratch)
+    return out
+
+
+def label_largest_blobs(images: np.ndarray) -> np.ndarray:
+    """:func:`largest_blobs` by labelling every image with ``scipy.ndimage.label`` (the
+    reference; same argument and result): one call for the whole batch, with a structure that
+    never connects two images."""
     img = np.asarray(images, dtype=bool)
     n = img.shape[0]
     structure = np.zeros((3, 3, 3), dtype=bool)

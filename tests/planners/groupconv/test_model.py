@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from planners.errors import ConfigError, DataFileError
-from planners.groupconv.model import ConvConfig, GroupConvNet
+from planners.groupconv.model import ConvConfig, GroupConvNet, unpatch
 from planners.groupconv.predictor import (
     GroupConvPredictor,
     checkpoint_path,
@@ -89,3 +89,31 @@ def test_missing_checkpoint_is_a_clear_error(tmp_path):
 def test_scenes_pick_their_held_out_checkpoint():
     assert checkpoint_path("hotel").name == "group_conv_hotel.pt"
     assert checkpoint_path("synthetic").name == "group_conv_zara1.pt"
+
+
+def test_unpatch_matmul_equals_the_transposed_convolution():
+    torch.manual_seed(5)
+    layer = torch.nn.ConvTranspose3d(8, 3, (1, 4, 4), (1, 4, 4))
+    x = torch.randn(5, 8, 6, 7, 9)
+    with torch.no_grad():
+        torch.testing.assert_close(unpatch(x, layer), layer(x), rtol=1e-5, atol=1e-5)
+        layer.bias = None
+        torch.testing.assert_close(unpatch(x, layer), layer(x), rtol=1e-5, atol=1e-5)
+    with pytest.raises(ConfigError):
+        unpatch(x, torch.nn.ConvTranspose3d(8, 1, 4, 2, 1))
+
+
+def test_inference_forward_equals_the_module_forward():
+    """Without autograd the network un-patches by matmul; with it, by its own layer (the
+    committed checkpoint, on random binary images)."""
+    net = make_group_conv_predictor("univ").net
+    s = net.config.size_px
+    x = (torch.rand(6, 1, 8, s, s) < 0.1).float()
+    with torch.inference_mode():
+        fast = net(x)
+    with torch.no_grad():
+        assert not torch.is_grad_enabled()
+        fast_ng = net(x)
+    slow = net(x).detach()  # grad enabled: the module's ConvTranspose3d
+    torch.testing.assert_close(fast, slow, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(fast_ng, slow, rtol=1e-5, atol=1e-5)

@@ -3,14 +3,23 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from matplotlib.path import Path
 
 from planners.geometry.egg import egg_boundary
 from planners.geometry.hull import group_hull_spaces
-from planners.groupconv.predictor import largest_blobs
-from planners.groupconv.raster import Grid, iou, polygons_from_images, rasterise, support_hulls
+from planners.groupconv.predictor import label_largest_blobs, largest_blobs
+from planners.groupconv.raster import (
+    Grid,
+    iou,
+    polygons_from_images,
+    polygons_from_images_qhull,
+    rasterise,
+    rasterise_numpy,
+    support_hulls,
+)
 
 SMALL = Grid(8, 0.1)  # pixel centres at -0.35, -0.25, ..., 0.35 m
 
@@ -129,3 +138,115 @@ def test_support_hulls_match_qhull():
                                                                                 strict=True))
     square = np.array([[[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0], [0.5, 0.5]]])
     assert {tuple(v) for v in support_hulls(square)[0]} == {(0, 0), (1, 0), (1, 1), (0, 1)}
+
+
+# --- the compiled fast paths against their references --------------------------------------
+
+
+def _blob_images(rng: np.random.Generator, n: int, grid: Grid) -> np.ndarray:
+    """Model-like images: rasterised random hulls, some with holes, specks and cut edges."""
+    pts = rng.normal(0, rng.uniform(0.1, 1.5, (n, 1, 1)), (n, 12, 2))
+    centres = rng.uniform(-2.5, 2.5, (n, 2)) * (rng.random((n, 1)) < 0.3)  # some cut off
+    img = rasterise(support_hulls(pts + centres[:, None]), np.zeros((n, 2)), grid)
+    noise = rng.random(img.shape) < rng.choice([0.0, 0.002, 0.05], (n, 1, 1))
+    return img ^ noise
+
+
+def _assert_same_hulls(fast: np.ndarray, ref: np.ndarray) -> None:
+    """Same polygon: every fast vertex is a reference vertex, and every reference vertex the
+    fast one lacks lies on the fast polygon's boundary (a point Qhull kept on an edge)."""
+    for f, r in zip(fast, ref, strict=True):
+        fv, rv = np.unique(f, axis=0), np.unique(r, axis=0)
+        assert np.isin(fv.view(complex), rv.view(complex)).all()
+        e0, e1 = f, np.roll(f, -1, axis=0)
+        d = e1 - e0
+        t = np.clip(np.einsum("vc,pvc->pv", d, rv[:, None] - e0) / np.maximum(
+            np.einsum("vc,vc->v", d, d), 1e-300), 0, 1)
+        dist = np.linalg.norm(rv[:, None] - (e0 + t[..., None] * d), axis=-1).min(axis=1)
+        assert dist.max() < 1e-9
+        x, y = f[:, 0], f[:, 1]
+        area = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+        xr, yr = r[:, 0], r[:, 1]
+        area_r = 0.5 * np.sum(xr * np.roll(yr, -1) - np.roll(xr, -1) * yr)
+        assert area > 0 and abs(area - area_r) < 1e-9  # counter-clockwise, the same area
+
+
+def test_fast_polygons_match_qhull_on_random_images():
+    rng = np.random.default_rng(7)
+    grid = Grid()
+    img = _blob_images(rng, 300, grid)
+    img[0] = False
+    img[1] = True  # the whole grid
+    img[2, :, 5] = True  # one column
+    img[3, 40, :] = True  # one row
+    img[4, 0, 79] = True  # a corner pixel
+    centres = rng.normal(0, 3, (300, 2))
+    fast, ok = polygons_from_images(img, centres, grid)
+    ref, ok_ref = polygons_from_images_qhull(img, centres, grid)
+    np.testing.assert_array_equal(ok, ok_ref)
+    assert not ok[0] and ok[1:].all()
+    np.testing.assert_array_equal(fast[0], np.tile(centres[0], (fast.shape[1], 1)))
+    _assert_same_hulls(fast[1:], ref[1:])
+    # the whole grid: its four outer corners
+    h = grid.half_width_m
+    assert {tuple(np.round(v - centres[1], 9)) for v in fast[1]} == {
+        (-h, -h), (h, -h), (h, h), (-h, h)}
+    # padding: a longer V repeats the last vertex; a shorter one is refused
+    longer, _ = polygons_from_images(img[:3], centres[:3], grid, n_vertices=fast.shape[1] + 3)
+    np.testing.assert_array_equal(longer[:, -4:], np.repeat(longer[:, -4:-3], 4, axis=1))
+    with pytest.raises(ValueError):
+        polygons_from_images(img, centres, grid, n_vertices=2)
+    assert polygons_from_images(img[:0], centres[:0], grid)[0].shape == (0, 0, 2)
+
+
+@settings(max_examples=200, deadline=None)
+@given(bits=st.lists(st.booleans(), min_size=64, max_size=64))
+def test_fast_polygons_match_qhull_on_any_small_image(bits):
+    img = np.array(bits).reshape(1, 8, 8)
+    fast, ok = polygons_from_images(img, np.array([[0.3, -0.2]]), SMALL)
+    ref, ok_ref = polygons_from_images_qhull(img, np.array([[0.3, -0.2]]), SMALL)
+    assert ok[0] == ok_ref[0] == img.any()
+    if ok[0]:
+        _assert_same_hulls(fast, ref)
+
+
+def test_fast_rasterise_matches_numpy():
+    rng = np.random.default_rng(11)
+    grid = Grid()
+    pts = rng.normal(0, rng.uniform(0.05, 2.0, (200, 1, 1)), (200, 30, 2))
+    hulls = support_hulls(pts)  # (200, 64, 2) with repeated vertices
+    centres = rng.uniform(-1, 1, (200, 2))
+    np.testing.assert_array_equal(rasterise(hulls, centres, grid),
+                                  rasterise_numpy(hulls, centres, grid))
+    # vertices on pixel centres and rows (the ties of the scanline test), either winding
+    lattice = (rng.integers(-5, 5, (100, 5, 2)) + 0.5) * SMALL.res_m
+    polys = np.concatenate([support_hulls(lattice), support_hulls(lattice)[:, ::-1]])
+    np.testing.assert_array_equal(rasterise(polys, np.zeros(2), SMALL),
+                                  rasterise_numpy(polys, np.zeros(2), SMALL))
+    # leading axes and broadcasting centres
+    a = rasterise(hulls[:12].reshape(3, 4, 64, 2), centres[:3, None], grid)
+    assert a.shape == (3, 4, 80, 80)
+    np.testing.assert_array_equal(a, rasterise_numpy(hulls[:12].reshape(3, 4, 64, 2),
+                                                     centres[:3, None], grid))
+
+
+def test_fast_largest_blobs_match_scipy():
+    rng = np.random.default_rng(3)
+    img = _blob_images(rng, 200, Grid())
+    np.testing.assert_array_equal(largest_blobs(img), label_largest_blobs(img))
+    for density in (0.05, 0.3, 0.5, 0.6, 0.9):  # many blobs, ties of equal size
+        img = rng.random((300, 9, 13)) < density
+        np.testing.assert_array_equal(largest_blobs(img), label_largest_blobs(img))
+    # two blobs of equal size: the one scipy numbers last (first pixel later in row order)
+    two = np.zeros((1, 6, 6), dtype=bool)
+    two[0, 0, 3:5] = True
+    two[0, 4, 0:2] = True
+    np.testing.assert_array_equal(largest_blobs(two), label_largest_blobs(two))
+    assert largest_blobs(two)[0, 4, 0] and not largest_blobs(two)[0, 0, 3]
+
+
+@settings(max_examples=200, deadline=None)
+@given(bits=st.lists(st.booleans(), min_size=42, max_size=42))
+def test_fast_largest_blobs_match_scipy_on_any_small_image(bits):
+    img = np.array(bits).reshape(1, 6, 7)
+    np.testing.assert_array_equal(largest_blobs(img), label_largest_blobs(img))
