@@ -7,21 +7,31 @@ the MinD ratio of group vs pedestrian methods; per-scenario breakdowns; planner 
 its stage breakdown (bars, log scale); trajectory figures of chosen trials (the trial is run
 again with its stored seed and the group spaces are drawn at a few moments). Every number is
 computed from the table; the paper's numbers come from :mod:`analysis.paper`.
+
+Every table and figure lists planners in the paper's order (:func:`order_planners`): the
+paper's methods as its table for that perception lists them, then the learned baseline
+(crowdattn-rl), then, below a separator, our variants of the paper's methods (a name
+``<method>-<variant>``: ``edge-mpc-pure``, ``ped-nopred-boundary``) and last, alphabetically,
+planners the paper does not have. Settings go perfect before LiDAR, offline before online
+(:func:`setting_key`). A setting that ran fewer trials than the data holds (:func:`trial_count`)
+says so wherever its numbers appear (``n = 604 of 732``); paired comparisons (TOST, MinD ratio)
+use only the trials both planners ran (:func:`analysis.stats.paired.paired_values`).
 """
 
 from __future__ import annotations
 
 import datetime as dt
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
 
 from analysis.bench.store import TRIALS_FILE, read_parts
 from analysis.errors import AnalysisError
-from analysis.paper import compare_to_paper
+from analysis.paper import TABLE_I_PERFECT, TABLE_II_LIDAR, compare_to_paper
 from analysis.report.figures import colour, new_figure, to_data_uri
 from analysis.report.render import render
 from analysis.report.trajectories import rerun_trial, trajectory_figure
@@ -33,7 +43,7 @@ from analysis.stats import (
     pedestrian_planners,
 )
 from analysis.summary import METRICS, SCENARIO, SETTING, summary_table
-from planners.types import STAGES
+from planners.types import SCENES, STAGES, TASKS
 
 REFERENCE = "edge-mpc"
 TABLES: tuple[tuple[str, str, str], ...] = (
@@ -42,6 +52,133 @@ TABLES: tuple[tuple[str, str, str], ...] = (
 )
 METRIC_LABELS: dict[str, str] = {"SR": "SR", "MinD_m": "MinD (m)", "PL_m": "PL (m)",
                                  "time_s": "time (s)"}
+PERCEPTIONS: tuple[str, ...] = ("perfect", "lidar")
+MODES: tuple[str, ...] = ("offline", "online")
+TRIAL: tuple[str, ...] = ("scene", "task", "trial_id")
+"""The columns that name one trial of the list (the same trial in every setting)."""
+LEARNED_BASELINES: tuple[str, ...] = ("crowdattn-rl",)
+"""Rows of the paper's Table I that are not MPC methods: listed after the paper's methods."""
+
+
+# --------------------------------------------------------------------------- order
+PlannerKind = Literal["paper", "learned", "variant", "other"]
+SECTION_HEADINGS: dict[str, str] = {
+    "variant": "Variants of the paper's methods (ours, not methods of the paper)",
+    "other": "Planners not in the paper",
+}
+
+
+def paper_methods(perception: str | None = None) -> list[str]:
+    """The paper's methods in its table's order: Table I for ``perfect``, Table II for
+    ``lidar``, None: Table I's then the LiDAR-only ones. Learned baselines left out."""
+    tables = {"perfect": [TABLE_I_PERFECT], "lidar": [TABLE_II_LIDAR]}.get(
+        perception or "", [TABLE_I_PERFECT, TABLE_II_LIDAR])
+    names = dict.fromkeys(n for t in tables for n in t)
+    return [n for n in names if n not in LEARNED_BASELINES]
+
+
+@dataclass(frozen=True)
+class PlannerPlace:
+    """Where a planner's row goes in a table for one perception.
+
+    ``kind``: ``paper`` (a method of the paper's table), ``learned`` (crowdattn-rl),
+    ``variant`` (``<base>-<suffix>`` of a paper method ``base``, ours) or ``other``;
+    ``rank`` sorts the rows.
+    """
+
+    name: str
+    kind: PlannerKind
+    rank: tuple[int, int, str]
+    base: str | None = None
+
+    @property
+    def extra(self) -> bool:
+        """A row below the separator (not one of the paper's rows)."""
+        return self.kind in ("variant", "other")
+
+    @property
+    def label(self) -> str:
+        """The tag shown beside the name ("" for the paper's methods)."""
+        return {"paper": "", "learned": "learned baseline",
+                "variant": f"variant of {self.base} (ours, not in the paper)",
+                "other": "not in the paper"}[self.kind]
+
+
+def planner_place(name: str, perception: str | None = None) -> PlannerPlace:
+    """Kind and sort rank of ``name`` in a table of ``perception`` (see the module doc)."""
+    methods = paper_methods(perception)
+    if name in methods:
+        return PlannerPlace(name, "paper", (0, methods.index(name), ""))
+    if name in LEARNED_BASELINES:
+        return PlannerPlace(name, "learned", (1, LEARNED_BASELINES.index(name), ""))
+    everyone = paper_methods()
+    base = max((m for m in everyone if name.startswith(f"{m}-")), key=len, default=None)
+    if base is not None:
+        pos = methods.index(base) if base in methods else len(methods) + everyone.index(base)
+        return PlannerPlace(name, "variant", (2, pos, name), base)
+    return PlannerPlace(name, "other", (3, 0, name))
+
+
+def order_planners(names: Iterable[str], perception: str | None = None) -> list[str]:
+    """The distinct ``names`` in the report's order for ``perception`` (the one ordering of
+    every table and figure of the report)."""
+    return sorted(dict.fromkeys(names), key=lambda n: planner_place(n, perception).rank)
+
+
+def setting_key(mode: str, perception: str) -> tuple[int, str, int, str]:
+    """Sort key of a setting: perfect before LiDAR, offline before online, others after."""
+    p = PERCEPTIONS.index(perception) if perception in PERCEPTIONS else len(PERCEPTIONS)
+    m = MODES.index(mode) if mode in MODES else len(MODES)
+    return p, perception, m, mode
+
+
+def _section(places: Sequence[PlannerPlace]) -> int:
+    """0: the paper's rows; 1: a variant in it; 2: a planner not in the paper in it."""
+    return max(({"variant": 1, "other": 2}.get(p.kind, 0) for p in places), default=0)
+
+
+def sort_rows(df: pd.DataFrame, planners: Sequence[str] = ("planner",)) -> pd.DataFrame:
+    """Rows of a table with ``mode``, ``perception`` and the planner column(s) ``planners``
+    in report order: by setting, then section (the paper's rows, rows with a variant, rows
+    with a planner not in the paper), then the planners' ranks. Adds ``extra`` (a row below
+    the separator) and ``heading`` (the separator's text on the first row of each section
+    after the paper's, else "")."""
+    if df.empty:
+        return df.assign(extra=pd.Series(dtype=bool), heading=pd.Series(dtype=str))
+    records = df.to_dict("records")
+    places = [[planner_place(r[c], r["perception"]) for c in planners] for r in records]
+    settings = [setting_key(r["mode"], r["perception"]) for r in records]
+    sections = [_section(p) for p in places]
+    order = sorted(range(len(df)), key=lambda i: (settings[i], sections[i],
+                                                  [x.rank for x in places[i]]))
+    headings: list[str] = []
+    last: tuple[Any, ...] | None = None
+    for i in order:
+        here = (settings[i], sections[i])
+        if here == last:
+            headings.append("")
+        elif sections[i]:
+            headings.append(SECTION_HEADINGS[("", "variant", "other")[sections[i]]])
+        else:  # a new setting's paper rows after extra rows: say so
+            headings.append(f"{records[i]['mode']} / {records[i]['perception']}"
+                            if last is not None and last[1] else "")
+        last = here
+    return df.iloc[order].reset_index(drop=True).assign(
+        extra=[sections[i] > 0 for i in order], heading=headings)
+
+
+def scenario_key(scene: str, task: str) -> tuple[int, str, int, str]:
+    """Sort key of a scenario: the scenes and tasks in :data:`planners.types.SCENES` /
+    ``TASKS`` order (the paper's), others after."""
+    s = SCENES.index(scene) if scene in SCENES else len(SCENES)
+    t = TASKS.index(task) if task in TASKS else len(TASKS)
+    return s, scene, t, task
+
+
+def trial_count(trials: pd.DataFrame) -> int:
+    """How many distinct trials (scene, task, trial id) the table holds over all settings:
+    the count a complete setting has."""
+    return len(trials[list(TRIAL)].drop_duplicates())
 
 
 @dataclass(frozen=True)
@@ -77,6 +214,10 @@ class BenchReport:
     n_trials: int
     planners: list[str]
     summary: pd.DataFrame
+    full_trials: int
+    """Distinct trials in the data: the count of a complete setting."""
+    incomplete: list[str]
+    """One line per setting with fewer trials (:func:`incomplete_settings`)."""
     paper_tables: list[dict[str, Any]]
     tost: pd.DataFrame
     tost_conclusions: list[str]
@@ -108,28 +249,50 @@ def load_trials(bench_dir: str | Path, *, all_rows: bool = False) -> pd.DataFram
     return df
 
 
-def _paper_tables(summary: pd.DataFrame) -> list[dict[str, Any]]:
-    """Per table (I perfect, II LiDAR) present: rows of planner -> ours/paper per mode."""
+def _modes(present: Iterable[str]) -> list[str]:
+    have = set(present)
+    return [m for m in MODES if m in have] + sorted(have - set(MODES))
+
+
+def _paper_tables(summary: pd.DataFrame, full: int) -> list[dict[str, Any]]:
+    """Per table (I perfect, II LiDAR) present: rows of planner -> ours/paper per mode, in
+    report order (``heading`` on a row that starts a section below the paper's rows); a
+    cell's ``incomplete`` says its setting ran fewer than ``full`` trials."""
     comp = compare_to_paper(summary)
     out = []
     for label, perception, title in TABLES:
         part = comp[comp["perception"] == perception]
         if part.empty:
             continue
-        modes = [m for m in ("offline", "online") if m in set(part["mode"])]
+        modes = _modes(part["mode"])
+        names = pd.DataFrame({"planner": list(dict.fromkeys(part["planner"])), "mode": "",
+                              "perception": perception})
         rows = []
-        for planner in dict.fromkeys(part["planner"]):
+        for r in sort_rows(names).itertuples():
             cells = {}
             for mode in modes:
-                hit = part[(part["planner"] == planner) & (part["mode"] == mode)]
-                cells[mode] = None if hit.empty else hit.iloc[0].to_dict()
-            rows.append({"planner": planner, "cells": cells})
+                hit = part[(part["planner"] == r.planner) & (part["mode"] == mode)]
+                cells[mode] = None if hit.empty else {
+                    **hit.iloc[0].to_dict(),
+                    "incomplete": int(hit.iloc[0]["n_trials"]) < full}
+            rows.append({"planner": r.planner, "label": planner_place(r.planner, perception)
+                         .label, "extra": r.extra, "heading": r.heading, "cells": cells})
         out.append({"label": label, "title": title, "modes": modes, "rows": rows,
-                    "metrics": list(METRIC_LABELS)})
+                    "metrics": list(METRIC_LABELS),
+                    "incomplete": any(c and c["incomplete"] for row in rows
+                                      for c in row["cells"].values())})
     return out
 
 
-def _conclude_tost(tost: pd.DataFrame, alpha: float) -> list[str]:
+def incomplete_settings(summary: pd.DataFrame, full: int) -> list[str]:
+    """``"group-conv offline/perfect: n = 604 of 732 trials"`` for each setting of
+    ``summary`` (:func:`analysis.summary.summary_table`) with fewer than ``full`` trials."""
+    part = sort_rows(summary[summary["n_trials"] < full])
+    return [f"{r.planner} {r.mode}/{r.perception}: n = {int(r.n_trials)} of {full} trials"
+            for r in part.itertuples()]
+
+
+def _conclude_tost(tost: pd.DataFrame, alpha: float, full: int) -> list[str]:
     lines = []
     for (mode, perception, other), part in tost.groupby(["mode", "perception", "b"],
                                                          sort=False):
@@ -137,7 +300,8 @@ def _conclude_tost(tost: pd.DataFrame, alpha: float) -> list[str]:
         eq = [m for m, e in zip(names, part["equivalent"], strict=True) if e]
         neq = [m for m, e in zip(names, part["equivalent"], strict=True) if not e]
         n = int(part["n"].max())
-        text = (f"{mode}/{perception}, {REFERENCE} vs {other} ({n} paired trials): "
+        pairs = f"{n} paired trials" + (f", the ones both ran, of {full}" if n < full else "")
+        text = (f"{mode}/{perception}, {REFERENCE} vs {other} ({pairs}): "
                 f"equivalent in {', '.join(eq) or 'no metric'}")
         if neq:
             text += f"; not shown equivalent in {', '.join(neq)}"
@@ -149,50 +313,67 @@ def _conclude_ratio(ratio: pd.DataFrame) -> str:
     if ratio.empty:
         return ("No group method and pedestrian method ran in the same setting: no MinD "
                 "ratio.")
-    lo, hi = ratio["more_pct"].min(), ratio["more_pct"].max()
+    paper = ratio[~ratio["extra"]] if "extra" in ratio else ratio
+    if paper.empty:
+        return "Only variants ran: no MinD ratio of the paper's methods."
+    lo, hi = paper["more_pct"].min(), paper["more_pct"].max()
     return (f"Group methods keep {lo:+.0f} % to {hi:+.0f} % MinD relative to pedestrian "
-            f"methods over the {len(ratio)} pairs here (the paper: 20-35 % more).")
+            f"methods over the {len(paper)} pairs of the paper's methods here (the paper: "
+            "20-35 % more).")
 
 
 def _scenario_tables(trials: pd.DataFrame) -> list[dict[str, Any]]:
+    """Per setting: per scenario and planner (report order) n, SR, MinD, PL; ``full`` is
+    the scenario's trial count in the data (a cell with fewer says so)."""
     cols = {"SR": METRICS["SR"], "MinD_m": METRICS["MinD_m"], "PL_m": METRICS["PL_m"]}
+    full = trials[list(TRIAL)].drop_duplicates().groupby(list(SCENARIO), sort=False).size()
     out = []
-    for (mode, perception), part in trials.groupby(["mode", "perception"], sort=False):
-        planners = list(dict.fromkeys(part["planner"]))
+    groups = dict(list(trials.groupby(["mode", "perception"], sort=False)))
+    for mode, perception in sorted(groups, key=lambda k: setting_key(*k)):
+        part = groups[(mode, perception)]
+        planners = order_planners(part["planner"], perception)
         g = part.assign(**{c: part[c].astype(float) for c in cols.values()}).groupby(
             [*SCENARIO, "planner"], sort=False)
         means = g[list(cols.values())].mean()
         counts = g.size()
         rows = []
-        for scene, task in dict.fromkeys(zip(part["scene"], part["task"], strict=True)):
+        scenarios = dict.fromkeys(zip(part["scene"], part["task"], strict=True))
+        for scene, task in sorted(scenarios, key=lambda k: scenario_key(*k)):
             vals = {}
             for p in planners:
                 key = (scene, task, p)
                 vals[p] = None if key not in counts.index else {
                     "n": int(counts[key]), **{m: float(means.loc[key, c])
                                               for m, c in cols.items()}}
-            rows.append({"scene": scene, "task": task, "values": vals})
+            rows.append({"scene": scene, "task": task, "full": int(full[(scene, task)]),
+                         "values": vals})
         out.append({"mode": mode, "perception": perception, "planners": planners,
+                    "places": {p: planner_place(p, perception) for p in planners},
                     "rows": rows})
     return out
 
 
 def steptime_table(trials: pd.DataFrame) -> pd.DataFrame:
-    """Mean planner ms per step per planner x setting: ``total_ms`` and ``<stage>_ms``."""
+    """Mean planner ms per step per planner x setting (report order): ``n`` (trials),
+    ``total_ms`` and ``<stage>_ms``."""
     cols = {"total_ms": "planner_time_mean_s",
             **{f"{s}_ms": f"{s}_time_mean_s" for s in STAGES}}
     have = {k: c for k, c in cols.items() if c in trials.columns}
-    out = trials.groupby(list(SETTING), sort=False)[list(have.values())].mean() * 1000.0
-    return out.rename(columns={c: k for k, c in have.items()}).reset_index()
+    g = trials.groupby(list(SETTING), sort=False)
+    out = (g[list(have.values())].mean() * 1000.0).rename(
+        columns={c: k for k, c in have.items()})
+    out.insert(0, "n", g.size())
+    return sort_rows(out.reset_index())
 
 
 def steptime_figure(table: pd.DataFrame) -> str | None:
-    """Grouped horizontal bars (log-scale ms): each planner's total and stage times."""
+    """Grouped horizontal bars (log-scale ms): each planner's total and stage times, rows in
+    ``table``'s order; the legend sits below the axes, clear of the 100 ms line's label."""
     if table.empty:
         return None
     parts = ["total", *[s for s in STAGES if f"{s}_ms" in table.columns]]
     labels = [f"{r.planner} ({r.mode}, {r.perception})" for r in table.itertuples()]
-    fig, ax = new_figure(7.2, 0.55 + 0.42 * len(table) * 1.6)
+    fig, ax = new_figure(7.2, 1.1 + 0.42 * len(table) * 1.6, layout="constrained")
     h = 0.8 / len(parts)
     y = np.arange(len(table))
     for i, part in enumerate(parts):
@@ -202,13 +383,23 @@ def steptime_figure(table: pd.DataFrame) -> str | None:
                 label=part, edgecolor="white", lw=0.3)
     ax.set_xscale("log")
     ax.set_yticks(y, labels)
-    ax.invert_yaxis()
+    if "extra" in table:  # variants and planners not in the paper: grey italic labels
+        for tick, extra in zip(ax.get_yticklabels(), table["extra"], strict=True):
+            if extra:
+                tick.set(style="italic", color="0.35")
+    settings = list(zip(table["mode"], table["perception"], strict=True))
+    for i in range(1, len(settings)):
+        if settings[i] != settings[i - 1]:  # a line between settings
+            ax.axhline(i - 0.5, color="0.6", lw=0.6)
+    ax.set_ylim(len(table) - 0.5, -0.5)  # first row on top, no empty margin
     ax.set_xlabel("mean planner time per step (ms, log scale)")
     ax.grid(axis="x", which="both", color="0.9", lw=0.5)
     ax.set_axisbelow(True)
     ax.axvline(100.0, color="0.3", ls="--", lw=0.8)
-    ax.text(100.0, -0.6, " 100 ms = one 10 Hz step", fontsize=7, color="0.3", va="bottom")
-    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    # the line's label above the axes (a blended transform: x in data, y in axes units)
+    ax.text(100.0, 1.0, "100 ms = one 10 Hz step", transform=ax.get_xaxis_transform(),
+            fontsize=7, color="0.3", ha="center", va="bottom")
+    fig.legend(loc="outside lower center", ncol=len(parts), fontsize=8, frameon=False)
     return to_data_uri(fig, "svg")
 
 
@@ -244,27 +435,32 @@ def build_bench_report(bench_dir: str | Path, out_path: str | Path,
     trials = load_trials(bench_dir, all_rows=opt.all_rows)
     rng = np.random.default_rng(opt.seed)
     summary = summary_table(trials)
-    planners = list(dict.fromkeys(trials["planner"]))
+    full = trial_count(trials)
+    planners = order_planners(trials["planner"])
     others = [p for p in group_planners(planners) if p != REFERENCE]
-    tost = equivalence_table(trials, reference=REFERENCE, others=others, rng=rng,
-                             alpha=opt.alpha, n_resamples=opt.n_resamples)
-    ratio = mind_ratio(trials, rng=rng, n_resamples=opt.n_resamples)
+    tost = sort_rows(equivalence_table(trials, reference=REFERENCE, others=others, rng=rng,
+                                       alpha=opt.alpha, n_resamples=opt.n_resamples), ("b",))
+    ratio = sort_rows(mind_ratio(trials, rng=rng, n_resamples=opt.n_resamples),
+                      ("group", "ped"))
     st = steptime_table(trials)
     figures = []
     for rows in choose_trials(trials, opt.n_trajectories):
-        runs = [rerun_trial(r, dataset_root=opt.dataset_root) for _, r in rows.iterrows()]
         first = rows.iloc[0]
+        order = order_planners(rows["planner"], first["perception"])
+        rows = rows.set_index("planner", drop=False).loc[order]
+        runs = [rerun_trial(r, dataset_root=opt.dataset_root) for _, r in rows.iterrows()]
         figures.append({"scene": first["scene"], "task": first["task"],
                         "trial_id": int(first["trial_id"]), "mode": first["mode"],
                         "perception": first["perception"], "uri": trajectory_figure(runs),
                         "planners": [r.planner for r in runs]})
+    source = Path(bench_dir).resolve() / ("rows" if opt.all_rows else TRIALS_FILE)
     report = BenchReport(
-        title="Simulation benchmark report",
-        source=str(Path(bench_dir).resolve() / TRIALS_FILE),
+        title="Simulation benchmark report", source=str(source),
         created=dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        n_trials=len(trials), planners=planners, summary=summary,
-        paper_tables=_paper_tables(summary), tost=tost,
-        tost_conclusions=_conclude_tost(tost, opt.alpha), margins=dict(PAPER_MARGINS),
+        n_trials=len(trials), planners=planners, summary=summary, full_trials=full,
+        incomplete=incomplete_settings(summary, full),
+        paper_tables=_paper_tables(summary, full), tost=tost,
+        tost_conclusions=_conclude_tost(tost, opt.alpha, full), margins=dict(PAPER_MARGINS),
         alpha=opt.alpha, ratio=ratio, ratio_conclusion=_conclude_ratio(ratio),
         scenarios=_scenario_tables(trials), steptime_figure=steptime_figure(st),
         steptime=st, trajectories=figures,

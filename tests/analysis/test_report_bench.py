@@ -5,6 +5,7 @@ from __future__ import annotations
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 import pytest
@@ -75,3 +76,146 @@ def test_all_rows_reports_every_run_added_to_one_folder(tmp_path: Path) -> None:
     assert set(both["planner"]) == {"straight", "ped-linear"}
     with pytest.raises(AnalysisError, match="no finished jobs"):
         load_trials(tmp_path / "empty", all_rows=True)
+
+
+# --------------------------------------------------------------------------- order, counts
+SHUFFLED = ("straight", "edge-mpc-pure", "group-conv", "ped-nopred-boundary", "crowdattn-rl",
+            "edge-mpc", "ped-linear", "ped-nopred", "group-linear")
+"""Planners in no sensible order: the paper's methods, the learned baseline, two variants of
+ours and a planner the paper does not have."""
+PAPER_ORDER = ["ped-nopred", "ped-linear", "group-linear", "group-conv", "edge-mpc",
+               "crowdattn-rl", "ped-nopred-boundary", "edge-mpc-pure", "straight"]
+
+
+def test_planner_order_is_the_papers() -> None:
+    from analysis.report.bench import order_planners, planner_place
+
+    assert order_planners(SHUFFLED, "perfect") == PAPER_ORDER
+    assert order_planners(["edge-mpc", "lidar-linear-boundary", "group-linear", "lidar-linear",
+                           "lidar-nopred", "group-conv"], "lidar") == [
+        "lidar-nopred", "lidar-linear", "group-linear", "group-conv", "edge-mpc",
+        "lidar-linear-boundary"]
+    assert order_planners(["zeta", "alpha", "edge-mpc"], "perfect") == ["edge-mpc", "alpha",
+                                                                        "zeta"]
+    pure = planner_place("edge-mpc-pure", "perfect")
+    assert (pure.kind, pure.base, pure.extra) == ("variant", "edge-mpc", True)
+    assert "variant of edge-mpc" in pure.label and "not in the paper" in pure.label
+    assert planner_place("crowdattn-rl", "perfect").kind == "learned"
+    assert planner_place("straight", "perfect").kind == "other"
+
+
+def _trials(planners: tuple[str, ...], drop: dict[str, int]) -> pd.DataFrame:
+    """A hand-made per-trial table, offline / perfect: 2 scenes x 2 tasks x 3 trials; each
+    planner's values vary by trial; ``drop[p]`` = how many trials planner ``p`` lacks (its
+    last ones, all in zara1 / cross). Its MinD on those is 50 m for every other planner, so
+    a comparison that used them would show."""
+    rows = []
+    trials = [(scene, task, 10 * i + k) for i, (scene, task) in enumerate(
+        [("eth", "flow"), ("eth", "cross"), ("zara1", "flow"), ("zara1", "cross")])
+        for k in range(3)]
+    for j, p in enumerate(planners):
+        for t, (scene, task, tid) in enumerate(trials):
+            if t >= len(trials) - drop.get(p, 0):
+                continue
+            last = t >= len(trials) - max(drop.values(), default=0)
+            rows.append({"planner": p, "mode": "offline", "perception": "perfect",
+                         "scene": scene, "task": task, "trial_id": tid,
+                         "success": True, "collision": False, "timeout": False,
+                         "min_ped_dist_all_m": 50.0 if last else 1.0 + 0.1 * j + 0.01 * t,
+                         "min_ped_dist_m": 1.2 + 0.1 * j, "path_length_m": 20.0 + 0.3 * t,
+                         "planner_time_mean_s": 0.001 * (j + 1)})
+    return pd.DataFrame(rows)
+
+
+def _table_rows(html: str, table_id: str) -> list[tuple[str, str]]:
+    """(``data-planner`` of an ``ours`` row, "") or ("", a separator's text), in order."""
+    import re
+    from html import unescape
+
+    start = html.index(f'id="{table_id}"')
+    part = html[start:html.index("</table>", start)]
+    return [(p, unescape(h)) for p, h in re.findall(
+        r'<tr class="ours[^"]*" data-planner="([^"]+)"|'
+        r'<tr class="section"><th[^>]*>([^<]+)</th>', part)]
+
+
+def test_report_in_the_papers_order_with_incomplete_settings(tmp_path: Path) -> None:
+    """Shuffled planners: Table I, the per-scenario tables and the step-time table list them
+    in the paper's order, variants below a separator; group-linear ran 9 of the 12 trials:
+    its row says ``n = 9 of 12`` and the TOST and the MinD ratio pair it on those 9 only."""
+    import re
+    from html import unescape
+
+    from analysis.report.bench import build_bench_report
+
+    df = _trials(SHUFFLED, {"group-linear": 3})
+    df.sample(frac=1.0, random_state=1).to_parquet(tmp_path / "trials.parquet")
+    html = build_bench_report(tmp_path, tmp_path / "r.html", BenchReportOptions(
+        n_resamples=199, n_trajectories=0)).read_text(encoding="utf-8")
+    rows = _table_rows(html, "paper-table-I")
+    names = [p for p, _ in rows if p]
+    assert names == PAPER_ORDER
+    heads = [(i, h) for i, (_, h) in enumerate(rows) if h]
+    assert [h for _, h in heads] == [
+        "Variants of the paper's methods (ours, not methods of the paper)",
+        "Planners not in the paper"]
+    assert rows[heads[0][0] + 1][0] == "ped-nopred-boundary"  # right after the separator
+    assert rows[heads[1][0] + 1][0] == "straight"
+    assert "variant of ped-nopred (ours, not in the paper)" in unescape(html)
+
+    start = html.index('data-planner="group-linear" data-table="I"')
+    row = html[start:html.index("</tr>", start)]
+    assert "n = 9 of 12" in row and "incomplete-setting" in row
+    other = html[html.index('data-planner="edge-mpc" data-table="I"'):]
+    assert "n = " not in other[:other.index("</tr>")]  # complete: just 12
+    assert "group-linear offline/perfect: n = 9 of 12 trials" in html  # the conclusions
+
+    # TOST: edge-mpc vs group-linear on the 9 trials both ran (edge-mpc's other 3 have
+    # MinD 50 m: over all 12 its mean would be far from over the 9)
+    start = html.index('id="tost-table"')
+    tost = read_cells(html[start:html.index("</table>", start)]).cells
+    edge = df[df["planner"] == "edge-mpc"]
+    common = edge[edge["trial_id"].isin(df.loc[df["planner"] == "group-linear", "trial_id"])]
+    assert len(common) == 9
+    mind = [float(c["data-v"]) for c in tost if c["data-v"]][:1]  # mean_a of the MinD row
+    assert mind == [pytest.approx(common["min_ped_dist_all_m"].mean())]
+    assert '9 of 12</span></td>' in html[start:html.index("</table>", start)]
+    assert "edge-mpc vs group-linear (9 paired trials, the ones both ran, of 12)" in html
+    ratio = html[html.index('id="ratio-table"'):]
+    ratio = ratio[:ratio.index("</table>")]
+    start = ratio.index('data-group="group-linear" data-ped="ped-nopred"')
+    assert "9 of 12" in ratio[start:ratio.index("</tr>", start)]
+
+    # one order for every table: the per-scenario columns and the step-time rows
+    start = html.index('class="scenario-table"')
+    head = html[start:html.index("</tr>", start)]
+    assert re.findall(r'class="group" data-planner="([^"]+)"', head) == PAPER_ORDER
+    start = html.index('id="steptime-table"')
+    st = re.findall(r'<tr data-planner="([^"]+)"', html[start:html.index("</table>", start)])
+    assert st == PAPER_ORDER
+    scen = re.findall(r"<tr><td>(\w+)</td><td>(\w+)</td>", html[html.index('id="scenarios"'):])
+    assert scen[:4] == [("eth", "flow"), ("eth", "cross"), ("zara1", "flow"),
+                        ("zara1", "cross")]
+
+
+def test_paired_comparisons_use_the_common_trials() -> None:
+    """equivalence_table and mind_ratio pair on the trials both planners ran: the result
+    equals the one on a table cut to those trials beforehand."""
+    import numpy as np
+
+    from analysis.stats import equivalence_table, mind_ratio
+
+    df = _trials(("ped-nopred", "group-linear", "edge-mpc"), {"group-linear": 3})
+    cut = df[df["trial_id"].isin(df.loc[df["planner"] == "group-linear", "trial_id"])]
+    kw: dict[str, Any] = dict(reference="edge-mpc", others=["group-linear"], n_resamples=199)
+    full = equivalence_table(df, rng=np.random.default_rng(0), **kw)
+    same = equivalence_table(cut, rng=np.random.default_rng(0), **kw)
+    pd.testing.assert_frame_equal(full, same)
+    assert set(full["n"]) == {9}
+    r_full = mind_ratio(df, rng=np.random.default_rng(0), n_resamples=199)
+    r_cut = mind_ratio(cut, rng=np.random.default_rng(0), n_resamples=199)
+    row = r_full[(r_full["group"] == "group-linear") & (r_full["ped"] == "ped-nopred")]
+    assert int(row["n"].iloc[0]) == 9
+    pd.testing.assert_frame_equal(row.reset_index(drop=True), r_cut[
+        (r_cut["group"] == "group-linear") & (r_cut["ped"] == "ped-nopred")].reset_index(
+        drop=True))
