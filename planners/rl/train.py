@@ -10,9 +10,10 @@
 - ``curve.csv`` (one row per update) and ``curve.png``;
 - with ``validate_every`` > 0: every that many updates, ``validate_episodes`` episodes of the
   validation stream (:data:`~planners.rl.env.VALIDATION_STREAM`, disjoint from training and
-  from the held-out stream) with the mean action, one row each in ``validation.csv``, and
-  ``best_val.pt`` when the validation success is the best so far (fewer collisions break a
-  tie). The held-out episodes stay unseen by every choice made in training.
+  from the held-out stream) with the mean action, one row each in ``validation.csv``,
+  ``val_<update>.pt`` (that training state) and ``best_val.pt`` when the validation success
+  is the best so far (fewer collisions break a tie). The held-out episodes stay unseen by
+  every choice made in training.
 
 ``evaluate(policy, env_config, episodes=500)`` runs held-out episodes (seed stream
 :data:`~planners.rl.env.EVAL_STREAM`, never used in training) with the mean action.
@@ -289,6 +290,7 @@ def train(
             w.writerow([state["update"], state["env_steps"],
                         round(time.perf_counter() - t_start, 1)]
                        + [f"{m[k]:.4g}" for k in VALIDATION_FIELDS[3:]])
+        save(out / f"val_{state['update']}.pt")  # every validated policy, to choose from later
         score = (m["success"], -m["collision"])
         if state["best_val"] is None or score > tuple(state["best_val"]):
             state["best_val"] = list(score)

@@ -63,3 +63,4 @@ def test_validation_rows_and_best_checkpoint(tmp_path):
     train(TrainConfig(steps=768, seed=1, n_envs=4), out, resume=True, progress=False)
     rows = list(csv.DictReader((out / "validation.csv").open()))
     assert [int(r["update"]) for r in rows] == [1, 2, 3]
+    assert sorted(p.name for p in out.glob("val_*.pt")) == ["val_1.pt", "val_2.pt", "val_3.pt"]
