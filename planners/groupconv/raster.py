@@ -38,9 +38,9 @@ import numpy as np
 from planners.errors import ConfigError
 from planners.geometry.hull import convex_hull_space, pad_polygons
 
-__all__ = ["Grid", "group_support_hulls", "iou", "polygons_from_images",
-           "polygons_from_images_qhull", "rasterise", "rasterise_numpy", "row_spans",
-           "support_hulls"]
+__all__ = ["Grid", "group_support_hulls", "group_support_hulls_numpy", "iou",
+           "polygons_from_images", "polygons_from_images_qhull", "rasterise", "rasterise_numpy",
+           "row_spans", "support_hulls"]
 
 
 @dataclass(frozen=True)
@@ -379,10 +379,61 @@ def support_hulls(points_m: np.ndarray, n_dirs: int = 64) -> np.ndarray:
     (..., n_dirs, 2) polygons (m).
     """
     pts = np.asarray(points_m, dtype=float)
-    th = np.arange(n_dirs) * (2.0 * np.pi / n_dirs)
-    dirs = np.stack([np.cos(th), np.sin(th)])  # (2, D)
-    best = np.argmax(pts @ dirs, axis=-2)  # (..., D)
+    best = np.argmax(pts @ _directions(n_dirs), axis=-2)  # (..., D)
     return np.take_along_axis(pts, best[..., None], axis=-2)
+
+
+def _support_kernel(pts: np.ndarray, members: np.ndarray, dirs: np.ndarray, out: np.ndarray
+                    ) -> None:  # pragma: no cover - compiled by numba; tested against numpy
+    """:func:`group_support_hulls_numpy` as loops, the same float operations and ties (the
+    first point, then the first member slot, of equal projections wins).
+
+    ``pts``: (n, F, P, 2); ``members``: (G, m) int64; ``dirs``: (2, D); ``out``: (G, F, D, 2).
+    """
+    n, f, p = pts.shape[0], pts.shape[1], pts.shape[2]
+    g, m = members.shape
+    d = dirs.shape[1]
+    best_p = np.empty((n, f, d), np.int64)
+    value = np.empty((n, f, d))
+    for e in range(n):
+        for t in range(f):
+            for k in range(d):
+                cx = dirs[0, k]
+                cy = dirs[1, k]
+                top = pts[e, t, 0, 0] * cx + pts[e, t, 0, 1] * cy
+                arg = 0
+                for q in range(1, p):
+                    v = pts[e, t, q, 0] * cx + pts[e, t, q, 1] * cy
+                    if v > top:
+                        top = v
+                        arg = q
+                best_p[e, t, k] = arg
+                value[e, t, k] = top
+    for a in range(g):
+        for t in range(f):
+            for k in range(d):
+                who = members[a, 0]
+                for slot in range(1, m):
+                    e = members[a, slot]
+                    if value[e, t, k] > value[who, t, k]:
+                        who = e
+                q = best_p[who, t, k]
+                out[a, t, k, 0] = pts[who, t, q, 0]
+                out[a, t, k, 1] = pts[who, t, q, 1]
+
+
+_supports: Callable[..., None] | None
+try:  # numba compiles the kernel on first use (cached on disk); numpy otherwise
+    import numba
+
+    _supports = numba.njit(cache=True, nogil=True)(_support_kernel)
+except ImportError:  # pragma: no cover - numba is a dependency; kept for bare installs
+    _supports = None
+
+
+def _directions(n_dirs: int) -> np.ndarray:
+    th = np.arange(n_dirs) * (2.0 * np.pi / n_dirs)
+    return np.stack([np.cos(th), np.sin(th)])  # (2, D)
 
 
 def group_support_hulls(points_m: np.ndarray, members: np.ndarray, n_dirs: int = 64
@@ -401,11 +452,27 @@ def group_support_hulls(points_m: np.ndarray, members: np.ndarray, n_dirs: int =
     Returns
     -------
     (G, F, n_dirs, 2) polygons (m), as :func:`support_hulls` of each group's points per frame.
+
+    A compiled loop (:func:`_support_kernel`): the same vertices as the vectorised
+    :func:`group_support_hulls_numpy` (the reference, used without numba), whose (n, F, D, P)
+    temporaries and argmax passes cost ~12 ms a LiDAR step on UNIV, the loop ~2 ms.
     """
+    pts = np.ascontiguousarray(points_m, dtype=float)
+    idx = np.ascontiguousarray(members, dtype=np.int64)
+    if _supports is None:  # pragma: no cover - numba is a dependency
+        return group_support_hulls_numpy(pts, idx, n_dirs)
+    out = np.empty((idx.shape[0], pts.shape[1], n_dirs, 2))
+    _supports(pts, idx, _directions(n_dirs), out)
+    return out
+
+
+def group_support_hulls_numpy(points_m: np.ndarray, members: np.ndarray, n_dirs: int = 64
+                              ) -> np.ndarray:
+    """:func:`group_support_hulls` in vectorised numpy (the reference; same arguments and
+    result)."""
     pts = np.asarray(points_m, dtype=float)
     n, f = pts.shape[:2]
-    th = np.arange(n_dirs) * (2.0 * np.pi / n_dirs)
-    dirs = np.stack([np.cos(th), np.sin(th)])  # (2, D)
+    dirs = _directions(n_dirs)
     proj = np.einsum("nfpc,cd->nfdp", pts, dirs)  # (n, F, D, P), contiguous in P
     best_p = np.argmax(proj, axis=-1)  # (n, F, D)
     value = np.take_along_axis(proj, best_p[..., None], axis=-1)[..., 0]  # (n, F, D)

@@ -13,6 +13,8 @@ from planners.geometry.hull import group_hull_spaces
 from planners.groupconv.predictor import label_largest_blobs, largest_blobs
 from planners.groupconv.raster import (
     Grid,
+    group_support_hulls,
+    group_support_hulls_numpy,
     iou,
     polygons_from_images,
     polygons_from_images_qhull,
@@ -250,3 +252,23 @@ def test_fast_largest_blobs_match_scipy():
 def test_fast_largest_blobs_match_scipy_on_any_small_image(bits):
     img = np.array(bits).reshape(1, 6, 7)
     np.testing.assert_array_equal(largest_blobs(img), label_largest_blobs(img))
+
+
+def test_fast_group_support_hulls_match_numpy():
+    rng = np.random.default_rng(5)
+    n, f = 30, 8
+    pos = rng.uniform(-3, 3, (n, f, 2))
+    eggs = egg_boundary(pos.reshape(-1, 2), rng.normal(0, 1, (n * f, 2))).reshape(n, f, -1, 2)
+    members = np.stack([rng.choice(n, 4) for _ in range(12)])  # repeats: ties of one member
+    members[0] = 7  # a group of one
+    np.testing.assert_array_equal(group_support_hulls(eggs, members),
+                                  group_support_hulls_numpy(eggs, members))
+    # points on a coarse lattice: many equal projections (ties between points and members)
+    lattice = rng.integers(-2, 3, (n, f, 6, 2)).astype(float)
+    for d in (4, 8, 64):
+        np.testing.assert_array_equal(group_support_hulls(lattice, members, d),
+                                      group_support_hulls_numpy(lattice, members, d))
+    # one group of every entity: the support hull of the union of their points
+    everyone = group_support_hulls(lattice, np.arange(n)[None])
+    np.testing.assert_array_equal(everyone[0], support_hulls(lattice.transpose(1, 0, 2, 3)
+                                                             .reshape(f, -1, 2)))
