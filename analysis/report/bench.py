@@ -141,8 +141,8 @@ def sort_rows(df: pd.DataFrame, planners: Sequence[str] = ("planner",)) -> pd.Da
     """Rows of a table with ``mode``, ``perception`` and the planner column(s) ``planners``
     in report order: by setting, then section (the paper's rows, rows with a variant, rows
     with a planner not in the paper), then the planners' ranks. Adds ``extra`` (a row below
-    the separator) and ``heading`` (the separator's text on the first row of each section
-    after the paper's, else "")."""
+    the separator) and ``heading``: a separator's text on the first row of each section
+    after the paper's and on the first row of each setting after the first, else ""."""
     if df.empty:
         return df.assign(extra=pd.Series(dtype=bool), heading=pd.Series(dtype=str))
     records = df.to_dict("records")
@@ -159,9 +159,9 @@ def sort_rows(df: pd.DataFrame, planners: Sequence[str] = ("planner",)) -> pd.Da
             headings.append("")
         elif sections[i]:
             headings.append(SECTION_HEADINGS[("", "variant", "other")[sections[i]]])
-        else:  # a new setting's paper rows after extra rows: say so
+        else:  # a new setting (after the first): its name
             headings.append(f"{records[i]['mode']} / {records[i]['perception']}"
-                            if last is not None and last[1] else "")
+                            if last is not None else "")
         last = here
     return df.iloc[order].reset_index(drop=True).assign(
         extra=[sections[i] > 0 for i in order], heading=headings)
