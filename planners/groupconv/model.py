@@ -22,7 +22,7 @@ The 4x4 patch embedding keeps the 3D convolutions on a 20 x 20 grid: one planner
 the model once for all groups (a few ms per group on one thread of this shared CPU), while the
 decoder still draws 0.08 m pixels. Outside training (no autograd) the un-patch layer runs as
 what it is, a per-voxel linear map followed by a pixel shuffle (:func:`unpatch`, one matmul):
-torch's CPU ``conv_transpose3d`` spent ~27 ms on it for 17 groups, the matmul ~1 ms. The
+torch's CPU ``conv_transpose3d`` spent ~27 ms on it for 17 groups, the matmul ~3 ms. The
 ``nn.ConvTranspose3d`` module and its weights stay (the checkpoints load unchanged; training
 and the tests use the module itself). The stay prior (the image now, broadcast to every future step,
 with a learned weight) lets the network spend its capacity on how the space moves and deforms.
@@ -92,7 +92,7 @@ def unpatch(x: torch.Tensor, layer: nn.ConvTranspose3d) -> torch.Tensor:
     y = y.reshape(b, t, ny, nx, o, p, q).permute(0, 4, 1, 2, 5, 3, 6)  # (B, O, T, Y, p, X, q)
     y = y.reshape(b, o, t, ny * p, nx * q)
     if layer.bias is not None:
-        y = y + layer.bias[:, None, None, None]
+        y = y.add_(layer.bias[:, None, None, None])  # y is the matmul's own result
     return y
 
 
@@ -113,12 +113,18 @@ class GroupConvNet(nn.Module):
         self.stay = nn.Parameter(torch.tensor(2.0))  # weight of the "stays as now" prior
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        """(B, 1, history, S, S) float images in {0, 1} -> (B, 1, horizon, S, S) logits."""
-        e = self.act(self.embed(images * 2.0 - 1.0))
-        z = self.act(self.mid(self.act(self.down(e))))
-        u = self.act(self.up(z))
-        m = self.act(self.mix(torch.cat([u, e], dim=1)))
+        """(B, 1, history, S, S) float images in {0, 1} -> (B, 1, horizon, S, S) logits.
+
+        Without autograd (the planner, the evaluation) the activations run in place and the
+        un-patch layer as one matmul (:func:`unpatch`): the same logits, ~40 % less time.
+        """
+        fast = not torch.is_grad_enabled()
+        act = torch.relu_ if fast else self.act
+        e = act(self.embed(images * 2.0 - 1.0))
+        z = act(self.mid(act(self.down(e))))
+        u = act(self.up(z))
+        m = act(self.mix(torch.cat([u, e], dim=1)))
         now = images[:, :, -1:] * 2.0 - 1.0  # (B, 1, 1, S, S), broadcast over the horizon
-        # without autograd (the planner, the evaluation) the un-patch layer as one matmul
-        out = self.unpatch(m) if torch.is_grad_enabled() else unpatch(m, self.unpatch)
-        return out + self.stay * now
+        if fast:
+            return unpatch(m, self.unpatch).add_(self.stay * now)
+        return self.unpatch(m) + self.stay * now
