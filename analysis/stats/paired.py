@@ -162,21 +162,24 @@ def bootstrap_mean_diff(
 
 
 # --------------------------------------------------------------------------- the benchmark
-def _representation(name: str) -> str | None:
+def _stages(name: str) -> dict[str, str]:
     from planners.registry import PLANNERS
 
     spec = PLANNERS.get(name)
-    return None if spec is None else spec.stage_names().get("representation")
+    return {} if spec is None else spec.stage_names()
 
 
 def group_planners(names: Sequence[str]) -> list[str]:
-    """Those of ``names`` that plan around group spaces (representation ``hull`` or ``edge``)."""
-    return [n for n in names if _representation(n) in ("hull", "edge")]
+    """Those of ``names`` that plan around group spaces: grouping ``nested-dbscan`` (the
+    hulls, group-conv's ``hull-conv``, edge-MPC's ``edge`` and the variant ``edge-pure``)."""
+    return [n for n in names if _stages(n).get("grouping") == "nested-dbscan"]
 
 
 def pedestrian_planners(names: Sequence[str]) -> list[str]:
-    """Those of ``names`` that plan around each pedestrian's egg (representation ``ped``)."""
-    return [n for n in names if _representation(n) == "ped"]
+    """Those of ``names`` that plan around each pedestrian's egg: no grouping and a ``ped``
+    representation (``ped``, the variant ``ped-boundary``)."""
+    return [n for n in names if _stages(n).get("grouping") == "none"
+            and _stages(n).get("representation", "").startswith("ped")]
 
 
 def _weighted_ratio(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> float:

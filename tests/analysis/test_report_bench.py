@@ -219,3 +219,35 @@ def test_paired_comparisons_use_the_common_trials() -> None:
     pd.testing.assert_frame_equal(row.reset_index(drop=True), r_cut[
         (r_cut["group"] == "group-linear") & (r_cut["ped"] == "ped-nopred")].reset_index(
         drop=True))
+
+
+def test_variants_are_extra_rows_of_the_comparisons(tmp_path: Path) -> None:
+    """The MinD ratio lists the variants (pure edge-MPC, boundary-distance pedestrian MPC) as
+    extra rows below the paper's pairs; the TOST has group-conv among the paper's methods
+    and edge-mpc-pure below the separator."""
+    import re
+    from html import unescape
+
+    from analysis.report.bench import build_bench_report
+
+    _trials(SHUFFLED, {}).to_parquet(tmp_path / "trials.parquet")
+    html = unescape(build_bench_report(tmp_path, tmp_path / "r.html", BenchReportOptions(
+        n_resamples=199, n_trajectories=0)).read_text(encoding="utf-8"))
+    ratio = html[html.index('id="ratio-table"'):]
+    ratio = ratio[:ratio.index("</table>")]
+    found = re.findall(r'<tr class="section"><th[^>]*>([^<]+)</th>|'
+                       r'data-group="([^"]+)" data-ped="([^"]+)"', ratio)
+    assert [(g, p) for _h, g, p in found[:6]] == [
+        (g, p) for g in ("group-linear", "group-conv", "edge-mpc")
+        for p in ("ped-nopred", "ped-linear")]
+    heads = [i for i, (h, _g, _p) in enumerate(found) if h]
+    assert len(heads) == 1 and found[heads[0]][0].startswith("Variants")
+    below = {(g, p) for _h, g, p in found[heads[0] + 1:]}
+    assert ("edge-mpc-pure", "ped-nopred") in below
+    assert ("edge-mpc", "ped-nopred-boundary") in below
+    assert all("-pure" in g or "-boundary" in p for g, p in below)
+    assert not any("-pure" in g or "-boundary" in p for _h, g, p in found[:heads[0]])
+    tost = html[html.index('id="tost-table"'):]
+    tost = tost[:tost.index("</table>")]
+    order = list(dict.fromkeys(re.findall(r'data-b="([^"]+)"', tost)))
+    assert order == ["group-linear", "group-conv", "edge-mpc-pure"]
