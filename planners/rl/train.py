@@ -174,7 +174,8 @@ def _save(path: Path, policy: CrowdAttnPolicy, optimizer: torch.optim.Optimizer,
 
 
 def plot_curve(csv_path: Path, png_path: Path) -> None:
-    """Success / collision / time-out (per update and running) and mean return vs steps."""
+    """Success / collision / time-out (per update and running) and mean return vs steps; the
+    validation rows (``validation.csv`` beside ``csv_path``, if any) as markers."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -193,6 +194,11 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     a.plot(x, col("window_success"), color="tab:green", lw=2, label="success (running)")
     a.plot([], [], color="tab:red", label="collision")
     a.plot([], [], color="tab:orange", label="time-out")
+    val_path = csv_path.with_name("validation.csv")
+    val = list(csv.DictReader(val_path.open())) if val_path.is_file() else []
+    if val:
+        a.plot([float(r["env_steps"]) / 1e6 for r in val], [float(r["success"]) for r in val],
+               "D", color="black", ms=4, label="validation success (mean action)")
     a.set(xlabel="environment steps (millions)", ylabel="rate per update", ylim=(0, 1))
     a.legend(loc="center right")
     b.plot(x, col("mean_return"), color="tab:blue", lw=0.8)
