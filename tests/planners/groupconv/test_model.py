@@ -49,7 +49,7 @@ def test_one_training_step_lowers_the_loss_on_a_fixed_batch():
     opt.step()
     with torch.no_grad():
         after = loss_fn(net(x), y)
-    assert float(after) < float(before)
+    assert float(after) < float(before.detach())
 
 
 def test_predictor_output_shapes():
