@@ -416,7 +416,8 @@ def choose_trials(trials: pd.DataFrame, n: int) -> list[pd.DataFrame]:
         if (pick[col] == pref).any():
             pick = pick[pick[col] == pref]
     key = ["scene", "task", "trial_id"]
-    spread = pick.groupby(key, sort=False)[METRICS["MinD_m"]].agg(lambda s: s.max() - s.min())
+    # grouped sorted, so that a scenario's rows come by .loc without pandas' lexsort warning
+    spread = pick.groupby(key)[METRICS["MinD_m"]].agg(lambda s: s.max() - s.min())
     chosen = []
     for scene, task in dict.fromkeys(zip(pick["scene"], pick["task"], strict=True)):
         s = spread.loc[(scene, task)]
