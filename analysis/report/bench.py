@@ -32,6 +32,7 @@ import pandas as pd
 from analysis.bench.store import TRIALS_FILE, read_parts
 from analysis.errors import AnalysisError
 from analysis.paper import TABLE_I_PERFECT, TABLE_II_LIDAR, compare_to_paper
+from analysis.report.bench_tables import write_tables
 from analysis.report.figures import colour, new_figure, to_data_uri
 from analysis.report.render import render
 from analysis.report.trajectories import rerun_trial, trajectory_figure
@@ -202,6 +203,9 @@ class BenchReportOptions:
     all_rows: bool = False
     """Report every finished job in ``DIR/rows`` (runs that added planners one at a time to
     one folder), not only the last run's ``trials.parquet``."""
+    tables: str | None = None
+    """A folder for the report's tables as CSV and Markdown
+    (:func:`analysis.report.bench_tables.write_tables`); None: the HTML only."""
 
 
 @dataclass
@@ -467,5 +471,7 @@ def build_bench_report(bench_dir: str | Path, out_path: str | Path,
         steptime=st, trajectories=figures,
     )
     has_groups = bool(group_planners(planners)) and bool(pedestrian_planners(planners))
+    if opt.tables is not None:
+        write_tables(report, opt.tables)
     return render("bench.html", out_path, r=report, has_ratio_pairs=has_groups,
                   reference=REFERENCE, stages=[s for s in STAGES if f"{s}_ms" in st.columns])

@@ -26,6 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        "time to DIR), not only the last run's trials.parquet")
     bench.add_argument("--dataset-root", default=None,
                        help="ETH/UCY root for the reruns (default: ../shared/datasets/eth_ucy)")
+    bench.add_argument("--tables", metavar="FOLDER", default=None,
+                       help="also write the report's tables there: paper_tables.csv, tost.csv, "
+                       "mind_ratio.csv, steptime.csv and tables.md (Markdown)")
     study = sub.add_parser("study", help="field-study report of one study")
     study.add_argument("--db", metavar="URL", default=None,
                        help="SQLAlchemy database URL (default: $CROWDNAV_DATABASE_URL, "
@@ -72,7 +75,9 @@ def run(args: argparse.Namespace) -> int:
         out = args.out or str(Path(args.dir) / "report.html")
         path = build_bench_report(args.dir, out, BenchReportOptions(
             seed=args.seed, n_resamples=args.resamples, n_trajectories=args.trajectories,
-            dataset_root=args.dataset_root, all_rows=args.all_rows))
+            dataset_root=args.dataset_root, all_rows=args.all_rows, tables=args.tables))
+        if args.tables:
+            print(f"wrote the tables into {args.tables}")
     elif args.report_command in ("power", "prereg"):
         return _run_planning(args)
     else:

@@ -251,3 +251,49 @@ def test_variants_are_extra_rows_of_the_comparisons(tmp_path: Path) -> None:
     tost = tost[:tost.index("</table>")]
     order = list(dict.fromkeys(re.findall(r'data-b="([^"]+)"', tost)))
     assert order == ["group-linear", "group-conv", "edge-mpc-pure"]
+
+
+def test_tables_as_files_hold_the_reports_numbers(tmp_path: Path) -> None:
+    """``--tables``: paper_tables.csv is the summary beside the paper (edge-mpc's paper row
+    from analysis.paper), tost.csv and mind_ratio.csv the report's comparisons; tables.md
+    prints the same numbers, the variants below their heading, the incomplete setting
+    named."""
+    from analysis.paper import TABLE_I_PERFECT
+    from analysis.summary import summary_table
+
+    df = _trials(SHUFFLED, {"group-linear": 3})
+    df.to_parquet(tmp_path / "trials.parquet")
+    build_bench_report(tmp_path, tmp_path / "r.html", BenchReportOptions(
+        n_resamples=199, n_trajectories=0, tables=str(tmp_path / "tables")))
+    folder = tmp_path / "tables"
+    rows = pd.read_csv(folder / "paper_tables.csv")
+    summary = summary_table(df)
+    assert sorted(rows["planner"]) == sorted(summary["planner"]) and len(rows) == len(SHUFFLED)
+    for r in summary.itertuples():
+        got = rows[rows["planner"] == r.planner].iloc[0]
+        assert got["SR_ours"] == pytest.approx(r.SR) and got["n_trials"] == r.n_trials
+        assert got["MinD_m_ours"] == pytest.approx(r.MinD_m)
+    edge = rows[rows["planner"] == "edge-mpc"].iloc[0]
+    paper = TABLE_I_PERFECT["edge-mpc"][0]  # offline: SR, MinD, PL, time
+    assert (edge["SR_paper"], edge["MinD_m_paper"]) == pytest.approx(paper[:2])
+    # by hand: the mean of the 4 scenario means; trials t = 0..8 have MinD 1 + 0.1 j + 0.01 t
+    # (j: the planner's place in SHUFFLED), the 3 trials of zara1/cross 50 m
+    j = SHUFFLED.index("edge-mpc")
+    assert edge["MinD_m_ours"] == pytest.approx(0.75 * (1.0 + 0.1 * j) + 0.01 * (1 + 4 + 7) / 4
+                                                + 50.0 / 4)
+    tost = pd.read_csv(folder / "tost.csv")
+    assert set(tost["b"]) >= {"group-linear", "edge-mpc-pure"} and set(tost["a"]) == {
+        "edge-mpc"}
+    assert (tost.loc[tost["b"] == "group-linear", "n"] == 9).all()  # the common trials
+    ratio = pd.read_csv(folder / "mind_ratio.csv")
+    assert ((ratio["more_pct"] - 100 * (ratio["ratio"] - 1)).abs() < 1e-9).all()
+    md = (folder / "tables.md").read_text(encoding="utf-8")
+    line = next(x for x in md.splitlines() if x.startswith("| edge-mpc |"))
+    assert f"{edge['SR_ours']:.3f} / {edge['MinD_m_ours']:.3f} / {edge['PL_m_ours']:.2f}" in line
+    assert f"[paper {paper[0]:.3f} / {paper[1]:.3f}" in line
+    lines = md.splitlines()
+    head = lines.index("| *Variants of the paper's methods (ours, not methods of the paper)* | |")
+    assert lines[head + 1].startswith("| ped-nopred-boundary (variant of ped-nopred")
+    assert "group-linear offline/perfect: n = 9 of 12 trials" in md
+    assert "n = 9 of 12; " in next(x for x in lines if x.startswith("| group-linear |"))
+    assert "## TOST" in md and "## MinD ratio" in md
