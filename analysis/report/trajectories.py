@@ -105,12 +105,22 @@ def rerun_trial(row: pd.Series, *, dataset_root: str | None = None,
                     res.metrics.steps)
 
 
+PANELS_PER_ROW = 3
+"""Trajectory panels side by side (more planners wrap onto further rows)."""
+
+
 def trajectory_figure(runs: Sequence[TrialRun], *, dt_s: float = 0.1) -> str:
     """One panel per run: pedestrian tracks (grey), the robot path (planner colour), and at
     each recorded moment the people (dots), their group spaces (outlines) and the robot (a
-    ringed dot), coloured by moment. Returns a PNG data URI."""
+    ringed dot), coloured by moment; at most :data:`PANELS_PER_ROW` panels a row, so that
+    each stays readable on a page. Returns a PNG data URI."""
     n = len(runs)
-    fig, axes = new_figure(4.2 * n, 4.4, ncols=n, squeeze=False)
+    ncols = min(n, PANELS_PER_ROW)
+    nrows = -(-n // ncols)
+    fig, grid = new_figure(4.2 * ncols, 4.4 * nrows, ncols=ncols, nrows=nrows, squeeze=False)
+    for ax in grid.ravel()[n:]:
+        ax.set_visible(False)
+    axes = [grid.ravel()[:n]]
     pts = [r.robot_xy for r in runs] + [np.asarray([r.trial.start_m, r.trial.goal_m])
                                          for r in runs]
     pts += [r.ped_xy[np.isin(r.ped_step, list(r.shapes) or moments(r.steps))] for r in runs]
