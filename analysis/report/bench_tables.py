@@ -82,7 +82,7 @@ def markdown(report: BenchReport, rows: pd.DataFrame) -> str:
                 hit = part[(part["planner"] == planner) & (part["mode"] == mode)]
                 cells.append("-" if hit.empty else
                              _ours(hit.iloc[0], full) + _paper(hit.iloc[0]))
-            name = planner + (f" ({place.label})" if place.extra else "")
+            name = planner + (f": {place.label}" if place.extra else "")
             out.append(f"| {name} | " + " | ".join(cells) + " |")
         out.append("")
     if report.incomplete:

@@ -293,7 +293,7 @@ def test_tables_as_files_hold_the_reports_numbers(tmp_path: Path) -> None:
     assert f"[paper {paper[0]:.3f} / {paper[1]:.3f}" in line
     lines = md.splitlines()
     head = lines.index("| *Variants of the paper's methods (ours, not methods of the paper)* | |")
-    assert lines[head + 1].startswith("| ped-nopred-boundary (variant of ped-nopred")
+    assert lines[head + 1].startswith("| ped-nopred-boundary: variant of ped-nopred")
     assert "group-linear offline/perfect: n = 9 of 12 trials" in md
     assert "n = 9 of 12; " in next(x for x in lines if x.startswith("| group-linear |"))
     assert "## TOST" in md and "## MinD ratio" in md
