@@ -120,13 +120,13 @@ def trajectory_figure(runs: Sequence[TrialRun], *, dt_s: float = 0.1) -> str:
     fig, grid = new_figure(4.2 * ncols, 4.4 * nrows, ncols=ncols, nrows=nrows, squeeze=False)
     for ax in grid.ravel()[n:]:
         ax.set_visible(False)
-    axes = [grid.ravel()[:n]]
+    axes = grid.ravel()[:n]
     pts = [r.robot_xy for r in runs] + [np.asarray([r.trial.start_m, r.trial.goal_m])
                                          for r in runs]
     pts += [r.ped_xy[np.isin(r.ped_step, list(r.shapes) or moments(r.steps))] for r in runs]
     xy_all = np.concatenate([p.reshape(-1, 2) for p in pts])
     lo, hi = xy_all.min(axis=0) - 1.5, xy_all.max(axis=0) + 1.5
-    for i, (ax, run) in enumerate(zip(axes[0], runs, strict=True)):
+    for i, (ax, run) in enumerate(zip(axes, runs, strict=True)):
         for pid in np.unique(run.ped_id):
             m = run.ped_id == pid
             ax.plot(run.ped_xy[m, 0], run.ped_xy[m, 1], color="0.82", lw=0.7, zorder=1)
