@@ -18,6 +18,16 @@ stage is fed (each entity's tracked past), so the two stages here work as a pair
   warm-up steps at the first reset, torch on one thread), and returns the predicted polygons,
   which the MPC scores with the same signed distance as the other group planners.
 
+Scan points (LiDAR) have no pasts of their own: the nearest-neighbour tracks jump between the
+points the beams happen to hit, several points now share one track, and finite differences of
+them are noise of 1-3 m/s. Past spaces built from such tracks were smaller than the space now
+and the newest one swollen by the noisy speed (on ZARA2 trial 491: past hulls 1.3 m^2, the
+newest 11.7 m^2), so the model forecast spaces 5-10x larger than now and the robot waited or
+wandered (200 of 732 offline trials timed out). For scan points the layout therefore
+back-extrapolates every point's past from its position and the perception's velocity now
+(:func:`flow_pasts`), the eggs of all past steps with that velocity: the model sees the group's
+space now moving as the scan's flow says, and forecasts its shape from there.
+
 A group whose space now would leave the model's 6.4 m image within the horizon
 (:func:`planners.groupconv.data.fits_grid`), or a step at which the model drew nothing, falls
 back to ``group-linear``'s shift of the hull now by the group's mean velocity (counted in
@@ -35,7 +45,7 @@ import numpy as np
 from planners.errors import ConfigError
 from planners.layouts import EggSpec, HullLayout, HullRepresentation
 from planners.perception import Entities
-from planners.predictors import group_mean_velocity, shift_shapes
+from planners.predictors import extrapolate, group_mean_velocity, shift_shapes
 from planners.stages import PredictionStage, RepresentationStage, StageContext
 
 from .data import HISTORY, fits_grid, history_velocities
@@ -45,7 +55,7 @@ if TYPE_CHECKING:  # torch is imported only when a group-conv planner is built
     from .predictor import GroupConvPredictor
 
 __all__ = ["ConvHullLayout", "ConvHullRepresentation", "ConvHulls", "MemberPasts",
-           "MemberPastsStage"]
+           "MemberPastsStage", "flow_pasts"]
 
 
 MAX_MEMBERS = 32
@@ -60,6 +70,14 @@ def _pad_to(polys: np.ndarray, n_vertices: int) -> np.ndarray:
     return np.concatenate([polys, np.repeat(polys[..., -1:, :], extra, axis=-2)], axis=-2)
 
 
+def flow_pasts(pos_m: np.ndarray, vel_mps: np.ndarray, steps: int, dt_s: float) -> np.ndarray:
+    """(n, 2) positions now (m) and (n, 2) velocities (m/s) -> (n, steps, 2) constant-velocity
+    pasts, oldest first, ``dt_s`` apart, the last row being the position now."""
+    pos = np.asarray(pos_m, dtype=float)
+    back = extrapolate(pos, -np.asarray(vel_mps, dtype=float), dt_s=dt_s, horizon=steps - 1)
+    return np.concatenate([back[:, ::-1], pos[:, None]], axis=1)
+
+
 @dataclass(frozen=True, eq=False)
 class ConvHullLayout:
     """``hull-conv``: the hull layout now, and the model's polygons for the future steps."""
@@ -69,6 +87,8 @@ class ConvHullLayout:
     predictor: GroupConvPredictor
     dt_s: float
     group_vel_mps: np.ndarray  # (G, 2) mean velocity of each group
+    from_flow: bool = False
+    """scan points: pasts and past eggs from the velocity now (see the module docstring)"""
     fallback_: np.ndarray = field(default_factory=lambda: np.zeros(2, np.int64))
     """[group-steps shifted linearly, all group-steps], counted over the representation's trial"""
 
@@ -108,7 +128,11 @@ class ConvHullLayout:
         slots = np.stack([np.r_[m, np.repeat(m[:1], width - m.size)] for m in members])
         used, local = np.unique(slots, return_inverse=True)
         p = pasts_m[used]
-        eggs = self.egg.boundary(p, history_velocities(p, self.dt_s))  # (u, H, P, 2)
+        if self.from_flow:
+            v = np.broadcast_to(self.hull.tracked_vel[used][:, None], p.shape)
+        else:
+            v = history_velocities(p, self.dt_s)
+        eggs = self.egg.boundary(p, v)  # (u, H, P, 2)
         return group_support_hulls(eggs, local.reshape(slots.shape))
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
@@ -117,6 +141,9 @@ class ConvHullLayout:
         if pasts.ndim != 3 or pasts.shape[1] != self.predictor.history_steps:
             raise ConfigError(f"hull-conv needs (n, {self.predictor.history_steps}, 2) pasts "
                               f"from the member-pasts predictor, got {pasts.shape}")
+        if self.from_flow:
+            pasts = flow_pasts(self.hull.pos_m[self.hull.tracked], self.hull.tracked_vel,
+                               pasts.shape[1], self.dt_s)
         K = self.predictor.horizon
         now = self.hull.hulls_m  # (G, V, 2)
         G = now.shape[0]
@@ -163,7 +190,7 @@ class ConvHullRepresentation:
         G = hull.hulls_m.shape[0]
         group_vel = group_mean_velocity(entities.vel_mps, labels, G)
         return ConvHullLayout(hull, self.egg, self.predictor, self.dt_s, group_vel,
-                              self.fallback_)
+                              from_flow=entities.is_scan, fallback_=self.fallback_)
 
 
 class MemberPastsStage:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -22,6 +23,7 @@ from planners.groupconv.stage import (
     ConvHulls,
     MemberPasts,
     MemberPastsStage,
+    flow_pasts,
 )
 from planners.groupconv.train import evaluate_iou
 from planners.layouts import EggSpec
@@ -143,3 +145,60 @@ def test_a_big_group_is_rasterised_from_its_outline():
     full = group_support_hulls(eggs, np.arange(120)[None])
     assert fast.shape == full.shape == (1, 8, 64, 2)
     assert iou(fast[0], full[0], res_m=0.01).min() > 0.98
+
+
+def test_flow_pasts_by_hand():
+    out = flow_pasts(np.array([[1.0, 0.0]]), np.array([[1.0, -2.0]]), 3, 0.1)
+    np.testing.assert_allclose(out[0], [[0.8, 0.4], [0.9, 0.2], [1.0, 0.0]], atol=1e-12)
+
+
+def _scan_pair() -> tuple[Entities, np.ndarray, np.ndarray]:
+    """The scan of a pair walking +x at 1.2 m/s 3 m ahead, and jumping point tracks: each
+    point's past is that of one point of the pair, jittered by up to 0.2 m (as nearest-neighbour
+    matching of scan points gives them)."""
+    people = np.array([[3.0, 0.3], [3.0, -0.3]])
+    vel = np.array([[1.2, 0.0], [1.2, 0.0]])
+    scan, scan_vel = lidar_scan(np.zeros(2), people, vel, np.random.default_rng(0))
+    rng = np.random.default_rng(1)
+    shared = scan[:1, None] + 0.1 * np.arange(-7, 1)[None, :, None] * scan_vel[:1, None]
+    tracks = shared + rng.uniform(-0.2, 0.2, (scan.shape[0], 8, 2))
+    tracks[:, -1] = scan
+    return Entities(scan, scan_vel, True), np.zeros(scan.shape[0], np.int64), tracks
+
+
+def test_scan_points_pasts_come_from_their_flow_not_their_tracks():
+    entities, labels, tracks = _scan_pair()
+    rep = ConvHullRepresentation(EggSpec(20, 0.35, 0.5),
+                                 GroupConvPredictor(cached_net(checkpoint_path("zara2"))), 0.1)
+    layout = rep.build(entities, labels, np.zeros(2))
+    assert layout.from_flow
+    flow = flow_pasts(entities.pos_m, entities.vel_mps, 8, 0.1)
+    np.testing.assert_allclose(layout.at_steps(tracks), layout.at_steps(flow))
+    # the past spaces are the space now, moved back along the flow: same area at every step
+    past = layout.past_hulls(flow, np.array([0]))[0]  # (8, 64, 2)
+    now = layout.hull.hulls_m[0]
+    assert np.allclose(_area(past), _area(now), rtol=0.01)  # (64-direction support hulls)
+    # and the forecast stays near the size of the space now; the jumping tracks made the model
+    # forecast a swelling space (the time-outs of the LiDAR benchmark)
+    forecast = _area(layout.at_steps(tracks)[-1, 0])
+    assert 0.5 * _area(now) < forecast < 2.0 * _area(now)
+    old = dataclasses.replace(layout, from_flow=False)
+    assert _area(old.at_steps(tracks)[-1, 0]) > 2.0 * _area(now)
+
+
+def test_pedestrians_pasts_are_their_tracks():
+    pos = np.array([[3.0, 0.3], [3.0, -0.3]])
+    vel = np.array([[1.2, 0.0], [1.2, 0.0]])
+    rep = ConvHullRepresentation(EGG, GroupConvPredictor(cached_net(checkpoint_path("zara2"))),
+                                 0.1)
+    layout = rep.build(Entities(pos, vel, False), np.zeros(2, np.int64), np.zeros(2))
+    assert not layout.from_flow
+    walked = flow_pasts(pos, vel, 8, 0.1)
+    turned = walked.copy()
+    turned[:, :4, 1] += 0.3  # came in from the side
+    assert not np.allclose(layout.at_steps(walked), layout.at_steps(turned))
+
+
+def _area(poly: np.ndarray) -> np.ndarray:
+    x, y = poly[..., 0], poly[..., 1]
+    return 0.5 * np.abs(np.sum(x * np.roll(y, -1, -1) - np.roll(x, -1, -1) * y, axis=-1))
