@@ -2,12 +2,16 @@
 
 Every package found in the checkout, plus ``templates/`` and ``migrations/`` installed as
 ``studyapp.templates`` and ``studyapp.migrations`` (``[tool.setuptools.package-dir]``), so the
-installed app finds its pages and its Alembic scripts without the checkout.
+installed app finds its pages and its Alembic scripts without the checkout. The folders that
+hold only data (the templates' subfolders, ``studyapp/static``) are listed as packages too, as
+setuptools asks of every folder that ships files.
 """
 
-from setuptools import find_packages, setup
+from setuptools import find_namespace_packages, find_packages, setup
 
 MAPPED = ["studyapp.templates", "studyapp.migrations", "studyapp.migrations.versions"]
+DATA = ([f"studyapp.templates.{p}" for p in find_namespace_packages(where="templates")]
+        + [f"studyapp.{p}" for p in find_namespace_packages(where="studyapp", include=["static*"])])
 
 setup(packages=find_packages(include=["crowdnav*", "planners*", "studyapp*", "analysis*"])
-      + MAPPED)
+      + MAPPED + DATA)

@@ -19,6 +19,7 @@ import sys
 import sysconfig
 import time
 import urllib.request
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -68,6 +69,7 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, 
     (site / "project_deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
     _run([sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--no-deps",
           str(wheel)], cwd=root, env=env)
+    (root / "wheel.txt").write_text("\n".join(zipfile.ZipFile(wheel).namelist()))
     work = root / "work"
     work.mkdir()
     env["PATH"] = f"{venv / 'bin'}{os.pathsep}{env.get('PATH', '')}"
@@ -125,3 +127,20 @@ def test_db_upgrade_and_serve_from_the_wheel(installed: tuple[Path, Path, dict])
     finally:
         server.terminate()
         server.wait(timeout=20)
+
+
+# the folders of data files the installed app reads, and where the wheel puts them
+DATA_FOLDERS = {"templates": "studyapp/templates", "migrations": "studyapp/migrations",
+                "studyapp/static": "studyapp/static"}
+
+
+def test_the_wheel_ships_every_template_migration_and_static_file(
+        installed: tuple[Path, Path, dict]) -> None:
+    venv, _, _ = installed
+    names = set((venv.parent / "wheel.txt").read_text().splitlines())
+    for folder, target in DATA_FOLDERS.items():
+        files = [p.relative_to(REPO / folder) for p in (REPO / folder).rglob("*")
+                 if p.is_file() and "__pycache__" not in p.parts]
+        assert files, folder
+        missing = [str(f) for f in files if f"{target}/{f.as_posix()}" not in names]
+        assert missing == [], f"{folder}: not in the wheel: {missing}"
