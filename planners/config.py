@@ -40,6 +40,10 @@ class PipelineConfig:
     edge_hysteresis_m : edge-MPC (guarded): last step's closest member of a group stays the
         closest while at most this much further than the nearest member (0.3 m).
     lidar_egg_offset_m : egg shrink for scan points (0.5 m).
+    edge_guard_lidar_offset_m : edge-MPC (guarded) with LiDAR: egg shrink of the guarded scan
+        points' eggs; None: ``lidar_egg_offset_m`` (the same eggs as the pentagons' members).
+    edge_lidar_filter : edge-MPC (guarded) with LiDAR: the guarded scan points go through the
+        first-step safety filter too, at the centre of the person behind each (False).
     size_const : egg size constant; None = per scene (UNIV 0.25, else 0.35).
     scan_velocity_mode : ``true`` (simulator velocities) or ``tracking``.
     scan_max_cluster_m : scan clusters with a larger bounding-box diagonal are dropped as
@@ -62,6 +66,8 @@ class PipelineConfig:
     edge_guard_m: float = 1.5
     edge_hysteresis_m: float = 0.3
     lidar_egg_offset_m: float = 0.5
+    edge_guard_lidar_offset_m: float | None = None
+    edge_lidar_filter: bool = False
     size_const: float | None = None
     scan_velocity_mode: Literal["true", "tracking"] = "true"
     scan_max_cluster_m: float = math.inf
@@ -72,6 +78,9 @@ class PipelineConfig:
         if self.n_egg_points < 3 or min(self.edge_offset_m, self.lidar_egg_offset_m,
                                         self.edge_guard_m, self.edge_hysteresis_m) < 0:
             raise ConfigError("need n_egg_points >= 3 and non-negative offsets")
+        if self.edge_guard_lidar_offset_m is not None and not self.edge_guard_lidar_offset_m >= 0:
+            raise ConfigError("edge_guard_lidar_offset_m must be >= 0, got "
+                              f"{self.edge_guard_lidar_offset_m}")
         if self.size_const is not None and not self.size_const > 0:
             raise ConfigError(f"size_const must be positive, got {self.size_const}")
         if not self.scan_max_cluster_m > 0:

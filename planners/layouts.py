@@ -162,17 +162,27 @@ class EdgeLayout:
     guard_pos_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # (E, 2)
     guard_eggs_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3, 2)))  # (E, V, 2)
     guarded: bool = False
+    scan_filter: bool = False
 
     def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
         return None  # scored by signed distance to the shapes
 
     def people_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
         """(K, E, 2) forecast positions of the guarded entities (the first-step safety filter
-        of :meth:`planners.mpc.SamplingMpc.command`); None for ``edge-pure`` and for LiDAR
-        points (they lie on a person's edge, not at the centre the clearance is measured to)."""
-        if not self.guarded or self.egg.offset_m > 0:  # scan points lie on a person's edge
+        of :meth:`planners.mpc.SamplingMpc.command`); None for ``edge-pure``.
+
+        Scan points lie on the near side of a person, the egg offset (0.5 m) short of the
+        centre the clearance is measured to: without ``scan_filter`` they are not filtered
+        (the default, as benchmarked); with it each is moved that far away from the robot along
+        its ray, where the person's centre is."""
+        if not self.guarded or (self.egg.offset_m > 0 and not self.scan_filter):
             return None
-        return np.transpose(future_m[self.guard_inverse], (1, 0, 2))
+        fut = np.transpose(future_m[self.guard_inverse], (1, 0, 2))  # (K, E, 2)
+        if self.egg.offset_m > 0:
+            ray = self.guard_pos_m - self.robot_xy  # (E, 2)
+            norm = np.hypot(ray[:, 0], ray[:, 1])[:, None]
+            fut = fut + self.egg.offset_m * ray / np.maximum(norm, 1e-9)
+        return fut
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         G = self.keys.shape[0]
@@ -245,6 +255,9 @@ class EdgeRepresentation:
     dt_s : planner step, to carry last step's closest members forward (s).
     match_m : a member within this of where last step's closest member is expected now is
         that member (m; pedestrians and scan points alike, no ids needed).
+    guard_egg : the egg model of the guarded entities' eggs (None: ``egg``).
+    scan_filter : scan points too go through the first-step safety filter, at the person's
+        centre behind them (:meth:`EdgeLayout.people_at_steps`).
     """
 
     def __init__(
@@ -258,8 +271,12 @@ class EdgeRepresentation:
         hysteresis_m: float = 0.3,
         dt_s: float = 0.1,
         match_m: float = 0.3,
+        guard_egg: EggSpec | None = None,
+        scan_filter: bool = False,
     ) -> None:
         self.egg = egg
+        self.guard_egg = egg if guard_egg is None else guard_egg
+        self.scan_filter = scan_filter
         self.offset_m = offset_m
         self.guarded = guarded
         self.guard_m = guard_m
@@ -305,6 +322,7 @@ class EdgeRepresentation:
         n_keys = keys.size
         return EdgeLayout(
             robot, keys, vel[keys], tracked, vel[tracked], inverse[:n_keys], self.egg,
-            self.offset_m, inverse[n_keys:], pos[guard], self.egg.boundary(pos[guard], vel[guard]),
-            guarded=True,
+            self.offset_m, inverse[n_keys:], pos[guard],
+            self.guard_egg.boundary(pos[guard], vel[guard]), guarded=True,
+            scan_filter=self.scan_filter,
         )

@@ -315,9 +315,14 @@ class VisibleEdges:
 
     def __call__(self, ctx: StageContext) -> RepresentationStage:
         c = ctx.config
-        return EdgeRepresentation(ctx.egg(), c.edge_offset_m, guarded=self.guarded,
+        egg = ctx.egg()
+        guard_egg = egg
+        if ctx.lidar and c.edge_guard_lidar_offset_m is not None:
+            guard_egg = replace(egg, offset_m=c.edge_guard_lidar_offset_m)
+        return EdgeRepresentation(egg, c.edge_offset_m, guarded=self.guarded,
                                   guard_m=c.edge_guard_m, hysteresis_m=c.edge_hysteresis_m,
-                                  dt_s=ctx.dt_s)
+                                  dt_s=ctx.dt_s, guard_egg=guard_egg,
+                                  scan_filter=c.edge_lidar_filter)
 
 
 @dataclass(frozen=True)

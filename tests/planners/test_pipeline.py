@@ -11,6 +11,7 @@ from planners.config import PipelineConfig, size_const_for
 from planners.errors import ConfigError
 from planners.geometry.polygon import signed_distance_static
 from planners.history import TrackHistory
+from planners.perception import Entities
 from planners.pipeline import PipelinePlanner
 from planners.registry import make_planner
 from planners.stages import CATALOGUES, ModelForecast, PipelineStages
@@ -308,3 +309,50 @@ def test_guarded_edge_on_lidar_adds_a_few_eggs_per_group():
     p.act(_obs([], [], scan=scan))
     n_groups = 1
     assert n_groups + 3 <= p.last_shapes_.shape[1] <= n_groups + 3 + 3
+
+
+@pytest.mark.parametrize("goal", [(10.0, 0.0), (10.0, 3.0), (0.0, 10.0), (10.0, -2.0)])
+def test_lidar_scan_filter_keeps_the_clearance_from_a_closing_walker(goal):
+    """A walker 0.8 m ahead (0.3 m beyond the scan points on its near side) closing at 1 m/s:
+    with ``edge_lidar_filter`` the step keeps the 0.6 m clearance from its centre; the
+    default (the paper's eggs on scan points, 0.09 m deep) steps to the collision distance."""
+    person, vel = np.array([0.8, 0.0]), np.array([-1.0, 0.0])
+    scan = lidar_scan(np.zeros(2), person[None], vel[None], np.random.default_rng(0))
+    gaps = {}
+    for name, kw in (("default", {}), ("filter", {"edge_lidar_filter": True})):
+        p = make_planner("edge-mpc", predictor="linear", **kw)
+        p.reset(scene="eth", goal_m=np.array(goal), dt_s=0.1)
+        a = p.act(_obs([], [], scan=scan, goal=goal)).action
+        robot_next = np.array([a.vx_mps, a.vy_mps]) * 0.1
+        gaps[name] = float(np.linalg.norm(person + 0.1 * vel - robot_next))
+    assert gaps["filter"] >= 0.6
+    assert gaps["default"] < 0.6
+
+
+def test_scan_points_filtered_at_the_centre_behind_them():
+    """people_at_steps moves each guarded scan point 0.5 m (the egg offset) along its ray."""
+    scan = (np.array([[2.0, 0.0], [0.0, -1.0]]), np.zeros((2, 2)))
+    for flag, expect in ((False, None), (True, [[2.5, 0.0], [0.0, -1.5]])):
+        p = _planner("edge", "none", perceptions=("lidar",), edge_lidar_filter=flag)
+        rep = p._modes["lidar"].representation
+        layout = rep.build(Entities(scan[0], scan[1], True), np.array([0, 1]), np.zeros(2))
+        future = np.repeat(scan[0][layout.tracked][:, None], 8, axis=1)
+        people = layout.people_at_steps(future)
+        if expect is None:
+            assert people is None
+        else:
+            got = people[0][np.lexsort(people[0].T[::-1])]
+            want = np.array(expect)[np.lexsort(np.array(expect).T[::-1])]
+            np.testing.assert_allclose(got, want, atol=1e-12)
+
+
+def test_lidar_guard_offset_sets_the_guard_eggs_only_with_lidar():
+    scan = np.array([[2.0, 0.0]])
+    for perception, offset, radius in (("lidar", None, 0.0916), ("lidar", 0.0, 0.5916),
+                                       ("perfect", 0.0, 0.5916)):
+        p = _planner("edge", "none", perceptions=(perception,), edge_guard_lidar_offset_m=offset)
+        rep = p._modes[perception].representation
+        layout = rep.build(Entities(scan, np.zeros((1, 2)), perception == "lidar"),
+                           np.array([0]), np.zeros(2))
+        r = np.hypot(*(layout.guard_eggs_m[0] - scan[0]).T)
+        assert r.max() == pytest.approx(radius, abs=1e-3), (perception, offset)
