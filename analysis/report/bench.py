@@ -370,14 +370,19 @@ def steptime_table(trials: pd.DataFrame) -> pd.DataFrame:
     return sort_rows(out.reset_index())
 
 
-def steptime_figure(table: pd.DataFrame) -> str | None:
-    """Grouped horizontal bars (log-scale ms): each planner's total and stage times, rows in
-    ``table``'s order; the legend sits below the axes, clear of the 100 ms line's label."""
+def steptime_axes(table: pd.DataFrame) -> tuple[Any, Any] | None:
+    """The figure of :func:`steptime_figure` as ``(fig, ax)`` (``None`` for an empty table).
+
+    Grouped horizontal bars (log-scale ms): each planner's total and stage times, rows in
+    ``table``'s order, a line between settings. With every planner of Tables I and II the
+    figure runs to ~30 rows, so the legend and the x tick labels sit at its top (where a
+    reader starts), the tick labels again at the bottom, and the 100 ms line's label inside
+    the axes beside the line."""
     if table.empty:
         return None
     parts = ["total", *[s for s in STAGES if f"{s}_ms" in table.columns]]
     labels = [f"{r.planner} ({r.mode}, {r.perception})" for r in table.itertuples()]
-    fig, ax = new_figure(7.2, 1.1 + 0.42 * len(table) * 1.6, layout="constrained")
+    fig, ax = new_figure(7.2, 1.4 + 0.42 * len(table) * 1.6, layout="constrained")
     h = 0.8 / len(parts)
     y = np.arange(len(table))
     for i, part in enumerate(parts):
@@ -397,14 +402,22 @@ def steptime_figure(table: pd.DataFrame) -> str | None:
             ax.axhline(i - 0.5, color="0.6", lw=0.6)
     ax.set_ylim(len(table) - 0.5, -0.5)  # first row on top, no empty margin
     ax.set_xlabel("mean planner time per step (ms, log scale)")
+    ax.tick_params(axis="x", which="both", top=True, labeltop=True)
     ax.grid(axis="x", which="both", color="0.9", lw=0.5)
     ax.set_axisbelow(True)
     ax.axvline(100.0, color="0.3", ls="--", lw=0.8)
-    # the line's label above the axes (a blended transform: x in data, y in axes units)
-    ax.text(100.0, 1.0, "100 ms = one 10 Hz step", transform=ax.get_xaxis_transform(),
-            fontsize=7, color="0.3", ha="center", va="bottom")
-    fig.legend(loc="outside lower center", ncol=len(parts), fontsize=8, frameon=False)
-    return to_data_uri(fig, "svg")
+    # the line's label just inside the top of the axes, left of the line (blended transform:
+    # x in data, y in axes units)
+    ax.text(100.0, 0.998, "100 ms = one 10 Hz step ", transform=ax.get_xaxis_transform(),
+            fontsize=7, color="0.3", ha="right", va="top")
+    fig.legend(loc="outside upper center", ncol=len(parts), fontsize=8, frameon=False)
+    return fig, ax
+
+
+def steptime_figure(table: pd.DataFrame) -> str | None:
+    """:func:`steptime_axes` as an SVG ``data:`` URI (``None`` for an empty table)."""
+    drawn = steptime_axes(table)
+    return None if drawn is None else to_data_uri(drawn[0], "svg")
 
 
 def choose_trials(trials: pd.DataFrame, n: int) -> list[pd.DataFrame]:

@@ -297,3 +297,31 @@ def test_tables_as_files_hold_the_reports_numbers(tmp_path: Path) -> None:
     assert "group-linear offline/perfect: n = 9 of 12 trials" in md
     assert "n = 9 of 12; " in next(x for x in lines if x.startswith("| group-linear |"))
     assert "## TOST" in md and "## MinD ratio" in md
+
+
+def test_the_steptime_figure_opens_with_its_legend_and_axis() -> None:
+    """With ~30 planner x setting rows the step-time figure is taller than a screen: its
+    legend and x tick labels are at the top, above the first row, the ticks again at the
+    bottom, and the 100 ms label inside the axes (not over the top tick labels)."""
+    from analysis.report.bench import steptime_axes
+    from planners.types import STAGES
+
+    rows = [{"planner": f"p{i}", "mode": "offline", "perception": "perfect", "n": 3,
+             "total_ms": 10.0 + i, **{f"{s}_ms": 1.0 + j for j, s in enumerate(STAGES)}}
+            for i in range(30)]
+    fig, ax = steptime_axes(pd.DataFrame(rows))
+    fig.canvas.draw()
+    r = fig.canvas.get_renderer()
+    axes = ax.get_window_extent(r)
+    legend = fig.legends[0].get_window_extent(r)
+    assert legend.y0 >= axes.y1  # above the axes (display y grows upwards)
+    assert {t.get_text() for t in fig.legends[0].get_texts()} == {"total", *STAGES}
+    top = [t for t in ax.xaxis.get_ticklabels() if t.get_visible() and t.get_text()]
+    assert ax.xaxis.get_tick_params()["labeltop"] and ax.xaxis.get_tick_params()["labelbottom"]
+    assert top
+    label = next(t for t in ax.texts if t.get_text().startswith("100 ms"))
+    box = label.get_window_extent(r)
+    assert axes.y0 <= box.y0 and box.y1 <= axes.y1 + 1
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
