@@ -44,6 +44,9 @@ class PipelineConfig:
         points' eggs; None: ``lidar_egg_offset_m`` (the same eggs as the pentagons' members).
     edge_lidar_filter : edge-MPC (guarded) with LiDAR: the guarded scan points go through the
         first-step safety filter too, at the centre of the person behind each (False).
+        Both options remove most of edge-MPC's LiDAR collisions on the trials where it
+        collides, but on all 732 benchmark trials they cost more than they save (SR 0.935 ->
+        0.899 offline, time-outs 5 -> 57; docs/fidelity.md), so they stay off.
     size_const : egg size constant; None = per scene (UNIV 0.25, else 0.35).
     scan_velocity_mode : ``true`` (simulator velocities) or ``tracking``.
     scan_max_cluster_m : scan clusters with a larger bounding-box diagonal are dropped as
