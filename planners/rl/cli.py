@@ -43,6 +43,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="updates between validations on their own seed stream (0: none); "
                    "OUT/validation.csv and OUT/best_val.pt; with --resume it replaces the "
                    "stored value")
+    p.add_argument("--validate-p-invisible", type=float, default=None,
+                   help="share of the validation crowds blind to the robot (0.3, the held-out "
+                   "setting); with --resume it replaces the stored value and restarts "
+                   "best_val.pt's choice")
     p.add_argument("--checkpoint-every", type=float, default=180.0,
                    help="seconds between OUT/last.pt writes (180)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1)")
@@ -90,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
     def adjust(c: TrainConfig) -> TrainConfig:
         return with_settings(c, lr=args.lr, p_robot_invisible=args.p_invisible,
                              predicted_weight=args.predicted_weight,
-                             validate_every=args.validate_every)
+                             validate_every=args.validate_every,
+                             validate_p_invisible=args.validate_p_invisible)
 
     last = train(config, out, resume=args.resume, progress=not args.no_progress,
                  threads=args.threads, adjust=adjust)

@@ -47,7 +47,7 @@ from planners.rl.ppo import Batch, PPOConfig, compute_gae, gaussian_log_prob, pp
 from planners.types import Outcome
 
 VALIDATION_FIELDS = ("update", "env_steps", "wall_s", "success", "collision", "timeout",
-                     "mean_return", "episodes")
+                     "mean_return", "episodes", "p_invisible")
 CURVE_FIELDS = (
     "update", "env_steps", "wall_s", "episodes", "success", "collision", "timeout",
     "mean_return", "window_success", "policy_loss", "value_loss", "entropy", "clip_frac",
@@ -136,10 +136,16 @@ def evaluate(
 def with_settings(
     config: TrainConfig, *, lr: float | None = None, p_robot_invisible: float | None = None,
     predicted_weight: float | None = None, validate_every: int | None = None,
+    validate_p_invisible: float | None = None,
 ) -> TrainConfig:
     """``config`` with the given settings replaced (None keeps a value)."""
     if validate_every is not None:
         config = replace(config, validate_every=validate_every)
+    if validate_p_invisible is not None:
+        if not 0.0 <= validate_p_invisible <= 1.0:
+            raise ConfigError(f"validate_p_invisible must be in [0, 1], got "
+                              f"{validate_p_invisible}")
+        config = replace(config, validate_p_invisible=validate_p_invisible)
     if lr is not None:
         config = replace(config, ppo=replace(config.ppo, lr=lr))
     env = config.env
@@ -209,6 +215,21 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     plt.close(fig)
 
 
+def _upgrade_validation_csv(path: Path, p_invisible: float) -> None:
+    """Give a ``validation.csv`` written before the ``p_invisible`` column that column (the
+    share of blind crowds it was validated in), so rows of a resumed run line up."""
+    if not path.is_file():
+        return
+    rows = list(csv.reader(path.open()))
+    if not rows or tuple(rows[0]) == VALIDATION_FIELDS:
+        return
+    if tuple(rows[0]) != VALIDATION_FIELDS[:-1]:
+        raise ConfigError(f"{path}: unexpected columns {rows[0]}")
+    with path.open("w", newline="") as f:
+        csv.writer(f).writerows([list(VALIDATION_FIELDS)]
+                                + [r + [f"{p_invisible:g}"] for r in rows[1:]])
+
+
 def train(
     config: TrainConfig, out_dir: str | Path = "out/rl", resume: bool = False,
     *, progress: bool = True, threads: int = 1,
@@ -233,6 +254,7 @@ def train(
             raise ConfigError(f"--resume: no {last_path} to resume from")
         ckpt = read_checkpoint(last_path)
         config = train_config_from_dict({**ckpt["train_config"], "steps": config.steps})
+        validated_at = config.validate_p_invisible
         if adjust is not None:
             config = adjust(config)
         torch.manual_seed(config.seed)
@@ -246,6 +268,10 @@ def train(
         counters = np.array(ckpt["episode_counters"], np.int64)
         state.update({k: ckpt[k] for k in ("env_steps", "update", "wall_s", "best", "window")})
         state["best_val"] = ckpt.get("best_val")
+        if config.validate_p_invisible != validated_at:
+            # validation in another crowd: its scores do not compare with the stored best
+            state["best_val"] = None
+        _upgrade_validation_csv(out / "validation.csv", validated_at)
         if csv_path.is_file():  # drop curve rows written after the checkpoint
             rows = list(csv.reader(csv_path.open()))
             kept = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= state["update"]]
@@ -295,7 +321,8 @@ def train(
                 w.writerow(VALIDATION_FIELDS)
             w.writerow([state["update"], state["env_steps"],
                         round(time.perf_counter() - t_start, 1)]
-                       + [f"{m[k]:.4g}" for k in VALIDATION_FIELDS[3:]])
+                       + [f"{m[k]:.4g}" for k in VALIDATION_FIELDS[3:-1]]
+                       + [f"{config.validate_p_invisible:g}"])
         save(out / f"val_{state['update']}.pt")  # every validated policy, to choose from later
         score = (m["success"], -m["collision"])
         if state["best_val"] is None or score > tuple(state["best_val"]):

@@ -64,3 +64,30 @@ def test_validation_rows_and_best_checkpoint(tmp_path):
     rows = list(csv.DictReader((out / "validation.csv").open()))
     assert [int(r["update"]) for r in rows] == [1, 2, 3]
     assert sorted(p.name for p in out.glob("val_*.pt")) == ["val_1.pt", "val_2.pt", "val_3.pt"]
+
+
+def test_resume_validating_in_another_crowd(tmp_path):
+    """``--validate-p-invisible`` on a resume: the rows say which crowd they were validated
+    in (an older file without that column gets it, with the stored value), and best_val.pt's
+    choice starts again (scores of another crowd do not compare)."""
+    out = tmp_path / "rl"
+    common = ["train", "rl", "--envs", "4", "--out", str(out), "--no-progress",
+              "--validate-every", "1"]
+    assert main([*common, "--steps", "256", "--seed", "2"]) == 0
+    path = out / "validation.csv"
+    rows = list(csv.reader(path.open()))
+    assert rows[0][-1] == "p_invisible" and rows[1][-1] == "0.3"
+    with path.open("w", newline="") as f:  # as written before the column existed
+        csv.writer(f).writerows([r[:-1] for r in rows])
+    first = torch.load(out / "last.pt", weights_only=True)
+    assert first["best_val"] is not None
+    (out / "best_val.pt").unlink()
+    assert main([*common, "--steps", "512", "--resume", "--validate-p-invisible", "1"]) == 0
+    rows = list(csv.DictReader(path.open()))
+    assert [(r["update"], r["p_invisible"]) for r in rows] == [("1", "0.3"), ("2", "1")]
+    # the first validation in the new crowd is the best so far, whatever it scored
+    assert torch.load(out / "best_val.pt", weights_only=True)["update"] == 2
+    second = torch.load(out / "last.pt", weights_only=True)
+    assert second["train_config"]["validate_p_invisible"] == 1.0
+    assert second["best_val"] == [float(rows[1]["success"]), -float(rows[1]["collision"])]
+    assert main([*common, "--steps", "768", "--resume", "--validate-p-invisible", "1.5"]) == 2
