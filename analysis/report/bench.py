@@ -375,9 +375,9 @@ def steptime_axes(table: pd.DataFrame) -> tuple[Any, Any] | None:
 
     Grouped horizontal bars (log-scale ms): each planner's total and stage times, rows in
     ``table``'s order, a line between settings. With every planner of Tables I and II the
-    figure runs to ~30 rows, so the legend and the x tick labels sit at its top (where a
-    reader starts), the tick labels again at the bottom, and the 100 ms line's label inside
-    the axes beside the line."""
+    figure runs to ~30 rows, so the legend (titled with the unit) and the x tick labels sit
+    at its top (where a reader starts), the tick labels again at the bottom, and the 100 ms
+    line's label inside the axes beside the line."""
     if table.empty:
         return None
     parts = ["total", *[s for s in STAGES if f"{s}_ms" in table.columns]]
@@ -410,7 +410,10 @@ def steptime_axes(table: pd.DataFrame) -> tuple[Any, Any] | None:
     # x in data, y in axes units)
     ax.text(100.0, 0.998, "100 ms = one 10 Hz step ", transform=ax.get_xaxis_transform(),
             fontsize=7, color="0.3", ha="right", va="top")
-    fig.legend(loc="outside upper center", ncol=len(parts), fontsize=8, frameon=False)
+    # the unit at the top too, where a reader of a tall figure starts (the axis label is at
+    # the bottom)
+    fig.legend(loc="outside upper center", ncol=len(parts), fontsize=8, frameon=False,
+               title="mean planner time per step, ms (log scale)", title_fontsize=8)
     return fig, ax
 
 

@@ -316,6 +316,7 @@ def test_the_steptime_figure_opens_with_its_legend_and_axis() -> None:
     legend = fig.legends[0].get_window_extent(r)
     assert legend.y0 >= axes.y1  # above the axes (display y grows upwards)
     assert {t.get_text() for t in fig.legends[0].get_texts()} == {"total", *STAGES}
+    assert "ms" in fig.legends[0].get_title().get_text()  # the unit where the reader starts
     top = [t for t in ax.xaxis.get_ticklabels() if t.get_visible() and t.get_text()]
     assert ax.xaxis.get_tick_params()["labeltop"] and ax.xaxis.get_tick_params()["labelbottom"]
     assert top
