@@ -316,7 +316,7 @@ class VisibleEdges:
     def __call__(self, ctx: StageContext) -> RepresentationStage:
         c = ctx.config
         egg = ctx.egg()
-        guard_egg = egg
+        guard_egg = None  # the pentagons' members' eggs
         if ctx.lidar and c.edge_guard_lidar_offset_m is not None:
             guard_egg = replace(egg, offset_m=c.edge_guard_lidar_offset_m)
         return EdgeRepresentation(egg, c.edge_offset_m, guarded=self.guarded,

@@ -24,9 +24,11 @@ them are noise of 1-3 m/s. Past spaces built from such tracks were smaller than 
 and the newest one swollen by the noisy speed (on ZARA2 trial 491: past hulls 1.3 m^2, the
 newest 11.7 m^2), so the model forecast spaces 5-10x larger than now and the robot waited or
 wandered (200 of 732 offline trials timed out). For scan points the layout therefore
-back-extrapolates every point's past from its position and the perception's velocity now
-(:func:`flow_pasts`), the eggs of all past steps with that velocity: the model sees the group's
-space now moving as the scan's flow says, and forecasts its shape from there.
+back-extrapolates every point's past from its position now and its group's mean flow velocity
+(the hull layout's ``tracked_vel``; :func:`flow_pasts`), the eggs of all past steps with that
+velocity: the model sees the group's space now moving rigidly as the scan's flow says, and
+forecasts its shape from there. The tracked pasts the member-pasts stage hands over are then
+not used (the track history still runs: one prediction stage serves both perceptions).
 
 A group whose space now would leave the model's 6.4 m image within the horizon
 (:func:`planners.groupconv.data.fits_grid`), or a step at which the model drew nothing, falls
@@ -88,7 +90,8 @@ class ConvHullLayout:
     dt_s: float
     group_vel_mps: np.ndarray  # (G, 2) mean velocity of each group
     from_flow: bool = False
-    """scan points: pasts and past eggs from the velocity now (see the module docstring)"""
+    """scan points: pasts and past eggs from the group's mean flow velocity now (see the module
+    docstring)"""
     fallback_: np.ndarray = field(default_factory=lambda: np.zeros(2, np.int64))
     """[group-steps shifted linearly, all group-steps], counted over the representation's trial"""
 

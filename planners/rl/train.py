@@ -89,6 +89,9 @@ class TrainConfig:
             raise ConfigError("TrainConfig.steps, n_envs and n_steps must be >= 1")
         if self.validate_every < 0 or self.validate_episodes < 1:
             raise ConfigError("TrainConfig.validate_every must be >= 0, validate_episodes >= 1")
+        if not 0.0 <= self.validate_p_invisible <= 1.0:
+            raise ConfigError("TrainConfig.validate_p_invisible must be in [0, 1], got "
+                              f"{self.validate_p_invisible}")
 
 
 def _act(policy: CrowdAttnPolicy, obs: PolicyInput, hidden: torch.Tensor,
@@ -142,9 +145,6 @@ def with_settings(
     if validate_every is not None:
         config = replace(config, validate_every=validate_every)
     if validate_p_invisible is not None:
-        if not 0.0 <= validate_p_invisible <= 1.0:
-            raise ConfigError(f"validate_p_invisible must be in [0, 1], got "
-                              f"{validate_p_invisible}")
         config = replace(config, validate_p_invisible=validate_p_invisible)
     if lr is not None:
         config = replace(config, ppo=replace(config.ppo, lr=lr))

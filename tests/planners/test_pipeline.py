@@ -349,7 +349,7 @@ def test_scan_points_filtered_at_the_centre_behind_them():
 def test_lidar_guard_offset_sets_the_guard_eggs_only_with_lidar():
     scan = np.array([[2.0, 0.0]])
     for perception, offset, radius in (("lidar", None, 0.0916), ("lidar", 0.0, 0.5916),
-                                       ("perfect", 0.0, 0.5916)):
+                                       ("perfect", 0.3, 0.5916)):
         p = _planner("edge", "none", perceptions=(perception,), edge_guard_lidar_offset_m=offset)
         rep = p._modes[perception].representation
         layout = rep.build(Entities(scan, np.zeros((1, 2)), perception == "lidar"),
