@@ -65,6 +65,8 @@ class RunState(enum.StrEnum):
     STOPPED = "stopped"
     ABORTED = "aborted"
     FAILED = "failed"
+    LEFT_FIELD = "left_field"
+    STUCK = "stuck"
 
     @property
     def live(self) -> bool:

@@ -7,6 +7,7 @@ module global.
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 from typing import Literal
 
@@ -21,7 +22,7 @@ class AgentSettings(BaseSettings):
 
     Attributes
     ----------
-    robot : backend (``sim`` or ``bag``).
+    robot : backend (``sim``, ``bag`` or ``ros2``: a ROS 2 robot over DDS, docs/robot-link.md).
     host, port : where the HTTP API listens (127.0.0.1 unless told otherwise).
     token : the robot's bearer token (the same string is in the study's robot settings).
     heartbeat_timeout_s : no heartbeat for this long -> zero velocity, run paused "link lost".
@@ -48,12 +49,23 @@ class AgentSettings(BaseSettings):
     retry_max_s : longest back-off between telemetry retries.
     bag_path : the ROS 2 bag the ``bag`` backend replays.
     scan_record_points : a recorded scan is downsampled to at most this many points.
+    field : the study area ``(x0, y0, x1, y1)`` in metres, in the robot's odometry frame
+        (``--field``; the sim field 0,0,10,9): goals outside it are refused (422 ``goal``),
+        and the geofence stops a robot that leaves it (run ``left_field``).
+    scan_topic, odom_topic, cmd_topic, people_topic : the ROS 2 topics of the ``ros2``
+        backend (``people_topic`` None: people are tracked from the scan).
+    ros_domain_id : the ROS 2 domain (default ``ROS_DOMAIN_ID``, else 0).
+    sensor_timeout_s : ``/scan`` or ``/odom`` older than this pauses a run with the reason.
+    stuck_after_s : a run that gets no closer to its goal (by ``stuck_progress_m``) for this
+        long ends ``stuck``.
+    stuck_progress_m : the progress that counts (m).
+    paused_timeout_s : a run paused this long (wall clock) ends ``timeout``.
     """
 
     model_config = SettingsConfigDict(env_prefix="CROWDNAV_AGENT_", frozen=True,
                                       extra="forbid")
 
-    robot: Literal["sim", "bag"] = "sim"
+    robot: Literal["sim", "bag", "ros2"] = "sim"
     host: str = "127.0.0.1"
     port: int = Field(8100, ge=0, le=65535)
     token: SecretStr = Field(min_length=1)
@@ -73,12 +85,35 @@ class AgentSettings(BaseSettings):
     retry_max_s: float = Field(5.0, gt=0)
     bag_path: Path | None = None
     scan_record_points: int = Field(180, ge=1)
+    field: tuple[float, float, float, float] = (0.0, 0.0, 10.0, 9.0)
+    scan_topic: str = "/scan"
+    odom_topic: str = "/odom"
+    cmd_topic: str = "/cmd_vel"
+    people_topic: str | None = None
+    ros_domain_id: int = Field(default_factory=lambda: int(os.environ.get("ROS_DOMAIN_ID") or 0),
+                               ge=0, le=232)
+    sensor_timeout_s: float = Field(0.5, gt=0)
+    stuck_after_s: float = Field(15.0, gt=0)
+    stuck_progress_m: float = Field(0.3, gt=0)
+    paused_timeout_s: float = Field(120.0, gt=0)
 
     @model_validator(mode="after")
     def _bag_needs_a_path(self) -> AgentSettings:
         if self.robot == "bag" and self.bag_path is None:
             raise ValueError("robot 'bag' needs bag_path (--bag PATH)")
         return self
+
+    @model_validator(mode="after")
+    def _field_is_a_box(self) -> AgentSettings:
+        x0, y0, x1, y1 = self.field
+        if not (x0 < x1 and y0 < y1) or not all(math.isfinite(v) for v in self.field):
+            raise ValueError(f"field {list(self.field)} must be X0,Y0,X1,Y1 with X0 < X1, Y0 < Y1")
+        return self
+
+    def field_contains(self, xy: tuple[float, float] | list[float]) -> bool:
+        """Whether the point ``(x, y)`` (m, odom frame) lies inside ``field`` (edges included)."""
+        x0, y0, x1, y1 = self.field
+        return x0 <= float(xy[0]) <= x1 and y0 <= float(xy[1]) <= y1
 
     @property
     def dt_s(self) -> float:

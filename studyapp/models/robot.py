@@ -24,8 +24,10 @@ from studyapp.models.common import TrialOutcome, _time_field
 
 
 class RunState(StrEnum):
-    """A run as the app knows it: the agent's states plus ``interrupted`` (agent lost) and
-    ``imported`` (a bag recorded on a robot)."""
+    """A run as the app knows it: the agent's states (``left_field``: the geofence stopped the
+    robot outside the study area; ``stuck``: no progress towards the goal for the agent's
+    ``stuck_after_s``) plus ``interrupted`` (agent lost, or the agent no longer knows the run)
+    and ``imported`` (a bag recorded on a robot)."""
 
     starting = "starting"
     running = "running"
@@ -36,6 +38,8 @@ class RunState(StrEnum):
     stopped = "stopped"
     aborted = "aborted"
     failed = "failed"
+    left_field = "left_field"
+    stuck = "stuck"
     interrupted = "interrupted"
     imported = "imported"
 
@@ -207,6 +211,7 @@ EventKind = Literal["start", "goal", "collision", "timeout", "stop", "estop", "l
 TERMINAL_EVENTS: dict[str, RunState] = {
     "goal": RunState.goal, "collision": RunState.collision, "timeout": RunState.timeout,
     "stop": RunState.stopped, "estop": RunState.aborted, "error": RunState.failed,
+    "left_field": RunState.left_field, "stuck": RunState.stuck,
     "interrupted": RunState.interrupted,
 }
 

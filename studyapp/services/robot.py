@@ -55,6 +55,8 @@ TRIAL_RESULT: dict[RunState, tuple[TrialStatus, TrialOutcome]] = {
     RunState.stopped: (TrialStatus.aborted, TrialOutcome.intervention),
     RunState.aborted: (TrialStatus.aborted, TrialOutcome.intervention),
     RunState.failed: (TrialStatus.aborted, TrialOutcome.other),
+    RunState.left_field: (TrialStatus.aborted, TrialOutcome.other),
+    RunState.stuck: (TrialStatus.completed, TrialOutcome.timeout),
     RunState.interrupted: (TrialStatus.interrupted, TrialOutcome.other),
 }
 #: trial statuses from which "start trial" may send it (again)

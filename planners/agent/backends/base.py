@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -90,6 +91,11 @@ class RobotObservation:
     vel_mps : (2,) world-frame velocity.
     scan_m : (M, 2) world points of the 2D scan, or None without a scan.
     people_truth : the simulator's people (ground truth), None on a real robot or a bag.
+    people_tracked : people from an external tracker (the ROS 2 people topic), None without.
+    sensor_age_s : wall seconds since the latest message of each live sensor stream
+        (``{"scan": 0.1, "odom": 0.02}``; ``inf`` before the first one); None where the data
+        cannot go stale (sim, bag). The runner pauses a run when one is older than
+        ``AgentSettings.sensor_timeout_s``.
     """
 
     t_s: float
@@ -97,6 +103,8 @@ class RobotObservation:
     vel_mps: np.ndarray
     scan_m: np.ndarray | None = None
     people_truth: People | None = None
+    people_tracked: People | None = None
+    sensor_age_s: Mapping[str, float] | None = None
 
     @property
     def xy(self) -> np.ndarray:
