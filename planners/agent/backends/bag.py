@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from planners.agent.backends.base import (
+    ZERO,
     CommandLog,
     EndOfRecording,
     RobotObservation,
@@ -180,6 +181,10 @@ class BagBackend:
         """Log ``action`` (not executed) and advance the replay clock one period."""
         self.log.add(self.t_s, action)
         self.t_s += self._dt_s
+
+    def halt(self) -> None:
+        """Log a zero command (any thread); the replay clock does not move."""
+        self.log.add(self.t_s, ZERO)
 
     def close(self) -> None:
         """Nothing to release (the bag was read at start-up)."""

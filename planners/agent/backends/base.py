@@ -199,4 +199,9 @@ class RobotBackend(Protocol):
 
     def command(self, action: Action) -> None: ...
 
+    def halt(self) -> None:
+        """Zero velocity now, from any thread (the safety thread's e-stop, link loss, a planner
+        past its deadline), without advancing the backend's clock; logged like a command."""
+        ...
+
     def close(self) -> None: ...

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planners.agent.backends.base import (
+    ZERO,
     CommandLog,
     People,
     RobotObservation,
@@ -178,6 +179,12 @@ class SimBackend:
         self.pose = np.array([xy[0], xy[1], heading])
         self.vel_mps = v * np.array([math.cos(heading), math.sin(heading)])
         self.t_s += self._dt_s
+
+    def halt(self) -> None:
+        """Zero velocity now (any thread): the robot stands until the next ``command``; the
+        sim's clock does not move (it advances with ``command`` only)."""
+        self.log.add(self.t_s, ZERO)
+        self.vel_mps = np.zeros(2)
 
     def close(self) -> None:
         self._crowd = None
