@@ -208,3 +208,51 @@ def test_mind_ratio_weights_scenarios_like_the_summary() -> None:
     assert row["mind_ped_m"] == pytest.approx(5 / 6)
     assert row["ratio"] == pytest.approx(1.8) and row["more_pct"] == pytest.approx(80.0)
     assert row["ci_low"] <= row["ratio"] <= row["ci_high"]
+
+
+# --------------------------------------------------------------------------- boundaries
+def test_wilcoxon_one_tied_pair_is_exact_conditional() -> None:
+    # d = 1, 1, 2, 3, -4, 5, 6: one tied pair, |d| mid-ranks 1.5, 1.5, 3, 4, 5, 6, 7, T- = 5,
+    # T+ = 23, E[T+] = 14. Of the 2^7 = 128 sign patterns of these mid-ranks, 18 have
+    # |T+ - 14| >= 9, so the conditional exact p = 18 / 128 = 0.140625. scipy's tie-free
+    # exact distribution (ranks 1..7) gives 20 / 128 = 0.15625 here without a warning.
+    d = np.array([1, 1, 2, 3, -4, 5, 6], float)
+    res = wilcoxon_paired(_long(d), dv="value", within="cond", subject="subject",
+                          a="a", b="b").iloc[0]
+    assert res["ties"] and res["T_minus"] == 5 and res["T_plus"] == 23
+    mid = np.array([1.5, 1.5, 3, 4, 5, 6, 7])
+    hits = sum(abs(float(np.dot(s, mid)) - 14) >= 9
+               for s in itertools.product((0, 1), repeat=7))
+    assert hits == 18
+    assert res["method"] == "exact-conditional"
+    assert res["p"] == pytest.approx(hits / 128, abs=1e-12) == 0.140625
+    assert sps.wilcoxon(d, method="exact").pvalue == pytest.approx(20 / 128)  # the trap
+
+
+def test_tost_p_between_alpha_and_twice_alpha_is_not_equivalent() -> None:
+    # the differences of test_tost_matches_the_t_distribution (mean 0.05875, se 0.01684):
+    # within +-0.085 the upper one-sided p is t_7.cdf((0.05875 - 0.085) / se) = 0.0815, in
+    # (alpha, 2 alpha); the 90 % CI of the mean reaches 0.0907 > 0.085: not equivalent
+    d = np.array([0.05, 0.10, -0.02, 0.08, 0.12, 0.01, 0.04, 0.09])
+    res = tost_paired(_long(d), dv="value", within="cond", subject="subject", a="a", b="b",
+                      margin=0.085, alpha=0.05).iloc[0]
+    n, m = len(d), d.mean()
+    se = d.std(ddof=1) / np.sqrt(n)
+    p_upp = sps.t.cdf((m - 0.085) / se, n - 1)
+    assert 0.05 < p_upp < 0.10 and res["p_tost"] == pytest.approx(p_upp)
+    assert m + sps.t.ppf(0.95, n - 1) * se > 0.085  # the (1 - 2 alpha) CI leaves the margin
+    assert not res["equivalent"]
+    # at alpha = 0.10 the same p is equivalent
+    assert tost_paired(_long(d), dv="value", within="cond", subject="subject", a="a", b="b",
+                       margin=0.085, alpha=0.10).iloc[0]["equivalent"]
+
+
+@pytest.mark.parametrize("mean", [0.25, -0.25])
+def test_tost_zero_spread_on_the_margin_is_not_equivalent(mean: float) -> None:
+    # every difference exactly +-margin (0.25 is exact in binary): H0 (|mean| >= margin)
+    # holds, so p_tost = 1 and not equivalent; a hair inside the margin is equivalent
+    kw = dict(dv="value", within="cond", subject="subject", a="a", b="b")
+    on = tost_paired(_long(np.full(6, mean)), margin=0.25, **kw).iloc[0]
+    assert on["mean_diff"] == mean and on["p_tost"] == 1.0 and not on["equivalent"]
+    inside = tost_paired(_long(np.full(6, mean)), margin=0.25 + 2**-10, **kw).iloc[0]
+    assert inside["p_tost"] == 0.0 and inside["equivalent"]
