@@ -3,7 +3,10 @@
 CI (``.ci/run``) has the shared data beside the repository and chromium installed, so every
 declared capability is present and no test may skip there. With the flag set, every skipped
 test or collector whose node id matches no pattern in the allowed list fails the session
-(exit status 1) and the terminal summary names each one with its skip reason.
+(exit status 1) and the terminal summary names each one with its skip reason. An ``xfail``
+counts like a skip (a test that is known not to pass is not run for real): an expected
+failure (``XFAIL``) and an unexpected pass of a non-strict one (``XPASS``) fail the session
+unless listed, whether marked (``@pytest.mark.xfail``) or called (``pytest.xfail()``).
 
 The allowed list is ``tests/allowed_skips.txt`` (``$CROWDNAV_ALLOWED_SKIPS`` names another
 file): one ``fnmatch`` pattern of node ids per line, ``#`` starts a comment. It is empty today.
@@ -44,19 +47,37 @@ def skip_reason(report: pytest.CollectReport | pytest.TestReport) -> str:
     return str(longrepr)
 
 
+def not_run_for_real(report: pytest.CollectReport | pytest.TestReport) -> tuple[str, str] | None:
+    """``(kind, reason)`` for a report the rule counts (kind ``SKIPPED``, ``XFAIL`` or
+    ``XPASS``), ``None`` for any other (a pass, a failure, a strict xfail that passed and
+    so failed)."""
+    wasxfail = getattr(report, "wasxfail", None)
+    if wasxfail is not None:
+        if report.skipped:
+            return "XFAIL", str(wasxfail)
+        if report.passed:
+            return "XPASS", str(wasxfail)
+        return None
+    if report.skipped:
+        return "SKIPPED", skip_reason(report)
+    return None
+
+
 class SkipCheck:
-    """Records skips not on the allowed list and fails the session if there are any."""
+    """Records skips and xfails not on the allowed list and fails the session if there are
+    any."""
 
     def __init__(self, allowed: tuple[str, ...]) -> None:
         self.allowed = allowed
-        self.unexpected: dict[str, str] = {}  # node id -> reason, in report order
+        self.unexpected: dict[str, tuple[str, str]] = {}  # node id -> (kind, reason)
 
     def _record(self, report: pytest.CollectReport | pytest.TestReport) -> None:
-        if not report.skipped or hasattr(report, "wasxfail"):
+        found = not_run_for_real(report)
+        if found is None:
             return
         if any(fnmatch.fnmatchcase(report.nodeid, p) for p in self.allowed):
             return
-        self.unexpected.setdefault(report.nodeid, skip_reason(report))
+        self.unexpected.setdefault(report.nodeid, found)
 
     def pytest_runtest_logreport(self, report: pytest.TestReport) -> None:
         self._record(report)
@@ -72,11 +93,13 @@ class SkipCheck:
     def pytest_terminal_summary(self, terminalreporter: pytest.TerminalReporter) -> None:
         if not self.unexpected:
             return
-        terminalreporter.section(f"{ENV_FLAG}=1: skipped tests not on the allowed list", red=True)
-        for nodeid, reason in self.unexpected.items():
-            terminalreporter.line(f"SKIPPED {nodeid}: {reason}")
-        terminalreporter.line(f"{len(self.unexpected)} unexpected skip(s); allow one only by "
-                              f"adding its node id to {DEFAULT_ALLOWED.name} with a reason")
+        terminalreporter.section(f"{ENV_FLAG}=1: skipped or xfail tests not on the allowed list",
+                                 red=True)
+        for nodeid, (kind, reason) in self.unexpected.items():
+            terminalreporter.line(f"{kind} {nodeid}: {reason}")
+        terminalreporter.line(f"{len(self.unexpected)} unexpected skip(s) or xfail(s); allow one "
+                              f"only by adding its node id to {DEFAULT_ALLOWED.name} with a "
+                              f"reason")
 
 
 def pytest_configure(config: pytest.Config) -> None:

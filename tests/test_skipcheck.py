@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import glob
 import os
 import subprocess
 import sys
@@ -32,6 +33,13 @@ def test_skips_inside(n):
 @pytest.mark.xfail(reason="known bug", strict=True)
 def test_xfail():
     assert False
+
+@pytest.mark.xfail(reason="flaky")
+def test_xpass():
+    assert True
+
+def test_xfail_called():
+    pytest.xfail("not done yet")
 ''',
     "test_b.py": '''
 import pytest
@@ -43,6 +51,8 @@ def test_never():
 ''',
 }
 SKIPPED = ("test_a.py::test_marked", "test_a.py::test_skips_inside[2]", "test_b.py")
+#: xfail-marked or xfail-called tests, which the rule counts like skips
+XFAILED = ("test_a.py::test_xfail", "test_a.py::test_xpass", "test_a.py::test_xfail_called")
 
 
 @pytest.fixture
@@ -69,27 +79,53 @@ def _run(suite: Path, *args: str, flag: bool = True,
 
 
 def _reported(stdout: str) -> set[str]:
-    """Node ids on the check's ``SKIPPED <node id>: <reason>`` lines (the tiny suite has no -r)."""
-    return {line.removeprefix("SKIPPED ").split(": ", 1)[0] for line in stdout.splitlines()
-            if line.startswith("SKIPPED ")}
+    """Node ids on the check's ``SKIPPED|XFAIL|XPASS <node id>: <reason>`` lines (the tiny
+    suite runs without -r, so pytest itself prints none of these)."""
+    return {line.split(" ", 1)[1].split(": ", 1)[0] for line in stdout.splitlines()
+            if line.startswith(("SKIPPED ", "XFAIL ", "XPASS "))}
 
 
 @pytest.mark.parametrize("xdist", [False, True], ids=["serial", "xdist-2"])
 def test_unexpected_skips_fail_the_session_and_are_named(tiny: Path, xdist: bool) -> None:
     proc = _run(tiny, *(["-n", "2"] if xdist else []))
     assert proc.returncode == 1, proc.stdout + proc.stderr
-    assert _reported(proc.stdout) == set(SKIPPED)
+    assert _reported(proc.stdout) == set(SKIPPED) | set(XFAILED)
     assert "SKIPPED test_a.py::test_marked: capability absent" in proc.stdout
     assert "SKIPPED test_b.py: whole module" in proc.stdout
-    assert "3 unexpected skip(s)" in proc.stdout
+    assert "6 unexpected skip(s) or xfail(s)" in proc.stdout
+
+
+@pytest.mark.parametrize("xdist", [False, True], ids=["serial", "xdist-2"])
+def test_xfails_fail_the_session_like_skips(tiny: Path, xdist: bool) -> None:
+    """An xfail (marked, called, or a non-strict one that passed) fails the rule unless
+    listed; a strict xfail that passed is an ordinary failure, not counted twice."""
+    allowed = tiny / "allowed.txt"
+    allowed.write_text("".join(f"{glob.escape(s)}\n" for s in SKIPPED))  # every skip allowed
+    proc = _run(tiny, *(["-n", "2"] if xdist else []), allowed=allowed)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert _reported(proc.stdout) == set(XFAILED)
+    assert "XFAIL test_a.py::test_xfail: known bug" in proc.stdout
+    assert "XPASS test_a.py::test_xpass: flaky" in proc.stdout
+    assert "XFAIL test_a.py::test_xfail_called: not done yet" in proc.stdout
+    assert "3 unexpected skip(s) or xfail(s)" in proc.stdout
+    # listed, they pass the rule
+    allowed.write_text("".join(f"{glob.escape(s)}\n" for s in SKIPPED + XFAILED))
+    assert _run(tiny, allowed=allowed).returncode == 0
+    # a strict xfail that passes is a failure of its own, not one of the rule's
+    (tiny / "test_c.py").write_text(
+        "import pytest\n\n@pytest.mark.xfail(reason='fixed', strict=True)\n"
+        "def test_strict_xpass():\n    assert True\n")
+    proc = _run(tiny, allowed=allowed)
+    assert proc.returncode == 1 and "1 failed" in proc.stdout, proc.stdout
+    assert _reported(proc.stdout) == set()
 
 
 def test_allowed_skips_pass_and_the_flag_is_needed(tiny: Path) -> None:
     allowed = tiny / "allowed.txt"
     allowed.write_text("# comment line\ntest_a.py::test_marked  # absent on purpose\n"
-                       "test_a.py::test_skips_inside[[]2]\n\ntest_b.py\n")
+                       "test_a.py::test_skips_inside[[]2]\n\ntest_b.py\ntest_a.py::test_x*\n")
     assert read_allowed(allowed) == ("test_a.py::test_marked", "test_a.py::test_skips_inside[[]2]",
-                                     "test_b.py")
+                                     "test_b.py", "test_a.py::test_x*")
     assert _run(tiny, allowed=allowed).returncode == 0
     allowed.write_text("test_a.py::*\n")  # a pattern: test_b.py is still not allowed
     proc = _run(tiny, allowed=allowed)
@@ -101,7 +137,7 @@ def test_a_real_failure_keeps_its_exit_status(tiny: Path) -> None:
     (tiny / "test_c.py").write_text("def test_fails():\n    assert 1 == 2\n")
     proc = _run(tiny)
     assert proc.returncode == 1 and "1 failed" in proc.stdout
-    assert "3 unexpected skip(s)" in proc.stdout
+    assert "6 unexpected skip(s) or xfail(s)" in proc.stdout
 
 
 def test_repository_allows_no_skips_today() -> None:
