@@ -17,7 +17,7 @@ _FLAGS: dict[str, str] = {
     "robot": "robot", "host": "host", "port": "port", "token": "token", "bag": "bag_path",
     "spool": "spool_path", "heartbeat_timeout_s": "heartbeat_timeout_s",
     "step_deadline_ms": "step_deadline_ms", "control_rate_hz": "control_rate_hz",
-    "goal_radius_m": "goal_radius_m", "speed": "speed",
+    "goal_radius_m": "goal_radius_m", "speed": "speed", "foxglove_port": "foxglove_port",
 }
 
 
@@ -34,6 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--goal-radius-m", type=float, help="goal radius (0.5)")
     parser.add_argument("--speed", type=float,
                         help="real-time factor of the control loop (1; e.g. 4 for sim rehearsals)")
+    parser.add_argument("--foxglove-port", type=int,
+                        help="serve the live trial to Foxglove on ws://HOST:PORT (0: off)")
     parser.add_argument("--log-level", default="warning", help="uvicorn log level")
 
 
@@ -63,5 +65,7 @@ def run(args: argparse.Namespace) -> int:
     app = create_agent_app(settings, make_backend)
     print(f"crowdnav agent: robot {settings.robot} on http://{settings.host}:{settings.port}",
           flush=True)
+    if settings.foxglove_port:
+        print(f"  Foxglove live view: ws://{settings.host}:{settings.foxglove_port}", flush=True)
     uvicorn.run(app, host=settings.host, port=settings.port, log_level=args.log_level)
     return 0

@@ -147,17 +147,26 @@ def create_agent_app(settings: AgentSettings, backend_factory: BackendFactory) -
     when the app starts (``app.state.agent`` is the :class:`Agent` while it runs)."""
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        live = None
+        if settings.foxglove_port:  # the live trial for Foxglove (docs/agent.md, "Foxglove")
+            from planners.agent.foxglove_live import FoxgloveLive
+
+            live = FoxgloveLive(host=settings.host, port=settings.foxglove_port).start()
+        app.state.foxglove = live
         backend = backend_factory(settings)
         spool = TelemetrySpool(settings.spool_path)
         sender = TelemetrySender(spool, settings.token.get_secret_value(),
                                  timeout_s=settings.telemetry_timeout_s,
                                  retry_max_s=settings.retry_max_s)
         sender.start()
-        app.state.agent = Agent(settings, backend, spool, sender)
+        app.state.agent = Agent(settings, backend, spool, sender,
+                                listeners=[live] if live is not None else [])
         try:
             yield
         finally:
             app.state.agent.shutdown()
+            if live is not None:
+                live.stop()
             sender.stop()
             spool.close()
             backend.close()

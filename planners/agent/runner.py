@@ -32,6 +32,7 @@ import math
 import secrets
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -48,7 +49,13 @@ from planners.agent.drive import holonomic_to_unicycle
 from planners.agent.planning import PLANNER_SCENE, OnboardPlanner, build_observation
 from planners.agent.settings import AgentSettings
 from planners.agent.spool import TelemetrySender, TelemetrySpool
-from planners.agent.telemetry import TelemetryRecorder, downsample_scan, make_sample, polygons
+from planners.agent.telemetry import (
+    SampleListener,
+    TelemetryRecorder,
+    downsample_scan,
+    make_sample,
+    polygons,
+)
 from planners.agent.tracking import ScanTracker
 from planners.errors import RunConflictError, RunNotFoundError
 from planners.types import Action, HolonomicAction, Observation, Planner
@@ -112,15 +119,19 @@ class Agent:
     backend : the robot.
     spool : the telemetry spool (None: telemetry is not kept).
     sender : the thread that empties the spool (woken after each batch).
+    listeners : called with every telemetry sample on the control thread
+        (:data:`planners.agent.telemetry.SampleListener`, e.g. the Foxglove live view).
     """
 
     def __init__(self, settings: AgentSettings, backend: RobotBackend,
                  spool: TelemetrySpool | None = None,
-                 sender: TelemetrySender | None = None) -> None:
+                 sender: TelemetrySender | None = None, *,
+                 listeners: Sequence[SampleListener] = ()) -> None:
         self.settings = settings
         self.backend = backend
         self.spool = spool
         self.sender = sender
+        self.listeners = tuple(listeners)
         self._lock = threading.Lock()
         self._estop = False
         self._last_heartbeat = time.monotonic()
@@ -219,6 +230,7 @@ class Agent:
         recorder = TelemetryRecorder(
             run.run_id, telemetry_url, self.spool, self.settings.batch_steps,
             on_batch=self.sender.wake if self.sender is not None else (lambda: None),
+            listeners=self.listeners,
         )
         with self._lock:
             self._last_heartbeat = time.monotonic()

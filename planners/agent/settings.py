@@ -60,6 +60,8 @@ class AgentSettings(BaseSettings):
         long ends ``stuck``.
     stuck_progress_m : the progress that counts (m).
     paused_timeout_s : a run paused this long (wall clock) ends ``timeout``.
+    foxglove_port : the live trial for Foxglove on ``ws://host:foxglove_port``
+        (:mod:`planners.agent.foxglove_live`, ``--foxglove-port``); 0 (default): off.
     """
 
     model_config = SettingsConfigDict(env_prefix="CROWDNAV_AGENT_", frozen=True,
@@ -96,6 +98,7 @@ class AgentSettings(BaseSettings):
     stuck_after_s: float = Field(15.0, gt=0)
     stuck_progress_m: float = Field(0.3, gt=0)
     paused_timeout_s: float = Field(120.0, gt=0)
+    foxglove_port: int = Field(0, ge=0, le=65535)
 
     @model_validator(mode="after")
     def _bag_needs_a_path(self) -> AgentSettings:
