@@ -178,8 +178,10 @@ class FieldRun:
     """The record of one simulated field run (one row of ``field/trials.parquet``).
 
     ``outcome`` is the agent's end state (``goal``, ``collision``, ``timeout``, ``failed``);
-    distances in metres, times in seconds, ``step_ms_*`` in milliseconds; ``min_dist_people_m``
-    is NaN when no person was tracked.
+    distances in metres, times in seconds, ``step_ms_*`` in milliseconds;
+    ``min_dist_true_people_m`` is to the simulator's people (ground truth, as the benchmark's
+    MinD), ``min_dist_tracked_people_m`` to the people the planner was given (NaN when no
+    person was tracked).
     """
 
     job_key: str
@@ -198,7 +200,8 @@ class FieldRun:
     n_samples: int
     duration_s: float
     path_length_m: float
-    min_dist_people_m: float
+    min_dist_true_people_m: float
+    min_dist_tracked_people_m: float
     step_ms_mean: float
     step_ms_p95: float
     time_limit_s: float
@@ -260,7 +263,8 @@ def run_field_unit(unit: FieldUnit, *, spool_path: Path, time_limit_s: float) ->
     t = np.array([s["t_s"] for s in samples], float)
     xy = np.array([s["pose"][:2] for s in samples], float).reshape(-1, 2)
     step = np.array([np.nan if s["step_ms"] is None else s["step_ms"] for s in samples], float)
-    m = path_metrics(t_s=t, xy_m=xy, people=[s["people"] for s in samples], step_ms=step)
+    m = path_metrics(t_s=t, xy_m=xy, people=[s["people"] for s in samples], step_ms=step,
+                     people_truth=[s.get("people_truth") for s in samples])
     state = str(status["state"])
     return FieldRun(
         job_key=unit.key, planner=unit.planner,
@@ -270,7 +274,9 @@ def run_field_unit(unit: FieldUnit, *, spool_path: Path, time_limit_s: float) ->
         collision=state == "collision", timeout=state == "timeout",
         error=str(status.get("error") or ""), n_samples=len(samples),
         duration_s=_nan(m["duration_s"]), path_length_m=_nan(m["path_length_m"]),
-        min_dist_people_m=_nan(m["min_dist_people_m"]), step_ms_mean=_nan(m["step_ms_mean"]),
+        min_dist_true_people_m=_nan(m["min_dist_true_people_m"]),
+        min_dist_tracked_people_m=_nan(m["min_dist_tracked_people_m"]),
+        step_ms_mean=_nan(m["step_ms_mean"]),
         step_ms_p95=_nan(m["step_ms_p95"]), time_limit_s=float(time_limit_s),
     )
 
@@ -413,7 +419,7 @@ def _rows(df: pd.DataFrame, part: str, scenario_col: str, cols: dict[str, str],
         }
 
 
-_FIELD_COLS = {"MinD_m": "min_dist_people_m", "PL_m": "path_length_m",
+_FIELD_COLS = {"MinD_m": "min_dist_true_people_m", "PL_m": "path_length_m",
                "duration_s": "duration_s", "step_ms": "step_ms_mean"}
 _BENCH_COLS: dict[str, Any] = {"MinD_m": "min_ped_dist_all_m", "PL_m": "path_length_m",
                                "duration_s": "nav_time_s", "step_ms": "planner_time_mean_s",
@@ -461,7 +467,8 @@ def load_summary(out: str | Path) -> pd.DataFrame:
 # --------------------------------------------------------------------------- report
 COMPARISON_COLUMNS: tuple[str, ...] = (
     "planner", "scenario", "field_trials", "field_reached", "field_collisions", "field_runs",
-    "field_duration_s", "field_PL_m", "field_MinD_m", "sim_runs_as", "sim_n", "sim_SR",
+    "field_duration_s", "field_PL_m", "field_MinD_m", "field_MinD_tracked_m", "sim_runs_as",
+    "sim_n", "sim_SR",
     "sim_collisions", "sim_MinD_m", "sim_PL_m", "sim_duration_s", "sim_step_ms",
 )
 
@@ -475,7 +482,8 @@ def field_vs_simulation(trials: pd.DataFrame, run_summary: pd.DataFrame,
     trials : the study's trials (``scenario``, ``condition``, ``outcome``; a trial without an
         outcome is not counted).
     run_summary : per ``scenario, condition`` the medians of the robot-run metrics
-        (``n``, ``duration_s``, ``path_length_m``, ``min_dist_people_m``), possibly empty.
+        (``n``, ``duration_s``, ``path_length_m``, ``min_dist_true_people_m`` (ground
+        truth: a simulated robot only), ``min_dist_tracked_people_m``), possibly empty.
     summary : a job's :func:`summary_frame`; its ``field simulation`` rows are used.
 
     Returns
@@ -504,7 +512,8 @@ def field_vs_simulation(trials: pd.DataFrame, run_summary: pd.DataFrame,
         r["field_runs"] = int(m.n)
         r["field_duration_s"] = float(m.duration_s)
         r["field_PL_m"] = float(m.path_length_m)
-        r["field_MinD_m"] = float(m.min_dist_people_m)
+        r["field_MinD_m"] = float(m.min_dist_true_people_m)
+        r["field_MinD_tracked_m"] = float(m.min_dist_tracked_people_m)
     sim = summary[summary["part"] == PARTS[0]] if not summary.empty else summary
     for s in sim.itertuples():
         r = row(str(s.planner), str(s.scenario))

@@ -284,7 +284,8 @@ def build_study_report(database_or_session: Any, study_id: int, out_path: str | 
     runs: pd.DataFrame = data["runs"]
     run_summary = pd.DataFrame()
     if not runs.empty:
-        cols = ["duration_s", "path_length_m", "min_dist_people_m", "step_ms_mean"]
+        cols = ["duration_s", "driving_s", "paused_s", "path_length_m",
+                "min_dist_true_people_m", "min_dist_tracked_people_m", "step_ms_mean"]
         run_summary = (runs.assign(**{c: runs[c].astype(float) for c in cols})
                        .groupby(["scenario", "condition"], sort=False)[cols].median()
                        .reset_index())

@@ -100,10 +100,11 @@ class TelemetryBatch(SQLModel, table=True):
 
 class RobotSample(SQLModel, table=True):
     """One control step. ``cmd_a, cmd_b`` = (v_mps, omega_radps) for ``cmd_kind`` unicycle,
-    (vx_mps, vy_mps) for holonomic. ``extra`` = groups, people and scan packed as float32
-    (:func:`studyapp.services.telemetry.pack_extra`: groups ``[[[x, y], ...], ...]``, people
-    ``[[id, x, y, vx, vy], ...]``, scan ``[[x, y], ...]`` or None), metres and m/s in the
-    field frame."""
+    (vx_mps, vy_mps) for holonomic. ``extra`` = groups, people, scan and ground-truth people
+    packed as float32 (:func:`studyapp.services.telemetry.pack_extra`: groups
+    ``[[[x, y], ...], ...]``, tracked people ``[[id, x, y, vx, vy], ...]``, scan
+    ``[[x, y], ...]`` or None, the simulator's people as people's rows or None), metres and
+    m/s in the field frame."""
 
     __tablename__ = "robot_sample"
     __table_args__ = (Index("ix_robot_sample_run_k", "run_pk", "k"),)
@@ -181,14 +182,25 @@ class RunPublic(SQLModel):
 
 
 class TrialMetrics(SQLModel):
-    """Per-run metrics from the log: duration (s), path length (m), minimum centre distance
-    robot-person (m; None without tracked people), planner step time (ms; None if absent)."""
+    """Per-run metrics from the log (:func:`studyapp.services.robot.path_metrics`).
+
+    ``duration_s`` first to last sample, split into ``driving_s`` and ``paused_s`` (link
+    lost or another pause until resumed or the end); ``path_length_m``;
+    ``min_dist_true_people_m``: the smallest robot-centre to person-centre distance to the
+    simulator's people (ground truth; None without it: a real robot, a bag);
+    ``min_dist_tracked_people_m``: the same to the people the planner was given (scan-cluster
+    centroids, which sit on the near side of a person and merge neighbours, so it reads lower
+    than the true one; None without tracked people); planner step time (ms; None if absent).
+    """
 
     run_pk: int
     n_samples: int
     duration_s: float
+    driving_s: float
+    paused_s: float
     path_length_m: float
-    min_dist_people_m: float | None
+    min_dist_true_people_m: float | None
+    min_dist_tracked_people_m: float | None
     step_ms_mean: float | None
     step_ms_p95: float | None
     step_ms_max: float | None
@@ -231,7 +243,9 @@ class SampleIn(BaseModel):
     ([x, y] rows) are typed down to the number, so pydantic's core checks them (row widths,
     finite numbers) in the same pass that parses the JSON: no Python validator runs per
     sample (this is the telemetry hot path); a bad value is a 422 naming its place, e.g.
-    ``samples.3.groups.0.5.1``. ``people`` None is read as no people.
+    ``samples.3.groups.0.5.1``. ``people`` None is read as no people. ``people_truth``: the
+    simulator's people (ground truth, same rows); None (or absent, as in batches from agents
+    before it existed) where the robot has no ground truth.
     """
 
     k: int = PydField(ge=0)
@@ -243,6 +257,7 @@ class SampleIn(BaseModel):
     step_ms: float | None = None
     groups: list[list[Point]] = []
     people: list[PersonRow] | None = None
+    people_truth: list[PersonRow] | None = None
     scan: list[Point] | None = None
 
 

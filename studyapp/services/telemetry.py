@@ -47,11 +47,15 @@ from studyapp.models.robot import (
 
 _SAMPLES = RobotSample.__table__  # type: ignore[attr-defined]  # SQLModel sets it at class creation
 
-#: the columns of :func:`samples_frame`, in order (units in :class:`RobotSample`)
-SAMPLE_COLUMNS: tuple[str, ...] = (
+#: the scalar columns of ``robot_sample``, in order (units in :class:`RobotSample`)
+_SCALAR_COLUMNS: tuple[str, ...] = (
     "k", "t_s", "x_m", "y_m", "heading_rad", "vx_mps", "vy_mps", "cmd_a", "cmd_b", "cmd_kind",
-    "step_ms", "groups", "people", "scan",
+    "step_ms",
 )
+#: what the ``extra`` blob holds, as :func:`samples_frame` columns
+_EXTRA_COLUMNS: tuple[str, ...] = ("groups", "people", "scan", "people_truth")
+#: the columns of :func:`samples_frame`, in order (units in :class:`RobotSample`)
+SAMPLE_COLUMNS: tuple[str, ...] = _SCALAR_COLUMNS + _EXTRA_COLUMNS
 
 
 def _dumps(value: object) -> str:
@@ -86,12 +90,16 @@ assert array("i").itemsize == 4 and array("f").itemsize == 4
 
 def pack_extra(groups: Sequence[Sequence[Sequence[float]]],
                people: Sequence[Sequence[float]] | None,
-               scan: Sequence[Sequence[float]] | None) -> bytes:
+               scan: Sequence[Sequence[float]] | None,
+               people_truth: Sequence[Sequence[float]] | None = None) -> bytes:
     """Groups (polygons of M_i [x, y] points), people (P rows [id, x, y, vx, vy]; None: none)
     and scan (S [x, y] points, or None: not recorded) as one blob: int32 header
     ``[n_groups, M_0, ..., M_{n-1}, P, S or -1]`` then the float32 values in that order
-    (little-endian). Lists or arrays; rows must have their widths (2, 5, 2): the caller
-    validated them (:class:`SampleIn` does)."""
+    (little-endian). Ground-truth people (T rows as people's; None: no ground truth) follow
+    as a trailer, int32 ``T`` then their float32 values; without them the blob ends after the
+    scan, as blobs stored before the trailer existed do (both read back by
+    :func:`unpack_extra` / :func:`unpack_people_truth`). Lists or arrays; rows must have
+    their widths (2, 5, 2, 5): the caller validated them (:class:`SampleIn` does)."""
     people = () if people is None else people
     header = array("i", [len(groups), *map(len, groups), len(people),
                          -1 if scan is None else len(scan)])
@@ -99,21 +107,29 @@ def pack_extra(groups: Sequence[Sequence[Sequence[float]]],
     values.extend(_flat(people))
     if scan is not None:
         values.extend(_flat(scan))
+    trailer = array("i", [] if people_truth is None else [len(people_truth)])
+    truth = array("f", () if people_truth is None else _flat(people_truth))
     if _SWAP:
-        header.byteswap()
-        values.byteswap()
-    return header.tobytes() + values.tobytes()
+        for a in (header, values, trailer, truth):
+            a.byteswap()
+    return header.tobytes() + values.tobytes() + trailer.tobytes() + truth.tobytes()
+
+
+def _layout(blob: bytes) -> tuple[np.ndarray, int, int, int]:
+    """(group lengths, P, S or -1, byte offset of the values) of a non-empty blob."""
+    n = int(np.frombuffer(blob, "<i4", count=1)[0])
+    head = np.frombuffer(blob, "<i4", count=n + 3)
+    return head[1:n + 1], int(head[n + 1]), int(head[n + 2]), 4 * (n + 3)
 
 
 def unpack_extra(blob: bytes) -> tuple[list[Any], list[Any], list[Any] | None]:
     """:func:`pack_extra` back as lists (groups, people, scan or None), values rounded to
-    float32 precision."""
+    float32 precision (the ground-truth trailer: :func:`unpack_people_truth`)."""
     if not blob:
         return [], [], None
-    n = int(np.frombuffer(blob, "<i4", count=1)[0])
-    head = np.frombuffer(blob, "<i4", count=n + 3)
-    lens, n_people, n_scan = head[1:n + 1], int(head[n + 1]), int(head[n + 2])
-    vals = np.frombuffer(blob, "<f4", offset=4 * (n + 3)).astype(np.float64)
+    lens, n_people, n_scan, offset = _layout(blob)
+    n_vals = 2 * int(lens.sum()) + 5 * n_people + 2 * max(n_scan, 0)
+    vals = np.frombuffer(blob, "<f4", count=n_vals, offset=offset).astype(np.float64)
     pos, groups = 0, []
     for m in lens:
         groups.append(np.round(vals[pos:pos + 2 * m], 6).reshape(-1, 2).tolist())
@@ -122,6 +138,20 @@ def unpack_extra(blob: bytes) -> tuple[list[Any], list[Any], list[Any] | None]:
     pos += 5 * n_people
     scan = None if n_scan < 0 else np.round(vals[pos:pos + 2 * n_scan], 6).reshape(-1, 2).tolist()
     return groups, people, scan
+
+
+def unpack_people_truth(blob: bytes) -> list[Any] | None:
+    """The ground-truth people of a :func:`pack_extra` blob (``[[id, x, y, vx, vy], ...]``),
+    or None where it has none (no ground truth, or a blob stored before the trailer)."""
+    if not blob:
+        return None
+    lens, n_people, n_scan, offset = _layout(blob)
+    end = offset + 4 * (2 * int(lens.sum()) + 5 * n_people + 2 * max(n_scan, 0))
+    if len(blob) <= end:
+        return None
+    n_truth = int(np.frombuffer(blob, "<i4", count=1, offset=end)[0])
+    vals = np.frombuffer(blob, "<f4", count=5 * n_truth, offset=end + 4).astype(np.float64)
+    return list(np.round(vals, 6).reshape(-1, 5).tolist())
 
 
 # --------------------------------------------------------------------------- the hot path
@@ -185,7 +215,7 @@ def sample_row(run_pk: int, s: SampleIn) -> dict[str, object]:
     return {"run_pk": run_pk, "k": s.k, "t_s": s.t_s, "x_m": s.pose[0], "y_m": s.pose[1],
             "heading_rad": s.pose[2], "vx_mps": s.vel[0], "vy_mps": s.vel[1],
             "cmd_a": s.cmd[0], "cmd_b": s.cmd[1], "cmd_kind": s.cmd_kind, "step_ms": s.step_ms,
-            "extra": pack_extra(s.groups, s.people, s.scan)}
+            "extra": pack_extra(s.groups, s.people, s.scan, s.people_truth)}
 
 
 def _token_ok(given: str | None, stored: str | None) -> bool:
@@ -250,31 +280,34 @@ def ingest_batch(*, session: Session, token: str | None, batch: TelemetryBatchIn
 
 
 # --------------------------------------------------------------------------- reading the log
-def _decode(extras: Iterable[bytes]) -> tuple[list[Any], list[Any], list[Any]]:
+def _decode(extras: Iterable[bytes]) -> tuple[list[Any], list[Any], list[Any], list[Any]]:
     g: list[Any] = []
     p: list[Any] = []
     sc: list[Any] = []
+    tr: list[Any] = []
     for raw in extras:
         groups, people, scan = unpack_extra(raw)
         g.append(groups)
         p.append(people)
         sc.append(scan)
-    return g, p, sc
+        tr.append(unpack_people_truth(raw))
+    return g, p, sc, tr
 
 
 def samples_frame(*, session: Session, run_pk: int, after_id: int = 0,
                   limit: int | None = None) -> pd.DataFrame:
     """The run's samples in step order, columns :data:`SAMPLE_COLUMNS` (+ ``id``);
-    ``groups``/``people``/``scan`` are Python lists (``scan`` None when not recorded)."""
+    ``groups``/``people``/``scan``/``people_truth`` are Python lists (``scan`` None when not
+    recorded, ``people_truth`` None without ground truth)."""
     q = (select(_SAMPLES).where(_SAMPLES.c.run_pk == run_pk, _SAMPLES.c.id > after_id)
          .order_by(_SAMPLES.c.k, _SAMPLES.c.id))
     if limit is not None:
         q = q.limit(limit)
     rows = session.execute(q).mappings().all()
     df = pd.DataFrame([dict(r) for r in rows],
-                      columns=["id", "run_pk", *SAMPLE_COLUMNS[:-3], "extra"])
-    g, p, s = _decode(df["extra"])
-    df["groups"], df["people"], df["scan"] = g, p, s
+                      columns=["id", "run_pk", *_SCALAR_COLUMNS, "extra"])
+    g, p, s, tr = _decode(df["extra"])
+    df["groups"], df["people"], df["scan"], df["people_truth"] = g, p, s, tr
     return df.drop(columns=["extra", "run_pk"])
 
 
@@ -317,10 +350,13 @@ LOG_CODEBOOK: dict[str, tuple[Column, ...]] = {
         Column("cmd_kind", "str", "command type", allowed="unicycle, holonomic"),
         Column("step_ms", "float", "planner step time", unit="ms", nullable=True),
         Column("groups", "str", "group spaces: JSON [[[x, y], ...], ...] polygons", unit="m"),
-        Column("people", "str", "tracked people: JSON [[id, x, y, vx, vy], ...]",
+        Column("people", "str", "tracked people, as the planner got them (scan-cluster "
+               "centroids unless told otherwise): JSON [[id, x, y, vx, vy], ...]",
                unit="m, m/s"),
         Column("scan", "str", "downsampled scan points: JSON [[x, y], ...]", unit="m",
                nullable=True),
+        Column("people_truth", "str", "ground-truth people (simulator only; empty on a robot "
+               "or a bag): JSON [[id, x, y, vx, vy], ...]", unit="m, m/s", nullable=True),
     ),
     "robot_events": (
         Column("trial_id", "int", "trial id"),
@@ -359,9 +395,11 @@ def log_frames(*, session: Session, trial_ids: list[int]) -> tuple[pd.DataFrame,
                           .order_by(_SAMPLES.c.k, _SAMPLES.c.id)).mappings().all()
         for r in rows:
             groups, people, scan = unpack_extra(r["extra"])
-            samples.append({**meta, **{k: r[k] for k in SAMPLE_COLUMNS[:11]},
+            truth = unpack_people_truth(r["extra"])
+            samples.append({**meta, **{k: r[k] for k in _SCALAR_COLUMNS},
                             "groups": _dumps(groups), "people": _dumps(people),
-                            "scan": None if scan is None else _dumps(scan)})
+                            "scan": None if scan is None else _dumps(scan),
+                            "people_truth": None if truth is None else _dumps(truth)})
         for e in run_events(session=session, run_pk=run.id or 0):
             events.append({**meta, "t_s": e.t_s, "kind": e.kind, "detail": e.detail})
     return _coerce_log(pd.DataFrame(samples), "robot_samples"), \

@@ -76,7 +76,8 @@ def _field_run(planner: str, scenario: str, outcome: str, mind: float, pl: float
                     scenario=scenario, rotation=0, positions="0,1,2", seed_index=0, seed=1,
                     outcome=outcome, success=outcome == "goal",
                     collision=outcome == "collision", timeout=outcome == "timeout", error="",
-                    n_samples=10, duration_s=dur, path_length_m=pl, min_dist_people_m=mind,
+                    n_samples=10, duration_s=dur, path_length_m=pl, min_dist_true_people_m=mind,
+                    min_dist_tracked_people_m=mind - 0.1,
                     step_ms_mean=step, step_ms_p95=step, time_limit_s=60.0).as_row()
 
 
@@ -112,13 +113,15 @@ def test_field_vs_simulation_by_hand() -> None:
                            "outcome": ["reached_goal", "collision", None, "reached_goal"]})
     runs = pd.DataFrame({"scenario": ["cross"], "condition": ["a"], "n": [2],
                          "duration_s": [12.0], "path_length_m": [8.5],
-                         "min_dist_people_m": [0.7]})
+                         "min_dist_true_people_m": [0.7],
+                         "min_dist_tracked_people_m": [0.55]})
     summary = summary_frame(pd.DataFrame([_field_run("a", "cross", "goal", 0.6, 8.0, 10.0,
                                                      2.0)]), pd.DataFrame())
     t = field_vs_simulation(trials, runs, summary).set_index(["planner", "scenario"])
     a = t.loc[("a", "cross")]
     assert (a["field_trials"], a["field_reached"], a["field_collisions"]) == (2, 1, 1)
     assert (a["field_runs"], a["field_PL_m"], a["field_MinD_m"]) == (2, 8.5, 0.7)
+    assert a["field_MinD_tracked_m"] == 0.55
     assert (a["sim_n"], a["sim_SR"], a["sim_MinD_m"]) == (1, 1.0, 0.6)
     b = t.loc[("b", "cross")]
     assert b["field_trials"] == 1 and math.isnan(b["sim_n"])  # no simulation of b

@@ -98,10 +98,13 @@ def test_run_metrics_equal_the_logs(study: tuple[object, int, Path, str]) -> Non
             m = robot.run_metrics(session=s, run_pk=run.id or 0)
             start = html.index(f'<tr data-trial="{run.trial_id}">')
             row = read_cells(html[start:html.index("</tr>", start)]).cells
-            got = {c["data-metric"]: float(c["data-v"]) for c in row if c.get("data-metric")}
+            got = {c["data-metric"]: float(c["data-v"]) if c["data-v"] else None
+                   for c in row if c.get("data-metric")}
             assert got["duration_s"] == m.duration_s
             assert got["path_length_m"] == m.path_length_m
-            assert got["min_dist_people_m"] == m.min_dist_people_m
+            assert got["min_dist_true_people_m"] == m.min_dist_true_people_m
+            assert got["min_dist_tracked_people_m"] == m.min_dist_tracked_people_m
+            assert got["paused_s"] == m.paused_s
             assert got["step_ms_mean"] == m.step_ms_mean
     assert len(cells) >= 2 * 5
     assert "collision" in html and "reached_goal" in html

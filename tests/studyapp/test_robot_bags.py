@@ -133,7 +133,7 @@ def test_import_real_bag_gives_trajectory_and_metrics(admin_client: TestClient,
     m = admin_client.get(f"/api/runs/{run['id']}/metrics").json()
     assert m["path_length_m"] == pytest.approx(8.0)
     assert m["duration_s"] == pytest.approx(4.0)
-    assert m["min_dist_people_m"] is None
+    assert m["min_dist_true_people_m"] is None and m["min_dist_tracked_people_m"] is None
     # the same file again: refused, nothing added
     r = admin_client.post(f"/api/trials/{trial_id}/bag",
                           files={"upload": ("robot_bag.zip", bags.zip_folder(folder))})
@@ -182,9 +182,10 @@ def test_path_metrics_by_hand() -> None:
                            step_ms=np.array([1, 2, 3, 4, np.nan]))
     assert m["path_length_m"] == pytest.approx(4.0)
     assert m["duration_s"] == pytest.approx(4.5)
-    assert m["min_dist_people_m"] == pytest.approx(math.sqrt(0.5))
+    assert m["min_dist_tracked_people_m"] == pytest.approx(math.sqrt(0.5))
+    assert m["min_dist_true_people_m"] is None  # no ground truth given
     assert m["step_ms_mean"] == pytest.approx(2.5) and m["step_ms_max"] == 4
     empty = robot.path_metrics(t_s=np.array([0.0]), xy_m=xy[:1], people=[[]],
                                step_ms=np.array([np.nan]))
-    assert empty["path_length_m"] == 0 and empty["min_dist_people_m"] is None
+    assert empty["path_length_m"] == 0 and empty["min_dist_tracked_people_m"] is None
     assert empty["step_ms_mean"] is None

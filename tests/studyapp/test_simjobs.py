@@ -81,7 +81,7 @@ def expected_summary(out: Path) -> pd.DataFrame:
     bench = pd.read_parquet(out / BENCH_DIR / "trials.parquet")
     rows = []
     for part, df, scen, mind, dur, step, k in (
-            ("field simulation", field, "scenario", "min_dist_people_m", "duration_s",
+            ("field simulation", field, "scenario", "min_dist_true_people_m", "duration_s",
              "step_ms_mean", 1.0),
             ("benchmark", bench, "task", "min_ped_dist_all_m", "nav_time_s",
              "planner_time_mean_s", 1e3)):
