@@ -8,8 +8,9 @@ those of ``docs/robot-link.md`` ("Telemetry").
 
 from __future__ import annotations
 
+import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -18,7 +19,14 @@ from planners.agent.backends.base import People, RobotObservation
 from planners.agent.spool import TelemetrySpool
 from planners.types import Action, UnicycleAction
 
-__all__ = ["TelemetryRecorder", "downsample_scan", "make_sample", "polygons"]
+__all__ = ["SampleListener", "TelemetryRecorder", "downsample_scan", "make_sample", "polygons"]
+
+_log = logging.getLogger(__name__)
+
+SampleListener = Callable[[dict[str, Any]], None]
+"""Called on the control thread with each sample dict (not to be changed): it must return at
+once (hand the sample to a thread of its own, e.g. :class:`planners.agent.foxglove_live.
+FoxgloveLive`); what it raises is logged, never passed to the control loop."""
 
 EVENT_KINDS: tuple[str, ...] = (
     "start", "goal", "collision", "timeout", "stop", "estop", "link_lost", "resumed", "error",
@@ -99,15 +107,18 @@ class TelemetryRecorder:
     spool : where batches go.
     batch_steps : samples per batch.
     on_batch : called after each batch is spooled (wakes the sender).
+    listeners : each called with every sample (:data:`SampleListener`).
     """
 
     def __init__(self, run_id: str, url: str | None, spool: TelemetrySpool | None,
-                 batch_steps: int, on_batch: Callable[[], None] = lambda: None) -> None:
+                 batch_steps: int, on_batch: Callable[[], None] = lambda: None, *,
+                 listeners: Sequence[SampleListener] = ()) -> None:
         self.run_id = run_id
         self.url = url
         self.spool = spool
         self.batch_steps = max(1, int(batch_steps))
         self.on_batch = on_batch
+        self.listeners = tuple(listeners)
         self.seq = 0
         self.n_samples = 0
         self._samples: list[dict[str, Any]] = []
@@ -121,6 +132,11 @@ class TelemetryRecorder:
     def sample(self, sample: dict[str, Any]) -> None:
         self._samples.append(sample)
         self.n_samples += 1
+        for listener in self.listeners:
+            try:
+                listener(sample)
+            except Exception:  # a viewer's fault must not reach the control loop
+                _log.exception("sample listener %r failed at k=%s", listener, sample.get("k"))
         if len(self._samples) >= self.batch_steps:
             self.flush()
 
