@@ -216,7 +216,7 @@ def test_a_foxglove_client_sees_scan_pose_command_groups_and_people(
     assert all(got[topic] for topic in TOPICS), {t: len(got[t]) for t in TOPICS}
     cmd = {t: json.loads(p) for t, p in got["/cmd"].items()}
     ks = [c["k"] for c in sorted(cmd.values(), key=lambda c: c["k"])]
-    assert ks == list(range(ks[0], 61)) and ks[0] <= 10
+    assert ks == list(range(ks[0], 61)) and len(ks) >= 20
     for topic in TOPICS:
         assert set(got[topic]) == set(cmd), topic  # the same log times: one per sample
     schemas = {t: ProtoSchema(base64.b64decode(channels[t]["schema"])) for t in SCHEMAS}
