@@ -88,7 +88,10 @@ class RunCreated(BaseModel):
 
 
 class Heartbeat(BaseModel):
+    """``POST /heartbeat``: the app's clock (unused) and, optionally, the run it keeps alive."""
+
     t_s: float | None = None
+    run_id: str | None = Field(None, min_length=1, max_length=64)
 
 
 _bearer = HTTPBearer(auto_error=False)
@@ -211,19 +214,24 @@ def create_agent_app(settings: AgentSettings, backend_factory: BackendFactory) -
     def resume_run(run_id: str, agent: AgentDep) -> dict[str, Any]:
         return agent.resume(run_id)
 
+    # e-stop and heartbeat are plain functions (FastAPI runs them in its thread pool): they take
+    # the agent's lock, which the control loop holds while it commands the robot; waiting for
+    # it must not block the event loop.
     @app.post("/estop", dependencies=auth)
-    async def estop(agent: AgentDep) -> dict[str, Any]:
-        agent.estop()
+    def estop(agent: AgentDep) -> dict[str, Any]:
+        agent.estop()  # zero velocity before this answers
         return {"estop": True}
 
     @app.post("/estop/reset", dependencies=auth)
-    async def estop_reset(agent: AgentDep) -> dict[str, Any]:
+    def estop_reset(agent: AgentDep) -> dict[str, Any]:
         agent.estop_reset()
         return {"estop": False}
 
     @app.post("/heartbeat", dependencies=auth)
-    async def heartbeat(agent: AgentDep, body: Heartbeat | None = None) -> dict[str, Any]:
-        agent.heartbeat()
-        return {"ok": True}
+    def heartbeat(agent: AgentDep, body: Heartbeat | None = None) -> dict[str, Any]:
+        """``{"ok": true, "run": {"run_id", "known", "state"} | null}`` (``run`` when the body
+        names one: ``known`` false for a run this agent process never started, e.g. after a
+        restart)."""
+        return {"ok": True, "run": agent.heartbeat(body.run_id if body is not None else None)}
 
     return app

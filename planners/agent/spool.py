@@ -1,14 +1,21 @@
 """The telemetry spool (SQLite) and the sender that empties it into the study app.
 
-Every batch is written to the spool, one committed row, before anything is sent; the sender
-thread posts the spooled batches in order (lowest row first, i.e. a run's ``seq`` order) with
-the robot's bearer token and deletes them when acknowledged:
+Every batch is written to the spool, one committed row, before anything is sent. The spool is
+kept per run: the sender thread posts each run's batches in ``seq`` order, the runs side by side
+(one batch of each run that is due per pass), with the robot's bearer token, and deletes them
+when acknowledged:
 
 * 200 ``{"acked_seq": n}``: every batch of that run with ``seq <= n`` is deleted;
-* 409 ``{"expected_seq": e}``: the app holds ``0 .. e-1``; those are deleted and sending goes on
-  from ``e`` (the next row of that run in the spool);
-* a connection error, a time-out, any other answer: the batch stays, and the sender retries
-  after a back-off that doubles from 0.1 s up to ``retry_max_s``.
+* 404 (the app does not know the run: an orphan run, or another study's): the run is *parked*:
+  its batches stay in the spool, it is retried every ``park_retry_s`` (30 s) only, and it never
+  holds up the other runs; ``TelemetrySender.parked()`` (``/status`` ``telemetry_parked``)
+  lists the parked runs; a later 200 unparks it;
+* 409 ``{"expected_seq": e}``: the app is missing ``e .. first-1`` of that run and the spool no
+  longer has them (the sender always posts a run's lowest spooled ``seq``, so the app's
+  ``e`` is below it): acknowledged data was lost at the app. The batches stay, the run is
+  parked and ``last_error`` says so;
+* a connection error, a time-out, any other answer: the batch stays, and that run is retried
+  after a back-off that doubles from 0.1 s up to ``retry_max_s`` (other runs go on).
 
 The spool is a file (``--spool PATH``) in WAL mode with ``synchronous=FULL`` (a committed batch
 survives a power cut); a restarted agent's sender resends whatever the file still holds.
@@ -19,6 +26,7 @@ from __future__ import annotations
 import json
 import sqlite3
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -80,6 +88,14 @@ class TelemetrySpool:
             ).fetchone()
         return SpooledBatch(*row) if row else None
 
+    def heads(self) -> list[SpooledBatch]:
+        """The lowest-``seq`` spooled batch of every run, runs in the order they were spooled."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT id, run_id, seq, url, body FROM batch b WHERE seq = "
+                "(SELECT min(seq) FROM batch WHERE run_id = b.run_id) ORDER BY id").fetchall()
+        return [SpooledBatch(*r) for r in rows]
+
     def delete_through(self, run_id: str, seq: int) -> int:
         """Delete the batches of ``run_id`` with ``seq <= seq``; returns how many."""
         with self._lock:
@@ -113,27 +129,41 @@ class TelemetrySpool:
             self._db.close()
 
 
+@dataclass
+class _RunState:
+    """The sender's view of one run: when it may be tried next, its back-off, parked or not."""
+
+    due_s: float = 0.0
+    backoff_s: float = 0.1
+    parked: bool = False
+
+
 class TelemetrySender:
-    """A thread that posts the spool's batches in order (see the module docstring).
+    """A thread that posts the spool's batches, per run in ``seq`` order (see the module
+    docstring).
 
     Parameters
     ----------
     spool : where the batches wait.
     token : the robot's bearer token.
     timeout_s : HTTP timeout of one post.
-    retry_max_s : longest back-off between retries.
+    retry_max_s : longest back-off between retries of one run.
+    park_retry_s : how often a parked run (404, or a gap the spool cannot fill) is tried again.
     """
 
     def __init__(self, spool: TelemetrySpool, token: str, *, timeout_s: float = 5.0,
-                 retry_max_s: float = 5.0) -> None:
+                 retry_max_s: float = 5.0, park_retry_s: float = 30.0) -> None:
         self.spool = spool
         self.retry_max_s = retry_max_s
+        self.park_retry_s = park_retry_s
         self._client = httpx.Client(timeout=timeout_s,
                                     headers={"Authorization": f"Bearer {token}",
                                              "Content-Type": "application/json"})
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self._runs: dict[str, _RunState] = {}
         self.sent = 0
         self.last_error: str | None = None
 
@@ -156,43 +186,73 @@ class TelemetrySender:
             self._thread = None
         self._client.close()
 
-    def send_one(self, batch: SpooledBatch) -> bool:
-        """Post ``batch`` once; True when the app acknowledged it (or an earlier seq)."""
+    def parked(self) -> list[str]:
+        """The runs set aside (the app does not know them, or lost their data), sorted."""
+        with self._lock:
+            return sorted(r for r, st in self._runs.items() if st.parked)
+
+    def post(self, batch: SpooledBatch) -> str:
+        """Post ``batch`` once: ``"acked"`` (it, or a later seq, was acknowledged and deleted),
+        ``"park"`` (404, or a 409 gap the spool cannot fill) or ``"retry"``."""
         try:
             r = self._client.post(batch.url, content=batch.body)
         except httpx.HTTPError as exc:
             self.last_error = f"{batch.url}: {type(exc).__name__}: {exc}"
-            return False
+            return "retry"
         answer = _json_or_empty(r)
         if r.status_code == 200 and isinstance(answer.get("acked_seq"), int):
             self.spool.delete_through(batch.run_id, answer["acked_seq"])
             self.sent += 1
             self.last_error = None
-            return True
+            return "acked"
+        if r.status_code == 404:
+            self.last_error = (f"run {batch.run_id}: the app does not know it (HTTP 404); "
+                               f"parked, retried every {self.park_retry_s:g} s")
+            return "park"
         if r.status_code == 409 and isinstance(answer.get("expected_seq"), int):
-            removed = self.spool.delete_through(batch.run_id, answer["expected_seq"] - 1)
-            if removed:
-                self.last_error = None
-                return True
             self.last_error = (f"run {batch.run_id}: the app expects seq "
                                f"{answer['expected_seq']}, the spool starts at {batch.seq}")
-            return False
+            return "park"
         self.last_error = f"{batch.url}: HTTP {r.status_code}: {r.text[:200]}"
-        return False
+        return "retry"
+
+    def send_one(self, batch: SpooledBatch) -> bool:
+        """Post ``batch`` once; True when the app acknowledged it (or a later seq)."""
+        return self.post(batch) == "acked"
 
     def _run(self) -> None:
-        backoff = 0.1
         while not self._stop.is_set():
-            batch = self.spool.first()
-            if batch is None:
-                self._wake.wait(timeout=1.0)
+            heads = self.spool.heads()
+            now = time.monotonic()
+            with self._lock:  # forget runs whose batches are all gone
+                for run_id in set(self._runs) - {b.run_id for b in heads}:
+                    del self._runs[run_id]
+                states = {b.run_id: self._runs.setdefault(b.run_id, _RunState())
+                          for b in heads}
+            progressed = False
+            for batch in heads:
+                if self._stop.is_set():
+                    return
+                st = states[batch.run_id]
+                if st.due_s > now:
+                    continue
+                outcome = self.post(batch)
+                with self._lock:
+                    if outcome == "acked":
+                        st.parked, st.backoff_s, st.due_s = False, 0.1, 0.0
+                        progressed = True
+                    elif outcome == "park":
+                        st.parked, st.due_s = True, time.monotonic() + self.park_retry_s
+                    else:
+                        st.due_s = time.monotonic() + st.backoff_s
+                        st.backoff_s = min(st.backoff_s * 2.0, self.retry_max_s)
+            if progressed:
+                continue
+            with self._lock:
+                waits = [st.due_s - time.monotonic() for st in states.values()]
+            timeout = min([1.0, *waits]) if waits else 1.0
+            if self._wake.wait(timeout=max(timeout, 0.0)):
                 self._wake.clear()
-                continue
-            if self.send_one(batch):
-                backoff = 0.1
-                continue
-            self._stop.wait(backoff)
-            backoff = min(backoff * 2.0, self.retry_max_s)
 
 
 def _json_or_empty(r: httpx.Response) -> dict[str, Any]:

@@ -30,7 +30,7 @@ FoxgloveLive`); what it raises is logged, never passed to the control loop."""
 
 EVENT_KINDS: tuple[str, ...] = (
     "start", "goal", "collision", "timeout", "stop", "estop", "link_lost", "resumed", "error",
-    "interrupted",
+    "interrupted", "paused", "left_field", "stuck",
 )
 
 

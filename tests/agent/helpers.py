@@ -4,7 +4,8 @@
   an authenticated client.
 - :class:`Receiver`: a tiny study-app stand-in for telemetry (a FastAPI app): it stores each
   (run, seq) once, in order, acknowledges ``acked_seq`` as the app does, answers 409 with
-  ``expected_seq`` on a gap, and can be told to refuse (503) everything.
+  ``expected_seq`` on a gap, answers 404 for the runs in ``unknown`` (runs the app does not
+  know: an orphan run), and can be told to refuse (503) everything.
 """
 
 from __future__ import annotations
@@ -46,6 +47,7 @@ class Receiver:
 
     token: str = TOKEN
     refuse: bool = False
+    unknown: set[str] = field(default_factory=set)
     batches: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     posts: list[tuple[str, int, int]] = field(default_factory=list)  # (run, seq, status)
 
@@ -72,6 +74,8 @@ class Receiver:
                 return answer(401, {"detail": "token"})
             if self.refuse:
                 return answer(503, {"detail": "refusing"})
+            if run in self.unknown:
+                return answer(404, {"detail": f"no run {run}"})
             stored = self.batches.setdefault(run, [])
             acked = len(stored) - 1
             if seq > acked + 1:

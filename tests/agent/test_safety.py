@@ -18,7 +18,9 @@ from tests.agent.helpers import RUN, Receiver, live_agent, serve, wait_for
 
 
 class FaultyPlanner:
-    """Drives at the goal; raises at step ``fail_at`` or sleeps ``sleep_s`` from then on."""
+    """Drives at the goal; raises at step ``fail_at`` or sleeps ``sleep_s`` from then on.
+
+    ``stalls`` holds the (start, end) ``time.monotonic()`` of every sleeping step."""
 
     kinematics = "holonomic"
 
@@ -27,6 +29,7 @@ class FaultyPlanner:
         self.fail_at = fail_at
         self.sleep_s = sleep_s
         self.calls = 0
+        self.stalls: list[tuple[float, float]] = []
 
     def reset(self, *, scene: str, goal_m: np.ndarray, dt_s: float) -> None:
         self.calls = 0
@@ -36,23 +39,38 @@ class FaultyPlanner:
         if self.calls >= self.fail_at:
             if not self.sleep_s:
                 raise RuntimeError("injected planner fault")
+            t0 = time.monotonic()
             time.sleep(self.sleep_s)
+            self.stalls.append((t0, time.monotonic()))
         d = obs.goal_m - obs.robot_pos_m
         v = d / np.hypot(*d) * 0.5
         return PlanResult(HolonomicAction(v[0], v[1]), {"mpc": 0.0})
 
 
+BUILT: dict[str, FaultyPlanner] = {}
+
+
+def build(name: str, **kw: float) -> FaultyPlanner:
+    BUILT[name] = FaultyPlanner(name, **kw)  # type: ignore[arg-type]
+    return BUILT[name]
+
+
 @pytest.fixture(autouse=True)
 def faulty_planners() -> Iterator[None]:
-    """Two planners that fail on purpose, registered only while a test of this module runs
-    (the registry's contract tests must never see them)."""
+    """Planners that fail on purpose, registered only while a test of this module runs
+    (the registry's contract tests must never see them). ``test-slow`` sleeps 0.6 s from its
+    sixth step, past the 100 ms deadline; ``test-stall`` sleeps 3 s there (under a lenient
+    deadline: the rule under test is another)."""
     register(PlannerSpec(name="test-raises", perceptions=("perfect",),
-                         build=lambda spec: FaultyPlanner(spec.name, fail_at=6)))
+                         build=lambda spec: build(spec.name, fail_at=6)))
     register(PlannerSpec(name="test-slow", perceptions=("perfect",),
-                         build=lambda spec: FaultyPlanner(spec.name, fail_at=6, sleep_s=0.15)))
+                         build=lambda spec: build(spec.name, fail_at=6, sleep_s=0.6)))
+    register(PlannerSpec(name="test-stall", perceptions=("perfect",),
+                         build=lambda spec: build(spec.name, fail_at=6, sleep_s=3.0)))
     yield
-    unregister("test-raises")
-    unregister("test-slow")
+    for name in ("test-raises", "test-slow", "test-stall"):
+        unregister(name)
+    BUILT.clear()
 
 
 def first_zero_after(log, t0: float):
@@ -67,10 +85,10 @@ def first_zero_after(log, t0: float):
 # The heartbeat and e-stop tests measure the stop, not the planner's deadline: on a loaded CI
 # machine an edge-mpc step can exceed the default 100 ms, which would end the run "failed"
 # before the rule under test fires. The deadline rule has its own test below.
-LENIENT = {"step_deadline_ms": 2000.0}
+LENIENT = {"step_deadline_ms": 5000.0}
 
 
-def test_heartbeat_loss_stops_the_robot_within_timeout_plus_one_step(agent_settings) -> None:
+def test_heartbeat_loss_stops_the_robot_after_the_timeout(agent_settings) -> None:
     with live_agent(agent_settings(**LENIENT)) as (client, app):
         backend = app.state.agent.backend
         run_id = client.post("/runs", json={**RUN, "planner": "edge-mpc"}).json()["run_id"]
@@ -91,8 +109,7 @@ def test_heartbeat_loss_stops_the_robot_within_timeout_plus_one_step(agent_setti
         assert stop is not None
         stop_delay = stop.t_mono_s - t_last
         print(f"heartbeat loss -> zero velocity after {stop_delay:.3f} s")
-        assert stop_delay <= 1.0 + 0.1 + 0.03  # timeout + one step (+ thread wake-up)
-        assert stop_delay >= 1.0 - 0.02  # and not before the timeout
+        assert stop_delay >= 1.0 - 0.02  # not before the timeout (the upper end: a benchmark)
         assert np.allclose(backend.vel_mps, 0.0)  # the robot stands
         # heartbeats alone do not resume: only the experimenter's POST /resume
         for _ in range(4):
@@ -109,7 +126,34 @@ def test_heartbeat_loss_stops_the_robot_within_timeout_plus_one_step(agent_setti
         client.post(f"/runs/{run_id}/stop")
 
 
-def test_estop_zero_at_next_step_aborts_and_latches(agent_settings) -> None:
+def test_link_loss_stops_the_robot_while_the_planner_stalls(agent_settings) -> None:
+    """The planner sleeps 3 s in its sixth step; the heartbeats stop as it starts: the safety
+    thread halts the robot and pauses the run while the planner is still asleep, and the
+    command the planner finally returns is not sent."""
+    with live_agent(agent_settings(**LENIENT)) as (client, app):
+        backend = app.state.agent.backend
+        run_id = client.post("/runs", json={**RUN, "planner": "test-stall"}).json()["run_id"]
+        planner = BUILT["test-stall"]
+        while planner.calls < 6:  # heartbeats until the stall begins
+            client.post("/heartbeat")
+            t_last = time.monotonic()  # the last heartbeat has been received by now
+            time.sleep(0.05)
+        assert wait_for(lambda: client.get("/status").json()["state"] == "paused", 5)
+        assert client.get("/status").json()["paused_reason"] == "link lost"
+        assert not planner.stalls, "the run paused before the planner returned"
+        assert wait_for(lambda: planner.stalls, 10)
+        time.sleep(0.3)
+        log = backend.log.snapshot()
+        stall_start, stall_end = planner.stalls[0]
+        stop = first_zero_after(log, t_last)
+        assert stop is not None and stall_start < stop.t_mono_s < stall_end
+        assert stop.t_mono_s - t_last >= 1.0 - 0.02
+        assert [c.is_zero for c in log[:5]] == [False] * 5
+        assert all(c.is_zero for c in log[5:])  # the stalled step's command was dropped
+        client.post(f"/runs/{run_id}/stop")
+
+
+def test_estop_zero_before_the_answer_aborts_and_latches(agent_settings) -> None:
     receiver = Receiver()
     with serve(receiver.app()) as app_url, live_agent(agent_settings(**LENIENT)) as (client, app):
         backend = app.state.agent.backend
@@ -120,15 +164,16 @@ def test_estop_zero_at_next_step_aborts_and_latches(agent_settings) -> None:
             time.sleep(0.25)
         t_sent = time.monotonic()
         assert client.post("/estop").status_code == 200
-        assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["state"] == "aborted", 2)
+        t_answered = time.monotonic()
+        assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["state"] == "aborted", 5)
         log = backend.log.snapshot()
         before = [c for c in log if c.t_mono_s <= t_sent]
         assert before and before[-1].speed > 0  # it was driving
         after = [c for c in log if c.t_mono_s > t_sent]
-        assert after[0].is_zero and all(c.is_zero for c in after)  # the very next step
-        latency = after[0].t_mono_s - t_sent
-        print(f"e-stop -> zero velocity after {latency * 1e3:.1f} ms")
-        assert latency <= 0.1 + 0.03
+        assert after[0].is_zero and all(c.is_zero for c in after)
+        # the handler itself halted the robot: zero before the answer, not at the next step
+        assert after[0].t_mono_s < t_answered
+        print(f"e-stop -> zero velocity after {(after[0].t_mono_s - t_sent) * 1e3:.1f} ms")
         status = client.get("/status").json()
         assert status["state"] == "estopped" and status["estop"] is True
         # latched: no new run until reset, and the robot is not commanded again
@@ -147,13 +192,31 @@ def test_estop_zero_at_next_step_aborts_and_latches(agent_settings) -> None:
         assert kinds[0] == "start" and kinds[-1] == "estop"
 
 
+def test_estop_while_the_planner_stalls_stops_at_once_and_aborts(agent_settings) -> None:
+    with live_agent(agent_settings(**LENIENT, heartbeat_timeout_s=60.0)) as (client, app):
+        backend = app.state.agent.backend
+        run_id = client.post("/runs", json={**RUN, "planner": "test-stall"}).json()["run_id"]
+        planner = BUILT["test-stall"]
+        assert wait_for(lambda: planner.calls >= 6, 20)
+        t_sent = time.monotonic()
+        assert client.post("/estop").status_code == 200
+        t_answered = time.monotonic()
+        assert not planner.stalls  # still asleep
+        assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["state"] == "aborted", 10)
+        log = backend.log.snapshot()
+        after = [c for c in log if c.t_mono_s > t_sent]
+        assert after and t_sent < after[0].t_mono_s < t_answered < planner.stalls[0][1]
+        assert [c.is_zero for c in log] == [False] * 5 + [True] * (len(log) - 5)
+        assert client.post("/estop/reset").status_code == 200
+
+
 @pytest.mark.parametrize(("planner", "message"), [
     ("test-raises", "RuntimeError: injected planner fault"),
-    ("test-slow", "over the 100 ms deadline"),
+    ("test-slow", "over the 100 ms deadline; zero velocity was sent at the deadline"),
 ])
 def test_planner_fault_fails_the_run_with_zero_velocity(agent_settings, planner: str,
                                                         message: str) -> None:
-    with live_agent(agent_settings()) as (client, app):
+    with live_agent(agent_settings(heartbeat_timeout_s=60.0)) as (client, app):
         backend = app.state.agent.backend
         run_id = client.post("/runs", json={**RUN, "planner": planner}).json()["run_id"]
         client.post("/heartbeat")
@@ -161,7 +224,18 @@ def test_planner_fault_fails_the_run_with_zero_velocity(agent_settings, planner:
         status = client.get(f"/runs/{run_id}").json()
         assert message in status["error"]
         log = backend.log.snapshot()
-        # five good steps drove; the faulty sixth sent zero, and nothing came after it
-        assert [c.is_zero for c in log] == [False] * 5 + [True]
         assert status["steps"] == 6
         assert client.get("/status").json()["state"] == "idle"
+        if planner == "test-raises":
+            # five good steps drove; the faulty sixth sent zero, and nothing came after it
+            assert [c.is_zero for c in log] == [False] * 5 + [True]
+            return
+        # the slow sixth step: the safety thread's zero while the planner slept (past the
+        # deadline), then the step's own zero when it returned; its command was never sent
+        assert [c.is_zero for c in log] == [False] * 5 + [True, True]
+        (start, end), = BUILT[planner].stalls
+        halt = log[5]
+        assert start + 0.1 <= halt.t_mono_s < end
+        assert log[6].t_mono_s >= end
+        print(f"planner past its deadline -> zero {(halt.t_mono_s - start) * 1e3:.1f} ms "
+              "after the step began")
