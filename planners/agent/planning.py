@@ -2,10 +2,15 @@
 
 * ``crowdattn-rl`` is used by name once it is in the registry; until then the registry's
   ``ped-linear`` stands in (``OnboardPlanner.stand_in``), and the run's status says so.
-* Robot limits: a planner named in ``settings.unicycle_planners`` (edge-mpc) plans with the
-  unicycle rollouts at ``v_max_mps`` / ``omega_max_radps``; every other planner keeps its
-  registered kinematics with ``v_max_mps`` (when its config has one), and a holonomic output is
-  turned into ``(v, omega)`` by :func:`planners.agent.drive.holonomic_to_unicycle`.
+* Robot limits: a planner named in ``settings.unicycle_planners`` (edge-mpc and crowdattn-rl)
+  is told the robot is a differential drive: it is built with ``kinematics="unicycle"`` at
+  ``v_max_mps`` / ``omega_max_radps`` (edge-mpc's unicycle rollouts; crowdattn-rl's policy,
+  trained over both drives and 0.8-1.75 m/s with the drive and limits in its state, turns its
+  velocity into ``(v, omega)`` within those limits itself). Every other planner keeps its
+  registered kinematics with ``v_max_mps`` (when its config has one), and a holonomic output
+  is turned into ``(v, omega)`` by :func:`planners.agent.drive.holonomic_to_unicycle`.
+  :attr:`OnboardPlanner.drive` says which drive model the planner was told; the run's status
+  carries it as ``planner_drive`` (:meth:`OnboardPlanner.status_fields`).
 * Perception: ``lidar`` gives the planner the scan points the tracker kept, with their cluster
   velocities (``Observation.scan_m`` / ``scan_vel_mps``); ``tracked`` gives it the tracked
   people (``Observation.ped_*``): cluster centroids, or the simulator's people with
@@ -53,6 +58,9 @@ class OnboardPlanner:
     perception : ``lidar`` or ``tracked``.
     ground_truth_people, record_scan : the agent options from ``params``.
     overrides : config overrides the planner was built with.
+    drive : the drive model the planner was told: ``unicycle`` (it plans with the robot's
+        differential-drive limits) or ``holonomic`` (it plans as if holonomic; the agent
+        converts its output for a differential robot).
     """
 
     requested: str
@@ -62,6 +70,15 @@ class OnboardPlanner:
     ground_truth_people: bool
     record_scan: bool
     overrides: Mapping[str, Any]
+    drive: Literal["unicycle", "holonomic"] = "holonomic"
+
+    def status_fields(self) -> dict[str, Any]:
+        """What the run's status says about its planner: ``planner_drive`` always,
+        ``planner_stand_in`` when another planner stands in."""
+        out: dict[str, Any] = {"planner_drive": self.drive}
+        if self.stand_in is not None:
+            out["planner_stand_in"] = self.stand_in
+        return out
 
     def build(self) -> Planner:
         return make_planner(self.name, **dict(self.overrides))
@@ -110,10 +127,11 @@ def resolve_planner(
     if name in settings.unicycle_planners:
         overrides.update(kinematics="unicycle", omega_max_radps=settings.omega_max_radps)
     overrides.update({k: v for k, v in params.items() if k not in AGENT_PARAMS})
+    told = overrides.get("kinematics", spec.config.get("kinematics", "holonomic"))
     onboard = OnboardPlanner(
         requested=requested, name=name, stand_in=stand_in, perception=perception,
         ground_truth_people=ground_truth, record_scan=bool(params.get("record_scan", False)),
-        overrides=overrides,
+        overrides=overrides, drive="unicycle" if told == "unicycle" else "holonomic",
     )
     try:
         planner = onboard.build()

@@ -144,8 +144,7 @@ class Run:
             "state": self.state.value, "error": self.error, "steps": self.steps,
             "t_s": round(self.t_s, 4), "pose": self.pose,
         }
-        if self.onboard.stand_in is not None:
-            out["planner_stand_in"] = self.onboard.stand_in
+        out.update(self.onboard.status_fields())  # planner_drive, planner_stand_in
         return out
 
 

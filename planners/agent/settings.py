@@ -39,9 +39,11 @@ class AgentSettings(BaseSettings):
         (0.5 m: the field robot stops at its goal, not 1 m before it as in the benchmark).
     collision_dist_m : a robot-person centre distance below this is a collision (sim only).
     v_max_mps, omega_max_radps : the robot's limits (0.8 m/s, 45 deg/s).
-    unicycle_planners : planners that plan with the unicycle rollouts (edge-mpc, as in the
-        paper); the others keep their registered kinematics and a holonomic output is turned
-        into (v, omega) (:mod:`planners.agent.drive`).
+    unicycle_planners : planners told the robot is a differential drive, built with
+        ``kinematics="unicycle"`` at ``v_max_mps`` / ``omega_max_radps`` (edge-mpc's unicycle
+        rollouts, as in the paper; crowdattn-rl's policy, trained on both drives); the others
+        keep their registered kinematics and a holonomic output is turned into (v, omega)
+        (:mod:`planners.agent.drive`).
     spool_path : the SQLite telemetry spool.
     telemetry_batch_s : samples are sent in batches of this many seconds (0.2 s: the console's
         live view moves at >= 5 Hz).
@@ -80,7 +82,7 @@ class AgentSettings(BaseSettings):
     collision_dist_m: float = Field(0.5, gt=0)
     v_max_mps: float = Field(0.8, gt=0)
     omega_max_radps: float = Field(math.radians(45.0), gt=0)
-    unicycle_planners: tuple[str, ...] = ("edge-mpc",)
+    unicycle_planners: tuple[str, ...] = ("edge-mpc", "crowdattn-rl")
     spool_path: Path = Path("out/agent/spool.sqlite")
     telemetry_batch_s: float = Field(0.2, gt=0)
     telemetry_timeout_s: float = Field(5.0, gt=0)
