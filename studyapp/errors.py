@@ -35,6 +35,12 @@ class Conflict(StudyAppError):  # noqa: N818
     status_code = 409
 
 
+class TooLarge(StudyAppError):  # noqa: N818
+    """An upload that unpacks past a limit (members, bytes): HTTP 413."""
+
+    status_code = 413
+
+
 class AlreadyRegistered(Conflict):
     """A registration resent with a ``registration_key`` already used: HTTP 409 (no new
     participant); ``participant_id`` is the one registered the first time."""

@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "agent": "the onboard planner agent (crowdnav agent --robot sim --port 8100)",
     "report": "HTML reports: report bench DIR, report study|power|prereg --db URL --study ID",
     "simjob": "the study app's matching-simulation worker (simjob run JOB_ID)",
+    "bag": "ROS 2 bags of robot runs (bag export --run PK --distro humble|jazzy)",
 }
 
 

@@ -72,6 +72,11 @@ class Settings(BaseSettings):
         default=64 * 1024, ge=1024, description="largest request body accepted (413 above); "
         "robot telemetry has its own limit, robot_max_body_bytes")
     robot_max_body_bytes: int = Field(default=8 * 1024 * 1024, ge=1024)
+    bag_max_unpacked_bytes: int = Field(
+        default=512 * 1024 * 1024, ge=1024, description="a zipped bag upload may unpack to at "
+        "most this many bytes in all (413 above: a zip bomb)")
+    bag_max_members: int = Field(default=64, ge=1, description="a zipped bag upload may hold "
+                                 "at most this many members (413 above)")
     audit_key: SecretStr | None = Field(
         default=None, description="HMAC key of the audit chain; when unset, read from (or "
         "generated into) audit.key in the data folder (see :func:`studyapp.services.audit"

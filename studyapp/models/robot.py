@@ -118,8 +118,8 @@ class RobotSample(SQLModel, table=True):
     heading_rad: float
     vx_mps: float
     vy_mps: float
-    cmd_a: float
-    cmd_b: float
+    cmd_a: float | None = None  # None: no command recorded (a bag without /cmd_vel)
+    cmd_b: float | None = None
     cmd_kind: str = Field(max_length=16)
     step_ms: float | None = None
     extra: bytes = Field(default=b"", sa_column=Column(LargeBinary, nullable=False))
@@ -179,6 +179,12 @@ class RunPublic(SQLModel):
     n_samples: int
     started_at: dt.datetime
     ended_at: dt.datetime | None
+
+
+class BagImportPublic(RunPublic):
+    """The run made from an attached bag and what the import warns about (e.g. no /scan)."""
+
+    warnings: list[str]
 
 
 class TrialMetrics(SQLModel):
@@ -252,7 +258,7 @@ class SampleIn(BaseModel):
     t_s: float
     pose: tuple[float, float, float]
     vel: tuple[float, float]
-    cmd: tuple[float, float]
+    cmd: tuple[float, float] | None  # None: not recorded (an imported bag without /cmd_vel)
     cmd_kind: CmdKind
     step_ms: float | None = None
     groups: list[list[Point]] = []

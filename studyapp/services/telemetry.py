@@ -214,7 +214,8 @@ def sample_row(run_pk: int, s: SampleIn) -> dict[str, object]:
     """The ``robot_sample`` row of one validated sample (:data:`_SQL_SAMPLE` parameters)."""
     return {"run_pk": run_pk, "k": s.k, "t_s": s.t_s, "x_m": s.pose[0], "y_m": s.pose[1],
             "heading_rad": s.pose[2], "vx_mps": s.vel[0], "vy_mps": s.vel[1],
-            "cmd_a": s.cmd[0], "cmd_b": s.cmd[1], "cmd_kind": s.cmd_kind, "step_ms": s.step_ms,
+            "cmd_a": s.cmd[0] if s.cmd else None, "cmd_b": s.cmd[1] if s.cmd else None,
+            "cmd_kind": s.cmd_kind, "step_ms": s.step_ms,
             "extra": pack_extra(s.groups, s.people, s.scan, s.people_truth)}
 
 
@@ -345,8 +346,10 @@ LOG_CODEBOOK: dict[str, tuple[Column, ...]] = {
         Column("heading_rad", "float", "robot heading, counter-clockwise from +x", unit="rad"),
         Column("vx_mps", "float", "robot velocity x", unit="m/s"),
         Column("vy_mps", "float", "robot velocity y", unit="m/s"),
-        Column("cmd_a", "float", "command: v (unicycle) or vx (holonomic)", unit="m/s"),
-        Column("cmd_b", "float", "command: omega (unicycle, rad/s) or vy (holonomic, m/s)"),
+        Column("cmd_a", "float", "command: v (unicycle) or vx (holonomic); empty when none "
+               "was recorded (an imported bag without /cmd_vel)", unit="m/s", nullable=True),
+        Column("cmd_b", "float", "command: omega (unicycle, rad/s) or vy (holonomic, m/s); "
+               "empty as cmd_a", nullable=True),
         Column("cmd_kind", "str", "command type", allowed="unicycle, holonomic"),
         Column("step_ms", "float", "planner step time", unit="ms", nullable=True),
         Column("groups", "str", "group spaces: JSON [[[x, y], ...], ...] polygons", unit="m"),

@@ -17,6 +17,7 @@ from __future__ import annotations
 from fastapi import APIRouter, FastAPI
 from fastapi.staticfiles import StaticFiles
 
+from studyapp.web.bags import router as bags_router
 from studyapp.web.console import router as console_router
 from studyapp.web.planning import router as planning_router
 from studyapp.web.rate import router as rate_router
@@ -32,6 +33,7 @@ router.include_router(rate_router)
 router.include_router(robot_router)
 router.include_router(planning_router)
 router.include_router(simjobs_router)
+router.include_router(bags_router)
 
 
 def mount_static(app: FastAPI) -> None:

@@ -64,7 +64,7 @@ def test_export_reads_back_same_samples(client: TestClient, database: Database,
         assert msg.pose.pose.position.y == pytest.approx(row.y_m)
     assert '"goal"' in ev[0]
     # the round trip: the exported bag imported again gives the same trajectory
-    back = bags.read_bag(folder, name="bag")
+    back = bags.read_bag(folder, name="bag").samples
     assert [s.pose[0] for s in back] == pytest.approx(list(stored["x_m"]))
     assert back[5].scan is not None and len(back[5].scan) == 2
 
@@ -94,7 +94,7 @@ def _square_bag(path: Path, storage: str = "mcap", with_odom: bool = True) -> Pa
     """A bag as a robot would record it: /odom around a 2 m square at 10 Hz, /cmd_vel."""
     from rosbags.rosbag2 import StoragePlugin, Writer
 
-    msgs = bags._Msgs()
+    msgs = bags.Msgs()
     plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
     corners = [(0, 0), (2, 0), (2, 2), (0, 2), (0, 0)]
     pts = []
@@ -165,7 +165,8 @@ def test_bag_without_odom_names_file_and_topic(database: Database, seeded: Seede
     with database.write() as s:
         trial_id = robot.next_trial(session=s, session_id=seeded.session.id or 0).id  # type: ignore[union-attr]
         with pytest.raises(bags.BagError, match=r"noodom: no /odom topic"):
-            bags.import_bag(session=s, trial_id=trial_id or 0, folder=folder, name="noodom",
+            bags.import_bag(session=s, trial_id=trial_id or 0,
+                            bag=bags.read_bag(folder, name="noodom"), name="noodom",
                             digest="0" * 64, actor=ACTOR)
     with database.read() as s:
         assert s.exec(select(RobotRun)).first() is None

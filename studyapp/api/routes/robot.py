@@ -12,11 +12,20 @@ from fastapi.responses import JSONResponse
 from pydantic import ValidationError
 
 from studyapp import bags
-from studyapp.api.deps import DatabaseDep, Reader, SessionDep, Writer, actor_of, public_url
+from studyapp.api.deps import (
+    DatabaseDep,
+    Reader,
+    SessionDep,
+    SettingsDep,
+    Writer,
+    actor_of,
+    public_url,
+)
 from studyapp.api.openapi import file_responses
 from studyapp.exports import csv_text
 from studyapp.models.robot import (
     Ack,
+    BagImportPublic,
     ConnectionCheck,
     OutcomeCorrection,
     RobotSettingsPublic,
@@ -166,24 +175,30 @@ def trial_log_csv(trial_id: int, session: SessionDep, _user: Reader) -> Response
 
 @router.get("/runs/{run_pk}/bag")
 def run_bag(run_pk: int, session: SessionDep, _user: Reader,
-            storage: Annotated[bags.Storage, Query()] = "mcap") -> Response:
-    """The run as a zipped ROS 2 bag folder (``metadata.yaml`` + the storage file)."""
-    data = bags.export_run_zip(session=session, run_pk=run_pk, storage=storage)
+            storage: Annotated[bags.Storage, Query()] = "mcap",
+            distro: Annotated[bags.Distro, Query()] = bags.DEFAULT_DISTRO) -> Response:
+    """The run as a zipped ROS 2 bag folder (``metadata.yaml`` + the storage file), message
+    definitions of ROS 2 ``distro``."""
+    data = bags.export_run_zip(session=session, run_pk=run_pk, storage=storage, distro=distro)
     return Response(data, media_type="application/zip", headers={
         "Content-Disposition": f'attachment; filename="run{run_pk}-{storage}.zip"'})
 
 
 @router.post("/trials/{trial_id}/bag", status_code=201)
 async def import_bag(trial_id: int, upload: UploadFile, database: DatabaseDep,
-                     user: Writer) -> RunPublic:
-    """Attach a ROS 2 bag recorded on a robot (a zip of the bag folder, an ``.mcap`` or a
-    ``.db3``): its trajectory is stored as a run of the trial."""
+                     settings: SettingsDep, user: Writer) -> BagImportPublic:
+    """Attach a ROS 2 bag recorded on a robot (a zip of the bag folder, a bare ``.mcap`` or
+    ``.db3``): its trajectory is stored as a run of the trial; ``warnings`` says what it
+    lacks (e.g. no ``/scan``). 422 naming the topic for a bad bag, 413 for a zip that
+    unpacks past the limits; nothing stored on either."""
     data = await upload.read()
     name = upload.filename or "upload"
+    limits = bags.UnpackLimits(max_unpacked_bytes=settings.bag_max_unpacked_bytes,
+                               max_members=settings.bag_max_members)
 
-    def work() -> RunPublic:
-        with database.write() as s:
-            return svc.run_public(bags.import_upload(session=s, trial_id=trial_id, filename=name,
-                                                     data=data, actor=actor_of(user)))
+    def work() -> BagImportPublic:
+        done = bags.import_upload(database=database, trial_id=trial_id, filename=name,
+                                  data=data, actor=actor_of(user), limits=limits)
+        return BagImportPublic(**svc.run_public(done.run).model_dump(), warnings=done.warnings)
 
     return await anyio.to_thread.run_sync(work)
