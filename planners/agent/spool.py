@@ -164,8 +164,21 @@ class TelemetrySender:
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
         self._runs: dict[str, _RunState] = {}
+        self._errors: dict[str, str] = {}  # run -> its latest error, latest last
         self.sent = 0
-        self.last_error: str | None = None
+
+    @property
+    def last_error(self) -> str | None:
+        """The latest error of a run whose batches are still waiting (None when every run's
+        last post went through): a parked orphan stays reported while other runs flow."""
+        with self._lock:
+            return next(reversed(self._errors.values()), None)
+
+    def _error(self, run_id: str, message: str | None) -> None:
+        with self._lock:
+            self._errors.pop(run_id, None)
+            if message is not None:
+                self._errors[run_id] = message
 
     def start(self) -> None:
         if self._thread is None:
@@ -197,23 +210,23 @@ class TelemetrySender:
         try:
             r = self._client.post(batch.url, content=batch.body)
         except httpx.HTTPError as exc:
-            self.last_error = f"{batch.url}: {type(exc).__name__}: {exc}"
+            self._error(batch.run_id, f"{batch.url}: {type(exc).__name__}: {exc}")
             return "retry"
         answer = _json_or_empty(r)
         if r.status_code == 200 and isinstance(answer.get("acked_seq"), int):
             self.spool.delete_through(batch.run_id, answer["acked_seq"])
             self.sent += 1
-            self.last_error = None
+            self._error(batch.run_id, None)
             return "acked"
         if r.status_code == 404:
-            self.last_error = (f"run {batch.run_id}: the app does not know it (HTTP 404); "
-                               f"parked, retried every {self.park_retry_s:g} s")
+            self._error(batch.run_id, f"run {batch.run_id}: the app does not know it (HTTP "
+                        f"404); parked, retried every {self.park_retry_s:g} s")
             return "park"
         if r.status_code == 409 and isinstance(answer.get("expected_seq"), int):
-            self.last_error = (f"run {batch.run_id}: the app expects seq "
-                               f"{answer['expected_seq']}, the spool starts at {batch.seq}")
+            self._error(batch.run_id, f"run {batch.run_id}: the app expects seq "
+                        f"{answer['expected_seq']}, the spool starts at {batch.seq}; parked")
             return "park"
-        self.last_error = f"{batch.url}: HTTP {r.status_code}: {r.text[:200]}"
+        self._error(batch.run_id, f"{batch.url}: HTTP {r.status_code}: {r.text[:200]}")
         return "retry"
 
     def send_one(self, batch: SpooledBatch) -> bool:
@@ -227,6 +240,7 @@ class TelemetrySender:
             with self._lock:  # forget runs whose batches are all gone
                 for run_id in set(self._runs) - {b.run_id for b in heads}:
                     del self._runs[run_id]
+                    self._errors.pop(run_id, None)
                 states = {b.run_id: self._runs.setdefault(b.run_id, _RunState())
                           for b in heads}
             progressed = False

@@ -139,3 +139,29 @@ def test_the_agent_command_serves_the_api_as_a_process(tmp_path) -> None:
     assert proc.returncode == 0
     assert f"robot sim on http://127.0.0.1:{port}" in out
     assert (tmp_path / "spool.sqlite").exists()
+
+
+def test_heartbeat_answers_whether_the_agent_knows_the_run(agent_settings) -> None:
+    """The app names its live run in each heartbeat; the agent says whether it has it (live or
+    ended) and its state. After an agent restart (a new agent process on the same spool) the
+    run is unknown: the app marks it interrupted (issue 19 §3, "agent restart")."""
+    settings = agent_settings(heartbeat_timeout_s=60.0, step_deadline_ms=5000.0)
+    with live_agent(settings) as (client, _):
+        # the body of older apps (t_s only), or none at all: no run in the answer
+        assert client.post("/heartbeat", json={"t_s": 1.5}).json() == {"ok": True, "run": None}
+        assert client.post("/heartbeat").json() == {"ok": True, "run": None}
+        run_id = client.post("/runs", json=RUN).json()["run_id"]
+        r = client.post("/heartbeat", json={"t_s": 0.25, "run_id": run_id})
+        assert r.status_code == 200
+        assert r.json() == {"ok": True,
+                            "run": {"run_id": run_id, "known": True, "state": "running"}}
+        assert client.post(f"/runs/{run_id}/stop").json()["state"] == "stopped"
+        assert client.post("/heartbeat", json={"t_s": None, "run_id": run_id}).json()["run"] == {
+            "run_id": run_id, "known": True, "state": "stopped"}
+        assert client.post("/heartbeat", json={"run_id": "feedfacefeedface"}).json()["run"] == {
+            "run_id": "feedfacefeedface", "known": False, "state": None}
+        for bad in ("", "x" * 65, 7):
+            assert ["body", "run_id"] in _loc(client.post("/heartbeat", json={"run_id": bad}))
+    with live_agent(settings) as (client, _):  # the agent restarted
+        assert client.post("/heartbeat", json={"t_s": 3.0, "run_id": run_id}).json() == {
+            "ok": True, "run": {"run_id": run_id, "known": False, "state": None}}

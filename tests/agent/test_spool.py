@@ -115,7 +115,7 @@ def test_a_lost_ack_is_a_repeat_and_stored_once(tmp_path) -> None:
     assert [b["seq"] for b in receiver.batches["r5"]] == [0, 1, 2, 3, 4]
 
 
-def test_a_gap_at_the_app_keeps_the_batches_and_says_so(tmp_path) -> None:
+def test_a_gap_at_the_app_keeps_the_batches_parks_the_run_and_says_so(tmp_path) -> None:
     receiver = Receiver()  # the app lost everything; the agent holds 3 and 4 only
     with serve(receiver.app()) as base:
         spool = TelemetrySpool(tmp_path / "g.sqlite")
@@ -124,10 +124,68 @@ def test_a_gap_at_the_app_keeps_the_batches_and_says_so(tmp_path) -> None:
                       batch={"run_id": "r7", "seq": seq, "samples": [], "events": []})
         sender = TelemetrySender(spool, TOKEN, retry_max_s=0.2)
         sender.start()
-        assert wait_for(lambda: sender.last_error is not None, 10)
+        assert wait_for(lambda: sender.parked() == ["r7"], 10)
+        time.sleep(0.5)  # parked: not retried within park_retry_s (30 s)
         sender.stop()
-    assert receiver.posts[0] == ("r7", 3, 409)
+    assert receiver.posts == [("r7", 3, 409)]
     assert "expects seq 0" in sender.last_error and spool.pending() == [("r7", 3), ("r7", 4)]
+
+
+def put_run(spool: TelemetrySpool, run_id: str, n: int, url: str) -> None:
+    for seq in range(n):
+        spool.put(run_id=run_id, seq=seq, url=url,
+                  batch={"run_id": run_id, "seq": seq, "samples": [{"k": seq}], "events": []})
+
+
+def test_an_orphan_run_is_parked_and_never_blocks_the_next_run(agent_settings, tmp_path) -> None:
+    """Issue 19 §3 "spool head-of-line": the app answers 404 for a run it does not know (the
+    orphan, spooled first); the next run's batches are all delivered all the same, the
+    orphan's stay in the spool, parked (``/status`` ``telemetry_parked``), retried rarely, and
+    go out once the app knows the run."""
+    receiver = Receiver(unknown={"orphan"})
+    with serve(receiver.app()) as base:
+        spool = TelemetrySpool(tmp_path / "o.sqlite")
+        put_run(spool, "orphan", 4, f"{base}{PATH}")
+        put_run(spool, "next", 6, f"{base}{PATH}")
+        sender = TelemetrySender(spool, TOKEN, retry_max_s=0.2, park_retry_s=1.0)
+        agent = Agent(agent_settings(), SimBackend(), spool, sender)
+        sender.start()
+        assert wait_for(lambda: spool.pending("next") == [], 10)
+        assert [b["seq"] for b in receiver.batches["next"]] == list(range(6))
+        assert [s["k"] for s in receiver.samples("next")] == list(range(6))
+        assert spool.pending("orphan") == [("orphan", s) for s in range(4)]
+        status = agent.status()
+        assert status["telemetry_parked"] == ["orphan"] and status["spool_pending"] == 4
+        assert "orphan" in status["telemetry_error"] and "404" in status["telemetry_error"]
+        time.sleep(1.5)  # one retry a second at most, each of the lowest seq only
+        orphan_posts = [(s, c) for r, s, c in receiver.posts if r == "orphan"]
+        assert 1 <= len(orphan_posts) <= 3 and set(orphan_posts) == {(0, 404)}
+        receiver.unknown.clear()  # the app learns the run (e.g. it was reconciled)
+        assert wait_for(lambda: spool.count() == 0, 10)
+        assert agent.status()["telemetry_parked"] == []
+        sender.stop()
+        spool.close()
+    assert [b["seq"] for b in receiver.batches["orphan"]] == list(range(4))
+
+
+def test_runs_retry_apart_a_refused_run_does_not_hold_up_another(tmp_path) -> None:
+    """Two apps: one refuses (503) every batch, the other takes them: the second run's batches
+    arrive while the first run's wait with their own back-off."""
+    down, up = Receiver(refuse=True), Receiver()
+    with serve(down.app()) as base_down, serve(up.app()) as base_up:
+        spool = TelemetrySpool(tmp_path / "two.sqlite")
+        put_run(spool, "r1", 3, f"{base_down}{PATH}")
+        put_run(spool, "r2", 5, f"{base_up}{PATH}")
+        sender = TelemetrySender(spool, TOKEN, retry_max_s=0.2)
+        sender.start()
+        assert wait_for(lambda: spool.pending("r2") == [], 10)
+        assert [b["seq"] for b in up.batches["r2"]] == list(range(5))
+        assert spool.pending("r1") == [("r1", s) for s in range(3)]
+        assert sender.parked() == []  # refused is retried with back-off, not parked
+        down.refuse = False
+        assert wait_for(lambda: spool.count() == 0, 10)
+        sender.stop()
+    assert [b["seq"] for b in down.batches["r1"]] == list(range(3))
 
 
 def test_a_wrong_token_is_refused_and_kept(tmp_path) -> None:
