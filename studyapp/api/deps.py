@@ -32,7 +32,7 @@ from studyapp.core.config import Settings
 from studyapp.core.db import Database
 from studyapp.core.security import CSRF_HEADER, logout_session, session_login_key, verify_csrf
 from studyapp.errors import Forbidden, Invalid, Unauthorized
-from studyapp.models import Experimenter, Role
+from studyapp.models import Experimenter, Role, is_db_id
 from studyapp.services import accounts, memberships
 
 _SAFE = {"GET", "HEAD", "OPTIONS"}
@@ -171,7 +171,9 @@ async def _named_ids(request: Request) -> list[tuple[str, int]]:
     for source in (request.path_params, request.query_params):
         for name in memberships.ID_PARAMS:
             raw = source.get(name)
-            if isinstance(raw, str) and raw.isdigit() and len(raw) <= 19:
+            # only ids in range (a bigger one would overflow the database driver here,
+            # before the route's own validation answers 422 for it)
+            if isinstance(raw, str) and raw.isdigit() and len(raw) <= 19 and is_db_id(int(raw)):
                 found.append((name, int(raw)))
     if request.method not in _SAFE and request.headers.get("content-type", "").startswith(
             "application/json"):
@@ -180,7 +182,7 @@ async def _named_ids(request: Request) -> list[tuple[str, int]]:
         except ValueError:
             body = None
         ident = body.get("study_id") if isinstance(body, dict) else None
-        if isinstance(ident, int) and not isinstance(ident, bool) and 0 < ident < 2**63:
+        if is_db_id(ident):
             found.append(("study_id", ident))
     return found
 

@@ -7,7 +7,8 @@
   (login, role, CSRF, membership), 404 (an id in the path), 409 (writes), 413 (body over the
   limit), 422 (validation), 429 (login throttling), 503 (database busy).
 - Files: :func:`file_responses` declares the real content types of an export route's 200.
-- Integer ids: ``minimum 0, maximum 2**63 - 1`` (:data:`studyapp.core.middleware.MAX_ID`).
+- Integer ids: ``minimum 0, maximum 2**63 - 1`` (:data:`studyapp.models.common.MAX_ID`; ids typed
+  :data:`~studyapp.models.common.DbId` declare ``minimum 1``).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from studyapp.core.middleware import MAX_ID
+from studyapp.models.common import MAX_ID
 
 _UNSAFE = {"post", "put", "patch", "delete"}
 _ERROR = {"type": "object", "properties": {"detail": {}}, "required": ["detail"]}
@@ -74,6 +75,23 @@ def _bound_ints(op: dict[str, Any]) -> None:
                     option.setdefault("minimum", 0)
 
 
+def _exact_int_bounds(node: object) -> None:
+    """Integer bounds as integers: FastAPI's OpenAPI model holds ``minimum`` / ``maximum``
+    as floats, and ``float(MAX_ID)`` is ``2**63``, one past the bound (a client generating
+    ids from the document would send an id the server refuses)."""
+    if isinstance(node, dict):
+        if node.get("type") == "integer":
+            for key in ("minimum", "maximum"):
+                value = node.get(key)
+                if isinstance(value, float):
+                    node[key] = MAX_ID if value == float(MAX_ID) else int(value)
+        for value in node.values():
+            _exact_int_bounds(value)
+    elif isinstance(node, list):
+        for value in node:
+            _exact_int_bounds(value)
+
+
 def build_openapi(app: FastAPI) -> dict[str, Any]:
     """The app's OpenAPI document (built once, then cached on ``app.openapi_schema``)."""
     if app.openapi_schema:
@@ -113,5 +131,6 @@ def build_openapi(app: FastAPI) -> dict[str, Any]:
                 responses["422"]["content"] = {"application/json": {
                     "schema": {"$ref": "#/components/schemas/Error"}}}
             _bound_ints(op)
+    _exact_int_bounds(doc)
     app.openapi_schema = doc
     return doc

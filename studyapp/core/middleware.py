@@ -4,8 +4,10 @@
   is in ``settings.trusted_proxies``; the client becomes the right-most forwarded address that
   is not itself a trusted proxy. Everything else (login throttling, audit) reads
   ``request.client`` and so sees the same address.
-- Ids: a path segment of digits above ``2**63 - 1`` (the largest SQLite/PostgreSQL integer)
-  answers 404 before a route could overflow the database driver.
+- Ids: a path segment of digits above :data:`~studyapp.models.common.MAX_ID` (``2**63 - 1``,
+  the largest SQLite/PostgreSQL integer) answers 404 before any route could overflow the
+  database driver (the routes' own ids are :data:`~studyapp.models.common.DbId`, the same
+  bound, which answers 422 for ids in a query or a body).
 - Body size: a body above ``settings.max_body_bytes`` (``robot_max_body_bytes`` for the
   agent's telemetry and bag uploads under ``/api/robot`` and ``.../bag``) answers 413, by
   ``Content-Length`` or while streaming.
@@ -23,6 +25,7 @@ from typing import Any
 
 from crowdnav.errors import CrowdNavError
 from studyapp.core.config import Settings
+from studyapp.models.common import MAX_ID
 
 Scope = MutableMapping[str, Any]
 Message = MutableMapping[str, Any]
@@ -30,7 +33,6 @@ Receive = Callable[[], Awaitable[Message]]
 Send = Callable[[Message], Awaitable[None]]
 ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
 
-MAX_ID = 2**63 - 1
 CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; style-src-attr 'unsafe-inline'; "
        "img-src 'self' data:; "
        "connect-src 'self'; frame-ancestors 'none'; base-uri 'self'; form-action 'self'; "

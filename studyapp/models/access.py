@@ -6,7 +6,7 @@ from enum import StrEnum
 from sqlalchemy import UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-from studyapp.models.common import STUDY_KEY_PATTERN, _time_field
+from studyapp.models.common import STUDY_KEY_PATTERN, DbId, _time_field
 
 
 # --------------------------------------------------------------------------- access
@@ -19,7 +19,7 @@ class StudyRole(StrEnum):
 
 
 class StudyMemberCreate(SQLModel):
-    experimenter_id: int = Field(ge=1, le=2**63 - 1)
+    experimenter_id: DbId
     role: StudyRole = StudyRole.experimenter
 
 

@@ -3,9 +3,10 @@
 import datetime as dt
 import re
 from enum import StrEnum
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeGuard
 
 from pydantic import AfterValidator, WithJsonSchema
+from pydantic import Field as PydField
 from sqlalchemy import DateTime
 from sqlalchemy.types import TypeDecorator
 from sqlmodel import Field
@@ -23,6 +24,18 @@ STUDY_KEY_PATTERN = r"^[0-9a-f]{12}$"
 #: a rating item's or demographic question's key (declared in the OpenAPI as ``pattern``)
 KEY_PATTERN = r"^[a-z][a-z0-9_]{0,31}$"
 _KEY_RE = re.compile(KEY_PATTERN)
+
+#: the largest row id SQLite and PostgreSQL (``BIGINT``) hold; a larger one overflows the
+#: database driver (``OverflowError``: a 500) before any query could say "no such row"
+MAX_ID = 2**63 - 1
+#: a row id, wherever a request names it (path, query, JSON body, form): ``1 .. MAX_ID``, so
+#: anything else is a 422 naming the field (``loc`` = path, query or body, then the name)
+DbId = Annotated[int, PydField(ge=1, le=MAX_ID)]
+
+
+def is_db_id(value: object) -> TypeGuard[int]:
+    """Whether ``value`` is an int in :data:`DbId`'s range (``bool`` is not an id)."""
+    return isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_ID
 
 
 def check_key(v: str) -> str:

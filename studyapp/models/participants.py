@@ -14,6 +14,7 @@ from studyapp.models.common import (
     KEY_PATTERN,
     SCALE_MAX,
     SCALE_MIN,
+    DbId,
     ItemKey,
     _time_field,
 )
@@ -45,7 +46,7 @@ class ParticipantCreate(ParticipantBase):
     a key left out is unanswered); ``age_band`` / ``robot_familiarity`` are the same answers
     for the default items, kept for older clients."""
 
-    study_id: int
+    study_id: DbId
     consent_version: str = Field(min_length=1, max_length=64)
     consent_given: Literal[True] = Field(
         description="must be true: nobody takes part without consent (422 otherwise)")

@@ -8,12 +8,12 @@ from pydantic import (
 from sqlalchemy import UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-from studyapp.models.common import KEY_PATTERN, SCALE_MAX, SCALE_MIN, _time_field
+from studyapp.models.common import KEY_PATTERN, SCALE_MAX, SCALE_MIN, DbId, _time_field
 
 
 # --------------------------------------------------------------------------- rating
 class RatingBase(SQLModel):
-    block_id: int
+    block_id: DbId
     item: str = Field(min_length=1, max_length=32, schema_extra={"pattern": KEY_PATTERN})
     value: StrictInt = Field(ge=SCALE_MIN, le=SCALE_MAX)
 

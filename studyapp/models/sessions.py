@@ -5,7 +5,7 @@ import datetime as dt
 from sqlalchemy import JSON, Column, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
-from studyapp.models.common import SessionStatus, TrialOutcome, TrialStatus, _time_field
+from studyapp.models.common import DbId, SessionStatus, TrialOutcome, TrialStatus, _time_field
 
 
 # --------------------------------------------------------------------------- session
@@ -15,8 +15,8 @@ class SessionBase(SQLModel):
 
 
 class SessionCreate(SessionBase):
-    study_id: int
-    groups: list[list[int]] = Field(
+    study_id: DbId
+    groups: list[list[DbId]] = Field(
         description="participant ids per group: n_groups lists of group_size ids"
     )
 

@@ -13,7 +13,7 @@ from fastapi.responses import HTMLResponse, Response
 
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, FormError, NotFound
-from studyapp.models import Experimenter, ExperimenterUpdate, Role
+from studyapp.models import DbId, Experimenter, ExperimenterUpdate, Role
 from studyapp.services import accounts as accounts_svc
 from studyapp.services import experimenters as experimenters_svc
 from studyapp.web.deps import CheckedForm, CurrentUser, DatabaseDep, actor
@@ -72,7 +72,7 @@ def account_create(request: Request, user: CurrentAdmin, database: DatabaseDep,
     return see_other(ACCOUNTS_URL)
 
 
-def _update(user: Experimenter, database: DatabaseDep, experimenter_id: int,
+def _update(user: Experimenter, database: DatabaseDep, experimenter_id: DbId,
             data: ExperimenterUpdate) -> Response:
     try:
         with database.write() as session:
@@ -84,7 +84,7 @@ def _update(user: Experimenter, database: DatabaseDep, experimenter_id: int,
 
 
 @router.post(ACCOUNTS_URL + "/{experimenter_id}/role")
-def account_role(experimenter_id: int, user: CurrentAdmin, database: DatabaseDep,
+def account_role(experimenter_id: DbId, user: CurrentAdmin, database: DatabaseDep,
                  form: CheckedForm) -> Response:
     try:
         role = parse_choice(form, "role", Role)
@@ -94,7 +94,7 @@ def account_role(experimenter_id: int, user: CurrentAdmin, database: DatabaseDep
 
 
 @router.post(ACCOUNTS_URL + "/{experimenter_id}/active")
-def account_active(experimenter_id: int, user: CurrentAdmin, database: DatabaseDep,
+def account_active(experimenter_id: DbId, user: CurrentAdmin, database: DatabaseDep,
                    form: CheckedForm) -> Response:
     """``active=yes`` reactivates, ``active=no`` deactivates (its login sessions end)."""
     raw = text(form, "active")

@@ -18,6 +18,7 @@ from studyapp.models import (
     StudyCreate,
     StudyProtocol,
     StudyUpdate,
+    is_db_id,
     paper_protocol,
 )
 from studyapp.web.pages import StudyFormValues
@@ -216,8 +217,9 @@ def parse_choice(form: FormData, name: str, enum: type[E]) -> E:
 
 
 def parse_id(form: FormData, name: str) -> int:
-    """A row id (1 .. 2^63 - 1) from the form field ``name``; :class:`FormError` otherwise."""
+    """A row id (:data:`studyapp.models.DbId`: 1 .. 2^63 - 1) from the form field ``name``;
+    :class:`FormError` otherwise."""
     raw = text(form, name)
-    if not raw.isdigit() or not 0 < int(raw) < 2**63:
+    if not raw.isdigit() or len(raw) > 19 or not is_db_id(int(raw)):
         raise FormError({name: f"an id is needed, got {raw!r}"})
     return int(raw)

@@ -14,7 +14,7 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import Response
 
 from studyapp.errors import Conflict, FormError, NotFound
-from studyapp.models import Experimenter, StudyMemberCreate, StudyRole
+from studyapp.models import DbId, Experimenter, StudyMemberCreate, StudyRole
 from studyapp.services import memberships
 from studyapp.web.deps import CheckedForm, DatabaseDep, StudyManager, actor
 from studyapp.web.forms import parse_choice, parse_id
@@ -23,7 +23,7 @@ from studyapp.web.responses import http_error, see_other
 router = APIRouter()
 
 
-def _set(user: Experimenter, database: DatabaseDep, study_id: int, experimenter_id: int,
+def _set(user: Experimenter, database: DatabaseDep, study_id: DbId, experimenter_id: DbId,
          role: StudyRole) -> Response:
     try:
         with database.write() as session:
@@ -44,21 +44,21 @@ def _parsed(form: CheckedForm, *, with_id: bool) -> tuple[int, StudyRole]:
 
 
 @router.post("/console/studies/{study_id}/members")
-def member_add(study_id: int, user: StudyManager, database: DatabaseDep,
+def member_add(study_id: DbId, user: StudyManager, database: DatabaseDep,
                form: CheckedForm) -> Response:
     ident, role = _parsed(form, with_id=True)
     return _set(user, database, study_id, ident, role)
 
 
 @router.post("/console/studies/{study_id}/members/{experimenter_id}/role")
-def member_role(study_id: int, experimenter_id: int, user: StudyManager,
+def member_role(study_id: DbId, experimenter_id: DbId, user: StudyManager,
                 database: DatabaseDep, form: CheckedForm) -> Response:
     _ident, role = _parsed(form, with_id=False)
     return _set(user, database, study_id, experimenter_id, role)
 
 
 @router.post("/console/studies/{study_id}/members/{experimenter_id}/remove")
-def member_remove(study_id: int, experimenter_id: int, user: StudyManager,
+def member_remove(study_id: DbId, experimenter_id: DbId, user: StudyManager,
                   database: DatabaseDep, form: CheckedForm) -> Response:
     try:
         with database.write() as session:

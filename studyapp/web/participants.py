@@ -9,7 +9,7 @@ from pydantic import ValidationError
 from studyapp.api.deps import public_url
 from studyapp.core.security import csrf_token
 from studyapp.errors import AlreadyRegistered, Conflict, Invalid, NotFound
-from studyapp.models import ParticipantCreate, WithdrawMode
+from studyapp.models import DbId, ParticipantCreate, WithdrawMode
 from studyapp.services import participants as participants_svc
 from studyapp.services import ratings as ratings_svc
 from studyapp.web import views
@@ -23,7 +23,7 @@ from studyapp.web.studies import study_page
 router = APIRouter()
 
 
-def participant_page(request: Request, user: str, database: DatabaseDep, participant_id: int,
+def participant_page(request: Request, user: str, database: DatabaseDep, participant_id: DbId,
                      *, token: str | None = None, errors: dict[str, str] | None = None,
                      flash: str | None = None) -> ParticipantPage:
     """The participant page's context; ``token`` (just issued) adds the link and QR code."""
@@ -57,7 +57,7 @@ NEW_LINK_KEY = "new_rating_link"
 
 
 @router.post("/console/studies/{study_id}/participants", response_class=HTMLResponse)
-def participant_register(request: Request, study_id: int, user: CurrentWriter,
+def participant_register(request: Request, study_id: DbId, user: CurrentWriter,
                          database: DatabaseDep, form: CheckedForm) -> Response:
     """Register with consent and the study's demographics, then redirect (303) to the
     participant page (POST-redirect-GET): the rating link waits in the signed login-session
@@ -97,7 +97,7 @@ def participant_register(request: Request, study_id: int, user: CurrentWriter,
 
 
 @router.get("/console/participants/{participant_id}", response_class=HTMLResponse)
-def participant_detail(request: Request, participant_id: int, user: CurrentUser,
+def participant_detail(request: Request, participant_id: DbId, user: CurrentUser,
                        database: DatabaseDep) -> HTMLResponse:
     """The participant page; right after registration it shows the new rating link once
     (taken out of the login session, so a reload no longer shows it)."""
@@ -114,7 +114,7 @@ def participant_detail(request: Request, participant_id: int, user: CurrentUser,
 
 
 @router.post("/console/participants/{participant_id}/link", response_class=HTMLResponse)
-def participant_new_link(request: Request, participant_id: int, user: CurrentWriter,
+def participant_new_link(request: Request, participant_id: DbId, user: CurrentWriter,
                          database: DatabaseDep, form: CheckedForm) -> Response:
     """Issue a new rating token (the old link stops working), audited."""
     try:
@@ -130,7 +130,7 @@ def participant_new_link(request: Request, participant_id: int, user: CurrentWri
 
 
 @router.post("/console/participants/{participant_id}/withdraw", response_class=HTMLResponse)
-def participant_withdraw(request: Request, participant_id: int, user: CurrentWriter,
+def participant_withdraw(request: Request, participant_id: DbId, user: CurrentWriter,
                          database: DatabaseDep, form: CheckedForm) -> Response:
     reason = text(form, "reason")
     errors: dict[str, str] = {}

@@ -19,6 +19,7 @@ from fastapi.responses import HTMLResponse, Response
 
 from analysis.errors import AnalysisError
 from studyapp.errors import NotFound
+from studyapp.models import DbId
 from studyapp.web.deps import CurrentUser, DatabaseDep
 from studyapp.web.responses import http_error
 
@@ -43,7 +44,7 @@ def _attachment(name: str, download: bool) -> dict[str, str]:
 
 
 @router.get("/console/studies/{study_id}/power", response_class=HTMLResponse)
-def study_power(study_id: int, *, user: CurrentUser, database: DatabaseDep,
+def study_power(study_id: DbId, *, user: CurrentUser, database: DatabaseDep,
                 download: bool = False, reps: Reps = 1000, boot: Boot = 100,
                 seed: Seed = 0) -> Response:
     """The power report of the study's pilot ratings, in the browser or as a file."""
@@ -63,7 +64,7 @@ def study_power(study_id: int, *, user: CurrentUser, database: DatabaseDep,
 
 
 @router.get("/console/studies/{study_id}/prereg", response_class=HTMLResponse)
-def study_prereg(study_id: int, *, user: CurrentUser, database: DatabaseDep,
+def study_prereg(study_id: DbId, *, user: CurrentUser, database: DatabaseDep,
                  format: Literal["html", "md"] = "html", download: bool = False,
                  reps: Reps = 1000, boot: Boot = 100, seed: Seed = 0) -> Response:
     """The pre-registration generated from the study definition (HTML or Markdown)."""

@@ -23,6 +23,7 @@ from studyapp.api.deps import study_permissions
 from studyapp.api.routes.simjobs import workers_of
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, Invalid, NotFound
+from studyapp.models import DbId
 from studyapp.models.simjobs import SimJobCreate, SimJobPublic
 from studyapp.services import simjobs as svc
 from studyapp.web.deps import CheckedForm, CurrentUser, CurrentWriter, DatabaseDep, actor
@@ -51,7 +52,7 @@ class SimJobsPanel:
         return next((j for j in self.jobs if j.status.value in ("queued", "running")), None)
 
 
-def panel(request: Request, study_id: int) -> SimJobsPanel:
+def panel(request: Request, study_id: DbId) -> SimJobsPanel:
     """The panel's context for the signed-in user of ``request``."""
     user = getattr(request.state, "user", None)
     with request.app.state.database.read() as session:
@@ -62,7 +63,7 @@ def panel(request: Request, study_id: int) -> SimJobsPanel:
                         can_write=user is not None and study_permissions(request).write)
 
 
-def panel_markup(request: Request, study_id: int) -> Markup:
+def panel_markup(request: Request, study_id: DbId) -> Markup:
     """The panel rendered for the study page (the ``simjobs_panel`` Jinja global)."""
     page = panel(request, study_id)
     html = templates.get_template(page.template).render(page=page, csrf_token=page.csrf_token)
@@ -74,7 +75,7 @@ templates.env.globals["simjobs_refresh_ms"] = REFRESH_MS
 
 
 @router.get("/console/studies/{study_id}/simjobs/panel", response_class=HTMLResponse)
-def simjobs_panel(request: Request, study_id: int, user: CurrentUser) -> HTMLResponse:
+def simjobs_panel(request: Request, study_id: DbId, user: CurrentUser) -> HTMLResponse:
     try:
         page = panel(request, study_id)
     except NotFound as exc:
@@ -87,7 +88,7 @@ def _form_errors(exc: ValidationError) -> dict[str, str]:
 
 
 @router.post("/console/studies/{study_id}/simjobs", response_class=HTMLResponse)
-def simjob_start(*, request: Request, study_id: int, user: CurrentWriter, database: DatabaseDep,
+def simjob_start(*, request: Request, study_id: DbId, user: CurrentWriter, database: DatabaseDep,
                  form: CheckedForm) -> Response:
     raw: dict[str, Any] = {k: form.get(k) for k in ("seeds", "bench_trials", "bench_source")
                            if form.get(k) not in (None, "")}
@@ -112,7 +113,7 @@ def simjob_start(*, request: Request, study_id: int, user: CurrentWriter, databa
 
 @router.post("/console/studies/{study_id}/simjobs/{job_id}/cancel",
              response_class=HTMLResponse)
-def simjob_cancel(*, request: Request, study_id: int, job_id: int, user: CurrentWriter,
+def simjob_cancel(*, request: Request, study_id: DbId, job_id: DbId, user: CurrentWriter,
                   database: DatabaseDep, form: CheckedForm) -> Response:
     try:
         with database.write() as session:

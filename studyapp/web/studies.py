@@ -9,7 +9,7 @@ from fastapi.responses import HTMLResponse, Response
 
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, FormError, Invalid, NotFound
-from studyapp.models import paper_protocol
+from studyapp.models import DbId, paper_protocol
 from studyapp.services import sessions as sessions_svc
 from studyapp.services import studies as studies_svc
 from studyapp.web import views
@@ -63,7 +63,7 @@ def study_create(request: Request, user: CurrentWriter, database: DatabaseDep,
     return see_other(f"/console/studies/{study.id}")
 
 
-def study_page(request: Request, user: str, database: DatabaseDep, study_id: int, *,
+def study_page(request: Request, user: str, database: DatabaseDep, study_id: DbId, *,
                errors: dict[str, str] | None = None, flash: str | None = None) -> StudyPage:
     """The study page's context (404 for an unknown study)."""
     with database.read() as session:
@@ -99,13 +99,13 @@ def study_page(request: Request, user: str, database: DatabaseDep, study_id: int
 
 
 @router.get("/console/studies/{study_id}", response_class=HTMLResponse)
-def study_detail(request: Request, study_id: int, user: CurrentUser,
+def study_detail(request: Request, study_id: DbId, user: CurrentUser,
                  database: DatabaseDep) -> HTMLResponse:
     return render(request, study_page(request, user.username, database, study_id))
 
 
 @router.get("/console/studies/{study_id}/edit", response_class=HTMLResponse)
-def study_edit_page(request: Request, study_id: int, user: StudyWriter,
+def study_edit_page(request: Request, study_id: DbId, user: StudyWriter,
                     database: DatabaseDep) -> HTMLResponse:
     with database.read() as session:
         try:
@@ -121,7 +121,7 @@ def study_edit_page(request: Request, study_id: int, user: StudyWriter,
 
 
 @router.post("/console/studies/{study_id}/edit", response_class=HTMLResponse)
-def study_edit(request: Request, study_id: int, user: CurrentWriter, database: DatabaseDep,
+def study_edit(request: Request, study_id: DbId, user: CurrentWriter, database: DatabaseDep,
                form: CheckedForm) -> Response:
     try:
         with database.write() as session:
@@ -142,7 +142,7 @@ def study_edit(request: Request, study_id: int, user: CurrentWriter, database: D
 
 
 @router.get("/console/studies/{study_id}/report", response_class=HTMLResponse)
-def study_report(study_id: int, user: CurrentUser, database: DatabaseDep,
+def study_report(study_id: DbId, user: CurrentUser, database: DatabaseDep,
                  download: bool = False) -> Response:
     """The study report (``analysis.report.study``) in the browser, or as a file to save."""
     import tempfile

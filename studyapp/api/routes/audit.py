@@ -12,7 +12,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from studyapp.api.deps import Reader, SessionDep
-from studyapp.models import AuditHead, AuditLogPublic, AuditVerification
+from studyapp.models import AuditHead, AuditLogPublic, AuditVerification, DbId
 from studyapp.services import audit as svc
 from studyapp.services import memberships, studies
 
@@ -24,7 +24,7 @@ _MAX_PAGE, _MAX_OFFSET = 10_000, 2**31 - 1
 
 @router.get("")
 def list_entries(session: SessionDep, user: Reader, *, entity: str | None = None,
-                 entity_id: str | None = None, study_id: int | None = None,
+                 entity_id: str | None = None, study_id: DbId | None = None,
                  limit: Annotated[int, Query(ge=0)] = 1000,
                  offset: Annotated[int, Query(ge=0)] = 0) -> list[AuditLogPublic]:
     keys = memberships.visible_keys(session=session, user=user)

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Path, Request
+from fastapi import APIRouter, Request
 from pydantic import BaseModel, Field
 
 from studyapp.api.deps import (
@@ -18,7 +16,7 @@ from studyapp.api.deps import (
     end_login,
 )
 from studyapp.core.security import csrf_token, login_session
-from studyapp.models import ExperimenterPublic, LoginSessionPublic
+from studyapp.models import DbId, ExperimenterPublic, LoginSessionPublic
 from studyapp.services import accounts
 from studyapp.services import experimenters as svc
 
@@ -63,7 +61,7 @@ def list_sessions(session: SessionDep, _user: Admin, settings: SettingsDep,
 
 
 @router.post("/sessions/{login_id}/revoke", status_code=204)
-def revoke_session(login_id: Annotated[int, Path(ge=1, le=2**63 - 1)], session: SessionDep,
+def revoke_session(login_id: DbId, session: SessionDep,
                    user: Admin) -> None:
     """End someone's login session (admins; audited)."""
     accounts.revoke_login(session=session, login_id=login_id, actor=actor_of(user))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from studyapp.api.deps import Admin, SessionDep, actor_of
-from studyapp.models import ExperimenterCreate, ExperimenterPublic, ExperimenterUpdate
+from studyapp.models import DbId, ExperimenterCreate, ExperimenterPublic, ExperimenterUpdate
 from studyapp.services import experimenters as svc
 
 router = APIRouter(prefix="/api/experimenters", tags=["experimenters"])
@@ -24,7 +24,7 @@ def create_experimenter(body: ExperimenterCreate, session: SessionDep,
 
 
 @router.patch("/{experimenter_id}")
-def update_experimenter(experimenter_id: int, body: ExperimenterUpdate, session: SessionDep,
+def update_experimenter(experimenter_id: DbId, body: ExperimenterUpdate, session: SessionDep,
                         user: Admin) -> ExperimenterPublic:
     return ExperimenterPublic.model_validate(svc.update_experimenter(
         session=session, experimenter_id=experimenter_id, data=body, actor=actor_of(user)))

@@ -9,6 +9,7 @@ from fastapi import APIRouter, Response
 from studyapp import exports as svc
 from studyapp.api.deps import Reader, SessionDep
 from studyapp.api.openapi import file_responses
+from studyapp.models import DbId
 
 router = APIRouter(prefix="/api", tags=["exports"])
 
@@ -22,7 +23,7 @@ def codebook() -> dict[str, list[dict[str, Any]]]:
 
 @router.get("/studies/{study_id}/export/{table}.{fmt}", response_class=Response,
             responses=file_responses(*_MEDIA.values()))
-def export_table(study_id: int, table: svc.TableName, fmt: svc.Format, session: SessionDep,
+def export_table(study_id: DbId, table: svc.TableName, fmt: svc.Format, session: SessionDep,
                  _user: Reader) -> Response:
     data = svc.to_bytes(svc.table_frame(session=session, study_id=study_id, table=table), fmt)
     return Response(data, media_type=_MEDIA[fmt], headers={
@@ -31,7 +32,7 @@ def export_table(study_id: int, table: svc.TableName, fmt: svc.Format, session: 
 
 @router.get("/studies/{study_id}/bundle.zip", response_class=Response,
             responses=file_responses("application/zip"))
-def export_bundle(study_id: int, session: SessionDep, _user: Reader) -> Response:
+def export_bundle(study_id: DbId, session: SessionDep, _user: Reader) -> Response:
     return Response(svc.study_bundle(session=session, study_id=study_id),
                     media_type="application/zip",
                     headers={"Content-Disposition":

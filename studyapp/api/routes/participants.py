@@ -6,6 +6,7 @@ from fastapi import APIRouter
 
 from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
 from studyapp.models import (
+    DbId,
     ParticipantCreate,
     ParticipantPublic,
     ParticipantRegistered,
@@ -19,7 +20,7 @@ router = APIRouter(prefix="/api/participants", tags=["participants"])
 
 @router.get("")
 def list_participants(session: SessionDep, _user: Reader,
-                      study_id: int | None = None) -> list[ParticipantPublic]:
+                      study_id: DbId | None = None) -> list[ParticipantPublic]:
     return [ParticipantPublic.model_validate(p)
             for p in svc.list_participants(session=session, study_id=study_id)]
 
@@ -31,20 +32,20 @@ def register(body: ParticipantCreate, session: SessionDep, user: Writer) -> Part
 
 
 @router.get("/{participant_id}")
-def get_participant(participant_id: int, session: SessionDep, _user: Reader) -> ParticipantPublic:
+def get_participant(participant_id: DbId, session: SessionDep, _user: Reader) -> ParticipantPublic:
     return ParticipantPublic.model_validate(svc.get_participant(session=session,
                                                                 participant_id=participant_id))
 
 
 @router.patch("/{participant_id}")
-def update_participant(participant_id: int, body: ParticipantUpdate, session: SessionDep,
+def update_participant(participant_id: DbId, body: ParticipantUpdate, session: SessionDep,
                        user: Writer) -> ParticipantPublic:
     return ParticipantPublic.model_validate(svc.update_participant(
         session=session, participant_id=participant_id, data=body, actor=actor_of(user)))
 
 
 @router.post("/{participant_id}/withdraw")
-def withdraw(participant_id: int, body: Withdrawal, session: SessionDep,
+def withdraw(participant_id: DbId, body: Withdrawal, session: SessionDep,
              user: Writer) -> ParticipantPublic:
     return ParticipantPublic.model_validate(svc.withdraw_participant(
         session=session, participant_id=participant_id, mode=body.mode, reason=body.reason,

@@ -16,7 +16,7 @@ from fastapi import APIRouter, Depends, Request
 from sqlmodel import Session
 
 from studyapp.api.deps import Reader, SessionDep, get_db
-from studyapp.models import BlockRatingsCreate, RatingCreate, RatingPublic
+from studyapp.models import BlockRatingsCreate, DbId, RatingCreate, RatingPublic
 from studyapp.services import ratings as svc
 
 router = APIRouter(tags=["ratings"])
@@ -42,7 +42,7 @@ async def submit_rating(token: str, body: RatingCreate, session: HotSessionDep) 
 
 
 @router.post("/api/p/{token}/blocks/{block_id}/ratings")
-async def submit_block_ratings(token: str, block_id: int, body: BlockRatingsCreate,
+async def submit_block_ratings(token: str, block_id: DbId, body: BlockRatingsCreate,
                                session: HotSessionDep) -> list[RatingPublic]:
     """One rating screen (the participant form): every item of the block, all or nothing
     (a 4xx stores none of them); a repeat of the same ``client_submission_id`` answers the
@@ -54,5 +54,5 @@ async def submit_block_ratings(token: str, block_id: int, body: BlockRatingsCrea
 
 @router.get("/api/ratings")
 def list_ratings(session: SessionDep, _user: Reader,
-                 session_id: int | None = None) -> list[RatingPublic]:
+                 session_id: DbId | None = None) -> list[RatingPublic]:
     return svc.list_ratings(session=session, session_id=session_id)

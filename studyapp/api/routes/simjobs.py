@@ -10,6 +10,7 @@ from fastapi import APIRouter, Depends, FastAPI, Request
 
 from studyapp.api.deps import Reader, SessionDep, SettingsDep, Writer, actor_of
 from studyapp.core.db import Database
+from studyapp.models import DbId
 from studyapp.models.simjobs import SimJobCreate, SimJobPublic
 from studyapp.services import simjobs as svc
 
@@ -43,12 +44,12 @@ WorkersDep = Annotated[svc.Workers, Depends(get_workers)]
 
 
 @router.get("")
-def list_jobs(study_id: int, session: SessionDep, _user: Reader) -> list[SimJobPublic]:
+def list_jobs(study_id: DbId, session: SessionDep, _user: Reader) -> list[SimJobPublic]:
     return [svc.to_public(j) for j in svc.list_jobs(session=session, study_id=study_id)]
 
 
 @router.post("", status_code=201)
-def start_job(*, study_id: int, body: SimJobCreate, session: SessionDep, user: Writer,
+def start_job(*, study_id: DbId, body: SimJobCreate, session: SessionDep, user: Writer,
               settings: SettingsDep, workers: WorkersDep) -> SimJobPublic:
     return svc.to_public(svc.start_job(session=session, study_id=study_id, data=body,
                                        actor=actor_of(user), settings=settings,
@@ -56,10 +57,10 @@ def start_job(*, study_id: int, body: SimJobCreate, session: SessionDep, user: W
 
 
 @router.get("/{job_id}")
-def get_job(study_id: int, job_id: int, session: SessionDep, _user: Reader) -> SimJobPublic:
+def get_job(study_id: DbId, job_id: DbId, session: SessionDep, _user: Reader) -> SimJobPublic:
     return svc.to_public(svc.get_job(session=session, study_id=study_id, job_id=job_id))
 
 
 @router.post("/{job_id}/cancel")
-def cancel_job(study_id: int, job_id: int, session: SessionDep, _user: Writer) -> SimJobPublic:
+def cancel_job(study_id: DbId, job_id: DbId, session: SessionDep, _user: Writer) -> SimJobPublic:
     return svc.to_public(svc.cancel_job(session=session, study_id=study_id, job_id=job_id))

@@ -5,7 +5,7 @@ from __future__ import annotations
 from fastapi import APIRouter
 
 from studyapp.api.deps import Reader, SessionDep, Writer, actor_of
-from studyapp.models import BalancePublic, StudyCreate, StudyPublic, StudyUpdate
+from studyapp.models import BalancePublic, DbId, StudyCreate, StudyPublic, StudyUpdate
 from studyapp.services import memberships
 from studyapp.services import sessions as session_svc
 from studyapp.services import studies as svc
@@ -28,22 +28,22 @@ def create_study(body: StudyCreate, session: SessionDep, user: Writer) -> StudyP
 
 
 @router.get("/{study_id}")
-def get_study(study_id: int, session: SessionDep, _user: Reader) -> StudyPublic:
+def get_study(study_id: DbId, session: SessionDep, _user: Reader) -> StudyPublic:
     return svc.to_public(svc.get_study(session=session, study_id=study_id))
 
 
 @router.patch("/{study_id}")
-def edit_study(study_id: int, body: StudyUpdate, session: SessionDep, user: Writer) -> StudyPublic:
+def edit_study(study_id: DbId, body: StudyUpdate, session: SessionDep, user: Writer) -> StudyPublic:
     return svc.to_public(svc.edit_study(session=session, study_id=study_id, data=body,
                                         actor=actor_of(user)))
 
 
 @router.get("/{study_id}/versions")
-def list_versions(study_id: int, session: SessionDep, _user: Reader) -> list[StudyPublic]:
+def list_versions(study_id: DbId, session: SessionDep, _user: Reader) -> list[StudyPublic]:
     key = svc.get_study(session=session, study_id=study_id).key
     return [svc.to_public(s) for s in svc.list_versions(session=session, key=key)]
 
 
 @router.get("/{study_id}/balance")
-def balance(study_id: int, session: SessionDep, _user: Reader) -> BalancePublic:
+def balance(study_id: DbId, session: SessionDep, _user: Reader) -> BalancePublic:
     return session_svc.balance(session=session, study_id=study_id)
