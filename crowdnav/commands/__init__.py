@@ -23,6 +23,7 @@ COMMANDS: dict[str, str] = {
     "bench-telemetry": "benchmark: robot telemetry batches ingested per second (real uvicorn)",
     "bench-executors": "benchmark: one grid on local processes vs a local Dask cluster",
     "agent": "the onboard planner agent (crowdnav agent --robot sim --port 8100)",
+    "robot-sim": "the sim field as a ROS 2 robot on DDS (robot-sim --ros2; tests, rehearsals)",
     "report": "HTML reports: report bench DIR, report study|power|prereg --db URL --study ID",
     "simjob": "the study app's matching-simulation worker (simjob run JOB_ID)",
     "bag": "ROS 2 bags of robot runs (bag export --run PK --distro humble|jazzy)",

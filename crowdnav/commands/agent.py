@@ -1,12 +1,15 @@
 """``crowdnav agent``: the onboard planner agent (uvicorn, 127.0.0.1:8100 by default).
 
 Flags override the ``CROWDNAV_AGENT_*`` environment; the token comes from ``--token`` or
-``CROWDNAV_AGENT_TOKEN``. Example: ``crowdnav agent --robot sim --port 8100 --token T``.
+``CROWDNAV_AGENT_TOKEN``. Example: ``crowdnav agent --robot sim --port 8100 --token T``; a ROS 2
+robot over DDS: ``crowdnav agent --robot ros2 --ros-domain-id 7 --field 0,0,10,9 --token T``
+(the DDS network from ``CYCLONEDDS_URI``; docs/robot-link.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 
 from pydantic import ValidationError
 
@@ -18,11 +21,30 @@ _FLAGS: dict[str, str] = {
     "spool": "spool_path", "heartbeat_timeout_s": "heartbeat_timeout_s",
     "step_deadline_ms": "step_deadline_ms", "control_rate_hz": "control_rate_hz",
     "goal_radius_m": "goal_radius_m", "speed": "speed", "foxglove_port": "foxglove_port",
+    "scan_topic": "scan_topic", "odom_topic": "odom_topic", "cmd_topic": "cmd_topic",
+    "people_topic": "people_topic", "ros_domain_id": "ros_domain_id", "field": "field",
 }
 
 
+def field_box(value: str) -> tuple[float, float, float, float]:
+    """``"X0,Y0,X1,Y1"`` (metres, odom frame) with X0 < X1 and Y0 < Y1."""
+    try:
+        box = tuple(float(v) for v in value.split(","))
+    except ValueError:
+        box = ()
+    if len(box) != 4 or not all(math.isfinite(v) for v in box):
+        raise argparse.ArgumentTypeError(
+            f"expected X0,Y0,X1,Y1 (four numbers in metres), got {value!r}")
+    x0, y0, x1, y1 = box
+    if not (x0 < x1 and y0 < y1):
+        raise argparse.ArgumentTypeError(f"{value!r}: need X0 < X1 and Y0 < Y1")
+    return x0, y0, x1, y1
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--robot", choices=("sim", "bag"), help="robot backend (default sim)")
+    parser.add_argument("--robot", choices=("sim", "bag", "ros2"),
+                        help="robot backend: sim, bag (replay), ros2 (a ROS 2 robot over DDS); "
+                        "default sim")
     parser.add_argument("--host", help="bind address (default 127.0.0.1)")
     parser.add_argument("--port", type=int, help="port (default 8100)")
     parser.add_argument("--token", help="the robot's bearer token ($CROWDNAV_AGENT_TOKEN)")
@@ -36,6 +58,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="real-time factor of the control loop (1; e.g. 4 for sim rehearsals)")
     parser.add_argument("--foxglove-port", type=int,
                         help="serve the live trial to Foxglove on ws://HOST:PORT (0: off)")
+    ros = parser.add_argument_group("ROS 2 robot (--robot ros2; DDS network: $CYCLONEDDS_URI)")
+    ros.add_argument("--scan-topic", help="sensor_msgs/msg/LaserScan in the base frame (/scan)")
+    ros.add_argument("--odom-topic", help="nav_msgs/msg/Odometry (/odom)")
+    ros.add_argument("--cmd-topic", help="geometry_msgs/msg/Twist published (/cmd_vel)")
+    ros.add_argument("--people-topic",
+                     help="people_msgs/msg/People of a people tracker (default none: people "
+                     "are tracked from the scan)")
+    ros.add_argument("--ros-domain-id", type=int, help="ROS 2 domain ($ROS_DOMAIN_ID, else 0)")
+    parser.add_argument("--field", type=field_box, metavar="X0,Y0,X1,Y1",
+                        help="the study area in the odom frame, metres (0,0,10,9): goals "
+                        "outside are refused")
     parser.add_argument("--log-level", default="warning", help="uvicorn log level")
 
 

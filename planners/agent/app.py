@@ -35,7 +35,11 @@ BackendFactory = Callable[[AgentSettings], RobotBackend]
 
 
 class RunRequest(BaseModel):
-    """``POST /runs`` (docs/robot-link.md); ``robot_start`` and ``goal`` default to the field's."""
+    """``POST /runs`` (docs/robot-link.md); ``robot_start`` and ``goal`` default to the field's.
+
+    ``goal`` and ``robot_start`` are checked against the agent's ``settings.field`` when the run
+    starts (:func:`start_run_from_request`); a ``ros2`` robot starts where ``/odom`` says, so
+    its ``robot_start`` is ignored."""
 
     trial_id: int | None = None
     planner: str
@@ -56,23 +60,6 @@ class RunRequest(BaseModel):
             registered_name(v)
         except RequestFieldError as exc:
             raise ValueError(str(exc)) from None
-        return v
-
-    @field_validator("goal")
-    @classmethod
-    def _goal_inside(cls, v: tuple[float, float] | None) -> tuple[float, float] | None:
-        if v is not None and not FIELD.contains(v):
-            raise ValueError(f"goal {list(v)} is outside the field space "
-                             f"[0, {FIELD.width_m:g}] x [0, {FIELD.depth_m:g}] m")
-        return v
-
-    @field_validator("robot_start")
-    @classmethod
-    def _start_inside(
-        cls, v: tuple[float, float, float] | None
-    ) -> tuple[float, float, float] | None:
-        if v is not None and not FIELD.contains(v[:2]):
-            raise ValueError(f"robot_start {list(v[:2])} is outside the field space")
         return v
 
     @field_validator("telemetry_url")
@@ -124,6 +111,7 @@ def start_run_from_request(agent: Agent, body: RunRequest) -> str:
         FIELD.check_start_positions(body.scenario, body.start_positions)
     except ConfigError as exc:
         raise RequestFieldError("start_positions", str(exc)) from None
+    check_in_field(agent.settings, body, robot=agent.backend.name)
     onboard, planner = resolve_planner(
         body.planner, perception=body.perception, params=body.params, settings=agent.settings,
         robot=agent.backend.name,
@@ -136,6 +124,21 @@ def start_run_from_request(agent: Agent, body: RunRequest) -> str:
     return agent.start_run(onboard=onboard, planner=planner, setup=setup,
                            trial_id=body.trial_id, time_limit_s=body.time_limit_s,
                            telemetry_url=body.telemetry_url)
+
+
+def check_in_field(settings: AgentSettings, body: RunRequest, *, robot: str) -> None:
+    """RequestFieldError (422) naming ``goal`` (given or the layout's default) or
+    ``robot_start`` (not for ``ros2``: its start is ``/odom``'s) outside ``settings.field``."""
+    x0, y0, x1, y1 = settings.field
+    box = f"the field [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m"
+    goal = body.goal or FIELD.goal_m
+    if not settings.field_contains(goal):
+        what = "goal" if body.goal is not None else "the default goal"
+        raise RequestFieldError("goal", f"{what} {list(goal)} is outside {box}")
+    if robot != "ros2" and body.robot_start is not None and not settings.field_contains(
+            body.robot_start[:2]):
+        raise RequestFieldError("robot_start",
+                                f"robot_start {list(body.robot_start[:2])} is outside {box}")
 
 
 def _field_error(field: str, message: str) -> JSONResponse:

@@ -1,4 +1,5 @@
-"""Robot backends of the planner agent: ``sim`` (simulated field) and ``bag`` (ROS 2 replay)."""
+"""Robot backends of the planner agent: ``sim`` (simulated field), ``bag`` (ROS 2 replay) and
+``ros2`` (a ROS 2 robot over DDS)."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from planners.agent.settings import AgentSettings
 
 __all__ = ["BACKENDS", "make_backend"]
 
-BACKENDS: tuple[str, ...] = ("sim", "bag")
+BACKENDS: tuple[str, ...] = ("sim", "bag", "ros2")
 
 
 def make_backend(settings: AgentSettings) -> RobotBackend:
@@ -17,6 +18,10 @@ def make_backend(settings: AgentSettings) -> RobotBackend:
 
         assert settings.bag_path is not None  # AgentSettings checks it
         return BagBackend(settings.bag_path)
+    if settings.robot == "ros2":
+        from planners.agent.backends.ros2 import Ros2Backend
+
+        return Ros2Backend(settings)
     from planners.agent.backends.sim import SimBackend, SimRobotConfig
 
     return SimBackend(SimRobotConfig(v_max_mps=settings.v_max_mps,
