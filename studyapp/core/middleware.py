@@ -8,9 +8,11 @@
   the largest SQLite/PostgreSQL integer) answers 404 before any route could overflow the
   database driver (the routes' own ids are :data:`~studyapp.models.common.DbId`, the same
   bound, which answers 422 for ids in a query or a body).
-- Body size: a body above ``settings.max_body_bytes`` (``robot_max_body_bytes`` for the
-  agent's telemetry and bag uploads under ``/api/robot`` and ``.../bag``) answers 413, by
-  ``Content-Length`` or while streaming.
+- Body size: a body above ``settings.max_body_bytes`` answers 413, whether its
+  ``Content-Length`` says so or it streams past the limit (chunked): then the app's own
+  answer (FastAPI turns a failed body read into 400) is replaced by the 413. Only the robot's
+  upload routes (:data:`ROBOT_BODY_ROUTES`: the agent's telemetry, bag imports) get the
+  larger ``settings.robot_max_body_bytes``.
 - Headers: ``Content-Security-Policy`` (same-origin scripts, styles, images; no framing),
   ``X-Frame-Options: DENY``, ``Referrer-Policy: same-origin``, ``X-Content-Type-Options``,
   and ``Strict-Transport-Security`` when the request came over HTTPS.
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import re
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
@@ -47,6 +50,20 @@ _HEADERS = [
 _DOCS_CSP = (b"default-src 'self'; script-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; "
              b"style-src 'self' 'unsafe-inline' https://cdn.jsdelivr.net; img-src 'self' data: "
              b"https://fastapi.tiangolo.com; frame-ancestors 'none'")
+
+
+#: the routes whose bodies may reach ``robot_max_body_bytes`` (POST only): the agent's
+#: telemetry batches and recorded bags (JSON API and console upload)
+ROBOT_BODY_ROUTES = (
+    re.compile(r"/api/robot/telemetry"),
+    re.compile(r"/api/trials/[0-9]+/bag"),
+    re.compile(r"/console/sessions/[0-9]+/robot/bag"),
+)
+
+
+def robot_body_route(method: str, path: str) -> bool:
+    """Whether ``method path`` is one of :data:`ROBOT_BODY_ROUTES`."""
+    return method == "POST" and any(p.fullmatch(path) for p in ROBOT_BODY_ROUTES)
 
 
 class BodyTooLarge(CrowdNavError):  # noqa: N818
@@ -77,10 +94,8 @@ class GuardMiddleware:
         self.robot_max_body = settings.robot_max_body_bytes
         self.proxies = [ipaddress.ip_network(p, strict=False) for p in settings.trusted_proxies]
 
-    def _body_limit(self, path: str) -> int:
-        if path.startswith("/api/robot/") or path.endswith("/bag"):
-            return self.robot_max_body
-        return self.max_body
+    def _body_limit(self, method: str, path: str) -> int:
+        return self.robot_max_body if robot_body_route(method, path) else self.max_body
 
     def _unproxy(self, scope: Scope) -> None:
         client = scope.get("client")
@@ -121,27 +136,39 @@ class GuardMiddleware:
         if oversized_id(path):
             await _plain(send_with_headers, 404, path, "no such id (ids are at most 2**63 - 1)")
             return
-        limit = self._body_limit(path)
+        limit = self._body_limit(scope.get("method", ""), path)
         for key, value in scope["headers"]:
             if key.lower() == b"content-length" and value.isdigit() and int(value) > limit:
                 await _plain(send_with_headers, 413, path,
                              f"request body over the limit of {limit} bytes")
                 return
         seen = 0
+        over = False  # the body passed the limit: whatever the app answers becomes a 413
+        started = False
+        too_large = f"request body over the limit of {limit} bytes"
 
         async def counted() -> Message:
-            nonlocal seen
+            nonlocal seen, over
+            if over:
+                raise BodyTooLarge
             message = await receive()
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
                 if seen > limit:
+                    over = True
                     raise BodyTooLarge
             return message
 
-        started = False
-
         async def track(message: Message) -> None:
             nonlocal started
+            if over and not started:
+                # the app caught the failed read (FastAPI: 400) or went on without the body
+                if message["type"] == "http.response.start":
+                    started = True
+                    await _plain(send_with_headers, 413, path, too_large)
+                return
+            if over and message["type"] == "http.response.body":
+                return  # the rest of the app's own answer, replaced by the 413
             started = started or message["type"] == "http.response.start"
             await send_with_headers(message)
 
@@ -149,8 +176,8 @@ class GuardMiddleware:
             await self.app(scope, counted, track)
         except BodyTooLarge:
             if not started:
-                await _plain(send_with_headers, 413, path,
-                             f"request body over the limit of {limit} bytes")
+                started = True
+                await _plain(send_with_headers, 413, path, too_large)
 
 
 async def _plain(send: Send, status: int, path: str, message: str) -> None:
