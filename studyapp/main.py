@@ -134,7 +134,12 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(_app: FastAPI) -> AsyncIterator[None]:
         workers = simjobs.start_up(_app, database)  # resumes or fails jobs left running
+        # live robot runs: reconciled with their agent and heartbeats again, with no live view
+        # open (studyapp.services.robot_link)
+        beats = robot.link_of(_app)[1]
+        beats.resume_live()
         yield
+        await beats.stop_all()
         workers.stop_all()
         database.dispose()
 

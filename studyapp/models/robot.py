@@ -217,6 +217,18 @@ class OutcomeCorrection(SQLModel):
     reason: str = Field(min_length=1, max_length=2000)
 
 
+class RunInterrupt(SQLModel):
+    """"Mark run interrupted": why (audited)."""
+
+    reason: str = Field(min_length=1, max_length=2000)
+
+
+class EstopReset(SQLModel):
+    """"Reset e-stop": why (optional; audited)."""
+
+    reason: str = Field(default="", max_length=2000)
+
+
 class Ack(SQLModel):
     acked_seq: int
 

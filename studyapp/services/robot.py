@@ -19,8 +19,7 @@
 
 from __future__ import annotations
 
-import asyncio
-import time
+import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -30,6 +29,7 @@ import numpy as np
 from sqlalchemy import func
 from sqlmodel import Session, col, select
 
+from studyapp.core.db import Database
 from studyapp.errors import Conflict, Invalid, StudyAppError
 from studyapp.models import Block, Trial, TrialOutcome, TrialStatus, TrialUpdate, utcnow
 from studyapp.models.robot import (
@@ -67,11 +67,14 @@ ROBOT_ACTOR = "robot:agent"
 
 
 class AgentError(StudyAppError):
-    """The agent refused or could not be reached: the agent's status (502 if unreachable)."""
+    """The agent refused or could not be reached: the agent's status (502 if unreachable;
+    ``unreachable``: no answer at all, so the request may or may not have been carried out)."""
 
-    def __init__(self, message: str, *, status_code: int = 502) -> None:
+    def __init__(self, message: str, *, status_code: int = 502, unreachable: bool = False,
+                 ) -> None:
         super().__init__(message)
         self.status_code = status_code
+        self.unreachable = unreachable
 
 
 @dataclass(frozen=True)
@@ -170,7 +173,8 @@ class AgentClient:
         try:
             r = self._client.request(method, path, json=json, headers=headers)
         except httpx.HTTPError as exc:
-            raise AgentError(f"agent at {self.base_url} unreachable: {exc}") from exc
+            raise AgentError(f"agent at {self.base_url} unreachable: {exc}",
+                             unreachable=True) from exc
         if r.status_code >= 300:
             try:
                 detail: Any = r.json().get("detail", r.text)
@@ -255,15 +259,27 @@ def next_run_attempt(*, session: Session, trial_id: int) -> int:
                                 .where(RobotRun.trial_id == trial_id)).one())
 
 
-def start_trial_run(*, session: Session, trial_id: int, telemetry_url: str, actor: str,
-                    config: LinkConfig, transport: httpx.BaseTransport | None = None,
-                    ) -> RobotRun:
-    """Send ``trial`` to the study's agent and record the attempt (one commit).
+@dataclass(frozen=True)
+class StartPlan:
+    """A start that passed every app-side rule (:func:`plan_start`): what goes to the agent
+    and what the run row will say."""
 
-    409 if the trial is not startable or the session has a live run; :class:`AgentError`
-    (the agent's 4xx, e.g. 409 run live / e-stop latched, 422 naming the field; 502
-    unreachable) leaves the database unchanged.
-    """
+    trial_id: int
+    study_key: str
+    planner: str
+    attempt: int
+    body: dict[str, Any]
+    agent_url: str
+    token: str
+
+
+def plan_start(*, session: Session, trial_id: int, telemetry_url: str) -> StartPlan:
+    """Every rule the app applies to starting ``trial_id`` on the robot, checked without
+    writing: the trial is startable (:data:`STARTABLE`), its session has no live run, the
+    rules of ``mark_trial`` for trial -> running hold
+    (:func:`studyapp.services.sessions.check_trial_move`: the session open, no other trial of
+    it marked running, e.g. by hand on the run sheet), the study's robot is configured.
+    409 (422 ``agent_url`` for the settings) otherwise."""
     trial = sessions_svc.get_trial(session=session, trial_id=trial_id)
     if trial.status not in STARTABLE:
         raise Conflict(f"trial {trial_id} is {trial.status.value}; only a scheduled, "
@@ -271,66 +287,100 @@ def start_trial_run(*, session: Session, trial_id: int, telemetry_url: str, acto
     live = live_run(session=session, session_id=trial.session_id)
     if live is not None:
         raise Conflict(f"run {live.run_id} (trial {live.trial_id}) is still live")
-    study_session = sessions_svc.get_session(session=session, session_id=trial.session_id)
+    study_session = sessions_svc.check_trial_move(session=session, trial=trial,
+                                                  status=TrialStatus.running)
     study = get_study(session=session, study_id=study_session.study_id)
     row = require_settings(session=session, study_id=study.id or 0)
     block = get_or_404(session, Block, trial.block_id, "block")
     attempt = next_run_attempt(session=session, trial_id=trial_id)
     seed = study.get_protocol().seed * 1000 + trial.seq * 10 + attempt
-    body = run_request(trial=trial, block=block, telemetry_url=telemetry_url, seed=seed)
-    with AgentClient(row.agent_url, row.token, timeout_s=config.start_timeout_s,
-                     transport=transport) as agent:
-        run_id = str(agent.call("POST", "/runs", body)["run_id"])
-        try:
-            status = agent.call("GET", f"/runs/{run_id}")
-        except AgentError:
-            status = {}
-    stand_in = status.get("planner_stand_in")
-    run = RobotRun(run_id=run_id, study_key=study.key, trial_id=trial_id, attempt=attempt,
-                   planner=block.condition, planner_stand_in=str(stand_in) if stand_in else None,
+    return StartPlan(trial_id=trial_id, study_key=study.key, planner=block.condition,
+                     attempt=attempt, agent_url=row.agent_url, token=row.token,
+                     body=run_request(trial=trial, block=block, telemetry_url=telemetry_url,
+                                      seed=seed))
+
+
+def _record_start(*, session: Session, trial_id: int, telemetry_url: str, run_id: str,
+                  stand_in: str | None, actor: str) -> RobotRun:
+    """The run row, its audit and trial -> running (one commit), the rules checked again
+    under the write lock."""
+    plan = plan_start(session=session, trial_id=trial_id, telemetry_url=telemetry_url)
+    run = RobotRun(run_id=run_id, study_key=plan.study_key, trial_id=trial_id,
+                   attempt=plan.attempt, planner=plan.planner, planner_stand_in=stand_in,
                    state=RunState.running, started_at=utcnow())
     session.add(run)
     session.flush()
     audit.append(session=session, actor=actor, entity="robot_run", entity_id=run.id, field="*",
-                 new={"run_id": run_id, "trial_id": trial_id, "attempt": attempt,
-                      "planner": block.condition, "stand_in": run.planner_stand_in})
+                 new={"run_id": run_id, "trial_id": trial_id, "attempt": plan.attempt,
+                      "planner": plan.planner, "stand_in": stand_in})
     sessions_svc.mark_trial(session=session, trial_id=trial_id, actor=actor,
                             data=TrialUpdate(status=TrialStatus.running,
-                                             reason=f"robot run {run_id} attempt {attempt}"))
+                                             reason=f"robot run {run_id} attempt {plan.attempt}"))
     return run
 
 
-def _agent_for(session: Session, run: RobotRun, config: LinkConfig) -> AgentClient:
-    row = session.exec(
-        select(RobotSettings).where(RobotSettings.study_key == run.study_key)).first()
-    if row is None:
-        raise Invalid("the study has no robot settings", field="agent_url")
-    return AgentClient(row.agent_url, row.token, timeout_s=config.request_timeout_s)
+def _stop_orphan(agent: AgentClient, run_id: str | None, trial_id: int) -> None:
+    """Stop the agent's run ``run_id`` that the app could not record (best effort: a run the
+    agent no longer has is fine). With ``run_id`` None (``POST /runs`` got no answer), the
+    agent's current run is stopped if it is this trial's."""
+    with contextlib.suppress(AgentError):
+        if run_id is None:
+            run = agent.call("GET", "/status").get("run") or {}
+            if run.get("trial_id") != trial_id or run.get("state") not in ("running", "paused"):
+                return
+            run_id = str(run["run_id"])
+        agent.call("POST", f"/runs/{run_id}/stop")
 
 
-def stop_run(*, session: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
-    """``POST /runs/{id}/stop``; the outcome then comes with the agent's ``stop`` event."""
-    run = get_run(session=session, run_pk=run_pk)
-    with _agent_for(session, run, config) as agent:
-        return agent.call("POST", f"/runs/{run.run_id}/stop")
+def start_trial_run(*, database: Database, trial_id: int, telemetry_url: str, actor: str,
+                    config: LinkConfig, transport: httpx.BaseTransport | None = None,
+                    ) -> RobotRun:
+    """Send ``trial`` to the study's agent and record the attempt.
+
+    1. The app's rules (:func:`plan_start`): when one fails, the agent is never asked.
+    2. ``POST /runs``, outside any transaction (the agent builds and warms up the planner
+       before it answers: seconds in which the app's other writes go on). The agent's refusal
+       is :class:`AgentError` (its 4xx passed on: 409 run live / e-stop latched, 422 naming
+       the field; 502 unreachable) and leaves the database unchanged.
+    3. The run row, its audit and trial -> running in one commit, the rules checked again
+       under the write lock. If anything fails after the agent accepted (a rule broken in the
+       meantime, e.g. a trial marked running by hand, a database error), the agent's run is
+       stopped (``POST /runs/{id}/stop``) and the error raised: the robot never drives a run
+       the console does not show.
+    """
+    with database.read() as s:
+        plan = plan_start(session=s, trial_id=trial_id, telemetry_url=telemetry_url)
+    with AgentClient(plan.agent_url, plan.token, timeout_s=config.start_timeout_s,
+                     transport=transport) as agent:
+        run_id: str | None = None
+        try:
+            run_id = str(agent.call("POST", "/runs", plan.body)["run_id"])
+            try:
+                status = agent.call("GET", f"/runs/{run_id}")
+            except AgentError:
+                status = {}
+            stand_in = status.get("planner_stand_in")
+            with database.write() as s:
+                return _record_start(session=s, trial_id=trial_id, telemetry_url=telemetry_url,
+                                     run_id=run_id, stand_in=str(stand_in) if stand_in else None,
+                                     actor=actor)
+        except AgentError as exc:
+            if run_id is not None or exc.unreachable:  # no answer: it may have started anyway
+                _stop_orphan(agent, run_id, trial_id)
+            raise
+        except BaseException:
+            _stop_orphan(agent, run_id, trial_id)
+            raise
 
 
-def estop(*, session: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
-    """``POST /estop`` on the run's agent (latched there until reset)."""
-    run = get_run(session=session, run_pk=run_pk)
-    with _agent_for(session, run, config) as agent:
-        return agent.call("POST", "/estop")
-
-
-def resume_run(*, session: Session, run_pk: int, config: LinkConfig) -> dict[str, Any]:
-    """``POST /runs/{id}/resume`` (a run paused by a lost link; the experimenter's click)."""
-    run = get_run(session=session, run_pk=run_pk)
-    with _agent_for(session, run, config) as agent:
-        return agent.call("POST", f"/runs/{run.run_id}/resume")
-
-
-#: the run actions of the console and the JSON API
-ACTIONS = {"stop": stop_run, "estop": estop, "resume": resume_run}
+def manual_start_allowed(*, session: Session, trial_id: int) -> None:
+    """With a robot configured, a trial starts only through it (one start path: a trial
+    marked running by hand would have no run, and the robot page would skip it): 409."""
+    trial = sessions_svc.get_trial(session=session, trial_id=trial_id)
+    study_id = sessions_svc.get_session(session=session, session_id=trial.session_id).study_id
+    if get_settings(session=session, study_id=study_id) is not None:
+        raise Conflict("this study has a robot: start the trial on the session's robot page "
+                       "(it sends the trial to the robot)")
 
 
 def finish_run(*, session: Session, run_pk: int, state: RunState, error: str | None = None,
@@ -370,8 +420,9 @@ def settle_from_batch(*, session: Session, result: telemetry.IngestResult) -> No
     if result.terminal is None:
         return
     state = TERMINAL_EVENTS[result.terminal]
+    # the agent's reason with every end but the goal (a failure, a paused run timed out, ...)
     finish_run(session=session, run_pk=result.run_pk, state=state,
-               error=result.terminal_detail or None if state is RunState.failed else None)
+               error=(result.terminal_detail or None) if state is not RunState.goal else None)
 
 
 def correct_outcome(*, session: Session, trial_id: int, outcome: str, reason: str,
@@ -479,61 +530,3 @@ def run_metrics(*, session: Session, run_pk: int) -> TrialMetrics:
                      people=list(df["people"]), people_truth=list(df["people_truth"]),
                      step_ms=df["step_ms"].astype(float).to_numpy(float), events=events)
     return TrialMetrics(run_pk=run_pk, n_samples=len(df), **m)  # type: ignore[arg-type]
-
-
-def mark_interrupted(*, session: Session, run_pk: int, why: str) -> RobotRun:
-    """The app lost the agent mid-run: the run ends ``interrupted`` with its data so far."""
-    run = get_run(session=session, run_pk=run_pk)
-    if run.state not in LIVE_STATES:
-        return run
-    return finish_run(session=session, run_pk=run_pk, state=RunState.interrupted, error=why)
-
-
-# --------------------------------------------------------------------------- heartbeat
-class Heartbeats:
-    """Heartbeat tasks on the app's event loop, one per live run: ``POST /heartbeat`` every
-    ``heartbeat_interval_s``; the task ends when the run is no longer live; when no heartbeat
-    got through for ``agent_lost_after_s`` the run ends ``interrupted`` (:func:`mark_interrupted`).
-    """
-
-    def __init__(self, database: Any, config: LinkConfig) -> None:
-        self.database = database
-        self.config = config
-        self._tasks: dict[int, asyncio.Task[None]] = {}
-
-    def ensure(self, run_pk: int) -> None:
-        """Start the run's heartbeat task unless it is running (call on the event loop)."""
-        task = self._tasks.get(run_pk)
-        if task is None or task.done():
-            self._tasks[run_pk] = asyncio.get_running_loop().create_task(self._beat(run_pk))
-
-    def running(self) -> list[int]:
-        return [pk for pk, t in self._tasks.items() if not t.done()]
-
-    async def _beat(self, run_pk: int) -> None:
-        with self.database.read() as s:
-            run = get_run(session=s, run_pk=run_pk)
-            row = s.exec(select(RobotSettings)
-                         .where(RobotSettings.study_key == run.study_key)).first()
-        if row is None:
-            return
-        last_ok = time.monotonic()
-        async with httpx.AsyncClient(base_url=row.agent_url, timeout=self.config.request_timeout_s,
-                                     headers={"Authorization": f"Bearer {row.token}"}) as c:
-            while True:
-                with self.database.read() as s:
-                    if get_run(session=s, run_pk=run_pk).state not in LIVE_STATES:
-                        return
-                try:
-                    r = await c.post("/heartbeat", json={"t_s": time.time()})
-                    if r.status_code < 300:
-                        last_ok = time.monotonic()
-                except httpx.HTTPError:
-                    pass
-                if time.monotonic() - last_ok > self.config.agent_lost_after_s:
-                    async with self.database.write_async() as s:
-                        mark_interrupted(session=s, run_pk=run_pk, why=(
-                            f"agent at {row.agent_url} unreachable for "
-                            f"{self.config.agent_lost_after_s:g} s"))
-                    return
-                await asyncio.sleep(self.config.heartbeat_interval_s)

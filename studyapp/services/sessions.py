@@ -318,6 +318,26 @@ def get_trial(*, session: Session, trial_id: int) -> Trial:
     return get_or_404(session, Trial, trial_id, "trial")
 
 
+def check_trial_move(*, session: Session, trial: Trial, status: TrialStatus) -> StudySession:
+    """The rules of :func:`mark_trial` for moving ``trial`` to ``status``, checked without
+    writing (409 on a bad move: the session not scheduled/running, a move the trial's status
+    does not allow, a second running trial in the session); the trial's session. The robot
+    service checks them before it asks the agent to drive."""
+    s = get_session(session=session, session_id=trial.session_id)
+    if s.status not in (SessionStatus.scheduled, SessionStatus.running):
+        raise Conflict(f"session {s.id} is {s.status.value}")
+    if status != trial.status:
+        if status not in _TRIAL_MOVES[trial.status]:
+            raise Conflict(f"trial {trial.id} is {trial.status.value}; cannot become "
+                           f"{status.value}")
+        if status is TrialStatus.running:
+            other = session.exec(select(Trial.id).where(Trial.session_id == s.id,
+                                                   Trial.status == TrialStatus.running)).first()
+            if other is not None:
+                raise Conflict(f"trial {other} of this session is still running")
+    return s
+
+
 def mark_trial(*, session: Session, trial_id: int, data: TrialUpdate, actor: str) -> Trial:
     """Move a trial (scheduled -> running|completed|aborted, running ->
     completed|aborted|interrupted, interrupted -> running|aborted); running or completing a
@@ -330,20 +350,11 @@ def mark_trial(*, session: Session, trial_id: int, data: TrialUpdate, actor: str
     the earlier attempt keeps them, :mod:`studyapp.services.attempts`); every other move
     records the end."""
     t = get_trial(session=session, trial_id=trial_id)
-    s = get_session(session=session, session_id=t.session_id)
-    if s.status not in (SessionStatus.scheduled, SessionStatus.running):
-        raise Conflict(f"session {s.id} is {s.status.value}")
+    s = check_trial_move(session=session, trial=t, status=data.status)
     now = utcnow()
     started = data.status is TrialStatus.running and data.status != t.status
     if data.status != t.status:
-        if data.status not in _TRIAL_MOVES[t.status]:
-            raise Conflict(f"trial {t.id} is {t.status.value}; cannot become "
-                           f"{data.status.value}")
         if data.status is TrialStatus.running:
-            other = session.exec(select(Trial.id).where(Trial.session_id == s.id,
-                                                   Trial.status == TrialStatus.running)).first()
-            if other is not None:
-                raise Conflict(f"trial {other} of this session is still running")
             if t.status is not TrialStatus.scheduled:  # a re-run: the attempt before keeps them
                 if t.outcome is not None:
                     audit.append(session=session, actor=actor, entity="trial", entity_id=t.id,

@@ -351,7 +351,9 @@ class RunSheetPage(ConsoleContext):
     ``unmarked``: trials neither completed nor aborted (ending then needs the confirmation
     box); ``can_reopen``: the session ended and the user is an admin (the reopen form).
     Each row's form: Start (scheduled), End with an outcome (running, or afterwards),
-    Re-run (aborted, interrupted: a new attempt), correct (marked)."""
+    Re-run (aborted, interrupted: a new attempt), correct (marked). ``robot``: the study has
+    a robot, so Start and Re-run send the trial to it (the robot page's start; one start
+    path)."""
 
     template: ClassVar[str] = "console/run_sheet.html"
     study_id: int
@@ -367,6 +369,7 @@ class RunSheetPage(ConsoleContext):
     refresh_ms: int = 3000
     unmarked: int = 0
     can_reopen: bool = False
+    robot: bool = False
 
 
 # --------------------------------------------------------------------------- rating form

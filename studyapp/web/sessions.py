@@ -19,6 +19,7 @@ from studyapp.models import (
     TrialUpdate,
 )
 from studyapp.services import design as design_svc
+from studyapp.services import robot as robot_svc
 from studyapp.services import sessions as sessions_svc
 from studyapp.services import studies as studies_svc
 from studyapp.web import views
@@ -107,6 +108,7 @@ def run_sheet(request: Request, session_id: int, user: CurrentUser, database: Da
             study_session = sessions_svc.get_session(session=session, session_id=session_id)
             detail, progress = views.session_progress(session=session, session_id=session_id)
             study = studies_svc.get_study(session=session, study_id=study_session.study_id)
+            has_robot = robot_svc.get_settings(session=session, study_id=study.id or 0) is not None
         except NotFound as exc:
             raise http_error(exc) from exc
     rows = views.run_sheet_rows(detail, blind=bool(blind),
@@ -127,6 +129,7 @@ def run_sheet(request: Request, session_id: int, user: CurrentUser, database: Da
         unmarked=sum(not r.marked for r in rows),
         can_reopen=study_permissions(request).reopen and study_session.status in (
             SessionStatus.completed, SessionStatus.aborted),
+        robot=has_robot,
     )
     return render(request, page)
 
@@ -188,10 +191,12 @@ def session_reopen(request: Request, session_id: int, user: CurrentWriter,
 def trial_start(request: Request, trial_id: int, user: CurrentWriter, database: DatabaseDep,
                 form: CheckedForm) -> Response:
     """Start a trial, or re-run an aborted or interrupted one as a new attempt: records the
-    start time (:func:`studyapp.services.sessions.mark_trial` to ``running``)."""
+    start time (:func:`studyapp.services.sessions.mark_trial` to ``running``). 409 when the
+    study has a robot: then trials start through it (the run sheet's button posts there)."""
     blind = text(form, "blind", "1") or "1"
     try:
         with database.write() as session:
+            robot_svc.manual_start_allowed(session=session, trial_id=trial_id)
             trial = sessions_svc.mark_trial(session=session, trial_id=trial_id, actor=actor(user),
                                             data=TrialUpdate(status=TrialStatus.running,
                                                              reason=text(form, "reason")))

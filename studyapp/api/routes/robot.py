@@ -27,27 +27,29 @@ from studyapp.models.robot import (
     Ack,
     BagImportPublic,
     ConnectionCheck,
+    EstopReset,
     OutcomeCorrection,
     RobotSettingsPublic,
     RobotSettingsUpdate,
+    RunInterrupt,
     RunPublic,
     TrialMetrics,
 )
 from studyapp.services import robot as svc
-from studyapp.services import telemetry
+from studyapp.services import robot_link, telemetry
 from studyapp.services.telemetry import SeqGap
 
 router = APIRouter(prefix="/api", tags=["robot"])
 
 
-def link_of(app: FastAPI) -> tuple[svc.LinkConfig, svc.Heartbeats]:
-    """The app's link timing and heartbeat tasks (made on first use; a test may set
-    ``app.state.robot_link_config`` before)."""
+def link_of(app: FastAPI) -> tuple[svc.LinkConfig, robot_link.Heartbeats]:
+    """The app's link timing and heartbeat tasks (made on first use, at the latest at
+    start-up; a test may set ``app.state.robot_link_config`` before)."""
     state = app.state
     if not hasattr(state, "robot_heartbeats"):
         config = getattr(state, "robot_link_config", None) or svc.LinkConfig()
         state.robot_link_config = config
-        state.robot_heartbeats = svc.Heartbeats(state.database, config)
+        state.robot_heartbeats = robot_link.Heartbeats(state.database, config)
     return state.robot_link_config, state.robot_heartbeats
 
 
@@ -105,6 +107,16 @@ def check_robot(request: Request, study_id: int, database: DatabaseDep,
     return svc.check_connection(row=row, config=link_of(request.app)[0])
 
 
+@router.post("/studies/{study_id}/robot/estop-reset")
+async def reset_estop(request: Request, study_id: int, database: DatabaseDep, user: Writer,
+                      body: EstopReset | None = None) -> dict[str, object]:
+    """Unlatch the agent's e-stop (``POST /estop/reset`` there; audited)."""
+    config = link_of(request.app)[0]
+    return await anyio.to_thread.run_sync(lambda: robot_link.estop_reset(
+        database=database, study_id=study_id, actor=actor_of(user), config=config,
+        reason=body.reason if body else ""))
+
+
 # --------------------------------------------------------------------------- runs
 @router.post("/trials/{trial_id}/runs", status_code=201)
 async def start_run(request: Request, trial_id: int, database: DatabaseDep,
@@ -112,13 +124,10 @@ async def start_run(request: Request, trial_id: int, database: DatabaseDep,
     """Send the trial to the agent (a new attempt); the heartbeat starts with it."""
     config, beats = link_of(request.app)
 
-    def work() -> RunPublic:
-        with database.write() as s:
-            return svc.run_public(svc.start_trial_run(
-                session=s, trial_id=trial_id, telemetry_url=telemetry_url(request),
-                actor=actor_of(user), config=config))
-
-    run = await anyio.to_thread.run_sync(work)
+    url = telemetry_url(request)
+    run = svc.run_public(await anyio.to_thread.run_sync(lambda: svc.start_trial_run(
+        database=database, trial_id=trial_id, telemetry_url=url, actor=actor_of(user),
+        config=config)))
     beats.ensure(run.id)
     return run
 
@@ -133,17 +142,25 @@ def get_run(run_pk: int, session: SessionDep, _user: Reader) -> RunPublic:
     return svc.run_public(svc.get_run(session=session, run_pk=run_pk))
 
 
+@router.post("/runs/{run_pk}/interrupt")
+async def interrupt_run(request: Request, run_pk: int, body: RunInterrupt,
+                        database: DatabaseDep, user: Writer) -> RunPublic:
+    """Mark a live run ``interrupted`` by hand (reason audited; its trial can run again);
+    the agent is then asked to stop it."""
+    config = link_of(request.app)[0]
+    return svc.run_public(await anyio.to_thread.run_sync(lambda: robot_link.interrupt_run(
+        database=database, run_pk=run_pk, reason=body.reason, actor=actor_of(user),
+        config=config)))
+
+
 @router.post("/runs/{run_pk}/{action}")
 async def run_action(request: Request, run_pk: int, action: Literal["stop", "estop", "resume"],
                      database: DatabaseDep, _user: Writer) -> dict[str, object]:
-    """Stop, e-stop or resume the run at the agent (its events then settle the outcome)."""
+    """Stop, e-stop or resume the run at the agent (its events then settle the outcome); a
+    live run the agent no longer knows (404: it restarted) is settled ``interrupted``."""
     config, beats = link_of(request.app)
-
-    def work() -> dict[str, object]:
-        with database.read() as s:
-            return svc.ACTIONS[action](session=s, run_pk=run_pk, config=config)
-
-    answer = await anyio.to_thread.run_sync(work)
+    answer = await anyio.to_thread.run_sync(lambda: robot_link.run_action(
+        database=database, run_pk=run_pk, action=action, config=config))
     if action == "resume":
         beats.ensure(run_pk)
     return answer
