@@ -25,6 +25,7 @@ import httpx
 import numpy as np
 import pytest
 
+from crowdnav.platform import ManagedProcess, crowdnav_argv
 from planners.agent.backends.base import RunSetup
 from planners.agent.backends.ros2 import Ros2Backend
 from planners.agent.field import FIELD
@@ -33,7 +34,6 @@ from planners.ros2 import msgs
 from planners.ros2.node import RELIABLE, Ros2Node, loopback_config_uri
 from planners.types import HolonomicAction, UnicycleAction
 from tests.agent.helpers import TOKEN, Receiver, auth, free_port, serve, wait_for
-from tests.servers import ManagedProcess, crowdnav_argv
 
 SPEED = 2.0
 pytestmark = pytest.mark.slow
