@@ -485,3 +485,33 @@ def test_cli_bag_export(database: Database, settings: Settings, client: TestClie
     assert main(["bag", "export", "--db", settings.db_url, "--run", "999", "--out",
                  str(tmp_path / "none")]) == 2
     assert "run 999:" in capsys.readouterr().out
+
+
+def test_twist_stamped_commands_unknown_trial_and_a_large_bare_file(
+        admin_client: TestClient, database: Database, seeded: Seeded, tmp_path: Path) -> None:
+    """Jazzy's nav2 records TwistStamped on /cmd_vel: read as the twist. An unknown trial is
+    404 before the bag is read. A 300-message bare .mcap (past the 64 KiB body limit of
+    ordinary requests) goes through the bag route."""
+    path = tmp_path / "stamped"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        odom = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=JAZZY)
+        cmd = w.add_connection("/cmd_vel", "geometry_msgs/msg/TwistStamped", typestore=JAZZY)
+        for i in range(300):
+            t_ns = T0_NS + i * 100_000_000
+            w.write(odom, t_ns, JAZZY.serialize_cdr(_odom(t_ns, 0.01 * i, 1.0, 0.0),
+                                                    "nav_msgs/msg/Odometry"))
+            stamped = JAZZY.types["geometry_msgs/msg/TwistStamped"](
+                header=_odom(t_ns, 0, 0, 0).header, twist=_twist(0.3, -0.2))
+            w.write(cmd, t_ns, JAZZY.serialize_cdr(stamped, "geometry_msgs/msg/TwistStamped"))
+    raw = data_file(path).read_bytes()
+    assert len(raw) > 64 * 1024
+    before = counts(database)
+    assert upload(admin_client, 999_999, "stamped.mcap", raw).status_code == 404
+    assert counts(database) == before
+    r = upload(admin_client, trial_id(database, seeded), "stamped.mcap", raw)
+    assert r.status_code == 201, r.text
+    assert r.json()["n_samples"] == 300 and r.json()["warnings"][0].startswith("no /scan")
+    with database.read() as s:
+        df = telemetry.samples_frame(session=s, run_pk=r.json()["id"])
+    assert list(df["cmd_a"]) == pytest.approx([0.3] * 300)
+    assert list(df["cmd_b"]) == pytest.approx([-0.2] * 300)
