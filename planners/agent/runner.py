@@ -6,7 +6,9 @@ thread (the watchdog). HTTP handlers set flags (stop, resume, heartbeat) under t
 the e-stop does not wait for anyone: the handler latches it and calls ``backend.halt()`` (zero
 velocity now) itself.
 
-The safety thread wakes every :data:`WATCH_PERIOD_S` (10 ms, wall clock) while the loop runs:
+The safety thread runs beside the loop (wall clock; it sleeps until the nearer of the heartbeat's
+and the running step's deadline, at most :data:`WATCH_PERIOD_S`, and the loop wakes it when a
+planner step starts):
 
 - no heartbeat for ``heartbeat_timeout_s`` while running -> ``backend.halt()`` at once, run
   ``paused`` "link lost" (event ``link_lost``); only ``POST /runs/{id}/resume`` continues
@@ -84,7 +86,7 @@ from planners.types import Action, HolonomicAction, Observation, Planner
 __all__ = ["WATCH_PERIOD_S", "Agent", "Run", "RunState"]
 
 WATCH_PERIOD_S = 0.01
-"""How often the safety thread checks the heartbeat and the running planner step (s)."""
+"""The longest the safety thread sleeps between checks of the heartbeat and the planner step (s)."""
 
 KNOWN_RUNS = 1000
 """How many runs (live or ended) an agent remembers for ``GET /runs/{id}`` and heartbeats."""
@@ -171,6 +173,7 @@ class Agent:
         self.sender = sender
         self.listeners = tuple(listeners)
         self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)  # wakes the safety thread
         self._estop = False
         self._last_heartbeat = time.monotonic()
         self._run: Run | None = None
@@ -338,26 +341,32 @@ class Agent:
             self.backend.halt()
 
     def _watch(self, run: Run, loop: threading.Thread) -> None:
-        """The run's safety thread: link loss and the step deadline, every WATCH_PERIOD_S."""
+        """The run's safety thread: link loss and the step deadline. It sleeps until the nearer
+        of the two (or WATCH_PERIOD_S); the loop wakes it when a planner step starts."""
         s = self.settings
         deadline_s = s.step_deadline_ms / 1e3
-        while True:
-            loop.join(timeout=WATCH_PERIOD_S)
-            if not loop.is_alive():
-                return
-            now = time.monotonic()
-            with self._lock:
-                hb_age = now - self._last_heartbeat
-                if (run.state is RunState.RUNNING and not run.resume_requested
-                        and hb_age > s.heartbeat_timeout_s):
-                    self._halt_locked()
-                    run.state, run.paused_reason, run.paused_since = (
-                        RunState.PAUSED, "link lost", now)
-                    run.pending.append((run.t_s, "link_lost", f"no heartbeat for {hb_age:.2f} s"))
+        with self._wake:
+            while loop.is_alive():
+                now = time.monotonic()
+                waits = [WATCH_PERIOD_S]
+                if run.state is RunState.RUNNING and not run.resume_requested:
+                    hb_age = now - self._last_heartbeat
+                    if hb_age > s.heartbeat_timeout_s:
+                        self._halt_locked()
+                        run.state, run.paused_reason, run.paused_since = (
+                            RunState.PAUSED, "link lost", now)
+                        run.pending.append((run.t_s, "link_lost",
+                                            f"no heartbeat for {hb_age:.2f} s"))
+                    else:
+                        waits.append(s.heartbeat_timeout_s - hb_age)
                 t0 = run.step_t0
-                if t0 is not None and not run.step_halted and now - t0 > deadline_s:
-                    self._halt_locked()
-                    run.step_halted = True
+                if t0 is not None and not run.step_halted:
+                    if now - t0 >= deadline_s:
+                        self._halt_locked()
+                        run.step_halted = True
+                    else:
+                        waits.append(t0 + deadline_s - now)
+                self._wake.wait(max(min(waits), 1e-4))
 
     # ------------------------------------------------------------------ the loop
     def _loop(self, run: Run, planner: Planner, recorder: TelemetryRecorder) -> None:
@@ -503,6 +512,7 @@ class Agent:
         with self._lock:
             run.step_halted = False
             run.step_t0 = time.monotonic()
+            self._wake.notify_all()  # the safety thread times this step from now
         try:
             action, step_ms, groups = self._plan(planner, observation, heading_rad)
         except Exception as exc:

@@ -169,11 +169,11 @@ def test_estop_zero_before_the_answer_aborts_and_latches(agent_settings) -> None
         log = backend.log.snapshot()
         before = [c for c in log if c.t_mono_s <= t_sent]
         assert before and before[-1].speed > 0  # it was driving
-        after = [c for c in log if c.t_mono_s > t_sent]
-        assert after[0].is_zero and all(c.is_zero for c in after)
-        # the handler itself halted the robot: zero before the answer, not at the next step
-        assert after[0].t_mono_s < t_answered
-        print(f"e-stop -> zero velocity after {(after[0].t_mono_s - t_sent) * 1e3:.1f} ms")
+        # the handler itself halted the robot: zero before the answer, not at the next step (a
+        # control step may still have sent between the request and the handler)
+        stop = first_zero_after(log, t_sent)
+        assert stop is not None and stop.t_mono_s < t_answered
+        print(f"e-stop -> zero velocity after {(stop.t_mono_s - t_sent) * 1e3:.1f} ms")
         status = client.get("/status").json()
         assert status["state"] == "estopped" and status["estop"] is True
         # latched: no new run until reset, and the robot is not commanded again
@@ -204,7 +204,7 @@ def test_estop_while_the_planner_stalls_stops_at_once_and_aborts(agent_settings)
         assert not planner.stalls  # still asleep
         assert wait_for(lambda: client.get(f"/runs/{run_id}").json()["state"] == "aborted", 10)
         log = backend.log.snapshot()
-        after = [c for c in log if c.t_mono_s > t_sent]
+        after = [c for c in log if c.t_mono_s > t_sent]  # the planner sleeps: nothing else
         assert after and t_sent < after[0].t_mono_s < t_answered < planner.stalls[0][1]
         assert [c.is_zero for c in log] == [False] * 5 + [True] * (len(log) - 5)
         assert client.post("/estop/reset").status_code == 200
