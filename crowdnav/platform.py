@@ -6,7 +6,9 @@
   reaches the parent only, which stops its children in order (a SIGKILLed parent cannot: then
   they keep running). The end-to-end tests start their processes with it too.
 - :func:`app_process`, :func:`agent_process`: ``crowdnav serve`` and ``crowdnav agent --robot
-  sim`` on 127.0.0.1.
+  sim`` on 127.0.0.1; :func:`robot_sim_process`: ``crowdnav robot-sim --ros2``, the sim field
+  as a ROS 2 robot on loopback-only DDS (``crowdnav demo --ros2``: the agent runs ``--robot
+  ros2`` against it).
 - :class:`DemoRun`: ``crowdnav demo``: migrate and seed the demo study
   (:func:`studyapp.services.demo.seed_demo_platform`), start both processes, print the console
   URL and login; with ``auto`` drive every trial of the schedule through the app's JSON API
@@ -21,6 +23,7 @@ import io
 import os
 import secrets
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -174,6 +177,27 @@ def agent_process(*, token: str, port: int, spool_path: Path, log_path: Path,
         url=f"http://127.0.0.1:{port}", log_path=log_path)
 
 
+def loopback_dds_env() -> dict[str, str]:
+    """``CYCLONEDDS_URI`` of the loopback-only DDS config (``planners/ros2/loopback.xml``)."""
+    from planners.ros2.node import loopback_config_uri
+
+    return {"CYCLONEDDS_URI": loopback_config_uri()}
+
+
+def robot_sim_process(*, domain_id: int, log_path: Path, speed: float = 1.0,
+                      port: int | None = None) -> ManagedProcess:
+    """``crowdnav robot-sim --ros2`` on ROS domain ``domain_id``, loopback-only DDS; ready
+    when its ``/health`` (127.0.0.1:``port``, a free one unless given) answers."""
+    if port is None:
+        with socket.socket() as sock:
+            sock.bind(("127.0.0.1", 0))
+            port = int(sock.getsockname()[1])
+    return ManagedProcess(
+        "robot-sim", crowdnav_argv("robot-sim", "--ros2", "--ros-domain-id", str(domain_id),
+                                   "--speed", f"{speed:g}", "--port", str(port)),
+        url=f"http://127.0.0.1:{port}", log_path=log_path, env=loopback_dds_env())
+
+
 # --------------------------------------------------------------------------- the demo
 @dataclass(frozen=True)
 class DemoConfig:
@@ -181,7 +205,8 @@ class DemoConfig:
     made fresh), the output folder, the seed (protocol and ratings), ``auto`` (run the whole
     study headless), the sim's real-time factor ``speed``, ``max_trials`` (``auto`` stops
     after this many trials; None: every trial of the schedule), the agent's planner step
-    deadline ``step_deadline_ms`` (None: the agent's 100 ms)."""
+    deadline ``step_deadline_ms`` (None: the agent's 100 ms), ``ros2``: the agent drives a ROS 2
+    robot over DDS (``crowdnav robot-sim --ros2``, loopback only, on ``ros_domain_id``)."""
 
     port: int = 8000
     agent_port: int = 8100
@@ -193,6 +218,9 @@ class DemoConfig:
     max_trials: int | None = None
     step_deadline_ms: float | None = None
     poll_s: float = 0.2
+    ros2: bool = False
+    ros_domain_id: int = field(
+        default_factory=lambda: int(os.environ.get("ROS_DOMAIN_ID") or 0))
 
     def __post_init__(self) -> None:
         if self.port == self.agent_port:
@@ -247,6 +275,7 @@ class DemoRun:
         self.token = secrets.token_urlsafe(24)
         self.app: ManagedProcess | None = None
         self.agent: ManagedProcess | None = None
+        self.robot: ManagedProcess | None = None  # the DDS robot-sim (--ros2)
 
     # ------------------------------------------------------------------ set-up
     def prepare(self) -> Any:
@@ -273,19 +302,28 @@ class DemoRun:
     def start(self) -> None:
         """Start the agent and the app (both on 127.0.0.1), and wait until both answer."""
         c, logs = self.config, self.config.out_dir / "logs"
-        extra = () if c.step_deadline_ms is None else (
+        extra: tuple[str, ...] = () if c.step_deadline_ms is None else (
             "--step-deadline-ms", f"{c.step_deadline_ms:g}")
+        if c.ros2:
+            self.robot = robot_sim_process(domain_id=c.ros_domain_id, speed=c.speed,
+                                           log_path=logs / "robot-sim.log").launch()
+            extra += ("--robot", "ros2", "--ros-domain-id", str(c.ros_domain_id))
         self.agent = agent_process(token=self.token, port=c.agent_port,
                                    spool_path=c.out_dir / "spool.sqlite",
                                    log_path=logs / "agent.log", speed=c.speed,
-                                   extra=extra).launch()
+                                   extra=extra)
+        if c.ros2:
+            self.agent.env = {**(self.agent.env or {}), **loopback_dds_env()}
+            assert self.robot is not None
+            self.robot.wait_ready()
+        self.agent.launch()
         self.app = app_process(db_path=c.db, port=c.port, log_path=logs / "app.log").launch()
         self.agent.wait_ready()
         self.app.wait_ready()
 
     def stop(self) -> None:
         """Stop both (clean shutdown; killed if they hang)."""
-        stop_all([p for p in (self.app, self.agent) if p is not None])
+        stop_all([p for p in (self.app, self.agent, self.robot) if p is not None])
 
     def run(self) -> DemoReport | None:
         """The whole demo; stops both processes on the way out (also on Ctrl-C / SIGTERM)."""
@@ -296,8 +334,11 @@ class DemoRun:
             assert self.app is not None and self.agent is not None
             self.say(f"study app   {self.app.url}/console   (pid {self.app.pid}, "
                      f"log {self.app.log_path})")
-            self.say(f"sim agent   {self.agent.url}   (pid {self.agent.pid}, speed "
-                     f"{c.speed:g}x, log {self.agent.log_path})")
+            self.say(f"{'ros2' if c.ros2 else 'sim'} agent  {self.agent.url}   (pid "
+                     f"{self.agent.pid}, speed {c.speed:g}x, log {self.agent.log_path})")
+            if self.robot is not None:
+                self.say(f"DDS robot   crowdnav robot-sim --ros2, ROS domain {c.ros_domain_id}, "
+                         f"loopback only (pid {self.robot.pid}, log {self.robot.log_path})")
             self.say(f"login       {seeded.username} / {seeded.password}")
             self.say(f"study       {seeded.study_id}, session {seeded.session_id}: 6 simulated "
                      "participants SIM-001..SIM-006; robot configured (token generated)")
@@ -370,6 +411,9 @@ class DemoRun:
             if not self.agent.alive():
                 raise PlatformError(f"the agent died during trial {trial['seq'] + 1}:\n"
                                     f"{self.agent.log_tail()}")
+            if self.robot is not None and not self.robot.alive():
+                raise PlatformError(f"the DDS robot-sim died during trial {trial['seq'] + 1}:"
+                                    f"\n{self.robot.log_tail()}")
             if time.monotonic() > deadline:
                 raise PlatformError(
                     f"trial {trial['seq'] + 1} (run {run['run_id']}) still {run['state']} "

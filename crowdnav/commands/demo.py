@@ -6,7 +6,9 @@ agent --robot sim``) as two processes on 127.0.0.1, on a fresh SQLite file with 
 and prints the console URL and the login; Ctrl-C or SIGTERM stops both. ``--auto`` runs every
 trial of the schedule headless through the agent, the simulated participants rate each block,
 and the study's export bundle, one trial CSV and one MCAP bag are written to ``--out``
-(:mod:`crowdnav.platform`). The benchmark demo is ``crowdnav bench demo``.
+(:mod:`crowdnav.platform`). ``--ros2``: the agent runs ``--robot ros2`` against the sim field
+as a ROS 2 robot on loopback-only DDS (``crowdnav robot-sim --ros2``, a third process), the
+real robot's path rehearsed on one machine. The benchmark demo is ``crowdnav bench demo``.
 """
 
 from __future__ import annotations
@@ -35,6 +37,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"sim real-time factor (default 1; {AUTO_SPEED:g} with --auto)")
     parser.add_argument("--trials", type=int, default=None,
                         help="--auto: stop after this many trials (default: all)")
+    parser.add_argument("--ros2", action="store_true",
+                        help="the agent drives a ROS 2 robot over DDS: the sim field as "
+                        "`crowdnav robot-sim --ros2` (loopback only; $ROS_DOMAIN_ID, else 0)")
     parser.add_argument("--step-deadline-ms", type=float, default=None,
                         help="the agent's planner step deadline (default its 100 ms; a loaded "
                         "machine may need more)")
@@ -44,4 +49,5 @@ def run(args: argparse.Namespace) -> int:
     speed = args.speed if args.speed is not None else (AUTO_SPEED if args.auto else 1.0)
     return run_demo(DemoConfig(port=args.port, agent_port=args.agent_port, db_path=args.db,
                                out_dir=args.out, seed=args.seed, auto=args.auto, speed=speed,
-                               max_trials=args.trials, step_deadline_ms=args.step_deadline_ms))
+                               max_trials=args.trials, step_deadline_ms=args.step_deadline_ms,
+                               ros2=args.ros2))
