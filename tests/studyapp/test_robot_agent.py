@@ -111,7 +111,7 @@ def test_console_runs_a_trial_on_the_sim_agent(console: httpx.Client, agent: str
     assert metrics.duration_s == pytest.approx(status["t_s"], abs=0.25)
     if run.planner == "crowdattn-rl" and status.get("planner_stand_in"):
         assert run.planner_stand_in == status["planner_stand_in"]
-        assert f"stand-in: {run.planner_stand_in}" in console.get(session_page).text
+        assert f"stand-in: {run.planner_stand_in}" in console.get(f"{session_page}?blind=0").text
     assert "replay" in console.get(session_page).text
     assert console.get(f"/console/runs/{run_pk}/replay").status_code == 200
     log = console.get(f"/console/runs/{run_pk}/log.json").json()
