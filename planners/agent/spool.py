@@ -14,7 +14,10 @@ when acknowledged:
   longer has them (the sender always posts a run's lowest spooled ``seq``, so the app's
   ``e`` is below it): acknowledged data was lost at the app. The batches stay, the run is
   parked and ``last_error`` says so;
-* a connection error, a time-out, any other answer: the batch stays, and that run is retried
+* 413 or 422 (the app refuses the batch itself, e.g. an event kind it does not know yet): the
+  run is parked likewise (a resend is refused again until the app changes);
+* a connection error, a time-out, any other answer (401 included: a token fixed in the app's
+  settings is picked up at the next try): the batch stays, and that run is retried
   after a back-off that doubles from 0.1 s up to ``retry_max_s`` (other runs go on).
 
 The spool is a file (``--spool PATH``) in WAL mode with ``synchronous=FULL`` (a committed batch
@@ -148,7 +151,8 @@ class TelemetrySender:
     token : the robot's bearer token.
     timeout_s : HTTP timeout of one post.
     retry_max_s : longest back-off between retries of one run.
-    park_retry_s : how often a parked run (404, or a gap the spool cannot fill) is tried again.
+    park_retry_s : how often a parked run (404, a gap the spool cannot fill, a refused batch) is
+        tried again.
     """
 
     def __init__(self, spool: TelemetrySpool, token: str, *, timeout_s: float = 5.0,
@@ -206,7 +210,7 @@ class TelemetrySender:
 
     def post(self, batch: SpooledBatch) -> str:
         """Post ``batch`` once: ``"acked"`` (it, or a later seq, was acknowledged and deleted),
-        ``"park"`` (404, or a 409 gap the spool cannot fill) or ``"retry"``."""
+        ``"park"`` (404, a 409 gap the spool cannot fill, 413, 422) or ``"retry"``."""
         try:
             r = self._client.post(batch.url, content=batch.body)
         except httpx.HTTPError as exc:
@@ -225,6 +229,10 @@ class TelemetrySender:
         if r.status_code == 409 and isinstance(answer.get("expected_seq"), int):
             self._error(batch.run_id, f"run {batch.run_id}: the app expects seq "
                         f"{answer['expected_seq']}, the spool starts at {batch.seq}; parked")
+            return "park"
+        if r.status_code in (413, 422):  # the app refuses this batch as it is: a resend as
+            self._error(batch.run_id, f"{batch.url}: HTTP {r.status_code}: {r.text[:200]}; "
+                        "parked")  # it is refused again until the app changes
             return "park"
         self._error(batch.run_id, f"{batch.url}: HTTP {r.status_code}: {r.text[:200]}")
         return "retry"

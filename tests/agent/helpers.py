@@ -5,7 +5,8 @@
 - :class:`Receiver`: a tiny study-app stand-in for telemetry (a FastAPI app): it stores each
   (run, seq) once, in order, acknowledges ``acked_seq`` as the app does, answers 409 with
   ``expected_seq`` on a gap, answers 404 for the runs in ``unknown`` (runs the app does not
-  know: an orphan run), and can be told to refuse (503) everything.
+  know: an orphan run) and 422 for a batch with an event kind in ``bad_kinds`` (an app that
+  does not know that kind yet), and can be told to refuse (503) everything.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ class Receiver:
     token: str = TOKEN
     refuse: bool = False
     unknown: set[str] = field(default_factory=set)
+    bad_kinds: set[str] = field(default_factory=set)
     batches: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
     posts: list[tuple[str, int, int]] = field(default_factory=list)  # (run, seq, status)
 
@@ -76,6 +78,10 @@ class Receiver:
                 return answer(503, {"detail": "refusing"})
             if run in self.unknown:
                 return answer(404, {"detail": f"no run {run}"})
+            for i, e in enumerate(body.get("events", [])):
+                if e["kind"] in self.bad_kinds:
+                    return answer(422, {"detail": [{"loc": ["body", "events", i, "kind"],
+                                                    "msg": "unknown kind"}]})
             stored = self.batches.setdefault(run, [])
             acked = len(stored) - 1
             if seq > acked + 1:

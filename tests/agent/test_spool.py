@@ -168,6 +168,31 @@ def test_an_orphan_run_is_parked_and_never_blocks_the_next_run(agent_settings, t
     assert [b["seq"] for b in receiver.batches["orphan"]] == list(range(4))
 
 
+def test_a_batch_the_app_refuses_as_it_is_parks_its_run_only(tmp_path) -> None:
+    """422 (here: an event kind the app does not know yet) is refused again on every resend:
+    the run is parked at that batch, the other run goes on; an app that learns the kind gets
+    the rest at the next retry of the parked run."""
+    receiver = Receiver(bad_kinds={"left_field"})
+    with serve(receiver.app()) as base:
+        spool = TelemetrySpool(tmp_path / "k.sqlite")
+        url = f"{base}{PATH}"
+        spool.put(run_id="r1", seq=0, url=url, batch={"run_id": "r1", "seq": 0, "samples": [],
+                                                      "events": [{"kind": "start"}]})
+        spool.put(run_id="r1", seq=1, url=url, batch={"run_id": "r1", "seq": 1, "samples": [],
+                                                      "events": [{"kind": "left_field"}]})
+        put_run(spool, "r2", 3, url)
+        sender = TelemetrySender(spool, TOKEN, retry_max_s=0.2, park_retry_s=1.0)
+        sender.start()
+        assert wait_for(lambda: spool.pending("r2") == [] and sender.parked() == ["r1"], 10)
+        assert spool.pending("r1") == [("r1", 1)] and "HTTP 422" in sender.last_error
+        receiver.bad_kinds.clear()
+        assert wait_for(lambda: spool.count() == 0, 10)
+        sender.stop()
+    assert [b["seq"] for b in receiver.batches["r1"]] == [0, 1]
+    codes = [c for r, _, c in receiver.posts if r == "r1"]
+    assert codes[0] == 200 and codes[-1] == 200 and set(codes[1:-1]) == {422}
+
+
 def test_runs_retry_apart_a_refused_run_does_not_hold_up_another(tmp_path) -> None:
     """Two apps: one refuses (503) every batch, the other takes them: the second run's batches
     arrive while the first run's wait with their own back-off."""
