@@ -19,6 +19,7 @@ from typing import Any
 import torch
 
 from planners.errors import DataFileError
+from planners.rl.crowds import CrowdMixConfig
 from planners.rl.env import TrainEnvConfig
 from planners.rl.features import FeatureConfig
 from planners.rl.policy import CrowdAttnPolicy, PolicyConfig
@@ -39,10 +40,13 @@ def env_config_from_dict(d: dict[str, Any]) -> TrainEnvConfig:
     def tup(x: dict[str, Any]) -> dict[str, Any]:
         return {k: tuple(v) if isinstance(v, list) else v for k, v in x.items()}
 
-    rest = {k: v for k, v in d.items() if k not in ("scenario", "features", "reward", "orca")}
+    rest = {k: v for k, v in d.items()
+            if k not in ("scenario", "features", "reward", "orca", "mix")}
+    mix = d.get("mix")
     return TrainEnvConfig(
         scenario=ScenarioConfig(**tup(d["scenario"])), features=FeatureConfig(**d["features"]),
-        reward=RewardConfig(**d["reward"]), orca=OrcaConfig(**d["orca"]), **rest,
+        reward=RewardConfig(**d["reward"]), orca=OrcaConfig(**d["orca"]),
+        mix=None if mix is None else CrowdMixConfig(**tup(mix)), **rest,
     )
 
 

@@ -22,6 +22,11 @@ One step (``dt_s`` = 0.1 s), for each robot:
    (within ``goal_tol_m``, 0.5 m), else time-out after ``time_limit_steps`` =
    ``max(min_time_limit_s, time_limit_factor * d / v_max) / dt_s`` steps.
 
+Crowd mix (``config.mix``, :mod:`planners.rl.crowds`; None, the default, keeps the crowds
+above): each episode draws a kind, ``replay`` (recorded people replaying a training
+recording, never yielding), ``blind`` (dense ORCA blind to the robot) or ``visible``, and
+``env.density`` (the curriculum, set by the trainer; 1 by default) scales the crowds.
+
 Seeding: episode ``c`` of robot ``i`` draws its scenario from
 ``np.random.default_rng([seed, stream, i, c])``; nothing else is random. Training uses
 ``stream=0`` and evaluation ``stream=1``, so the held-out episodes never occur in training.
@@ -30,11 +35,12 @@ Seeding: episode ``c`` of robot ``i`` draws its scenario from
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from planners.errors import ConfigError
+from planners.rl.crowds import CROWD_KINDS, CrowdMixConfig, ReplayCrowd, replay_bank, sample_replay
 from planners.rl.features import (
     FeatureConfig,
     action_to_world,
@@ -69,6 +75,7 @@ class TrainEnvConfig:
     dt_s : step.
     omega_max_radps : differential-drive yaw-rate limit (45 deg/s, the paper's robot).
     time_limit_factor, min_time_limit_s : episode time limit (module docstring).
+    mix : the crowd mix and curriculum (:mod:`planners.rl.crowds`); None: the original crowds.
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -79,6 +86,7 @@ class TrainEnvConfig:
     omega_max_radps: float = math.pi / 4
     time_limit_factor: float = 3.0
     min_time_limit_s: float = 10.0
+    mix: CrowdMixConfig | None = None
 
     def __post_init__(self) -> None:
         if not (self.dt_s > 0 and self.omega_max_radps > 0 and self.time_limit_factor > 0):
@@ -86,7 +94,21 @@ class TrainEnvConfig:
 
     @property
     def max_people(self) -> int:
+        if self.mix is not None:
+            return self.mix.max_people
         return self.scenario.n_people[1]
+
+
+def margin_mix_config(base: TrainEnvConfig | None = None) -> TrainEnvConfig:
+    """The issue-23 training environment: ``base`` (default :class:`TrainEnvConfig`) with the
+    crowd mix and curriculum (:class:`~planners.rl.crowds.CrowdMixConfig`), training collision
+    at 0.6 m, a discomfort zone to 0.95 m that replaces the progress reward, the
+    predicted-collision test at 0.6 m, predicted-collision weight 0.2 and a 6 x time limit."""
+    base = TrainEnvConfig() if base is None else base
+    reward = replace(base.reward, collision_dist_m=0.6, discomfort_dist_m=0.35,
+                     discomfort_replaces_progress=True, predicted_dist_m=0.6,
+                     predicted_weight=0.2)
+    return replace(base, reward=reward, time_limit_factor=6.0, mix=CrowdMixConfig())
 
 
 @dataclass(frozen=True, eq=False)
@@ -101,13 +123,18 @@ class PolicyInput:
 
 @dataclass(frozen=True)
 class EpisodeRecord:
-    """One finished episode: robot index, its episode counter, outcome, return and length."""
+    """One finished episode: robot index, its episode counter, outcome, return, length and
+    crowd kind (``default`` without a mix, else one of :data:`~planners.rl.crowds.CROWD_KINDS`)."""
 
     env_index: int
     episode: int
     outcome: Outcome
     episode_return: float
     steps: int
+    crowd: str = "default"
+
+
+Crowd = OrcaCrowd | ReplayCrowd
 
 
 def crowd_from_scenario(sc: Scenario, orca: OrcaConfig, dt_s: float) -> OrcaCrowd:
@@ -173,17 +200,41 @@ class VecCrowdEnv:
         self.steps = np.zeros(b, np.int64)
         self.time_limit_steps = np.ones(b, np.int64)
         self.episode_return = np.zeros(b)
-        self._crowds: list[OrcaCrowd | None] = [None] * b
+        self.kind = ["default"] * b
+        self.density = 1.0
+        self._crowds: list[Crowd | None] = [None] * b
 
     # -- episodes ---------------------------------------------------------------------------
+    def draw(self, i: int, episode: int) -> tuple[Scenario, Crowd, str]:
+        """Robot ``i``'s episode ``episode``: scenario, its crowd and the crowd kind (a pure
+        function of the seeds and ``density``)."""
+        cfg = self.config
+        rng = np.random.default_rng([self.seed, self.stream, i, episode])
+        mix = cfg.mix
+        if mix is None:
+            sc = sample_scenario(rng, cfg.scenario)
+            return sc, crowd_from_scenario(sc, cfg.orca, cfg.dt_s), "default"
+        u = rng.random()
+        if u < mix.p_replay:
+            bank = replay_bank(mix.replay_recordings, mix.replay_split)
+            sc, crowd = sample_replay(rng, bank, mix, cfg.scenario, density=self.density,
+                                      dt_s=cfg.dt_s)
+            return sc, crowd, CROWD_KINDS[0]
+        if u < mix.p_replay + mix.p_blind:
+            sc = sample_scenario(rng, mix.dense_scenario(cfg.scenario, self.density))
+            orca = replace(cfg.orca, radius_m=mix.dense_radius_m)
+            return sc, crowd_from_scenario(sc, orca, cfg.dt_s), CROWD_KINDS[1]
+        sc = sample_scenario(rng, replace(cfg.scenario, p_robot_invisible=0.0))
+        return sc, crowd_from_scenario(sc, cfg.orca, cfg.dt_s), CROWD_KINDS[2]
+
     def scenario(self, i: int, episode: int) -> Scenario:
         """The scenario of robot ``i``'s episode ``episode`` (pure function of the seeds)."""
-        rng = np.random.default_rng([self.seed, self.stream, i, episode])
-        return sample_scenario(rng, self.config.scenario)
+        return self.draw(i, episode)[0]
 
     def _start(self, i: int) -> None:
         cfg = self.config
-        sc = self.scenario(i, int(self.episode_counters[i]))
+        sc, crowd, kind = self.draw(i, int(self.episode_counters[i]))
+        self.kind[i] = kind
         self.pos_m[i] = sc.start_m
         self.goal_m[i] = sc.goal_m
         self.vel_mps[i] = 0.0
@@ -196,7 +247,7 @@ class VecCrowdEnv:
         d = float(np.hypot(*(sc.goal_m - sc.start_m)))
         limit_s = max(cfg.min_time_limit_s, cfg.time_limit_factor * d / sc.v_max_mps)
         self.time_limit_steps[i] = math.ceil(limit_s / cfg.dt_s)
-        self._crowds[i] = crowd_from_scenario(sc, cfg.orca, cfg.dt_s)
+        self._crowds[i] = crowd
 
     def reset(self) -> PolicyInput:
         """Start every robot's current episode; returns the first observations."""
@@ -215,10 +266,14 @@ class VecCrowdEnv:
         for i, crowd in enumerate(self._crowds):
             if crowd is None:
                 continue
-            n = crowd.pos_m.shape[0]
+            cp, cv = crowd.pos_m, crowd.vel_mps
+            n = cp.shape[0]
+            if n > p:  # more people than slots (replayed crowds): the p nearest the robot
+                near = np.argpartition(np.hypot(*(cp - self.pos_m[i]).T), p - 1)[:p]
+                cp, cv, n = cp[near], cv[near], p
             if n:
-                pos[i, :n] = crowd.pos_m
-                vel[i, :n] = crowd.vel_mps
+                pos[i, :n] = cp
+                vel[i, :n] = cv
                 present[i, :n] = True
         return pos, vel, present
 
@@ -292,7 +347,7 @@ class VecCrowdEnv:
             )
             finished.append(EpisodeRecord(
                 int(i), int(self.episode_counters[i]), outcome,
-                float(self.episode_return[i]), int(self.steps[i]),
+                float(self.episode_return[i]), int(self.steps[i]), self.kind[i],
             ))
             self.episode_counters[i] += 1
             self._start(i)

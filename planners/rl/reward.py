@@ -22,6 +22,18 @@ clearance:
     collision: our first run learned to accept collisions (success stuck at 0.72 with 25 %
     collisions, below driving straight at the goal); hence the weight.
 
+Margins (issue 23; all off by default, so the committed policy's reward is unchanged):
+
+- ``collision_dist_m`` 0.6 (the training preset) ends an episode 0.1 m before the
+  benchmark's 0.5 m would;
+- ``discomfort_replaces_progress``: inside the discomfort zone (``d_min <
+  collision_dist_m + discomfort_dist_m``, 0.95 m with 0.6 + 0.35) the step earns the
+  discomfort penalty *instead of* the progress term, so driving on past someone at arm's
+  length pays nothing (the default adds the two: full-speed progress, +0.35 per step,
+  outweighed the at most -0.125 penalty, and cutting close paid);
+- ``predicted_dist_m``: the distance of the predicted-collision test (None: the collision
+  distance).
+
 The time-out step gets the non-terminal reward (the episode is cut, not ended).
 """
 
@@ -47,12 +59,21 @@ class RewardConfig:
     predicted_weight: float = 0.1
     collision_dist_m: float = 0.5
     goal_tol_m: float = 0.5
+    discomfort_replaces_progress: bool = False
+    predicted_dist_m: float | None = None
 
     def __post_init__(self) -> None:
         if not (self.collision_dist_m > 0 and self.goal_tol_m > 0):
             raise ConfigError("RewardConfig.collision_dist_m and goal_tol_m must be > 0")
         if self.discomfort_dist_m < 0 or self.discomfort_weight < 0 or self.predicted_weight < 0:
             raise ConfigError("RewardConfig discomfort distance and weight must be >= 0")
+        if self.predicted_dist_m is not None and not self.predicted_dist_m > 0:
+            raise ConfigError("RewardConfig.predicted_dist_m must be > 0 (or None)")
+
+    @property
+    def predicted_test_m(self) -> float:
+        """The distance of the predicted-collision test."""
+        return self.collision_dist_m if self.predicted_dist_m is None else self.predicted_dist_m
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,10 +125,13 @@ def compute_reward(
     if n_pred:
         k = np.arange(1, n_pred + 1)
         weights = config.predicted_weight * config.collision_reward / 2.0**k  # (K,)
-        overlap = dist[:, :, 1:] < config.collision_dist_m  # (B, P, K)
+        overlap = dist[:, :, 1:] < config.predicted_test_m  # (B, P, K)
         predicted = np.where(overlap, weights, 0.0).min(axis=(1, 2), initial=0.0)
     else:
         predicted = np.zeros_like(d_min)
+    if config.discomfort_replaces_progress:
+        in_zone = clearance < config.discomfort_dist_m
+        progress = np.where(in_zone, 0.0, progress)
     reward = np.where(
         collided,
         config.collision_reward,

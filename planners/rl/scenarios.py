@@ -17,8 +17,9 @@ Geometry (route of length ``d`` from ``start`` to ``goal``, unit direction ``e``
 
 Members of a group walk side by side (spacing :attr:`ScenarioConfig.member_spacing_m`, jitter
 0.1 m) with a shared speed and keep their offsets at the goal. People are never placed within
-``start_clear_m`` of the robot's start or within 1.05 m of one another (a person that cannot be
-placed after 20 tries is dropped, so a crowd may hold fewer than drawn).
+``start_clear_m`` of the robot's start or within ``min_gap_m`` (1.05 m) of one another (a
+person that cannot be placed after 20 tries is dropped, so a crowd may hold fewer than
+drawn).
 """
 
 from __future__ import annotations
@@ -49,6 +50,11 @@ class ScenarioConfig:
     p_robot_invisible : probability that the people do not see the robot (ORCA ignores it).
     member_spacing_m : side-by-side spacing within a group.
     start_clear_m : nobody starts closer than this to the robot's start.
+    member_spacing_max_m : None (default): every group uses ``member_spacing_m``; else each
+        group draws its spacing uniformly from ``[member_spacing_m, member_spacing_max_m]``
+        (the dense training crowds: 0.6-0.9 m, as in UNIV).
+    min_gap_m : nobody is placed closer than this to someone already placed (1.05 m; the
+        dense crowds: 0.6 m, two people of radius 0.3 m).
     """
 
     n_people: tuple[int, int] = (5, 20)
@@ -61,6 +67,8 @@ class ScenarioConfig:
     p_robot_invisible: float = 0.3
     member_spacing_m: float = 1.1
     start_clear_m: float = 1.5
+    member_spacing_max_m: float | None = None
+    min_gap_m: float = 1.05
 
     def __post_init__(self) -> None:
         for name in ("n_people", "group_size", "route_length_m", "ped_speed_mps", "v_max_mps"):
@@ -73,6 +81,12 @@ class ScenarioConfig:
         for name in ("p_unicycle", "p_robot_invisible"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ConfigError(f"ScenarioConfig.{name} must be in [0, 1]")
+        if self.member_spacing_max_m is not None and not (
+            0 < self.member_spacing_m <= self.member_spacing_max_m
+        ):
+            raise ConfigError("ScenarioConfig.member_spacing_max_m must be >= member_spacing_m > 0")
+        if self.min_gap_m < 0:
+            raise ConfigError("ScenarioConfig.min_gap_m must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,14 +152,14 @@ def _walk_length(pattern: str, rng: np.random.Generator, centre: np.ndarray, *,
 
 
 def _place(rng: np.random.Generator, slot: np.ndarray, start: np.ndarray,
-           placed: list[np.ndarray], clear_m: float) -> np.ndarray | None:
+           placed: list[np.ndarray], clear_m: float, *, gap_m: float = 1.05) -> np.ndarray | None:
     """A free spot at ``slot`` (0.1 m jitter), widening the jitter to 1 m after a miss."""
     for attempt in range(20):
         jitter = 0.1 if attempt == 0 else 1.0
         p = slot + rng.uniform(-jitter, jitter, 2)
         if np.hypot(*(p - start)) < clear_m:
             continue
-        if placed and np.min(np.hypot(*(np.asarray(placed) - p).T)) < 1.05:
+        if placed and np.min(np.hypot(*(np.asarray(placed) - p).T)) < gap_m:
             continue
         return p
     return None
@@ -178,9 +192,13 @@ def sample_scenario(rng: np.random.Generator, config: ScenarioConfig) -> Scenari
         side = np.array([-direction[1], direction[0]]) if speed > 0 else n
         length = _walk_length(pattern, rng, centre, start=start, goal=goal,
                               e=direction if speed > 0 else e)
-        offsets = (np.arange(size) - (size - 1) / 2) * cfg.member_spacing_m
+        spacing = cfg.member_spacing_m
+        if cfg.member_spacing_max_m is not None:
+            spacing = rng.uniform(cfg.member_spacing_m, cfg.member_spacing_max_m)
+        offsets = (np.arange(size) - (size - 1) / 2) * spacing
         for off in offsets:
-            p = _place(rng, centre + off * side, start, pos, cfg.start_clear_m)
+            p = _place(rng, centre + off * side, start, pos, cfg.start_clear_m,
+                       gap_m=cfg.min_gap_m)
             if p is None:
                 continue  # dropped, not replaced
             pos.append(p)

@@ -1,0 +1,80 @@
+"""The training margins of issue 23 (item 4), each on a hand-made state."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planners.rl.env import TrainEnvConfig, VecCrowdEnv, margin_mix_config
+from planners.rl.features import predict_constant_velocity
+from planners.rl.reward import RewardConfig, compute_reward
+
+MARGIN = margin_mix_config().reward
+
+
+def _reward(cfg, before, after, robot, peds, vels=None):
+    peds = np.asarray(peds, float).reshape(1, -1, 2)
+    vels = np.zeros_like(peds) if vels is None else np.asarray(vels, float).reshape(1, -1, 2)
+    traj = predict_constant_velocity(peds, vels, 5, 0.25)
+    return compute_reward(np.array([before]), np.array([after]), np.array([robot], float), traj,
+                          np.ones(peds.shape[:2], bool), config=cfg)
+
+
+def test_training_collision_at_0_6_m() -> None:
+    assert MARGIN.collision_dist_m == 0.6
+    r = _reward(MARGIN, 3.0, 2.9, (0.0, 0.0), [(0.55, 0.0)])  # 0.55 m: a collision now
+    assert r.collided[0] and r.reward[0] == -20.0
+    r = _reward(RewardConfig(), 3.0, 2.9, (0.0, 0.0), [(0.55, 0.0)])  # not by the 0.5 m rule
+    assert not r.collided[0]
+    r = _reward(MARGIN, 3.0, 2.9, (0.0, 0.0), [(0.61, 0.0)])
+    assert not r.collided[0]
+
+
+def test_discomfort_replaces_progress_up_to_0_95_m() -> None:
+    # 0.8 m from a standing person, progress 0.17 m: clearance 0.2 m inside the 0.35 m zone;
+    # reward = discomfort only: -0.5 x (0.35 - 0.2) = -0.075, no +0.34 of progress
+    r = _reward(MARGIN, 5.0, 4.83, (0.0, 0.0), [(0.0, 0.8)])
+    assert r.reward[0] == pytest.approx(-0.075)
+    assert r.progress[0] == 0.0 and r.discomfort[0] == pytest.approx(-0.075)
+    # the default reward adds them (0.7 m: clearance 0.2 m < 0.25 m): 0.34 - 0.025
+    d = _reward(RewardConfig(), 5.0, 4.83, (0.0, 0.0), [(0.0, 0.7)])
+    assert d.reward[0] == pytest.approx(0.34 - 0.5 * (0.25 - 0.2))
+    # 0.96 m: outside the zone, the progress is paid
+    r = _reward(MARGIN, 5.0, 4.83, (0.0, 0.0), [(0.0, 0.96)])
+    assert r.reward[0] == pytest.approx(0.34) and r.discomfort[0] == 0.0
+    # at 0.94 m: inside
+    r = _reward(MARGIN, 5.0, 4.83, (0.0, 0.0), [(0.0, 0.94)])
+    assert r.reward[0] == pytest.approx(-0.5 * (0.35 - 0.34))
+
+
+def test_predicted_collision_test_at_0_6_m() -> None:
+    # a person 2 m ahead walking at the robot at 1.55 m/s: predicted positions after
+    # 0.25 s ... 1.25 s are 1.6125, 1.225, 0.8375, 0.45, 0.0625 m away (step 4: 0.45 < 0.6,
+    # but 0.8375 > 0.6) -> the earliest overlap is k = 4: 0.2 x -20 / 2^4 = -0.25
+    far = (0.0, 0.0)
+    r = _reward(MARGIN, 5.0, 5.0, far, [(2.0, 3.0)], vels=[(0.0, 0.0)])
+    assert r.predicted[0] == 0.0
+    r = _reward(MARGIN, 5.0, 5.0, far, [(2.0, 0.0)], vels=[(-1.55, 0.0)])
+    assert r.predicted[0] == pytest.approx(0.2 * -20 / 2**4)
+    # a person passing 0.55 m to the side at step 1 counts at 0.6 m but not at 0.5 m
+    r = _reward(MARGIN, 5.0, 5.0, far, [(0.5, 1.2)], vels=[(-2.0, -2.6)])  # at 0.25 s: (0, 0.55)
+    assert r.predicted[0] == pytest.approx(0.2 * -20 / 2)
+    cfg05 = RewardConfig(predicted_weight=0.2)
+    r = _reward(cfg05, 5.0, 5.0, far, [(0.5, 1.2)], vels=[(-2.0, -2.6)])
+    assert r.predicted[0] != pytest.approx(0.2 * -20 / 2)
+
+
+def test_time_limit_is_six_times_the_travel_time() -> None:
+    cfg = margin_mix_config(TrainEnvConfig())
+    assert cfg.time_limit_factor == 6.0
+    env = VecCrowdEnv(TrainEnvConfig(time_limit_factor=6.0), 1, seed=0)
+    env.reset()
+    sc = env.scenario(0, 0)
+    d = float(np.hypot(*(sc.goal_m - sc.start_m)))
+    expected = math.ceil(max(10.0, 6.0 * d / sc.v_max_mps) / 0.1)
+    assert env.time_limit_steps[0] == expected
+    env3 = VecCrowdEnv(TrainEnvConfig(), 1, seed=0)
+    env3.reset()
+    assert env3.time_limit_steps[0] == math.ceil(max(10.0, 3.0 * d / sc.v_max_mps) / 0.1)
