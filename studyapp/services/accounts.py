@@ -44,6 +44,16 @@ def resolve_login(*, session: Session, key: str, max_age_s: float,
     return user if user is not None and user.active else None
 
 
+def known_address(*, session: Session, experimenter_id: int, client_ip: str) -> bool:
+    """Whether the account ever signed in from ``client_ip`` (a login session row from it,
+    ended or not): the login throttle's "known address"."""
+    if not client_ip or client_ip == "unknown":
+        return False
+    return session.exec(select(LoginSession.id).where(
+        LoginSession.experimenter_id == experimenter_id,
+        LoginSession.client_ip == client_ip[:64]).limit(1)).first() is not None
+
+
 def close_login(*, session: Session, key: str) -> None:
     """End the login session ``key`` (logout); nothing happens for an unknown key."""
     session.exec(update(LoginSession).where(col(LoginSession.key_hash) == hash_token(key),

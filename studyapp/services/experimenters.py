@@ -7,6 +7,18 @@ even for the right password. The account alone is throttled the same way with
 ``settings.login_account_max_failures`` failures from any address (so rotating addresses does
 not help a guesser). A successful login clears the pair's failures.
 
+The account-wide lock must not let a stranger lock the account's owners out (a phone on the
+study network failing 20 times from 20 addresses): it does not refuse
+
+- a device already signed in as the account (its login session is valid; ``signed_in``),
+  which passes every lock (its wrong passwords still count);
+- the right password from a *known address*, one the account signed in from before
+  (:func:`studyapp.services.accounts.known_address`); that address's own pair lock still
+  applies, and a wrong password from it is a 401 that counts.
+
+Admins end a lock early with :func:`unlock_login` (the console's accounts page and
+``POST /api/experimenters/{id}/unlock``; audited); :func:`login_lock` says how it stands.
+
 The last active admin can be neither demoted nor deactivated (409); deactivating an account
 revokes its login sessions.
 """
@@ -14,6 +26,7 @@ revokes its login sessions.
 from __future__ import annotations
 
 import datetime as dt
+from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import delete, func
@@ -97,15 +110,37 @@ def update_experimenter(
     return user
 
 
-def _lock_remaining_s(
-    *, session: Session, settings: Settings, username: str, client_ip: str, now: dt.datetime
-) -> float:
-    """Seconds left of the longer lock: the (account, address) pair's or the account's."""
-    pair = _remaining(session, settings, now, settings.login_max_failures,
-                      LoginAttempt.username == username, LoginAttempt.client_ip == client_ip)
-    account = _remaining(session, settings, now, settings.login_account_max_failures,
-                         LoginAttempt.username == username)
-    return max(pair, account)
+@dataclass(frozen=True)
+class LoginLock:
+    """How an account's throttling stands: ``failures`` stored (within the window and the
+    lockout), ``locked_s`` seconds left of its account-wide lock (0: none)."""
+
+    failures: int
+    locked_s: float
+
+
+def login_lock(*, session: Session, settings: Settings, username: str,
+               now: dt.datetime | None = None) -> LoginLock:
+    """The account's stored failures and account-wide lock (the accounts page shows it)."""
+    now = now or utcnow()
+    failures = session.exec(select(func.count()).select_from(LoginAttempt).where(
+        LoginAttempt.username == username)).one()
+    return LoginLock(failures=int(failures), locked_s=_remaining(
+        session, settings, now, settings.login_account_max_failures,
+        LoginAttempt.username == username))
+
+
+def unlock_login(*, session: Session, experimenter_id: int, actor: str) -> int:
+    """End the account's throttling now: its stored failures from every address are deleted
+    (audited: ``login_failures`` old -> 0); returns how many there were."""
+    user = get_or_404(session, Experimenter, experimenter_id, "experimenter")
+    rows = col(LoginAttempt.username) == user.username
+    n = int(session.exec(select(func.count()).select_from(LoginAttempt).where(rows)).one())
+    session.exec(delete(LoginAttempt).where(rows))
+    audit.append(session=session, actor=actor, entity="experimenter", entity_id=user.id,
+                 field="login_failures", old=n, new=0)
+    session.commit()
+    return n
 
 
 def _remaining(session: Session, settings: Settings, now: dt.datetime, n: int,
@@ -120,6 +155,24 @@ def _remaining(session: Session, settings: Settings, now: dt.datetime, n: int,
     return max(0.0, settings.login_lockout_s - (now - last).total_seconds())
 
 
+def _refusal(session: Session, settings: Settings, *, user: Experimenter | None,
+             username: str, client_ip: str, signed_in: str | None,
+             now: dt.datetime) -> float:
+    """Seconds left of the lock that refuses this try (0: it may try), by the rules above."""
+    if user is not None and signed_in == username:
+        return 0.0
+    pair = _remaining(session, settings, now, settings.login_max_failures,
+                      LoginAttempt.username == username, LoginAttempt.client_ip == client_ip)
+    if pair > 0:
+        return pair
+    account = _remaining(session, settings, now, settings.login_account_max_failures,
+                         LoginAttempt.username == username)
+    if account > 0 and user is not None and accounts.known_address(
+            session=session, experimenter_id=user.id or 0, client_ip=client_ip):
+        return 0.0
+    return account
+
+
 def authenticate(
     *,
     session: Session,
@@ -127,25 +180,27 @@ def authenticate(
     username: str,
     password: str,
     client_ip: str,
+    signed_in: str | None = None,
     now: dt.datetime | None = None,
 ) -> Experimenter:
     """The active account for ``username``/``password``.
 
-    Raises :class:`LoginLocked` (429) while throttled, :class:`Unauthorized` (401) otherwise
-    on a wrong username, password or an inactive account (the failure is recorded).
+    ``signed_in``: the username of the requesting device's own valid login session, if any.
+    Raises :class:`LoginLocked` (429) while throttled (see the module doc for who passes an
+    account-wide lock), :class:`Unauthorized` (401) otherwise on a wrong username, password
+    or an inactive account (the failure is recorded).
     """
     now = now or utcnow()
     username = username.strip()[:64]
     client_ip = (client_ip or "unknown")[:64]
-    remaining = _lock_remaining_s(
-        session=session, settings=settings, username=username, client_ip=client_ip, now=now
-    )
+    user = session.exec(select(Experimenter).where(Experimenter.username == username)).first()
+    remaining = _refusal(session, settings, user=user, username=username, client_ip=client_ip,
+                         signed_in=signed_in, now=now)
     if remaining > 0:
         raise LoginLocked(
             f"too many failed logins; try again in {int(remaining) + 1} s",
             retry_after_s=remaining,
         )
-    user = session.exec(select(Experimenter).where(Experimenter.username == username)).first()
     ok = verify_password(user.password_hash if user else None, password)
     if not ok or user is None or not user.active:
         horizon = now - dt.timedelta(seconds=max(settings.login_window_s,

@@ -6,6 +6,7 @@ rule lives there: its 409 is shown as the HTML error page) and redirects back (3
 
 from __future__ import annotations
 
+import math
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Request
@@ -40,13 +41,17 @@ def accounts_page(request: Request, user: Experimenter, database: DatabaseDep, *
                   errors: dict[str, str] | None = None,
                   values: dict[str, str] | None = None) -> AccountsPage:
     """The accounts page's context."""
+    settings = request.app.state.settings
     with database.read() as session:
         last = accounts_svc.last_logins(session=session)
-        rows = [AccountRow(id=a.id or 0, username=a.username, role=a.role.value,
-                           active=a.active,
-                           last_login=last[a.id].isoformat(timespec="seconds")
-                           if a.id in last else "")
-                for a in experimenters_svc.list_experimenters(session=session)]
+        rows = []
+        for a in experimenters_svc.list_experimenters(session=session):
+            lock = experimenters_svc.login_lock(session=session, settings=settings,
+                                                username=a.username)
+            rows.append(AccountRow(
+                id=a.id or 0, username=a.username, role=a.role.value, active=a.active,
+                last_login=last[a.id].isoformat(timespec="seconds") if a.id in last else "",
+                failed_logins=lock.failures, locked_min=math.ceil(lock.locked_s / 60)))
     return AccountsPage(user=user.username, csrf_token=csrf_token(request), accounts=rows,
                         errors=errors or {}, values=values or {})
 
@@ -101,3 +106,16 @@ def account_active(experimenter_id: DbId, user: CurrentAdmin, database: Database
     if raw not in ("yes", "no"):
         raise HTTPException(status_code=422, detail=f"active: yes or no, got {raw!r}")
     return _update(user, database, experimenter_id, ExperimenterUpdate(active=raw == "yes"))
+
+
+@router.post(ACCOUNTS_URL + "/{experimenter_id}/unlock")
+def account_unlock(experimenter_id: DbId, user: CurrentAdmin, database: DatabaseDep,
+                   form: CheckedForm) -> Response:
+    """End the account's login throttling now (its failed logins cleared; audited)."""
+    try:
+        with database.write() as session:
+            experimenters_svc.unlock_login(session=session, experimenter_id=experimenter_id,
+                                           actor=actor(user))
+    except NotFound as exc:
+        raise http_error(exc) from exc
+    return see_other(ACCOUNTS_URL)

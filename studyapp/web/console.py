@@ -15,6 +15,7 @@ from fastapi import APIRouter, Request
 from fastapi.responses import HTMLResponse, RedirectResponse, Response
 
 from studyapp.api.deps import client_ip as client_ip_of
+from studyapp.api.deps import signed_in_experimenter
 from studyapp.core.security import csrf_token, login_session
 from studyapp.errors import LoginLocked, Unauthorized
 from studyapp.services import accounts as accounts_svc
@@ -51,6 +52,7 @@ def login(request: Request, database: DatabaseDep, form: CheckedForm) -> Respons
     password = form.get("password")
     next_url = safe_next(text(form, "next"))
     client_ip = client_ip_of(request)
+    me = signed_in_experimenter(request, database)  # a device signed in already
     try:
         with database.write() as session:
             user = experimenters_svc.authenticate(
@@ -59,6 +61,7 @@ def login(request: Request, database: DatabaseDep, form: CheckedForm) -> Respons
                 username=username,
                 password=password if isinstance(password, str) else "",
                 client_ip=client_ip,
+                signed_in=me.username if me else None,
             )
             key = accounts_svc.open_login(session=session, experimenter_id=user.id or 0,
                                           client_ip=client_ip,

@@ -207,13 +207,17 @@ class StudyPage(ConsoleContext):
 @dataclass(frozen=True, kw_only=True)
 class AccountRow:
     """One account on the accounts page; ``last_login``: ISO time of its newest login
-    session, "" for never."""
+    session, "" for never; ``failed_logins``: failed logins stored for its throttling,
+    ``locked_min``: minutes left of its account-wide lock (0: none; an Unlock form is shown
+    while ``failed_logins``)."""
 
     id: int
     username: str
     role: str
     active: bool
     last_login: str
+    failed_logins: int = 0
+    locked_min: int = 0
 
 
 @dataclass(frozen=True, kw_only=True)

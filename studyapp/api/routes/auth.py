@@ -11,6 +11,7 @@ from studyapp.api.deps import (
     DatabaseDep,
     SessionDep,
     SettingsDep,
+    SignedIn,
     actor_of,
     client_ip,
     end_login,
@@ -35,9 +36,10 @@ class LoginResponse(BaseModel):
 
 @router.post("/login")
 def login(body: LoginRequest, request: Request, session: SessionDep,
-          settings: SettingsDep) -> LoginResponse:
+          settings: SettingsDep, me: SignedIn) -> LoginResponse:
     user = svc.authenticate(session=session, settings=settings, username=body.username,
-                            password=body.password, client_ip=client_ip(request))
+                            password=body.password, client_ip=client_ip(request),
+                            signed_in=me.username if me else None)
     key = accounts.open_login(session=session, experimenter_id=user.id or 0,
                               client_ip=client_ip(request),
                               user_agent=request.headers.get("user-agent", ""))

@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 from fastapi import APIRouter
+from pydantic import BaseModel
 
 from studyapp.api.deps import Admin, SessionDep, actor_of
 from studyapp.models import DbId, ExperimenterCreate, ExperimenterPublic, ExperimenterUpdate
 from studyapp.services import experimenters as svc
 
 router = APIRouter(prefix="/api/experimenters", tags=["experimenters"])
+
+
+class LoginUnlocked(BaseModel):
+    """The answer of an unlock: how many stored failed logins were cleared."""
+
+    cleared: int
 
 
 @router.get("")
@@ -28,3 +35,10 @@ def update_experimenter(experimenter_id: DbId, body: ExperimenterUpdate, session
                         user: Admin) -> ExperimenterPublic:
     return ExperimenterPublic.model_validate(svc.update_experimenter(
         session=session, experimenter_id=experimenter_id, data=body, actor=actor_of(user)))
+
+
+@router.post("/{experimenter_id}/unlock")
+def unlock_login(experimenter_id: DbId, session: SessionDep, user: Admin) -> LoginUnlocked:
+    """End the account's login throttling now (its failed logins are cleared; audited)."""
+    return LoginUnlocked(cleared=svc.unlock_login(session=session, experimenter_id=experimenter_id,
+                                                  actor=actor_of(user)))
