@@ -139,15 +139,18 @@ def read_bag(path: Path, *, name: str) -> RecordedBag:
     """The trajectory of the bag at ``path`` (a folder with ``metadata.yaml``, or a bare
     ``.mcap``/``.db3``) as samples; :class:`BagError` naming ``name`` and the topic."""
     try:
-        reader = Reader(path)
-        reader.open()
-    except Exception as exc:
-        raise BagError(f"{name}: not a readable ROS 2 bag, topic /odom not reached "
-                       f"(truncated or corrupt: {exc})", topic="/odom") from exc
-    try:
-        got, want = _read(reader, name)
-    finally:
-        reader.close()
+        try:
+            reader = Reader(path)
+            reader.open()
+        except Exception as exc:
+            raise BagError(f"{name}: not a readable ROS 2 bag, topic /odom not reached "
+                           f"(truncated or corrupt: {exc})", topic="/odom") from exc
+        try:
+            got, want = _read(reader, name)
+        finally:
+            reader.close()
+    except BagError as exc:  # rosbags names the temporary file: not the uploader's business
+        raise BagError(exc.reason.replace(f"{path.parent}/", ""), topic=exc.topic) from exc
     odom, cmds, scans = got["/odom"], got.get("/cmd_vel"), got.get("/scan")
     if not odom:
         raise BagError(f"{name}: /odom has no messages", topic="/odom")

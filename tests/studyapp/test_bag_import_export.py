@@ -515,3 +515,19 @@ def test_twist_stamped_commands_unknown_trial_and_a_large_bare_file(
         df = telemetry.samples_frame(session=s, run_pk=r.json()["id"])
     assert list(df["cmd_a"]) == pytest.approx([0.3] * 300)
     assert list(df["cmd_b"]) == pytest.approx([-0.2] * 300)
+
+
+@pytest.mark.parametrize(("storage", "suffix"), [("mcap", ".mcap"), ("sqlite3", ".db3")])
+def test_truncated_bare_file_is_422_without_server_paths(
+        admin_client: TestClient, database: Database, seeded: Seeded, tmp_path: Path,
+        storage: str, suffix: str) -> None:
+    raw = data_file(robot_bag(tmp_path / "cut", storage=storage)).read_bytes()
+    before = counts(database)
+    r = upload(admin_client, trial_id(database, seeded), f"cut{suffix}", raw[: len(raw) // 2])
+    assert r.status_code == 422, r.text
+    err = r.json()["detail"][0]
+    assert err["loc"] == ["body", "upload", "/odom"]
+    assert err["msg"].startswith(f"cut{suffix}: not a readable ROS 2 bag, topic /odom not "
+                                 "reached (truncated or corrupt: ")
+    assert "/tmp" not in err["msg"] and str(tmp_path) not in err["msg"]
+    assert counts(database) == before
