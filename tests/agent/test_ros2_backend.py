@@ -311,3 +311,40 @@ def test_observe_in_the_odom_frame_with_people(domain: int,
     finally:
         backend.close()
     assert os.environ["CYCLONEDDS_URI"] == loopback_config_uri()
+
+
+def test_a_silent_robot_pauses_the_run_with_the_reason(
+        domain: int, wire: Wire, receiver: tuple[Receiver, str], tmp_path: Path) -> None:
+    """The DDS robot dies mid-run: ``/scan`` and ``/odom`` go stale, the run pauses "no ...
+    for ... s" and only zero Twists go out (its own domain, robot and agent)."""
+    _, url = receiver
+    d = domain + 2 if domain < 231 else domain - 2
+    watch = Ros2Node(d)
+    seen = Wire(watch)
+    watch.subscribe("/cmd_vel", msgs.Twist, RELIABLE, on_message=seen.on_twist)
+    robot = robot_sim(d, tmp_path / "robot.log")
+    agent_proc = ros2_agent(d, tmp_path)
+    try:
+        with httpx.Client(base_url=agent_proc.url, headers=auth(), timeout=60) as client:
+            run_id = start(client, url)
+            assert seen.wait_moving(time.monotonic())
+            robot.kill()
+            t_dead = time.monotonic()
+            status: dict[str, Any] = {}
+
+            def paused() -> bool:
+                status.update(client.get("/status").json())
+                return bool(status["state"] == "paused")
+
+            assert wait_for(paused, 10, every_s=0.05), status
+            assert status["paused_reason"].startswith(("no scan for", "no odom for"))
+            time.sleep(0.3)
+            t_paused = time.monotonic()
+            time.sleep(0.5)
+            assert all((v, w) == (0.0, 0.0) for _, v, w in seen.since(t_paused))
+            assert seen.since(t_dead)[-1][1:] == (0.0, 0.0)
+            assert client.post(f"/runs/{run_id}/stop").json()["state"] == "stopped"
+    finally:
+        agent_proc.stop()
+        robot.kill()
+        watch.close()
