@@ -13,17 +13,20 @@
   answer (FastAPI turns a failed body read into 400) is replaced by the 413. Only the robot's
   upload routes (:data:`ROBOT_BODY_ROUTES`: the agent's telemetry, bag imports) get the
   larger ``settings.robot_max_body_bytes``.
-- Headers: ``Content-Security-Policy`` (same-origin scripts, styles, images; no framing),
+- Headers: ``Content-Security-Policy`` (same-origin scripts, styles, images; no framing; a
+  response that sets its own, :func:`csp` with the hashes of its inline styles, keeps it),
   ``X-Frame-Options: DENY``, ``Referrer-Policy: same-origin``, ``X-Content-Type-Options``,
   and ``Strict-Transport-Security`` when the request came over HTTPS.
 """
 
 from __future__ import annotations
 
+import base64
+import hashlib
 import ipaddress
 import json
 import re
-from collections.abc import Awaitable, Callable, MutableMapping
+from collections.abc import Awaitable, Callable, MutableMapping, Sequence
 from typing import Any
 
 from crowdnav.errors import CrowdNavError
@@ -36,10 +39,28 @@ Receive = Callable[[], Awaitable[Message]]
 Send = Callable[[Message], Awaitable[None]]
 ASGIApp = Callable[[Scope, Receive, Send], Awaitable[None]]
 
-CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; style-src-attr 'unsafe-inline'; "
-       "img-src 'self' data:; "
-       "connect-src 'self'; frame-ancestors 'none'; base-uri 'self'; form-action 'self'; "
-       "object-src 'none'")
+_CSP = ("default-src 'self'; script-src 'self'; style-src 'self'{styles}; "
+        "style-src-attr 'unsafe-inline'; img-src 'self' data:; "
+        "connect-src 'self'; frame-ancestors 'none'; base-uri 'self'; form-action 'self'; "
+        "object-src 'none'")
+_STYLE_RE = re.compile(r"<style\b[^>]*>(.*?)</style\s*>", re.S | re.I)
+
+
+def csp(inline_styles: Sequence[str] = ()) -> str:
+    """The app's ``Content-Security-Policy``; ``inline_styles``: the text of ``<style>``
+    elements a page may apply as well (allowed by their ``'sha256-...'``, nothing else)."""
+    hashes = "".join(
+        f" 'sha256-{base64.b64encode(hashlib.sha256(s.encode()).digest()).decode()}'"
+        for s in dict.fromkeys(inline_styles))
+    return _CSP.format(styles=hashes)
+
+
+def inline_styles(html: str) -> list[str]:
+    """The text of every ``<style>`` element of ``html`` (for :func:`csp`)."""
+    return _STYLE_RE.findall(html)
+
+
+CSP = csp()
 _HEADERS = [
     (b"content-security-policy", CSP.encode()),
     (b"x-frame-options", b"DENY"),

@@ -21,7 +21,7 @@ from analysis.errors import AnalysisError
 from studyapp.errors import NotFound
 from studyapp.models import DbId
 from studyapp.web.deps import CurrentUser, DatabaseDep
-from studyapp.web.responses import http_error
+from studyapp.web.responses import http_error, self_contained_html
 
 if TYPE_CHECKING:
     from analysis.stats.power import PowerOptions
@@ -60,7 +60,7 @@ def study_power(study_id: DbId, *, user: CurrentUser, database: DatabaseDep,
         except AnalysisError as exc:
             raise HTTPException(status_code=422, detail=str(exc)) from exc
         html = path.read_text(encoding="utf-8")
-    return HTMLResponse(html, headers=_attachment(f"study-{study_id}-power.html", download))
+    return self_contained_html(html, _attachment(f"study-{study_id}-power.html", download))
 
 
 @router.get("/console/studies/{study_id}/prereg", response_class=HTMLResponse)
@@ -81,4 +81,4 @@ def study_prereg(study_id: DbId, *, user: CurrentUser, database: DatabaseDep,
     headers = _attachment(f"study-{study_id}-prereg.{format}", download)
     if format == "md":
         return Response(text, media_type="text/markdown; charset=utf-8", headers=headers)
-    return HTMLResponse(text, headers=headers)
+    return self_contained_html(text, headers)

@@ -10,8 +10,17 @@ from typing import ClassVar
 from fastapi import HTTPException, Request
 from fastapi.responses import HTMLResponse, RedirectResponse
 
+from studyapp.core.middleware import csp, inline_styles
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, FormError, Invalid, StudyAppError
+
+
+def self_contained_html(html: str, headers: Mapping[str, str] | None = None) -> HTMLResponse:
+    """A page that carries its own ``<style>`` (the reports: one file that also works saved
+    to disk): served with the app's CSP plus the sha256 of exactly those styles, so the
+    browser applies them and still no other inline style."""
+    return HTMLResponse(html, headers={
+        **(headers or {}), "Content-Security-Policy": csp(inline_styles(html))})
 
 
 def see_other(url: str) -> RedirectResponse:

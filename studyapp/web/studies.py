@@ -30,7 +30,7 @@ from studyapp.web.forms import (
 )
 from studyapp.web.pages import StudyFormPage, StudyPage
 from studyapp.web.render import render
-from studyapp.web.responses import form_errors, http_error, see_other
+from studyapp.web.responses import form_errors, http_error, see_other, self_contained_html
 
 router = APIRouter()
 
@@ -158,4 +158,4 @@ def study_report(study_id: DbId, user: CurrentUser, database: DatabaseDep,
         html = path.read_text(encoding="utf-8")
     headers = ({"Content-Disposition": f'attachment; filename="study-{study_id}-report.html"'}
                if download else {})
-    return HTMLResponse(html, headers=headers)
+    return self_contained_html(html, headers)
