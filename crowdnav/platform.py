@@ -11,7 +11,8 @@
   ros2`` against it).
 - :class:`DemoRun`: ``crowdnav demo``: migrate and seed the demo study
   (:func:`studyapp.services.demo.seed_demo_platform`), start both processes, print the console
-  URL and login; with ``auto`` drive every trial of the schedule through the app's JSON API
+  URL and login, restart the agent when it exits (:class:`RestartPolicy`: back-off, a limit;
+  the console stays up); with ``auto`` drive every trial of the schedule through the app's JSON API
   (the same routes the console uses), have the simulated participants rate each block through
   the rating API, and write the exports.
 """
@@ -19,6 +20,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
 import os
 import secrets
@@ -266,12 +268,24 @@ class DemoReport:
         return counts
 
 
+@dataclass(frozen=True)
+class RestartPolicy:
+    """How ``crowdnav demo`` restarts an agent that exited: the n-th restart in a row after
+    ``delays_s[n]`` seconds (back-off), at most ``len(delays_s)`` in a row; an agent that
+    then ran ``stable_s`` had recovered (its next exit waits ``delays_s[0]`` again)."""
+
+    delays_s: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 16.0)
+    stable_s: float = 60.0
+
+
 class DemoRun:
     """``crowdnav demo`` (see the module docstring); ``print_fn`` gets each line of output."""
 
-    def __init__(self, config: DemoConfig, print_fn: Callable[[str], None] = print) -> None:
+    def __init__(self, config: DemoConfig, print_fn: Callable[[str], None] = print,
+                 restarts: RestartPolicy | None = None) -> None:
         self.config = config
         self.say = print_fn
+        self.restarts = restarts or RestartPolicy()
         self.token = secrets.token_urlsafe(24)
         self.app: ManagedProcess | None = None
         self.agent: ManagedProcess | None = None
@@ -334,8 +348,9 @@ class DemoRun:
             assert self.app is not None and self.agent is not None
             self.say(f"study app   {self.app.url}/console   (pid {self.app.pid}, "
                      f"log {self.app.log_path})")
-            self.say(f"{'ros2' if c.ros2 else 'sim'} agent  {self.agent.url}   (pid "
-                     f"{self.agent.pid}, speed {c.speed:g}x, log {self.agent.log_path})")
+            label = "ros2 agent" if c.ros2 else "sim agent"
+            self.say(f"{label:<12}{self.agent.url}   (pid {self.agent.pid}, speed "
+                     f"{c.speed:g}x, log {self.agent.log_path})")
             if self.robot is not None:
                 self.say(f"DDS robot   crowdnav robot-sim --ros2, ROS domain {c.ros_domain_id}, "
                          f"loopback only (pid {self.robot.pid}, log {self.robot.log_path})")
@@ -352,12 +367,43 @@ class DemoRun:
             self.stop()
 
     def wait(self) -> None:
-        """Until Ctrl-C / SIGTERM, or until one process dies (then :class:`PlatformError`)."""
+        """Until Ctrl-C / SIGTERM. The app exiting ends the demo (:class:`PlatformError`); the
+        agent exiting does not: the console stays up (its robot page shows the robot offline)
+        and the agent is restarted as :attr:`restarts` says (:meth:`restart_agent`)."""
+        in_a_row, up_since, gave_up = 0, time.monotonic(), False
         while True:
-            for proc in (self.app, self.agent):
-                if proc is not None and not proc.alive():
-                    raise PlatformError(f"{proc.name} exited:\n{proc.log_tail()}")
+            if self.app is not None and not self.app.alive():
+                raise PlatformError(f"{self.app.name} exited:\n{self.app.log_tail()}")
+            if self.agent is not None and not self.agent.alive() and not gave_up:
+                if time.monotonic() - up_since >= self.restarts.stable_s:
+                    in_a_row = 0  # it had recovered: back-off from the start
+                gave_up = not self.restart_agent(in_a_row)
+                in_a_row, up_since = in_a_row + 1, time.monotonic()
             time.sleep(0.5)
+
+    def restart_agent(self, in_a_row: int) -> bool:
+        """The agent exited: print it, wait the back-off, start the same command again and
+        wait until it answers. False (and printed) once :attr:`restarts` allows no more."""
+        dead = self.agent
+        assert dead is not None and dead.proc is not None
+        name, code, limit = dead.name, dead.proc.returncode, len(self.restarts.delays_s)
+        if in_a_row >= limit:
+            self.say(f"{name} exited (status {code}) again after {limit} restarts in a row: "
+                     f"not restarted; the robot stays offline, the console stays up "
+                     f"(log {dead.log_path})")
+            return False
+        delay = self.restarts.delays_s[in_a_row]
+        self.say(f"{name} exited (status {code}); restart {in_a_row + 1}/{limit} in {delay:g} s "
+                 f"(log {dead.log_path}); the console stays up, the robot shows offline")
+        time.sleep(delay)
+        self.agent = dataclasses.replace(dead)  # the same command line, a new process
+        try:
+            self.agent.start()
+        except PlatformError as exc:
+            self.say(f"{name} did not come back: {str(exc).splitlines()[0]}")
+            return True
+        self.say(f"{name} restarted (pid {self.agent.pid})")
+        return True
 
     # ------------------------------------------------------------------ --auto
     def auto(self, seeded: Any) -> DemoReport:

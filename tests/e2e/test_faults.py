@@ -7,21 +7,38 @@
   step of the kill (measured from the agent's ``/status`` and the stored commands).
 - The agent process dies (SIGKILL): the trial ends ``interrupted`` with its data so far.
 - E-stop from the console (the live view's form): latency to the first zero command, measured.
+- The app and the agent both restarted mid-run: at the app's start-up the live run is
+  reconciled with the new agent (it does not know the run: ``interrupted``), and the trial
+  runs again.
+- In Chromium, the robot page: "Reset e-stop" after an e-stop (confirmation box), "Mark run
+  interrupted" on a live run, the interrupted trial's "Re-run" button.
+- ``crowdnav demo``: the agent SIGKILLed; the demo prints the restart, the console stays up
+  and shows the robot offline, the agent answers again, SIGTERM still stops everything.
 """
 
 from __future__ import annotations
 
+import os
+import re
+import signal
+import subprocess
 import threading
 import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import httpx
+import pytest
 
+from crowdnav.platform import crowdnav_argv
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.models.robot import RunState
 from studyapp.services import sessions
-from tests.e2e.stack import Stack
-from tests.factories import csrf_of
-from tests.servers import wait_for
+from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, require_browser
+from tests.e2e.stack import USER, Stack
+from tests.factories import PASSWORD, csrf_of
+from tests.servers import free_port, wait_for
 
 HEARTBEAT_TIMEOUT_S = 1.0
 STEP_S = 0.1
@@ -89,7 +106,9 @@ def test_app_killed_mid_run_then_restarted_resends_without_gap_or_repeat(stack: 
     t_resumed = stack.rows("SELECT t_s FROM robot_event WHERE run_pk = :pk AND kind = "
                            "'resumed'", pk=run_pk)[0].t_s
     k_lost, k_resumed = round(t_lost / STEP_S), round(t_resumed / STEP_S)
-    paused_rows = cmds[k_lost:k_resumed]
+    # the safety thread stamps link_lost with the run clock of the step it cut short (that
+    # step's command went out before the loss): zero from the next step on
+    paused_rows = cmds[k_lost + 1:k_resumed]
     assert len(paused_rows) >= 20  # at least 2 s paused (the restart)
     assert all(r.cmd_a == 0 and r.cmd_b == 0 for r in paused_rows)
     assert all(r.x_m == paused_rows[1].x_m for r in paused_rows[1:])
@@ -157,3 +176,138 @@ def test_estop_from_the_console_zero_command_latency(stack: Stack) -> None:
     with stack.database.read() as s:
         trial = sessions.get_trial(session=s, trial_id=settled.trial_id)
     assert trial.status is TrialStatus.aborted and trial.outcome is TrialOutcome.intervention
+
+
+def test_app_and_agent_restarted_mid_run_the_run_is_reconciled_at_start_up(stack: Stack) -> None:
+    with stack.api() as api:
+        run = _start(stack, api)
+    run_pk, run_id = int(run["id"]), str(run["run_id"])  # type: ignore[call-overload]
+    stack.wait_samples(run_pk, 10)
+    assert stack.app is not None and stack.agent is not None
+    stack.app.kill()  # both crash; the agent comes back first, knowing no run
+    stack.agent.kill()
+    stack.start_agent("--step-deadline-ms", "1000")
+    with stack.agent_client() as agent:
+        assert agent.get(f"/runs/{run_id}").status_code == 404
+    assert stack.run(run_pk).state is RunState.running  # what the database still says
+    stack.start_app()
+    t0 = time.monotonic()
+    settled = stack.wait_settled(run_pk, timeout_s=30)
+    print(f"\nstart-up reconciliation: run {settled.state.value} "
+          f"{time.monotonic() - t0:.2f} s after the app answered")
+    assert settled.state is RunState.interrupted
+    assert settled.error == f"the agent no longer knows run {run_id} (restarted?)"
+    with stack.database.read() as s:
+        assert sessions.get_trial(session=s, trial_id=settled.trial_id).status is \
+            TrialStatus.interrupted
+    with stack.api() as api:  # the session goes on: the trial runs again
+        r = api.post(f"/api/trials/{settled.trial_id}/runs")
+        assert r.status_code == 201, r.text
+        assert r.json()["attempt"] == 2
+        assert api.post(f"/api/runs/{r.json()['id']}/stop").status_code == 200
+
+
+@pytest.fixture
+def browser_page() -> Iterator[object]:
+    require_browser()
+    import playwright.sync_api as pw
+
+    with pw.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS,
+                                    headless=True)
+        try:
+            context = browser.new_context(**DESKTOP)  # type: ignore[arg-type]
+            context.set_default_timeout(30_000)
+            yield context.new_page()
+        finally:
+            browser.close()
+
+
+@pytest.mark.browser
+def test_robot_page_reset_estop_mark_interrupted_and_rerun_in_chromium(
+        stack: Stack, browser_page: object) -> None:
+    page: Any = browser_page
+    base, sid = stack.app_url, stack.seeded.session.id
+    trial_id = stack.first_trial_id()
+    page.goto(f"{base}/console")
+    page.fill("#username", USER)
+    page.fill("#password", PASSWORD)
+    page.click("button[type=submit]")
+    page.wait_for_url(f"{base}/console")
+    with stack.api() as api:  # a run e-stopped: the e-stop stays latched on the agent
+        run = _start(stack, api)
+        assert api.post(f"/api/runs/{run['id']}/estop").status_code == 200
+    stack.wait_settled(int(run["id"]))  # type: ignore[call-overload]
+    robot_page = f"{base}/console/sessions/{sid}/robot"
+    page.goto(robot_page)
+    assert page.is_visible("#estop-latched")
+    page.check("#estop-reset-form input[name=confirm]")
+    page.fill("#estop-reset-form input[name=reason]", "area clear")
+    page.click("#estop-reset-form button[type=submit]")
+    page.wait_for_url(robot_page)
+    assert not page.is_visible("#estop-latched")
+    assert "online" in page.inner_text("#robot-state")
+    # the e-stopped (aborted) trial comes back in the trial list: re-run it
+    page.click("#robot-trial-1 button:has-text('Re-run trial 1')")
+    page.wait_for_url(f"{base}/console/runs/*/live")
+    run_pk = int(page.url.split("/")[-2])
+    page.goto(robot_page)
+    page.click("#interrupt-run summary")
+    page.check("#interrupt-run-form input[name=confirm]")
+    page.fill("#interrupt-run-form input[name=reason]", "robot switched off")
+    page.click("#interrupt-run-form button[type=submit]")
+    page.wait_for_url(robot_page)
+    settled = stack.run(run_pk)
+    assert settled.state is RunState.interrupted and settled.trial_id == trial_id
+    assert "marked interrupted by hand: robot switched off" in page.inner_text("#runs")
+    assert page.is_visible("#robot-trial-1 button:has-text('Re-run trial 1')")
+    with stack.agent_client() as agent:  # the agent stopped the run the console gave up
+        assert wait_for(lambda: agent.get(f"/runs/{settled.run_id}").json()["state"]
+                        == "stopped", 10)
+
+
+def _demo_pids(out: str) -> dict[str, int]:
+    return {m.group(1): int(m.group(2)) for m in
+            re.finditer(r"^(study app|sim agent) .*\(pid (\d+)", out, flags=re.M)}
+
+
+def test_demo_restarts_a_crashed_agent_and_keeps_the_console_up(tmp_path: Path) -> None:
+    port, agent_port = free_port(), free_port()
+    log = tmp_path / "demo.out"
+    with log.open("w") as fh:
+        proc = subprocess.Popen(crowdnav_argv("demo", "--out", str(tmp_path / "d"), "--port",
+                                              str(port), "--agent-port", str(agent_port)),
+                                stdout=fh, stderr=subprocess.STDOUT)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        assert wait_for(lambda: "Ctrl-C stops" in log.read_text(), 120, 0.2), log.read_text()
+        out = log.read_text()
+        user, password = re.search(r"^login\s+(\S+) / (\S+)$", out, flags=re.M).groups()  # type: ignore[union-attr]
+        session_id = re.search(r"session (\d+):", out).group(1)  # type: ignore[union-attr]
+        pids = _demo_pids(out)
+        with httpx.Client(base_url=base, timeout=30) as c:
+            assert c.post("/api/auth/login", json={"username": user,
+                                                   "password": password}).status_code == 200
+            os.kill(pids["sim agent"], signal.SIGKILL)  # the agent crashes
+            killed = time.monotonic()
+            page = c.get(f"/console/sessions/{session_id}/robot")
+            assert page.status_code == 200  # the console is up
+            assert 'badge bad">offline' in page.text
+            assert wait_for(lambda: "restart 1/5 in 1 s" in log.read_text(), 30, 0.1), \
+                log.read_text()
+            assert wait_for(lambda: "planner agent restarted (pid" in log.read_text(), 90,
+                            0.2), log.read_text()
+            print(f"\ndemo: agent back {time.monotonic() - killed:.1f} s after the SIGKILL")
+            assert httpx.get(f"http://127.0.0.1:{agent_port}/health").json()["robot"] == "sim"
+            assert 'badge ok">online' in c.get(f"/console/sessions/{session_id}/robot").text
+        new_pid = int(re.search(r"planner agent restarted \(pid (\d+)",  # type: ignore[union-attr]
+                                log.read_text()).group(1))
+        assert proc.poll() is None
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=60) == 130
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    for pid in (pids["study app"], new_pid):
+        assert not Path(f"/proc/{pid}").exists() or \
+            Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
