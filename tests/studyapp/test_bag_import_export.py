@@ -531,3 +531,12 @@ def test_truncated_bare_file_is_422_without_server_paths(
                                  "reached (truncated or corrupt: ")
     assert "/tmp" not in err["msg"] and str(tmp_path) not in err["msg"]
     assert counts(database) == before
+
+
+def test_zip_of_one_bare_file_imports(admin_client: TestClient, database: Database,
+                                      seeded: Seeded, tmp_path: Path) -> None:
+    raw = data_file(robot_bag(tmp_path / "one", storage="sqlite3", n=7)).read_bytes()
+    r = upload(admin_client, trial_id(database, seeded), "one.zip",
+               _zip({"recorded/one.db3": raw}))
+    assert r.status_code == 201, r.text
+    assert r.json()["n_samples"] == 7 and r.json()["source"] == "bag:one.zip"
