@@ -36,3 +36,21 @@ class ShippedFiles(WorkerPlugin):
     def teardown(self, worker: object) -> None:
         for folder in self._dirs:
             shutil.rmtree(folder, ignore_errors=True)
+
+
+class ShippedTracks(WorkerPlugin):
+    """Carries one scene's pedestrian tracks to every worker (``--data scatter``).
+
+    The tracks live in the plugin object the worker keeps (``worker.plugins[name].tracks``),
+    so the tasks that replay them take no Dask dependency: a task without dependencies is
+    queued on the scheduler and handed to whichever worker has a free thread, while a task
+    that depends on scattered data is assigned to a worker when it is submitted and stays
+    there (``docs/scale-out.md``). Like :class:`ShippedFiles`, a worker that joins later or is
+    restarted gets the tracks too.
+    """
+
+    def __init__(self, tracks: object) -> None:
+        self.tracks = tracks
+
+    def teardown(self, worker: object) -> None:
+        self.tracks = None

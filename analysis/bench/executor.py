@@ -13,14 +13,25 @@ so no row can be computed twice into the table). A task that raises is retried `
 times; the tasks of a worker that dies are rescheduled on the others by the scheduler. The
 progress bar counts finished jobs of the cluster and shows its current worker count.
 
+Balance: the tasks have no Dask dependencies, so the scheduler queues them (its default
+``distributed.scheduler.worker-saturation``, 1.1) and hands each to the next worker with a free
+thread, a worker that joins later included. Tasks that took the scattered tracks as
+arguments were, instead, each assigned to a worker when submitted, by the scheduler's guess of
+the worker's backlog, and without work stealing they stayed there: on a 2-worker cluster one
+worker ran 70-100 % of the jobs while the other idled (issue 22, ``docs/scale-out.md``). At the
+end of a run the jobs, busy and CPU seconds per worker are logged and written to
+``DIR/dask-workers.csv`` (:func:`worker_shares`), with a warning when a worker's busy time is
+below half the busiest worker's.
+
 What workers need besides the code (``data``):
 
-- ``scatter`` (default): this process loads each scene's pedestrian tracks once and scatters
-  them to every worker (``broadcast``); the official Social-GAN checkpoints (when this process
-  has them) go to every worker once, by a worker plugin that writes them to a worker-local
-  temporary folder and points ``CROWDNAV_SGAN_ROOT`` there (a worker started later, or
-  restarted after a crash, gets them too). The project's own checkpoints are inside the
-  installed package. No shared filesystem is needed.
+- ``scatter`` (default): this process loads each scene's pedestrian tracks once and sends
+  them to every worker in a worker plugin (:class:`analysis.bench.dask_plugin.ShippedTracks`,
+  one per scene, removed from the cluster at the end of the run); the official Social-GAN
+  checkpoints (when this process has them) go to every worker once, by a worker plugin that
+  writes them to a worker-local temporary folder and points ``CROWDNAV_SGAN_ROOT`` there (a
+  worker started later, or restarted after a crash, gets them too). The project's own
+  checkpoints are inside the installed package. No shared filesystem is needed.
 - ``path``: each worker reads the dataset and checkpoints itself, from ``job.dataset_root`` or
   its own ``CROWDNAV_*`` settings: a path every worker has (a shared or copied folder).
 """
@@ -29,9 +40,11 @@ from __future__ import annotations
 
 import logging
 import time
+import zlib
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from contextlib import ExitStack
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -69,8 +82,9 @@ LOCAL_WORKER_CONFIG: dict[str, Any] = {
     # 9 % of a core with the defaults (event-loop tick 20 ms, memory monitor 100 ms, system
     # monitor 500 ms, work stealing every 100 ms), taken from the episodes on a machine whose
     # cores the workers fill; 1.5 % with these. Jobs are queued on the scheduler and handed to
-    # a worker when it is free, so there is nothing to steal; a lost worker's jobs are
-    # rescheduled without it.
+    # a worker when it is free (run_dask submits them without Dask dependencies, so that they
+    # are queued), so there is nothing to steal; a lost worker's jobs are rescheduled without
+    # it.
     "distributed.admin.tick.interval": "1s",
     "distributed.admin.system-monitor.interval": "5s",
     "distributed.worker.memory.monitor-interval": "1s",
@@ -165,8 +179,152 @@ def connect(config: BenchConfig, stack: ExitStack) -> Any:
                                f"({exc})") from exc
 
 
+@dataclass(frozen=True)
+class JobRecord:
+    """Where one job ran and how long it took there (measured in the worker)."""
+
+    worker: str
+    """The worker's name (``0``, ``1``, ... on a local cluster; its address by default with
+    ``dask worker``)."""
+    busy_s: float
+    """Wall seconds in the job."""
+    cpu_s: float
+    """CPU seconds of the task's thread in the job (below ``busy_s`` when it waited for a
+    core)."""
+
+
+@dataclass(frozen=True)
+class WorkerShare:
+    """One worker's part of a run (a row of ``DIR/dask-workers.csv``)."""
+
+    worker: str
+    jobs: int
+    busy_s: float
+    cpu_s: float
+    share: float
+    """Its fraction of all jobs of the run."""
+
+
+def tracks_plugin_name(scene: str, dataset_root: str | None, seed: int) -> str:
+    """The name of the worker plugin that carries one scene's tracks."""
+    return f"crowdnav-tracks-{scene}-{seed}-{zlib.crc32(str(dataset_root).encode()):08x}"
+
+
+def _timed(run_one: RunOne, job: Job, tracks: str | None) -> tuple[dict[str, Any], JobRecord]:
+    """What a task runs: ``run_one(job)``, or ``run_one(job, trajectories)`` with the tracks
+    of the worker plugin named ``tracks``; returns the row and where and how long it ran."""
+    from distributed import get_worker
+
+    worker = get_worker()
+    t0, c0 = time.perf_counter(), time.thread_time()
+    if tracks is None:
+        row = run_one(job)
+    else:
+        plugin = worker.plugins.get(tracks)
+        if plugin is None:
+            raise BenchJobError(f"{job.describe()}: worker {worker.name} has no plugin "
+                                f"{tracks} (the scene's tracks)")
+        row = run_one(job, plugin.tracks)  # type: ignore[attr-defined]
+    record = JobRecord(worker=str(worker.name), busy_s=time.perf_counter() - t0,
+                       cpu_s=time.thread_time() - c0)
+    return row, record
+
+
+def scheduler_saturation(client: Any) -> float:
+    """The scheduler's ``distributed.scheduler.worker-saturation`` (inf: no task queuing)."""
+
+    def read(dask_scheduler: Any) -> float:
+        return float(dask_scheduler.WORKER_SATURATION)
+
+    return float(client.run_on_scheduler(read))
+
+
+def _unregister(client: Any, shipped: dict[Any, str]) -> None:
+    """Take the tracks' plugins off the cluster (a cluster of your own outlives the run)."""
+    for name in shipped.values():
+        try:
+            client.unregister_worker_plugin(name)
+        except Exception as exc:  # a closing cluster may refuse; nothing to keep
+            logging.getLogger(__name__).debug("unregister %s: %s", name, exc)
+
+
+def worker_shares(records: Sequence[JobRecord], workers: Sequence[str] = ()) -> list[WorkerShare]:
+    """Jobs and busy seconds per worker, sorted by name; ``workers`` that ran nothing are listed
+    with zeros."""
+    jobs: dict[str, int] = dict.fromkeys(workers, 0)
+    busy: dict[str, float] = dict.fromkeys(workers, 0.0)
+    cpu: dict[str, float] = dict.fromkeys(workers, 0.0)
+    for r in records:
+        jobs[r.worker] = jobs.get(r.worker, 0) + 1
+        busy[r.worker] = busy.get(r.worker, 0.0) + r.busy_s
+        cpu[r.worker] = cpu.get(r.worker, 0.0) + r.cpu_s
+    total = max(len(records), 1)
+    return [WorkerShare(worker=w, jobs=jobs[w], busy_s=busy[w], cpu_s=cpu[w],
+                        share=jobs[w] / total) for w in sorted(jobs, key=_name_order)]
+
+
+def _name_order(name: str) -> tuple[int, int | str]:
+    return (0, int(name)) if name.isdigit() else (1, name)
+
+
+IMBALANCE_RATIO = 0.5
+"""A worker whose busy seconds are below this fraction of the busiest worker's is reported."""
+
+
+def imbalance(shares: Sequence[WorkerShare], ratio: float = IMBALANCE_RATIO) -> str | None:
+    """A one-line warning when a worker's busy seconds are below ``ratio`` x the busiest
+    worker's (None when the run was balanced or had one worker)."""
+    if len(shares) < 2:
+        return None
+    top = max(s.busy_s for s in shares)
+    low = [s for s in shares if s.busy_s < ratio * top]
+    if top <= 0 or not low:
+        return None
+    named = ", ".join(f"{s.worker} ({s.busy_s:.1f} s, {s.jobs} jobs)" for s in low)
+    return (f"warning: unbalanced workers: {named} busy less than {ratio:.0%} of the busiest "
+            f"worker's {top:.1f} s")
+
+
+def format_shares(shares: Sequence[WorkerShare]) -> list[str]:
+    """The per-worker table as text lines."""
+    lines = [f"{'worker':<24} {'jobs':>5} {'share':>6} {'busy s':>8} {'cpu s':>8}"]
+    lines += [f"{s.worker:<24} {s.jobs:>5} {s.share:>6.1%} {s.busy_s:>8.1f} {s.cpu_s:>8.1f}"
+              for s in shares]
+    return lines
+
+
+WORKERS_FILE = "dask-workers.csv"
+"""Per-worker jobs and busy seconds of the last Dask run into ``DIR`` (:class:`WorkerShare`
+columns)."""
+
+
+def write_shares(out: Path, shares: Sequence[WorkerShare]) -> Path:
+    """``DIR/dask-workers.csv`` (replaced by each run)."""
+    import pandas as pd
+
+    path = out / WORKERS_FILE
+    tmp = path.with_suffix(".csv.tmp")
+    pd.DataFrame([asdict(s) for s in shares],
+                 columns=[f.name for f in fields(WorkerShare)]).to_csv(tmp, index=False)
+    tmp.replace(path)
+    return path
+
+
+def read_shares(out: Path) -> list[WorkerShare]:
+    """The table :func:`write_shares` wrote (empty when the run had no Dask jobs)."""
+    import pandas as pd
+
+    path = out / WORKERS_FILE
+    if not path.is_file():
+        return []
+    df = pd.read_csv(path, dtype={"worker": str})
+    return [WorkerShare(worker=r.worker, jobs=int(r.jobs), busy_s=float(r.busy_s),
+                        cpu_s=float(r.cpu_s), share=float(r.share))
+            for r in df.itertuples(index=False)]
+
+
 def run_dask(todo: Sequence[Job], config: BenchConfig, *, run_one: RunOne, store: Store,
-             bar: Any, load: Load, log: Callable[[str], None]) -> None:
+             bar: Any, load: Load, log: Callable[[str], None]) -> list[WorkerShare]:
     """Run ``todo`` on a Dask cluster (module docstring); rows are stored as they arrive."""
     from distributed import as_completed as dask_completed
 
@@ -174,14 +332,23 @@ def run_dask(todo: Sequence[Job], config: BenchConfig, *, run_one: RunOne, store
         client = connect(config, stack)
         n_workers = len(client.nthreads())
         log(f"dask: {n_workers} workers at {client.scheduler.address}, data by {config.data}")
-        tracks: dict[tuple[str, str | None, int], Any] = {}
+        saturation = scheduler_saturation(client)
+        if saturation == float("inf"):
+            log("dask: warning: the scheduler does not queue tasks "
+                "(distributed.scheduler.worker-saturation: inf): every job is assigned to a "
+                "worker when submitted, and workers may idle while others have a backlog")
+        shipped: dict[tuple[str, str | None, int], str] = {}  # scene's tracks -> plugin name
+        stack.callback(_unregister, client, shipped)
         if config.data == "scatter":
+            from analysis.bench.dask_plugin import ShippedTracks
             from planners.paths import ENV_SGAN, sgan_models_root
 
             for j in todo:
                 where = (j.trial.scene, j.dataset_root, j.base_seed)
-                if where not in tracks:
-                    tracks[where] = client.scatter(load(*where), broadcast=True, hash=False)
+                if where not in shipped:
+                    name = tracks_plugin_name(*where)
+                    client.register_plugin(ShippedTracks(load(*where)), name=name)
+                    shipped[where] = name
             sgan = shipped_files(sgan_models_root())
             if sgan:
                 from analysis.bench.dask_plugin import ShippedFiles
@@ -189,11 +356,14 @@ def run_dask(todo: Sequence[Job], config: BenchConfig, *, run_one: RunOne, store
                 client.register_plugin(ShippedFiles({ENV_SGAN: sgan}), name=PLUGIN_NAME)
         futures = {}
         for j in todo:
-            data = tracks.get((j.trial.scene, j.dataset_root, j.base_seed))
-            args = (j,) if data is None else (j, data)
-            fut = client.submit(run_one, *args, key=f"bench-{j.key}", retries=config.retries)
+            tracks = shipped.get((j.trial.scene, j.dataset_root, j.base_seed))
+            # no Dask dependency (module docstring): the scheduler queues these tasks and
+            # hands each to the next worker with a free thread
+            fut = client.submit(_timed, run_one, j, tracks, key=f"bench-{j.key}",
+                                retries=config.retries)
             futures[fut] = j
         shown = time.monotonic()
+        records: list[JobRecord] = []
         for fut in dask_completed(list(futures)):  # type: ignore[no-untyped-call]
             # only an error or a cancellation fails the grid: a finished result that a killed
             # worker took with it reads "lost"/"pending" here, and result() waits while the
@@ -202,11 +372,22 @@ def run_dask(todo: Sequence[Job], config: BenchConfig, *, run_one: RunOne, store
                 failure = _failure(fut, futures[fut])
                 client.cancel([f for f in futures if not f.done()])
                 raise failure
-            store(fut.result())
+            row, record = fut.result()
+            store(row)
+            records.append(record)
             bar.update(1)
             if time.monotonic() - shown > 1.0:  # the cluster's size, at most once a second
                 bar.set_postfix(workers=len(client.nthreads()), refresh=False)
                 shown = time.monotonic()
+        shares = worker_shares(records, [str(w["name"]) for w in
+                                         client.scheduler_info()["workers"].values()])
+    write_shares(config.out_dir, shares)
+    for line in format_shares(shares):
+        log(f"dask: {line}")
+    warning = imbalance(shares)
+    if warning:
+        log(f"dask: {warning}")
+    return shares
 
 
 def _failure(fut: Any, job: Job) -> BaseException:
