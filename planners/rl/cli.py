@@ -43,10 +43,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="updates between validations on their own seed stream (0: none); "
                    "OUT/validation.csv and OUT/best_val.pt; with --resume it replaces the "
                    "stored value")
+    p.add_argument("--validate-episodes", type=int, default=None,
+                   help="episodes per validation (200); with --resume it replaces the stored "
+                   "value")
     p.add_argument("--validate-p-invisible", type=float, default=None,
                    help="share of the validation crowds blind to the robot (0.3, the held-out "
                    "setting); with --resume it replaces the stored value and restarts "
                    "best_val.pt's choice")
+    p.add_argument("--margin-mix", action="store_true",
+                   help="a new run in the issue-23 environment: crowd mix (replay / dense blind "
+                   "ORCA / ORCA that sees the robot) with a density curriculum, training "
+                   "collision 0.6 m, discomfort zone to 0.95 m replacing progress, 6x time "
+                   "limit; validation on the replay validation split (docs/rl.md)")
+    p.add_argument("--curriculum-steps", type=int, default=None,
+                   help="with --margin-mix: steps over which the crowd density rises to full "
+                   "(4000000)")
+    p.add_argument("--init-from", default=None,
+                   help="a new run starting from this checkpoint's weights (fresh optimizer "
+                   "and counters)")
+    p.add_argument("--eval-crowd", default="default",
+                   help="crowds of --eval: default (the checkpoint's own), mix, replay-val, "
+                   "replay-train, blind, visible")
     p.add_argument("--checkpoint-every", type=float, default=180.0,
                    help="seconds between OUT/last.pt writes (180)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (1)")
@@ -69,7 +86,8 @@ def run(args: argparse.Namespace) -> int:
     import torch
 
     from planners.rl.checkpoint import load_policy
-    from planners.rl.train import TrainConfig, evaluate, train, with_settings
+    from planners.rl.env import margin_mix_config
+    from planners.rl.train import TrainConfig, crowd_config, evaluate, train, with_settings
 
     torch.set_num_threads(args.threads)
     out = Path(args.out)
@@ -79,8 +97,10 @@ def run(args: argparse.Namespace) -> int:
         if args.p_invisible is not None:
             env_config = replace(env_config, scenario=replace(
                 env_config.scenario, p_robot_invisible=args.p_invisible))
+        env_config = crowd_config(env_config, args.eval_crowd)
         metrics = evaluate(policy, env_config, episodes=args.episodes)
-        print(f"{path}: {_format(metrics)}")
+        print(f"{path}: {_format(metrics)}"
+              + ("" if args.eval_crowd == "default" else f"  [crowd {args.eval_crowd}]"))
         if args.export:
             _export(path, ckpt, metrics, out,
                     p_invisible=env_config.scenario.p_robot_invisible)
@@ -88,6 +108,17 @@ def run(args: argparse.Namespace) -> int:
     overrides = {k: v for k, v in (("n_envs", args.envs),) if v is not None}
     config = TrainConfig(steps=args.steps, seed=args.seed,
                          checkpoint_every_s=args.checkpoint_every, **overrides)
+    if args.margin_mix and not args.resume:
+        env = margin_mix_config()
+        assert env.mix is not None
+        if args.curriculum_steps is not None:
+            env = replace(env, mix=replace(env.mix, curriculum_steps=args.curriculum_steps))
+        config = replace(config, env=env, validate_crowd="replay-val")
+    elif args.margin_mix or args.curriculum_steps is not None:
+        raise ConfigError("--margin-mix / --curriculum-steps set up a new run; --resume keeps "
+                          "the stored environment")
+    if args.init_from is not None and args.resume:
+        raise ConfigError("--init-from starts a new run; it does not go with --resume")
     if args.steps < 1:
         raise ConfigError("--steps must be >= 1")
 
@@ -95,10 +126,11 @@ def run(args: argparse.Namespace) -> int:
         return with_settings(c, lr=args.lr, p_robot_invisible=args.p_invisible,
                              predicted_weight=args.predicted_weight,
                              validate_every=args.validate_every,
+                             validate_episodes=args.validate_episodes,
                              validate_p_invisible=args.validate_p_invisible)
 
     last = train(config, out, resume=args.resume, progress=not args.no_progress,
-                 threads=args.threads, adjust=adjust)
+                 threads=args.threads, adjust=adjust, init_from=args.init_from)
     print(f"wrote {last} (best: {out / 'best.pt'}, curve: {out / 'curve.png'})")
     return 0
 

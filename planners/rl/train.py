@@ -15,6 +15,16 @@
   is the best so far (fewer collisions break a tie). The held-out episodes stay unseen by
   every choice made in training.
 
+With a crowd mix (``config.env.mix``, :mod:`planners.rl.crowds`): the curriculum's density is
+set before every rollout from the environment steps so far; ``kinds.csv`` gets one row per
+update and crowd kind (episodes, success, collision, time-out); ``validate_crowd =
+"replay-val"`` validates on the replay validation split only (students001 / zara03, last
+25 %, never trained on) and chooses ``best_val.pt`` by it, while ``validation_blind.csv``
+records the same policy in dense blind ORCA crowds (never used to choose).
+
+A SIGTERM or SIGINT during training writes ``last.pt`` after the running update and stops, so
+a run can be stopped and resumed at any point.
+
 ``evaluate(policy, env_config, episodes=500)`` runs held-out episodes (seed stream
 :data:`~planners.rl.env.EVAL_STREAM`, never used in training) with the mean action.
 """
@@ -22,6 +32,8 @@
 from __future__ import annotations
 
 import csv
+import signal
+import threading
 import time
 from collections import deque
 from collections.abc import Callable
@@ -34,6 +46,7 @@ import torch
 
 from planners.errors import ConfigError
 from planners.rl.checkpoint import env_config_from_dict, env_config_to_dict, read_checkpoint
+from planners.rl.crowds import CROWD_KINDS, CrowdMixConfig
 from planners.rl.env import (
     EVAL_STREAM,
     VALIDATION_STREAM,
@@ -52,6 +65,26 @@ CURVE_FIELDS = (
     "update", "env_steps", "wall_s", "episodes", "success", "collision", "timeout",
     "mean_return", "window_success", "policy_loss", "value_loss", "entropy", "clip_frac",
 )
+KIND_FIELDS = ("update", "env_steps", "density", "crowd", "episodes", "success", "collision",
+               "timeout")
+VALIDATE_CROWDS = ("default", "replay-val")
+EVAL_CROWDS = ("default", "mix", "replay-val", "replay-train", "blind", "visible")
+
+
+def crowd_config(env: TrainEnvConfig, crowd: str) -> TrainEnvConfig:
+    """``env`` with its crowds restricted to one kind of the mix, for evaluation:
+    ``default`` / ``mix`` keep it; ``replay-val`` replays the validation split only,
+    ``replay-train`` the training split, ``blind`` dense ORCA blind to the robot, ``visible``
+    ORCA that sees it. A config without a mix gets the default mix's crowds."""
+    if crowd not in EVAL_CROWDS:
+        raise ConfigError(f"unknown crowd {crowd!r}; known: {', '.join(EVAL_CROWDS)}")
+    if crowd in ("default", "mix"):
+        return env
+    mix = env.mix if env.mix is not None else CrowdMixConfig()
+    shares = {"replay-val": (1.0, 0.0, "val"), "replay-train": (1.0, 0.0, "train"),
+              "blind": (0.0, 1.0, mix.replay_split), "visible": (0.0, 0.0, mix.replay_split)}
+    p_replay, p_blind, split = shares[crowd]
+    return replace(env, mix=replace(mix, p_replay=p_replay, p_blind=p_blind, replay_split=split))
 
 
 @dataclass(frozen=True)
@@ -66,7 +99,8 @@ class TrainConfig:
     n_steps : steps per environment per update (a rollout of ``n_envs * n_steps`` samples).
     checkpoint_every_s : wall seconds between ``last.pt`` writes.
     validate_every : updates between validations (0: none); ``validate_episodes`` episodes each,
-        crowds with ``validate_p_invisible`` of them blind to the robot (the held-out setting).
+        crowds with ``validate_p_invisible`` of them blind to the robot (the held-out setting);
+        ``validate_crowd = "replay-val"``: the replay validation split instead (needs a mix).
     window : episodes in the running success rate that picks ``best.pt``.
     ppo, env, policy : algorithm, environment and network settings.
     """
@@ -80,6 +114,7 @@ class TrainConfig:
     validate_every: int = 0
     validate_episodes: int = 200
     validate_p_invisible: float = 0.3
+    validate_crowd: str = "default"
     ppo: PPOConfig = field(default_factory=PPOConfig)
     env: TrainEnvConfig = field(default_factory=TrainEnvConfig)
     policy: PolicyConfig = field(default_factory=PolicyConfig)
@@ -92,6 +127,11 @@ class TrainConfig:
         if not 0.0 <= self.validate_p_invisible <= 1.0:
             raise ConfigError("TrainConfig.validate_p_invisible must be in [0, 1], got "
                               f"{self.validate_p_invisible}")
+        if self.validate_crowd not in VALIDATE_CROWDS:
+            raise ConfigError(f"TrainConfig.validate_crowd must be one of {VALIDATE_CROWDS}, "
+                              f"got {self.validate_crowd!r}")
+        if self.validate_crowd == "replay-val" and self.env.mix is None:
+            raise ConfigError("TrainConfig.validate_crowd replay-val needs env.mix")
 
 
 def _act(policy: CrowdAttnPolicy, obs: PolicyInput, hidden: torch.Tensor,
@@ -139,11 +179,13 @@ def evaluate(
 def with_settings(
     config: TrainConfig, *, lr: float | None = None, p_robot_invisible: float | None = None,
     predicted_weight: float | None = None, validate_every: int | None = None,
-    validate_p_invisible: float | None = None,
+    validate_p_invisible: float | None = None, validate_episodes: int | None = None,
 ) -> TrainConfig:
     """``config`` with the given settings replaced (None keeps a value)."""
     if validate_every is not None:
         config = replace(config, validate_every=validate_every)
+    if validate_episodes is not None:
+        config = replace(config, validate_episodes=validate_episodes)
     if validate_p_invisible is not None:
         config = replace(config, validate_p_invisible=validate_p_invisible)
     if lr is not None:
@@ -234,12 +276,15 @@ def train(
     config: TrainConfig, out_dir: str | Path = "out/rl", resume: bool = False,
     *, progress: bool = True, threads: int = 1,
     adjust: Callable[[TrainConfig], TrainConfig] | None = None,
+    init_from: str | Path | None = None,
 ) -> Path:
     """Train (or resume) into ``out_dir``; returns the path of ``last.pt`` (module docstring).
 
     On ``resume`` the stored training config is used, except ``steps`` (the new target) and
     whatever ``adjust`` changes in it (e.g. the learning rate or an environment setting for a
     second phase; the changed config is stored with the following checkpoints).
+    ``init_from`` (a new run only): start from that checkpoint's weights (a fresh optimizer
+    and counters; its network config is used).
     """
     torch.set_num_threads(threads)
     out = Path(out_dir)
@@ -255,6 +300,7 @@ def train(
         ckpt = read_checkpoint(last_path)
         config = train_config_from_dict({**ckpt["train_config"], "steps": config.steps})
         validated_at = config.validate_p_invisible
+        validated_crowd = config.validate_crowd
         if adjust is not None:
             config = adjust(config)
         torch.manual_seed(config.seed)
@@ -268,20 +314,29 @@ def train(
         counters = np.array(ckpt["episode_counters"], np.int64)
         state.update({k: ckpt[k] for k in ("env_steps", "update", "wall_s", "best", "window")})
         state["best_val"] = ckpt.get("best_val")
-        if config.validate_p_invisible != validated_at:
+        if (config.validate_p_invisible != validated_at
+                or config.validate_crowd != validated_crowd):
             # validation in another crowd: its scores do not compare with the stored best
             state["best_val"] = None
         _upgrade_validation_csv(out / "validation.csv", validated_at)
-        if csv_path.is_file():  # drop curve rows written after the checkpoint
-            rows = list(csv.reader(csv_path.open()))
-            kept = [rows[0]] + [r for r in rows[1:] if int(r[0]) <= state["update"]]
-            with csv_path.open("w", newline="") as f:
+        for path in (csv_path, out / "kinds.csv"):  # drop rows written after the checkpoint
+            if not path.is_file():
+                continue
+            rows = list(csv.reader(path.open()))
+            kept = rows[:1] + [r for r in rows[1:] if int(r[0]) <= state["update"]]
+            with path.open("w", newline="") as f:
                 csv.writer(f).writerows(kept)
     else:
         if adjust is not None:
             config = adjust(config)
         torch.manual_seed(config.seed)  # initial weights
+        init = None
+        if init_from is not None:
+            init = read_checkpoint(init_from)
+            config = replace(config, policy=PolicyConfig(**init["policy_config"]))
         policy = CrowdAttnPolicy(config.policy)
+        if init is not None:
+            policy.load_state_dict(init["policy_state"])
         optimizer = torch.optim.Adam(policy.parameters(), lr=config.ppo.lr, eps=1e-5)
         with csv_path.open("w", newline="") as f:
             csv.writer(f).writerow(CURVE_FIELDS)
@@ -307,13 +362,31 @@ def train(
             "generator_state": generator.get_state(),
         })
 
-    val_env = replace(config.env, scenario=replace(
-        config.env.scenario, p_robot_invisible=config.validate_p_invisible))
+    if config.validate_crowd == "replay-val":
+        val_env = crowd_config(config.env, "replay-val")
+        validated_p = 1.0  # replayed people never see the robot
+    else:
+        val_env = replace(config.env, scenario=replace(
+            config.env.scenario, p_robot_invisible=config.validate_p_invisible))
+        validated_p = config.validate_p_invisible
     val_path = out / "validation.csv"
+    kinds_path = out / "kinds.csv"
 
     def validate() -> None:
         m = evaluate(policy, val_env, episodes=config.validate_episodes,
                      stream=VALIDATION_STREAM)
+        if config.validate_crowd == "replay-val":
+            mb = evaluate(policy, crowd_config(config.env, "blind"),
+                          episodes=config.validate_episodes, stream=VALIDATION_STREAM)
+            blind_path = out / "validation_blind.csv"
+            new_b = not blind_path.is_file()
+            with blind_path.open("a", newline="") as f:
+                w = csv.writer(f)
+                if new_b:
+                    w.writerow(VALIDATION_FIELDS)
+                w.writerow([state["update"], state["env_steps"],
+                            round(time.perf_counter() - t_start, 1)]
+                           + [f"{mb[k]:.4g}" for k in VALIDATION_FIELDS[3:-1]] + ["1"])
         new = not val_path.is_file()
         with val_path.open("a", newline="") as f:
             w = csv.writer(f)
@@ -322,14 +395,26 @@ def train(
             w.writerow([state["update"], state["env_steps"],
                         round(time.perf_counter() - t_start, 1)]
                        + [f"{m[k]:.4g}" for k in VALIDATION_FIELDS[3:-1]]
-                       + [f"{config.validate_p_invisible:g}"])
+                       + [f"{validated_p:g}"])
         save(out / f"val_{state['update']}.pt")  # every validated policy, to choose from later
+        if bar is None:
+            print(f"validation at update {state['update']}: success {m['success']:.3f} "
+                  f"collision {m['collision']:.3f} time-out {m['timeout']:.3f}", flush=True)
         score = (m["success"], -m["collision"])
         if state["best_val"] is None or score > tuple(state["best_val"]):
             state["best_val"] = list(score)
             save(out / "best_val.pt")
 
-    while state["env_steps"] < config.steps:
+    stop: list[int] = []
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop.append(signum)
+
+    previous = ({sig: signal.signal(sig, on_signal) for sig in (signal.SIGTERM, signal.SIGINT)}
+                if threading.current_thread() is threading.main_thread() else {})
+    while state["env_steps"] < config.steps and not stop:
+        if config.env.mix is not None:
+            env.density = config.env.mix.density_at(state["env_steps"])
         buf: dict[str, list[Any]] = {k: [] for k in (
             "robot", "humans", "mask", "hidden", "actions", "log_prob", "values", "rewards",
             "dones")}
@@ -379,9 +464,27 @@ def train(
                stats["policy_loss"], stats["value_loss"], stats["entropy"], stats["clip_frac"]]
         with csv_path.open("a", newline="") as f:
             csv.writer(f).writerow([f"{v:.4g}" if isinstance(v, float) else v for v in row])
+        if config.env.mix is not None:
+            new_k = not kinds_path.is_file()
+            with kinds_path.open("a", newline="") as f:
+                w = csv.writer(f)
+                if new_k:
+                    w.writerow(KIND_FIELDS)
+                for kind in CROWD_KINDS:
+                    rs = [r for r in finished_all if r.crowd == kind]
+                    w.writerow([state["update"], state["env_steps"], f"{env.density:.3f}", kind,
+                                len(rs)] + [f"{np.mean([r.outcome is o for r in rs]):.3f}"
+                                            if rs else "" for o in (
+                                                Outcome.SUCCESS, Outcome.COLLISION,
+                                                Outcome.TIMEOUT)])
         if bar is not None:
             bar.update(T * B)
             bar.set_postfix(success=f"{win:.2f}" if win != "" else "-", ep=n_ep)
+        if bar is None and state["update"] % 10 == 0:
+            print(f"update {state['update']} steps {state['env_steps']} "
+                  f"wall {(time.perf_counter() - t_start) / 60:.1f} min "
+                  f"success(last {len(window)}) {win if win == '' else f'{win:.3f}'} "
+                  f"density {env.density:.2f}", flush=True)
         if len(window) == config.window and win > state["best"]:
             state["best"] = win
             save(best_path)
@@ -391,8 +494,13 @@ def train(
             save(last_path)
             plot_curve(csv_path, out / "curve.png")
             t_saved = time.perf_counter()
+    for sig, handler in previous.items():
+        signal.signal(sig, handler)
     save(last_path)
     plot_curve(csv_path, out / "curve.png")
     if bar is not None:
         bar.close()
+    if stop:
+        print(f"stopped by signal {stop[0]} after update {state['update']}: wrote {last_path}",
+              flush=True)
     return last_path
