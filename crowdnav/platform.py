@@ -61,7 +61,9 @@ def crowdnav_argv(*args: str) -> list[str]:
 @dataclass
 class ManagedProcess:
     """One child process serving HTTP at ``url`` (ready when ``url + ready_path`` answers
-    200). ``argv`` is the full command line; stdout and stderr go to ``log_path``."""
+    200). ``argv`` is the full command line; stdout and stderr go to ``log_path``; ``env``
+    is added to this process's environment, then ``secret_env``: secrets (the robot token)
+    go there, never on the command line (``ps`` shows it to every user)."""
 
     name: str
     argv: Sequence[str]
@@ -69,6 +71,7 @@ class ManagedProcess:
     log_path: Path
     ready_path: str = "/health"
     env: Mapping[str, str] | None = None
+    secret_env: Mapping[str, str] | None = None
     proc: subprocess.Popen[bytes] | None = field(default=None, init=False)
 
     def start(self, timeout_s: float = 60.0) -> ManagedProcess:
@@ -78,7 +81,7 @@ class ManagedProcess:
     def launch(self) -> ManagedProcess:
         """Start the process (not waiting for it)."""
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        env = {**os.environ, **(self.env or {})}
+        env = {**os.environ, **(self.env or {}), **(self.secret_env or {})}
         with self.log_path.open("ab") as log:
             self.proc = subprocess.Popen(
                 list(self.argv), stdout=log, stderr=subprocess.STDOUT, env=env,
@@ -171,12 +174,14 @@ def app_process(*, db_path: Path, port: int, log_path: Path,
 
 def agent_process(*, token: str, port: int, spool_path: Path, log_path: Path,
                   speed: float = 1.0, extra: Sequence[str] = ()) -> ManagedProcess:
-    """``crowdnav agent --robot sim`` on 127.0.0.1:``port`` (``speed``: real-time factor)."""
+    """``crowdnav agent --robot sim`` on 127.0.0.1:``port`` (``speed``: real-time factor); the
+    token in its environment (``CROWDNAV_AGENT_TOKEN``), not on its command line."""
     return ManagedProcess(
         "planner agent", crowdnav_argv("agent", "--robot", "sim", "--port", str(port),
-                                       "--token", token, "--spool", str(spool_path),
+                                       "--spool", str(spool_path),
                                        "--speed", f"{speed:g}", *extra),
-        url=f"http://127.0.0.1:{port}", log_path=log_path)
+        url=f"http://127.0.0.1:{port}", log_path=log_path,
+        secret_env={"CROWDNAV_AGENT_TOKEN": token})
 
 
 def loopback_dds_env() -> dict[str, str]:

@@ -13,7 +13,8 @@
 - In Chromium, the robot page: "Reset e-stop" after an e-stop (confirmation box), "Mark run
   interrupted" on a live run, the interrupted trial's "Re-run" button.
 - ``crowdnav demo``: the agent SIGKILLed; the demo prints the restart, the console stays up
-  and shows the robot offline, the agent answers again, SIGTERM still stops everything.
+  and shows the robot offline, the agent answers again, SIGTERM still stops everything; the
+  robot token is on neither agent's command line (it is in their environment).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from __future__ import annotations
 import os
 import re
 import signal
+import sqlite3
 import subprocess
 import threading
 import time
@@ -285,6 +287,11 @@ def test_demo_restarts_a_crashed_agent_and_keeps_the_console_up(tmp_path: Path) 
         user, password = re.search(r"^login\s+(\S+) / (\S+)$", out, flags=re.M).groups()  # type: ignore[union-attr]
         session_id = re.search(r"session (\d+):", out).group(1)  # type: ignore[union-attr]
         pids = _demo_pids(out)
+        db = sqlite3.connect(tmp_path / "d" / "demo.sqlite")
+        token = db.execute("SELECT token FROM robot_settings").fetchone()[0]
+        db.close()
+        cmdline = Path(f"/proc/{pids['sim agent']}/cmdline").read_bytes().decode()
+        assert token not in cmdline and "--token" not in cmdline  # ps shows no token
         with httpx.Client(base_url=base, timeout=30) as c:
             assert c.post("/api/auth/login", json={"username": user,
                                                    "password": password}).status_code == 200
@@ -302,6 +309,7 @@ def test_demo_restarts_a_crashed_agent_and_keeps_the_console_up(tmp_path: Path) 
             assert 'badge ok">online' in c.get(f"/console/sessions/{session_id}/robot").text
         new_pid = int(re.search(r"planner agent restarted \(pid (\d+)",  # type: ignore[union-attr]
                                 log.read_text()).group(1))
+        assert token not in Path(f"/proc/{new_pid}/cmdline").read_bytes().decode()
         assert proc.poll() is None
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=60) == 130
