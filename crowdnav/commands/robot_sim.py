@@ -109,5 +109,5 @@ def run(args: argparse.Namespace) -> int:
         if server is not None:
             server.shutdown()
         sim.close()
-    print(f"crowdnav robot-sim: stopped after {sim.trials} runs", flush=True)
+    print(f"crowdnav robot-sim: stopped after {sim.trials} field resets", flush=True)
     return 0

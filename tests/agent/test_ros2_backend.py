@@ -36,6 +36,9 @@ from planners.types import HolonomicAction, UnicycleAction
 from tests.agent.helpers import TOKEN, Receiver, auth, free_port, serve, wait_for
 
 SPEED = 2.0
+#: a process on this loaded machine can be starved past the 0.5 s sensor time-out; 2 s keeps
+#: the runs going (test_a_silent_robot_pauses_the_run_with_the_reason checks the rule)
+LENIENT = {"CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "2"}
 pytestmark = pytest.mark.slow
 
 
@@ -68,7 +71,7 @@ def ros2_agent(domain: int, tmp: Path, *extra: str) -> ManagedProcess:
             "--token", TOKEN, "--spool", str(tmp / "spool.sqlite"), "--speed", f"{SPEED:g}",
             "--step-deadline-ms", "1000", "--heartbeat-timeout-s", "60", *extra),
         url=f"http://127.0.0.1:{port}", log_path=tmp / "agent.log",
-        env={"CYCLONEDDS_URI": loopback_config_uri()}).start(timeout_s=120)
+        env={"CYCLONEDDS_URI": loopback_config_uri(), **LENIENT}).start(timeout_s=120)
 
 
 @dataclass

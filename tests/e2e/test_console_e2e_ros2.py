@@ -50,7 +50,9 @@ class Ros2Stack(Stack):
                               log_path=self.tmp / "agent.log",
                               extra=(*extra, "--robot", "ros2", "--ros-domain-id",
                                      str(self.domain)))
-        agent.env = loopback_dds_env()
+        # a process on this loaded machine can be starved past the 0.5 s sensor time-out (the
+        # stale-data pause is tested in tests/agent/test_ros2_backend.py)
+        agent.env = {**loopback_dds_env(), "CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "2"}
         self.agent = agent.start()
         return self.agent
 
