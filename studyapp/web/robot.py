@@ -355,7 +355,7 @@ async def live_view(request: Request, run_pk: int, user: CurrentUser, database: 
     if row.live:
         link_of(request.app)[1].ensure(run_pk)  # e.g. after an app restart
     page = LivePage(user=user.username, csrf_token=csrf_token(request), run=row, session_id=sid,
-                    stream_url=f"/console/runs/{run_pk}/stream?blind={blind}")
+                    stream_url=f"/console/runs/{run_pk}/stream{'' if blind else '?blind=0'}")
     return render(request, blinding.blind_page(page, blind=bool(blind)))
 
 
@@ -466,7 +466,8 @@ def replay_view(request: Request, run_pk: int, user: CurrentUser, database: Data
                 blind: Annotated[int, Query(ge=0, le=1)] = 1) -> HTMLResponse:
     row, sid = _run_and_session(database, run_pk)
     page = ReplayPage(user=user.username, csrf_token=csrf_token(request), run=row,
-                      session_id=sid, log_url=f"/console/runs/{run_pk}/log.json?blind={blind}")
+                      session_id=sid,
+                      log_url=f"/console/runs/{run_pk}/log.json{'' if blind else '?blind=0'}")
     return render(request, blinding.blind_page(page, blind=bool(blind)))
 
 

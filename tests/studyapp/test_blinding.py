@@ -135,6 +135,13 @@ def test_unblinded_pages_name_the_planner(console: httpx.Client,
         text = _text(console.get(url).text)
         assert "(edge-mpc)" in text, url
         assert "Participant view (hide planner names)" in text
+    # the experimenter's choice carries over: the pages' links and data URLs keep ?blind=0
+    live = console.get(f"/console/runs/{pk}/live?blind=0").text
+    assert f'href="/console/runs/{pk}/replay?blind=0"' in live
+    assert f'data-stream="/console/runs/{pk}/stream?blind=0"' in live
+    assert f'href="/console/runs/{pk}/replay"' in console.get(f"/console/runs/{pk}/live").text
+    assert f'href="/console/runs/{pk}/replay?blind=0"' in console.get(
+        f"/console/sessions/{sid}/robot?blind=0").text
     log = console.get(f"/console/runs/{pk}/log.json?blind=0").json()
     assert log["events"][0]["detail"] == "planner edge-mpc"
     assert console.get(f"/console/runs/{pk}/replay?blind=2").status_code == 422
