@@ -20,7 +20,8 @@ set before every rollout from the environment steps so far; ``kinds.csv`` gets o
 update and crowd kind (episodes, success, collision, time-out); ``validate_crowd =
 "replay-val"`` validates on the replay validation split only (students001 / zara03, last
 25 %, never trained on) and chooses ``best_val.pt`` by it, while ``validation_blind.csv``
-records the same policy in dense blind ORCA crowds (never used to choose).
+records the same policy in dense blind ORCA crowds (a quarter as many episodes, at least 10;
+never used to choose).
 
 A SIGTERM or SIGINT during training writes ``last.pt`` after the running update and stops, so
 a run can be stopped and resumed at any point.
@@ -376,8 +377,9 @@ def train(
         m = evaluate(policy, val_env, episodes=config.validate_episodes,
                      stream=VALIDATION_STREAM)
         if config.validate_crowd == "replay-val":
-            mb = evaluate(policy, crowd_config(config.env, "blind"),
-                          episodes=config.validate_episodes, stream=VALIDATION_STREAM)
+            mb = evaluate(policy, crowd_config(config.env, "blind"),  # a quarter: dense ORCA
+                          episodes=max(10, config.validate_episodes // 4),  # is the slow part
+                          stream=VALIDATION_STREAM)
             blind_path = out / "validation_blind.csv"
             new_b = not blind_path.is_file()
             with blind_path.open("a", newline="") as f:

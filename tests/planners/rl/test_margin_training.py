@@ -43,6 +43,7 @@ def test_margin_mix_run_validates_on_replay_and_resumes(tmp_path: Path, capsys) 
     blind = list(csv.DictReader((out / "validation_blind.csv").open()))
     assert [int(r["update"]) for r in val] == [1, 2] == [int(r["update"]) for r in blind]
     assert all(r["p_invisible"] == "1" and r["episodes"] == "4" for r in val)
+    assert all(r["episodes"] == "10" for r in blind)
     kinds = list(csv.DictReader((out / "kinds.csv").open()))
     assert [r["crowd"] for r in kinds] == ["replay", "blind", "visible"] * 2
     assert [float(r["density"]) for r in kinds if r["update"] == "1"][0] == pytest.approx(0.3)
