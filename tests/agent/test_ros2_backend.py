@@ -351,3 +351,28 @@ def test_a_silent_robot_pauses_the_run_with_the_reason(
         agent_proc.stop()
         robot.kill()
         watch.close()
+
+
+def test_no_odom_refuses_the_run_naming_topic_and_domain(domain: int, agent_settings: Any,
+                                                        receiver: tuple[Receiver, str]) -> None:
+    """No robot on the domain: ``reset`` waits FIRST_ODOM_WAIT_S, then 409 through the app."""
+    from planners.agent.app import RunRequest, start_run_from_request
+    from planners.agent.runner import Agent
+    from planners.errors import RunConflictError
+
+    d = domain + 3 if domain < 229 else domain - 3
+    settings = agent_settings(robot="ros2", ros_domain_id=d, odom_topic="/robot1/odom")
+    backend = Ros2Backend(settings)
+    agent = Agent(settings, backend)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(RunConflictError, match=rf"no /robot1/odom .* ROS domain {d}"):
+            start_run_from_request(agent, RunRequest(planner="edge-mpc", goal=(9.0, 4.5),
+                                                         time_limit_s=5.0))
+        assert time.monotonic() - t0 >= 3.0
+        assert agent.status()["state"] == "idle" and agent.status()["run"] is None
+        assert [r.is_zero for r in backend.log.snapshot()] == []  # nothing was commanded
+    finally:
+        agent.shutdown()
+        backend.close()
+    assert backend.log.snapshot()[-1].is_zero  # close: a zero Twist
