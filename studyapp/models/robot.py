@@ -236,7 +236,7 @@ class Ack(SQLModel):
 # --------------------------------------------------------------------------- telemetry in
 CmdKind = Literal["unicycle", "holonomic"]
 EventKind = Literal["start", "goal", "collision", "timeout", "stop", "estop", "link_lost",
-                    "resumed", "error", "interrupted"]
+                    "paused", "resumed", "error", "left_field", "stuck", "interrupted"]
 #: event kinds that end a run, and what the run's state becomes
 TERMINAL_EVENTS: dict[str, RunState] = {
     "goal": RunState.goal, "collision": RunState.collision, "timeout": RunState.timeout,

@@ -367,7 +367,7 @@ LOG_CODEBOOK: dict[str, tuple[Column, ...]] = {
         Column("attempt", "int", "attempt at the trial"),
         Column("t_s", "float", "time since the run's start", unit="s"),
         Column("kind", "str", "event", allowed="start, goal, collision, timeout, stop, estop, "
-               "link_lost, resumed, error, interrupted"),
+               "link_lost, paused, resumed, error, left_field, stuck, interrupted, warning"),
         Column("detail", "str", "free text from the agent"),
     ),
 }
