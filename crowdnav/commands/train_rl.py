@@ -1,6 +1,7 @@
 """``crowdnav train rl``: the crowdattn-rl policy (train, resume, ``--eval``, ``--export``).
 
-``crowdnav train rl --steps N --seed S [--resume] [--out DIR]``; the options and their
+``crowdnav train rl --steps N --seed S [--resume] [--out DIR]`` (``--margin-mix``: the
+issue-23 crowd mix and margins, docs/rl.md); the options and their
 implementation live in :mod:`planners.rl.cli` (also runnable as ``python -m planners.rl.cli``).
 """
 
