@@ -21,6 +21,7 @@ import gc
 import hmac
 import json
 import sqlite3
+import struct
 import sys
 from array import array
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -86,6 +87,7 @@ class IngestResult:
 _flat = chain.from_iterable
 _SWAP = sys.byteorder != "little"  # the blob is little-endian; array writes native order
 assert array("i").itemsize == 4 and array("f").itemsize == 4
+_TRAILER = struct.Struct("<i")  # the ground-truth trailer's count
 
 
 def pack_extra(groups: Sequence[Sequence[Sequence[float]]],
@@ -107,12 +109,16 @@ def pack_extra(groups: Sequence[Sequence[Sequence[float]]],
     values.extend(_flat(people))
     if scan is not None:
         values.extend(_flat(scan))
-    trailer = array("i", [] if people_truth is None else [len(people_truth)])
-    truth = array("f", () if people_truth is None else _flat(people_truth))
     if _SWAP:
-        for a in (header, values, trailer, truth):
-            a.byteswap()
-    return header.tobytes() + values.tobytes() + trailer.tobytes() + truth.tobytes()
+        header.byteswap()
+        values.byteswap()
+    blob = header.tobytes() + values.tobytes()
+    if people_truth is None:
+        return blob
+    truth = array("f", _flat(people_truth))
+    if _SWAP:
+        truth.byteswap()
+    return blob + _TRAILER.pack(len(people_truth)) + truth.tobytes()
 
 
 def _layout(blob: bytes) -> tuple[np.ndarray, int, int, int]:
