@@ -556,8 +556,11 @@ class Agent:
             self._end(run, recorder, end[0], end[1], end[2], t_s=obs.t_s)
         scan = (downsample_scan(tracked.points_m, s.scan_record_points)
                 if run.onboard.record_scan else None)
+        live_scan = (downsample_scan(tracked.points_m, s.scan_record_points)
+                     if scan is None and recorder.listeners else None)
         recorder.sample(make_sample(k=run.steps, obs=obs, action=action, step_ms=step_ms,
-                                    groups=groups, people=people, scan=scan))
+                                    groups=groups, people=people, scan=scan),
+                        live_scan=live_scan)
         pose = [round(float(v), 4) for v in obs.pose]
         with self._lock:
             run.steps += 1

@@ -129,12 +129,18 @@ class TelemetryRecorder:
             raise ValueError(f"unknown event kind {kind!r}")
         self._events.append({"t_s": _r(t_s), "kind": kind, "detail": detail[:2000]})
 
-    def sample(self, sample: dict[str, Any]) -> None:
+    def sample(self, sample: dict[str, Any], *, live_scan: list[list[float]] | None = None
+               ) -> None:
+        """Record ``sample``; listeners get it too, with ``live_scan`` as its ``scan`` when the
+        run does not record scans (a live viewer sees the scan; the stored data does not
+        depend on whether someone watches)."""
         self._samples.append(sample)
         self.n_samples += 1
+        shown = sample if live_scan is None or sample.get("scan") is not None else {
+            **sample, "scan": live_scan}
         for listener in self.listeners:
             try:
-                listener(sample)
+                listener(shown)
             except Exception:  # a viewer's fault must not reach the control loop
                 _log.exception("sample listener %r failed at k=%s", listener, sample.get("k"))
         if len(self._samples) >= self.batch_steps:

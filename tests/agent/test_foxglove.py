@@ -284,6 +284,17 @@ def test_a_failing_listener_is_logged_and_the_others_still_get_the_sample(
     assert len(caplog.records) == 3 and "viewer down" in caplog.text
 
 
+def test_listeners_see_the_live_scan_the_stored_sample_does_not_keep() -> None:
+    seen: list[dict[str, Any]] = []
+    recorder = TelemetryRecorder("r1", None, None, 10, listeners=[seen.append])
+    live = [[1.0, 2.0], [3.0, 4.0]]
+    recorder.sample({"k": 0, "scan": None}, live_scan=live)  # a run that records no scan
+    recorder.sample({"k": 1, "scan": [[5.0, 6.0]]}, live_scan=live)  # one that does
+    recorder.sample({"k": 2, "scan": None})
+    assert [s["scan"] for s in seen] == [live, [[5.0, 6.0]], None]
+    assert [s["scan"] for s in recorder._samples] == [None, [[5.0, 6.0]], None]
+
+
 def test_the_listener_never_waits_a_full_queue_drops_the_oldest() -> None:
     live = FoxgloveLive(port=free_port(), queue_size=8)  # not started: nothing empties it
     sample = {"k": 0, "t_s": 0.0, "pose": [1.0, 2.0, 0.0], "vel": [0.0, 0.0], "cmd": [0.0, 0.0],
