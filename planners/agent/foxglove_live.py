@@ -17,8 +17,8 @@ topic       schema                   what
 ``/tf``     foxglove.FrameTransforms ``odom`` -> ``base_link``: the robot's pose
 ``/pose``   foxglove.PoseInFrame     the robot's pose ``(x, y, heading)`` in ``odom``
 ``/scan``   foxglove.PointCloud      the sample's scan points (float32 ``x``, ``y``) in
-                                     ``odom``; only samples that carry a scan (the run's
-                                     ``params.record_scan``)
+                                     ``odom`` (every step: the recorder hands
+                                     listeners the live scan of runs that record none)
 ``/cmd``    JSON                     ``k``, ``t_s`` (run clock), ``cmd_kind``, ``cmd``,
                                      ``vel``, ``step_ms`` as in the sample
 ``/groups`` foxglove.SceneUpdate     the group spaces, one closed line each
