@@ -3,7 +3,8 @@
 - :data:`SettingsDep`, :data:`DatabaseDep`: the app's settings and :class:`Database`.
 - :data:`SessionDep`: a database session for the request, opened on the event loop; a write
   session (``BEGIN IMMEDIATE`` + the write lock on SQLite) for POST/PUT/PATCH/DELETE, a read
-  session otherwise; closed as soon as the route returns (``scope="function"``).
+  session otherwise; closed as soon as the route returns (``scope="function"``). An
+  ``async def`` route runs its database work with :func:`off_loop` (in a worker thread).
 - :func:`signed_in_experimenter` (:data:`SignedIn`): the active experimenter of the login
   cookie or ``None``; the one login check, shared with the console's dependencies.
 - :data:`CurrentExperimenter`: the signed-in experimenter, 401 without one; a
@@ -23,8 +24,9 @@ from __future__ import annotations
 
 import json
 from collections.abc import AsyncIterator, Callable
-from typing import Annotated
+from typing import Annotated, TypeVar
 
+import anyio.to_thread
 from fastapi import Depends, Request
 from sqlmodel import Session
 
@@ -36,6 +38,7 @@ from studyapp.models import Experimenter, Role, is_db_id
 from studyapp.services import accounts, memberships
 
 _SAFE = {"GET", "HEAD", "OPTIONS"}
+T = TypeVar("T")
 
 
 def get_settings(request: Request) -> Settings:
@@ -72,6 +75,22 @@ async def get_db(request: Request, database: DatabaseDep) -> AsyncIterator[Sessi
 
 
 SessionDep = Annotated[Session, Depends(get_db, scope="function")]
+
+
+async def off_loop(session: Session, work: Callable[[], T]) -> T:
+    """Run ``work`` (the database work of an ``async def`` route on ``session``) in a worker
+    thread and end the session there too (commit is the service's; a failure rolls back, the
+    connection goes back to the pool), so no query, lock wait or round trip of it blocks the
+    event loop, on SQLite or PostgreSQL. One thread hop; the session's dependency then exits
+    on the loop with nothing left to do."""
+
+    def run() -> T:
+        try:
+            return work()
+        finally:
+            session.close()
+
+    return await anyio.to_thread.run_sync(run)
 
 
 def signed_in_experimenter(request: Request, database: DatabaseDep) -> Experimenter | None:

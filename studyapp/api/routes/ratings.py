@@ -15,7 +15,7 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, Request
 from sqlmodel import Session
 
-from studyapp.api.deps import Reader, SessionDep, get_db
+from studyapp.api.deps import Reader, SessionDep, get_db, off_loop
 from studyapp.models import BlockRatingsCreate, DbId, RatingCreate, RatingPublic
 from studyapp.services import ratings as svc
 
@@ -35,9 +35,11 @@ HotSessionDep = Annotated[Session, Depends(_hot_session, scope="function")]
 
 @router.post("/api/p/{token}/ratings")
 async def submit_rating(token: str, body: RatingCreate, session: HotSessionDep) -> RatingPublic:
-    # async on purpose: the write (about a millisecond, one writer at a time anyway) runs on
-    # the event loop, which saves the thread hops that dominated the load benchmark
-    rating, _created = svc.submit_rating(session=session, token=token, data=body)
+    # async, so the write queue and the write lock are waited for on the event loop (no
+    # worker thread held while queued); the database work itself runs in one worker thread
+    # (off_loop): a query on the loop would stall every other request, on PostgreSQL most
+    rating, _created = await off_loop(
+        session, lambda: svc.submit_rating(session=session, token=token, data=body))
     return rating
 
 
@@ -47,9 +49,9 @@ async def submit_block_ratings(token: str, block_id: DbId, body: BlockRatingsCre
     """One rating screen (the participant form): every item of the block, all or nothing
     (a 4xx stores none of them); a repeat of the same ``client_submission_id`` answers the
     stored rows."""
-    return svc.submit_block_ratings(session=session, token=token, block_id=block_id,
-                                    values=body.values,
-                                    client_submission_id=body.client_submission_id)
+    return await off_loop(session, lambda: svc.submit_block_ratings(
+        session=session, token=token, block_id=block_id, values=body.values,
+        client_submission_id=body.client_submission_id))
 
 
 @router.get("/api/ratings")
