@@ -11,7 +11,9 @@ draws its crowd kind (:data:`CROWD_KINDS`) from its own seeded generator:
   nobody within ``replay_start_clear_m`` of the start at the first frame (else that person is
   left out of the episode). With ``density`` d, each person of the recording is kept with
   probability ``replay_keep[0] + d * (replay_keep[1] - replay_keep[0])``; at most
-  ``max_people`` nearest the robot are observed.
+  ``max_people`` nearest the robot are observed. As in the benchmark, a person who appeared
+  less than ``replay_min_age_s`` (1 s) ago cannot cause a collision (they are observed and
+  count for the discomfort and predicted-collision terms).
 - ``blind`` (``p_blind``, 1/3): ORCA people (:mod:`planners.rl.scenarios`) blind to the robot
   with real densities: radius ``dense_radius_m`` (0.3 m), group spacing
   ``dense_spacing_m`` (0.6-0.9 m, people placed >= 0.6 m apart), groups of
@@ -52,6 +54,7 @@ class CrowdMixConfig:
     replay_weights: tuple[float, ...] = (0.4, 0.15, 0.1, 0.05, 0.15, 0.15)
     replay_keep: tuple[float, float] = (0.5, 1.0)
     replay_start_clear_m: float = 1.0
+    replay_min_age_s: float = 1.0
     dense_people: tuple[int, int] = (10, 50)
     dense_group_size: tuple[int, int] = (1, 5)
     dense_spacing_m: tuple[float, float] = (0.6, 0.9)
@@ -107,6 +110,8 @@ class Recording:
         self.pos_m = np.asarray(traj.pos_m)
         self.vel_mps = np.asarray(traj.vel_mps)
         self.ids, self.person = np.unique(traj.ped_id, return_inverse=True)
+        self.first_of_person = np.full(self.ids.size, np.iinfo(np.int64).max)
+        np.minimum.at(self.first_of_person, self.person, traj.frame)
         n = traj.n_frames
         self.offsets = np.searchsorted(traj.frame, np.arange(n + 1))
         present = np.flatnonzero(np.diff(self.offsets) > 0)
@@ -145,17 +150,23 @@ class ReplayCrowd:
     :class:`~planners.sim.orca.OrcaCrowd` that the env uses (``pos_m``, ``vel_mps``,
     ``step``). The robot is ignored: replayed people never yield."""
 
-    def __init__(self, rec: Recording, frame: int, keep: np.ndarray) -> None:
+    def __init__(self, rec: Recording, frame: int, keep: np.ndarray,
+                 min_age_frames: int = 10) -> None:
         self.rec = rec
         self.frame = int(frame)
         self.keep = keep
+        self.min_age_frames = int(min_age_frames)
         self._load()
 
     def _load(self) -> None:
         r = self.rec.rows(self.frame)
-        k = self.keep[self.rec.person[r]]
+        person = self.rec.person[r]
+        k = self.keep[person]
         self.pos_m = self.rec.pos_m[r][k]
         self.vel_mps = self.rec.vel_mps[r][k]
+        age = self.frame - self.rec.first_of_person[person[k]]
+        self.collidable = age >= self.min_age_frames
+        """(n,) bool: who can cause a collision (appeared at least ``min_age_frames`` ago)."""
 
     def step(self, robot_pos_m: np.ndarray | None = None,
              robot_vel_mps: np.ndarray | None = None) -> None:
@@ -206,7 +217,7 @@ def sample_replay(
     sc = Scenario(start_m=start, goal_m=goal, heading_rad=float(heading), v_max_mps=float(v_max),
                   unicycle=unicycle, robot_visible=False, ped_pos_m=empty, ped_goal_m=empty,
                   ped_speed_mps=np.zeros(0), ped_standing=np.zeros(0, bool))
-    return sc, ReplayCrowd(rec, f0, keep)
+    return sc, ReplayCrowd(rec, f0, keep, int(round(mix.replay_min_age_s / dt_s)))
 
 
 def nearest_neighbour_gaps(pos_m: np.ndarray) -> np.ndarray:

@@ -203,6 +203,7 @@ class VecCrowdEnv:
         self.kind = ["default"] * b
         self.density = 1.0
         self._crowds: list[Crowd | None] = [None] * b
+        self._collidable = np.zeros((b, self.config.max_people), bool)
 
     # -- episodes ---------------------------------------------------------------------------
     def draw(self, i: int, episode: int) -> tuple[Scenario, Crowd, str]:
@@ -259,27 +260,37 @@ class VecCrowdEnv:
     def people(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Padded people: ``pos (B, P, 2)``, ``vel (B, P, 2)``, ``present (B, P)``,
         P = ``config.max_people``."""
+        pos, vel, present, _ = self._people()
+        return pos, vel, present
+
+    def _people(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`people` and ``collidable (B, P)``: who can cause a collision (everyone but
+        replayed people who appeared less than ``mix.replay_min_age_s`` ago)."""
         b, p = self.n_envs, self.config.max_people
         pos = np.zeros((b, p, 2))
         vel = np.zeros((b, p, 2))
         present = np.zeros((b, p), bool)
+        collidable = np.zeros((b, p), bool)
         for i, crowd in enumerate(self._crowds):
             if crowd is None:
                 continue
             cp, cv = crowd.pos_m, crowd.vel_mps
+            cc = crowd.collidable if isinstance(crowd, ReplayCrowd) else None
             n = cp.shape[0]
             if n > p:  # more people than slots (replayed crowds): the p nearest the robot
                 near = np.argpartition(np.hypot(*(cp - self.pos_m[i]).T), p - 1)[:p]
                 cp, cv, n = cp[near], cv[near], p
+                cc = None if cc is None else cc[near]
             if n:
                 pos[i, :n] = cp
                 vel[i, :n] = cv
                 present[i, :n] = True
-        return pos, vel, present
+                collidable[i, :n] = True if cc is None else cc
+        return pos, vel, present, collidable
 
     def _trajectories(self) -> tuple[np.ndarray, np.ndarray]:
         fc = self.config.features
-        pos, vel, present = self.people()
+        pos, vel, present, self._collidable = self._people()
         return predict_constant_velocity(pos, vel, fc.n_pred, fc.pred_dt_s), present
 
     def observe(self, traj: tuple[np.ndarray, np.ndarray] | None = None) -> PolicyInput:
@@ -335,7 +346,8 @@ class VecCrowdEnv:
         self.steps += 1
         traj_m, present = self._trajectories()
         goal_after = np.hypot(*(self.goal_m - self.pos_m).T)
-        r = compute_reward(goal_before, goal_after, self.pos_m, traj_m, present, config=cfg.reward)
+        r = compute_reward(goal_before, goal_after, self.pos_m, traj_m, present, config=cfg.reward,
+                           collidable=self._collidable)
         self.episode_return += r.reward
         timeout = ~r.collided & ~r.reached & (self.steps >= self.time_limit_steps)
         done = r.collided | r.reached | timeout

@@ -97,6 +97,7 @@ def compute_reward(
     present: np.ndarray,
     *,
     config: RewardConfig,
+    collidable: np.ndarray | None = None,
 ) -> StepReward:
     """The reward of one step (module docstring), batched.
 
@@ -108,11 +109,18 @@ def compute_reward(
         constant-velocity predictions (step ``k`` is ``k * pred_dt_s`` ahead).
     present : (B, P) bool, which slots hold a person.
     config : weights.
+    collidable : (B, P) bool, who can cause a collision (None: everyone present); the others
+        still count for the discomfort and predicted-collision terms (the benchmark's rule
+        that someone who appeared less than 1 s ago cannot cause a collision).
     """
     dist = np.hypot(*np.moveaxis(traj_m - robot_pos_m[:, None, None, :], -1, 0))  # (B, P, K+1)
     dist = np.where(present[:, :, None], dist, np.inf)
     d_min = dist[:, :, 0].min(axis=1, initial=np.inf)
-    collided = d_min < config.collision_dist_m
+    if collidable is None:
+        collided = d_min < config.collision_dist_m
+    else:
+        d_hit = np.where(collidable, dist[:, :, 0], np.inf).min(axis=1, initial=np.inf)
+        collided = d_hit < config.collision_dist_m
     reached = ~collided & (goal_dist_after_m <= config.goal_tol_m)
     progress = config.progress_weight * (goal_dist_before_m - goal_dist_after_m)
     clearance = d_min - config.collision_dist_m

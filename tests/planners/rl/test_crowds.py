@@ -82,6 +82,14 @@ def test_replay_people_follow_their_recording_and_ignore_the_robot() -> None:
         keep = crowd.keep[rec.person[r]]
         np.testing.assert_array_equal(crowd.pos_m, rec.pos_m[r][keep])
         np.testing.assert_array_equal(crowd.vel_mps, rec.vel_mps[r][keep])
+    # the age rule: collidable once a person's first recorded frame is >= 10 frames back
+    for i in range(4):
+        c = env._crowds[i]
+        assert isinstance(c, ReplayCrowd)
+        r = c.rec.rows(c.frame)
+        person = c.rec.person[r][c.keep[c.rec.person[r]]]
+        np.testing.assert_array_equal(
+            c.collidable, c.frame - c.rec.first_of_person[person] >= 10)
     # nobody within 1 m of the robot's start at the first frame
     for i in range(4):
         sc, c, kind = env.draw(i, 7)

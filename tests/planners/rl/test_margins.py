@@ -78,3 +78,15 @@ def test_time_limit_is_six_times_the_travel_time() -> None:
     env3 = VecCrowdEnv(TrainEnvConfig(), 1, seed=0)
     env3.reset()
     assert env3.time_limit_steps[0] == math.ceil(max(10.0, 3.0 * d / sc.v_max_mps) / 0.1)
+
+
+def test_people_who_just_appeared_cannot_cause_a_collision() -> None:
+    peds = np.array([[[0.3, 0.0], [3.0, 0.0]]])
+    traj = predict_constant_velocity(peds, np.zeros_like(peds), 5, 0.25)
+    args = (np.array([5.0]), np.array([4.9]), np.zeros((1, 2)), traj, np.ones((1, 2), bool))
+    hit = compute_reward(*args, config=MARGIN)
+    assert hit.collided[0]
+    young = compute_reward(*args, config=MARGIN, collidable=np.array([[False, True]]))
+    assert not young.collided[0]
+    # still inside the discomfort zone: clearance 0.3 - 0.6 = -0.3 -> -0.5 x (0.35 + 0.3)
+    assert young.reward[0] == pytest.approx(-0.5 * 0.65 + young.predicted[0])
