@@ -22,10 +22,12 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import httpx
 import numpy as np
+from pydantic import BaseModel, ValidationError
+from pydantic import Field as PydField
 from sqlalchemy import func
 from sqlmodel import Session, col, select
 
@@ -71,10 +73,11 @@ class AgentError(StudyAppError):
     ``unreachable``: no answer at all, so the request may or may not have been carried out)."""
 
     def __init__(self, message: str, *, status_code: int = 502, unreachable: bool = False,
-                 ) -> None:
+                 agent_status: int | None = None) -> None:
         super().__init__(message)
         self.status_code = status_code
         self.unreachable = unreachable
+        self.agent_status = agent_status  # the HTTP status the agent answered, if it did
 
 
 @dataclass(frozen=True)
@@ -158,7 +161,7 @@ class AgentClient:
         self.base_url = base_url.rstrip("/")
         self._client = httpx.Client(base_url=self.base_url, timeout=timeout_s,
                                     headers={"Authorization": f"Bearer {token}"},
-                                    transport=transport)
+                                    transport=transport, follow_redirects=False)
 
     def __enter__(self) -> AgentClient:
         return self
@@ -175,13 +178,15 @@ class AgentClient:
         except httpx.HTTPError as exc:
             raise AgentError(f"agent at {self.base_url} unreachable: {exc}",
                              unreachable=True) from exc
-        if r.status_code >= 300:
+        if r.status_code >= 300:  # a redirect too: never followed
             try:
-                detail: Any = r.json().get("detail", r.text)
+                answer = r.json()
             except ValueError:
-                detail = r.text
+                answer = None
+            detail = answer.get("detail", r.text) if isinstance(answer, dict) else r.text
             raise AgentError(f"agent {method} {path}: {r.status_code} {detail}",
-                             status_code=r.status_code if r.status_code < 500 else 502)
+                             status_code=r.status_code if r.status_code < 500 else 502,
+                             agent_status=r.status_code)
         try:
             body = r.json()
         except ValueError as exc:
@@ -189,17 +194,69 @@ class AgentClient:
         return body if isinstance(body, dict) else {"value": body}
 
 
+class _AgentHealth(BaseModel):
+    """What "test connection" takes from ``GET /health``: a planner agent's answer or
+    nothing."""
+
+    ok: Literal[True]
+    robot: str = PydField(pattern=r"^[A-Za-z0-9_.+-]{1,40}$")
+    version: str = PydField(default="", pattern=r"^[A-Za-z0-9_.+-]{0,40}$")
+
+
+class _AgentStatus(BaseModel):
+    """What the app takes from ``GET /status`` (``paused_reason`` cut to 300 characters)."""
+
+    state: Literal["idle", "running", "paused", "estopped"]
+    estop: bool
+    paused_reason: str | None = None
+    spool_pending: int = 0
+
+
+def agent_summary(kind: Literal["health", "status"], body: object) -> dict[str, Any] | None:
+    """The fields the app shows of an agent's ``/health`` or ``/status`` answer, checked
+    (:class:`_AgentHealth`, :class:`_AgentStatus`); None when ``body`` is not such an
+    answer: nothing else of a body is ever shown."""
+    try:
+        if kind == "health":
+            return _AgentHealth.model_validate(body).model_dump()
+        status = _AgentStatus.model_validate(body)
+    except ValidationError:
+        return None
+    out = status.model_dump()
+    out["paused_reason"] = status.paused_reason[:300] if status.paused_reason else None
+    return out
+
+
+def agent_failure(exc: AgentError, method: str, path: str) -> str:
+    """An agent error as "test connection" and the robot page show it: the reason without
+    anything of the answer's body."""
+    if exc.agent_status is not None:
+        return f"agent {method} {path}: HTTP {exc.agent_status}" + (
+            " (redirects are not followed)" if 300 <= exc.agent_status < 400 else "")
+    return exc.message if exc.unreachable else f"agent {method} {path}: not a planner agent"
+
+
 def check_connection(*, row: RobotSettings, config: LinkConfig) -> ConnectionCheck:
-    """``GET /health`` (no token) and ``GET /status`` (with the token) of the study's agent."""
+    """``GET /health`` (no token) and ``GET /status`` (with the token) of the study's agent:
+    only http(s) to the configured agent URL, no redirect followed, and nothing of the
+    answers shown but the checked fields of a planner agent's (:func:`agent_summary`)."""
+    if not row.agent_url.startswith(("http://", "https://")):
+        return ConnectionCheck(ok=False, error="the agent URL must start with http(s)://")
     with AgentClient(row.agent_url, row.token, timeout_s=config.request_timeout_s) as c:
         try:
-            health = c.call("GET", "/health", auth=False)
+            health = agent_summary("health", c.call("GET", "/health", auth=False))
         except AgentError as exc:
-            return ConnectionCheck(ok=False, error=exc.message)
+            return ConnectionCheck(ok=False, error=agent_failure(exc, "GET", "/health"))
+        if health is None:
+            return ConnectionCheck(ok=False, error="GET /health: not a planner agent's answer")
         try:
-            status = c.call("GET", "/status")
+            status = agent_summary("status", c.call("GET", "/status"))
         except AgentError as exc:
-            return ConnectionCheck(ok=False, health=health, error=exc.message)
+            return ConnectionCheck(ok=False, health=health,
+                                   error=agent_failure(exc, "GET", "/status"))
+        if status is None:
+            return ConnectionCheck(ok=False, health=health,
+                                   error="GET /status: not a planner agent's answer")
     return ConnectionCheck(ok=True, health=health, status=status)
 
 

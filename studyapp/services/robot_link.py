@@ -34,6 +34,8 @@ from studyapp.services.robot import (
     AgentClient,
     AgentError,
     LinkConfig,
+    agent_failure,
+    agent_summary,
     finish_run,
     get_run,
     require_settings,
@@ -150,13 +152,17 @@ def interrupt_run(*, database: Database, run_pk: int, reason: str, actor: str,
 # --------------------------------------------------------------------------- the robot
 def agent_state(*, row: RobotSettings, config: LinkConfig) -> ConnectionCheck:
     """The robot as the robot page shows it: ``GET /status`` of the study's agent (at most
-    :data:`STATUS_TIMEOUT_S`); ``ok`` False with the error while it does not answer."""
+    :data:`STATUS_TIMEOUT_S`; its checked fields only, :func:`agent_summary`); ``ok`` False
+    with the reason while it does not answer as an agent."""
     timeout_s = min(config.request_timeout_s, STATUS_TIMEOUT_S)
     with AgentClient(row.agent_url, row.token, timeout_s=timeout_s) as agent:
         try:
-            return ConnectionCheck(ok=True, status=agent.call("GET", "/status"))
+            status = agent_summary("status", agent.call("GET", "/status"))
         except AgentError as exc:
-            return ConnectionCheck(ok=False, error=exc.message)
+            return ConnectionCheck(ok=False, error=agent_failure(exc, "GET", "/status"))
+    if status is None:
+        return ConnectionCheck(ok=False, error="GET /status: not a planner agent's answer")
+    return ConnectionCheck(ok=True, status=status)
 
 
 def estop_reset(*, database: Database, study_id: int, actor: str, config: LinkConfig,

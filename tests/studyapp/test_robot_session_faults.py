@@ -470,3 +470,77 @@ def test_the_robot_page_shows_the_robot_offline(
 ])
 def test_heartbeat_verdict(answer: object, known: bool | None) -> None:
     assert robot_link.heartbeat_verdict(answer) is known
+
+
+# --------------------------------------------------------------------------- test connection
+SECRET = "S3CRET-BODY-0123"
+
+
+def _not_an_agent() -> FastAPI:
+    """An internal service an agent URL might point at: answers carry a secret."""
+    from fastapi.responses import JSONResponse, RedirectResponse
+
+    other = FastAPI()
+    hits: list[str] = []
+    other.state.hits = hits
+
+    @other.get("/health")
+    def health() -> dict[str, str]:
+        return {"ok": "yes", "secret": SECRET}
+
+    @other.get("/status")
+    def status() -> JSONResponse:
+        return JSONResponse({"detail": SECRET}, status_code=500)
+
+    @other.get("/moved/health")
+    def moved() -> RedirectResponse:
+        return RedirectResponse("/target", status_code=307)
+
+    @other.get("/target")
+    def target() -> dict[str, str]:
+        hits.append("target")
+        return {"ok": "true", "robot": "sim", "secret": SECRET}
+
+    @other.get("/half/health")
+    def half_health() -> dict[str, object]:
+        return {"ok": True, "robot": "sim", "version": "1"}
+
+    @other.get("/half/status")
+    def half_status() -> JSONResponse:
+        return JSONResponse({"detail": SECRET}, status_code=401)
+
+    return other
+
+
+@pytest.mark.parametrize("path", ["", "/moved", "/half"])
+def test_test_connection_never_echoes_a_body_nor_follows_a_redirect(
+        server: str, database: Database, seeded: Seeded, path: str) -> None:
+    other = _not_an_agent()
+    with serve(other) as url:
+        with database.write() as s:
+            robot.set_settings(session=s, study_id=seeded.study.id or 0, actor="t",
+                               data=robot.RobotSettingsUpdate(agent_url=url + path,
+                                                              token=TOKEN))
+        api = _login(server, database)
+        r = api.post(f"/api/studies/{seeded.study.id}/robot/check")
+        assert r.status_code == 200 and r.json()["ok"] is False, r.text
+        assert SECRET not in r.text
+        page = api.get(f"/console/studies/{seeded.study.id}/robot")
+        csrf = CSRF.search(page.text).group(1)  # type: ignore[union-attr]
+        r = api.post(f"/console/studies/{seeded.study.id}/robot/check",
+                     data={"csrf_token": csrf})
+        assert "badge bad" in r.text and SECRET not in r.text
+        assert SECRET not in api.get(f"/console/sessions/{seeded.session.id}/robot").text
+    assert other.state.hits == []  # the redirect was not followed
+    expected = {"": "not a planner agent", "/moved": "HTTP 307 (redirects are not followed)",
+                "/half": "GET /status: HTTP 401"}[path]
+    assert expected in r.text
+
+
+def test_test_connection_of_the_real_agent_shows_its_checked_fields(
+        api: httpx.Client, agent: Agent, seeded: Seeded) -> None:
+    check = api.post(f"/api/studies/{seeded.study.id}/robot/check").json()
+    assert check["ok"] is True and check["error"] is None
+    assert check["health"]["robot"] == "sim" and set(check["health"]) == {"ok", "robot",
+                                                                          "version"}
+    assert check["status"]["state"] == "idle" and check["status"]["estop"] is False
