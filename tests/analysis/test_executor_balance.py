@@ -4,11 +4,14 @@ on a cluster started the way a user starts one (``dask scheduler`` and two ``das
 processes on 127.0.0.1, reached by ``--address``); on that cluster the real grid gives the local
 executor's rows and uses both workers. Also the per-worker bookkeeping (docs/scale-out.md).
 
-Before the fix a task took the scattered tracks as a Dask dependency, was assigned to a worker
-when submitted and stayed there: with jobs of unequal length one worker ran 87-100 % of them.
-Jobs here sleep a fixed 0.25 s (long enough for the scheduler to hand them out one by one; a
-sleeping job's length does not depend on the machine's load), and no assertion bounds a wall
-time.
+Before the fix a task took the scattered tracks as a Dask dependency and, with 5 or more track
+sets (a real sweep's 5 scenes), was assigned to a worker when submitted, by the scheduler's
+guess of each worker's backlog, and stayed there (no work stealing). Jobs of equal length were
+still split evenly that way, so the equal-length tests alone would not have caught it; jobs of
+unequal length on 5 track sets were not (one worker busy 13-43 % of the total in 6 runs of the
+old code), which :func:`check_uneven` checks. Jobs sleep (0.1-0.4 s: long enough for the
+scheduler to hand them out one by one; a sleeping job's length does not depend on the machine's
+load), and no assertion bounds a wall time.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +61,12 @@ def equal_job(job: Job, trajectories: Trajectories | None = None) -> dict[str, A
             "tracks_rows": -1 if trajectories is None else int(trajectories.frame.shape[0])}
 
 
+def uneven_job(job: Job, trajectories: Trajectories | None = None) -> dict[str, Any]:
+    """A job of 0.4 s (trials 0, 4, 8, ...) or 0.1 s."""
+    time.sleep(0.4 if job.trial.trial_id % 4 == 0 else 0.1)
+    return {"job_key": job.key}
+
+
 def equal_jobs(tmp: Path, **kw: Any) -> tuple[BenchConfig, list[Job]]:
     """40 jobs: 2 planners x the synthetic scene's first 10 flow and 10 cross trials."""
     cfg = grid(tmp, tasks=("flow", "cross"), per_scenario=10, executor="dask", workers=2, **kw)
@@ -65,13 +75,30 @@ def equal_jobs(tmp: Path, **kw: Any) -> tuple[BenchConfig, list[Job]]:
     return cfg, jobs
 
 
-def run_equal(cfg: BenchConfig, jobs: list[Job]) -> tuple[list[dict[str, Any]], list[WorkerShare]]:
+def run_equal(cfg: BenchConfig, jobs: list[Job], job: Any = equal_job,
+              ) -> tuple[list[dict[str, Any]], list[WorkerShare]]:
     rows: list[dict[str, Any]] = []
     cfg.out_dir.mkdir(parents=True, exist_ok=True)
     with tqdm(disable=True) as bar:
-        shares = run_dask(jobs, cfg, run_one=equal_job, store=rows.append, bar=bar,
+        shares = run_dask(jobs, cfg, run_one=job, store=rows.append, bar=bar,
                           load=load_trajectories, log=lambda _m: None)
     return rows, shares
+
+
+def check_uneven(tmp: Path, **kw: Any) -> list[WorkerShare]:
+    """40 jobs of unequal length on 5 scattered track sets (the synthetic scene under 5 seeds,
+    as a real sweep has 5 scenes): each worker is busy >= 40 % of the total. The old executor
+    (tasks depending on the scattered tracks, assigned when submitted) gave 13-43 % here."""
+    cfg = grid(tmp, tasks=("flow", "cross"), per_scenario=2, executor="dask", workers=2,
+               data="scatter", **kw)
+    jobs = [j for seed in range(5) for j in plan_jobs(replace(cfg, seed=seed))[0]]
+    assert len(jobs) == 40 and len({j.base_seed for j in jobs}) == 5
+    rows, shares = run_equal(cfg, jobs, uneven_job)
+    assert sorted(r["job_key"] for r in rows) == sorted(j.key for j in jobs)
+    total = sum(s.busy_s for s in shares)
+    print(*format_shares(shares), sep="\n")
+    assert len(shares) == 2 and all(s.busy_s >= 0.4 * total for s in shares), shares
+    return shares
 
 
 def check_balance(cfg: BenchConfig, jobs: list[Job], rows: list[dict[str, Any]],
@@ -80,6 +107,7 @@ def check_balance(cfg: BenchConfig, jobs: list[Job], rows: list[dict[str, Any]],
     # scatter: each job got the scene's tracks from the worker plugin; path: none were sent
     n_rows = int(load_trajectories("synthetic", None, 0).frame.shape[0])
     assert {r["tracks_rows"] for r in rows} == ({n_rows} if cfg.data == "scatter" else {-1})
+    print(*format_shares(shares), sep="\n")
     assert len(shares) == 2, shares
     assert sum(s.jobs for s in shares) == 40
     for s in shares:
@@ -97,6 +125,10 @@ def test_local_cluster_shares_equal_jobs(tmp_path: Path, data: str) -> None:
     rows, shares = run_equal(cfg, jobs)
     check_balance(cfg, jobs, rows, shares)
     assert [s.worker for s in shares] == ["0", "1"]  # LocalCluster's worker names
+
+
+def test_local_cluster_shares_uneven_jobs_on_five_track_sets(tmp_path: Path) -> None:
+    check_uneven(tmp_path / "u")
 
 
 # --------------------------------------------------------------------------- a user's cluster
@@ -166,6 +198,11 @@ def test_user_cluster_shares_equal_jobs(tmp_path: Path, user_cluster: str, data:
         plugins = client.run(lambda dask_worker: sorted(dask_worker.plugins))
     assert all(not any(n.startswith("crowdnav-tracks-") for n in names)
                for names in plugins.values()), plugins
+
+
+def test_user_cluster_shares_uneven_jobs_on_five_track_sets(tmp_path: Path,
+                                                           user_cluster: str) -> None:
+    check_uneven(tmp_path / "u", address=user_cluster)
 
 
 def test_user_cluster_gives_the_local_rows_on_both_workers(tmp_path: Path,
