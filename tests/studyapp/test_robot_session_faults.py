@@ -65,10 +65,11 @@ class Agent:
     :meth:`crash` is SIGKILL (no shutdown code runs), :meth:`restart` a crash and a fresh
     process on the same port: it knows no run of before."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, env: dict[str, str] | None = None) -> None:
         self.port = free_port()
         self.url = f"http://127.0.0.1:{self.port}"
         self.tmp = tmp
+        self.env = env
         self.starts = 0
         self.proc: ManagedProcess | None = None
 
@@ -78,7 +79,9 @@ class Agent:
         self.proc = agent_process(token=TOKEN, port=self.port,
                                   spool_path=self.tmp / f"spool{self.starts}.sqlite",
                                   log_path=self.tmp / f"agent{self.starts}.log",
-                                  extra=("--step-deadline-ms", "5000")).start()
+                                  extra=("--step-deadline-ms", "5000"))
+        self.proc.env = self.env
+        self.proc.start()
         return self
 
     def crash(self) -> None:
@@ -123,8 +126,11 @@ def link_config(**kw: float) -> robot.LinkConfig:
 
 @pytest.fixture
 def agent(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Agent]:
-    """The agent process (indirect parameter "hooked": :class:`HookedAgent` instead)."""
-    a = (HookedAgent if getattr(request, "param", "") == "hooked" else Agent)(tmp_path)
+    """The agent process (indirect parameter "hooked": :class:`HookedAgent` instead; a dict:
+    the agent process's environment)."""
+    param = getattr(request, "param", None)
+    a = HookedAgent(tmp_path) if param == "hooked" else Agent(
+        tmp_path, env=param if isinstance(param, dict) else None)
     a.start()
     try:
         yield a
@@ -375,6 +381,25 @@ def test_mark_run_interrupted_by_hand_console_and_api(
     assert r.status_code == 200 and r.json()["state"] == "interrupted"
     assert api.post(f"/api/runs/{run2['id']}/interrupt",
                     json={"reason": "again"}).status_code == 409
+
+
+@pytest.mark.parametrize("server", [{"heartbeat_interval_s": 20.0, "agent_lost_after_s": 60.0}],
+                         indirect=True)
+@pytest.mark.parametrize("agent", [{"CROWDNAV_AGENT_PAUSED_TIMEOUT_S": "2"}], indirect=True)
+def test_a_paused_run_that_times_out_shows_the_agents_reason(
+        api: httpx.Client, agent: Agent, database: Database, seeded: Seeded) -> None:
+    first = _trials(database, seeded)[0]
+    run = _start(api, first)  # one heartbeat, then none for 20 s: the agent pauses the run
+    settled = _wait_settled(database, run["id"], timeout_s=30)
+    assert settled.state is RunState.timeout, (settled.state, settled.error)
+    assert settled.error is not None and re.fullmatch(
+        r"paused for 2\.\d s \(link lost\)", settled.error), settled.error
+    page = api.get(f"/console/sessions/{seeded.session.id}/robot").text
+    assert settled.error in page.split('id="runs"')[1]
+    with database.read() as s:
+        trial = sessions.get_trial(session=s, trial_id=first)
+    assert trial.status is TrialStatus.completed and trial.outcome is not None
+    assert trial.outcome.value == "timeout"
 
 
 # --------------------------------------------------------------------------- e-stop reset
