@@ -10,6 +10,12 @@ themselves ran slower in the cluster's workers, not that jobs waited), and wheth
 executors gave the same rows (timing columns excepted). Then Dask's own cost per job: ``n_empty``
 tasks that do nothing, and as many of ``task_ms`` milliseconds' sleep, on the same kind of
 cluster; the overhead per job and worker is ``(wall - ideal) * workers / n``.
+
+After each Dask run it prints the jobs, busy and CPU seconds per worker (what
+:func:`analysis.bench.executor.run_dask` wrote to the run's ``dask-workers.csv``) and a warning
+when a worker's busy seconds are below half the busiest worker's (issue 22: a worker idling
+half the run doubled the wall while the planner step stayed the same). Busy seconds well above
+CPU seconds mean the worker waited for a core: the machine was loaded.
 """
 
 from __future__ import annotations
@@ -25,6 +31,7 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.bench.config import BenchConfig
+from analysis.bench.executor import WorkerShare, format_shares, imbalance, read_shares
 from analysis.errors import BenchConfigError
 
 TIMING_COLUMNS = frozenset({
@@ -75,6 +82,19 @@ class ExecutorRun:
     n_rows: int
     load_before: float
     load_after: float
+    workers: tuple[WorkerShare, ...] = ()
+    """Jobs and busy seconds per worker (Dask runs)."""
+
+    @property
+    def busy_balance(self) -> float:
+        """Least over most busy seconds of its workers (1: even; nan without workers)."""
+        busy = [w.busy_s for w in self.workers]
+        return min(busy) / max(busy) if busy and max(busy) > 0 else float("nan")
+
+    @property
+    def warning(self) -> str | None:
+        """The imbalance warning of a Dask run (None when every worker had its share)."""
+        return imbalance(self.workers)
 
 
 @dataclass
@@ -164,10 +184,17 @@ def run(config: ExecutorBenchConfig, *, echo: bool = True) -> ExecutorBenchResul
                 run_row = ExecutorRun(
                     executor=executor, round=rnd, wall_s=wall,
                     step_mean_ms=float(df["planner_time_mean_s"].mean() * 1000),
-                    n_rows=len(df), load_before=load0, load_after=os.getloadavg()[0])
+                    n_rows=len(df), load_before=load0, load_after=os.getloadavg()[0],
+                    workers=tuple(read_shares(out)) if executor == "dask" else ())
                 result.runs.append(run_row)
                 say(f"{executor:<8} {rnd:>5} {wall:>8.1f} {run_row.step_mean_ms:>8.3f} "
                     f"{len(df):>5} {load0:>11.2f} {run_row.load_after:>6.2f}")
+                for line in format_shares(run_row.workers) if run_row.workers else ():
+                    say(f"    {line}")
+                if run_row.workers:
+                    say(f"    busy least/most: {run_row.busy_balance:.3f}")
+                if run_row.warning:
+                    say(f"    {run_row.warning}")
                 frames.setdefault(executor, _comparable(df))
                 if not _comparable(df).equals(frames[executor]):
                     result.rows_identical = False
