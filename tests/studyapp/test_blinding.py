@@ -116,6 +116,11 @@ def test_robot_page_live_and_replay_are_blind_by_default(console: httpx.Client,
     joined = ", ".join(map(str, ended_run["positions"]))  # type: ignore[call-overload]
     assert f"start positions {joined}" not in robot_page
     assert "Who stands where: " in robot_page
+    # the run's metrics as labelled: no ground truth sent (n/a), the tracked distance
+    # (robot_helpers.sample: nearest tracked person at k = 4, hypot(4.3, 2.0) = 4.74 m)
+    assert "Min dist. people: true / tracked" in robot_page
+    assert re.search(r'class="min-dist"><span class="muted"[^>]*>n/a</span> / 4\.74 m',
+                     robot_page)
     # the run's error names the planner: redacted, the rest kept
     assert f"planner robot {code} raised ValueError: no path" in robot_page
     # the replay's log and the live stream: no planner name in their texts either
