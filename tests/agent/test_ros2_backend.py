@@ -36,9 +36,11 @@ from planners.types import HolonomicAction, UnicycleAction
 from tests.agent.helpers import TOKEN, Receiver, auth, free_port, serve, wait_for
 
 SPEED = 2.0
-#: a process on this loaded machine can be starved past the 0.5 s sensor time-out; 2 s keeps
-#: the runs going (test_a_silent_robot_pauses_the_run_with_the_reason checks the rule)
-LENIENT = {"CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "2"}
+#: a process on this loaded machine can be starved past the 0.5 s sensor time-out, and the
+#: ros2 backend's clock is the wall clock (a starved loop makes less progress per second of it):
+#: lenient sensor and stuck limits keep the runs going (the sensor rule has its own test here,
+#: the stuck rule its own in test_safety.py)
+LENIENT = {"CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "2", "CROWDNAV_AGENT_STUCK_AFTER_S": "60"}
 pytestmark = pytest.mark.slow
 
 

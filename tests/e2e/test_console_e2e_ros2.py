@@ -50,9 +50,11 @@ class Ros2Stack(Stack):
                               log_path=self.tmp / "agent.log",
                               extra=(*extra, "--robot", "ros2", "--ros-domain-id",
                                      str(self.domain)))
-        # a process on this loaded machine can be starved past the 0.5 s sensor time-out (the
-        # stale-data pause is tested in tests/agent/test_ros2_backend.py)
-        agent.env = {**loopback_dds_env(), "CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "2"}
+        # a process on this loaded machine can be starved past the 0.5 s sensor time-out, and
+        # a starved loop makes less progress per wall second (the ros2 clock): lenient sensor
+        # and stuck limits (both rules are tested in tests/agent)
+        agent.env = {**loopback_dds_env(), "CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "2",
+                     "CROWDNAV_AGENT_STUCK_AFTER_S": "60"}
         self.agent = agent.start()
         return self.agent
 

@@ -23,8 +23,9 @@ pytestmark = pytest.mark.slow
 
 #: on this shared, loaded machine a process can be starved for more than the 0.5 s sensor
 #: time-out (the stale-data pause is tested in tests/agent/test_ros2_backend.py; --auto has no
-#: experimenter to resume a paused run)
-LENIENT = {"CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "3"}
+#: experimenter to resume a paused run); a starved loop makes less progress per wall second
+#: (the ros2 backend's clock), so the stuck limit is lenient too
+LENIENT = {"CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "3", "CROWDNAV_AGENT_STUCK_AFTER_S": "60"}
 
 
 def _gone(pid: int) -> bool:
