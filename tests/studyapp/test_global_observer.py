@@ -1,8 +1,9 @@
 """A global ``observer`` account never writes, whatever its role in a study.
 
-The console's writer check (``StudyWriter``) rests on :func:`memberships.permissions` alone, so
-a global observer made a study experimenter must still get 403 on the study's write forms (and
-see none of them), while a global experimenter with the same study role writes.
+The console's write-form pages (``StudyWriter``: the protocol editor, the new-session form)
+rest on :func:`memberships.permissions` alone, so a global observer made a study experimenter
+must still get 403 there and on the form posts, and see no write form, while a global
+experimenter with the same study role writes.
 """
 
 from __future__ import annotations
@@ -46,10 +47,13 @@ def test_global_observer_as_study_experimenter_cannot_write(
     before = _participants(database)
     r = obs.post(f"{study_url}/participants", REGISTER)
     assert r.status_code == 403, r.text
-    page = obs.get(study_url)
-    assert page.status_code == 200 and forms_of(page.text) == []
     assert obs.post(f"{study_url}/edit", {}).status_code == 403
     assert _participants(database) == before
+    # the pages that only hold a write form rest on the study permission alone (StudyWriter)
+    for url in (f"{study_url}/edit", f"{study_url}/sessions/new"):
+        assert obs.get(url).status_code == 403, url
+    page = obs.get(study_url)
+    assert page.status_code == 200 and forms_of(page.text) == []
     # the same study role on a global experimenter writes
     exp2 = login(TestClient(app), "exp2")
     assert f"{study_url}/participants" in forms_of(exp2.get(study_url).text)
