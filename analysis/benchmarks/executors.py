@@ -12,10 +12,11 @@ tasks that do nothing, and as many of ``task_ms`` milliseconds' sleep, on the sa
 cluster; the overhead per job and worker is ``(wall - ideal) * workers / n``.
 
 After each Dask run it prints the jobs, busy and CPU seconds per worker (what
-:func:`analysis.bench.executor.run_dask` wrote to the run's ``dask-workers.csv``) and a warning
-when a worker's busy seconds are below half the busiest worker's (issue 22: a worker idling
-half the run doubled the wall while the planner step stayed the same). Busy seconds well above
-CPU seconds mean the worker waited for a core: the machine was loaded.
+:func:`analysis.bench.executor.run_dask` wrote to the run's ``dask-workers.csv``,
+:mod:`analysis.bench.shares`) and a warning when a worker's busy seconds are below half the
+busiest worker's (issue 22: a worker idling half the run doubled the wall while the planner
+step stayed the same). Busy seconds well above CPU seconds mean the worker waited for a core:
+the machine was loaded.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from pathlib import Path
 import pandas as pd
 
 from analysis.bench.config import BenchConfig
-from analysis.bench.executor import WorkerShare, format_shares, imbalance, read_shares
+from analysis.bench.shares import WorkerShare, format_shares, imbalance, read_shares
 from analysis.errors import BenchConfigError
 
 TIMING_COLUMNS = frozenset({

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 
 from analysis.bench.config import BenchConfig
-from analysis.bench.executor import WorkerShare
+from analysis.bench.shares import WorkerShare
 from analysis.benchmarks.executors import (
     ExecutorBenchConfig,
     ExecutorBenchResult,

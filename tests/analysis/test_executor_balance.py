@@ -33,19 +33,19 @@ import pytest
 from tqdm import tqdm
 
 from analysis.bench import BenchConfig, plan_jobs, run_bench
-from analysis.bench.executor import (
+from analysis.bench.executor import run_dask, scheduler_saturation
+from analysis.bench.jobs import Job
+from analysis.bench.runner import load_trajectories
+from analysis.bench.shares import (
     WORKERS_FILE,
     JobRecord,
     WorkerShare,
     format_shares,
     imbalance,
     read_shares,
-    run_dask,
     worker_shares,
     write_shares,
 )
-from analysis.bench.jobs import Job
-from analysis.bench.runner import load_trajectories
 from planners.types import Trajectories
 
 from .test_executor import comparable, grid
@@ -131,6 +131,22 @@ def test_local_cluster_shares_uneven_jobs_on_five_track_sets(tmp_path: Path) -> 
     check_uneven(tmp_path / "u")
 
 
+def test_a_scheduler_that_does_not_queue_is_named_and_the_table_logged(tmp_path: Path) -> None:
+    import dask
+
+    cfg, jobs = equal_jobs(tmp_path / "inf", data="path")
+    lines: list[str] = []
+    with dask.config.set({"distributed.scheduler.worker-saturation": "inf"}), \
+            tqdm(disable=True) as bar:
+        shares = run_dask(jobs[:4], cfg, run_one=equal_job, store=lambda _r: None, bar=bar,
+                          load=load_trajectories, log=lines.append)
+    assert any("does not queue tasks" in line for line in lines), lines
+    head = lines.index(next(line for line in lines if line.split()[:3] == ["dask:", "worker",
+                                                                             "jobs"]))
+    assert [line.split()[1] for line in lines[head + 1:head + 3]] == ["0", "1"]
+    assert sum(s.jobs for s in shares) == 4
+
+
 # --------------------------------------------------------------------------- a user's cluster
 
 
@@ -196,6 +212,7 @@ def test_user_cluster_shares_equal_jobs(tmp_path: Path, user_cluster: str, data:
     assert [s.worker for s in shares] == ["user-0", "user-1"]
     with distributed.Client(user_cluster) as client:  # the tracks' plugins left with the run
         plugins = client.run(lambda dask_worker: sorted(dask_worker.plugins))
+        assert scheduler_saturation(client) == pytest.approx(1.1)  # Dask's default: queuing
     assert all(not any(n.startswith("crowdnav-tracks-") for n in names)
                for names in plugins.values()), plugins
 
