@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -65,6 +66,11 @@ TRIAL_RESULT: dict[RunState, tuple[TrialStatus, TrialOutcome]] = {
 }
 #: trial statuses from which "start trial" may send it (again)
 STARTABLE = (TrialStatus.scheduled, TrialStatus.interrupted, TrialStatus.aborted)
+#: the agent's live run states (``GET /status``)
+LIVE_AGENT = ("running", "paused")
+#: how much longer than ``start_timeout_s`` a start that got no answer waits for the agent's
+#: run to appear, to stop it (it would block the robot, paused, until its paused timeout)
+ORPHAN_WAIT_S = 10.0
 ROBOT_ACTOR = "robot:agent"
 
 
@@ -376,17 +382,31 @@ def _record_start(*, session: Session, trial_id: int, telemetry_url: str, run_id
     return run
 
 
-def _stop_orphan(agent: AgentClient, run_id: str | None, trial_id: int) -> None:
+def _stop_orphan(agent: AgentClient, run_id: str | None, trial_id: int,
+                 wait_s: float) -> None:
     """Stop the agent's run ``run_id`` that the app could not record (best effort: a run the
-    agent no longer has is fine). With ``run_id`` None (``POST /runs`` got no answer), the
-    agent's current run is stopped if it is this trial's."""
+    agent no longer has is fine). With ``run_id`` None (``POST /runs`` got no answer in
+    time), the agent's current run is stopped once it shows up as this trial's, for up to
+    ``wait_s`` while the agent still builds the planner (no run yet, then one whose stop
+    answers 404 until it has started)."""
+    deadline = time.monotonic() + wait_s
     with contextlib.suppress(AgentError):
-        if run_id is None:
-            run = agent.call("GET", "/status").get("run") or {}
-            if run.get("trial_id") != trial_id or run.get("state") not in ("running", "paused"):
-                return
-            run_id = str(run["run_id"])
-        agent.call("POST", f"/runs/{run_id}/stop")
+        while time.monotonic() < deadline:
+            target = run_id
+            if target is None:
+                run = agent.call("GET", "/status").get("run") or {}
+                if run and (run.get("trial_id") != trial_id
+                            or run.get("state") not in LIVE_AGENT):
+                    return  # another trial's run, or it ended
+                target = str(run["run_id"]) if run else None
+            if target is not None:
+                try:
+                    agent.call("POST", f"/runs/{target}/stop")
+                    return
+                except AgentError as exc:
+                    if run_id is not None or exc.agent_status != 404:
+                        return
+            time.sleep(0.2)
 
 
 def start_trial_run(*, database: Database, trial_id: int, telemetry_url: str, actor: str,
@@ -423,10 +443,10 @@ def start_trial_run(*, database: Database, trial_id: int, telemetry_url: str, ac
                                      actor=actor)
         except AgentError as exc:
             if run_id is not None or exc.unreachable:  # no answer: it may have started anyway
-                _stop_orphan(agent, run_id, trial_id)
+                _stop_orphan(agent, run_id, trial_id, config.start_timeout_s + ORPHAN_WAIT_S)
             raise
         except BaseException:
-            _stop_orphan(agent, run_id, trial_id)
+            _stop_orphan(agent, run_id, trial_id, config.start_timeout_s)
             raise
 
 

@@ -265,6 +265,20 @@ def test_rule_broken_while_the_agent_builds_the_planner_stops_the_agents_run(
     assert _trial_status(database, first) is TrialStatus.scheduled
 
 
+@pytest.mark.parametrize("server", [{"start_timeout_s": 1.0}], indirect=True)
+@pytest.mark.parametrize("agent", ["hooked"], indirect=True)
+def test_a_start_the_agent_answers_too_late_is_stopped_there(
+        api: httpx.Client, agent: HookedAgent, database: Database, seeded: Seeded) -> None:
+    first = _trials(database, seeded)[0]
+    agent.on_reset = lambda: time.sleep(2.0)  # the planner's warm-up outlasts the app's 1 s
+    r = api.post(f"/api/trials/{first}/runs")
+    assert r.status_code == 502 and "unreachable" in r.text, r.text
+    run = agent.get("/status")["run"]  # it started after the app gave up: stopped at once
+    assert run is not None and run["trial_id"] == first and run["state"] == "stopped"
+    assert _runs(database) == []
+    assert _trial_status(database, first) is TrialStatus.scheduled
+
+
 # --------------------------------------------------------------------------- agent restart
 @pytest.mark.parametrize("server", [{"heartbeat_interval_s": 20.0, "agent_lost_after_s": 60.0}],
                          indirect=True)
