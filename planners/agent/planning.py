@@ -13,8 +13,10 @@
   carries it as ``planner_drive`` (:meth:`OnboardPlanner.status_fields`).
 * Perception: ``lidar`` gives the planner the scan points the tracker kept, with their cluster
   velocities (``Observation.scan_m`` / ``scan_vel_mps``); ``tracked`` gives it the tracked
-  people (``Observation.ped_*``): cluster centroids, or the simulator's people with
-  ``params.ground_truth_people``. Default: ``lidar`` for a planner the registry runs on LiDAR,
+  people (``Observation.ped_*``): the simulator's people with ``params.ground_truth_people``,
+  else an external tracker's people where the backend has one (``RobotObservation.
+  people_tracked``: the ros2 backend's ``--people-topic``), else the scan clusters' centroids.
+  Default: ``lidar`` for a planner the registry runs on LiDAR,
   else ``tracked``.
 * The run's ``params`` are the planner's config overrides, except the agent's own keys
   ``ground_truth_people`` and ``record_scan`` (downsampled scan in every sample).
@@ -152,6 +154,8 @@ def build_observation(
     people = tracked.people
     if onboard.ground_truth_people and obs.people_truth is not None:
         people = obs.people_truth
+    elif obs.people_tracked is not None:  # an external tracker (the ROS 2 people topic)
+        people = obs.people_tracked
     common: dict[str, Any] = dict(
         t_s=obs.t_s, dt_s=dt_s, robot_pos_m=obs.xy.copy(), robot_vel_mps=obs.vel_mps.copy(),
         robot_heading_rad=obs.heading_rad, goal_m=np.asarray(goal_m, float),
