@@ -11,6 +11,7 @@ from fastapi.responses import HTMLResponse, Response
 from studyapp.core.security import csrf_token
 from studyapp.errors import Conflict, FormError, Invalid, NotFound
 from studyapp.models import (
+    DbId,
     SessionCreate,
     SessionStatus,
     SessionUpdate,
@@ -46,7 +47,7 @@ SESSION_MOVES: dict[str, list[str]] = {
 }
 
 
-def _session_new_page(request: Request, user: str, database: DatabaseDep, study_id: int, *,
+def _session_new_page(request: Request, user: str, database: DatabaseDep, study_id: DbId, *,
                       errors: dict[str, str] | None = None,
                       assignment: dict[int, int] | None = None) -> SessionNewPage:
     with database.read() as session:
@@ -67,13 +68,13 @@ def _session_new_page(request: Request, user: str, database: DatabaseDep, study_
 
 
 @router.get("/console/studies/{study_id}/sessions/new", response_class=HTMLResponse)
-def session_new(request: Request, study_id: int, user: StudyWriter,
+def session_new(request: Request, study_id: DbId, user: StudyWriter,
                 database: DatabaseDep) -> HTMLResponse:
     return render(request, _session_new_page(request, user.username, database, study_id))
 
 
 @router.post("/console/studies/{study_id}/sessions", response_class=HTMLResponse)
-def session_start(request: Request, study_id: int, user: CurrentWriter, database: DatabaseDep,
+def session_start(request: Request, study_id: DbId, user: CurrentWriter, database: DatabaseDep,
                   form: CheckedForm) -> Response:
     page = _session_new_page(request, user.username, database, study_id)
     try:
@@ -99,7 +100,7 @@ def session_start(request: Request, study_id: int, user: CurrentWriter, database
 
 
 @router.get("/console/sessions/{session_id}", response_class=HTMLResponse)
-def run_sheet(request: Request, session_id: int, user: CurrentUser, database: DatabaseDep,
+def run_sheet(request: Request, session_id: DbId, user: CurrentUser, database: DatabaseDep,
               blind: Annotated[int, Query(ge=0, le=1)] = 1) -> HTMLResponse:
     """The day's run sheet. ``blind=1`` (default) shows planners only as their codes: the
     view that may face participants; ``blind=0`` adds the planner names."""
@@ -135,7 +136,7 @@ def run_sheet(request: Request, session_id: int, user: CurrentUser, database: Da
 
 
 @router.get("/console/sessions/{session_id}/progress", response_class=HTMLResponse)
-def session_progress_partial(request: Request, session_id: int, user: CurrentUser,
+def session_progress_partial(request: Request, session_id: DbId, user: CurrentUser,
                              database: DatabaseDep) -> HTMLResponse:
     """The live-progress partial the run sheet fetches every few seconds."""
     with database.read() as session:
@@ -150,7 +151,7 @@ def session_progress_partial(request: Request, session_id: int, user: CurrentUse
 
 
 @router.post("/console/sessions/{session_id}/status")
-def session_status(request: Request, session_id: int, user: CurrentWriter,
+def session_status(request: Request, session_id: DbId, user: CurrentWriter,
                    database: DatabaseDep, form: CheckedForm) -> Response:
     """End a session (running -> completed|aborted) or record a no-show (scheduled ->
     no_show|aborted), with a reason (audited); 409 on an impossible move."""
@@ -173,7 +174,7 @@ def session_status(request: Request, session_id: int, user: CurrentWriter,
 
 
 @router.post("/console/sessions/{session_id}/reopen")
-def session_reopen(request: Request, session_id: int, user: CurrentWriter,
+def session_reopen(request: Request, session_id: DbId, user: CurrentWriter,
                    database: DatabaseDep, form: CheckedForm) -> Response:
     """An admin reopens an ended session (reason required, audited); 403 for others."""
     if not study_permissions(request).reopen:
@@ -188,7 +189,7 @@ def session_reopen(request: Request, session_id: int, user: CurrentWriter,
 
 
 @router.post("/console/trials/{trial_id}/start")
-def trial_start(request: Request, trial_id: int, user: CurrentWriter, database: DatabaseDep,
+def trial_start(request: Request, trial_id: DbId, user: CurrentWriter, database: DatabaseDep,
                 form: CheckedForm) -> Response:
     """Start a trial, or re-run an aborted or interrupted one as a new attempt: records the
     start time (:func:`studyapp.services.sessions.mark_trial` to ``running``). 409 when the
@@ -206,7 +207,7 @@ def trial_start(request: Request, trial_id: int, user: CurrentWriter, database: 
 
 
 @router.post("/console/trials/{trial_id}/mark")
-def trial_mark(request: Request, trial_id: int, user: CurrentWriter, database: DatabaseDep,
+def trial_mark(request: Request, trial_id: DbId, user: CurrentWriter, database: DatabaseDep,
                form: CheckedForm) -> Response:
     """Record a trial's manual outcome (completed or aborted, with notes), or correct a
     marked trial's notes with a reason: :func:`studyapp.services.sessions.record_trial_outcome`.

@@ -104,6 +104,9 @@ def test_path_ids_share_the_bound(admin_client: TestClient, seeded: Seeded) -> N
         r = admin_client.get(url)
         param = {"studies": "study_id"}.get(url.split("/")[2], url.split("/")[2][:-1] + "_id")
         assert _names(r, ["path", param]), (url, r.text)
+    for url in ("/console/studies/0", "/console/sessions/0", "/console/participants/0"):
+        r = admin_client.get(url)
+        assert r.status_code == 422 and r.headers["content-type"].startswith("text/html"), url
     assert admin_client.get(f"/api/studies/{MAX_ID + 1}").status_code == 404
     assert admin_client.get(f"/api/studies/{MAX_ID}").status_code == 404  # in range: no row
 
