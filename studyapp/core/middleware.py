@@ -180,16 +180,18 @@ class GuardMiddleware:
                     raise BodyTooLarge
             return message
 
+        replaced = False  # the 413 went out instead of the app's answer: drop the rest
+
         async def track(message: Message) -> None:
-            nonlocal started
+            nonlocal started, replaced
+            if replaced:
+                return
             if over and not started:
                 # the app caught the failed read (FastAPI: 400) or went on without the body
                 if message["type"] == "http.response.start":
-                    started = True
+                    started = replaced = True
                     await _plain(send_with_headers, 413, path, too_large)
                 return
-            if over and message["type"] == "http.response.body":
-                return  # the rest of the app's own answer, replaced by the 413
             started = started or message["type"] == "http.response.start"
             await send_with_headers(message)
 
@@ -197,7 +199,7 @@ class GuardMiddleware:
             await self.app(scope, counted, track)
         except BodyTooLarge:
             if not started:
-                started = True
+                started = replaced = True
                 await _plain(send_with_headers, 413, path, too_large)
 
 
