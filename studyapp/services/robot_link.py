@@ -91,7 +91,11 @@ def _agent_call(agent: AgentClient, run: RobotRun, action: str) -> dict[str, Any
     if action == "estop":  # latched on the agent whatever it runs
         answer = agent.call("POST", "/estop")
         if run.state in LIVE_STATES:
-            agent.call("GET", f"/runs/{run.run_id}")  # 404: the e-stop met no run
+            try:
+                agent.call("GET", f"/runs/{run.run_id}")
+            except AgentError as exc:
+                if exc.agent_status == 404:  # the e-stop met no run: the agent lost it
+                    raise
         return answer
     return agent.call("POST", f"/runs/{run.run_id}/{action}")
 
