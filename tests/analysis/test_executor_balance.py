@@ -135,6 +135,7 @@ def test_a_scheduler_that_does_not_queue_is_named_and_the_table_logged(tmp_path:
     import dask
 
     cfg, jobs = equal_jobs(tmp_path / "inf", data="path")
+    cfg.out_dir.mkdir(parents=True)
     lines: list[str] = []
     with dask.config.set({"distributed.scheduler.worker-saturation": "inf"}), \
             tqdm(disable=True) as bar:
