@@ -4,6 +4,9 @@ The benchmark is :mod:`analysis.benchmarks.executors` (its docstring says what i
 The grid flags are those of ``crowdnav bench``. Example (issue 12's measurement)::
 
     crowdnav bench-executors --planners edge-mpc --workers 2 --rounds 2
+
+After each Dask run it prints the jobs, busy and CPU seconds of each worker and warns when one
+was busy less than half as long as the busiest (issue 22; ``docs/scale-out.md``).
 """
 
 from __future__ import annotations
