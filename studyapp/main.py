@@ -28,7 +28,7 @@ from starlette.middleware.sessions import SessionMiddleware
 
 from studyapp import web
 from studyapp.api.deps import study_access
-from studyapp.api.openapi import build_openapi
+from studyapp.api.openapi import allowed_methods, build_openapi
 from studyapp.api.routes import (
     audit,
     auth,
@@ -112,6 +112,10 @@ async def _handle_data_error(request: Request, exc: Exception) -> Response:
 
 async def _handle_http(request: Request, exc: Exception) -> Response:
     assert isinstance(exc, StarletteHTTPException)
+    if exc.status_code == 405:  # Allow: every method of the path, not the first route's
+        methods = allowed_methods(request.app, request.url.path)
+        if methods:
+            exc.headers = {**(exc.headers or {}), "Allow": ", ".join(methods)}
     if exc.status_code >= 400 and wants_html(request):
         detail = exc.detail if isinstance(exc.detail, str) else ""
         return error_page(request, exc.status_code, detail, headers=exc.headers)

@@ -3,9 +3,11 @@
 - Security schemes: ``cookieAuth`` (the login cookie), ``csrfHeader`` (``X-CSRF-Token``,
   required with the cookie on POST/PUT/PATCH/DELETE) and ``robotBearer`` (the study's robot
   token, for the agent's telemetry); each operation names the ones it needs.
-- Statuses: every operation lists what the shared layers can answer besides its own: 401/403
-  (login, role, CSRF, membership), 404 (an id in the path), 409 (writes), 413 (body over the
-  limit), 422 (validation), 429 (login throttling), 503 (database busy).
+- Statuses: every operation lists what the shared layers can answer besides its own: 400 (a
+  body that cannot be read as its content type), 401/403 (login, role, CSRF, membership), 404
+  (an id in the path), 409 (writes), 413 (body over the limit), 422 (validation), 429 (login
+  throttling), 503 (database busy). A 405 names in ``Allow`` the methods the document lists
+  for the path (:func:`allowed_methods`), not only those of the route that matched first.
 - Files: :func:`file_responses` declares the real content types of an export route's 200.
 - Integer ids: ``minimum 0, maximum 2**63 - 1`` (:data:`studyapp.models.common.MAX_ID`; ids typed
   :data:`~studyapp.models.common.DbId` declare ``minimum 1``).
@@ -13,6 +15,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 from fastapi import FastAPI
@@ -25,6 +28,7 @@ _ERROR = {"type": "object", "properties": {"detail": {}}, "required": ["detail"]
 _PUBLIC = ("/api/p/", "/api/codebook", "/api/auth/login")
 _BEARER = ("/api/robot/telemetry",)
 _TEXT = {
+    400: "The body could not be read as the declared content type",
     401: "Not logged in (or the robot token is wrong)",
     403: "Not allowed: role, study membership or CSRF token",
     404: "Not found, or not visible to you",
@@ -53,6 +57,8 @@ def _body_names_an_id(op: dict[str, Any], schemas: dict[str, Any]) -> bool:
 
 def _statuses(path: str, method: str, op: dict[str, Any], schemas: dict[str, Any]) -> list[int]:
     codes = [422]
+    if op.get("requestBody"):
+        codes += [400]
     if not path.startswith(_PUBLIC):
         codes += [401, 403]
     if "{" in path or any(p.get("in") == "query" and p["name"].endswith("_id")
@@ -90,6 +96,24 @@ def _exact_int_bounds(node: object) -> None:
     elif isinstance(node, list):
         for value in node:
             _exact_int_bounds(value)
+
+
+def allowed_methods(app: FastAPI, path: str) -> list[str] | None:
+    """The methods the OpenAPI document lists for ``path`` (a concrete request path), for a
+    405's ``Allow`` header; ``None`` when no documented path matches."""
+    patterns: list[tuple[re.Pattern[str], list[str]]] | None = getattr(
+        app.state, "allow_patterns", None)
+    if patterns is None:
+        patterns = []
+        for template, item in app.openapi().get("paths", {}).items():
+            pattern = re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(template))
+            methods = sorted(m.upper() for m in item if m in _UNSAFE | {"get"})
+            patterns.append((re.compile(pattern), methods))
+        app.state.allow_patterns = patterns
+    for compiled, methods in patterns:
+        if compiled.fullmatch(path):
+            return methods
+    return None
 
 
 def build_openapi(app: FastAPI) -> dict[str, Any]:

@@ -122,3 +122,36 @@ def test_openapi_declares_the_id_bound(client: TestClient) -> None:
     params = {p["name"]: p for p in doc["paths"]["/api/participants"]["get"]["parameters"]}
     study = [o for o in params["study_id"]["schema"]["anyOf"] if o.get("type") == "integer"][0]
     assert (study["minimum"], study["maximum"]) == (1, MAX_ID)
+
+
+def test_audit_paging_bounds_are_enforced(admin_client: TestClient) -> None:
+    """``limit`` / ``offset`` are declared with the ids' maximum: beyond it a 422, not a page."""
+    for name in ("limit", "offset"):
+        r = admin_client.get("/api/audit", params={name: str(MAX_ID + 1)})
+        assert _names(r, ["query", name]), (name, r.text)
+        assert admin_client.get("/api/audit", params={name: str(MAX_ID)}).status_code == 200
+
+
+def test_405_allows_every_documented_method_of_the_path(admin_client: TestClient) -> None:
+    """``Allow`` lists what the path offers (the document's methods), not only the first
+    route's: /api/participants has GET and POST as two routes."""
+    doc = admin_client.get("/openapi.json").json()["paths"]
+    for url, path in (("/api/participants", "/api/participants"),
+                      ("/api/studies/1/robot", "/api/studies/{study_id}/robot"),
+                      ("/api/trials/1/runs", "/api/trials/{trial_id}/runs")):
+        r = admin_client.request("OPTIONS", url)
+        assert r.status_code == 405, url
+        documented = sorted(m.upper() for m in doc[path])
+        assert sorted(r.headers["allow"].split(", ")) == documented, (url, r.headers["allow"])
+        assert len(documented) >= 2
+    r = admin_client.delete("/api/participants")
+    assert r.status_code == 405 and r.headers["allow"] == "GET, POST"
+
+
+def test_bodies_that_do_not_parse_are_declared(client: TestClient) -> None:
+    """Operations with a body declare the 400 the body parser can answer."""
+    paths = client.get("/openapi.json").json()["paths"]
+    ops = [op for item in paths.values() for m, op in item.items() if m in ("post", "put",
+                                                                           "patch")]
+    with_body = [op for op in ops if op.get("requestBody")]
+    assert with_body and all("400" in op["responses"] for op in with_body)

@@ -12,7 +12,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from studyapp.api.deps import Reader, SessionDep
-from studyapp.models import AuditHead, AuditLogPublic, AuditVerification, DbId
+from studyapp.models import MAX_ID, AuditHead, AuditLogPublic, AuditVerification, DbId
 from studyapp.services import audit as svc
 from studyapp.services import memberships, studies
 
@@ -25,8 +25,8 @@ _MAX_PAGE, _MAX_OFFSET = 10_000, 2**31 - 1
 @router.get("")
 def list_entries(session: SessionDep, user: Reader, *, entity: str | None = None,
                  entity_id: str | None = None, study_id: DbId | None = None,
-                 limit: Annotated[int, Query(ge=0)] = 1000,
-                 offset: Annotated[int, Query(ge=0)] = 0) -> list[AuditLogPublic]:
+                 limit: Annotated[int, Query(ge=0, le=MAX_ID)] = 1000,
+                 offset: Annotated[int, Query(ge=0, le=MAX_ID)] = 0) -> list[AuditLogPublic]:
     keys = memberships.visible_keys(session=session, user=user)
     if study_id is not None:
         keys = {studies.get_study(session=session, study_id=study_id).key}
