@@ -54,6 +54,11 @@ class PipelineConfig:
         pedestrians walking shoulder to shoulder chains into one long cluster (DBSCAN eps
         0.5 m) that a finite limit would drop, hiding the nearest people (a real robot needs
         a limit, e.g. 3 m).
+    scan_person_radius_m, scan_person_eps_m, scan_person_min_points : the people in the scan
+        (perception ``scan-people``, edge-mpc's LiDAR default;
+        :class:`planners.perception.ScanPeoplePerception`): the bodies' radius (0.5 m, the
+        simulator's circles), the DBSCAN radius of one body's points (0.15 m) and the fewest
+        points of a body (3).
     history_gate_m : nearest-match gate of the scan-point track ids (0.5 m).
     sgan_options : keyword options of ``planners.sgan.predictor.make_sgan_predictor``.
     """
@@ -74,6 +79,9 @@ class PipelineConfig:
     size_const: float | None = None
     scan_velocity_mode: Literal["true", "tracking"] = "true"
     scan_max_cluster_m: float = math.inf
+    scan_person_radius_m: float = 0.5
+    scan_person_eps_m: float = 0.15
+    scan_person_min_points: int = 3
     history_gate_m: float = 0.5
     sgan_options: Mapping[str, Any] = field(default_factory=dict)
 
@@ -88,6 +96,10 @@ class PipelineConfig:
             raise ConfigError(f"size_const must be positive, got {self.size_const}")
         if not self.scan_max_cluster_m > 0:
             raise ConfigError(f"scan_max_cluster_m must be positive, got {self.scan_max_cluster_m}")
+        if not (self.scan_person_radius_m > 0 and self.scan_person_eps_m > 0
+                and self.scan_person_min_points >= 1):
+            raise ConfigError("scan_person_radius_m and scan_person_eps_m must be positive and "
+                              "scan_person_min_points >= 1")
         if not self.history_gate_m > 0:
             raise ConfigError(f"history_gate_m must be positive, got {self.history_gate_m}")
         self.mpc_config()  # validates the MPC options

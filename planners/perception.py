@@ -8,12 +8,24 @@ velocity, either the simulator's per-point velocity (``velocity_mode="true"``) o
 (``"tracking"``): each cluster centroid is matched to the nearest centroid of the previous scan
 within a gate, and the finite difference over the time step is the velocity of all its points.
 
+:class:`ScanPeoplePerception` turns the scan into people instead, one entity per body
+(edge-MPC's LiDAR default, docs/fidelity.md "One egg per person"): the scan points are
+clustered by DBSCAN with a small radius (0.15 m, so two people side by side with a 0.3 m gap
+between their shoulders stay two), a cluster wider than a body is split into as many bodies as
+fit across it (:func:`split_wide_clusters`: the simulated people are circles that overlap when
+two walk close), clusters of fewer than 3 points (a ray grazing a body's edge) are dropped, and
+each body's centre is the circle of the known radius fitted behind its visible arc
+(:func:`fit_circle_centres`). Its velocity is the mean of its points' velocities (the
+simulator's scan flow, ``velocity_mode="true"``) or the finite difference of its centre
+matched to the previous scan's (``"tracking"``, :func:`match_velocities`).
+
 Its speed (scan -> entities -> groups -> pentagons) is measured by ``crowdnav speed``
 (:mod:`analysis.benchmarks.perception`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -26,6 +38,132 @@ from planners.types import Observation
 
 VelocityMode = Literal["true", "tracking"]
 VELOCITY_MODES: tuple[str, ...] = ("true", "tracking")
+
+
+def _check_velocity_mode(velocity_mode: str) -> None:
+    if velocity_mode not in VELOCITY_MODES:
+        raise ConfigError(
+            f"velocity_mode must be one of {', '.join(VELOCITY_MODES)}, got {velocity_mode!r}"
+        )
+
+
+def _wrap(angle_rad: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi)."""
+    return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def cluster_means(values: np.ndarray, labels: np.ndarray, n_clusters: int) -> np.ndarray:
+    """(M, 2) values, (M,) labels 0..C-1 -> (C, 2) per-cluster means (every label used)."""
+    counts = np.bincount(labels, minlength=n_clusters)
+    out = np.zeros((n_clusters, 2))
+    if n_clusters:
+        out[:, 0] = np.bincount(labels, values[:, 0], n_clusters) / counts
+        out[:, 1] = np.bincount(labels, values[:, 1], n_clusters) / counts
+    return out
+
+
+def cluster_diagonals(pts_m: np.ndarray, labels: np.ndarray, n_clusters: int) -> np.ndarray:
+    """(M, 2) points (m), (M,) labels 0..C-1 -> (C,) bounding-box diagonal of each cluster (m)."""
+    lo = np.full((n_clusters, 2), np.inf)
+    hi = np.full((n_clusters, 2), -np.inf)
+    np.minimum.at(lo, labels, pts_m)
+    np.maximum.at(hi, labels, pts_m)
+    return np.hypot(*(hi - lo).T) if n_clusters else np.zeros(0)
+
+
+def match_velocities(
+    prev_m: np.ndarray | None, now_m: np.ndarray, step_s: float, gate_m: float
+) -> np.ndarray:
+    """Velocities (m/s) of the (C, 2) positions ``now_m`` from the nearest of the (P, 2)
+    positions ``prev_m`` of ``step_s`` seconds before, within ``gate_m`` metres; (C, 2), zero
+    where none is that close (a new track) or there is no previous scan."""
+    vel = np.zeros_like(now_m)
+    if prev_m is None or prev_m.shape[0] == 0 or now_m.shape[0] == 0:
+        return vel
+    dist, idx = cKDTree(prev_m).query(now_m, distance_upper_bound=gate_m)
+    hit = np.isfinite(dist)
+    vel[hit] = (now_m[hit] - prev_m[idx[hit]]) / step_s
+    return vel
+
+
+def split_wide_clusters(
+    pts_m: np.ndarray, labels: np.ndarray, robot_xy: np.ndarray, body_width_m: float
+) -> np.ndarray:
+    """Split every cluster that is wider than one body into as many bodies as fit across it.
+
+    Two people closer than the clustering radius (or, in the simulator, whose circles overlap)
+    give one contiguous arc. A cluster's width is the chord between its two extreme points by
+    bearing from the robot (one circle of radius r seen from outside: at most 2r); it is cut into
+    ``k = max(1, round(width / body_width_m))`` sectors of equal bearing span.
+
+    Parameters
+    ----------
+    pts_m : (M, 2) scan points, metres.
+    labels : (M,) cluster labels 0..C-1, every label used.
+    robot_xy : (2,) the scanner's position, metres.
+    body_width_m : the width of one body across the line of sight (2 x its radius), metres.
+
+    Returns
+    -------
+    (M,) labels 0..P-1 (P >= C), numbered by cluster, then by bearing within it.
+    """
+    if labels.size == 0:
+        return labels.astype(np.int64)
+    n = int(labels.max()) + 1
+    d = pts_m - np.asarray(robot_xy, float).reshape(2)
+    bearing = np.arctan2(d[:, 1], d[:, 0])
+    ref_vec = cluster_means(np.stack([np.cos(bearing), np.sin(bearing)], axis=1), labels, n)
+    rel = _wrap(bearing - np.arctan2(ref_vec[:, 1], ref_vec[:, 0])[labels])  # (M,)
+    order = np.lexsort((rel, labels))
+    sorted_lab = labels[order]
+    first = order[np.searchsorted(sorted_lab, np.arange(n), side="left")]
+    last = order[np.searchsorted(sorted_lab, np.arange(n), side="right") - 1]
+    width = np.hypot(*(pts_m[last] - pts_m[first]).T)  # (C,)
+    k = np.maximum(1, np.floor(width / body_width_m + 0.5)).astype(np.int64)
+    span = rel[last] - rel[first]
+    frac = (rel - rel[first][labels]) / np.where(span > 0, span, 1.0)[labels]
+    sub = np.clip(np.floor(frac * k[labels]).astype(np.int64), 0, k[labels] - 1)
+    start = np.cumsum(k) - k
+    _, out = np.unique(start[labels] + sub, return_inverse=True)
+    return out.reshape(-1).astype(np.int64)
+
+
+def fit_circle_centres(
+    pts_m: np.ndarray,
+    labels: np.ndarray,
+    robot_xy: np.ndarray,
+    radius_m: float,
+    n_iter: int = 10,
+) -> np.ndarray:
+    """Centre of the circle of known radius behind each cluster's visible arc.
+
+    Least squares ``min_c sum_i (|p_i - c| - r)^2`` per cluster by the fixed-point iteration
+    ``c <- mean_i (p_i + r (c - p_i) / |c - p_i|)``, started at the cluster's centroid moved
+    ``r`` further from the robot along its line of sight (the centre lies behind the arc).
+
+    Parameters
+    ----------
+    pts_m : (M, 2) scan points, metres.
+    labels : (M,) labels 0..P-1, every label used.
+    robot_xy : (2,) the scanner's position, metres.
+    radius_m : the bodies' radius, metres (the simulator's circles: 0.5 m).
+    n_iter : fixed-point iterations.
+
+    Returns
+    -------
+    (P, 2) centres, metres.
+    """
+    n = int(labels.max()) + 1 if labels.size else 0
+    if n == 0:
+        return np.zeros((0, 2))
+    centroid = cluster_means(pts_m, labels, n)
+    ray = centroid - np.asarray(robot_xy, float).reshape(2)
+    c = centroid + radius_m * ray / np.maximum(np.hypot(*ray.T), 1e-9)[:, None]
+    for _ in range(n_iter):
+        d = c[labels] - pts_m
+        dist = np.maximum(np.hypot(*d.T), 1e-9)[:, None]
+        c = cluster_means(pts_m + radius_m * d / dist, labels, n)
+    return c
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,10 +254,7 @@ class ScanPerception:
             raise ConfigError(f"max_cluster_size_m must be positive, got {max_cluster_size_m}")
         if max_cluster_points is not None and max_cluster_points < 1:
             raise ConfigError(f"max_cluster_points must be >= 1, got {max_cluster_points}")
-        if velocity_mode not in VELOCITY_MODES:
-            raise ConfigError(
-                f"velocity_mode must be one of {', '.join(VELOCITY_MODES)}, got {velocity_mode!r}"
-            )
+        _check_velocity_mode(velocity_mode)
         if not gate_m > 0:
             raise ConfigError(f"gate_m must be positive, got {gate_m}")
         self.eps_m = eps_m
@@ -153,15 +288,8 @@ class ScanPerception:
         labels = self._cluster(pts)
         n_clusters = int(labels.max()) + 1 if labels.size else 0
         counts = np.bincount(labels, minlength=n_clusters)
-        centroids = np.zeros((n_clusters, 2))
-        if n_clusters:
-            centroids[:, 0] = np.bincount(labels, pts[:, 0], n_clusters) / counts
-            centroids[:, 1] = np.bincount(labels, pts[:, 1], n_clusters) / counts
-        lo = np.full((n_clusters, 2), np.inf)
-        hi = np.full((n_clusters, 2), -np.inf)
-        np.minimum.at(lo, labels, pts)
-        np.maximum.at(hi, labels, pts)
-        size = np.hypot(*(hi - lo).T) if n_clusters else np.zeros(0)
+        centroids = cluster_means(pts, labels, n_clusters)
+        size = cluster_diagonals(pts, labels, n_clusters)
         keep_cluster = size <= self.max_cluster_size_m
         if self.max_cluster_points is not None:
             keep_cluster &= counts <= self.max_cluster_points
@@ -196,14 +324,112 @@ class ScanPerception:
 
     def _track(self, centroids: np.ndarray, t_s: float, dt_s: float) -> np.ndarray:
         """(C, 2) velocity of each cluster from its nearest previous centroid within the gate."""
-        vel = np.zeros_like(centroids)
-        prev = self.centroids_
-        if prev is None or prev.shape[0] == 0 or centroids.shape[0] == 0:
-            return vel
         step = t_s - self._t_prev_s if self._t_prev_s is not None else dt_s
-        if not step > 0:
-            step = dt_s
-        dist, idx = cKDTree(prev).query(centroids, distance_upper_bound=self.gate_m)
-        hit = np.isfinite(dist)
-        vel[hit] = (centroids[hit] - prev[idx[hit]]) / step
-        return vel
+        return match_velocities(self.centroids_, centroids, step if step > 0 else dt_s,
+                                self.gate_m)
+
+
+class ScanPeoplePerception:
+    """LiDAR scan -> one entity per person: the centre and velocity of each body in the scan.
+
+    Parameters
+    ----------
+    radius_m : the bodies' radius (0.5 m: the simulator's pedestrian circles,
+        :class:`planners.sim.lidar.LidarConfig`); a body is ``2 * radius_m`` wide.
+    eps_m : DBSCAN radius (``min_samples=1``) of the points of one body (0.15 m: the points of
+        a body a few metres away lie a few centimetres apart plus the scanner's +-0.05 m noise,
+        and two shoulders 0.3 m apart stay apart even with that noise on both).
+    min_points : clusters with fewer points are dropped (3: one or two points split off a
+        body where a ray grazes its edge).
+    max_cluster_size_m : clusters whose bounding-box diagonal exceeds this are static
+        obstacles and are dropped (inf: the simulator has no walls).
+    velocity_mode : ``"true"``: a body's velocity is the mean of its points'
+        ``Observation.scan_vel_mps`` (the simulator's scan flow); ``"tracking"``: the finite
+        difference of its centre and the nearest centre of the previous scan within
+        ``gate_m``.
+    gate_m : tracking only (1.0 m).
+
+    Attributes
+    ----------
+    labels_ : (M,) person of each point of the last scan, -1 for a dropped point.
+    centres_ : (P, 2) the last scan's person centres (tracking state), metres.
+    """
+
+    is_scan = False
+
+    def __init__(
+        self,
+        *,
+        radius_m: float = 0.5,
+        eps_m: float = 0.15,
+        min_points: int = 3,
+        max_cluster_size_m: float = math.inf,
+        velocity_mode: VelocityMode = "true",
+        gate_m: float = 1.0,
+    ) -> None:
+        if not radius_m > 0 or not eps_m > 0 or not gate_m > 0 or not max_cluster_size_m > 0:
+            raise ConfigError("radius_m, eps_m, gate_m and max_cluster_size_m must be positive, "
+                              f"got {radius_m}, {eps_m}, {gate_m}, {max_cluster_size_m}")
+        if min_points < 1:
+            raise ConfigError(f"min_points must be >= 1, got {min_points}")
+        _check_velocity_mode(velocity_mode)
+        self.radius_m = radius_m
+        self.eps_m = eps_m
+        self.min_points = min_points
+        self.max_cluster_size_m = max_cluster_size_m
+        self.velocity_mode = velocity_mode
+        self.gate_m = gate_m
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the tracking state (call at the start of every trial)."""
+        self.labels_ = np.zeros(0, dtype=np.int64)
+        self.centres_: np.ndarray | None = None
+        self._t_prev_s: float | None = None
+
+    def fit_predict(self, obs: Observation) -> Entities:
+        """People from ``obs.scan_m`` ((M, 2) world points; None or empty gives none).
+
+        Raises
+        ------
+        ValueError
+            In ``"true"`` mode when the observation has no ``scan_vel_mps`` of the scan's shape.
+        """
+        pts = (
+            np.zeros((0, 2))
+            if obs.scan_m is None
+            else np.asarray(obs.scan_m, dtype=float).reshape(-1, 2)
+        )
+        vel_pts = None
+        if self.velocity_mode == "true":
+            if obs.scan_vel_mps is None:
+                raise ValueError(
+                    "ScanPeoplePerception(velocity_mode='true') needs Observation.scan_vel_mps; "
+                    "use velocity_mode='tracking' for scans without per-point velocities"
+                )
+            vel_pts = np.asarray(obs.scan_vel_mps, dtype=float).reshape(-1, 2)
+            if vel_pts.shape != pts.shape:
+                raise ValueError(f"scan_vel_mps {vel_pts.shape} does not match scan_m {pts.shape}")
+        robot = np.asarray(obs.robot_pos_m, dtype=float).reshape(2)
+        labels = cluster_points(pts, self.eps_m)
+        n = int(labels.max()) + 1 if labels.size else 0
+        keep = (np.bincount(labels, minlength=n) >= self.min_points) & (
+            cluster_diagonals(pts, labels, n) <= self.max_cluster_size_m
+        )
+        kept = keep[labels] if labels.size else np.zeros(0, dtype=bool)
+        person = split_wide_clusters(
+            pts[kept], np.unique(labels[kept], return_inverse=True)[1].reshape(-1), robot,
+            2.0 * self.radius_m,
+        )
+        centres = fit_circle_centres(pts[kept], person, robot, self.radius_m)
+        if vel_pts is not None:
+            vel = cluster_means(vel_pts[kept], person, centres.shape[0])
+        else:
+            step = float(obs.t_s) - self._t_prev_s if self._t_prev_s is not None else 0.0
+            vel = match_velocities(self.centres_, centres,
+                                   step if step > 0 else float(obs.dt_s), self.gate_m)
+        self.labels_ = np.full(pts.shape[0], -1, dtype=np.int64)
+        self.labels_[kept] = person
+        self.centres_ = centres
+        self._t_prev_s = float(obs.t_s)
+        return Entities(centres, vel, is_scan=False)

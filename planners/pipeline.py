@@ -113,7 +113,9 @@ class PipelinePlanner:
 
     # ---------------------------------------------------------------- lifecycle
     def _context(self, scene: str, perception: str) -> StageContext:
-        return StageContext(scene, perception, self._dt_s, self.config)
+        factory = self.stages.perception.get(perception)
+        people = factory is not None and factory.people_from_scan
+        return StageContext(scene, perception, self._dt_s, self.config, people_from_scan=people)
 
     def _mode(self, ctx: StageContext, prediction: PredictionStage) -> _ModeStages:
         s = self.stages

@@ -22,6 +22,7 @@ from planners.errors import ConfigError, UnknownPlannerError
 from planners.groupconv.stage import ConvHulls, MemberPasts
 from planners.pipeline import PipelinePlanner
 from planners.stages import (
+    PEOPLE_PERCEPTION_STAGES,
     STAGE_FIELDS,
     ConstantVelocityForecast,
     ConvexHulls,
@@ -179,7 +180,8 @@ _MPC_METHODS: dict[str, tuple[tuple[str, ...], PipelineStages]] = {
     "group-nopred": (_BOTH, PipelineStages(_GROUP, _HULL, _NONE)),
     "group-linear": (_BOTH, PipelineStages(_GROUP, _HULL, _LINEAR)),  # hull: the group's mean v
     "group-sgan": (_PERFECT, PipelineStages(_GROUP, _HULL, _SGAN)),
-    "edge-mpc": (_BOTH, PipelineStages(_GROUP, _EDGE, _SGAN)),  # guarded: see edge-mpc-pure
+    # guarded, and with LiDAR on the people in the scan (one egg per body): see edge-mpc-pure
+    "edge-mpc": (_BOTH, PipelineStages(_GROUP, _EDGE, _SGAN, perception=PEOPLE_PERCEPTION_STAGES)),
     "lidar-nopred": (_LIDAR, PipelineStages(_PED, _EGG, _NONE)),
     "lidar-linear": (_LIDAR, PipelineStages(_PED, _EGG, _LINEAR)),
     # G-MPC's 3D-conv image predictor of the hulls (planners.groupconv.stage)
@@ -194,7 +196,8 @@ for _name in ("ped-nopred", "ped-linear", "ped-sgan", "lidar-nopred", "lidar-lin
     _MPC_METHODS[f"{_name}-boundary"] = (_perceptions, replace(_stages,
                                                                 representation=_EGG_BOUNDARY))
 
-# The paper's edge-MPC as published: pentagons only, no personal spaces from inside an egg.
+# The paper's edge-MPC as published: pentagons only, no personal spaces from inside an egg,
+# with LiDAR on the scan points (their eggs shrunk by 0.5 m).
 _MPC_METHODS["edge-mpc-pure"] = (_BOTH, PipelineStages(_GROUP, VisibleEdges(guarded=False), _SGAN))
 
 for _name, (_perceptions, _stages) in _MPC_METHODS.items():

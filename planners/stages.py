@@ -35,28 +35,43 @@ from planners.errors import ConfigError
 from planners.grouping import GroupingParams, group_labels
 from planners.layouts import EdgeRepresentation, EggRepresentation, EggSpec, HullRepresentation
 from planners.mpc import RobotState, SamplingMpc
-from planners.perception import Entities, PedestrianPerception, ScanPerception
+from planners.perception import (
+    Entities,
+    PedestrianPerception,
+    ScanPeoplePerception,
+    ScanPerception,
+)
 from planners.predictors import TrajectoryPredictor, extrapolate
 from planners.types import Action, Observation
 
 
 @dataclass(frozen=True)
 class StageContext:
-    """What a stage is built for: one trial's ``scene``, one ``perception``, the step ``dt_s``."""
+    """What a stage is built for: one trial's ``scene``, one ``perception``, the step ``dt_s``.
+
+    ``people_from_scan``: the LiDAR perception stage gives people (their centres), not scan
+    points, so the eggs keep their full size and the grouping its perfect-perception eps.
+    """
 
     scene: str
     perception: str
     dt_s: float
     config: PipelineConfig
+    people_from_scan: bool = False
 
     @property
     def lidar(self) -> bool:
         return self.perception == "lidar"
 
+    @property
+    def scan_points(self) -> bool:
+        """The entities are LiDAR scan points (LiDAR, and not people from the scan)."""
+        return self.lidar and not self.people_from_scan
+
     def egg(self) -> EggSpec:
         """The egg model of this scene and perception (scan points shrink by the offset)."""
         c = self.config
-        offset = c.lidar_egg_offset_m if self.lidar else 0.0
+        offset = c.lidar_egg_offset_m if self.scan_points else 0.0
         return EggSpec(c.n_egg_points, c.size_const_of(self.scene), offset)
 
 
@@ -217,6 +232,11 @@ class StageFactory(Protocol):
 
 
 class PerceptionFactory(StageFactory, Protocol):
+    """``people_from_scan``: a LiDAR stage whose entities are people, not scan points."""
+
+    @property
+    def people_from_scan(self) -> bool: ...
+
     def __call__(self, ctx: StageContext) -> PerceptionStage: ...
 
 
@@ -241,6 +261,7 @@ class Pedestrians:
     """Perfect perception: the entities are the pedestrians."""
 
     name: ClassVar[str] = "pedestrians"
+    people_from_scan: ClassVar[bool] = False
 
     def __call__(self, ctx: StageContext) -> PerceptionStage:
         return PedestrianPerception()
@@ -251,11 +272,30 @@ class ScanPoints:
     """LiDAR perception: the entities are the scan points (DBSCAN clusters, velocities)."""
 
     name: ClassVar[str] = "scan-points"
+    people_from_scan: ClassVar[bool] = False
 
     def __call__(self, ctx: StageContext) -> PerceptionStage:
         c = ctx.config
         return ScanPerception(
             velocity_mode=c.scan_velocity_mode, max_cluster_size_m=c.scan_max_cluster_m
+        )
+
+
+@dataclass(frozen=True)
+class ScanPeople:
+    """LiDAR perception: the entities are the people in the scan, one per body (its circle
+    centre and velocity, :class:`~planners.perception.ScanPeoplePerception`); their eggs are
+    full size, the grouping that of perfect perception."""
+
+    name: ClassVar[str] = "scan-people"
+    people_from_scan: ClassVar[bool] = True
+
+    def __call__(self, ctx: StageContext) -> PerceptionStage:
+        c = ctx.config
+        return ScanPeoplePerception(
+            radius_m=c.scan_person_radius_m, eps_m=c.scan_person_eps_m,
+            min_points=c.scan_person_min_points, max_cluster_size_m=c.scan_max_cluster_m,
+            velocity_mode=c.scan_velocity_mode,
         )
 
 
@@ -274,7 +314,7 @@ class NestedDbscan:
     name: ClassVar[str] = "nested-dbscan"
 
     def __call__(self, ctx: StageContext) -> GroupingStage:
-        return DbscanGrouping(GroupingParams.for_scene(ctx.scene, lidar=ctx.lidar))
+        return DbscanGrouping(GroupingParams.for_scene(ctx.scene, lidar=ctx.scan_points))
 
 
 @dataclass(frozen=True)
@@ -317,7 +357,7 @@ class VisibleEdges:
         c = ctx.config
         egg = ctx.egg()
         guard_egg = None  # the pentagons' members' eggs
-        if ctx.lidar and c.edge_guard_lidar_offset_m is not None:
+        if ctx.scan_points and c.edge_guard_lidar_offset_m is not None:
             guard_egg = replace(egg, offset_m=c.edge_guard_lidar_offset_m)
         return EdgeRepresentation(egg, c.edge_offset_m, guarded=self.guarded,
                                   guard_m=c.edge_guard_m, hysteresis_m=c.edge_hysteresis_m,
@@ -376,6 +416,11 @@ PERCEPTION_STAGES: Mapping[str, PerceptionFactory] = MappingProxyType({
     "perfect": Pedestrians(), "lidar": ScanPoints(),
 })
 """The perception stage of each perception setting (a scan means LiDAR)."""
+
+PEOPLE_PERCEPTION_STAGES: Mapping[str, PerceptionFactory] = MappingProxyType({
+    "perfect": Pedestrians(), "lidar": ScanPeople(),
+})
+"""The same with the people in the scan instead of its points (edge-MPC's LiDAR default)."""
 
 
 @dataclass(frozen=True)
