@@ -9,8 +9,10 @@ shapes with ``at_steps``.
   each egg moves rigidly with its entity's forecast (its shape and heading stay the current
   ones). By default (the paper's rule) the layout also gives the entities' forecast centres,
   and the MPC scores the distance to the nearest centre with the eggs as a hit test
-  (``centres_at_steps``); ``centre_distance=False`` (``ped-boundary``) scores the signed
-  distance to the egg boundaries.
+  (``centres_at_steps``): by default the paper's code's test, the nearest entity's analytic
+  egg (:class:`planners.mpc.EggCentres`); ``hit_test="any-polygon"`` keeps our earlier test
+  (inside any of the egg polygons). ``centre_distance=False`` (``ped-boundary``) scores the
+  signed distance to the egg boundaries.
 * ``hull`` (:class:`HullRepresentation`): a group is the convex hull of its members' eggs
   (G-MPC). When every member of a group has the same forecast displacement (no prediction;
   the group's mean velocity, the paper's "shift by the group's mean velocity") the hull moves
@@ -31,11 +33,13 @@ shapes with ``at_steps``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
 from planners.geometry.egg import egg_boundary
 from planners.geometry.hull import group_hull_spaces
+from planners.mpc import Centres, EggCentres
 from planners.perception import Entities
 from planners.predictors import group_mean_velocity
 from planners.representations import group_keypoints, pentagons_from_members
@@ -48,7 +52,12 @@ __all__ = [
     "EggSpec",
     "HullLayout",
     "HullRepresentation",
+    "PedHitTest",
 ]
+
+PedHitTest = Literal["nearest-egg", "any-polygon"]
+"""The pedestrian rule's hit test: the nearest entity's analytic egg (the paper's code) or any
+egg polygon (ours before)."""
 
 
 @dataclass(frozen=True)
@@ -81,14 +90,23 @@ class EggLayout:
     tracked: np.ndarray
     tracked_vel: np.ndarray
     centre_distance: bool = True
+    hit_test: PedHitTest = "nearest-egg"
+    egg: EggSpec | None = None  # size constant and shrink of the analytic egg
 
     def at_steps(self, future_m: np.ndarray) -> np.ndarray:
         disp = np.transpose(future_m - self.pos_m[:, None, :], (1, 0, 2))  # (K, n, 2)
         return self.eggs_m[None] + disp[:, :, None, :]
 
-    def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
-        """(K, n, 2) the entities' forecast positions (every entity is tracked), or None."""
-        return np.transpose(future_m, (1, 0, 2)) if self.centre_distance else None
+    def centres_at_steps(self, future_m: np.ndarray) -> Centres | None:
+        """The entities' forecast positions (every entity is tracked), or None: with the
+        ``nearest-egg`` hit test an :class:`~planners.mpc.EggCentres` (eggs shaped by the
+        current velocities, moved with the forecasts), else the (K, n, 2) centres."""
+        if not self.centre_distance:
+            return None
+        centres = np.transpose(future_m, (1, 0, 2))
+        if self.hit_test == "any-polygon" or self.egg is None:
+            return centres
+        return EggCentres(centres, self.tracked_vel, self.egg.size_const, self.egg.offset_m)
 
     def people_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
         return None  # no first-step safety filter
@@ -215,14 +233,19 @@ class EggRepresentation:
     """``ped``: one egg per entity (no grouping needed); ``centre_distance`` as in
     :class:`EggLayout`."""
 
-    def __init__(self, egg: EggSpec, *, centre_distance: bool = True) -> None:
+    def __init__(
+        self, egg: EggSpec, *, centre_distance: bool = True, hit_test: PedHitTest = "nearest-egg"
+    ) -> None:
+        if hit_test not in ("nearest-egg", "any-polygon"):
+            raise ValueError(f"hit_test must be nearest-egg or any-polygon, not {hit_test!r}")
         self.egg = egg
         self.centre_distance = centre_distance
+        self.hit_test: PedHitTest = hit_test
 
     def build(self, entities: Entities, labels: np.ndarray, robot_xy: np.ndarray) -> EggLayout:
         pos, vel = entities.pos_m, entities.vel_mps
         return EggLayout(pos, self.egg.boundary(pos, vel), np.arange(entities.n), vel,
-                         self.centre_distance)
+                         self.centre_distance, self.hit_test, self.egg)
 
 
 class HullRepresentation:

@@ -32,9 +32,13 @@ With no shapes the collision term is 0. Ties go to the lowest rollout index.
 Pedestrian rule (the paper's ped-* and lidar-* baselines, REFERENCE §1.7): given the centre
 of every shape (``centres_m``), ``D_k`` is the distance from ``p_k`` to the nearest centre and
 the shapes (eggs) are only a hit test: from the first step whose point lies inside any egg on,
-``D_k`` is negated for that step and every later one (:func:`proximity_distances`). The paper's
-code tests the egg of the nearest pedestrian only; we test every egg (a point inside a farther
-pedestrian's elongated egg counts as a hit too).
+``D_k`` is negated for that step and every later one (:func:`proximity_distances`). The hit test
+is the paper's code's (default, :class:`EggCentres`): a point is inside when its distance to the
+*nearest* pedestrian's centre is at most that pedestrian's analytic egg radius
+(:func:`planners.geometry.egg.personal_space`) in the point's direction. Given plain centres
+(an array) instead, the test is our earlier one: inside any of the 20-point egg polygons
+(a point inside a farther pedestrian's elongated egg counts as a hit too; a point between a
+polygon's edge and the curved boundary does not).
 """
 
 from __future__ import annotations
@@ -48,6 +52,7 @@ from typing import Literal, NamedTuple, Protocol
 import numpy as np
 
 from planners.errors import ConfigError
+from planners.geometry.egg import personal_space
 from planners.geometry.polygon import nearest_signed_distance
 from planners.types import Action, HolonomicAction, Kinematics, Observation, UnicycleAction
 
@@ -260,16 +265,71 @@ def nearest_centre_distance(points_m: np.ndarray, centres_m: np.ndarray) -> np.n
     return np.stack([cKDTree(cen[k]).query(pts[:, k])[0] for k in range(K)], axis=1)
 
 
+class EggCentres(NamedTuple):
+    """The pedestrians of the paper's pedestrian rule, for its hit test (the nearest one's
+    analytic egg, :func:`nearest_egg_hits`).
+
+    Attributes
+    ----------
+    pos_m : (K, S, 2) each pedestrian's (forecast) centre at steps 1..K.
+    vel_mps : (S, 2) or (K, S, 2) the velocity that shapes each egg.
+    size_const : the egg's size constant (0.35; UNIV 0.25).
+    offset_m : the egg's shrink (0.5 m for scan points, else 0).
+    """
+
+    pos_m: np.ndarray
+    vel_mps: np.ndarray
+    size_const: float = 0.35
+    offset_m: float = 0.0
+
+
+Centres = np.ndarray | EggCentres
+"""What selects the pedestrian rule: plain (K, S, 2) centres (hit test: any egg polygon) or
+:class:`EggCentres` (hit test: the nearest pedestrian's analytic egg, the paper's code)."""
+
+
+def nearest_egg_hits(points_m: np.ndarray, centres: EggCentres) -> tuple[np.ndarray, np.ndarray]:
+    """(R, K, 2) rollout points -> ((R, K) distance to the nearest centre of the same step,
+    (R, K) whether the point lies inside (``<=``) that pedestrian's analytic egg).
+
+    The paper's code's test: only the nearest pedestrian's egg is asked, at the angle of the
+    point from that pedestrian's heading (a standing pedestrian heads along +x)."""
+    pts = np.asarray(points_m, float)
+    cen = np.asarray(centres.pos_m, float)  # (K, S, 2)
+    R, K = pts.shape[:2]
+    vel = np.broadcast_to(np.asarray(centres.vel_mps, float), cen.shape)
+    diff = pts[:, :, None, :] - cen[None]  # (R, K, S, 2)
+    dist2 = np.einsum("rksi,rksi->rks", diff, diff)
+    j = np.argmin(dist2, axis=2)  # (R, K)
+    kk = np.broadcast_to(np.arange(K)[None, :], (R, K))
+    rel = diff[np.arange(R)[:, None], kk, j]  # (R, K, 2)
+    v = vel[kk, j]  # (R, K, 2)
+    dc = np.sqrt(dist2[np.arange(R)[:, None], kk, j])
+    theta = np.arctan2(rel[..., 1], rel[..., 0]) - np.arctan2(v[..., 1], v[..., 0])
+    radius = personal_space(theta, np.hypot(v[..., 0], v[..., 1]), centres.size_const,
+                            centres.offset_m)
+    return dc, dc <= radius
+
+
 def proximity_distances(
-    points_m: np.ndarray, shapes: np.ndarray, centres_m: np.ndarray | None = None
+    points_m: np.ndarray, shapes: np.ndarray, centres_m: Centres | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``D_k`` of every rollout point and where it counts as inside: two (R, K) arrays.
 
     Without ``centres_m``: the signed distance to the nearest shape of step k (the group
-    methods). With ``centres_m`` (K, S, 2), one centre per shape (the paper's pedestrian
-    methods): the distance to the nearest centre, the shapes only a hit test: from the first
-    step whose point is inside any shape on, every later step of the rollout is negated too.
+    methods). With ``centres_m``, one centre per shape (the paper's pedestrian methods): the
+    distance to the nearest centre, the eggs only a hit test: from the first step whose point
+    is inside an egg on, every later step of the rollout is negated too. The hit test: with
+    :class:`EggCentres` the nearest pedestrian's analytic egg (the paper's code); with a plain
+    (K, S, 2) array of centres any of the egg polygons ``shapes``.
     """
+    if isinstance(centres_m, EggCentres):
+        if centres_m.pos_m.shape[1] == 0:
+            d = np.full(np.asarray(points_m).shape[:2], np.inf)
+            return d, np.zeros(d.shape, dtype=bool)
+        dc, inside = nearest_egg_hits(points_m, centres_m)
+        hit = np.logical_or.accumulate(inside, axis=1)
+        return np.where(hit, -dc, dc), hit
     d = nearest_signed_distance(points_m, shapes)
     if centres_m is None:
         return d, d < 0.0
@@ -285,7 +345,7 @@ def rollout_costs(
     config: MpcConfig,
     *,
     start_m: np.ndarray | None = None,
-    centres_m: np.ndarray | None = None,
+    centres_m: Centres | None = None,
 ) -> np.ndarray:
     """The MPC cost of every rollout (see the module docstring).
 
@@ -297,8 +357,9 @@ def rollout_costs(
     config : weights and discount.
     start_m : (2,) robot position now, the ``p_last_free`` of a rollout whose first point is
         inside a shape; when omitted, that rollout's first point is used instead.
-    centres_m : (K, S, 2) the centre of each shape (a pedestrian's position) for the paper's
-        pedestrian rule (:func:`proximity_distances`); None: signed distance to the shapes.
+    centres_m : the pedestrians for the paper's pedestrian rule (:func:`proximity_distances`):
+        :class:`EggCentres` or (K, S, 2) centres of the shapes; None: signed distance to the
+        shapes.
 
     Returns
     -------
@@ -399,7 +460,7 @@ ROLLOUT_FANS: Mapping[Kinematics, Callable[[MpcConfig], RolloutFan]] = MappingPr
 """The fan of each kinematics, built from the MPC options."""
 
 CostFunction = Callable[
-    [np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None], np.ndarray
+    [np.ndarray, np.ndarray, np.ndarray, np.ndarray, Centres | None], np.ndarray
 ]
 """``cost(rollouts_world (R, K, 2), shapes (K, S, V, 2), goal (2,), start_m (2,),
 centres_m (K, S, 2) or None) -> (R,)``; ``centres_m`` selects the pedestrian rule."""
@@ -413,7 +474,7 @@ class RolloutCost:
 
     def __call__(
         self, rollouts_world: np.ndarray, shapes: np.ndarray, goal: np.ndarray,
-        start_m: np.ndarray, centres_m: np.ndarray | None = None,
+        start_m: np.ndarray, centres_m: Centres | None = None,
     ) -> np.ndarray:
         return rollout_costs(
             rollouts_world, shapes, goal, self.config, start_m=start_m, centres_m=centres_m
@@ -466,7 +527,7 @@ class SamplingMpc:
         robot_state: RobotState,
         shapes_over_time: np.ndarray,
         goal: np.ndarray,
-        centres_m: np.ndarray | None = None,
+        centres_m: Centres | None = None,
         people_m: np.ndarray | None = None,
     ) -> Action:
         """The first command of the cheapest rollout.
@@ -476,8 +537,8 @@ class SamplingMpc:
         robot_state : the robot's position (and heading for the unicycle).
         shapes_over_time : (K, S, V, 2) predicted shapes for steps 1..K (S may be 0).
         goal : (2,) goal position.
-        centres_m : (K, S, 2) each shape's centre (the pedestrian rule of
-            :func:`proximity_distances`), or None (signed distance to the shapes).
+        centres_m : the pedestrians of the pedestrian rule of :func:`proximity_distances`
+            (:class:`EggCentres`, or (K, S, 2) centres), or None (signed distance to the shapes).
         people_m : (K, E, 2) forecast positions to keep clear of (safety filter): only the
             rollouts whose first point is at least ``config.clearance_m`` from every one of
             them at step 1 are eligible; if none is, the rollout with the largest clearance.

@@ -11,9 +11,12 @@ Two sources, both returned as :class:`planners.types.Trajectories` (long format,
   base (frame ``k`` is ``k * 0.1`` s after video frame 0).
 
 Velocities: ETH and HOTEL (``obsmat.txt``) carry annotated velocities, which are used,
-interpolated to 10 Hz like the positions (as the paper's code uses the file's velocities);
-UCY has none, so its velocities are finite differences of the returned positions (central
-inside a track, one-sided at its ends, zero for a single sample); see ``docs/data.md``.
+interpolated to 10 Hz like the positions (as the paper's code uses the file's velocities).
+UCY has none; as the paper's loader does, each spline control point gets the velocity of the
+segment that starts there (the last point: of the segment that ends there), and these are
+interpolated to 10 Hz like the positions (:func:`segment_velocity`). ``velocity="annotated-ucy-fd"``
+keeps our earlier UCY rule, finite differences of the returned positions (central inside a
+track, one-sided at its ends, zero for a single sample); see ``docs/data.md``.
 """
 
 from __future__ import annotations
@@ -41,8 +44,9 @@ SGAN_SPLITS: tuple[str, ...] = ("train", "val", "test")
 SGAN_HELDOUT: tuple[str, ...] = ("eth", "hotel", "zara1", "zara2", "univ")
 SIM_DT_S = 0.1
 """Time step of the interpolated raw scenes."""
-VelocitySource = Literal["annotated", "finite-difference"]
-VELOCITY_SOURCES: tuple[VelocitySource, ...] = ("annotated", "finite-difference")
+VelocitySource = Literal["annotated", "annotated-ucy-fd", "finite-difference"]
+VELOCITY_SOURCES: tuple[VelocitySource, ...] = ("annotated", "annotated-ucy-fd",
+                                                "finite-difference")
 """Where a raw scene's velocities come from (:func:`load_scene`)."""
 
 
@@ -419,15 +423,50 @@ def interpolate_tracks(
     return np.concatenate(out_f), np.concatenate(out_p), np.concatenate(out_x)
 
 
+def segment_velocity(t_s: np.ndarray, ped_id: np.ndarray, pos_m: np.ndarray) -> np.ndarray:
+    """Velocity at each annotated point: that of the segment to the track's next point
+    (forward difference ``(p[i+1] - p[i]) / (t[i+1] - t[i])``), the last point that of the
+    segment that ends there, zero for a one-point track (the paper's UCY loader).
+
+    ``t_s`` (N,), ``ped_id`` (N,), ``pos_m`` (N, 2) in any order -> (N, 2) m/s in that order.
+    Repeated times of one track are skipped (their points get the next segment's velocity).
+    """
+    order = np.lexsort((t_s, ped_id))
+    t, pid, p = t_s[order], ped_id[order], pos_m[order]
+    vel = np.zeros_like(p, dtype=float)
+    starts = np.flatnonzero(np.r_[True, pid[1:] != pid[:-1]])
+    ends = np.r_[starts[1:], pid.size]
+    for a, b in zip(starts, ends, strict=True):
+        if b - a < 2:
+            continue
+        dt = np.diff(t[a:b])
+        seg = np.diff(p[a:b], axis=0) / np.where(dt > 0, dt, np.inf)[:, None]
+        # a repeated time gives a zero-length segment: take the next real one
+        good = np.flatnonzero(dt > 0)
+        if good.size == 0:
+            continue
+        nxt = good[np.minimum(np.searchsorted(good, np.arange(dt.size)), good.size - 1)]
+        seg = seg[nxt]
+        vel[a:b - 1] = seg
+        vel[b - 1] = seg[-1]
+    out = np.empty_like(vel)
+    out[order] = vel
+    return out
+
+
 @functools.lru_cache(maxsize=32)
-def _load_raw(path: Path, name: str, kind: str, fps: float, annotated_vel: bool) -> Trajectories:
+def _load_raw(path: Path, name: str, kind: str, fps: float, vel_rule: str) -> Trajectories:
+    """``vel_rule``: ``annotated`` (obsmat vx, vy / UCY segment velocities, interpolated),
+    ``fd`` (finite differences of the interpolated positions)."""
     if kind == "eth":
         video_frame, ped, values = _read_obsmat(path)
-        if not annotated_vel:
+        if vel_rule != "annotated":
             values = values[:, :2]
     else:
         video_frame, ped, px = _read_vsp(path)
         values = ucy_pixels_to_metres(px)
+        if vel_rule == "annotated":
+            values = np.column_stack([values, segment_velocity(video_frame / fps, ped, values)])
     frame, ped, values = interpolate_tracks(video_frame / fps, ped, values, SIM_DT_S)
     vel = values[:, 2:4] if values.shape[1] == 4 else None
     return make_trajectories(name, SIM_DT_S, frame, ped, values[:, :2], vel_mps=vel)
@@ -452,11 +491,14 @@ def load_scene(
     video_fps : frame rate used to turn annotation frame numbers into seconds; default the
         scene's true rate (eth 15, hotel 25, UCY 25). ``video_fps=15`` for hotel reproduces
         the reference code's stretched time base.
-    velocity : ``annotated`` (default): the file's velocities where it has them (ETH and
-        HOTEL ``obsmat.txt``, at the scene's true frame rate only; with another
-        ``video_fps`` they would not match the stretched positions), interpolated like the
-        positions; finite differences elsewhere (UCY). ``finite-difference``: finite
-        differences of the interpolated positions for every scene.
+    velocity : ``annotated`` (default, the paper's loader): the file's velocities for ETH and
+        HOTEL ``obsmat.txt`` (at the scene's true frame rate only; with another
+        ``video_fps`` they would not match the stretched positions: finite differences
+        then), for UCY the velocity of the spline segment starting at each control point
+        (:func:`segment_velocity`); both interpolated like the positions.
+        ``annotated-ucy-fd`` (our earlier default): UCY velocities are finite differences
+        of the interpolated positions. ``finite-difference``: finite differences for every
+        scene.
 
     Returns
     -------
@@ -495,8 +537,13 @@ def load_spec(
     if fps <= 0:
         raise CrowdNavError(f"video_fps must be positive, got {fps}")
     path = (resolve_root(root) / spec.raw_path).resolve()
-    annotated = velocity == "annotated" and fps == float(spec.video_fps)
-    return _load_raw(path, spec.name, spec.kind, fps, annotated)
+    if velocity == "finite-difference" or (velocity == "annotated-ucy-fd" and spec.kind != "eth"):
+        rule = "fd"
+    elif spec.kind == "eth" and fps != float(spec.video_fps):
+        rule = "fd"  # the file's velocities do not match a stretched time base
+    else:
+        rule = "annotated"
+    return _load_raw(path, spec.name, spec.kind, fps, rule)
 
 
 __all__: Sequence[str] = (
@@ -513,6 +560,7 @@ __all__: Sequence[str] = (
     "load_sgan_split",
     "make_trajectories",
     "resolve_root",
+    "segment_velocity",
     "sgan_true_dt_s",
     "ucy_pixels_to_metres",
 )
