@@ -148,7 +148,7 @@ def test_overrides_and_describe():
     assert planner.config.v_max_mps == 1.2
     d = get_spec("edge-mpc").describe()
     assert d == {
-        "name": "edge-mpc", "perception": "pedestrians+scan-points", "grouping": "nested-dbscan",
+        "name": "edge-mpc", "perception": "pedestrians+scan-people", "grouping": "nested-dbscan",
         "representation": "edge", "predictor": "sgan", "controller": "sampling-mpc",
         "kinematics": "holonomic", "v_max_mps": 1.75, "horizon": 8,
     }
