@@ -62,6 +62,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="a new run starting from this checkpoint's weights (fresh optimizer "
                    "and counters)")
     p.add_argument("--eval-crowd", default="default",
+                   choices=("default", "mix", "replay-val", "replay-train", "blind", "visible"),
                    help="crowds of --eval: default (the checkpoint's own), mix, replay-val, "
                    "replay-train, blind, visible")
     p.add_argument("--checkpoint-every", type=float, default=180.0,
