@@ -13,8 +13,8 @@ from planners.geometry.polygon import signed_distance_static
 from planners.history import TrackHistory
 from planners.perception import Entities
 from planners.pipeline import PipelinePlanner
-from planners.registry import make_planner
-from planners.stages import CATALOGUES, ModelForecast, PipelineStages
+from planners.registry import get_spec, make_planner
+from planners.stages import CATALOGUES, PERCEPTION_STAGES, ModelForecast, PipelineStages
 from planners.types import Observation
 from tests.factories import lidar_scan
 
@@ -314,19 +314,27 @@ def test_guarded_edge_on_lidar_adds_a_few_eggs_per_group():
 @pytest.mark.parametrize("goal", [(10.0, 0.0), (10.0, 3.0), (0.0, 10.0), (10.0, -2.0)])
 def test_lidar_scan_filter_keeps_the_clearance_from_a_closing_walker(goal):
     """A walker 0.8 m ahead (0.3 m beyond the scan points on its near side) closing at 1 m/s:
-    with ``edge_lidar_filter`` the step keeps the 0.6 m clearance from its centre; the
-    default (the paper's eggs on scan points, 0.09 m deep) steps to the collision distance."""
+    on scan points, with ``edge_lidar_filter`` the step keeps the 0.6 m clearance from its
+    centre, without it (the paper's eggs on scan points, 0.09 m deep) it steps to the collision
+    distance; edge-mpc's LiDAR default (the people in the scan, their full eggs and the
+    first-step filter at their centres) keeps the clearance."""
     person, vel = np.array([0.8, 0.0]), np.array([-1.0, 0.0])
     scan = lidar_scan(np.zeros(2), person[None], vel[None], np.random.default_rng(0))
+    points = replace(get_spec("edge-mpc").pipeline, perception=PERCEPTION_STAGES)
     gaps = {}
-    for name, kw in (("default", {}), ("filter", {"edge_lidar_filter": True})):
-        p = make_planner("edge-mpc", predictor="linear", **kw)
+    for name, stages, kw in (("points", points, {}),
+                             ("filter", points, {"edge_lidar_filter": True}),
+                             ("people", get_spec("edge-mpc").pipeline, {})):
+        p = PipelinePlanner(name="t", perceptions=("lidar",),
+                            stages=stages.with_named(predictor="linear"),
+                            config=PipelineConfig(**kw))
         p.reset(scene="eth", goal_m=np.array(goal), dt_s=0.1)
         a = p.act(_obs([], [], scan=scan, goal=goal)).action
         robot_next = np.array([a.vx_mps, a.vy_mps]) * 0.1
         gaps[name] = float(np.linalg.norm(person + 0.1 * vel - robot_next))
     assert gaps["filter"] >= 0.6
-    assert gaps["default"] < 0.6
+    assert gaps["people"] >= 0.6
+    assert gaps["points"] < 0.6
 
 
 def test_scan_points_filtered_at_the_centre_behind_them():

@@ -154,6 +154,6 @@ def test_edge_mpc_sees_people_with_lidar_and_edge_mpc_pure_keeps_the_points() ->
     scan, hit = simulate_scan(np.zeros(2), peds, rng=np.random.default_rng(1))
     vel = np.array([[-1.0, 0.0], [-1.0, 0.0]])[hit]
     planner.act(_obs(0.0, scan, vel))
-    stage = planner._modes["lidar"].perception  # noqa: SLF001 (the stage built for the trial)
+    stage = planner._modes["lidar"].perception  # the stage built for the trial
     assert isinstance(stage, ScanPeoplePerception) and stage.centres_ is not None
     assert stage.centres_.shape == (2, 2)
