@@ -199,6 +199,9 @@ for _name in ("ped-nopred", "ped-linear", "ped-sgan", "lidar-nopred", "lidar-lin
 # The paper's edge-MPC as published: pentagons only, no personal spaces from inside an egg,
 # with LiDAR on the scan points (their eggs shrunk by 0.5 m).
 _MPC_METHODS["edge-mpc-pure"] = (_BOTH, PipelineStages(_GROUP, VisibleEdges(guarded=False), _SGAN))
+# edge-mpc before it saw people with LiDAR: guarded pentagons on the scan points (the eggs of
+# the points shrunk by 0.5 m); with perfect perception it is edge-mpc itself.
+_MPC_METHODS["edge-mpc-points"] = (_BOTH, PipelineStages(_GROUP, _EDGE, _SGAN))
 
 for _name, (_perceptions, _stages) in _MPC_METHODS.items():
     _REGISTRY[_name] = pipeline_spec(_name, _perceptions, _stages)
