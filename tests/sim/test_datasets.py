@@ -13,6 +13,7 @@ from planners.sim.datasets import (
     load_scene,
     load_sgan_split,
     resolve_root,
+    segment_velocity,
 )
 
 needs_data = pytest.mark.skipif(dataset_root() is None, reason="shared ETH/UCY data absent")
@@ -352,3 +353,38 @@ def test_all_scenes_sorted_and_sized() -> None:
         key = traj.frame * 10**6 + traj.ped_id
         assert np.all(np.diff(key) > 0)
         assert load_scene(name) is traj  # cached
+
+
+def test_segment_velocity_by_hand() -> None:
+    # track 1: t 0, 1, 3 s; track 2: one point; given out of order
+    t = np.array([3.0, 0.0, 5.0, 1.0])
+    ped = np.array([1, 1, 2, 1])
+    pos = np.array([[1.0, 2.0], [0.0, 0.0], [7.0, 7.0], [1.0, 0.0]])
+    vel = segment_velocity(t, ped, pos)
+    # each point: the segment that starts there; the last: the one that ends there
+    np.testing.assert_allclose(vel, [[0.0, 1.0], [1.0, 0.0], [0.0, 0.0], [0.0, 1.0]])
+
+
+def test_vsp_velocity_is_the_segments_interpolated(tmp_path) -> None:
+    """UCY velocities as the paper's loader: per control point the velocity of the segment
+    that starts there, interpolated like the positions; ``annotated-ucy-fd`` keeps ours."""
+    root = _ucy_root(
+        tmp_path,
+        "3 - Num of control points\n"
+        "10.0 20.0 0 90.0 - (2D point, m_id)\n"
+        "30.0 20.0 25 90.0 - (2D point, m_id)\n"
+        "30.0 60.0 75 90.0 - (2D point, m_id)\n",
+    )
+    m = lambda x, y: np.asarray(_ucy_metres(x, y))  # noqa: E731
+    v0 = m(30.0, 20.0) - m(10.0, 20.0)  # over 1 s
+    v1 = (m(30.0, 60.0) - m(30.0, 20.0)) / 2.0  # over 2 s
+    f, _, v = load_scene("zara2", root=root).track(1)
+    np.testing.assert_array_equal(f, np.arange(31))
+    np.testing.assert_allclose(v[0], v0, rtol=1e-9, atol=1e-12)
+    # half way to the next point
+    np.testing.assert_allclose(v[5], (v0 + v1) / 2, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(v[10], v1, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(v[30], v1, rtol=1e-9, atol=1e-12)
+    _, _, v_fd = load_scene("zara2", root=root, velocity="annotated-ucy-fd").track(1)
+    # central difference on segment 0
+    np.testing.assert_allclose(v_fd[5], v0, rtol=1e-9, atol=1e-12)
