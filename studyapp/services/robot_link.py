@@ -30,16 +30,14 @@ from studyapp.core.db import Database
 from studyapp.errors import Conflict, Invalid
 from studyapp.models.robot import LIVE_STATES, ConnectionCheck, RobotRun, RobotSettings, RunState
 from studyapp.services import audit
-from studyapp.services.robot import (
+from studyapp.services.agent_client import (
     AgentClient,
     AgentError,
     LinkConfig,
     agent_failure,
     agent_summary,
-    finish_run,
-    get_run,
-    require_settings,
 )
+from studyapp.services.robot import finish_run, get_run, require_settings
 
 #: the longest the robot page waits for the agent's state (a robot that is off must not
 #: hold the page)

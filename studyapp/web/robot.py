@@ -26,6 +26,7 @@ from studyapp.models.sessions import SessionDetail
 from studyapp.services import robot as svc
 from studyapp.services import robot_link, telemetry
 from studyapp.services import sessions as sessions_svc
+from studyapp.services.agent_client import check_connection
 from studyapp.services.studies import get_study
 from studyapp.web import blinding
 from studyapp.web.deps import CheckedForm, CurrentUser, CurrentWriter, DatabaseDep, actor
@@ -218,7 +219,7 @@ def robot_check(request: Request, study_id: int, user: CurrentWriter, database: 
         page = _settings_page(request, user.username, database, study_id,
                               errors={"agent_url": "save the robot settings first"})
         return render(request, page, status_code=422)
-    check = svc.check_connection(row=row, config=link_of(request.app)[0])
+    check = check_connection(row=row, config=link_of(request.app)[0])
     return render(request, _settings_page(request, user.username, database, study_id,
                                           check=check.model_dump()))
 

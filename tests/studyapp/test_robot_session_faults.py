@@ -35,6 +35,7 @@ from studyapp.core.db import Database
 from studyapp.models import TrialStatus
 from studyapp.models.robot import LIVE_STATES, RobotRun, RunState
 from studyapp.services import robot, robot_link, sessions
+from studyapp.services.agent_client import LinkConfig
 from tests.factories import PASSWORD, Seeded, make_experimenter
 from tests.servers import ManagedProcess, agent_process, free_port, serve, wait_for
 from tests.studyapp.robot_helpers import TOKEN
@@ -120,8 +121,8 @@ class HookedAgent(Agent):
         self._stack.close()
 
 
-def link_config(**kw: float) -> robot.LinkConfig:
-    return robot.LinkConfig(**{"heartbeat_interval_s": 0.25, "agent_lost_after_s": 30.0, **kw})
+def link_config(**kw: float) -> LinkConfig:
+    return LinkConfig(**{"heartbeat_interval_s": 0.25, "agent_lost_after_s": 30.0, **kw})
 
 
 @pytest.fixture
@@ -138,7 +139,7 @@ def agent(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[Agent]:
         a.stop()
 
 
-def _serve_app(app: FastAPI, config: robot.LinkConfig, port: int = 0) -> Any:
+def _serve_app(app: FastAPI, config: LinkConfig, port: int = 0) -> Any:
     app.state.robot_link_config = config  # before start-up: the heartbeats are made then
     return serve(app, port=port)
 

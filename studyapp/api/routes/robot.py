@@ -37,17 +37,18 @@ from studyapp.models.robot import (
 )
 from studyapp.services import robot as svc
 from studyapp.services import robot_link, telemetry
+from studyapp.services.agent_client import LinkConfig, check_connection
 from studyapp.services.telemetry import SeqGap
 
 router = APIRouter(prefix="/api", tags=["robot"])
 
 
-def link_of(app: FastAPI) -> tuple[svc.LinkConfig, robot_link.Heartbeats]:
+def link_of(app: FastAPI) -> tuple[LinkConfig, robot_link.Heartbeats]:
     """The app's link timing and heartbeat tasks (made on first use, at the latest at
     start-up; a test may set ``app.state.robot_link_config`` before)."""
     state = app.state
     if not hasattr(state, "robot_heartbeats"):
-        config = getattr(state, "robot_link_config", None) or svc.LinkConfig()
+        config = getattr(state, "robot_link_config", None) or LinkConfig()
         state.robot_link_config = config
         state.robot_heartbeats = robot_link.Heartbeats(state.database, config)
     return state.robot_link_config, state.robot_heartbeats
@@ -104,7 +105,7 @@ def check_robot(request: Request, study_id: int, database: DatabaseDep,
                 _user: Writer) -> ConnectionCheck:
     with database.read() as s:
         row = svc.require_settings(session=s, study_id=study_id)
-    return svc.check_connection(row=row, config=link_of(request.app)[0])
+    return check_connection(row=row, config=link_of(request.app)[0])
 
 
 @router.post("/studies/{study_id}/robot/estop-reset")
