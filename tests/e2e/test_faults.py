@@ -10,7 +10,8 @@
 - The app and the agent both restarted mid-run: at the app's start-up the live run is
   reconciled with the new agent (it does not know the run: ``interrupted``), and the trial
   runs again.
-- In Chromium, the robot page: "Reset e-stop" after an e-stop (confirmation box), "Mark run
+- In Chromium: the run sheet's Start sends the trial to the robot (live view); the robot page:
+  "Reset e-stop" after an e-stop (confirmation box), the aborted trial's "Re-run", "Mark run
   interrupted" on a live run, the interrupted trial's "Re-run" button.
 - ``crowdnav demo``: the agent SIGKILLed; the demo prints the restart, the console stays up
   and shows the robot offline, the agent answers again, SIGTERM still stops everything; the
@@ -236,10 +237,15 @@ def test_robot_page_reset_estop_mark_interrupted_and_rerun_in_chromium(
     page.fill("#password", PASSWORD)
     page.click("button[type=submit]")
     page.wait_for_url(f"{base}/console")
-    with stack.api() as api:  # a run e-stopped: the e-stop stays latched on the agent
-        run = _start(stack, api)
-        assert api.post(f"/api/runs/{run['id']}/estop").status_code == 200
-    stack.wait_settled(int(run["id"]))  # type: ignore[call-overload]
+    # the run sheet's Start goes through the robot: the live view opens
+    page.goto(f"{base}/console/sessions/{sid}")
+    page.click("#next-trial button:has-text('Start trial 1 on the robot')")
+    page.wait_for_url(f"{base}/console/runs/*/live*")
+    first_pk = int(page.url.split("/")[-2])
+    assert stack.run(first_pk).trial_id == trial_id
+    with stack.api() as api:  # the run e-stopped: the e-stop stays latched on the agent
+        assert api.post(f"/api/runs/{first_pk}/estop").status_code == 200
+    stack.wait_settled(first_pk)
     robot_page = f"{base}/console/sessions/{sid}/robot"
     page.goto(robot_page)
     assert page.is_visible("#estop-latched")
