@@ -226,7 +226,7 @@ class CrowdEnv:
         chord_vel = (new_pos - old_pos) / cfg.dt_s
 
         if self._crowd is not None:
-            self._crowd.step(old_pos, chord_vel)
+            self._crowd.step(old_pos, chord_vel, self.goal_m)
         self.frame += 1
         self.robot_pos_m, self.robot_heading_rad, self.robot_vel_mps = (
             new_pos, new_heading, new_vel,

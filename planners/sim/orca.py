@@ -1,34 +1,43 @@
 """Reactive pedestrians for the online benchmark: ORCA agents through ``pyrvo`` (RVO2).
 
 Each recorded pedestrian becomes an ORCA agent that steers from where it is towards its
-*recorded final position*:
+*recorded final position*. The defaults are the paper's code's rules (its ``--react``
+simulator, ``sim/simulator.py::rvo_step`` / ``step``); the option that keeps our earlier
+rule is named with each:
 
 - It appears at its first recorded frame at its recorded position and velocity (pedestrians
   already present at the trial's start frame start at their recorded state of that frame).
-- Preferred velocity: towards the goal at the pedestrian's *mean recorded speed* (mean of
-  ``|v|`` over its whole track), slowed to ``distance / dt`` near the goal so it does not
-  overshoot. We take the mean over the track, not the per-frame speed, because the agent's
-  progress drifts from the recording and a frame's speed would no longer belong to where the
-  agent is; the mean keeps each person's pace (slow walkers stay slow).
-- Maximum speed ``max(mean speed, 1.75 m/s)`` (REFERENCE section 2: ``max(|v|, 1.75)``).
-- It leaves the simulation once within ``goal_tol_m`` (1 m) of its goal. With
-  ``hold_until_track_end`` (the default) it also must have reached its last recorded frame:
-  people who stand still in the data (their first and last positions within 1 m) would otherwise
-  vanish the moment they appear. ``hold_until_track_end=False`` gives the literal rule.
-- The robot is one more agent that every pedestrian sees as a neighbour; its velocity is set
-  from the robot's command each step and ORCA's answer for it is discarded (the robot is not
-  steered by ORCA). Pedestrians therefore assume the robot takes half of the avoidance, as
-  ORCA agents assume of each other.
+- Preferred velocity (``pref_speed``): ``robot-speed`` (default): towards the goal at
+  ``pref_speed_mps`` = 1.75 m/s, the robot's top speed, for everyone, zero once within
+  ``goal_tol_m`` of the goal. ``mean-recorded`` (ours before): at the pedestrian's mean
+  recorded speed (mean ``|v|`` over its track), slowed to ``distance / dt`` near the goal.
+- Maximum speed: ``max(|v| now, 1.75 m/s)`` with ``robot-speed``; ``max(mean speed, 1.75
+  m/s)`` with ``mean-recorded`` (REFERENCE section 2: ``max(|v|, 1.75)``).
+- It leaves the simulation once within ``goal_tol_m`` (1 m) of its goal after a step
+  (``hold_until_track_end=False``, default); those who leave go before the newcomers of the
+  frame are added, and nobody leaves at the reset. ``hold_until_track_end=True`` (ours
+  before) also requires its last recorded frame to have passed (people who stand still in the
+  data would otherwise vanish the moment they appear), with our earlier bookkeeping
+  (newcomers first, departures also at the reset).
+- The robot is one more agent that every pedestrian sees as a neighbour (``robot_as``):
+  ``goal-seeking`` (default): at its position at the start of the step, with velocity zero and
+  a preferred velocity towards its goal at ``robot_max_speed_mps``, radius ``robot_radius_m``
+  (the paper's code adds it so); ``command`` (ours before): with the robot's actual velocity
+  of the step as velocity and preferred velocity. Either way ORCA's answer for the robot is
+  discarded (the robot is not steered by ORCA), and pedestrians assume the robot takes half
+  of the avoidance, as ORCA agents assume of each other.
 
 ``pyrvo`` cannot remove agents, and its ``clear_agents`` leaves stale pointers in the k-d tree,
-so each step builds a fresh ``RVOSimulator`` with the agents present. RVO2 agents keep no state
-between steps beyond position and velocity, so this is exactly one ORCA step (about 0.2 ms for
-30 agents). RVO2 computes in float32: positions agree with float64 to about 1e-6 m.
+so each step builds a fresh ``RVOSimulator`` with the agents present (the paper's code does the
+same). RVO2 agents keep no state between steps beyond position and velocity, so this is
+exactly one ORCA step (about 0.2 ms for 30 agents). RVO2 computes in float32: positions agree
+with float64 to about 1e-6 m.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import pyrvo
@@ -50,10 +59,17 @@ class OrcaConfig:
     time_horizon_s : ORCA time horizon for other agents.
     time_horizon_obst_s : time horizon for static obstacles (none in these scenes).
     radius_m : pedestrian radius.
-    min_max_speed_mps : an agent's maximum speed is ``max(mean recorded speed, this)``.
+    min_max_speed_mps : an agent's maximum speed is ``max(|v| now, this)`` (``robot-speed``)
+        or ``max(mean recorded speed, this)`` (``mean-recorded``).
+    pref_speed : ``robot-speed`` (the paper's code) or ``mean-recorded`` (ours before).
+    pref_speed_mps : the preferred speed of every agent with ``robot-speed``.
+    robot_as : how the robot agent enters ORCA: ``goal-seeking`` (the paper's code) or
+        ``command`` (ours before).
     robot_radius_m : radius of the robot agent as the pedestrians see it.
+    robot_max_speed_mps : the robot agent's top speed (``goal-seeking``).
     goal_tol_m : an agent leaves within this distance of its recorded final position.
-    hold_until_track_end : also require the agent's last recorded frame to have passed.
+    hold_until_track_end : also require the agent's last recorded frame to have passed (ours
+        before; see the module docstring).
     """
 
     neighbor_dist_m: float = 2.5
@@ -62,9 +78,18 @@ class OrcaConfig:
     time_horizon_obst_s: float = 2.0
     radius_m: float = 0.5
     min_max_speed_mps: float = 1.75
+    pref_speed: Literal["robot-speed", "mean-recorded"] = "robot-speed"
+    pref_speed_mps: float = 1.75
+    robot_as: Literal["goal-seeking", "command"] = "goal-seeking"
     robot_radius_m: float = 0.5
+    robot_max_speed_mps: float = 1.75
     goal_tol_m: float = 1.0
-    hold_until_track_end: bool = True
+    hold_until_track_end: bool = False
+
+    @classmethod
+    def ours_before(cls) -> OrcaConfig:
+        """Our earlier online rule (before the paper's code was followed, issue 21)."""
+        return cls(pref_speed="mean-recorded", robot_as="command", hold_until_track_end=True)
 
     def __post_init__(self) -> None:
         for name in ("neighbor_dist_m", "time_horizon_s", "time_horizon_obst_s", "radius_m"):
@@ -72,8 +97,15 @@ class OrcaConfig:
                 raise ConfigError(f"OrcaConfig.{name} must be > 0, got {getattr(self, name)}")
         if self.max_neighbors < 1:
             raise ConfigError(f"OrcaConfig.max_neighbors must be >= 1, got {self.max_neighbors}")
-        if self.min_max_speed_mps < 0 or self.robot_radius_m < 0 or self.goal_tol_m < 0:
+        if min(self.min_max_speed_mps, self.robot_radius_m, self.goal_tol_m,
+               self.pref_speed_mps, self.robot_max_speed_mps) < 0:
             raise ConfigError("OrcaConfig speeds, robot radius and goal_tol_m must be >= 0")
+        if self.pref_speed not in ("robot-speed", "mean-recorded"):
+            raise ConfigError(f"OrcaConfig.pref_speed must be robot-speed or mean-recorded, "
+                              f"not {self.pref_speed!r}")
+        if self.robot_as not in ("goal-seeking", "command"):
+            raise ConfigError(f"OrcaConfig.robot_as must be goal-seeking or command, "
+                              f"not {self.robot_as!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -170,6 +202,9 @@ class OrcaCrowd:
         return self.tracks.first_frame[self._rows]
 
     def _max_speed(self, rows: np.ndarray) -> np.ndarray:
+        if self.config.pref_speed == "robot-speed":
+            now = np.hypot(self.vel_mps[:, 0], self.vel_mps[:, 1])
+            return np.maximum(now, self.config.min_max_speed_mps)
         return np.maximum(self.tracks.mean_speed_mps[rows], self.config.min_max_speed_mps)
 
     # -- dynamics ---------------------------------------------------------------------------
@@ -180,23 +215,34 @@ class OrcaCrowd:
         self._rows = self.tracks.rows(ids).astype(np.int64)
         self.pos_m = np.array(pos, dtype=float).reshape(-1, 2)
         self.vel_mps = np.array(vel, dtype=float).reshape(-1, 2)
-        self._remove_arrived()
+        if self.config.hold_until_track_end:
+            self._remove_arrived()
 
     def preferred_velocity(self) -> np.ndarray:
         """(n, 2) preferred velocities of the agents present (towards their goals)."""
         delta = self.tracks.goal_m[self._rows] - self.pos_m
         dist = np.hypot(delta[:, 0], delta[:, 1])
-        speed = np.minimum(self.tracks.mean_speed_mps[self._rows], dist / self.dt_s)
+        if self.config.pref_speed == "robot-speed":
+            speed = np.where(dist < self.config.goal_tol_m, 0.0, self.config.pref_speed_mps)
+        else:
+            speed = np.minimum(self.tracks.mean_speed_mps[self._rows], dist / self.dt_s)
         scale = np.divide(speed, dist, out=np.zeros_like(dist), where=dist > 1e-9)
         return delta * scale[:, None]
 
-    def step(self, robot_pos_m: np.ndarray | None, robot_vel_mps: np.ndarray | None) -> None:
+    def step(
+        self,
+        robot_pos_m: np.ndarray | None,
+        robot_vel_mps: np.ndarray | None,
+        robot_goal_m: np.ndarray | None = None,
+    ) -> None:
         """Advance one frame: one ORCA step, then arrivals and departures.
 
         Parameters
         ----------
         robot_pos_m : (2,) robot position at the start of the step, or None for no robot.
-        robot_vel_mps : (2,) robot velocity during the step.
+        robot_vel_mps : (2,) robot velocity during the step (``robot_as="command"``).
+        robot_goal_m : (2,) the robot's goal (``robot_as="goal-seeking"``; without it the
+            robot agent prefers to stand still).
         """
         c = self.config
         n = self._rows.size
@@ -205,6 +251,22 @@ class OrcaCrowd:
                 self.dt_s, c.neighbor_dist_m, c.max_neighbors, c.time_horizon_s,
                 c.time_horizon_obst_s, c.radius_m, c.min_max_speed_mps,
             )
+            first = 0
+            if robot_pos_m is not None and c.robot_as == "goal-seeking":
+                # the paper's code adds the robot first: velocity 0, heading for its goal
+                pref_r = np.zeros(2)
+                if robot_goal_m is not None:
+                    delta = np.asarray(robot_goal_m, float) - np.asarray(robot_pos_m, float)
+                    dist = float(np.hypot(*delta))
+                    if dist >= c.goal_tol_m:
+                        pref_r = delta / dist * c.robot_max_speed_mps
+                k = sim.add_agent(
+                    (float(robot_pos_m[0]), float(robot_pos_m[1])), c.neighbor_dist_m,
+                    c.max_neighbors, c.time_horizon_s, c.time_horizon_obst_s, c.robot_radius_m,
+                    c.robot_max_speed_mps, (0.0, 0.0),
+                )
+                sim.set_agent_pref_velocity(k, (float(pref_r[0]), float(pref_r[1])))
+                first = 1
             pref = self.preferred_velocity()
             vmax = self._max_speed(self._rows)
             for i in range(n):
@@ -213,8 +275,8 @@ class OrcaCrowd:
                     c.max_neighbors, c.time_horizon_s, c.time_horizon_obst_s, c.radius_m,
                     float(vmax[i]), (float(self.vel_mps[i, 0]), float(self.vel_mps[i, 1])),
                 )
-                sim.set_agent_pref_velocity(i, (float(pref[i, 0]), float(pref[i, 1])))
-            if robot_pos_m is not None:
+                sim.set_agent_pref_velocity(first + i, (float(pref[i, 0]), float(pref[i, 1])))
+            if robot_pos_m is not None and c.robot_as == "command":
                 rv = np.zeros(2) if robot_vel_mps is None else np.asarray(robot_vel_mps, float)
                 k = sim.add_agent(
                     (float(robot_pos_m[0]), float(robot_pos_m[1])), c.neighbor_dist_m,
@@ -223,11 +285,17 @@ class OrcaCrowd:
                 )
                 sim.set_agent_pref_velocity(k, (float(rv[0]), float(rv[1])))
             sim.do_step()
-            self.pos_m = np.array([sim.get_agent_position(i).to_tuple() for i in range(n)])
-            self.vel_mps = np.array([sim.get_agent_velocity(i).to_tuple() for i in range(n)])
+            self.pos_m = np.array(
+                [sim.get_agent_position(first + i).to_tuple() for i in range(n)])
+            self.vel_mps = np.array(
+                [sim.get_agent_velocity(first + i).to_tuple() for i in range(n)])
         self.frame += 1
-        self._add_new()
-        self._remove_arrived()
+        if c.hold_until_track_end:
+            self._add_new()
+            self._remove_arrived()
+        else:  # the paper's order: departures, then the frame's newcomers
+            self._remove_arrived()
+            self._add_new()
 
     def _add_new(self) -> None:
         lo, hi = np.searchsorted(self._first_sorted, [self.frame, self.frame + 1])
