@@ -86,7 +86,8 @@ class SimConfig:
     appear_grace_s : a pedestrian not older than this cannot collide (nor counts for
         min_dist_m); it can from ``grace_frames + 1`` frames after its first frame on.
     lidar : scanner settings.
-    orca : ORCA settings (online mode).
+    orca : ORCA settings (online mode; default :meth:`OrcaConfig.paper_code`, the paper's
+        code's rule).
     """
 
     mode: Literal["offline", "online"] = "offline"
@@ -99,7 +100,7 @@ class SimConfig:
     goal_tol_m: float = 1.0
     appear_grace_s: float = 1.0
     lidar: LidarConfig = field(default_factory=LidarConfig)
-    orca: OrcaConfig = field(default_factory=OrcaConfig)
+    orca: OrcaConfig = field(default_factory=OrcaConfig.paper_code)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

@@ -1,31 +1,33 @@
 """Reactive pedestrians for the online benchmark: ORCA agents through ``pyrvo`` (RVO2).
 
 Each recorded pedestrian becomes an ORCA agent that steers from where it is towards its
-*recorded final position*. The defaults are the paper's code's rules (its ``--react``
-simulator, ``sim/simulator.py::rvo_step`` / ``step``); the option that keeps our earlier
-rule is named with each:
+*recorded final position*. The online benchmark follows the paper's code's rules
+(:meth:`OrcaConfig.paper_code`, the default of ``SimConfig.orca``; its ``--react`` simulator,
+``sim/simulator.py::rvo_step`` / ``step``), named first below; the field defaults of
+:class:`OrcaConfig` are our earlier rule, named second (the RL training crowds and the agent's
+simulated people keep it):
 
 - It appears at its first recorded frame at its recorded position and velocity (pedestrians
   already present at the trial's start frame start at their recorded state of that frame).
-- Preferred velocity (``pref_speed``): ``robot-speed`` (default): towards the goal at
+- Preferred velocity (``pref_speed``): ``robot-speed``: towards the goal at
   ``pref_speed_mps`` = 1.75 m/s, the robot's top speed, for everyone, zero once within
-  ``goal_tol_m`` of the goal. ``mean-recorded`` (ours before): at the pedestrian's mean
+  ``goal_tol_m`` of the goal. ``mean-recorded`` (ours, the field default): at the pedestrian's mean
   recorded speed (mean ``|v|`` over its track), slowed to ``distance / dt`` near the goal.
 - Maximum speed: ``max(|v| now, 1.75 m/s)`` with ``robot-speed``; ``max(mean speed, 1.75
   m/s)`` with ``mean-recorded`` (REFERENCE section 2: ``max(|v|, 1.75)``).
 - It leaves the simulation once within ``goal_tol_m`` (1 m) of its goal after a step
-  (``hold_until_track_end=False``, default); those who leave go before the newcomers of the
-  frame are added, and nobody leaves at the reset. ``hold_until_track_end=True`` (ours
-  before) also requires its last recorded frame to have passed (people who stand still in the
-  data would otherwise vanish the moment they appear), with our earlier bookkeeping
+  (``hold_until_track_end=False``); those who leave go before the newcomers of the
+  frame are added, and nobody leaves at the reset. ``hold_until_track_end=True`` (ours,
+  the field default) also requires its last recorded frame to have passed (people who stand
+  still in the data would otherwise vanish the moment they appear), with our earlier bookkeeping
   (newcomers first, departures also at the reset).
 - The robot is one more agent that every pedestrian sees as a neighbour (``robot_as``):
-  ``goal-seeking`` (default): at its position at the start of the step, with velocity zero and
+  ``goal-seeking``: at its position at the start of the step, with velocity zero and
   a preferred velocity towards its goal at ``robot_max_speed_mps``, radius ``robot_radius_m``
-  (the paper's code adds it so); ``command`` (ours before): with the robot's actual velocity
-  of the step as velocity and preferred velocity. Either way ORCA's answer for the robot is
-  discarded (the robot is not steered by ORCA), and pedestrians assume the robot takes half
-  of the avoidance, as ORCA agents assume of each other.
+  (the paper's code adds it so); ``command`` (ours, the field default): with the robot's
+  actual velocity of the step as velocity and preferred velocity. Either way ORCA's answer
+  for the robot is discarded (the robot is not steered by ORCA), and pedestrians assume the
+  robot takes half of the avoidance, as ORCA agents assume of each other.
 
 ``pyrvo`` cannot remove agents, and its ``clear_agents`` leaves stale pointers in the k-d tree,
 so each step builds a fresh ``RVOSimulator`` with the agents present (the paper's code does the
@@ -61,15 +63,15 @@ class OrcaConfig:
     radius_m : pedestrian radius.
     min_max_speed_mps : an agent's maximum speed is ``max(|v| now, this)`` (``robot-speed``)
         or ``max(mean recorded speed, this)`` (``mean-recorded``).
-    pref_speed : ``robot-speed`` (the paper's code) or ``mean-recorded`` (ours before).
+    pref_speed : ``robot-speed`` (the paper's code) or ``mean-recorded`` (ours, default).
     pref_speed_mps : the preferred speed of every agent with ``robot-speed``.
     robot_as : how the robot agent enters ORCA: ``goal-seeking`` (the paper's code) or
-        ``command`` (ours before).
+        ``command`` (ours, default).
     robot_radius_m : radius of the robot agent as the pedestrians see it.
     robot_max_speed_mps : the robot agent's top speed (``goal-seeking``).
     goal_tol_m : an agent leaves within this distance of its recorded final position.
-    hold_until_track_end : also require the agent's last recorded frame to have passed (ours
-        before; see the module docstring).
+    hold_until_track_end : also require the agent's last recorded frame to have passed (ours,
+        default; see the module docstring).
     """
 
     neighbor_dist_m: float = 2.5
@@ -78,18 +80,20 @@ class OrcaConfig:
     time_horizon_obst_s: float = 2.0
     radius_m: float = 0.5
     min_max_speed_mps: float = 1.75
-    pref_speed: Literal["robot-speed", "mean-recorded"] = "robot-speed"
+    pref_speed: Literal["robot-speed", "mean-recorded"] = "mean-recorded"
     pref_speed_mps: float = 1.75
-    robot_as: Literal["goal-seeking", "command"] = "goal-seeking"
+    robot_as: Literal["goal-seeking", "command"] = "command"
     robot_radius_m: float = 0.5
     robot_max_speed_mps: float = 1.75
     goal_tol_m: float = 1.0
-    hold_until_track_end: bool = False
+    hold_until_track_end: bool = True
 
     @classmethod
-    def ours_before(cls) -> OrcaConfig:
-        """Our earlier online rule (before the paper's code was followed, issue 21)."""
-        return cls(pref_speed="mean-recorded", robot_as="command", hold_until_track_end=True)
+    def paper_code(cls) -> OrcaConfig:
+        """The paper's code's online rule (its ``--react``), the benchmark's default
+        (``planners.sim.env.SimConfig.orca``, issue 21). The field defaults are our earlier rule,
+        which the RL training crowds and the agent's simulated people keep."""
+        return cls(pref_speed="robot-speed", robot_as="goal-seeking", hold_until_track_end=False)
 
     def __post_init__(self) -> None:
         for name in ("neighbor_dist_m", "time_horizon_s", "time_horizon_obst_s", "radius_m"):

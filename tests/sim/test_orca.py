@@ -23,7 +23,7 @@ def test_tracks_summary():
 
 def test_preferred_velocity_towards_goal_at_mean_speed():
     traj = make_traj({1: (0, line((0, 0), (0, 6), 41))})  # 6 m in 4 s: 1.5 m/s, +y
-    crowd = OrcaCrowd(traj, OrcaConfig.ours_before())
+    crowd = OrcaCrowd(traj, OrcaConfig())
     crowd.reset(0)
     np.testing.assert_allclose(crowd.preferred_velocity(), [[0.0, 1.5]], atol=1e-12)
     crowd.pos_m = np.array([[0.0, 5.95]])  # 5 cm short of the goal: slows to 0.05 / 0.1
@@ -34,7 +34,7 @@ def test_preferred_velocity_at_the_robots_speed_zero_near_the_goal():
     """The paper's code: everyone prefers 1.75 m/s (the robot's top speed) towards the goal, and
     stands once within 1 m of it."""
     traj = make_traj({1: (0, line((0, 0), (0, 6), 41))})  # recorded at 1.5 m/s, +y
-    crowd = OrcaCrowd(traj)
+    crowd = OrcaCrowd(traj, OrcaConfig.paper_code())
     crowd.reset(0)
     np.testing.assert_allclose(crowd.preferred_velocity(), [[0.0, 1.75]], atol=1e-12)
     crowd.pos_m = np.array([[0.0, 5.01]])  # 0.99 m short of the goal
@@ -45,7 +45,7 @@ def test_preferred_velocity_at_the_robots_speed_zero_near_the_goal():
 
 def test_free_agent_walks_at_the_robots_speed():
     traj = make_traj({1: (0, line((0, 0), (10, 0), 101))})  # recorded at 1 m/s
-    crowd = OrcaCrowd(traj)
+    crowd = OrcaCrowd(traj, OrcaConfig.paper_code())
     crowd.reset(0)
     for _ in range(20):
         crowd.step(None, None)
@@ -55,7 +55,7 @@ def test_free_agent_walks_at_the_robots_speed():
 
 def test_free_agent_walks_its_line():
     traj = make_traj({1: (0, line((0, 0), (10, 0), 101))})  # 1 m/s
-    crowd = OrcaCrowd(traj, OrcaConfig.ours_before())
+    crowd = OrcaCrowd(traj, OrcaConfig())
     crowd.reset(0)
     for _ in range(20):
         crowd.step(None, None)
@@ -100,7 +100,7 @@ def test_goal_seeking_robot_is_seen_standing():
         crowd.step(robot, np.array(vel), goal_m)
         return crowd.pos_m.copy()
 
-    paper, ours = OrcaConfig(), OrcaConfig.ours_before()
+    paper, ours = OrcaConfig.paper_code(), OrcaConfig()
     a = one_step(paper, (-1.75, 0.0), goal)
     np.testing.assert_array_equal(a, one_step(paper, (1.75, 0.0), goal))
     np.testing.assert_array_equal(a, one_step(paper, (-1.75, 0.0), -goal))
@@ -109,7 +109,8 @@ def test_goal_seeking_robot_is_seen_standing():
     free.step(None, None)
     assert a[0, 1] < free.pos_m[0, 1] - 1e-3  # it does avoid the robot (steps to -y)
     # the same step as a robot commanded to stand, under our earlier rule's speeds
-    standing = one_step(OrcaConfig(robot_as="command"), (0.0, 0.0), goal)
+    standing = one_step(OrcaConfig(pref_speed="robot-speed", hold_until_track_end=False),
+                        (0.0, 0.0), goal)
     np.testing.assert_allclose(a, standing, atol=1e-6)
     assert not np.array_equal(one_step(ours, (-1.75, 0.0), goal),
                               one_step(ours, (1.75, 0.0), goal))
@@ -117,7 +118,7 @@ def test_goal_seeking_robot_is_seen_standing():
 
 def test_robot_is_a_neighbour():
     traj = make_traj({1: (0, line((0, 0), (0, 0), 200))})  # stands at the origin
-    crowd = OrcaCrowd(traj, OrcaConfig.ours_before())
+    crowd = OrcaCrowd(traj, OrcaConfig())
     crowd.reset(0)
     robot = np.array([-4.0, 0.02])
     v = np.array([1.0, 0.0])
@@ -137,7 +138,7 @@ def test_appearance_and_departure():
         2: (5, line((5, 5), (8, 5), 31)),  # appears at frame 5
         3: (0, line((9, 9), (9, 9), 30)),  # stands still until frame 29
     })
-    crowd = OrcaCrowd(traj, OrcaConfig.ours_before())
+    crowd = OrcaCrowd(traj, OrcaConfig())
     crowd.reset(0)
     np.testing.assert_array_equal(crowd.ids, [1, 3])
     for _ in range(5):
@@ -162,7 +163,7 @@ def test_paper_departure_rule():
         2: (1, line((5, 5), (5.5, 5), 11)),  # appears at frame 1, 0.5 m from its goal
         3: (0, line((9, 9), (9, 9), 30)),  # stands still until frame 29
     })
-    crowd = OrcaCrowd(traj)
+    crowd = OrcaCrowd(traj, OrcaConfig.paper_code())
     crowd.reset(0)
     np.testing.assert_array_equal(crowd.ids, [1, 3])  # 3 stands on its goal, still here
     crowd.step(None, None)  # 1 moves 0.175 m on; 3 is within 1 m: both leave; 2 comes
