@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import logging
 import time
+import uuid
 import zlib
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
@@ -186,9 +187,11 @@ def connect(config: BenchConfig, stack: ExitStack) -> Any:
                                f"({exc})") from exc
 
 
-def tracks_plugin_name(scene: str, dataset_root: str | None, seed: int) -> str:
-    """The name of the worker plugin that carries one scene's tracks."""
-    return f"crowdnav-tracks-{scene}-{seed}-{zlib.crc32(str(dataset_root).encode()):08x}"
+def tracks_plugin_name(scene: str, dataset_root: str | None, seed: int, run: str) -> str:
+    """The name of the worker plugin that carries one scene's tracks in run ``run`` (two runs on
+    one cluster each have and remove their own)."""
+    root = zlib.crc32(str(dataset_root).encode())
+    return f"crowdnav-tracks-{scene}-{seed}-{root:08x}-{run}"
 
 
 def _timed(run_one: RunOne, job: Job, tracks: str | None) -> tuple[dict[str, Any], JobRecord]:
@@ -249,10 +252,11 @@ def run_dask(todo: Sequence[Job], config: BenchConfig, *, run_one: RunOne, store
             from analysis.bench.dask_plugin import ShippedTracks
             from planners.paths import ENV_SGAN, sgan_models_root
 
+            run = uuid.uuid4().hex[:12]
             for j in todo:
                 where = (j.trial.scene, j.dataset_root, j.base_seed)
                 if where not in shipped:
-                    name = tracks_plugin_name(*where)
+                    name = tracks_plugin_name(*where, run)
                     client.register_plugin(ShippedTracks(load(*where)), name=name)
                     shipped[where] = name
             sgan = shipped_files(sgan_models_root())

@@ -223,6 +223,39 @@ def test_user_cluster_shares_uneven_jobs_on_five_track_sets(tmp_path: Path,
     check_uneven(tmp_path / "u", address=user_cluster)
 
 
+def test_two_runs_at_once_on_one_cluster_keep_their_tracks(tmp_path: Path,
+                                                            user_cluster: str) -> None:
+    """Each run ships and removes its own tracks' plugins: the first to finish does not take
+    the tracks from under the other (with one plugin name per scene it did: the long run's
+    jobs then failed, "no plugin")."""
+    import threading
+
+    results: dict[str, tuple[list[dict[str, Any]], list[WorkerShare]]] = {}
+    errors: list[BaseException] = []
+
+    def one(name: str, n: int) -> None:
+        try:
+            cfg, jobs = equal_jobs(tmp_path / name, data="scatter", address=user_cluster)
+            results[name] = run_equal(cfg, jobs[:n])
+        except BaseException as exc:  # reported by the assertion below
+            errors.append(exc)
+
+    # the short run's jobs are queued first, so it ends (and removes its plugins) while the
+    # long run still has jobs to run
+    runs = [threading.Thread(target=one, args=("short", 16)),
+            threading.Thread(target=one, args=("long", 40))]
+    runs[0].start()
+    with distributed.Client(user_cluster) as client:
+        deadline = time.monotonic() + 120  # a readiness wait, not a bound
+        while not any(client.processing().values()) and time.monotonic() < deadline:
+            time.sleep(0.02)
+    runs[1].start()
+    for t in runs:
+        t.join(timeout=600)
+    assert not errors, errors
+    assert [len(results[k][0]) for k in ("short", "long")] == [16, 40]
+
+
 def test_user_cluster_gives_the_local_rows_on_both_workers(tmp_path: Path,
                                                             user_cluster: str) -> None:
     """The real grid (episodes) through ``run_bench(address=...)``: the local executor's rows,
