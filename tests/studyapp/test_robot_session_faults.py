@@ -209,9 +209,17 @@ def _wait_settled(database: Database, run_pk: int, timeout_s: float = 60) -> Rob
 
 
 def _start(api: httpx.Client, trial_id: int) -> dict[str, Any]:
-    r = api.post(f"/api/trials/{trial_id}/runs")
-    assert r.status_code == 201, r.text
-    return dict(r.json())
+    """Start the trial's run; while the agent's previous run thread is still finishing (it
+    answers 409 for a moment after the run ended) try again, for up to 15 s."""
+    deadline = time.monotonic() + 15
+    while True:
+        r = api.post(f"/api/trials/{trial_id}/runs")
+        if r.status_code == 409 and "still finishing" in r.text \
+                and time.monotonic() < deadline:
+            time.sleep(0.2)
+            continue
+        assert r.status_code == 201, r.text
+        return dict(r.json())
 
 
 def _wait_samples(database: Database, run_pk: int, n: int = 5) -> None:
@@ -481,7 +489,13 @@ def test_with_a_robot_the_run_sheet_starts_through_it_and_every_trial_is_reachab
         row = table.split(f'id="robot-trial-{seq}"')[1].split("</tr>")[0]
         assert label in row, (seq, row)
     # the aborted trial 3 runs from its button
+    assert wait_for(lambda: agent.get("/status")["state"] == "idle", 15)
     r = api.post(f"/console/trials/{trials[2]}/robot/start", data={"csrf_token": csrf})
+    for _ in range(50):  # the agent's run thread may still be finishing for a moment
+        if r.status_code != 409 or "still finishing" not in r.text:
+            break
+        time.sleep(0.2)
+        r = api.post(f"/console/trials/{trials[2]}/robot/start", data={"csrf_token": csrf})
     assert r.status_code == 303, r.text
     run_pk = int(r.headers["location"].split("/")[3])
     assert _run(database, run_pk).trial_id == trials[2]
