@@ -58,7 +58,8 @@ class PipelineConfig:
         (perception ``scan-people``, edge-mpc's LiDAR default;
         :class:`planners.perception.ScanPeoplePerception`): the bodies' radius (0.5 m, the
         simulator's circles), the DBSCAN radius of one body's points (0.15 m) and the fewest
-        points of a body (3).
+        points of a body (3); ``scan_person_split``: a cluster wider than a body is cut by
+        its chord (``chord``) or its bearing span (``bearing``).
     history_gate_m : nearest-match gate of the scan-point track ids (0.5 m).
     sgan_options : keyword options of ``planners.sgan.predictor.make_sgan_predictor``.
     """
@@ -82,6 +83,7 @@ class PipelineConfig:
     scan_person_radius_m: float = 0.5
     scan_person_eps_m: float = 0.15
     scan_person_min_points: int = 3
+    scan_person_split: Literal["chord", "bearing"] = "chord"
     history_gate_m: float = 0.5
     sgan_options: Mapping[str, Any] = field(default_factory=dict)
 
@@ -97,7 +99,8 @@ class PipelineConfig:
         if not self.scan_max_cluster_m > 0:
             raise ConfigError(f"scan_max_cluster_m must be positive, got {self.scan_max_cluster_m}")
         if not (self.scan_person_radius_m > 0 and self.scan_person_eps_m > 0
-                and self.scan_person_min_points >= 1):
+                and self.scan_person_min_points >= 1
+                and self.scan_person_split in ("chord", "bearing")):
             raise ConfigError("scan_person_radius_m and scan_person_eps_m must be positive and "
                               "scan_person_min_points >= 1")
         if not self.history_gate_m > 0:

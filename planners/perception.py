@@ -38,6 +38,8 @@ from planners.types import Observation
 
 VelocityMode = Literal["true", "tracking"]
 VELOCITY_MODES: tuple[str, ...] = ("true", "tracking")
+SplitRule = Literal["chord", "bearing"]
+SPLIT_RULES: tuple[str, ...] = ("chord", "bearing")
 
 
 def _check_velocity_mode(velocity_mode: str) -> None:
@@ -122,6 +124,52 @@ def split_wide_clusters(
     k = np.maximum(1, np.floor(width / body_width_m + 0.5)).astype(np.int64)
     span = rel[last] - rel[first]
     frac = (rel - rel[first][labels]) / np.where(span > 0, span, 1.0)[labels]
+    sub = np.clip(np.floor(frac * k[labels]).astype(np.int64), 0, k[labels] - 1)
+    start = np.cumsum(k) - k
+    _, out = np.unique(start[labels] + sub, return_inverse=True)
+    return out.reshape(-1).astype(np.int64)
+
+
+def split_by_bearing_span(
+    pts_m: np.ndarray, labels: np.ndarray, robot_xy: np.ndarray, radius_m: float
+) -> np.ndarray:
+    """:func:`split_wide_clusters` by the bearing span instead of the chord.
+
+    A circle of radius r whose near side is at range rho spans ``2 asin(r / (rho + r))`` of
+    bearing; a cluster spanning ``s`` at its median range is cut into ``k = max(1, round(s /
+    that))`` sectors of equal bearing span. Unlike the chord, this counts the bodies of a cluster
+    that wraps around the robot (people on several sides of it, close by).
+
+    Parameters
+    ----------
+    pts_m : (M, 2) scan points, metres.
+    labels : (M,) cluster labels 0..C-1, every label used.
+    robot_xy : (2,) the scanner's position, metres.
+    radius_m : the bodies' radius, metres.
+
+    Returns
+    -------
+    (M,) labels 0..P-1 (P >= C), numbered by cluster, then by bearing within it.
+    """
+    if labels.size == 0:
+        return labels.astype(np.int64)
+    n = int(labels.max()) + 1
+    d = pts_m - np.asarray(robot_xy, float).reshape(2)
+    bearing = np.arctan2(d[:, 1], d[:, 0])
+    rng_m = np.hypot(d[:, 0], d[:, 1])
+    ref_vec = cluster_means(np.stack([np.cos(bearing), np.sin(bearing)], axis=1), labels, n)
+    rel = _wrap(bearing - np.arctan2(ref_vec[:, 1], ref_vec[:, 0])[labels])  # (M,)
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    np.minimum.at(lo, labels, rel)
+    np.maximum.at(hi, labels, rel)
+    order = np.lexsort((rng_m, labels))
+    counts = np.bincount(labels, minlength=n)
+    median = rng_m[order[np.cumsum(counts) - counts + counts // 2]]  # (C,)
+    body = 2.0 * np.arcsin(radius_m / (median + radius_m))
+    span = hi - lo
+    k = np.maximum(1, np.floor(span / body + 0.5)).astype(np.int64)
+    frac = (rel - lo[labels]) / np.where(span > 0, span, 1.0)[labels]
     sub = np.clip(np.floor(frac * k[labels]).astype(np.int64), 0, k[labels] - 1)
     start = np.cumsum(k) - k
     _, out = np.unique(start[labels] + sub, return_inverse=True)
@@ -348,6 +396,9 @@ class ScanPeoplePerception:
         difference of its centre and the nearest centre of the previous scan within
         ``gate_m``.
     gate_m : tracking only (1.0 m).
+    split : how a cluster wider than a body is cut into bodies: ``"chord"`` (the chord between
+        its extreme points, :func:`split_wide_clusters`) or ``"bearing"`` (its bearing span,
+        :func:`split_by_bearing_span`).
 
     Attributes
     ----------
@@ -366,7 +417,10 @@ class ScanPeoplePerception:
         max_cluster_size_m: float = math.inf,
         velocity_mode: VelocityMode = "true",
         gate_m: float = 1.0,
+        split: SplitRule = "chord",
     ) -> None:
+        if split not in SPLIT_RULES:
+            raise ConfigError(f"split must be one of {', '.join(SPLIT_RULES)}, got {split!r}")
         if not radius_m > 0 or not eps_m > 0 or not gate_m > 0 or not max_cluster_size_m > 0:
             raise ConfigError("radius_m, eps_m, gate_m and max_cluster_size_m must be positive, "
                               f"got {radius_m}, {eps_m}, {gate_m}, {max_cluster_size_m}")
@@ -379,6 +433,7 @@ class ScanPeoplePerception:
         self.max_cluster_size_m = max_cluster_size_m
         self.velocity_mode = velocity_mode
         self.gate_m = gate_m
+        self.split = split
         self.reset()
 
     def reset(self) -> None:
@@ -417,10 +472,11 @@ class ScanPeoplePerception:
             cluster_diagonals(pts, labels, n) <= self.max_cluster_size_m
         )
         kept = keep[labels] if labels.size else np.zeros(0, dtype=bool)
-        person = split_wide_clusters(
-            pts[kept], np.unique(labels[kept], return_inverse=True)[1].reshape(-1), robot,
-            2.0 * self.radius_m,
-        )
+        clusters = np.unique(labels[kept], return_inverse=True)[1].reshape(-1)
+        if self.split == "chord":
+            person = split_wide_clusters(pts[kept], clusters, robot, 2.0 * self.radius_m)
+        else:
+            person = split_by_bearing_span(pts[kept], clusters, robot, self.radius_m)
         centres = fit_circle_centres(pts[kept], person, robot, self.radius_m)
         if vel_pts is not None:
             vel = cluster_means(vel_pts[kept], person, centres.shape[0])

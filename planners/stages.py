@@ -295,7 +295,7 @@ class ScanPeople:
         return ScanPeoplePerception(
             radius_m=c.scan_person_radius_m, eps_m=c.scan_person_eps_m,
             min_points=c.scan_person_min_points, max_cluster_size_m=c.scan_max_cluster_m,
-            velocity_mode=c.scan_velocity_mode,
+            velocity_mode=c.scan_velocity_mode, split=c.scan_person_split,
         )
 
 

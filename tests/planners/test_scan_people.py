@@ -13,6 +13,7 @@ from planners.perception import (
     ScanPeoplePerception,
     fit_circle_centres,
     match_velocities,
+    split_by_bearing_span,
     split_wide_clusters,
 )
 from planners.registry import get_spec, make_planner
@@ -97,6 +98,27 @@ def test_split_wide_clusters_by_hand() -> None:
     assert split_wide_clusters(narrow, np.zeros(3, np.int64), np.zeros(2), 0.25).max() == 1
 
 
+def test_split_by_bearing_span_counts_people_around_the_robot() -> None:
+    """Six people in a ring 0.95 m around the robot: their circles (0.5 m) overlap into one
+    closed ring of points, whose chord says one body; the bearing span (2 pi, a body 0.95 m
+    away spans 2 asin(0.5 / 0.95) = 63 deg) says six, each found within 0.45 m."""
+    ang = np.deg2rad(np.arange(0.0, 360.0, 60.0))
+    ring = 0.95 * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    scan, _ = simulate_scan(np.zeros(2), ring, rng=np.random.default_rng(2))
+    assert cluster_points(scan, 0.15).max() == 0  # one cluster
+    labels = np.zeros(scan.shape[0], np.int64)
+    assert split_wide_clusters(scan, labels, np.zeros(2), 1.0).max() == 0
+    assert split_by_bearing_span(scan, labels, np.zeros(2), 0.5).max() == 5
+    ent = ScanPeoplePerception(split="bearing").fit_predict(_obs(0.0, scan, np.zeros_like(scan)))
+    assert ent.n == 6
+    assert max(np.hypot(*(ent.pos_m - p).T).min() for p in ring) < 0.45
+    # hand-computed: 1 m away, bearings -40..40 deg: span 80 deg / 2 asin(0.5 / 1.5) = 2.06 -> 2
+    a = np.deg2rad(np.array([-40.0, -20.0, -1.0, 1.0, 20.0, 40.0]))
+    pts = np.stack([np.cos(a), np.sin(a)], axis=1)
+    np.testing.assert_array_equal(
+        split_by_bearing_span(pts, np.zeros(6, np.int64), np.zeros(2), 0.5), [0, 0, 0, 1, 1, 1])
+
+
 def test_fit_circle_centres_recovers_the_circle_behind_an_arc() -> None:
     """Noise-free arcs (a quarter circle; the robot-facing half) of radius 0.5 m: the fitted
     centre is the circle's, where the centroid is 0.3 m short of it."""
@@ -136,6 +158,8 @@ def test_edge_points_are_dropped_and_bad_options_rejected() -> None:
         ScanPeoplePerception(eps_m=0.0)
     with pytest.raises(ConfigError):
         ScanPeoplePerception(min_points=0)
+    with pytest.raises(ConfigError, match="split"):
+        ScanPeoplePerception(split="kmeans")  # type: ignore[arg-type]
     with pytest.raises(ConfigError):
         PipelineConfig(scan_person_eps_m=-1.0)
 
