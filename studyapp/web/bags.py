@@ -17,6 +17,7 @@ from studyapp import bags
 from studyapp.api.deps import SettingsDep
 from studyapp.core.security import csrf_token
 from studyapp.errors import Invalid, StudyAppError
+from studyapp.models import DbId
 from studyapp.models.robot import RobotRun
 from studyapp.services import sessions as sessions_svc
 from studyapp.web.deps import CheckedForm, CurrentWriter, DatabaseDep, actor
@@ -57,7 +58,7 @@ def _trial_id(database: DatabaseDep, session_id: int, number: str) -> int:
 
 
 @router.post("/console/sessions/{session_id}/robot/bag", response_class=HTMLResponse)
-async def bag_attach(request: Request, *, session_id: int, user: CurrentWriter,
+async def bag_attach(request: Request, *, session_id: DbId, user: CurrentWriter,
                      database: DatabaseDep, settings: SettingsDep,
                      form: CheckedForm) -> HTMLResponse:
     """Attach the uploaded bag to trial ``trial`` of the session (a new attempt)."""

@@ -20,7 +20,7 @@ from sqlmodel import Session
 from studyapp.api.routes.robot import link_of, telemetry_url
 from studyapp.core.security import csrf_token
 from studyapp.errors import StudyAppError
-from studyapp.models import TrialOutcome, TrialStatus
+from studyapp.models import DbId, TrialOutcome, TrialStatus
 from studyapp.models.robot import LIVE_STATES, RobotRun, RobotSettings, RobotSettingsUpdate
 from studyapp.models.sessions import SessionDetail
 from studyapp.services import robot as svc
@@ -189,14 +189,14 @@ def _settings_page(request: Request, user: str, database: DatabaseDep, study_id:
 
 
 @router.get("/console/studies/{study_id}/robot", response_class=HTMLResponse)
-def robot_settings(request: Request, study_id: int, user: CurrentUser,
+def robot_settings(request: Request, study_id: DbId, user: CurrentUser,
                    database: DatabaseDep) -> HTMLResponse:
     return render(request, _settings_page(request, user.username, database, study_id))
 
 
 @router.post("/console/studies/{study_id}/robot", response_class=HTMLResponse)
-def robot_settings_save(request: Request, study_id: int, user: CurrentWriter, database: DatabaseDep,
-                        form: CheckedForm) -> Response:
+def robot_settings_save(request: Request, study_id: DbId, user: CurrentWriter,
+                        database: DatabaseDep, form: CheckedForm) -> Response:
     try:
         data = RobotSettingsUpdate(agent_url=text(form, "agent_url") or "-",
                                    token=text(form, "token") or None)
@@ -211,7 +211,7 @@ def robot_settings_save(request: Request, study_id: int, user: CurrentWriter, da
 
 
 @router.post("/console/studies/{study_id}/robot/check", response_class=HTMLResponse)
-def robot_check(request: Request, study_id: int, user: CurrentWriter, database: DatabaseDep,
+def robot_check(request: Request, study_id: DbId, user: CurrentWriter, database: DatabaseDep,
                 form: CheckedForm) -> HTMLResponse:
     with database.read() as s:
         row = svc.get_settings(session=s, study_id=study_id)
@@ -293,7 +293,7 @@ def _trial_rows(detail: SessionDetail, *, busy: bool, open_session: bool) -> lis
 
 
 @router.get("/console/sessions/{session_id}/robot", response_class=HTMLResponse)
-def robot_session(request: Request, session_id: int, user: CurrentUser, database: DatabaseDep,
+def robot_session(request: Request, session_id: DbId, user: CurrentUser, database: DatabaseDep,
                   blind: Annotated[int, Query(ge=0, le=1)] = 1) -> HTMLResponse:
     """The session's robot page; ``blind`` as on the run sheet (1: planners as codes)."""
     page = _session_page(request, user.username, database, session_id)
@@ -301,7 +301,7 @@ def robot_session(request: Request, session_id: int, user: CurrentUser, database
 
 
 @router.post("/console/trials/{trial_id}/robot/start", response_class=HTMLResponse)
-async def robot_start(request: Request, trial_id: int, user: CurrentWriter, database: DatabaseDep,
+async def robot_start(request: Request, trial_id: DbId, user: CurrentWriter, database: DatabaseDep,
                       form: CheckedForm) -> Response:
     """Send the trial to the agent (the next one, or a re-run) and open the live view."""
     config, beats = link_of(request.app)
@@ -325,7 +325,7 @@ async def robot_start(request: Request, trial_id: int, user: CurrentWriter, data
 
 
 @router.post("/console/trials/{trial_id}/robot/outcome")
-def robot_outcome(request: Request, trial_id: int, user: CurrentWriter, database: DatabaseDep,
+def robot_outcome(request: Request, trial_id: DbId, user: CurrentWriter, database: DatabaseDep,
                   form: CheckedForm) -> Response:
     """Correct a trial's outcome with a reason (audited)."""
     try:
@@ -350,7 +350,7 @@ def _run_and_session(database: DatabaseDep, run_pk: int) -> tuple[RunRow, int]:
 
 
 @router.get("/console/runs/{run_pk}/live", response_class=HTMLResponse)
-async def live_view(request: Request, run_pk: int, user: CurrentUser, database: DatabaseDep,
+async def live_view(request: Request, run_pk: DbId, user: CurrentUser, database: DatabaseDep,
                     blind: Annotated[int, Query(ge=0, le=1)] = 1) -> HTMLResponse:
     row, sid = await anyio.to_thread.run_sync(lambda: _run_and_session(database, run_pk))
     if row.live:
@@ -361,7 +361,7 @@ async def live_view(request: Request, run_pk: int, user: CurrentUser, database: 
 
 
 @router.post("/console/runs/{run_pk}/interrupt")
-async def run_interrupt(request: Request, run_pk: int, user: CurrentWriter,
+async def run_interrupt(request: Request, run_pk: DbId, user: CurrentWriter,
                         database: DatabaseDep, form: CheckedForm) -> Response:
     """"Mark run interrupted" (the box ticked to confirm, a reason: audited); back to the
     session's robot page, where the trial can be run again."""
@@ -384,7 +384,7 @@ async def run_interrupt(request: Request, run_pk: int, user: CurrentWriter,
 
 
 @router.post("/console/studies/{study_id}/robot/estop-reset")
-async def estop_reset(request: Request, study_id: int, user: CurrentWriter,
+async def estop_reset(request: Request, study_id: DbId, user: CurrentWriter,
                       database: DatabaseDep, form: CheckedForm) -> Response:
     """"Reset e-stop" (the box ticked to confirm; audited); back to the page it came from
     (``session_id``: that session's robot page, else the study's robot settings)."""
@@ -404,7 +404,7 @@ async def estop_reset(request: Request, study_id: int, user: CurrentWriter,
 
 
 @router.post("/console/runs/{run_pk}/{action}")
-async def live_action(request: Request, *, run_pk: int, action: str, user: CurrentWriter,
+async def live_action(request: Request, *, run_pk: DbId, action: str, user: CurrentWriter,
                       database: DatabaseDep, form: CheckedForm) -> Response:
     """Stop / e-stop / resume from the live view (a form post, or fetch from live.js)."""
     if action not in robot_link.ACTIONS:
@@ -437,7 +437,7 @@ def _frame(database: DatabaseDep, run_pk: int, after_id: int) -> tuple[dict[str,
 
 
 @router.get("/console/runs/{run_pk}/stream")
-async def live_stream(request: Request, run_pk: int, user: CurrentUser, database: DatabaseDep,
+async def live_stream(request: Request, run_pk: DbId, user: CurrentUser, database: DatabaseDep,
                       blind: Annotated[int, Query(ge=0, le=1)] = 1) -> StreamingResponse:
     """Server-sent events every 0.1 s: the samples since the last event and the run state;
     ends once the run is settled (``blind``: planner names redacted from the texts)."""
@@ -463,7 +463,7 @@ async def live_stream(request: Request, run_pk: int, user: CurrentUser, database
 
 
 @router.get("/console/runs/{run_pk}/replay", response_class=HTMLResponse)
-def replay_view(request: Request, run_pk: int, user: CurrentUser, database: DatabaseDep,
+def replay_view(request: Request, run_pk: DbId, user: CurrentUser, database: DatabaseDep,
                 blind: Annotated[int, Query(ge=0, le=1)] = 1) -> HTMLResponse:
     row, sid = _run_and_session(database, run_pk)
     page = ReplayPage(user=user.username, csrf_token=csrf_token(request), run=row,
@@ -473,7 +473,7 @@ def replay_view(request: Request, run_pk: int, user: CurrentUser, database: Data
 
 
 @router.get("/console/runs/{run_pk}/log.json")
-def replay_log(run_pk: int, user: CurrentUser, database: DatabaseDep,
+def replay_log(run_pk: DbId, user: CurrentUser, database: DatabaseDep,
                blind: Annotated[int, Query(ge=0, le=1)] = 1) -> Response:
     frame, _ = _frame(database, run_pk, 0)
     with database.read() as s:

@@ -155,3 +155,53 @@ def test_bodies_that_do_not_parse_are_declared(client: TestClient) -> None:
                                                                            "patch")]
     with_body = [op for op in ops if op.get("requestBody")]
     assert with_body and all("400" in op["responses"] for op in with_body)
+
+
+#: every robot route with an id in its path (the JSON API and the console's pages and forms)
+ROBOT_API = [("GET", "/api/studies/{}/robot", "study_id"), ("PUT", "/api/studies/{}/robot",
+                                                              "study_id"),
+             ("POST", "/api/studies/{}/robot/check", "study_id"),
+             ("POST", "/api/studies/{}/robot/estop-reset", "study_id"),
+             ("POST", "/api/trials/{}/runs", "trial_id"), ("GET", "/api/trials/{}/runs",
+                                                            "trial_id"),
+             ("GET", "/api/runs/{}", "run_pk"), ("POST", "/api/runs/{}/interrupt", "run_pk"),
+             ("POST", "/api/runs/{}/stop", "run_pk"), ("POST", "/api/runs/{}/resume", "run_pk"),
+             ("GET", "/api/runs/{}/metrics", "run_pk"), ("POST", "/api/trials/{}/outcome",
+                                                         "trial_id"),
+             ("GET", "/api/trials/{}/log.csv", "trial_id"), ("GET", "/api/runs/{}/bag", "run_pk"),
+             ("POST", "/api/trials/{}/bag", "trial_id")]
+ROBOT_CONSOLE = [("GET", "/console/studies/{}/robot"), ("POST", "/console/studies/{}/robot"),
+                 ("POST", "/console/studies/{}/robot/check"),
+                 ("POST", "/console/studies/{}/robot/estop-reset"),
+                 ("GET", "/console/sessions/{}/robot"), ("POST", "/console/sessions/{}/robot/bag"),
+                 ("POST", "/console/trials/{}/robot/start"),
+                 ("POST", "/console/trials/{}/robot/outcome"), ("GET", "/console/runs/{}/live"),
+                 ("POST", "/console/runs/{}/interrupt"), ("POST", "/console/runs/{}/stop"),
+                 ("GET", "/console/runs/{}/stream"), ("GET", "/console/runs/{}/replay"),
+                 ("GET", "/console/runs/{}/log.json")]
+
+
+@pytest.mark.parametrize("method,url,param", ROBOT_API)
+def test_robot_api_path_ids_share_the_bound(admin_client: TestClient, seeded: Seeded,
+                                            method: str, url: str, param: str) -> None:
+    """0 and -1 are 422 naming the path parameter (before the body, the agent or the
+    database is asked); above the bound the guard's 404; nothing written."""
+    audit = admin_client.get("/api/audit").json()
+    for ident in (0, -1):
+        r = admin_client.request(method, url.format(ident))
+        assert _names(r, ["path", param]), (method, url, ident, r.status_code, r.text)
+    r = admin_client.request(method, url.format(MAX_ID + 1))
+    assert r.status_code == 404, (method, url, r.status_code, r.text)
+    assert admin_client.get("/api/audit").json() == audit
+
+
+@pytest.mark.parametrize("method,url", ROBOT_CONSOLE)
+def test_robot_console_path_ids_share_the_bound(admin_client: TestClient, seeded: Seeded,
+                                                method: str, url: str) -> None:
+    """The console's robot pages and forms: the 422 page for 0 (not a 500, not a page of a
+    study that is not there); above the bound the guard's 404."""
+    csrf = {"csrf_token": admin_client.headers["X-CSRF-Token"]} if method == "POST" else None
+    r = admin_client.request(method, url.format(0), data=csrf)
+    assert r.status_code == 422 and r.headers["content-type"].startswith("text/html"), (
+        method, url, r.status_code, r.text[:300])
+    assert admin_client.request(method, url.format(MAX_ID + 1), data=csrf).status_code == 404

@@ -23,6 +23,7 @@ from studyapp.api.deps import (
 )
 from studyapp.api.openapi import file_responses
 from studyapp.exports import csv_text
+from studyapp.models import DbId
 from studyapp.models.robot import (
     Ack,
     BagImportPublic,
@@ -89,19 +90,19 @@ async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
 
 # --------------------------------------------------------------------------- settings
 @router.get("/studies/{study_id}/robot")
-def get_robot(study_id: int, session: SessionDep, _user: Reader) -> RobotSettingsPublic:
+def get_robot(study_id: DbId, session: SessionDep, _user: Reader) -> RobotSettingsPublic:
     return svc.settings_public(svc.require_settings(session=session, study_id=study_id))
 
 
 @router.put("/studies/{study_id}/robot")
-def put_robot(study_id: int, body: RobotSettingsUpdate, session: SessionDep,
+def put_robot(study_id: DbId, body: RobotSettingsUpdate, session: SessionDep,
               user: Writer) -> RobotSettingsPublic:
     return svc.settings_public(svc.set_settings(session=session, study_id=study_id, data=body,
                                                 actor=actor_of(user)))
 
 
 @router.post("/studies/{study_id}/robot/check")
-def check_robot(request: Request, study_id: int, database: DatabaseDep,
+def check_robot(request: Request, study_id: DbId, database: DatabaseDep,
                 _user: Writer) -> ConnectionCheck:
     with database.read() as s:
         row = svc.require_settings(session=s, study_id=study_id)
@@ -109,7 +110,7 @@ def check_robot(request: Request, study_id: int, database: DatabaseDep,
 
 
 @router.post("/studies/{study_id}/robot/estop-reset")
-async def reset_estop(request: Request, study_id: int, database: DatabaseDep, user: Writer,
+async def reset_estop(request: Request, study_id: DbId, database: DatabaseDep, user: Writer,
                       body: EstopReset | None = None) -> dict[str, object]:
     """Unlatch the agent's e-stop (``POST /estop/reset`` there; audited)."""
     config = link_of(request.app)[0]
@@ -120,7 +121,7 @@ async def reset_estop(request: Request, study_id: int, database: DatabaseDep, us
 
 # --------------------------------------------------------------------------- runs
 @router.post("/trials/{trial_id}/runs", status_code=201)
-async def start_run(request: Request, trial_id: int, database: DatabaseDep,
+async def start_run(request: Request, trial_id: DbId, database: DatabaseDep,
                     user: Writer) -> RunPublic:
     """Send the trial to the agent (a new attempt); the heartbeat starts with it."""
     config, beats = link_of(request.app)
@@ -134,17 +135,17 @@ async def start_run(request: Request, trial_id: int, database: DatabaseDep,
 
 
 @router.get("/trials/{trial_id}/runs")
-def list_runs(trial_id: int, session: SessionDep, _user: Reader) -> list[RunPublic]:
+def list_runs(trial_id: DbId, session: SessionDep, _user: Reader) -> list[RunPublic]:
     return [svc.run_public(r) for r in svc.trial_runs(session=session, trial_id=trial_id)]
 
 
 @router.get("/runs/{run_pk}")
-def get_run(run_pk: int, session: SessionDep, _user: Reader) -> RunPublic:
+def get_run(run_pk: DbId, session: SessionDep, _user: Reader) -> RunPublic:
     return svc.run_public(svc.get_run(session=session, run_pk=run_pk))
 
 
 @router.post("/runs/{run_pk}/interrupt")
-async def interrupt_run(request: Request, run_pk: int, body: RunInterrupt,
+async def interrupt_run(request: Request, run_pk: DbId, body: RunInterrupt,
                         database: DatabaseDep, user: Writer) -> RunPublic:
     """Mark a live run ``interrupted`` by hand (reason audited; its trial can run again);
     the agent is then asked to stop it."""
@@ -155,7 +156,7 @@ async def interrupt_run(request: Request, run_pk: int, body: RunInterrupt,
 
 
 @router.post("/runs/{run_pk}/{action}")
-async def run_action(request: Request, run_pk: int, action: Literal["stop", "estop", "resume"],
+async def run_action(request: Request, run_pk: DbId, action: Literal["stop", "estop", "resume"],
                      database: DatabaseDep, _user: Writer) -> dict[str, object]:
     """Stop, e-stop or resume the run at the agent (its events then settle the outcome); a
     live run the agent no longer knows (404: it restarted) is settled ``interrupted``."""
@@ -168,12 +169,12 @@ async def run_action(request: Request, run_pk: int, action: Literal["stop", "est
 
 
 @router.get("/runs/{run_pk}/metrics")
-def run_metrics(run_pk: int, session: SessionDep, _user: Reader) -> TrialMetrics:
+def run_metrics(run_pk: DbId, session: SessionDep, _user: Reader) -> TrialMetrics:
     return svc.run_metrics(session=session, run_pk=run_pk)
 
 
 @router.post("/trials/{trial_id}/outcome")
-def correct_outcome(trial_id: int, body: OutcomeCorrection, session: SessionDep,
+def correct_outcome(trial_id: DbId, body: OutcomeCorrection, session: SessionDep,
                     user: Writer) -> dict[str, object]:
     t = svc.correct_outcome(session=session, trial_id=trial_id, outcome=body.outcome,
                             reason=body.reason, actor=actor_of(user))
@@ -184,7 +185,7 @@ def correct_outcome(trial_id: int, body: OutcomeCorrection, session: SessionDep,
 # --------------------------------------------------------------------------- logs
 @router.get("/trials/{trial_id}/log.csv", response_class=Response,
             responses=file_responses("text/csv"))
-def trial_log_csv(trial_id: int, session: SessionDep, _user: Reader) -> Response:
+def trial_log_csv(trial_id: DbId, session: SessionDep, _user: Reader) -> Response:
     samples, _events = telemetry.log_frames(session=session, trial_ids=[trial_id])
     return Response(csv_text(samples), media_type="text/csv",
                     headers={"Content-Disposition":
@@ -192,7 +193,7 @@ def trial_log_csv(trial_id: int, session: SessionDep, _user: Reader) -> Response
 
 
 @router.get("/runs/{run_pk}/bag")
-def run_bag(run_pk: int, session: SessionDep, _user: Reader,
+def run_bag(run_pk: DbId, session: SessionDep, _user: Reader,
             storage: Annotated[bags.Storage, Query()] = "mcap",
             distro: Annotated[bags.Distro, Query()] = bags.DEFAULT_DISTRO) -> Response:
     """The run as a zipped ROS 2 bag folder (``metadata.yaml`` + the storage file), message
@@ -203,7 +204,7 @@ def run_bag(run_pk: int, session: SessionDep, _user: Reader,
 
 
 @router.post("/trials/{trial_id}/bag", status_code=201)
-async def import_bag(trial_id: int, upload: UploadFile, database: DatabaseDep,
+async def import_bag(trial_id: DbId, upload: UploadFile, database: DatabaseDep,
                      settings: SettingsDep, user: Writer) -> BagImportPublic:
     """Attach a ROS 2 bag recorded on a robot (a zip of the bag folder, a bare ``.mcap`` or
     ``.db3``): its trajectory is stored as a run of the trial; ``warnings`` says what it
