@@ -9,6 +9,11 @@ centre distance to their nearest neighbour in each crowd (:func:`crowd_gaps`); i
 share of gaps under 1.0 m and 0.8 m and the median by crowd kind, at the curriculum's start
 density and at full density, beside UNIV's (students003, every 10th frame), and draws the
 distributions (``--figure``).
+
+``python -m planners.rl.crowdstats --collisions CHECKPOINT [--crowd replay-val] [--episodes
+200]`` instead runs held-out episodes (seed stream 1, mean action) of that crowd kind and
+describes each collision (:func:`collision_anatomy`): the robot's speed, how fast it closed
+in on the person it hit and how fast that person closed in on it, at the collision step.
 """
 
 from __future__ import annotations
@@ -59,6 +64,76 @@ def crowd_gaps(config: TrainEnvConfig, *, n_envs: int = 32, steps: int = 300, se
                      steps * n_envs / max(stepping, 1e-9))
 
 
+@dataclass(frozen=True)
+class CollisionAnatomy:
+    """Outcome counts of ``episodes`` held-out episodes and, per collision, ``robot_speed``,
+    ``robot_closing`` (robot velocity towards the person hit) and ``person_closing`` (the
+    person's velocity towards the robot), m/s, at the collision step."""
+
+    outcomes: dict[str, int]
+    robot_speed: np.ndarray
+    robot_closing: np.ndarray
+    person_closing: np.ndarray
+
+    def summary(self) -> str:
+        n = self.robot_speed.size
+        text = ", ".join(f"{k} {v}" for k, v in sorted(self.outcomes.items()))
+        if n == 0:
+            return text
+        return (f"{text}; of the {n} collisions: robot under 0.3 m/s in "
+                f"{int((self.robot_speed < 0.3).sum())}, robot not closing in (the person "
+                f"walked into it) in {int((self.robot_closing <= 0.05).sum())}; median robot "
+                f"speed {np.median(self.robot_speed):.2f} m/s, median person closing speed "
+                f"{np.median(self.person_closing):.2f} m/s")
+
+
+def collision_anatomy(checkpoint: str | Path, crowd: str = "replay-val", *,
+                      episodes: int = 200, n_envs: int = 50) -> CollisionAnatomy:
+    """Run held-out episodes of ``checkpoint`` in ``crowd`` and describe its collisions."""
+    import torch
+
+    from planners.rl.checkpoint import load_policy
+    from planners.rl.env import EVAL_STREAM
+    from planners.rl.train import _act, crowd_config
+
+    policy, cfg, _ = load_policy(checkpoint)
+    cfg = crowd_config(cfg, crowd)
+    n_envs = min(n_envs, episodes)
+    ends: dict[int, tuple[np.ndarray, ...]] = {}
+
+    class _Env(VecCrowdEnv):
+        def _start(self, i: int) -> None:  # the ending state, before the next episode
+            c = self._crowds[i]
+            if c is not None and c.pos_m.shape[0]:
+                j = int(np.argmin(np.hypot(*(c.pos_m - self.pos_m[i]).T)))
+                ends[i] = (self.vel_mps[i].copy(), self.pos_m[i].copy(), c.pos_m[j].copy(),
+                           c.vel_mps[j].copy())
+            super()._start(i)
+
+    env = _Env(cfg, n_envs, 10_000, stream=EVAL_STREAM)
+    obs = env.reset()
+    hidden = policy.initial_state(n_envs)
+    outcomes: dict[str, int] = {}
+    rows: list[tuple[float, float, float]] = []
+    done_n = 0
+    with torch.inference_mode():
+        while done_n < episodes:
+            action, _, _, hidden = _act(policy, obs, hidden, None)
+            obs, _, done, finished = env.step(action.numpy())
+            for r in finished:
+                if done_n >= episodes:
+                    break
+                done_n += 1
+                outcomes[r.outcome.value] = outcomes.get(r.outcome.value, 0) + 1
+                if r.outcome.value == "collision":
+                    v, p, q, u = ends[r.env_index]
+                    e = (q - p) / max(float(np.hypot(*(q - p))), 1e-9)
+                    rows.append((float(np.hypot(*v)), float(v @ e), float(-(u @ e))))
+            hidden = hidden * torch.as_tensor(~done, dtype=torch.float32)[:, None]
+    a = np.asarray(rows, float).reshape(-1, 3)
+    return CollisionAnatomy(outcomes, a[:, 0], a[:, 1], a[:, 2])
+
+
 def univ_gaps(every: int = 10) -> np.ndarray:
     """UNIV's (students003) nearest-neighbour gaps over every ``every``-th frame."""
     from planners.sim.datasets import load_scene
@@ -104,7 +179,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--envs", type=int, default=32)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--figure", default=None, help="PNG of the gap distributions")
+    p.add_argument("--collisions", default=None, metavar="CHECKPOINT",
+                   help="describe the collisions of this checkpoint instead")
+    p.add_argument("--crowd", default="replay-val",
+                   choices=("mix", "replay-val", "replay-train", "blind", "visible"))
+    p.add_argument("--episodes", type=int, default=200)
     args = p.parse_args(argv)
+    if args.collisions:
+        anatomy = collision_anatomy(args.collisions, args.crowd, episodes=args.episodes)
+        print(f"{args.collisions} [{args.crowd}, {args.episodes} held-out episodes]: "
+              f"{anatomy.summary()}")
+        return 0
     config = margin_mix_config()
     assert config.mix is not None
     full = crowd_gaps(config, n_envs=args.envs, steps=args.steps, seed=args.seed)

@@ -142,3 +142,16 @@ def test_training_crowds_are_as_tight_as_univ() -> None:
     assert share_under(start.all(), 1.0) >= 0.4
     assert share_under(full.gaps["visible"], 1.0) < share_under(full.gaps["blind"], 1.0)
     assert full.all().size > start.all().size  # denser crowds, more people
+
+
+@needs_data
+def test_collision_anatomy_counts_every_episode() -> None:
+    from planners.rl.checkpoint import DEFAULT_CHECKPOINT
+    from planners.rl.crowdstats import collision_anatomy
+
+    a = collision_anatomy(DEFAULT_CHECKPOINT, "replay-val", episodes=12, n_envs=6)
+    assert sum(a.outcomes.values()) == 12
+    n = a.outcomes.get("collision", 0)
+    assert a.robot_speed.shape == a.robot_closing.shape == a.person_closing.shape == (n,)
+    assert (a.robot_speed >= 0).all() and (a.robot_closing <= a.robot_speed + 1e-9).all()
+    assert a.robot_speed.max(initial=0) <= 1.75 + 1e-9
