@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from crowdnav.errors import CrowdNavError
+from crowdnav_base.errors import CrowdNavError
 
 __all__ = ["AnalysisError", "BenchConfigError", "BenchJobError", "CrowdNavError"]
 

@@ -1,7 +1,8 @@
-"""The project's one error base class; each package's ``errors`` module derives from it."""
+"""The root error, re-exported from :mod:`crowdnav_base.errors` (where it lives, under every
+package): ``crowdnav.errors.CrowdNavError`` stays the documented name."""
 
 from __future__ import annotations
 
+from crowdnav_base.errors import CrowdNavError
 
-class CrowdNavError(Exception):
-    """Base of every error raised by crowdnav-study (planners, simulator, study app, analysis)."""
+__all__ = ["CrowdNavError"]

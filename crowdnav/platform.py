@@ -1,20 +1,17 @@
-"""The platform on one machine: the study app and a planner agent as two real processes.
+"""The demo driver: the study app and a planner agent as two real processes (``crowdnav demo``).
 
-- :class:`ManagedProcess`: one ``crowdnav ...`` subcommand as a child process (its output in a
-  log file), started and waited for until its ready URL answers, stopped with SIGINT (then
-  SIGTERM, then SIGKILL) or killed; it runs in its own session, so a Ctrl-C in the terminal
-  reaches the parent only, which stops its children in order (a SIGKILLed parent cannot: then
-  they keep running). The end-to-end tests start their processes with it too.
-- :func:`app_process`, :func:`agent_process`: ``crowdnav serve`` and ``crowdnav agent --robot
-  sim`` on 127.0.0.1; :func:`robot_sim_process`: ``crowdnav robot-sim --ros2``, the sim field
-  as a ROS 2 robot on loopback-only DDS (``crowdnav demo --ros2``: the agent runs ``--robot
-  ros2`` against it).
+- :func:`robot_sim_process`: ``crowdnav robot-sim --ros2``, the sim field as a ROS 2 robot on
+  loopback-only DDS (``crowdnav demo --ros2``: the agent runs ``--robot ros2`` against it).
 - :class:`DemoRun`: ``crowdnav demo``: migrate and seed the demo study
   (:func:`studyapp.services.demo.seed_demo_platform`), start both processes, print the console
   URL and login, restart the agent when it exits (:class:`RestartPolicy`: back-off, a limit;
   the console stays up); with ``auto`` drive every trial of the schedule through the app's JSON API
   (the same routes the console uses), have the simulated participants rate each block through
   the rating API, and write the exports.
+
+The processes are started and stopped by the supervisor :mod:`crowdnav_base.processes`
+(:class:`~crowdnav_base.processes.ManagedProcess`); SIGTERM is handled like Ctrl-C by
+:func:`crowdnav_base.signals.sigterm_as_interrupt`.
 """
 
 from __future__ import annotations
@@ -24,22 +21,28 @@ import dataclasses
 import io
 import os
 import secrets
-import signal
 import socket
-import subprocess
 import sys
 import time
 import zipfile
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import TracebackType
 from typing import Any, TextIO
 
 import httpx
 import numpy as np
 
-from crowdnav.errors import CrowdNavError
+from crowdnav_base.processes import (
+    ManagedProcess,
+    PlatformError,
+    agent_process,
+    app_process,
+    crowdnav_argv,
+    sqlite_url,
+    stop_all,
+)
+from crowdnav_base.signals import sigterm_as_interrupt
 
 #: run states of the app in which a run is still going (``studyapp.models.robot.LIVE_STATES``)
 LIVE = ("starting", "running", "paused")
@@ -47,141 +50,6 @@ LIVE = ("starting", "running", "paused")
 #: demo gives a run on top of it to start and settle before it gives up
 TRIAL_LIMIT_S = 60.0
 SETTLE_MARGIN_S = 30.0
-
-
-class PlatformError(CrowdNavError):
-    """A platform process did not start, died, or the app refused a demo step."""
-
-
-def crowdnav_argv(*args: str) -> list[str]:
-    """The command line of ``crowdnav ARGS`` with this interpreter."""
-    return [sys.executable, "-m", "crowdnav.cli", *args]
-
-
-@dataclass
-class ManagedProcess:
-    """One child process serving HTTP at ``url`` (ready when ``url + ready_path`` answers
-    200). ``argv`` is the full command line; stdout and stderr go to ``log_path``; ``env``
-    is added to this process's environment, then ``secret_env``: secrets (the robot token)
-    go there, never on the command line (``ps`` shows it to every user)."""
-
-    name: str
-    argv: Sequence[str]
-    url: str
-    log_path: Path
-    ready_path: str = "/health"
-    env: Mapping[str, str] | None = None
-    secret_env: Mapping[str, str] | None = None
-    proc: subprocess.Popen[bytes] | None = field(default=None, init=False)
-
-    def start(self, timeout_s: float = 60.0) -> ManagedProcess:
-        """Start the process and wait until it is ready (:meth:`launch`, :meth:`wait_ready`)."""
-        return self.launch().wait_ready(timeout_s)
-
-    def launch(self) -> ManagedProcess:
-        """Start the process (not waiting for it)."""
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        env = {**os.environ, **(self.env or {}), **(self.secret_env or {})}
-        with self.log_path.open("ab") as log:
-            self.proc = subprocess.Popen(
-                list(self.argv), stdout=log, stderr=subprocess.STDOUT, env=env,
-                start_new_session=True)  # Ctrl-C reaches the parent only; it stops the child
-        return self
-
-    def wait_ready(self, timeout_s: float = 60.0) -> ManagedProcess:
-        """Wait until ``url + ready_path`` answers 200; :class:`PlatformError` (with the log's
-        tail) if the process exits first or is not ready within ``timeout_s`` (then killed)."""
-        assert self.proc is not None, "not launched"
-        deadline = time.monotonic() + timeout_s
-        while True:
-            if self.proc.poll() is not None:
-                raise PlatformError(f"{self.name} exited ({self.proc.returncode}) while "
-                                    f"starting:\n{self.log_tail()}")
-            with contextlib.suppress(httpx.HTTPError):
-                if httpx.get(self.url + self.ready_path, timeout=1.0).status_code == 200:
-                    return self
-            if time.monotonic() > deadline:
-                self.kill()
-                raise PlatformError(f"{self.name} not ready at {self.url} after "
-                                    f"{timeout_s:g} s:\n{self.log_tail()}")
-            time.sleep(0.05)
-
-    @property
-    def pid(self) -> int:
-        assert self.proc is not None, "not started"
-        return self.proc.pid
-
-    def alive(self) -> bool:
-        return self.proc is not None and self.proc.poll() is None
-
-    def kill(self) -> None:
-        """SIGKILL (a crash: no shutdown code runs) and reap."""
-        if self.alive():
-            assert self.proc is not None
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-
-    def stop(self, timeout_s: float = 15.0) -> int | None:
-        """SIGINT (uvicorn's clean shutdown), SIGTERM after ``timeout_s``, SIGKILL after
-        another 5 s; the exit status (None if never started)."""
-        return stop_all([self], timeout_s)[0]
-
-    def log_tail(self, n_chars: int = 3000) -> str:
-        try:
-            return self.log_path.read_text(errors="replace")[-n_chars:]
-        except OSError:
-            return ""
-
-    def __enter__(self) -> ManagedProcess:
-        return self.start() if self.proc is None else self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.stop()
-
-
-def stop_all(procs: Sequence[ManagedProcess], timeout_s: float = 15.0) -> list[int | None]:
-    """Stop every process at once: SIGINT to all, then SIGTERM to those still running after
-    ``timeout_s``, SIGKILL 5 s later; their exit statuses (None: never started)."""
-    for sig, wait_s in ((signal.SIGINT, timeout_s), (signal.SIGTERM, 5.0)):
-        running = [p.proc for p in procs if p.alive()]
-        for proc in running:
-            assert proc is not None
-            proc.send_signal(sig)
-        deadline = time.monotonic() + wait_s
-        for proc in running:
-            assert proc is not None
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-    for p in procs:
-        p.kill()
-    return [p.proc.returncode if p.proc is not None else None for p in procs]
-
-
-def sqlite_url(path: Path) -> str:
-    return f"sqlite:///{path.resolve()}"
-
-
-def app_process(*, db_path: Path, port: int, log_path: Path,
-                secret_key: str | None = None) -> ManagedProcess:
-    """``crowdnav serve`` on 127.0.0.1:``port`` on the (migrated) SQLite file ``db_path``."""
-    return ManagedProcess(
-        "study app", crowdnav_argv("serve", "--db", sqlite_url(db_path), "--port", str(port),
-                                   "--log-level", "warning"),
-        url=f"http://127.0.0.1:{port}", log_path=log_path, ready_path="/login",
-        env={"CROWDNAV_SECRET_KEY": secret_key or secrets.token_urlsafe(32)})
-
-
-def agent_process(*, token: str, port: int, spool_path: Path, log_path: Path,
-                  speed: float = 1.0, extra: Sequence[str] = ()) -> ManagedProcess:
-    """``crowdnav agent --robot sim`` on 127.0.0.1:``port`` (``speed``: real-time factor); the
-    token in its environment (``CROWDNAV_AGENT_TOKEN``), not on its command line."""
-    return ManagedProcess(
-        "planner agent", crowdnav_argv("agent", "--robot", "sim", "--port", str(port),
-                                       "--spool", str(spool_path),
-                                       "--speed", f"{speed:g}", *extra),
-        url=f"http://127.0.0.1:{port}", log_path=log_path,
-        secret_env={"CROWDNAV_AGENT_TOKEN": token})
 
 
 def loopback_dds_env() -> dict[str, str]:
@@ -525,20 +393,6 @@ def _get(api: httpx.Client, path: str) -> bytes:
     if r.status_code != 200:
         raise PlatformError(f"GET {path}: {r.status_code} {r.text[:300]}")
     return r.content
-
-
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
-    """Inside: SIGTERM raises :class:`KeyboardInterrupt` like Ctrl-C, so clean-up runs."""
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    old = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
 
 
 def run_demo(config: DemoConfig, out: TextIO = sys.stdout) -> int:

@@ -1,5 +1,5 @@
 """Error hierarchy of :mod:`planners` (with :mod:`planners.sim` and the planner agent,
-:mod:`planners.agent`), under :class:`crowdnav.errors.CrowdNavError`.
+:mod:`planners.agent`), under :class:`crowdnav_base.errors.CrowdNavError`.
 
 The agent's HTTP app maps its errors: :class:`RunConflictError` -> 409,
 :class:`RunNotFoundError` -> 404, :class:`RequestFieldError` -> 422 naming the field; a bag
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from crowdnav.errors import CrowdNavError
+from crowdnav_base.errors import CrowdNavError
 
 __all__ = [
     "AgentError",

@@ -1,4 +1,5 @@
-"""Every error class of :mod:`studyapp` (one module, under :class:`crowdnav.errors.CrowdNavError`).
+"""Every error class of :mod:`studyapp` (one module, under :class:`crowdnav.errors.CrowdNavError`,
+which lives in :mod:`crowdnav_base.errors`).
 
 Services raise these; one exception handler in :mod:`studyapp.main` maps each to its HTTP
 status (``status_code``). ``Invalid`` carries the offending field so the 422 body names it in
@@ -10,7 +11,7 @@ the same shape as FastAPI's own validation errors (``{"detail": [{"loc": [...], 
 
 from __future__ import annotations
 
-from crowdnav.errors import CrowdNavError
+from crowdnav_base.errors import CrowdNavError
 
 
 class StudyAppError(CrowdNavError):

@@ -6,8 +6,8 @@ a thread, polling, and real ``crowdnav`` processes (the study app and the planne
   its base URL; stops it on exit.
 - :func:`migrate_file`: ``crowdnav db upgrade`` on a SQLite file, as a process.
 - :func:`app_process`, :func:`agent_process`: ``crowdnav serve`` / ``crowdnav agent --robot sim``
-  as child processes (:class:`crowdnav.platform.ManagedProcess`: started and waited for until
-  they answer, stopped with SIGINT or killed with SIGKILL), the ones ``crowdnav demo`` runs.
+  as child processes (:class:`crowdnav_base.processes.ManagedProcess`: started and waited for
+  until they answer, stopped with SIGINT or killed with SIGKILL), the ones ``crowdnav demo`` runs.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import uvicorn
 
-from crowdnav.platform import (
+from crowdnav_base.processes import (
     ManagedProcess,
     agent_process,
     app_process,

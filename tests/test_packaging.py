@@ -28,7 +28,7 @@ import pytest
 from tests.servers import free_port
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("crowdnav", "planners", "studyapp", "analysis")
+PACKAGES = ("crowdnav", "crowdnav_base", "planners", "studyapp", "analysis")
 
 pytestmark = pytest.mark.slow
 

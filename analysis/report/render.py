@@ -16,7 +16,7 @@ from typing import Any
 import jinja2
 from markupsafe import Markup, escape
 
-from crowdnav.resources import data_dir
+from crowdnav_base.resources import data_dir
 
 
 def templates_dir() -> Path:

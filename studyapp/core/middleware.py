@@ -29,7 +29,7 @@ import re
 from collections.abc import Awaitable, Callable, MutableMapping, Sequence
 from typing import Any
 
-from crowdnav.errors import CrowdNavError
+from crowdnav_base.errors import CrowdNavError
 from studyapp.core.config import Settings
 from studyapp.models.common import MAX_ID
 

@@ -16,7 +16,7 @@ from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Engine
 
-from crowdnav.resources import data_dir
+from crowdnav_base.resources import data_dir
 from studyapp.errors import DatabaseNotMigrated
 
 MIGRATIONS_DIR = data_dir(Path(__file__).resolve().parents[1], "migrations")  # wheel or checkout

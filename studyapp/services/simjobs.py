@@ -162,7 +162,7 @@ class Workers:
 
     def launch(self, job: SimJob) -> int:
         """Start ``crowdnav simjob run <id>`` for ``job``; returns its pid."""
-        from crowdnav.platform import crowdnav_argv
+        from crowdnav_base.processes import crowdnav_argv
 
         folder = Path(job.out_dir)
         folder.mkdir(parents=True, exist_ok=True)
@@ -466,7 +466,7 @@ def run_worker(*, database: Database, job_id: int) -> int:
 
     SIGTERM (a cancel, seen by the progress thread, or the app's shutdown) stops the run;
     once it has, further SIGTERMs are ignored until the end is recorded."""
-    from crowdnav.platform import sigterm_as_interrupt
+    from crowdnav_base.signals import sigterm_as_interrupt
 
     config: MatchingConfig | int = 0
     ended: tuple[SimJobStatus, str, str] = (SimJobStatus.queued, "", "")

@@ -9,7 +9,7 @@ from fastapi import Request
 from fastapi.responses import HTMLResponse
 from fastapi.templating import Jinja2Templates
 
-from crowdnav.resources import data_dir
+from crowdnav_base.resources import data_dir
 from studyapp.api.deps import study_permissions
 from studyapp.web.pages import ConsoleContext
 

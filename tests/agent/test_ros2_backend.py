@@ -25,7 +25,7 @@ import httpx
 import numpy as np
 import pytest
 
-from crowdnav.platform import ManagedProcess, crowdnav_argv
+from crowdnav_base.processes import ManagedProcess, crowdnav_argv
 from planners.agent.backends.base import RunSetup
 from planners.agent.backends.ros2 import Ros2Backend
 from planners.agent.field import FIELD

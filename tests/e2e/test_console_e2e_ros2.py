@@ -21,7 +21,8 @@ from typing import Any
 import pytest
 from rosbags.highlevel import AnyReader
 
-from crowdnav.platform import ManagedProcess, agent_process, loopback_dds_env, robot_sim_process
+from crowdnav.platform import loopback_dds_env, robot_sim_process
+from crowdnav_base.processes import ManagedProcess, agent_process
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.services import sessions
 from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, require_browser

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import httpx
 
-from crowdnav.platform import crowdnav_argv
+from crowdnav_base.processes import crowdnav_argv
 from tests.servers import free_port, wait_for
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from crowdnav.platform import crowdnav_argv
+from crowdnav_base.processes import crowdnav_argv
 from tests.servers import free_port
 
 pytestmark = pytest.mark.slow

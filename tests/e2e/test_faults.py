@@ -34,7 +34,7 @@ from typing import Any
 import httpx
 import pytest
 
-from crowdnav.platform import crowdnav_argv
+from crowdnav_base.processes import crowdnav_argv
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.models.robot import RunState
 from studyapp.services import sessions

@@ -17,7 +17,7 @@ import httpx
 import pandas as pd
 
 from analysis.matching import FIELD_DIR
-from crowdnav.platform import ManagedProcess
+from crowdnav_base.processes import ManagedProcess
 from studyapp.core.db import Database, make_engine
 from studyapp.models import paper_protocol
 from studyapp.models.simjobs import SimJob

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from crowdnav.errors import CrowdNavError
+from crowdnav_base.errors import CrowdNavError
 
 
 def data_dir(package_dir: Path, name: str) -> Path:
