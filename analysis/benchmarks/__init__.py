@@ -1,3 +1,4 @@
 """Benchmarks of the product code (not part of it): ``crowdnav speed`` (simulator and LiDAR
-rates), ``crowdnav steptime`` (planner step times) and ``crowdnav loadtest`` (the study app's
-rating submissions under load, against a real uvicorn)."""
+rates) and ``crowdnav steptime`` (planner step times). The study app's own benchmarks
+(``crowdnav loadtest``, ``crowdnav bench-telemetry``) drive its services, so they sit above it,
+in :mod:`studyapp.benchmarks`."""

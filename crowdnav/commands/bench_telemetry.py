@@ -1,14 +1,14 @@
 """``crowdnav bench-telemetry``: telemetry batches against a real uvicorn (a benchmark).
 
-The benchmark is :mod:`analysis.benchmarks.telemetry` (its docstring says what it measures).
+The benchmark is :mod:`studyapp.benchmarks.telemetry` (its docstring says what it measures).
 """
 
 from __future__ import annotations
 
 import argparse
 
-from analysis.benchmarks.telemetry import TelemetryBenchConfig
-from analysis.benchmarks.telemetry import run as run_bench
+from studyapp.benchmarks.telemetry import TelemetryBenchConfig
+from studyapp.benchmarks.telemetry import run as run_bench
 
 D = TelemetryBenchConfig  # the defaults live on the config
 

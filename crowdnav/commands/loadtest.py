@@ -1,14 +1,14 @@
 """``crowdnav loadtest``: rating submissions against a real uvicorn (a benchmark).
 
-The benchmark is :mod:`analysis.benchmarks.loadtest` (its docstring says what it measures).
+The benchmark is :mod:`studyapp.benchmarks.loadtest` (its docstring says what it measures).
 """
 
 from __future__ import annotations
 
 import argparse
 
-from analysis.benchmarks.loadtest import LoadtestConfig
-from analysis.benchmarks.loadtest import run as run_loadtest
+from studyapp.benchmarks.loadtest import LoadtestConfig
+from studyapp.benchmarks.loadtest import run as run_loadtest
 
 D = LoadtestConfig  # the defaults live on the config
 

@@ -10,11 +10,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from analysis.benchmarks.loadtest import Job, LoadtestConfig, plan
 from analysis.benchmarks.speed import SpeedConfig, lidar_layout
 from analysis.benchmarks.steptime import SteptimeConfig, scan_rate, summarise
 from analysis.errors import AnalysisError
 from planners.types import STAGES
+from studyapp.benchmarks.loadtest import Job, LoadtestConfig, plan
 
 
 def _steps(planner: str, scene: str, totals: list[float], **stages: list[float]) -> list[dict]:

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from sqlalchemy import inspect, text
 
-from analysis.benchmarks import loadtest
+from studyapp.benchmarks import loadtest
 from studyapp.core import migrate
 from studyapp.core.db import Database, make_engine
 from studyapp.errors import DatabaseBusy

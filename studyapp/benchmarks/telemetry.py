@@ -35,7 +35,8 @@ from pathlib import Path
 import numpy as np
 from sqlalchemy import func, select
 
-from analysis.benchmarks.loadtest import (
+from analysis.errors import AnalysisError
+from studyapp.benchmarks.loadtest import (
     HOST,
     Connection,
     event_loop_factory,
@@ -44,7 +45,6 @@ from analysis.benchmarks.loadtest import (
     start_server,
     wait_ready,
 )
-from analysis.errors import AnalysisError
 from studyapp.core import migrate
 from studyapp.core.db import Database, make_engine
 from studyapp.models import ParticipantCreate, SessionCreate, StudyCreate, paper_protocol, utcnow

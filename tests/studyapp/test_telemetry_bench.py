@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from analysis.benchmarks.telemetry import Payloads, window_rates
 from analysis.errors import AnalysisError
+from studyapp.benchmarks.telemetry import Payloads, window_rates
 from studyapp.models.robot import TelemetryBatchIn
 from studyapp.services.telemetry import parse_batch
 
@@ -33,7 +33,7 @@ def test_payload_is_an_agent_batch_the_app_accepts() -> None:
 
 
 def test_config_refuses_a_bad_baseline() -> None:
-    from analysis.benchmarks.telemetry import TelemetryBenchConfig
+    from studyapp.benchmarks.telemetry import TelemetryBenchConfig
 
     with pytest.raises(AnalysisError, match="baseline"):
         TelemetryBenchConfig(baseline_batch_samples=0)
