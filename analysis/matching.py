@@ -10,7 +10,7 @@ For a study's planners (its conditions) :func:`run_matching` runs two parts into
   (:func:`planners.agent.app.start_run_from_request` on an :class:`~planners.agent.runner.Agent`
   that steps as fast as the planner allows: no wall-clock watchdog, no step deadline); its
   samples are the ones the field robot would send, and its metrics are the field trials' own
-  (:func:`studyapp.services.robot.path_metrics`: duration, path length, minimum distance to
+  (:func:`analysis.path_metrics.path_metrics`: duration, path length, minimum distance to
   the tracked people, planner step time). One typed :class:`FieldRun` record per run, stored
   at once as ``DIR/field/rows/<key>.parquet`` (the benchmark's part-file store,
   :mod:`analysis.bench.store`), consolidated into ``DIR/field/trials.parquet``. The same seed
@@ -233,12 +233,12 @@ def _nan(v: float | None) -> float:
 
 def run_field_unit(unit: FieldUnit, *, spool_path: Path, time_limit_s: float) -> FieldRun:
     """Run one simulated field run through the agent's own code and summarise it."""
+    from analysis.path_metrics import path_metrics
     from planners.agent.app import RunRequest, start_run_from_request
     from planners.agent.backends.sim import SimBackend
     from planners.agent.runner import Agent
     from planners.agent.settings import AgentSettings
     from planners.agent.spool import TelemetrySpool
-    from studyapp.services.robot import path_metrics
 
     # no heartbeat watchdog and no step deadline (the sim steps as fast as the planner
     # allows, whatever the machine's load), one telemetry batch per run

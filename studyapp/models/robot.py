@@ -188,7 +188,7 @@ class BagImportPublic(RunPublic):
 
 
 class TrialMetrics(SQLModel):
-    """Per-run metrics from the log (:func:`studyapp.services.robot.path_metrics`).
+    """Per-run metrics from the log (:func:`analysis.path_metrics.path_metrics`).
 
     ``duration_s`` first to last sample, split into ``driving_s`` and ``paused_s`` (link
     lost or another pause until resumed or the end); ``path_length_m``;

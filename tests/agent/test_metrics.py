@@ -11,13 +11,13 @@ import math
 import numpy as np
 import pytest
 
+from analysis.path_metrics import path_metrics
 from planners.agent.app import RunRequest, start_run_from_request
 from planners.agent.backends.sim import SimBackend
 from planners.agent.planning import resolve_planner
 from planners.agent.runner import Agent
 from planners.agent.spool import TelemetrySpool
 from planners.rl.planner import CrowdAttnPlanner
-from studyapp.services.robot import path_metrics
 
 V_MAX, OMEGA_MAX = 0.8, math.radians(45.0)
 

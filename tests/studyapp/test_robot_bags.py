@@ -13,6 +13,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 from sqlmodel import select
 
+from analysis import path_metrics
 from studyapp import bags
 from studyapp.core.db import Database
 from studyapp.models.robot import RobotRun
@@ -179,14 +180,14 @@ def test_path_metrics_by_hand() -> None:
 
     xy = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0, 0]], dtype=float)
     people = [[[7, 0.5, 0.5, 0, 0], [8, 3.0, 0.0, 0, 0]]] * 5
-    m = robot.path_metrics(t_s=np.array([0, 1, 2, 3, 4.5]), xy_m=xy, people=people,
+    m = path_metrics.path_metrics(t_s=np.array([0, 1, 2, 3, 4.5]), xy_m=xy, people=people,
                            step_ms=np.array([1, 2, 3, 4, np.nan]))
     assert m["path_length_m"] == pytest.approx(4.0)
     assert m["duration_s"] == pytest.approx(4.5)
     assert m["min_dist_tracked_people_m"] == pytest.approx(math.sqrt(0.5))
     assert m["min_dist_true_people_m"] is None  # no ground truth given
     assert m["step_ms_mean"] == pytest.approx(2.5) and m["step_ms_max"] == 4
-    empty = robot.path_metrics(t_s=np.array([0.0]), xy_m=xy[:1], people=[[]],
+    empty = path_metrics.path_metrics(t_s=np.array([0.0]), xy_m=xy[:1], people=[[]],
                                step_ms=np.array([np.nan]))
     assert empty["path_length_m"] == 0 and empty["min_dist_tracked_people_m"] is None
     assert empty["step_ms_mean"] is None

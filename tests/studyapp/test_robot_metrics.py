@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from analysis import path_metrics
 from studyapp.core.db import Database
 from studyapp.services import robot, telemetry
 from tests.factories import Seeded
@@ -52,18 +53,18 @@ def test_min_distances_true_and_tracked_by_hand() -> None:
     xy = np.array([[0, 0], [1, 0], [2, 0], [3, 0], [4, 0]], dtype=float)
     tracked = [[[1, 2.0, 0.8, 0, 0], [2, 5.0, 0.3, 0, 0]]] * 5
     truth = [[[10, 2.0, 1.0, 0, 0]]] * 5
-    m = robot.path_metrics(t_s=np.arange(5.0), xy_m=xy, people=tracked, people_truth=truth,
+    m = path_metrics.path_metrics(t_s=np.arange(5.0), xy_m=xy, people=tracked, people_truth=truth,
                            step_ms=np.full(5, np.nan))
     assert m["min_dist_true_people_m"] == pytest.approx(1.0)
     assert m["min_dist_tracked_people_m"] == pytest.approx(0.8)
     # steps without ground truth (None) or with nobody count for nothing
-    part = robot.path_metrics(t_s=np.arange(5.0), xy_m=xy, people=[[]] * 5,
+    part = path_metrics.path_metrics(t_s=np.arange(5.0), xy_m=xy, people=[[]] * 5,
                               people_truth=[None, None, [], [[3, 4.0, 2.0, 0, 0]], None],
                               step_ms=np.full(5, np.nan))
     # only step 3 has anyone: the robot at (3, 0), the person at (4, 2)
     assert part["min_dist_true_people_m"] == pytest.approx(math.hypot(1.0, 2.0))
     assert part["min_dist_tracked_people_m"] is None
-    none = robot.path_metrics(t_s=np.arange(5.0), xy_m=xy, people=tracked,
+    none = path_metrics.path_metrics(t_s=np.arange(5.0), xy_m=xy, people=tracked,
                               step_ms=np.full(5, np.nan))
     assert none["min_dist_true_people_m"] is None  # a robot without ground truth
     assert none["min_dist_tracked_people_m"] == pytest.approx(0.8)
@@ -77,16 +78,16 @@ def test_driving_and_paused_time_by_hand() -> None:
     # sample at 10.0 (1.0 s)
     events = [(0.0, "start"), (2.0, "link_lost"), (3.5, "resumed"), (6.0, "link_lost"),
               (6.5, "link_lost"), (7.0, "estop"), (9.0, "paused")]
-    m = robot.path_metrics(t_s=t, xy_m=xy, people=[[]] * len(t), step_ms=np.full(len(t), 1.0),
-                           events=events)
+    m = path_metrics.path_metrics(t_s=t, xy_m=xy, people=[[]] * len(t),
+                                  step_ms=np.full(len(t), 1.0), events=events)
     assert m["duration_s"] == pytest.approx(10.0)
     assert m["paused_s"] == pytest.approx(1.5 + 1.0 + 1.0)
     assert m["driving_s"] == pytest.approx(10.0 - 3.5)
     # a resume without a pause is nothing; a pause before the first sample counts from it
-    assert robot.paused_time([(1.0, "resumed")], t0_s=0.0, t1_s=5.0) == 0.0
-    assert robot.paused_time([(-1.0, "link_lost"), (2.0, "resumed")], t0_s=0.5,
+    assert path_metrics.paused_time([(1.0, "resumed")], t0_s=0.0, t1_s=5.0) == 0.0
+    assert path_metrics.paused_time([(-1.0, "link_lost"), (2.0, "resumed")], t0_s=0.5,
                              t1_s=5.0) == pytest.approx(1.5)
-    still = robot.path_metrics(t_s=t, xy_m=xy, people=[[]] * len(t),
+    still = path_metrics.path_metrics(t_s=t, xy_m=xy, people=[[]] * len(t),
                                step_ms=np.full(len(t), 1.0))
     assert (still["paused_s"], still["driving_s"]) == (0.0, pytest.approx(10.0))
 
@@ -157,3 +158,10 @@ def test_bad_truth_row_422_names_its_place(client: TestClient, seeded: Seeded,
     assert r.json()["detail"][0]["loc"] == ["body", "samples", 0, "people_truth", 0, 4]
     with database.read() as ss:
         assert telemetry.sample_count(session=ss, run_pk=run_pk) == 0
+
+
+def test_the_metrics_rule_knows_every_terminal_event_of_the_app() -> None:
+    from studyapp.models.robot import TERMINAL_EVENTS
+
+    # a pause ends at a terminal event: both lists must name the same event kinds
+    assert set(TERMINAL_EVENTS) == path_metrics.TERMINAL_KINDS
