@@ -34,8 +34,8 @@ import pandas as pd
 from sqlalchemy import Dialect, func, text
 from sqlmodel import Session, col, select
 
+from studyapp.codebook import Column
 from studyapp.errors import Conflict, NotFound, Unauthorized
-from studyapp.exports import Column
 from studyapp.models import UTCDateTime, utcnow
 from studyapp.models.robot import (
     TERMINAL_EVENTS,
@@ -235,6 +235,14 @@ def _known_token(sql: _Statements, token: str | None) -> bool:
     return bool(token) and any(_token_ok(token, r["token"]) for r in sql.fetch(_SQL_TOKENS, {}))
 
 
+def check_token(*, session: Session, token: str | None) -> None:
+    """Raise :class:`Unauthorized` unless ``token`` is a study's robot token: the telemetry
+    route asks this before it reads the body, so a wrong token costs no parsing (a 7.8 MB
+    batch is ~0.9 s of the event loop). :func:`ingest_batch` still checks the run's own."""
+    if not _known_token(_Statements(session), token):
+        raise Unauthorized("wrong or missing robot token")
+
+
 def parse_batch(body: bytes) -> TelemetryBatchIn:
     """``body`` (JSON) as a checked batch; pydantic's ``ValidationError`` if it is not one.
 
@@ -413,10 +421,3 @@ def log_frames(*, session: Session, trial_ids: list[int]) -> tuple[pd.DataFrame,
             events.append({**meta, "t_s": e.t_s, "kind": e.kind, "detail": e.detail})
     return _coerce_log(pd.DataFrame(samples), "robot_samples"), \
         _coerce_log(pd.DataFrame(events), "robot_events")
-
-
-def study_trial_ids(*, session: Session, study_id: int) -> list[int]:
-    """Every trial of the study (all versions), for the study-wide log export."""
-    from studyapp.exports import trials_frame
-
-    return [int(i) for i in trials_frame(session=session, study_id=study_id)["trial_id"]]

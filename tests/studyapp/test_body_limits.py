@@ -86,9 +86,10 @@ def test_only_robot_routes_get_the_robot_limit(base_url: str, chunked: bool) -> 
                  "/api/trials/x/bag", "/api/studies/1/robot", "/api/studies/1/robot/check"):
         r = _post(base_url + path, size=size, chunked=False)
         assert r.status_code == 413, (path, r.status_code)
-    # over the robot's limit: 413 on its routes too
+    # over the robot's limit: 413 on its routes too (a chunked body without a robot token is
+    # never read: telemetry checks the token first, 401)
     r = _post(base_url + "/api/robot/telemetry", size=ROBOT_LIMIT + 10, chunked=chunked)
-    assert r.status_code == 413
+    assert r.status_code == (401 if chunked else 413)
 
 
 def test_robot_body_routes() -> None:

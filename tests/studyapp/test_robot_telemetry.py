@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import gc
 import json
+import socket
 import struct
+from typing import Any
 
+import httpx
 import pytest
+from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from pydantic import ValidationError
 
@@ -15,6 +19,7 @@ from studyapp.models import StudyProtocol, TrialOutcome, TrialStatus, paper_prot
 from studyapp.models.robot import RunState
 from studyapp.services import robot, sessions, telemetry
 from tests.factories import Seeded, seed_study
+from tests.servers import serve
 from tests.studyapp.robot_helpers import TOKEN, add_robot, add_run, batch
 
 URL = "/api/robot/telemetry"
@@ -185,3 +190,64 @@ def test_estop_and_error_and_correction(client: TestClient, seeded: Seeded,
         t2 = sessions.get_trial(session=s, trial_id=run2.trial_id)
     assert run2.state is RunState.failed and run2.error == "step over deadline: 140 ms"
     assert t2.status is TrialStatus.aborted and "140 ms" in t2.notes
+
+
+class _CountingApp:
+    """The app with every body byte it pulls through ``receive`` counted (per path)."""
+
+    def __init__(self, app: object) -> None:
+        self.app = app
+        self.read: dict[str, int] = {}
+
+    async def __call__(self, scope: dict[str, Any], receive: Any, send: Any) -> None:
+        path = scope.get("path", "")
+
+        async def counted() -> dict[str, Any]:
+            message = await receive()
+            self.read[path] = self.read.get(path, 0) + len(message.get("body", b""))
+            return message
+
+        await self.app(scope, counted, send)  # type: ignore[operator]
+
+
+def _raw_post(url: str, token: str, *, length: int, sent: bytes) -> tuple[int, bytes]:
+    """POST telemetry announcing ``length`` bytes but sending only ``sent``; the status line
+    and what the server said (it must answer without the rest: the socket's time-out would
+    end a server that waits for it)."""
+    host, port = url.removeprefix("http://").split(":")
+    with socket.create_connection((host, int(port)), timeout=60) as sock:
+        sock.sendall((f"POST {URL} HTTP/1.1\r\nHost: {host}\r\n"
+                      f"Authorization: Bearer {token}\r\nContent-Type: application/json\r\n"
+                      f"Content-Length: {length}\r\n\r\n").encode() + sent)
+        answer = b""
+        while b"\r\n\r\n" not in answer:
+            piece = sock.recv(65536)
+            if not piece:
+                break
+            answer += piece
+    return int(answer.split(b" ", 2)[1]), answer
+
+
+def test_wrong_token_is_401_before_the_body_is_read(app: FastAPI, seeded: Seeded,
+                                                    database: Database) -> None:
+    """A 7.8 MB batch with a wrong token: the server answers 401 while the client has sent
+    64 KiB of it, and the app pulled none of its bytes (no parsing on the event loop). With
+    the right token the same start of a body is read (and, as it is cut short, not stored)."""
+    run_pk = _setup(database, seeded)
+    counting = _CountingApp(app)
+    big = json.dumps(batch("run-a", 0, per=1)).encode()
+    length = 7_800_000
+    with serve(counting) as url:
+        status, answer = _raw_post(url, "wrong-token", length=length, sent=big[:65536])
+        assert status == 401, answer
+        assert counting.read.get(URL, 0) == 0
+        # a complete bad body with the right token: read, then 422 (token first, body after)
+        r = httpx.post(url + URL, content=b'{"run_id": "run-a"}',
+                       headers={"Authorization": f"Bearer {TOKEN}",
+                                "Content-Type": "application/json"}, timeout=60)
+        assert r.status_code == 422, r.text
+        assert counting.read[URL] == len(b'{"run_id": "run-a"}')
+        r = httpx.post(url + URL, content=b"not json", timeout=60)  # no token, bad body: 401
+        assert r.status_code == 401
+    with database.read() as s:
+        assert telemetry.sample_count(session=s, run_pk=run_pk) == 0

@@ -67,7 +67,16 @@ def _bearer(request: Request) -> str | None:
 # --------------------------------------------------------------------------- telemetry
 @router.post("/robot/telemetry", responses={409: {"description": "sequence gap"}})
 async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
-    """A telemetry batch from the agent (bearer = the study's robot token)."""
+    """A telemetry batch from the agent (bearer = the study's robot token). The token is
+    checked before the body is read: a wrong one is 401 without reading or parsing it (a
+    bad body with a right token: 422)."""
+    token = _bearer(request)
+
+    def check() -> None:
+        with database.read() as s:
+            telemetry.check_token(session=s, token=token)
+
+    await anyio.to_thread.run_sync(check)
     try:
         batch = telemetry.parse_batch(await request.body())
     except ValidationError as exc:
@@ -76,7 +85,6 @@ async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
             [{**e, "loc": ("body", *e["loc"])}
              for e in exc.errors(include_url=False, include_input=False)]
         ) from exc
-    token = _bearer(request)
     try:
         async with database.loop_write_queue(), database.write_async() as s:
             result = telemetry.ingest_batch(session=s, token=token, batch=batch)
