@@ -13,7 +13,7 @@ from __future__ import annotations
 import io
 import json
 import zipfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Literal
 
@@ -21,6 +21,7 @@ import pandas as pd
 from sqlalchemy import func
 from sqlmodel import Session, col, select
 
+from studyapp.codebook import FORMATS, Column, Format
 from studyapp.models import (
     SCALE_MAX,
     SCALE_MIN,
@@ -42,21 +43,7 @@ from studyapp.services.audit import list_entries, verify_chain
 from studyapp.services.studies import get_study
 
 TableName = Literal["ratings", "trials", "attempts", "participants"]
-Format = Literal["csv", "parquet"]
 TABLES: tuple[TableName, ...] = ("ratings", "trials", "attempts", "participants")
-FORMATS: tuple[Format, ...] = ("csv", "parquet")
-
-
-@dataclass(frozen=True)
-class Column:
-    """One codebook entry."""
-
-    name: str
-    type: Literal["int", "str", "datetime", "float"]
-    description: str
-    unit: str = ""
-    allowed: str = ""
-    nullable: bool = False
 
 
 _SESSION_COLS = (
@@ -419,11 +406,11 @@ def study_bundle(*, session: Session, study_id: int) -> bytes:
             df = table_frame(session=session, study_id=study_id, table=table)
             for fmt in FORMATS:
                 z.writestr(f"{table}.{fmt}", to_bytes(df, fmt))
-        from studyapp.services.telemetry import log_frames, study_trial_ids
+        from studyapp.services.telemetry import log_frames
 
-        for name, df in zip(("robot_samples", "robot_events"), log_frames(
-                session=session, trial_ids=study_trial_ids(session=session,
-                                                           study_id=study_id)), strict=True):
+        trial_ids = [int(i) for i in trials_frame(session=session, study_id=study_id)["trial_id"]]
+        for name, df in zip(("robot_samples", "robot_events"),
+                            log_frames(session=session, trial_ids=trial_ids), strict=True):
             z.writestr(f"{name}.parquet", to_bytes(df, "parquet"))
         z.writestr("codebook.json", json.dumps(codebook_dict(), indent=2))
         z.writestr("codebook.md", codebook_markdown())
