@@ -1,4 +1,5 @@
-"""HTML of the reports: a Jinja2 environment on ``templates/reports`` and the number formats.
+"""HTML of the reports: a Jinja2 environment on ``analysis/report/templates`` and the number
+formats.
 
 Every number a report prints goes through one of the filters here, and every table cell that
 holds a number also carries the unrounded value in ``data-v`` (``{{ x | cell(3) }}``), so a test
@@ -8,22 +9,16 @@ or a reader's script can check the page against the data it was made from.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import jinja2
 from markupsafe import Markup, escape
 
-from crowdnav_base.resources import data_dir
-
 
 def templates_dir() -> Path:
-    """``templates/reports`` of the checkout or of the installed wheel."""
-    import studyapp
-
-    return data_dir(Path(studyapp.__file__).resolve().parent, "templates") / "reports"
+    """The reports' templates: ``analysis/report/templates`` (package data of the wheel)."""
+    return Path(__file__).resolve().parent / "templates"
 
 
 def _finite(value: Any) -> bool:
@@ -85,16 +80,3 @@ def render(template: str, out_path: str | Path, **context: Any) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(html, encoding="utf-8")
     return path
-
-
-@contextmanager
-def reading(database_or_session: Any) -> Iterator[Any]:
-    """A read session: ``database_or_session`` itself when it is a ``Session`` (the caller's,
-    left open), else a new read session of that :class:`studyapp.core.db.Database`."""
-    from sqlmodel import Session
-
-    if isinstance(database_or_session, Session):
-        yield database_or_session
-    else:
-        with database_or_session.read() as session:
-            yield session

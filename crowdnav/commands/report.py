@@ -1,10 +1,10 @@
 """``crowdnav report``: the reports that go into the paper, as HTML files.
 
 ``crowdnav report bench DIR --out report.html`` (:mod:`analysis.report.bench`),
-``crowdnav report study --db URL --study ID --out report.html`` (:mod:`analysis.report.study`),
-``crowdnav report power --db URL --study ID --out power.html`` (:mod:`analysis.report.power`)
+``crowdnav report study --db URL --study ID --out report.html`` (:mod:`studyapp.reports.study`),
+``crowdnav report power --db URL --study ID --out power.html`` (:mod:`studyapp.reports.power`)
 and ``crowdnav report prereg --db URL --study ID --out prereg.html|prereg.md``
-(:mod:`analysis.report.prereg`).
+(:mod:`studyapp.reports.prereg`).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_planning(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """``report power`` and ``report prereg`` (:mod:`analysis.report.power`, ``.prereg``)."""
+    """``report power`` and ``report prereg`` (:mod:`studyapp.reports.power`, ``.prereg``)."""
     from crowdnav.commands.argtypes import positive_int
 
     for name, text, out in (("power", "power / sample size of the paired Wilcoxon design from "
@@ -81,9 +81,9 @@ def run(args: argparse.Namespace) -> int:
     elif args.report_command in ("power", "prereg"):
         return _run_planning(args)
     else:
-        from analysis.report.study import build_study_report
         from crowdnav.commands.db import resolve_url
         from studyapp.core.db import Database, make_engine
+        from studyapp.reports.study import build_study_report
 
         database = Database(make_engine(resolve_url(args.db)))
         try:
@@ -104,7 +104,7 @@ def _run_planning(args: argparse.Namespace) -> int:
     database = Database(make_engine(resolve_url(args.db)))
     try:
         if args.report_command == "power":
-            from analysis.report.power import build_power_report
+            from studyapp.reports.power import build_power_report
 
             path, plan = build_power_report(database, args.study, args.out, options=options,
                                             seed=args.seed, cohort=args.cohort)
@@ -114,7 +114,7 @@ def _run_planning(args: argparse.Namespace) -> int:
                       f"{plan.n_text(r.boot_high)})")
             print(f"curve {plan.result.curve_s:.1f} s, bootstrap {plan.result.boot_s:.1f} s")
         else:
-            from analysis.report.prereg import build_prereg
+            from studyapp.reports.prereg import build_prereg
 
             path = build_prereg(database, args.study, args.out, options=options, seed=args.seed,
                                 cohort=args.cohort)

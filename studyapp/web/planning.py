@@ -1,7 +1,7 @@
 """Console pages for planning a study: the power estimate and the pre-registration.
 
-``GET /console/studies/{id}/power`` (:mod:`analysis.report.power`) and
-``GET /console/studies/{id}/prereg`` (:mod:`analysis.report.prereg`; ``?format=md`` for
+``GET /console/studies/{id}/power`` (:mod:`studyapp.reports.power`) and
+``GET /console/studies/{id}/prereg`` (:mod:`studyapp.reports.prereg`; ``?format=md`` for
 Markdown), both with ``?download=1`` to save the file; ``reps``, ``boot`` and ``seed`` set the
 simulation (bounded, so one request stays short; a bad value is a 422 naming it). A study
 without pilot ratings answers the power page with 422 saying so; the pre-registration is
@@ -48,7 +48,7 @@ def study_power(study_id: DbId, *, user: CurrentUser, database: DatabaseDep,
                 download: bool = False, reps: Reps = 1000, boot: Boot = 100,
                 seed: Seed = 0) -> Response:
     """The power report of the study's pilot ratings, in the browser or as a file."""
-    from analysis.report.power import build_power_report
+    from studyapp.reports.power import build_power_report
 
     with database.read() as session, tempfile.TemporaryDirectory() as tmp:
         try:
@@ -68,7 +68,7 @@ def study_prereg(study_id: DbId, *, user: CurrentUser, database: DatabaseDep,
                  format: Literal["html", "md"] = "html", download: bool = False,
                  reps: Reps = 1000, boot: Boot = 100, seed: Seed = 0) -> Response:
     """The pre-registration generated from the study definition (HTML or Markdown)."""
-    from analysis.report.prereg import build_prereg
+    from studyapp.reports.prereg import build_prereg
 
     with database.read() as session, tempfile.TemporaryDirectory() as tmp:
         try:

@@ -144,11 +144,11 @@ def study_edit(request: Request, study_id: DbId, user: CurrentWriter, database: 
 @router.get("/console/studies/{study_id}/report", response_class=HTMLResponse)
 def study_report(study_id: DbId, user: CurrentUser, database: DatabaseDep,
                  download: bool = False) -> Response:
-    """The study report (``analysis.report.study``) in the browser, or as a file to save."""
+    """The study report (``studyapp.reports.study``) in the browser, or as a file to save."""
     import tempfile
     from pathlib import Path
 
-    from analysis.report.study import build_study_report
+    from studyapp.reports.study import build_study_report
 
     with database.read() as session, tempfile.TemporaryDirectory() as tmp:
         try:

@@ -130,11 +130,11 @@ def test_field_vs_simulation_by_hand() -> None:
 def test_report_section_equals_the_job_summary(tmp_path: Path) -> None:
     """A study (straight vs ped-linear: fast) with one session whose trials all ended,
     two of them in collisions; a real job of 12 field + 4 benchmark runs."""
-    from analysis.report.study import build_study_report
     from studyapp.core.db import Database, make_engine
     from studyapp.exports import trials_frame
     from studyapp.models import Trial, TrialOutcome, TrialStatus, paper_protocol, utcnow
     from studyapp.models.simjobs import SimJob, SimJobStatus
+    from studyapp.reports.study import build_study_report
     from studyapp.services import sessions, simjobs
     from tests.factories import end_all_trials, migrated_db, seed_study, sqlite_url
 

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import pytest
 
-from analysis.report.power import build_power_report
-from analysis.report.prereg import build_prereg
 from analysis.stats.power import PowerOptions
+from studyapp.reports.power import build_power_report
+from studyapp.reports.prereg import build_prereg
 from tests.analysis.report_fixtures import ARTIFACTS, study_database
 from tests.browser import require_browser
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from analysis.errors import AnalysisError
-from analysis.report.power import build_power_report, study_pilot
 from analysis.stats.power import FAMILY, PowerOptions
+from studyapp.reports.power import build_power_report, study_pilot
 from tests.analysis.report_fixtures import REAL_RATINGS, read_cells, study_database
 
 SMALL = PowerOptions(n_max=10, reps=100, n_boot=5, boot_reps=40)

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from analysis.report.prereg import build_prereg, prereg_context
 from analysis.stats.power import PowerOptions
+from studyapp.reports.prereg import build_prereg, prereg_context
 from tests.analysis.report_fixtures import study_database
 
 SMALL = PowerOptions(n_max=10, reps=100, n_boot=5, boot_reps=40)
@@ -94,9 +94,9 @@ def test_without_pilot_data(tmp_path: Path) -> None:
 def test_three_planners_compare_the_first_with_the_last(tmp_path: Path) -> None:
     """With three conditions the hypotheses name the first and the last planner, the pair
     :func:`compared_conditions` gives every report (study, power, pre-registration)."""
-    from analysis.report.study import compared_conditions
     from studyapp.core.db import Database, make_engine
     from studyapp.models import paper_protocol
+    from studyapp.reports.study import compared_conditions
     from tests.factories import migrated_db, seed_study, sqlite_url
 
     protocol = paper_protocol(seed=3).model_copy(

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from analysis.report.bench import BenchReportOptions, build_bench_report
-from analysis.report.study import build_study_report
+from studyapp.reports.study import build_study_report
 from tests.analysis.report_fixtures import ARTIFACTS, small_bench, study_database
 from tests.browser import CHROMIUM, require_browser
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from analysis.report.study import build_study_report, is_simulated, smallest_p
+from studyapp.reports.study import build_study_report, is_simulated, smallest_p
 from tests.analysis.report_fixtures import REAL_RATINGS, read_cells, study_database
 
 

@@ -2,7 +2,7 @@
 
 The pilot is the study's own ratings: per participant and scenario x item, the difference
 ``x_a - x_b`` of the two planners the study report compares (``a``, ``b`` from
-:func:`analysis.report.study.compared_conditions`), paired as
+:func:`studyapp.reports.study.compared_conditions`), paired as
 :func:`analysis.stats.paired.paired_values` pairs them.
 Real participants are the pilot when there are any; otherwise the simulated ones, and the
 report says so (never both pooled). :func:`analysis.stats.power.plan_sample_size` does the
@@ -23,8 +23,7 @@ from sqlmodel import Session
 
 from analysis.errors import AnalysisError
 from analysis.report.figures import colour, new_figure, to_data_uri
-from analysis.report.render import reading, render
-from analysis.report.study import compared_conditions, is_simulated, smallest_p
+from analysis.report.render import render
 from analysis.stats.paired import paired_values
 from analysis.stats.power import (
     FAMILY,
@@ -33,6 +32,8 @@ from analysis.stats.power import (
     PowerResult,
     plan_sample_size,
 )
+from studyapp.reports import reading
+from studyapp.reports.study import compared_conditions, is_simulated, smallest_p
 
 Cohort = Literal["auto", "real", "simulated"]
 

@@ -3,13 +3,13 @@
 
 Everything in it comes from the study's protocol, the study app's own design services and,
 when the study has ratings, its pilot data: the hypotheses (one per scenario x item, the two
-planners of :func:`analysis.report.study.compared_conditions`, two-sided), the within-subject
+planners of :func:`studyapp.reports.study.compared_conditions`, two-sided), the within-subject
 design, the counterbalancing plan the design service gives the planned sessions
 (:func:`studyapp.services.design.planned_balance`) and whether it is balanced, the measures
 (rating items with their anchors, the trial outcomes, the robot-run metrics), the analysis plan
 (exact Wilcoxon signed-rank, matched-pairs rank-biserial, Holm over the family, alpha, what the
 planned n allows) and, with pilot ratings, the sample-size justification
-(:mod:`analysis.report.power`). One context (:class:`PreregContext`) feeds the HTML and the
+(:mod:`studyapp.reports.power`). One context (:class:`PreregContext`) feeds the HTML and the
 Markdown template alike.
 """
 
@@ -23,10 +23,11 @@ from typing import Any
 from sqlmodel import Session
 
 from analysis.errors import AnalysisError
-from analysis.report.power import Cohort, PowerPlan, family_label, plan_for_study, power_figure
-from analysis.report.render import reading, render
-from analysis.report.study import compared_conditions, smallest_p
+from analysis.report.render import render
 from analysis.stats.power import FAMILY, PowerOptions
+from studyapp.reports import reading
+from studyapp.reports.power import Cohort, PowerPlan, family_label, plan_for_study, power_figure
+from studyapp.reports.study import compared_conditions, smallest_p
 
 #: unit tokens of the metric names (``step_ms_mean`` is in ms, ``path_length_m`` in m)
 UNITS: tuple[str, ...] = ("s", "m", "ms")

@@ -24,8 +24,9 @@ import pandas as pd
 from sqlmodel import Session
 
 from analysis.report.figures import colour, new_figure, to_data_uri
-from analysis.report.render import reading, render
+from analysis.report.render import render
 from analysis.stats import median_iqr, wilcoxon_family
+from studyapp.reports import reading
 
 SIMULATED_CONSENT_PREFIX = "simulated"
 SIMULATED_CODE_PREFIX = "SIM-"
