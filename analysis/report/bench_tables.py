@@ -1,7 +1,7 @@
 """The benchmark report's tables as files (``crowdnav report bench DIR --tables TABLES``).
 
 The HTML report is for reading; a paper, a doc or another analysis wants the same numbers as
-data. :func:`write_tables` writes, from the very :class:`~analysis.report.bench.BenchReport`
+data. :func:`write_tables` writes, from the very :class:`~analysis.report.bench_layout.BenchReport`
 the HTML is rendered from (so the two cannot disagree):
 
 - ``paper_tables.csv``: one row per planner x mode x perception, ours and the paper's SR,
@@ -17,15 +17,21 @@ the HTML is rendered from (so the two cannot disagree):
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pandas as pd
 
 from analysis.paper import compare_to_paper
+from analysis.report.bench_layout import (
+    MODES,
+    SECTION_HEADINGS,
+    TABLES,
+    BenchReport,
+    planner_place,
+    section_of,
+    sort_rows,
+)
 from analysis.report.render import num, pvalue, seconds
-
-if TYPE_CHECKING:  # the report module imports this one
-    from analysis.report.bench import BenchReport
 
 FILES: tuple[str, ...] = ("paper_tables.csv", "tost.csv", "mind_ratio.csv", "steptime.csv",
                           "tables.md")
@@ -34,8 +40,6 @@ FILES: tuple[str, ...] = ("paper_tables.csv", "tost.csv", "mind_ratio.csv", "ste
 def paper_rows(report: BenchReport) -> pd.DataFrame:
     """Ours beside the paper per planner x mode x perception, in the report's order, with
     the collisions and time-outs of each setting."""
-    from analysis.report.bench import sort_rows
-
     comp = compare_to_paper(report.summary)
     counts = report.summary[["planner", "mode", "perception", "collisions", "timeouts"]]
     return sort_rows(comp.merge(counts, on=["planner", "mode", "perception"], how="left"))
@@ -56,8 +60,6 @@ def _paper(r: Any) -> str:
 
 def markdown(report: BenchReport, rows: pd.DataFrame) -> str:
     """The Markdown of :func:`write_tables` (``rows``: :func:`paper_rows`)."""
-    from analysis.report.bench import MODES, SECTION_HEADINGS, TABLES, _section, planner_place
-
     full = report.full_trials
     out = [f"# {report.title}", "",
            f"{report.n_trials} trial runs of {full} distinct trials, from `{report.source}`, "
@@ -73,8 +75,8 @@ def markdown(report: BenchReport, rows: pd.DataFrame) -> str:
         section = 0
         for planner in dict.fromkeys(part["planner"]):
             place = planner_place(planner, perception)
-            if _section([place]) > section:  # a section below the paper's methods begins
-                section = _section([place])
+            if section_of([place]) > section:  # a section below the paper's methods begins
+                section = section_of([place])
                 heading = SECTION_HEADINGS[("", "variant", "other")[section]]
                 out.append(f"| *{heading}* |" + " |" * len(modes))
             cells = []

@@ -52,6 +52,16 @@ def test_report_sections(bench_report: tuple[Path, str]) -> None:
     assert "paper" in html and "Table I" in html
 
 
+def test_the_source_is_printed_relative_to_the_working_directory(
+        bench_report: tuple[Path, str], monkeypatch: pytest.MonkeyPatch) -> None:
+    out, _html = bench_report
+    monkeypatch.chdir(out.parent)
+    html = build_bench_report(out.name, out / "again.html",
+                              BenchReportOptions(n_resamples=99, n_trajectories=0)).read_text()
+    assert f"{out.name}/trials.parquet" in html
+    assert str(out.parent) not in html  # no absolute machine path
+
+
 def test_missing_dir_is_a_clear_error(tmp_path: Path) -> None:
     with pytest.raises(AnalysisError, match="trials.parquet: no such file"):
         build_bench_report(tmp_path, tmp_path / "r.html")
@@ -88,7 +98,7 @@ PAPER_ORDER = ["ped-nopred", "ped-linear", "group-linear", "group-conv", "edge-m
 
 
 def test_planner_order_is_the_papers() -> None:
-    from analysis.report.bench import order_planners, planner_place
+    from analysis.report.bench_layout import order_planners, planner_place
 
     assert order_planners(SHUFFLED, "perfect") == PAPER_ORDER
     assert order_planners(["edge-mpc", "lidar-linear-boundary", "group-linear", "lidar-linear",
