@@ -24,7 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from studyapp.core.db import Database, make_engine
-    from studyapp.services.simjobs import DB_ENV, run_worker
+    from studyapp.matching_worker import run_worker
+    from studyapp.services.simjobs import DB_ENV
 
     url = args.db or os.environ.get(DB_ENV) or resolve_url(None)
     database = Database(make_engine(url))

@@ -1,9 +1,10 @@
-"""Matching-simulation jobs: start, list, read, cancel; the worker process; start-up recovery.
+"""Matching-simulation jobs: start, list, read, cancel; the worker processes; start-up recovery.
 
 A job runs :func:`analysis.matching.run_matching` for a study's protocol in a separate
-worker process, ``crowdnav simjob run JOB_ID`` (the database URL in ``CROWDNAV_DB_URL``, never
-on the command line), started by the app (:class:`Workers`) in its own process session. The
-results go to ``<data dir>/simjobs/job-<id>/`` (:func:`jobs_root`).
+worker process, ``crowdnav simjob run JOB_ID`` (its body: :mod:`studyapp.matching_worker`;
+the database URL in ``CROWDNAV_DB_URL``, never on the command line), started by the app
+(:class:`Workers`) in its own process session. The results go to
+``<data dir>/simjobs/job-<id>/`` (:func:`jobs_root`).
 
 States: ``queued`` (written, no worker running it) -> ``running`` (a worker took it; it
 writes ``done`` / ``total`` / ``phase`` and ``heartbeat_at`` every :data:`HEARTBEAT_S`) ->
@@ -29,11 +30,10 @@ import os
 import secrets
 import signal
 import subprocess
-import sys
 import threading
 from contextlib import suppress
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, cast
 
 from sqlmodel import Session, col, select
 
@@ -56,7 +56,7 @@ if TYPE_CHECKING:
 
 __all__ = ["HEARTBEAT_S", "MAX_LOST", "STALE_AFTER_S", "Workers", "cancel_job", "get_job",
            "jobs_root", "latest_finished", "list_jobs", "live_job", "matching_config",
-           "pid_alive", "recover", "run_worker", "start_job", "to_public"]
+           "finish_job", "job_study", "pid_alive", "recover", "start_job", "to_public"]
 
 DB_ENV = DB_URL_ENV[0]
 """The environment variable that hands the worker its database URL (the others are cleared)."""
@@ -71,7 +71,7 @@ def jobs_root(settings: Settings) -> Path:
     return settings.data_dir() / "simjobs"
 
 
-def _study(session: Session, study_id: int) -> Study:
+def job_study(session: Session, study_id: int) -> Study:
     return get_or_404(session, Study, study_id, "study")
 
 
@@ -101,14 +101,14 @@ def to_public(job: SimJob) -> SimJobPublic:
 
 def list_jobs(*, session: Session, study_id: int) -> list[SimJob]:
     """The jobs of the study (every version), newest first."""
-    study = _study(session, study_id)
+    study = job_study(session, study_id)
     return list(session.exec(select(SimJob).where(SimJob.study_key == study.key)
                              .order_by(col(SimJob.id).desc())))
 
 
 def get_job(*, session: Session, study_id: int, job_id: int) -> SimJob:
     """Job ``job_id`` of the study (404 when it is another study's)."""
-    study = _study(session, study_id)
+    study = job_study(session, study_id)
     job = session.get(SimJob, job_id)
     if job is None or job.study_key != study.key:
         raise NotFound(f"simulation job {job_id} not found in study {study_id}")
@@ -122,7 +122,7 @@ def live_job(*, session: Session, study_key: str) -> SimJob | None:
 
 def latest_finished(*, session: Session, study_id: int) -> SimJob | None:
     """The study's newest ``done`` job (None without one)."""
-    study = _study(session, study_id)
+    study = job_study(session, study_id)
     return session.exec(select(SimJob).where(SimJob.study_key == study.key,
                                              SimJob.status == SimJobStatus.done)
                         .order_by(col(SimJob.id).desc())).first()
@@ -205,7 +205,7 @@ def start_job(*, session: Session, study_id: int, data: SimJobCreate, actor: str
     """
     from analysis.matching import MatchingError
 
-    study = _study(session, study_id)
+    study = job_study(session, study_id)
     other = live_job(session=session, study_key=study.key)
     if other is not None:
         raise Conflict(f"simulation job {other.id} of this study is {other.status.value}; "
@@ -231,7 +231,7 @@ def start_job(*, session: Session, study_id: int, data: SimJobCreate, actor: str
     return job
 
 
-def _finish(job: SimJob, status: SimJobStatus, message: str, error: str = "") -> None:
+def finish_job(job: SimJob, status: SimJobStatus, message: str, error: str = "") -> None:
     job.status = status
     job.message = message[:2000]
     job.error = error[:4000]
@@ -260,8 +260,8 @@ def cancel_job(*, session: Session, study_id: int, job_id: int) -> SimJob:
         job.message = "cancelling: the worker is stopping"
         session.commit()
     else:
-        _collect_quietly(job, _study(session, job.study_id))
-        _finish(job, SimJobStatus.cancelled, "cancelled (no worker was running it); its "
+        _collect_quietly(job, job_study(session, job.study_id))
+        finish_job(job, SimJobStatus.cancelled, "cancelled (no worker was running it); its "
                 "stored runs are kept")
         session.commit()
     session.refresh(job)
@@ -291,8 +291,8 @@ def recover(*, database: Database, workers: Workers) -> list[tuple[int, str]]:
             lost = job.status is SimJobStatus.running  # queued: stopped cleanly, or never ran
             reason = ""
             if job.cancel_requested:
-                _collect_quietly(job, _study(session, job.study_id))
-                _finish(job, SimJobStatus.cancelled, "cancelled; its worker ended before "
+                _collect_quietly(job, job_study(session, job.study_id))
+                finish_job(job, SimJobStatus.cancelled, "cancelled; its worker ended before "
                         "marking it")
                 done.append((job.id or 0, "cancelled"))
                 continue
@@ -301,7 +301,7 @@ def recover(*, database: Database, workers: Workers) -> list[tuple[int, str]]:
             elif lost and job.attempts >= MAX_LOST:
                 reason = f"its worker was lost {job.attempts} times"
             if reason:
-                _finish(job, SimJobStatus.failed, "failed at app start-up: " + reason,
+                finish_job(job, SimJobStatus.failed, "failed at app start-up: " + reason,
                         error=reason)
                 done.append((job.id or 0, "failed: " + reason))
                 continue
@@ -315,173 +315,3 @@ def recover(*, database: Database, workers: Workers) -> list[tuple[int, str]]:
             done.append((job.id or 0, "resumed"))
         session.commit()
     return done
-
-
-# --------------------------------------------------------------------------- the worker
-class _Beat(threading.Thread):
-    """The worker's progress thread: counts stored runs, writes progress and heartbeat, and
-    turns a cancel flag set in the database into SIGTERM to its own process."""
-
-    def __init__(self, database: Database, job_id: int, config: MatchingConfig) -> None:
-        super().__init__(name=f"simjob-{job_id}-beat", daemon=True)
-        from analysis.matching import bench_config
-
-        self.database, self.job_id, self.config = database, job_id, config
-        self.phase = "field"
-        self.stop_event = threading.Event()
-        self._signalled = False
-        bc = bench_config(config)
-        if bc is not None:
-            from analysis.bench import plan_jobs
-
-            self._bench: Any = plan_jobs(bc)
-        else:
-            self._bench = None
-
-    def beat(self) -> bool:
-        """One progress write; whether a cancel was requested."""
-        from analysis.matching import progress_counts
-
-        done, total = progress_counts(self.config, self._bench)
-        with self.database.write() as s:
-            job = s.get(SimJob, self.job_id)
-            if job is None:
-                return False
-            job.done, job.total, job.phase = done, total, self.phase
-            job.heartbeat_at = utcnow()
-            cancel = job.cancel_requested
-            s.commit()
-        return cancel
-
-    def run(self) -> None:
-        while not self.stop_event.wait(HEARTBEAT_S):
-            try:
-                if self.beat() and not self._signalled:
-                    self._signalled = True
-                    os.kill(os.getpid(), signal.SIGTERM)
-            except Exception as exc:  # a busy database: try again next beat
-                print(f"simjob {self.job_id}: progress not written: {exc}", file=sys.stderr)
-
-
-def _take(database: Database, job_id: int) -> MatchingConfig | int:
-    """Mark the job running in this process; its config, or the exit status when there is
-    nothing to run."""
-    from analysis.matching import MatchingError
-
-    with database.write() as s:
-        job = s.get(SimJob, job_id)
-        if job is None:
-            raise NotFound(f"simulation job {job_id} not found")
-        if job.status not in LIVE_JOB_STATES:
-            print(f"simjob {job_id}: already {job.status.value}; nothing to do")
-            return 0
-        if pid_alive(job.pid) and job.pid != os.getpid():
-            print(f"simjob {job_id}: worker {job.pid} is running it; nothing to do")
-            return 0
-        study = _study(s, job.study_id)
-        try:
-            config = matching_config(job, study)
-        except MatchingError as exc:
-            _finish(job, SimJobStatus.failed, "failed: the protocol cannot be simulated",
-                    error=str(exc))
-            s.commit()
-            return 1
-        job.status, job.pid, job.attempts = SimJobStatus.running, os.getpid(), job.attempts + 1
-        job.synthetic = config.synthetic
-        job.started_at = job.started_at or utcnow()
-        job.heartbeat_at = utcnow()
-        job.message = f"running (worker {os.getpid()}, start {job.attempts})"
-        s.commit()
-    return config
-
-
-def _run(database: Database, job_id: int,
-         config: MatchingConfig) -> tuple[SimJobStatus, str, str]:
-    """Run the job with its progress thread: (status, message, error); ``queued`` when a
-    SIGTERM (KeyboardInterrupt) stopped it."""
-    from analysis.matching import run_matching
-
-    beat: _Beat | None = None
-    try:
-        beat = _Beat(database, job_id, config)
-        beat.beat()
-        beat.start()
-
-        def on_phase(phase: str, beat: _Beat = beat) -> None:
-            beat.phase = phase
-
-        result = run_matching(config, on_phase=on_phase,
-                              log=lambda m: print(f"simjob {job_id}: {m}", flush=True))
-    except KeyboardInterrupt:
-        return SimJobStatus.queued, "", ""  # cancelled or stopped with the app: see _settle
-    except Exception as exc:  # recorded as the job's failure
-        error = f"{type(exc).__name__}: {exc}"
-        return SimJobStatus.failed, "failed: " + error, error
-    finally:
-        if beat is not None:
-            beat.stop_event.set()
-            beat.join(timeout=5)
-    why = "as asked" if config.bench_source == "synthetic" else "no ETH/UCY data"
-    return SimJobStatus.done, (
-        f"done: {result.n_run} runs now, {result.n_skipped} stored before"
-        + (f"; benchmark on the synthetic scene ({why})"
-           if config.synthetic and config.bench_per_scenario else "")), ""
-
-
-def _settle(database: Database, job_id: int, config: MatchingConfig,
-            ended: tuple[SimJobStatus, str, str]) -> None:
-    """Record how the run ended: summarise partial results, final counts, final state (a
-    job this process no longer holds is left as it is)."""
-    from analysis.matching import collect, progress_counts
-
-    status, message, error = ended
-    if status is not SimJobStatus.done:
-        with suppress(Exception):  # the end is recorded whatever the folder holds
-            collect(config)
-    counts: tuple[int, int] | None = None
-    with suppress(Exception):  # a broken folder: the last counts written stay
-        counts = progress_counts(config)
-    with database.write() as s:
-        job = s.get(SimJob, job_id)
-        if job is None or job.pid != os.getpid():
-            return
-        if counts is not None:
-            job.done, job.total = counts
-        if status is SimJobStatus.queued:
-            if job.cancel_requested:
-                _finish(job, SimJobStatus.cancelled,
-                        f"cancelled after {job.done} of {job.total} runs; those are kept")
-            else:
-                job.status, job.pid = SimJobStatus.queued, None
-                job.message = (f"stopped with the app after {job.done} of {job.total} runs; "
-                               "resumes at its next start")
-        else:
-            _finish(job, status, message, error)
-        s.commit()
-
-
-def run_worker(*, database: Database, job_id: int) -> int:
-    """The worker's body (``crowdnav simjob run JOB_ID``): take the job, run it, record how
-    it ended. Returns the exit status (0 also for a cancelled job, 1 for a failed one).
-
-    SIGTERM (a cancel, seen by the progress thread, or the app's shutdown) stops the run;
-    once it has, further SIGTERMs are ignored until the end is recorded."""
-    from crowdnav_base.signals import sigterm_as_interrupt
-
-    config: MatchingConfig | int = 0
-    ended: tuple[SimJobStatus, str, str] = (SimJobStatus.queued, "", "")
-    with sigterm_as_interrupt():  # SIGTERM: KeyboardInterrupt in this (main) thread
-        try:
-            config = _take(database, job_id)
-            if not isinstance(config, int):
-                ended = _run(database, job_id, config)
-        except KeyboardInterrupt:
-            pass  # before the run began: settled below if this process had taken the job
-    if isinstance(config, int):
-        return config
-    previous = signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    try:
-        _settle(database, job_id, config, ended)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
-    return 1 if ended[0] is SimJobStatus.failed else 0

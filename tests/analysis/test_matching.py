@@ -130,12 +130,13 @@ def test_field_vs_simulation_by_hand() -> None:
 def test_report_section_equals_the_job_summary(tmp_path: Path) -> None:
     """A study (straight vs ped-linear: fast) with one session whose trials all ended,
     two of them in collisions; a real job of 12 field + 4 benchmark runs."""
+    from studyapp import matching_worker
     from studyapp.core.db import Database, make_engine
     from studyapp.exports import trials_frame
     from studyapp.models import Trial, TrialOutcome, TrialStatus, paper_protocol, utcnow
     from studyapp.models.simjobs import SimJob, SimJobStatus
     from studyapp.reports.study import build_study_report
-    from studyapp.services import sessions, simjobs
+    from studyapp.services import sessions
     from tests.factories import end_all_trials, migrated_db, seed_study, sqlite_url
 
     database = Database(make_engine(sqlite_url(migrated_db(tmp_path / "study.db"))))
@@ -159,7 +160,7 @@ def test_report_section_equals_the_job_summary(tmp_path: Path) -> None:
         s.commit()
         job_id = job.id or 0
     # the worker's own body, in this process (the app starts it as a child process)
-    assert simjobs.run_worker(database=database, job_id=job_id) == 0
+    assert matching_worker.run_worker(database=database, job_id=job_id) == 0
     with database.read() as s:
         done = s.get(SimJob, job_id)
         assert done is not None and done.status is SimJobStatus.done, done
