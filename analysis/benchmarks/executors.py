@@ -6,7 +6,9 @@ dask, ...) so that a change of the machine's load falls on both; each run writes
 fresh output folder. Prints per run: wall time, the mean planner step over the grid's trials,
 the load average before and after; then the ratio dask / local of the median walls (issue 12's
 goal: <= 1.1) and of the median planner steps (a ratio above 1 there means the episodes
-themselves ran slower in the cluster's workers, not that jobs waited), and whether the two
+themselves ran slower in the cluster's workers, not that jobs waited) and their quotient (the
+wall ratio with the episodes' slow-down taken out: on a loaded machine the load changes between
+rounds), and whether the two
 executors gave the same rows (timing columns excepted). Then Dask's own cost per job: ``n_empty``
 tasks that do nothing, and as many of ``task_ms`` milliseconds' sleep, on the same kind of
 cluster; the overhead per job and worker is ``(wall - ideal) * workers / n``.
@@ -124,6 +126,13 @@ class ExecutorBenchResult:
         """Median mean planner step in the Dask runs over the local runs'."""
         return self.median_step("dask") / self.median_step("local")
 
+    @property
+    def adjusted_ratio(self) -> float:
+        """``wall_ratio / step_ratio``: the wall ratio with the episodes' own slow-down taken
+        out (on a loaded machine the load differs between rounds); above 1, time was lost
+        between episodes (a worker waiting for a job, Dask's overhead)."""
+        return self.wall_ratio / self.step_ratio
+
 
 def _comparable(df: pd.DataFrame) -> pd.DataFrame:
     cols = sorted(c for c in df.columns if c not in TIMING_COLUMNS)
@@ -202,7 +211,7 @@ def run(config: ExecutorBenchConfig, *, echo: bool = True) -> ExecutorBenchResul
         result.rows_identical = result.rows_identical and frames["local"].equals(frames["dask"])
         walls = f"{result.median_wall('dask'):.1f} / {result.median_wall('local'):.1f} s"
         say(f"ratio dask/local: wall {result.wall_ratio:.3f} (medians {walls}), "
-            f"planner step {result.step_ratio:.3f}")
+            f"planner step {result.step_ratio:.3f}, wall/step {result.adjusted_ratio:.3f}")
         say(f"rows identical (timing columns excepted): {'yes' if result.rows_identical else 'NO'}")
         if config.n_empty:
             result.overhead_ms, result.cluster_start_s = measure_overhead(

@@ -30,6 +30,7 @@ def test_ratios_are_medians_of_each_executor() -> None:
                                     _run("local", 11, 2.5), _run("dask", 30, 9)])
     assert res.wall_ratio == pytest.approx(12 / 11)  # medians 12 (dask) and 11 (local)
     assert res.step_ratio == pytest.approx(2.4 / 2.5)
+    assert res.adjusted_ratio == pytest.approx((12 / 11) / (2.4 / 2.5))
 
 
 def test_rows_are_compared_without_timing_columns() -> None:
