@@ -8,10 +8,10 @@ the load average before and after; then the ratio dask / local of the median wal
 goal: <= 1.1) and of the median planner steps (a ratio above 1 there means the episodes
 themselves ran slower in the cluster's workers, not that jobs waited) and their quotient (the
 wall ratio with the episodes' slow-down taken out: on a loaded machine the load changes between
-rounds), and whether the two
-executors gave the same rows (timing columns excepted). Then Dask's own cost per job: ``n_empty``
-tasks that do nothing, and as many of ``task_ms`` milliseconds' sleep, on the same kind of
-cluster; the overhead per job and worker is ``(wall - ideal) * workers / n``.
+rounds), and whether the two executors gave the same rows (timing columns excepted). Then
+Dask's own cost per job: ``n_empty`` tasks that do nothing, and as many of ``task_ms``
+milliseconds' sleep, on the same kind of cluster; the overhead per job and worker is
+``(wall - ideal) * workers / n``.
 
 After each Dask run it prints the jobs, busy and CPU seconds per worker (what
 :func:`analysis.bench.executor.run_dask` wrote to the run's ``dask-workers.csv``,
