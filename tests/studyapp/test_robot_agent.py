@@ -31,9 +31,13 @@ CSRF = re.compile(r'name="csrf_token" value="([^"]+)"')
 @pytest.fixture
 def agent(tmp_path: Path) -> Iterator[str]:
     # a lenient step deadline: on a loaded machine an edge-mpc step can pass 100 ms and end the
-    # run "failed" after a few samples (the deadline rule is tested in tests/agent)
+    # run "failed" after a few samples; a lenient heartbeat time-out: at load ~10 the app's
+    # heartbeat can be more than 1 s late, the run pauses "link lost" and waits for an
+    # experimenter's resume (its paused time-out is 120 s), so the wait below ran out (both
+    # rules are tested in tests/agent and tests/e2e/test_faults.py)
     settings = AgentSettings(token=TOKEN, realtime=True, telemetry_batch_s=0.2,
-                             step_deadline_ms=5000.0, spool_path=tmp_path / "spool.sqlite")
+                             step_deadline_ms=5000.0, heartbeat_timeout_s=60.0,
+                             spool_path=tmp_path / "spool.sqlite")
     with serve(create_agent_app(settings, make_backend)) as url:
         yield url
 
@@ -55,15 +59,22 @@ def _csrf(c: httpx.Client, url: str) -> str:
     return CSRF.search(c.get(url).text).group(1)  # type: ignore[union-attr]
 
 
-def _wait(database: Database, run_pk: int, until: float = 90.0) -> RobotRun:
-    deadline = time.monotonic() + until
-    while time.monotonic() < deadline:
+def _wait(database: Database, run_pk: int, stalled_s: float = 60.0) -> RobotRun:
+    """The run once it ended. It is given as long as it makes progress (new samples stored):
+    a run's length is its steps (sim time), and a loaded machine takes longer per step; it
+    fails when no sample came for ``stalled_s`` (a pause, a hang) or past 15 min."""
+    start = last_change = time.monotonic()
+    last = -1
+    while time.monotonic() - last_change < stalled_s and time.monotonic() - start < 900:
         with database.read() as s:
             run = robot.get_run(session=s, run_pk=run_pk)
         if run.state not in LIVE_STATES:
             return run
+        if run.n_samples != last:
+            last, last_change = run.n_samples, time.monotonic()
         time.sleep(0.2)
-    raise AssertionError(f"run {run_pk} still {run.state} after {until} s")
+    raise AssertionError(f"run {run_pk} still {run.state.value} ({run.error!r}) with "
+                         f"{run.n_samples} samples, none for {stalled_s} s")
 
 
 def test_console_runs_a_trial_on_the_sim_agent(console: httpx.Client, agent: str,
@@ -135,7 +146,7 @@ def test_stop_then_second_start_refused_then_rerun(console: httpx.Client, agent:
     time.sleep(0.5)
     r = console.post(f"/console/runs/{run_pk}/stop", data={"csrf_token": csrf})
     assert r.status_code == 303
-    run = _wait(database, run_pk, until=20)
+    run = _wait(database, run_pk, stalled_s=20)
     with database.read() as s:
         trial = sessions.get_trial(session=s, trial_id=run.trial_id)
     assert run.state is RunState.stopped
@@ -148,7 +159,7 @@ def test_stop_then_second_start_refused_then_rerun(console: httpx.Client, agent:
     time.sleep(0.3)
     assert console.post(f"/console/runs/{run2_pk}/stop",
                         data={"csrf_token": csrf}).status_code == 303
-    run2 = _wait(database, run2_pk, until=20)
+    run2 = _wait(database, run2_pk, stalled_s=20)
     with database.read() as s:
         runs = robot.trial_runs(session=s, trial_id=trial.id or 0)
     assert [r.attempt for r in runs] == [1, 2]
