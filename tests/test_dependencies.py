@@ -1,8 +1,8 @@
 """The dependencies in ``pyproject.toml`` are the ones the code imports.
 
-Every ``import`` of the package modules (``crowdnav/``, ``planners/``, ``studyapp/``,
-``analysis/``; function-level imports included, found with :mod:`ast`) that is neither the
-standard library nor the project itself must come from a distribution in
+Every ``import`` of the package modules (``crowdnav/``, ``crowdnav_base/``, ``planners/``,
+``studyapp/``, ``analysis/``; function-level imports included, found with :mod:`ast`) that is
+neither the standard library nor the project itself must come from a distribution in
 ``[project] dependencies`` (import names mapped to distributions by
 :func:`importlib.metadata.packages_distributions`, so ``sklearn`` is ``scikit-learn``); every
 declared dependency must be imported, or be on :data:`USED_WITHOUT_IMPORT` with the module that
@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("crowdnav", "planners", "studyapp", "analysis")
+PACKAGES = ("crowdnav", "crowdnav_base", "planners", "studyapp", "analysis")
 FIRST_PARTY = {*PACKAGES, "tests"}
 
 #: declared, never imported by our code: the library module that imports it
@@ -36,6 +36,7 @@ USED_WITHOUT_IMPORT = {
 DEV_TOOLS = {
     "ruff": "ruff check",
     "mypy": "mypy",
+    "import-linter": "lint-imports",
     "pytest-xdist": "pytest -n",
 }
 #: dev entries imported by a library the tests use: that library's module
