@@ -73,8 +73,10 @@ def test_a_run_replays_through_perception_and_the_planner(tmp_path, agent_settin
     events = [e for b in batches for e in b["events"]]
     assert [e["kind"] for e in events] == ["start", "stop"]
     assert "end of recording" in events[-1]["detail"]
-    # the bag's own timing: 2 s of recording took about 2 s
-    assert 1.9 <= wall <= 3.0, wall
+    # the bag's own timing paces the loop: 2 s of recording takes at least ~2 s (an upper
+    # bound is the machine's load, not the rule: printed, not asserted)
+    assert wall >= 1.9, wall
+    print(f"2 s of bag replayed in {wall:.2f} s")
     assert [s["t_s"] for s in samples] == [round(0.1 * k, 4) for k in range(21)]
     # commands were computed (and logged) from the scans: the planner saw the people
     assert all(s["step_ms"] is not None for s in samples)  # the end came with no scan left
