@@ -6,7 +6,8 @@
 - Statuses: every operation lists what the shared layers can answer besides its own: 400 (a
   body that cannot be read as its content type), 401/403 (login, role, CSRF, membership), 404
   (an id in the path), 409 (writes), 413 (body over the limit), 422 (validation), 429 (login
-  throttling), 503 (database busy). A 405 names in ``Allow`` the methods the document lists
+  throttling), 502 (the robot's agent unreachable or failing, on the operations that ask it),
+  503 (database busy). A 405 names in ``Allow`` the methods the document lists
   for the path (:func:`allowed_methods`), not only those of the route that matched first.
 - Files: :func:`file_responses` declares the real content types of an export route's 200.
 - Integer ids: ``minimum 0, maximum 2**63 - 1`` (:data:`studyapp.models.common.MAX_ID`; ids typed
@@ -36,8 +37,14 @@ _TEXT = {
     413: "Request body over the limit",
     422: "Validation error (the body names the field)",
     429: "Too many failed logins",
+    502: "The robot's agent could not be reached or failed",
     503: "Database busy: retry",
 }
+#: operations that ask the robot's agent (its refusals come back as they are, 4xx; a failure
+#: to reach it, or its 5xx, as 502)
+_AGENT = {("post", "/api/studies/{study_id}/robot/estop-reset"),
+          ("post", "/api/trials/{trial_id}/runs"), ("post", "/api/runs/{run_pk}/interrupt"),
+          ("post", "/api/runs/{run_pk}/{action}")}
 
 
 def file_responses(*media_types: str) -> dict[int | str, dict[str, Any]]:
@@ -68,6 +75,8 @@ def _statuses(path: str, method: str, op: dict[str, Any], schemas: dict[str, Any
         codes += [409, 413, 503]
     if path == "/api/auth/login":
         codes += [401, 429]
+    if (method, path) in _AGENT:
+        codes += [502]
     return codes
 
 

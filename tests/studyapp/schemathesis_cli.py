@@ -1,0 +1,58 @@
+"""``python -m tests.studyapp.schemathesis_cli [--db-url URL] [schemathesis run options]``:
+the schemathesis CLI (``--checks all``) against the app on a real uvicorn on 127.0.0.1, on a
+fresh seeded database (SQLite file, or a new PostgreSQL database on the server ``--pg URL``),
+logged in as an admin through :mod:`tests.studyapp.schemathesis_hooks`. Prints the CLI's
+summary; exit status that of the CLI. The in-suite run is test_api_schema.py."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from studyapp.main import create_app
+from tests.factories import PASSWORD, make_experimenter, make_settings, migrated_db, seed_study
+from tests.servers import serve
+from tests.studyapp.pg import PgDatabases
+
+#: the operations whose 422s are rules the schema cannot express
+CONFIG = Path(__file__).with_name("schemathesis.toml")
+#: left out as in the in-suite run: they end the login, or start a minutes-long worker
+EXCLUDE = ["/api/auth/logout", "/api/auth/sessions/{login_id}/revoke",
+           "/api/studies/{study_id}/simjobs"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--pg", help="a PostgreSQL server URL (a fresh database on it)")
+    args, rest = parser.parse_known_args(argv)
+    tmp = Path(tempfile.mkdtemp(prefix="crowdnav-st-"))
+    pg = PgDatabases(args.pg, prefix=f"crowdnav_st_{os.getpid()}") if args.pg else None
+    url = pg.create() if pg else f"sqlite:///{migrated_db(tmp / 'study.sqlite')}"
+    try:
+        app = create_app(make_settings(tmp / "unused.sqlite", db_url=url))
+        with app.state.database.write() as s:
+            seed_study(s)
+            admin = make_experimenter(s, username="stadmin")
+            s.commit()
+            user = admin.username
+        with serve(app) as base:
+            env = {**os.environ, "SCHEMATHESIS_HOOKS": "tests.studyapp.schemathesis_hooks",
+                   "CROWDNAV_ST_BASE": base, "CROWDNAV_ST_USER": user,
+                   "CROWDNAV_ST_PASSWORD": PASSWORD, "PYTHONPATH": str(Path.cwd())}
+            cmd = [sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG),
+                   "run", f"{base}/openapi.json",
+                   "--checks", "all", "--url", base, "--no-color",
+                   *[a for p in EXCLUDE for a in ("--exclude-path", p)], *rest]
+            return subprocess.run(cmd, env=env, check=False).returncode
+    finally:
+        if pg:
+            pg.drop(url)
+            pg.close()
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
