@@ -1,7 +1,7 @@
 """Which planner runs onboard, how it is configured, and what it observes.
 
-* ``crowdattn-rl`` is used by name once it is in the registry; until then the registry's
-  ``ped-linear`` stands in (``OnboardPlanner.stand_in``), and the run's status says so.
+* The planner runs by its registry name (``crowdattn-rl`` included); an unknown name is a
+  ``RequestFieldError`` naming ``planner``.
 * Robot limits: a planner named in ``settings.unicycle_planners`` (edge-mpc and crowdattn-rl)
   is told the robot is a differential drive: it is built with ``kinematics="unicycle"`` at
   ``v_max_mps`` / ``omega_max_radps`` (edge-mpc's unicycle rollouts; crowdattn-rl's policy,
@@ -34,15 +34,14 @@ from planners.agent.backends.base import People, RobotObservation
 from planners.agent.settings import AgentSettings
 from planners.agent.tracking import TrackedScan
 from planners.errors import ConfigError, RequestFieldError, UnknownPlannerError
-from planners.registry import PLANNERS, get_spec, make_planner
+from planners.registry import get_spec, make_planner
 from planners.types import Observation, Planner
 
-__all__ = ["AGENT_PARAMS", "STAND_INS", "OnboardPlanner", "build_observation", "resolve_planner"]
+__all__ = ["AGENT_PARAMS", "OnboardPlanner", "build_observation", "registered_name",
+           "resolve_planner"]
 
 PerceptionName = Literal["lidar", "tracked"]
 AGENT_PARAMS: tuple[str, ...] = ("ground_truth_people", "record_scan")
-STAND_INS: Mapping[str, str] = {"crowdattn-rl": "ped-linear"}
-"""A study planner not yet registered -> the registered planner that runs in its place."""
 
 PLANNER_SCENE = "field"
 """The scene name planners are reset with (non-UNIV parameters; Social-GAN's zara1 model)."""
@@ -55,8 +54,7 @@ class OnboardPlanner:
     Attributes
     ----------
     requested : the name the app asked for.
-    name : the registered planner that runs.
-    stand_in : ``name`` when it stands in for ``requested``, else None.
+    name : the registered planner that runs (``requested``).
     perception : ``lidar`` or ``tracked``.
     ground_truth_people, record_scan : the agent options from ``params``.
     overrides : config overrides the planner was built with.
@@ -67,7 +65,6 @@ class OnboardPlanner:
 
     requested: str
     name: str
-    stand_in: str | None
     perception: PerceptionName
     ground_truth_people: bool
     record_scan: bool
@@ -75,27 +72,20 @@ class OnboardPlanner:
     drive: Literal["unicycle", "holonomic"] = "holonomic"
 
     def status_fields(self) -> dict[str, Any]:
-        """What the run's status says about its planner: ``planner_drive`` always,
-        ``planner_stand_in`` when another planner stands in."""
-        out: dict[str, Any] = {"planner_drive": self.drive}
-        if self.stand_in is not None:
-            out["planner_stand_in"] = self.stand_in
-        return out
+        """What the run's status says about its planner: ``planner_drive``."""
+        return {"planner_drive": self.drive}
 
     def build(self) -> Planner:
         return make_planner(self.name, **dict(self.overrides))
 
 
-def registered_name(requested: str) -> tuple[str, str | None]:
-    """(name that runs, stand-in or None); RequestFieldError('planner') for an unknown name."""
-    name = requested
-    if requested not in PLANNERS and requested in STAND_INS:
-        name = STAND_INS[requested]
+def registered_name(requested: str) -> str:
+    """``requested`` when the registry has it; RequestFieldError('planner') otherwise."""
     try:
-        get_spec(name)
+        get_spec(requested)
     except UnknownPlannerError as exc:
         raise RequestFieldError("planner", str(exc)) from None
-    return name, (name if name != requested else None)
+    return requested
 
 
 def resolve_planner(
@@ -110,7 +100,7 @@ def resolve_planner(
 
     Raises RequestFieldError naming ``planner``, ``perception`` or ``params``.
     """
-    name, stand_in = registered_name(requested)
+    name = registered_name(requested)
     spec = get_spec(name)
     if perception is None:
         perception = "lidar" if "lidar" in spec.perceptions else "tracked"
@@ -131,7 +121,7 @@ def resolve_planner(
     overrides.update({k: v for k, v in params.items() if k not in AGENT_PARAMS})
     told = overrides.get("kinematics", spec.config.get("kinematics", "holonomic"))
     onboard = OnboardPlanner(
-        requested=requested, name=name, stand_in=stand_in, perception=perception,
+        requested=requested, name=name, perception=perception,
         ground_truth_people=ground_truth, record_scan=bool(params.get("record_scan", False)),
         overrides=overrides, drive="unicycle" if told == "unicycle" else "holonomic",
     )

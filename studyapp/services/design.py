@@ -7,6 +7,8 @@ or edited: :func:`studyapp.services.studies.check_protocol`.)
 - :func:`start_warning`: before a session starts, the balance the study would end with if this
   session and the rest of the planned ones ran as planned (sessions already counted as they
   ran); a text saying what stays unbalanced, or None.
+- :func:`planned_assignments`: the starting-position assignments of the groups that the
+  planned sessions' trials use, per scenario: what the matching simulation runs.
 - :func:`imbalance`: what is missing from a balance, in words ("edge-mpc first in 2 of 2
   planner orders").
 """
@@ -35,6 +37,18 @@ def planned_balance(protocol: StudyProtocol,
     """Balance of the first ``n_sessions`` sessions (default ``protocol.sessions_planned``)."""
     n = protocol.sessions_planned if n_sessions is None else n_sessions
     return sched.balance_report(planned_orders(protocol, range(n)))
+
+
+def planned_assignments(protocol: StudyProtocol) -> dict[str, tuple[tuple[int, ...], ...]]:
+    """Per scenario (lower case), every assignment ``a`` (group ``g`` at starting position
+    ``a[g]``) that a trial of sessions ``0 .. sessions_planned - 1`` uses as the protocol would
+    run them (:func:`studyapp.services.sessions.build_schedule`), sorted."""
+    seen: dict[str, set[tuple[int, ...]]] = {}
+    for row in range(protocol.sessions_planned):
+        for block in sessions_svc.build_schedule(protocol, row).blocks:
+            for trial in block.trials:
+                seen.setdefault(block.scenario.lower(), set()).add(tuple(trial.positions))
+    return {scenario: tuple(sorted(rows)) for scenario, rows in seen.items()}
 
 
 def imbalance(conditions: Sequence[str], position_counts: dict[str, list[int]],

@@ -76,14 +76,21 @@ def job_study(session: Session, study_id: int) -> Study:
 
 
 def matching_config(job: SimJob, study: Study) -> MatchingConfig:
-    """The :class:`analysis.matching.MatchingConfig` of ``job`` (``study`` is its version)."""
-    from analysis.matching import BenchSource, MatchingConfig
+    """The :class:`analysis.matching.MatchingConfig` of ``job`` (``study`` is its version): the
+    field part runs the assignments of the groups the study's schedule uses."""
+    from analysis.matching import BenchSource, MatchingConfig, MatchingError
+    from studyapp.services.design import planned_assignments
 
     proto = study.get_protocol()
+    try:
+        assignments = planned_assignments(proto)
+    except Invalid as exc:  # no schedule, so no assignments to simulate
+        raise MatchingError(f"protocol: its sessions cannot be scheduled: {exc}") from None
     return MatchingConfig(planners=tuple(proto.conditions), scenarios=tuple(proto.scenarios),
                           out=job.out_dir, seeds=job.seeds, bench_per_scenario=job.bench_trials,
                           base_seed=proto.seed,
-                          bench_source=cast(BenchSource, job.bench_source))
+                          bench_source=cast(BenchSource, job.bench_source),
+                          assignments=assignments)
 
 
 # --------------------------------------------------------------------------- reading

@@ -91,16 +91,14 @@ def test_one_run_at_a_time_then_stop(agent) -> None:
     client.post(f"/runs/{again.json()['run_id']}/stop")
 
 
-def test_crowdattn_rl_runs_under_its_name_or_its_stand_in(agent) -> None:
+def test_crowdattn_rl_runs_under_its_own_name(agent) -> None:
     client, _ = agent
+    assert "crowdattn-rl" in PLANNERS  # registered: no stand-in runs in its place
     r = client.post("/runs", json={**RUN, "planner": "crowdattn-rl"})
     assert r.status_code == 201, r.text
     status = client.get(f"/runs/{r.json()['run_id']}").json()
     assert status["planner"] == "crowdattn-rl"
-    if "crowdattn-rl" in PLANNERS:
-        assert "planner_stand_in" not in status
-    else:
-        assert status["planner_stand_in"] == "ped-linear"
+    assert "planner_stand_in" not in status
     assert client.post(f"/runs/{r.json()['run_id']}/stop").json()["state"] == "stopped"
 
 

@@ -76,9 +76,8 @@ class AgedSensors(SimBackend):
 
 def start(agent: Agent, planner: Scripted, *, robot_start=(1.0, 4.5, 0.0), goal=(9.0, 4.5),
           time_limit_s: float = 60.0) -> str:
-    onboard = OnboardPlanner(requested="scripted", name="scripted", stand_in=None,
-                             perception="tracked", ground_truth_people=False, record_scan=False,
-                             overrides={})
+    onboard = OnboardPlanner(requested="scripted", name="scripted", perception="tracked",
+                             ground_truth_people=False, record_scan=False, overrides={})
     setup = RunSetup(scenario="cross", start_positions=(0, 1, 2), robot_start=robot_start,
                      goal_m=goal, seed=1, dt_s=agent.settings.dt_s)
     return agent.start_run(onboard=onboard, planner=planner, setup=setup, trial_id=None,

@@ -45,6 +45,34 @@ def _config(tmp_path: Path, **kw: object) -> MatchingConfig:
     return MatchingConfig(**(base | kw))  # type: ignore[arg-type]
 
 
+def test_units_run_the_assignments_the_study_schedule_uses(tmp_path: Path) -> None:
+    """The app's design service lists every starting-position assignment the planned
+    sessions' trials use; the field part runs exactly those (not only the 3 rotations)."""
+    from studyapp.models import paper_protocol
+    from studyapp.services import design, sessions
+
+    proto = paper_protocol(seed=7)
+    used: dict[str, set[tuple[int, ...]]] = {"cross": set(), "flow": set()}
+    for row in range(proto.sessions_planned):  # the schedule itself, trial by trial
+        for block in sessions.build_schedule(proto, row).blocks:
+            used[block.scenario].update(t.positions for t in block.trials)
+    rotations = {(0, 1, 2), (1, 2, 0), (2, 0, 1)}
+    assert any(used[s] - rotations for s in used), "this seed's schedule uses a non-rotation"
+    config = _config(tmp_path, assignments=design.planned_assignments(proto), seeds=1)
+    units = field_units(config)
+    for scenario in ("cross", "flow"):
+        got = {u.positions for u in units if u.scenario == scenario and u.planner == "straight"}
+        assert got == used[scenario]
+    assert len(units) == 2 * sum(len(v) for v in used.values())
+
+
+def test_assignments_must_be_permutations_of_the_positions(tmp_path: Path) -> None:
+    with pytest.raises(MatchingError, match=r"assignments: \[0, 0, 1\] of scenario cross"):
+        _config(tmp_path, assignments={"cross": ((0, 0, 1),), "flow": ((0, 1, 2),)})
+    with pytest.raises(MatchingError, match="none given for scenario flow"):
+        _config(tmp_path, assignments={"Cross": ((0, 1, 2),)})
+
+
 def test_units_rotate_every_group_over_every_position(tmp_path: Path) -> None:
     units = field_units(_config(tmp_path))
     assert len(units) == 2 * 2 * 3 * 2

@@ -39,6 +39,16 @@ def small_protocol() -> StudyProtocol:
     return paper_protocol(seed=3).model_copy(update={"conditions": PLANNERS})
 
 
+def field_runs(seeds: int) -> int:
+    """Field runs of a job on :func:`small_protocol`: planners x the assignments of the groups
+    its schedule uses (the design service's, 3 in cross and 6 in flow for seed 3) x seeds."""
+    from studyapp.services.design import planned_assignments
+
+    per_planner = sum(len(a) for a in planned_assignments(small_protocol()).values())
+    assert per_planner == 3 + 6  # by hand from the schedule of seed 3 (not only the rotations)
+    return len(PLANNERS) * per_planner * seeds
+
+
 @pytest.fixture
 def study_id(database: Database) -> int:
     with database.write() as s:
@@ -106,12 +116,14 @@ def test_job_end_to_end_summary_equals_rows(admin_client: TestClient, study_id: 
         assert "one job at a time" in second.json()["detail"]
         done = wait_status(admin_client, study_id, job["id"], {"done", "failed"})
         assert done["status"] == "done", done
-        assert done["done"] == done["total"] == 12 + 4
+        assert done["done"] == done["total"] == field_runs(1) + 4
         with database.read() as s:
             out = Path(svc.get_job(session=s, study_id=study_id, job_id=job["id"]).out_dir)
         field = pd.read_parquet(out / FIELD_DIR / "trials.parquet")
-        assert len(field) == 12
-        assert sorted(set(field["positions"])) == ["0,1,2", "1,2,0", "2,0,1"]
+        assert len(field) == field_runs(1)
+        # cross runs the 3 rotations, flow all 6 assignments (its schedule's start permutations)
+        assert sorted(set(field["positions"])) == ["0,1,2", "0,2,1", "1,0,2", "1,2,0", "2,0,1",
+                                                   "2,1,0"]
         assert (out / BENCH_DIR / "summary.csv").is_file()  # the benchmark's own summary
         got = pd.DataFrame(done["summary"])
         want = expected_summary(out)
@@ -131,7 +143,7 @@ def test_job_end_to_end_summary_equals_rows(admin_client: TestClient, study_id: 
 def test_cancel_stops_the_worker_and_keeps_partial_results(
         admin_client: TestClient, study_id: int, database: Database) -> None:
     r = admin_client.post(f"/api/studies/{study_id}/simjobs",
-                          json={**SMALL, "seeds": 10})  # 120 field runs: minutes in all
+                          json={**SMALL, "seeds": 10})  # 180 field runs: minutes in all
     assert r.status_code == 201, r.text
     job = r.json()
     try:
@@ -147,7 +159,7 @@ def test_cancel_stops_the_worker_and_keeps_partial_results(
         ended = wait_status(admin_client, study_id, job["id"], {"cancelled", "failed"}, 30)
         assert ended["status"] == "cancelled", ended
         assert wait_for(lambda: not svc.pid_alive(pid), timeout_s=10)
-        assert 2 <= ended["done"] < ended["total"] == 120 + 4
+        assert 2 <= ended["done"] < ended["total"] == field_runs(10) + 4
         field = pd.read_parquet(out / FIELD_DIR / "trials.parquet")  # partial, summarised
         assert len(field) == ended["done"]
         assert sum(r["n"] for r in ended["summary"]) == len(field)

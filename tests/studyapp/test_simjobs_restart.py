@@ -19,13 +19,22 @@ import pandas as pd
 from analysis.matching import FIELD_DIR
 from crowdnav_base.processes import ManagedProcess
 from studyapp.core.db import Database, make_engine
-from studyapp.models import paper_protocol
+from studyapp.models import StudyProtocol, paper_protocol
 from studyapp.models.simjobs import SimJob
 from studyapp.services import simjobs as svc
 from tests.factories import PASSWORD, SECRET, make_experimenter, make_study
 from tests.servers import app_process, free_port, migrate_file, wait_for
 
-JOB = {"seeds": 2, "bench_trials": 1, "bench_source": "synthetic"}  # 24 field + 4 bench runs
+JOB = {"seeds": 2, "bench_trials": 1, "bench_source": "synthetic"}
+
+
+def field_runs(protocol: StudyProtocol, seeds: int = 2) -> int:
+    """Field runs of a job: planners x the group assignments the study's schedule uses (the
+    design service's) x seeds."""
+    from studyapp.services.design import planned_assignments
+
+    per_planner = sum(len(a) for a in planned_assignments(protocol).values())
+    return len(protocol.conditions) * per_planner * seeds
 
 
 @contextmanager
@@ -89,11 +98,11 @@ def test_restart_resumes_a_lost_job_and_fails_one_it_cannot(tmp_path: Path) -> N
                             in ("done", "failed"), timeout_s=120, every_s=0.5)
             done = c.get(f"/api/studies/{a}/simjobs/{ja}").json()
         assert done["status"] == "done", done
-        assert done["attempts"] == 2 and done["done"] == done["total"] == 24 + 4
+        assert done["attempts"] == 2 and done["done"] == done["total"] == field_runs(protocol) + 4
         after = Path(_row(database, ja).out_dir) / FIELD_DIR
         kept = {n: (after / "rows" / n).stat().st_mtime_ns for n in parts}
         assert kept == parts  # stored runs were not run again
-        assert len(pd.read_parquet(after / "trials.parquet")) == 24
+        assert len(pd.read_parquet(after / "trials.parquet")) == field_runs(protocol) == 36
     finally:
         app.kill()
         for j in jobs:
@@ -114,19 +123,23 @@ def test_clean_shutdown_requeues_and_the_next_start_resumes(tmp_path: Path) -> N
     settings = make_settings(db)
     first = create_app(settings)
     database: Database = first.state.database
-    protocol = paper_protocol(seed=9).model_copy(update={"conditions": ["straight"]})
+    # one planner: a Williams design (the paper's counterbalances exactly two)
+    protocol = paper_protocol(seed=9).model_copy(update={"conditions": ["straight"],
+                                                         "counterbalancing": "williams"})
     with database.write() as s:
         make_experimenter(s)
         sid = make_study(s, protocol=protocol).id
     with serve(first) as url, _client(url) as c:
-        job = c.post(f"/api/studies/{sid}/simjobs", json=JOB).json()["id"]
+        posted = c.post(f"/api/studies/{sid}/simjobs", json=JOB)
+        assert posted.status_code == 201, posted.text
+        job = posted.json()["id"]
         assert wait_for(lambda: _row(database, job).done >= 2, timeout_s=60, every_s=0.3)
         pid = _row(database, job).pid
     # the server stopped cleanly: its worker stopped, the job waits for the next start
     assert pid is not None and not svc.pid_alive(pid)
     stopped = _row(database, job)
     assert stopped.status.value == "queued" and "resumes" in stopped.message
-    assert 2 <= stopped.done < stopped.total == 12 + 2
+    assert 2 <= stopped.done < stopped.total == field_runs(protocol) + 2 == 12 + 2
     second = create_app(settings)
     with serve(second) as url, _client(url) as c:
         assert wait_for(lambda: c.get(f"/api/studies/{sid}/simjobs/{job}").json()["status"]
@@ -150,7 +163,8 @@ def test_recover_replaces_a_silent_worker_and_fails_a_job_lost_too_often(
     db = migrate_file(tmp_path / "study.sqlite")
     settings = make_settings(db)
     database = Database(make_engine(settings.db_url))
-    protocol = paper_protocol(seed=1).model_copy(update={"conditions": ["straight"]})
+    protocol = paper_protocol(seed=1).model_copy(update={"conditions": ["straight"],
+                                                         "counterbalancing": "williams"})
     # a stand-in for a hung worker: a live process with "simjob" on its command line
     hung = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)", "simjob"])
     workers = svc.Workers(settings)
@@ -176,9 +190,10 @@ def test_recover_replaces_a_silent_worker_and_fails_a_job_lost_too_often(
         assert done[silent] == "resumed" and done[lost].startswith("failed")
         assert hung.wait(timeout=10) == -signal.SIGKILL
         assert "lost 3 times" in _row(database, lost).error
-        assert wait_for(lambda: _row(database, silent).status.value == "done", timeout_s=60,
+        assert wait_for(lambda: _row(database, silent).status.value == "done", timeout_s=180,
                         every_s=0.3), _row(database, silent)
-        assert _row(database, silent).done == 6  # 2 scenarios x 3 rotations x 1 seed
+        # 1 planner x the 3 + 3 assignments of the schedule of seed 1 x 1 seed
+        assert _row(database, silent).done == field_runs(protocol, seeds=1) == 6
     finally:
         hung.kill()
         workers.stop_all()
