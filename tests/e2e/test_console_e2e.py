@@ -40,7 +40,8 @@ def page() -> Iterator[pw.Page]:
                                     headless=True)
         try:
             context = browser.new_context(**DESKTOP)  # type: ignore[arg-type]
-            context.set_default_timeout(20_000)
+            # a hang guard, not a bound: at load 5-10 a 20 s navigation wait failed once
+            context.set_default_timeout(120_000)
             yield context.new_page()
         finally:
             browser.close()
@@ -102,7 +103,7 @@ def test_console_runs_a_trial_to_the_goal_end_to_end(stack: Stack, page: pw.Page
     page.locator("main").screenshot(path=str(SCREENS / "live.png"))
     run = stack.wait_settled(run_pk, timeout_s=100)
     assert run.state.value == "goal", (run.state, run.error, run.n_samples)
-    page.wait_for_selector("#done:not([hidden])", timeout=10_000)
+    page.wait_for_selector("#done:not([hidden])")
     assert "goal" in page.inner_text("#state")
     assert page.is_hidden("#live-controls")
 

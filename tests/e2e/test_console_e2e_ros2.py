@@ -82,7 +82,8 @@ def page() -> Iterator[pw.Page]:
                                     headless=True)
         try:
             context = browser.new_context(**DESKTOP)  # type: ignore[arg-type]
-            context.set_default_timeout(20_000)
+            # a hang guard, not a bound (a loaded machine: see test_console_e2e.py)
+            context.set_default_timeout(120_000)
             yield context.new_page()
         finally:
             browser.close()
