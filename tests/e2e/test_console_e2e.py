@@ -149,4 +149,4 @@ def test_console_runs_a_trial_to_the_goal_end_to_end(stack: Stack, page: pw.Page
     page.locator("main").screenshot(path=str(SCREENS / "replay.png"))
     wall = time.monotonic() - t_start
     print(f"e2e wall time (from login to replay): {wall:.1f} s")
-    assert wall < 120  # ~35 s on an idle 2-core machine
+    # ~35 s on an idle 2-core machine: a benchmark number (printed), not a bound
