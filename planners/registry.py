@@ -208,10 +208,12 @@ for _name, (_perceptions, _stages) in _MPC_METHODS.items():
 
 
 def _build_crowdattn(spec: PlannerSpec) -> Planner:
-    """The trained crowdattn-rl policy (``planners.rl``; torch is imported only here)."""
-    from planners.rl.planner import build
+    """The trained crowdattn-rl policy (``planners.rl``; torch is imported only here). The
+    registry names RL's planner class here, at call time; :mod:`planners.rl` never imports the
+    registry (no circle)."""
+    from planners.rl.planner import CrowdAttnPlanner
 
-    return build(spec)
+    return CrowdAttnPlanner(name=spec.name, **dict(spec.config))
 
 
 _REGISTRY["crowdattn-rl"] = PlannerSpec(

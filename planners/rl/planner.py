@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
@@ -46,13 +45,9 @@ from planners.types import (
     HolonomicAction,
     Kinematics,
     Observation,
-    Planner,
     PlanResult,
     UnicycleAction,
 )
-
-if TYPE_CHECKING:
-    from planners.registry import PlannerSpec
 
 NAME = "crowdattn-rl"
 
@@ -139,7 +134,3 @@ class CrowdAttnPlanner:
             "representation": t2 - t1, "mpc": t3 - t2,
         })
 
-
-def build(spec: PlannerSpec) -> Planner:
-    """``PlannerSpec.build`` of ``crowdattn-rl`` (registered in :mod:`planners.registry`)."""
-    return CrowdAttnPlanner(name=spec.name, **dict(spec.config))
