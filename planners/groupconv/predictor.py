@@ -25,7 +25,8 @@ from scipy import ndimage
 from planners.errors import DataFileError
 
 from .model import ConvConfig, GroupConvNet
-from .raster import Grid, polygons_from_images, rasterise
+from .polygons import polygons_from_images
+from .raster import Grid, rasterise
 
 __all__ = [
     "CHECKPOINT_FORMAT",

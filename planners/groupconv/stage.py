@@ -51,7 +51,7 @@ from planners.predictors import extrapolate, group_mean_velocity, shift_shapes
 from planners.stages import PredictionStage, RepresentationStage, StageContext
 
 from .data import HISTORY, fits_grid, history_velocities
-from .raster import group_support_hulls
+from .hulls import group_support_hulls
 
 if TYPE_CHECKING:  # torch is imported only when a group-conv planner is built
     from .predictor import GroupConvPredictor

@@ -36,9 +36,10 @@ from planners.predictors import shift_shapes
 from planners.sim.datasets import load_scene
 
 from .data import HISTORY, HORIZON, GroupSequences, group_sequences
+from .iou import iou
 from .model import ConvConfig, GroupConvNet
 from .predictor import GroupConvPredictor, save_checkpoint
-from .raster import Grid, iou, rasterise
+from .raster import Grid, rasterise
 
 __all__ = ["SCENES", "TrainConfig", "batch_images", "evaluate_iou", "load_sequences", "loss_fn",
            "train"]

@@ -10,18 +10,11 @@ from matplotlib.path import Path
 
 from planners.geometry.egg import egg_boundary
 from planners.geometry.hull import group_hull_spaces
+from planners.groupconv.hulls import group_support_hulls, group_support_hulls_numpy, support_hulls
+from planners.groupconv.iou import iou
+from planners.groupconv.polygons import polygons_from_images, polygons_from_images_qhull
 from planners.groupconv.predictor import label_largest_blobs, largest_blobs
-from planners.groupconv.raster import (
-    Grid,
-    group_support_hulls,
-    group_support_hulls_numpy,
-    iou,
-    polygons_from_images,
-    polygons_from_images_qhull,
-    rasterise,
-    rasterise_numpy,
-    support_hulls,
-)
+from planners.groupconv.raster import Grid, rasterise, rasterise_numpy
 
 SMALL = Grid(8, 0.1)  # pixel centres at -0.35, -0.25, ..., 0.35 m
 

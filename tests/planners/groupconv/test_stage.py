@@ -10,6 +10,8 @@ import pytest
 import torch
 
 from planners.errors import DataFileError
+from planners.groupconv.hulls import group_support_hulls
+from planners.groupconv.iou import iou
 from planners.groupconv.model import GroupConvNet
 from planners.groupconv.predictor import (
     GroupConvPredictor,
@@ -17,7 +19,6 @@ from planners.groupconv.predictor import (
     checkpoint_path,
     load_checkpoint,
 )
-from planners.groupconv.raster import group_support_hulls, iou
 from planners.groupconv.stage import (
     ConvHullRepresentation,
     ConvHulls,
