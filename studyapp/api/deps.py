@@ -246,11 +246,22 @@ def require_study_permission(request: Request, *, manage: bool = False) -> None:
         raise Forbidden("observers cannot change the study")
 
 
-def study_manager(request: Request, user: CurrentExperimenter) -> Experimenter:
-    """The signed-in experimenter if they manage the members of the study the request names
-    (403 otherwise)."""
-    require_study_permission(request, manage=True)
-    return user
+def study_role_guard(current: Callable[..., Experimenter], *,
+                     manage: bool = False) -> Callable[..., Experimenter]:
+    """A dependency: the experimenter ``current`` gives if :func:`require_study_permission`
+    allows the request (``manage``: managing the study's members), 403 otherwise. The JSON
+    API guards with :func:`current_experimenter` (401), the console with its login redirect
+    (:func:`studyapp.web.deps.current_user`): one rule, two ways to ask who is signed in."""
+
+    def guard(request: Request, user: Experimenter = Depends(current)) -> Experimenter:
+        require_study_permission(request, manage=manage)
+        return user
+
+    return guard
+
+
+#: the signed-in experimenter if they manage the members of the study the request names
+study_manager = study_role_guard(current_experimenter, manage=True)
 
 
 StudyManager = Annotated[Experimenter, Depends(study_manager)]

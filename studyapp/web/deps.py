@@ -27,8 +27,8 @@ from studyapp.api.deps import (
     SignedIn,
     actor_of,
     end_login,
-    require_study_permission,
     study_permissions,
+    study_role_guard,
 )
 from studyapp.core.security import csrf_token, verify_csrf
 from studyapp.errors import Forbidden
@@ -69,21 +69,16 @@ def current_writer(user: CurrentUser) -> Experimenter:
 CurrentWriter = Annotated[Experimenter, Depends(current_writer)]
 
 
-def study_writer(request: Request, user: CurrentUser) -> Experimenter:
-    """The logged-in experimenter if they may change the study the request names (the
-    membership check's decision for this request); 403 otherwise."""
-    require_study_permission(request)
-    return user
+#: the logged-in experimenter if they may change the study the request names (the membership
+#: check's decision for this request); 403 otherwise
+study_writer = study_role_guard(current_user)
 
 
 StudyWriter = Annotated[Experimenter, Depends(study_writer)]
 
 
-def study_manager(request: Request, user: CurrentUser) -> Experimenter:
-    """The logged-in experimenter if they manage the members of the study the request
-    names; 403 otherwise."""
-    require_study_permission(request, manage=True)
-    return user
+#: the logged-in experimenter if they manage the members of the study the request names
+study_manager = study_role_guard(current_user, manage=True)
 
 
 StudyManager = Annotated[Experimenter, Depends(study_manager)]
