@@ -9,6 +9,7 @@ from fastapi import APIRouter, Response
 from studyapp import exports as svc
 from studyapp.api.deps import Reader, SessionDep
 from studyapp.api.openapi import file_responses
+from studyapp.codebook import Format
 from studyapp.models import DbId
 
 router = APIRouter(prefix="/api", tags=["exports"])
@@ -23,7 +24,7 @@ def codebook() -> dict[str, list[dict[str, Any]]]:
 
 @router.get("/studies/{study_id}/export/{table}.{fmt}", response_class=Response,
             responses=file_responses(*_MEDIA.values()))
-def export_table(study_id: DbId, table: svc.TableName, fmt: svc.Format, session: SessionDep,
+def export_table(study_id: DbId, table: svc.TableName, fmt: Format, session: SessionDep,
                  _user: Reader) -> Response:
     data = svc.to_bytes(svc.table_frame(session=session, study_id=study_id, table=table), fmt)
     return Response(data, media_type=_MEDIA[fmt], headers={
