@@ -34,7 +34,7 @@ from planners.config import PipelineConfig
 from planners.errors import ConfigError
 from planners.grouping import GroupingParams, group_labels
 from planners.layouts import EdgeRepresentation, EggRepresentation, EggSpec, HullRepresentation
-from planners.mpc import RobotState, SamplingMpc
+from planners.mpc import Centres, RobotState, SamplingMpc
 from planners.perception import (
     Entities,
     PedestrianPerception,
@@ -103,9 +103,11 @@ class Layout(Protocol):
         """(T, K, 2) forecasts of the tracked entities -> (K, S, V, 2) shapes."""
         ...
 
-    def centres_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
+    def centres_at_steps(self, future_m: np.ndarray) -> Centres | None:
         """(K, S, 2) the centre of every shape when the MPC scores centre distances (the
-        paper's pedestrian rule, :func:`planners.mpc.proximity_distances`), else None."""
+        paper's pedestrian rule, :func:`planners.mpc.proximity_distances`), or those centres
+        with the nearest pedestrian's analytic egg (:class:`planners.mpc.EggCentres`), else
+        None."""
         ...
 
     def people_at_steps(self, future_m: np.ndarray) -> np.ndarray | None:
@@ -144,7 +146,7 @@ class ControllerStage(Protocol):
         robot_state: RobotState,
         shapes_over_time: np.ndarray,
         goal: np.ndarray,
-        centres_m: np.ndarray | None = None,
+        centres_m: Centres | None = None,
         people_m: np.ndarray | None = None,
     ) -> Action: ...
 
