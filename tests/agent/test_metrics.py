@@ -58,11 +58,16 @@ def test_sim_samples_carry_the_true_people_beside_the_tracked(agent_settings) ->
     assert all(s["people_truth"] is not None for s in samples)
     assert {p[0] for p in samples[0]["people_truth"]} == set(range(1, 7))
     assert all(len(p) == 5 for s in samples for p in s["people_truth"])
-    # the tracked people are scan-cluster centroids: not the true centres (the scan sees a
-    # person's near side; two people side by side are one cluster)
-    t0 = np.array([p[1:3] for p in samples[5]["people_truth"]])
-    c0 = np.array([p[1:3] for p in samples[5]["people"]])
-    assert 0 < len(c0) < len(t0)
+    # the tracked people are scan-cluster centroids, not the true people: two people side by
+    # side are one cluster at times (how often depends on the path: occlusion), and a
+    # centroid lies on a person's near side, not at the centre
+    counts = [(len(s["people"]), len(s["people_truth"])) for s in samples]
+    assert any(0 < c < t for c, t in counts), counts
+    s5 = samples[5]
+    t0 = np.array([p[1:3] for p in s5["people_truth"]])
+    c0 = np.array([p[1:3] for p in s5["people"]])
+    offset = np.linalg.norm(c0[:, None] - t0[None], axis=2).min(axis=1)
+    assert offset.max() > 0.05, offset
     m = _metrics(samples)
     true_d, tracked_d = m["min_dist_true_people_m"], m["min_dist_tracked_people_m"]
     assert true_d is not None and tracked_d is not None
