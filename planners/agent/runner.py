@@ -133,6 +133,7 @@ class Run:
     t_s: float = 0.0
     pose: list[float] = field(default_factory=lambda: [math.nan] * 3)
     stop_requested: bool = False
+    estop_requested: bool = False  # an e-stop hit this run: it ends aborted, even if reset first
     resume_requested: bool = False
     paused_since: float | None = None
     progress_ref: tuple[float, float] | None = None
@@ -203,6 +204,9 @@ class Agent:
         not waiting for the loop or the planner); the loop ends a live run ``aborted``."""
         with self._lock:
             self._estop = True
+            if self._run is not None and self._run.state.live:
+                self._run.estop_requested = True  # a reset before the loop's next step
+                # must not let this run drive on
             self._halt_locked()
 
     def estop_reset(self) -> None:
@@ -397,7 +401,7 @@ class Agent:
         or the safety thread halted this step; checked under the lock the safety thread halts
         with. Returns what was sent."""
         with self._lock:
-            if (final or self._estop or run.state is not RunState.RUNNING
+            if (final or self._estop or run.estop_requested or run.state is not RunState.RUNNING
                     or run.stop_requested or run.step_halted):
                 action = ZERO
             self.backend.command(action)
@@ -443,7 +447,7 @@ class Agent:
         """Flags and ends before planning: (end state, event, detail) or None; updates pause."""
         s = self.settings
         with self._lock:
-            estop, stop = self._estop, run.stop_requested
+            estop, stop = self._estop or run.estop_requested, run.stop_requested
             resume, run.resume_requested = run.resume_requested, False
         self._drain(run, recorder)
         if estop:

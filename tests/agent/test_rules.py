@@ -243,6 +243,24 @@ def test_estop_while_paused_aborts_with_no_command_after_but_zero(make_agent) ->
     assert agent.status()["state"] == "estopped"
 
 
+def test_an_estop_reset_at_once_still_ends_the_run_aborted(make_agent) -> None:
+    # found in the app's e-stop/reset test: the reset came before the loop's next step, the
+    # latch was gone when the loop looked, and the run drove on to its goal
+    agent, spool = make_agent(realtime=True, heartbeat_timeout_s=60.0)
+    run_id = start(agent, Scripted(v=0.5))
+    assert wait_for(lambda: agent.run_status(run_id)["steps"] >= 3, 10)
+    agent.estop()
+    n_before = len(agent.backend.log.snapshot())
+    agent.estop_reset()
+    assert agent.wait(10)
+    assert agent.run_status(run_id)["state"] == "aborted"
+    log = agent.backend.log.snapshot()
+    assert log[n_before - 1].is_zero  # the e-stop's halt
+    assert all(c.is_zero for c in log[n_before - 1:])
+    assert [k for k, _ in events(spool, run_id)] == ["start", "estop"]
+    assert agent.status()["state"] == "idle"  # reset: the next run may start
+
+
 def test_heartbeat_says_whether_the_agent_knows_a_run(make_agent) -> None:
     agent, _ = make_agent()
     assert agent.heartbeat() is None

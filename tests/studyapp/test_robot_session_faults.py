@@ -455,6 +455,9 @@ def test_estop_reset_from_the_robot_page_and_the_api(
     assert api.post(f"/api/studies/{seeded.study.id}/robot/estop-reset",
                     json={"reason": "api"}).json() == {"estop": False}
     assert len(_audit(database, "robot_settings", "estop")) == 2
+    # the aborted run settles through the agent's estop event (its telemetry): only then is
+    # the trial startable again
+    assert _wait_settled(database, run2["id"]).state is RunState.aborted
     run3 = _start(api, first)
     assert api.post(f"/api/runs/{run3['id']}/stop").status_code == 200
 
