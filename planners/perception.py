@@ -54,6 +54,29 @@ def _wrap(angle_rad: np.ndarray) -> np.ndarray:
     return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def scan_points(obs: Observation) -> np.ndarray:
+    """(M, 2) world points of ``obs.scan_m`` (metres; none without a scan)."""
+    if obs.scan_m is None:
+        return np.zeros((0, 2))
+    return np.asarray(obs.scan_m, dtype=float).reshape(-1, 2)
+
+
+def scan_velocities(obs: Observation, pts: np.ndarray, owner: str) -> np.ndarray:
+    """(M, 2) per-point velocities ``obs.scan_vel_mps`` (m/s) matching ``pts`` (M, 2), for a
+    perception in ``velocity_mode='true'`` (``owner`` names it in the error).
+
+    Raises ValueError without them or when their shape is not the points'."""
+    if obs.scan_vel_mps is None:
+        raise ValueError(
+            f"{owner}(velocity_mode='true') needs Observation.scan_vel_mps; "
+            "use velocity_mode='tracking' for scans without per-point velocities"
+        )
+    vel = np.asarray(obs.scan_vel_mps, dtype=float).reshape(-1, 2)
+    if vel.shape != pts.shape:
+        raise ValueError(f"scan_vel_mps {vel.shape} does not match scan_m {pts.shape}")
+    return vel
+
+
 def cluster_means(values: np.ndarray, labels: np.ndarray, n_clusters: int) -> np.ndarray:
     """(M, 2) values, (M,) labels 0..C-1 -> (C, 2) per-cluster means (every label used)."""
     counts = np.bincount(labels, minlength=n_clusters)
@@ -328,11 +351,7 @@ class ScanPerception:
         ValueError
             In ``"true"`` mode when the observation has no ``scan_vel_mps``.
         """
-        pts = (
-            np.zeros((0, 2))
-            if obs.scan_m is None
-            else np.asarray(obs.scan_m, dtype=float).reshape(-1, 2)
-        )
+        pts = scan_points(obs)
         labels = self._cluster(pts)
         n_clusters = int(labels.max()) + 1 if labels.size else 0
         counts = np.bincount(labels, minlength=n_clusters)
@@ -344,14 +363,7 @@ class ScanPerception:
         kept = keep_cluster[labels] if labels.size else np.zeros(0, dtype=bool)
 
         if self.velocity_mode == "true":
-            if obs.scan_vel_mps is None:
-                raise ValueError(
-                    "ScanPerception(velocity_mode='true') needs Observation.scan_vel_mps; "
-                    "use velocity_mode='tracking' for scans without per-point velocities"
-                )
-            vel = np.asarray(obs.scan_vel_mps, dtype=float).reshape(-1, 2)
-            if vel.shape != pts.shape:
-                raise ValueError(f"scan_vel_mps {vel.shape} does not match scan_m {pts.shape}")
+            vel = scan_velocities(obs, pts, "ScanPerception")
         else:
             vel = self._track(centroids, float(obs.t_s), float(obs.dt_s))[labels]
             if not labels.size:
@@ -450,21 +462,9 @@ class ScanPeoplePerception:
         ValueError
             In ``"true"`` mode when the observation has no ``scan_vel_mps`` of the scan's shape.
         """
-        pts = (
-            np.zeros((0, 2))
-            if obs.scan_m is None
-            else np.asarray(obs.scan_m, dtype=float).reshape(-1, 2)
-        )
-        vel_pts = None
-        if self.velocity_mode == "true":
-            if obs.scan_vel_mps is None:
-                raise ValueError(
-                    "ScanPeoplePerception(velocity_mode='true') needs Observation.scan_vel_mps; "
-                    "use velocity_mode='tracking' for scans without per-point velocities"
-                )
-            vel_pts = np.asarray(obs.scan_vel_mps, dtype=float).reshape(-1, 2)
-            if vel_pts.shape != pts.shape:
-                raise ValueError(f"scan_vel_mps {vel_pts.shape} does not match scan_m {pts.shape}")
+        pts = scan_points(obs)
+        vel_pts = (scan_velocities(obs, pts, "ScanPeoplePerception")
+                   if self.velocity_mode == "true" else None)
         robot = np.asarray(obs.robot_pos_m, dtype=float).reshape(2)
         labels = cluster_points(pts, self.eps_m)
         n = int(labels.max()) + 1 if labels.size else 0

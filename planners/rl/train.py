@@ -258,6 +258,19 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
     plt.close(fig)
 
 
+def _append_validation(path: Path, state: dict[str, Any], wall_s: float,
+                       metrics: dict[str, float], last: str) -> None:
+    """Append one validation row (``VALIDATION_FIELDS``) to ``path``, the header first when the
+    file is new; ``last`` is the row's final column."""
+    new = not path.is_file()
+    with path.open("a", newline="") as f:
+        w = csv.writer(f)
+        if new:
+            w.writerow(VALIDATION_FIELDS)
+        w.writerow([state["update"], state["env_steps"], round(wall_s, 1)]
+                   + [f"{metrics[k]:.4g}" for k in VALIDATION_FIELDS[3:-1]] + [last])
+
+
 def _upgrade_validation_csv(path: Path, p_invisible: float) -> None:
     """Give a ``validation.csv`` written before the ``p_invisible`` column that column (the
     share of blind crowds it was validated in), so rows of a resumed run line up."""
@@ -380,24 +393,10 @@ def train(
             mb = evaluate(policy, crowd_config(config.env, "blind"),  # a quarter: dense ORCA
                           episodes=max(10, config.validate_episodes // 4),  # is the slow part
                           stream=VALIDATION_STREAM)
-            blind_path = out / "validation_blind.csv"
-            new_b = not blind_path.is_file()
-            with blind_path.open("a", newline="") as f:
-                w = csv.writer(f)
-                if new_b:
-                    w.writerow(VALIDATION_FIELDS)
-                w.writerow([state["update"], state["env_steps"],
-                            round(time.perf_counter() - t_start, 1)]
-                           + [f"{mb[k]:.4g}" for k in VALIDATION_FIELDS[3:-1]] + ["1"])
-        new = not val_path.is_file()
-        with val_path.open("a", newline="") as f:
-            w = csv.writer(f)
-            if new:
-                w.writerow(VALIDATION_FIELDS)
-            w.writerow([state["update"], state["env_steps"],
-                        round(time.perf_counter() - t_start, 1)]
-                       + [f"{m[k]:.4g}" for k in VALIDATION_FIELDS[3:-1]]
-                       + [f"{validated_p:g}"])
+            _append_validation(out / "validation_blind.csv", state,
+                               time.perf_counter() - t_start, mb, "1")
+        _append_validation(val_path, state, time.perf_counter() - t_start, m,
+                           f"{validated_p:g}")
         save(out / f"val_{state['update']}.pt")  # every validated policy, to choose from later
         if bar is None:
             print(f"validation at update {state['update']}: success {m['success']:.3f} "
