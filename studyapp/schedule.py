@@ -232,26 +232,39 @@ def _labels(scenarios: tuple[str, ...], n_groups: int) -> dict[str, tuple[str, .
     return out
 
 
+@dataclass(frozen=True)
+class _Request:
+    """What both designs are asked for, checked: the session, the seed, the names and the
+    counts (the fields of the same names of :class:`Schedule`)."""
+
+    session_index: int
+    seed: int
+    conditions: tuple[str, ...]
+    n_groups: int
+    trials_per_block: int
+
+    def __post_init__(self) -> None:
+        _check_counts(self.trials_per_block, self.n_groups, self.session_index)
+
+
 def _build(
+    request: _Request,
     *,
     design: Design,
-    session_index: int,
-    seed: int,
     flip: str,
     scenarios: tuple[str, ...],
-    conditions: tuple[str, ...],
-    n_groups: int,
-    trials_per_block: int,
     codes: dict[str, str],
     block_order: list[tuple[str, str]],
     session_rng: np.random.Generator,
 ) -> Schedule:
-    """Lay out the trials: groups rotate one position after every trial.
+    """Lay out the trials of ``request`` in ``block_order``: groups rotate one position after
+    every trial.
 
     Within each block the initial assignment is a seed-drawn permutation ``p`` and trial ``t``
     puts group ``g`` at position ``(p[g] + t) % n_groups``, so with
     ``trials_per_block == n_groups`` each group takes each position exactly once per block.
     """
+    n_groups, trials_per_block = request.n_groups, request.trials_per_block
     blocks = []
     index = 0
     for b_i, (scenario, condition) in enumerate(block_order):
@@ -282,11 +295,11 @@ def _build(
         )
     return Schedule(
         design=design,
-        session_index=session_index,
-        seed=seed,
+        session_index=request.session_index,
+        seed=request.seed,
         flip=flip,
         scenarios=scenarios,
-        conditions=conditions,
+        conditions=request.conditions,
         n_groups=n_groups,
         trials_per_block=trials_per_block,
         codes=codes,
@@ -339,7 +352,7 @@ def paper_schedule(
         raise ScheduleError(
             f"flip must be 'between_sessions' or 'within_session', got {flip!r}"
         )
-    _check_counts(trials_per_block, n_groups, session_index)
+    request = _Request(session_index, seed, conditions_t, n_groups, trials_per_block)
 
     study_rng = np.random.default_rng(seed)
     base = list(conditions_t)
@@ -360,14 +373,10 @@ def paper_schedule(
         block_order += [(scenario, c) for c in (base[::-1] if reverse else base)]
 
     return _build(
+        request,
         design="paper",
-        session_index=session_index,
-        seed=seed,
         flip=flip,
         scenarios=tuple(scen_order),
-        conditions=conditions_t,
-        n_groups=n_groups,
-        trials_per_block=trials_per_block,
         codes=codes,
         block_order=block_order,
         session_rng=np.random.default_rng([seed, session_index]),
@@ -392,7 +401,7 @@ def williams_schedule(
     """
     scenarios_t = _check_names("scenarios", scenarios)
     conditions_t = _check_names("conditions", conditions)
-    _check_counts(trials_per_block, n_groups, session_index)
+    request = _Request(session_index, seed, conditions_t, n_groups, trials_per_block)
 
     study_rng = np.random.default_rng(seed)
     symbol_to_condition = [conditions_t[int(i)] for i in study_rng.permutation(len(conditions_t))]
@@ -404,14 +413,10 @@ def williams_schedule(
     session_rng, scen_order = _session_draws(seed, session_index, scenarios_t)
     block_order = [(s, c) for s in scen_order for c in order]
     return _build(
+        request,
         design="williams",
-        session_index=session_index,
-        seed=seed,
         flip="williams_row",
         scenarios=tuple(scen_order),
-        conditions=conditions_t,
-        n_groups=n_groups,
-        trials_per_block=trials_per_block,
         codes=codes,
         block_order=block_order,
         session_rng=session_rng,
