@@ -363,36 +363,24 @@ def visible_edge_pentagon(
     egg_offset_m: float = 0.0,
     n_points: int = 20,
 ) -> np.ndarray:
-    """Visible-edge pentagon of one group.
+    """Visible-edge pentagon of one group: :func:`visible_edge_pentagons` with every member
+    in the one group.
 
-    Parameters
-    ----------
-    robot_xy : (2,) robot position, metres.
-    members_xy : (m, 2) member positions, metres, m >= 1.
-    members_vel : (m, 2) member velocities, m/s.
-    offset_m : pentagon depth behind the visible edge (1.0 m).
-    size_const : egg size constant (0.35; UNIV 0.25).
-    egg_offset_m : subtracted from the egg radius (0.5 m for LiDAR points, else 0).
-    n_points : egg boundary points (20).
-
-    Returns
-    -------
-    (5, 2) ``[p_l, p_c, p_r, p_ro, p_lo]``, metres.
+    ``members_xy`` / ``members_vel``: (m, 2) member positions (m) and velocities (m/s),
+    m >= 1; the other parameters as in :func:`visible_edge_pentagons`. Returns the (5, 2)
+    pentagon ``[p_l, p_c, p_r, p_ro, p_lo]``, metres.
     """
     members = np.asarray(members_xy, dtype=float).reshape(-1, 2)
     vel = np.asarray(members_vel, dtype=float).reshape(-1, 2)
     if vel.shape != members.shape:
         raise ValueError(f"members_vel {vel.shape} must match members_xy {members.shape}")
-    key = list(visible_edge_keypoints(robot_xy, members))
-    return pentagons_from_members(
-        robot_xy,
-        members[key],
-        vel[key],
-        offset_m,
-        size_const=size_const,
-        egg_offset_m=egg_offset_m,
-        n_points=n_points,
-    )
+    if members.shape[0] == 0:
+        raise ValueError("a group needs at least one member")
+    one_group = np.zeros(members.shape[0], dtype=np.int64)
+    pent, _ = visible_edge_pentagons(robot_xy, members, vel, one_group, offset_m=offset_m,
+                                     size_const=size_const, egg_offset_m=egg_offset_m,
+                                     n_points=n_points)
+    return pent[0]
 
 
 def visible_edge_pentagons(
@@ -413,7 +401,10 @@ def visible_edge_pentagons(
     robot_xy : (2,) robot position, metres.
     pos_m, vel_mps : (n, 2) entity positions (m) and velocities (m/s).
     labels : (n,) group labels 0..G-1.
-    offset_m, size_const, egg_offset_m, n_points : as in :func:`visible_edge_pentagon`.
+    offset_m : pentagon depth behind the visible edge (1.0 m).
+    size_const : egg size constant (0.35; UNIV 0.25).
+    egg_offset_m : subtracted from the egg radius (0.5 m for LiDAR points, else 0).
+    n_points : egg boundary points (20).
 
     Returns
     -------
