@@ -226,6 +226,38 @@ _REGISTRY["crowdattn-rl"] = PlannerSpec(
     config={"kinematics": "holonomic", "v_max_mps": 1.75},
 )
 
+_SHIELD_PREFIX = "shield_"
+
+
+def _build_crowdattn_shield(spec: PlannerSpec) -> Planner:
+    """crowdattn-rl's policy followed by the velocity-obstacle shield (:mod:`planners.shield`):
+    config entries ``shield_<field>`` are the :class:`~planners.shield.ShieldConfig`, the
+    others the policy's (as ``crowdattn-rl``)."""
+    from planners.rl.planner import CrowdAttnPlanner
+    from planners.shield import ShieldConfig, ShieldedPlanner, VelocityObstacleShield
+
+    config = dict(spec.config)
+    shield = {k.removeprefix(_SHIELD_PREFIX): v for k, v in config.items()
+              if k.startswith(_SHIELD_PREFIX)}
+    policy = CrowdAttnPlanner(name="crowdattn-rl", **{
+        k: v for k, v in config.items() if not k.startswith(_SHIELD_PREFIX)})
+    return ShieldedPlanner(name=spec.name, policy=policy, shield=VelocityObstacleShield(
+        ShieldConfig(**shield), policy.v_max_mps))
+
+
+# A variant (not a paper method; Table I keeps crowdattn-rl): the same committed policy, its
+# command checked against the people's velocity obstacles and replaced when it would collide
+# within the horizon. The shield's numbers were tuned on the RL replay validation split only
+# (python -m planners.rl.shield_tune; docs/rl.md).
+_REGISTRY["crowdattn-rl-shield"] = PlannerSpec(
+    name="crowdattn-rl-shield",
+    perceptions=_PERFECT,
+    build=_build_crowdattn_shield,
+    stages={**_REGISTRY["crowdattn-rl"].stages, "shield": "velocity-obstacle"},
+    config={**_REGISTRY["crowdattn-rl"].config, "shield_horizon_s": 2.0,
+            "shield_margin_m": 0.1, "shield_n_speeds": 7, "shield_n_headings": 16},
+)
+
 PLANNERS: Mapping[str, PlannerSpec] = MappingProxyType(_REGISTRY)
 
 

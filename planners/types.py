@@ -187,6 +187,15 @@ class Planner(Protocol):
     def act(self, obs: Observation) -> PlanResult: ...
 
 
+@runtime_checkable
+class ReportsEpisodeMetrics(Protocol):
+    """A planner with per-trial numbers of its own (e.g. a shield's intervention rate):
+    ``episode_metrics()``, read once after a trial's last step, gives column name -> value;
+    the benchmark adds them to the trial's row (planners without them have no such columns)."""
+
+    def episode_metrics(self) -> dict[str, float]: ...
+
+
 class Outcome(enum.Enum):
     """How a trial ended."""
 

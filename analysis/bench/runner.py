@@ -114,6 +114,13 @@ def run_job(job: Job, trajectories: Trajectories | None = None) -> dict[str, Any
         "code_version": job.code_version,
         "job_key": job.key,
     }
+    # a planner's own per-trial numbers (e.g. a shield's intervention rate): extra columns,
+    # absent from other planners' rows (readers concatenate rows permissively)
+    clash = sorted(set(result.planner_metrics) & set(row))
+    if clash:
+        raise BenchConfigError(f"planner {job.planner!r} reports metrics named like row "
+                               f"columns: {', '.join(clash)}")
+    row.update(result.planner_metrics)
     return row
 
 

@@ -18,20 +18,24 @@ Definitions:
   grouping, representation, prediction and MPC stages); mean, median and 95th percentile over
   the steps, and the mean of each stage (0.0 for stages a planner does not report).
   ``act_wall_mean_s`` is the wall-clock time of ``planner.act`` itself, as a check on it.
+- ``planner_metrics`` (of :class:`EpisodeResult`, not of the fixed :class:`TrialMetrics`): a
+  planner's own per-trial numbers (:class:`~planners.types.ReportsEpisodeMetrics`, e.g. a
+  shield's ``shield_intervention_rate``), read after the last step; empty for other planners.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from planners.errors import ConfigError
 from planners.sim.env import CrowdEnv
-from planners.types import STAGES, BenchmarkTrial, Outcome, Planner
+from planners.types import STAGES, BenchmarkTrial, Outcome, Planner, ReportsEpisodeMetrics
 
 __all__ = ["EpisodeResult", "TrialMetrics", "run_episode"]
 
@@ -78,6 +82,8 @@ class EpisodeResult:
     ped_step : (K,) int64 step index of each recorded pedestrian state, or None.
     ped_id : (K,) int64 pedestrian ids, or None.
     ped_xy : (K, 2) pedestrian positions, or None.
+    planner_metrics : the planner's own per-trial numbers (module docstring); their names
+        never repeat a :class:`TrialMetrics` field.
     """
 
     metrics: TrialMetrics
@@ -85,6 +91,7 @@ class EpisodeResult:
     ped_step: np.ndarray | None = None
     ped_id: np.ndarray | None = None
     ped_xy: np.ndarray | None = None
+    planner_metrics: Mapping[str, float] = field(default_factory=dict)
 
 
 def _nanmin(values: list[float]) -> float:
@@ -164,8 +171,9 @@ def run_episode(
         act_wall_mean_s=float(np.mean(walls)),
         **{f"{k}_time_mean_s": stage_sums[k] / steps for k in STAGES},
     )
+    extra = _planner_metrics(planner)
     if not record:
-        return EpisodeResult(metrics)
+        return EpisodeResult(metrics, planner_metrics=extra)
     counts = [ids.size for _, ids, _ in peds]
     return EpisodeResult(
         metrics,
@@ -173,4 +181,17 @@ def run_episode(
         ped_step=np.repeat(np.array([s for s, _, _ in peds], dtype=np.int64), counts),
         ped_id=np.concatenate([ids for _, ids, _ in peds]).astype(np.int64),
         ped_xy=np.concatenate([xy.reshape(-1, 2) for _, _, xy in peds]),
+        planner_metrics=extra,
     )
+
+
+def _planner_metrics(planner: Planner) -> dict[str, float]:
+    """The planner's own per-trial numbers; a name of a fixed metric is a ConfigError."""
+    if not isinstance(planner, ReportsEpisodeMetrics):
+        return {}
+    extra = dict(planner.episode_metrics())
+    clash = sorted(set(extra) & set(TrialMetrics.__dataclass_fields__))
+    if clash:
+        raise ConfigError(f"planner {planner.name!r} reports metrics named like fixed ones: "
+                          f"{', '.join(clash)}")
+    return extra
