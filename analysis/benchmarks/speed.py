@@ -10,7 +10,9 @@ action (``zero``: the robot stands at the start; ``straight``: full speed straig
 resetting the trial whenever it ends), on the first trial of the scene's generated trial list.
 LiDAR: :func:`planners.sim.lidar.simulate_scan` for 30 pedestrians placed uniformly at random
 (fixed seed) in a 16 m x 16 m square around the scanner, at least 1 m from it, with noise, against
-the loop-over-rays reference :func:`planners.sim.lidar.simulate_scan_naive` in the same process.
+the goal of 1,000 scans per CPU second. Its speed against the loop-over-rays test oracle (in
+``tests/sim/scan_oracle.py``, which no product module imports) is measured beside the tests:
+``python -m tests.benchmarks.lidar_speed`` prints both medians and their ratio.
 Perception: scan -> entities -> groups -> pentagons per control step
 (:func:`analysis.benchmarks.perception.scan_to_pentagons`, ``--peds`` pedestrians, ``--steps``
 steps; the median step).
@@ -41,8 +43,8 @@ class SpeedConfig:
     """One ``crowdnav speed`` run (flags of the same names; see the module docstring).
 
     scene, trials : the scene and the trial list its first trial comes from; steps : env steps
-    per timed run; action : ``zero`` or ``straight``; scans : LiDAR scans per timed run (the
-    loop-over-rays reference runs ``scans // 50``); peds : pedestrians around the scanner;
+    per timed run; action : ``zero`` or ``straight``; scans : LiDAR scans per timed run;
+    peds : pedestrians around the scanner;
     repeats : timed runs per figure (the median is reported); skip_sim : only the LiDAR part;
     out : also write the rows to this CSV.
     """
@@ -84,7 +86,7 @@ class SpeedRow:
     note: str = ""
 
 
-def _median_rate(fn: Callable[[], int], repeats: int) -> tuple[float, float]:
+def median_rate(fn: Callable[[], int], repeats: int) -> tuple[float, float]:
     """Medians over ``repeats`` of ``count / wall s`` and ``count / CPU s``; ``fn()`` counts."""
     fn()  # warm-up
     wall, cpu = [], []
@@ -119,7 +121,7 @@ def sim_steps_rate(
                 env.reset(seed=seed, options={"trial": trial})
         return steps
 
-    return _median_rate(run, repeats)
+    return median_rate(run, repeats)
 
 
 def lidar_layout(n_peds: int, seed: int, half_width_m: float = 8.0) -> np.ndarray:
@@ -132,27 +134,20 @@ def lidar_layout(n_peds: int, seed: int, half_width_m: float = 8.0) -> np.ndarra
     return out[:n_peds]
 
 
-def lidar_rates(
-    n_peds: int, scans: int, seed: int, repeats: int
-) -> tuple[tuple[float, float], tuple[float, float]]:
-    """(wall, CPU) scans/s of simulate_scan and of the loop-over-rays reference."""
-    from planners.sim.lidar import simulate_scan, simulate_scan_naive
+def lidar_rate(n_peds: int, scans: int, seed: int, repeats: int) -> tuple[float, float]:
+    """Median (wall, CPU) scans/s of simulate_scan on :func:`lidar_layout`."""
+    from planners.sim.lidar import simulate_scan
 
     peds = lidar_layout(n_peds, seed)
     robot = np.zeros(2)
 
-    def bench(fn: Callable[..., object], n: int) -> Callable[[], int]:
-        def run() -> int:
-            rng = np.random.default_rng(seed)
-            for _ in range(n):
-                fn(robot, peds, rng=rng)
-            return n
+    def run() -> int:
+        rng = np.random.default_rng(seed)
+        for _ in range(scans):
+            simulate_scan(robot, peds, rng=rng)
+        return scans
 
-        return run
-
-    fast = _median_rate(bench(simulate_scan, scans), repeats)
-    naive = _median_rate(bench(simulate_scan_naive, max(1, scans // 50)), repeats)
-    return fast, naive
+    return median_rate(run, repeats)
 
 
 def _first_trial(scene: str, source: str) -> BenchmarkTrial:
@@ -185,12 +180,9 @@ def run(config: SpeedConfig) -> int:
                                            repeats=config.repeats)
                 rows.append(SpeedRow(f"sim {mode}/{perception}", wall, cpu, "steps/s",
                                      config.repeats, f"scene {config.scene}"))
-    fast, naive = lidar_rates(config.peds, config.scans, config.seed, config.repeats)
-    note = f"{config.peds} peds, 1440 rays"
-    rows.append(SpeedRow("lidar simulate_scan", *fast, "scans/s", config.repeats, note))
-    rows.append(SpeedRow("lidar loop-over-rays", *naive, "scans/s", config.repeats, note))
-    rows.append(SpeedRow("lidar speed-up", fast[0] / naive[0], fast[1] / naive[1], "x",
-                         config.repeats, "simulate_scan / loop-over-rays"))
+    fast = lidar_rate(config.peds, config.scans, config.seed, config.repeats)
+    rows.append(SpeedRow("lidar simulate_scan", *fast, "scans/s", config.repeats,
+                         f"{config.peds} peds, 1440 rays"))
     from analysis.benchmarks.perception import scan_to_pentagons
 
     per = scan_to_pentagons(config.peds, config.steps, seed=config.seed)

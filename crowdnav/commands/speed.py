@@ -27,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--action", choices=ACTIONS, default=D.action,
                         help="fixed robot action (default straight at the goal)")
     parser.add_argument("--scans", type=positive_int, default=D.scans,
-                        help=f"LiDAR scans per timed run (default {D.scans}; naive: scans / 50)")
+                        help=f"LiDAR scans per timed run (default {D.scans})")
     parser.add_argument("--peds", type=positive_int, default=D.peds,
                         help=f"pedestrians in the LiDAR benchmark (default {D.peds})")
     parser.add_argument("--repeats", type=positive_int, default=D.repeats,

@@ -33,7 +33,7 @@ import numpy as np
 
 from planners.errors import ConfigError
 
-__all__ = ["LidarConfig", "n_rays", "ray_angles", "simulate_scan", "simulate_scan_naive"]
+__all__ = ["LidarConfig", "n_rays", "ray_angles", "simulate_scan"]
 
 
 @dataclass(frozen=True)
@@ -197,42 +197,3 @@ def simulate_scan(  # noqa: PLR0917 (signature fixed by the brief)
     t, circ = best[rays], circ_of_ray[rays]
     ray_dir = np.stack([cos_t[rays], sin_t[rays]], axis=1)
     return _finish(origin, ray_dir=ray_dir, t=t, hit=idx_c[circ], noise_m=noise_m, rng=rng)
-
-
-def simulate_scan_naive(  # noqa: PLR0917 (same signature as simulate_scan)
-    robot_xy: np.ndarray,
-    ped_xy: np.ndarray,
-    radius_m: float = 0.5,
-    resolution_deg: float = 0.25,
-    noise_m: float = 0.05,
-    max_range_m: float = 40.0,
-    rng: np.random.Generator | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Slow, obvious reference of :func:`simulate_scan`: a Python loop over rays.
-
-    Same parameters and results (same noise draws for the same ``rng`` state). Used by the tests
-    as an independent check and by ``crowdnav speed`` as the baseline.
-    """
-    _validate(radius_m, resolution_deg, noise_m, max_range_m)
-    origin = np.asarray(robot_xy, dtype=float).reshape(2)
-    w = np.asarray(ped_xy, dtype=float).reshape(-1, 2) - origin
-    d2 = (w**2).sum(axis=1)
-    rays, ts, hits = [], [], []
-    for k, a in enumerate(ray_angles(resolution_deg)):
-        u = np.array([np.cos(a), np.sin(a)])
-        tc = w @ u
-        t = _first_positive_root(tc, radius_m * radius_m - (d2 - tc * tc))
-        if t.size == 0:
-            continue
-        j = int(np.argmin(t))
-        if t[j] <= max_range_m:
-            rays.append(k)
-            ts.append(t[j])
-            hits.append(j)
-    if not rays:
-        return np.zeros((0, 2)), np.zeros(0, dtype=np.int64)
-    ang = np.asarray(rays) * (2.0 * np.pi / n_rays(resolution_deg))
-    ray_dir = np.stack([np.cos(ang), np.sin(ang)], axis=1)
-    return _finish(
-        origin, ray_dir=ray_dir, t=np.asarray(ts), hit=np.asarray(hits), noise_m=noise_m, rng=rng
-    )

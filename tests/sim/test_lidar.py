@@ -6,13 +6,8 @@ import numpy as np
 import pytest
 
 from planners.errors import ConfigError
-from planners.sim.lidar import (
-    LidarConfig,
-    n_rays,
-    ray_angles,
-    simulate_scan,
-    simulate_scan_naive,
-)
+from planners.sim.lidar import LidarConfig, n_rays, ray_angles, simulate_scan
+from tests.sim.scan_oracle import simulate_scan_naive
 
 R = 0.5
 
@@ -157,6 +152,19 @@ def test_matches_loop_over_rays_reference():
         peds = rng.uniform(-10, 10, size=(int(rng.integers(1, 35)), 2))
         a, ia = simulate_scan(robot, peds, rng=np.random.default_rng(seed))
         b, ib = simulate_scan_naive(robot, peds, rng=np.random.default_rng(seed))
+        np.testing.assert_array_equal(ia, ib)
+        np.testing.assert_allclose(a, b, atol=1e-12)
+
+
+def test_matches_the_reference_with_other_settings_and_the_robot_inside_a_circle():
+    lidar = LidarConfig(radius_m=0.3, resolution_deg=1.0, noise_m=0.0, max_range_m=5.0)
+    for seed in range(10):
+        rng = np.random.default_rng(100 + seed)
+        peds = rng.uniform(-8, 8, size=(int(rng.integers(1, 20)), 2))
+        peds[0] = rng.uniform(-0.2, 0.2, 2)  # the robot (at the origin) stands in circle 0
+        a, ia = simulate_scan(np.zeros(2), peds, 0.3, 1.0, 0.0, 5.0)
+        b, ib = simulate_scan_naive(np.zeros(2), peds, lidar)
+        assert ia.shape == (360,)  # every ray leaves circle 0: a full ring
         np.testing.assert_array_equal(ia, ib)
         np.testing.assert_allclose(a, b, atol=1e-12)
 
