@@ -11,6 +11,7 @@ import pytest
 from planners.errors import ConfigError
 from planners.rl.checkpoint import DEFAULT_CHECKPOINT, load_policy
 from planners.rl.env import VALIDATION_STREAM, VecCrowdEnv
+from planners.rl.recordings import RECORDINGS
 from planners.rl.shield_tune import (
     Setting,
     choose,
@@ -34,6 +35,11 @@ def test_validation_env_replays_the_validation_split_with_the_benchmark_robot(va
     assert mix is not None and mix.replay_split == "val" and mix.p_replay == 1.0
     assert val_env.scenario.v_max_mps == (1.75, 1.75) and val_env.scenario.p_unicycle == 0.0
     assert val_env.time_limit_factor == 6.0
+    # the only recordings with validation people: students001 and zara03, other recordings
+    # than the benchmark's (no source scene), never trained on
+    with_val = {n for n in mix.replay_recordings if RECORDINGS[n].has_validation}
+    assert with_val == {"students001", "zara03"}
+    assert all(RECORDINGS[n].source_scene is None for n in with_val)
     env = VecCrowdEnv(val_env, 3, 10_000, stream=VALIDATION_STREAM)
     env.reset()
     assert env.kind == ["replay"] * 3 and not env.unicycle.any()
