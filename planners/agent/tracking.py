@@ -11,7 +11,7 @@ id). A person is the cluster centroid with the cluster's velocity.
 
 Both outputs are used: the kept scan points with their velocities feed a LiDAR planner
 (``edge-mpc``) as ``Observation.scan_m`` / ``scan_vel_mps``; the people feed a planner on
-tracked pedestrians (``crowdattn-rl`` and its stand-in) as ``Observation.ped_*``. Several
+tracked pedestrians (``crowdattn-rl``) as ``Observation.ped_*``. Several
 people walking shoulder to shoulder form one cluster and so one person, as on the robot.
 """
 
