@@ -107,22 +107,33 @@ def _exact_int_bounds(node: object) -> None:
             _exact_int_bounds(value)
 
 
+def _path_regex(template: str, op: dict[str, Any]) -> re.Pattern[str]:
+    """The concrete paths ``op`` serves at ``template``: a path parameter with an ``enum``
+    matches only its values (``/api/runs/{run_pk}/{action}`` is not ``/api/runs/1/bag``)."""
+    enums = {p["name"]: p["schema"]["enum"] for p in op.get("parameters", [])
+             if p.get("in") == "path" and "enum" in p.get("schema", {})}
+
+    def part_regex(part: str) -> str:
+        if not part.startswith("{"):
+            return re.escape(part)
+        values = enums.get(part[1:-1])
+        return "(?:" + "|".join(re.escape(str(v)) for v in values) + ")" if values else "[^/]+"
+
+    return re.compile("".join(part_regex(p) for p in re.split(r"(\{[^}]+\})", template)))
+
+
 def allowed_methods(app: FastAPI, path: str) -> list[str] | None:
     """The methods the OpenAPI document lists for ``path`` (a concrete request path), for a
-    405's ``Allow`` header; ``None`` when no documented path matches."""
-    patterns: list[tuple[re.Pattern[str], list[str]]] | None = getattr(
+    405's ``Allow`` header; ``None`` when no documented operation matches."""
+    patterns: list[tuple[re.Pattern[str], str]] | None = getattr(
         app.state, "allow_patterns", None)
     if patterns is None:
-        patterns = []
-        for template, item in app.openapi().get("paths", {}).items():
-            pattern = re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(template))
-            methods = sorted(m.upper() for m in item if m in _UNSAFE | {"get"})
-            patterns.append((re.compile(pattern), methods))
+        patterns = [(_path_regex(template, op), method.upper())
+                    for template, item in app.openapi().get("paths", {}).items()
+                    for method, op in item.items() if method in _UNSAFE | {"get"}]
         app.state.allow_patterns = patterns
-    for compiled, methods in patterns:
-        if compiled.fullmatch(path):
-            return methods
-    return None
+    methods = sorted({method for compiled, method in patterns if compiled.fullmatch(path)})
+    return methods or None
 
 
 def build_openapi(app: FastAPI) -> dict[str, Any]:

@@ -2,6 +2,7 @@
 
 import datetime as dt
 
+from pydantic import StrictBool
 from sqlalchemy import Index
 from sqlmodel import Field, SQLModel
 
@@ -22,7 +23,7 @@ class ExperimenterCreate(ExperimenterBase):
 class ExperimenterUpdate(SQLModel):
     role: Role | None = None
     password: str | None = Field(default=None, min_length=8, max_length=256)
-    active: bool | None = None
+    active: StrictBool | None = None  # JSON true/false only, as the OpenAPI says (not 0/1)
 
 
 class Experimenter(ExperimenterBase, table=True):

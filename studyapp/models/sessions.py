@@ -2,6 +2,7 @@
 
 import datetime as dt
 
+from pydantic import StrictBool
 from sqlalchemy import JSON, Column, UniqueConstraint
 from sqlmodel import Field, SQLModel
 
@@ -28,7 +29,7 @@ class SessionUpdate(SQLModel):
     status: SessionStatus | None = None
     notes: str | None = Field(default=None, max_length=5000)
     reason: str = Field(default="", max_length=2000)
-    confirm_unmarked: bool = False
+    confirm_unmarked: StrictBool = False  # JSON true/false only (not 0/1, "yes")
 
 
 class SessionReopen(SQLModel):

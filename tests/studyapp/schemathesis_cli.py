@@ -1,17 +1,25 @@
 """``python -m tests.studyapp.schemathesis_cli [--db-url URL] [schemathesis run options]``:
 the schemathesis CLI (``--checks all``) against the app on a real uvicorn on 127.0.0.1, on a
 fresh seeded database (SQLite file, or a new PostgreSQL database on the server ``--pg URL``),
-logged in as an admin through :mod:`tests.studyapp.schemathesis_hooks`. Prints the CLI's
-summary; exit status that of the CLI. The in-suite run is test_api_schema.py."""
+logged in as an admin (one login opened here, sent by :mod:`tests.studyapp.schemathesis_hooks`).
+Prints the CLI's summary and the wall time; the exit status is the CLI's, or 1 when the admin's
+login no longer worked at the end (the cases after its end would have tested only 401s). Every
+phase of the installed schemathesis runs unless ``--phases`` says otherwise, e.g.
+``--max-examples 30 --seed 1 --phases examples,coverage,fuzzing,stateful``. The in-suite run is
+test_api_schema.py."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
+
+import requests
 
 from studyapp.main import create_app
 from tests.factories import PASSWORD, make_experimenter, make_settings, migrated_db, seed_study
@@ -38,16 +46,27 @@ def main(argv: list[str] | None = None) -> int:
             seed_study(s)
             admin = make_experimenter(s, username="stadmin")
             s.commit()
-            user = admin.username
+            user, admin_id = admin.username, admin.id
         with serve(app) as base:
+            http = requests.Session()
+            login = http.post(f"{base}/api/auth/login", timeout=30,
+                              json={"username": user, "password": PASSWORD})
+            login.raise_for_status()
             env = {**os.environ, "SCHEMATHESIS_HOOKS": "tests.studyapp.schemathesis_hooks",
-                   "CROWDNAV_ST_BASE": base, "CROWDNAV_ST_USER": user,
-                   "CROWDNAV_ST_PASSWORD": PASSWORD, "PYTHONPATH": str(Path.cwd())}
+                   "CROWDNAV_ST_COOKIES": json.dumps(http.cookies.get_dict()),
+                   "CROWDNAV_ST_CSRF": login.json()["csrf_token"],
+                   "CROWDNAV_ST_ADMIN_ID": str(admin_id), "PYTHONPATH": str(Path.cwd())}
             cmd = [sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG),
                    "run", f"{base}/openapi.json",
                    "--checks", "all", "--url", base, "--no-color",
                    *[a for p in EXCLUDE for a in ("--exclude-path", p)], *rest]
-            return subprocess.run(cmd, env=env, check=False).returncode
+            started = time.monotonic()
+            status = subprocess.run(cmd, env=env, check=False).returncode
+            print(f"schemathesis_cli: exit {status}, {time.monotonic() - started:.0f} s wall")
+            if http.get(f"{base}/api/auth/me", timeout=30).status_code != 200:
+                print("schemathesis_cli: the admin's login ended during the run", file=sys.stderr)
+                return status or 1
+            return status
     finally:
         if pg:
             pg.drop(url)

@@ -1,37 +1,47 @@
 """schemathesis CLI hooks (``SCHEMATHESIS_HOOKS=tests.studyapp.schemathesis_hooks``): every
 request carries an admin's login the way a browser does, the session cookie and the CSRF
 header, through schemathesis' auth provider (so ``ignored_auth`` can take them away again).
-The login: ``CROWDNAV_ST_USER`` / ``CROWDNAV_ST_PASSWORD`` at ``CROWDNAV_ST_BASE``, once per
-process before any case runs: the generated ``POST /api/auth/login`` cases fail logins from
-127.0.0.1, and the throttle (429) would refuse a later login."""
+
+The login is opened by :mod:`tests.studyapp.schemathesis_cli` before the CLI starts (the
+generated ``POST /api/auth/login`` cases fail logins from 127.0.0.1, and the throttle, 429,
+would refuse a later one) and handed over as ``CROWDNAV_ST_COOKIES`` (JSON) and
+``CROWDNAV_ST_CSRF``. ``CROWDNAV_ST_ADMIN_ID`` is that admin's id: the cases that would demote
+or deactivate that very account (``PATCH /api/experimenters/{id}``) are filtered out, as
+logout is left out, because they end the login every later case sends (the run would then
+test nothing but 401s). The same change on any other account is generated and checked."""
 
 from __future__ import annotations
 
+import json
 import os
-import threading
 from typing import Any
 
-import requests
 import schemathesis
 
-_LOCK = threading.Lock()
-_LOGIN: dict[str, Any] = {}
+from studyapp.models.common import Role
+
+_SELF = "/api/experimenters/{experimenter_id}"
 
 
 def _login() -> dict[str, Any]:
-    with _LOCK:
-        if not _LOGIN:
-            r = requests.post(f"{os.environ['CROWDNAV_ST_BASE']}/api/auth/login", timeout=30,
-                              json={"username": os.environ["CROWDNAV_ST_USER"],
-                                    "password": os.environ["CROWDNAV_ST_PASSWORD"]})
-            r.raise_for_status()
-            _LOGIN.update(cookies=r.cookies.get_dict(), csrf=r.json()["csrf_token"])
-        return _LOGIN
+    return {"cookies": json.loads(os.environ["CROWDNAV_ST_COOKIES"]),
+            "csrf": os.environ["CROWDNAV_ST_CSRF"]}
+
+
+def ends_the_login(method: str, path: str, path_parameters: dict[str, Any] | None,
+                   body: object) -> bool:
+    """Whether a case demotes or deactivates the run's own admin account."""
+    if method.upper() != "PATCH" or path != _SELF or not isinstance(body, dict):
+        return False
+    if (path_parameters or {}).get("experimenter_id") != int(os.environ["CROWDNAV_ST_ADMIN_ID"]):
+        return False
+    demotes = body.get("role") in {r.value for r in Role} - {Role.admin.value}
+    return demotes or body.get("active") is False
 
 
 @schemathesis.hook
-def before_load_schema(context: Any, raw_schema: Any) -> None:
-    _login()  # before the first generated case
+def filter_case(context: Any, case: Any) -> bool:
+    return not ends_the_login(case.method, case.path, case.path_parameters, case.body)
 
 
 @schemathesis.auth(refresh_interval=None, retry_on=[])

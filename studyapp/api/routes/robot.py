@@ -3,13 +3,14 @@ trial logs (CSV, ROS 2 bag) and metrics. Contract: docs/robot-link.md."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 import anyio.to_thread
 from fastapi import APIRouter, FastAPI, Query, Request, Response, UploadFile
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import ValidationError
+from starlette.convertors import Convertor, register_url_convertor
 
 from studyapp import bags
 from studyapp.api.deps import (
@@ -163,8 +164,27 @@ async def interrupt_run(request: Request, run_pk: DbId, body: RunInterrupt,
         config=config)))
 
 
-@router.post("/runs/{run_pk}/{action}")
-async def run_action(request: Request, run_pk: DbId, action: Literal["stop", "estop", "resume"],
+RunAction = Literal["stop", "estop", "resume"]
+
+
+class _RunActionPath(Convertor[str]):
+    """``{action:run_action}``: the route matches only its actions, so ``POST`` on a sibling
+    path (``/api/runs/1/bag``, a GET route) is a 405 with ``Allow``, not this route's 422."""
+
+    regex = "|".join(get_args(RunAction))
+
+    def convert(self, value: str) -> str:
+        return value
+
+    def to_string(self, value: str) -> str:
+        return value
+
+
+register_url_convertor("run_action", _RunActionPath())
+
+
+@router.post("/runs/{run_pk}/{action:run_action}")
+async def run_action(request: Request, run_pk: DbId, action: RunAction,
                      database: DatabaseDep, _user: Writer) -> dict[str, object]:
     """Stop, e-stop or resume the run at the agent (its events then settle the outcome); a
     live run the agent no longer knows (404: it restarted) is settled ``interrupted``."""
