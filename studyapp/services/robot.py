@@ -30,7 +30,7 @@ from sqlmodel import Session, col, select
 
 from analysis.path_metrics import path_metrics
 from studyapp.core.db import Database
-from studyapp.errors import Conflict, Invalid
+from studyapp.errors import Conflict, Invalid, NotFound
 from studyapp.models import Block, Trial, TrialOutcome, TrialStatus, TrialUpdate, utcnow
 from studyapp.models.robot import (
     LIVE_STATES,
@@ -78,7 +78,19 @@ def get_settings(*, session: Session, study_id: int) -> RobotSettings | None:
     return session.exec(select(RobotSettings).where(RobotSettings.study_key == study.key)).first()
 
 
+def read_settings(*, session: Session, study_id: int) -> RobotSettings:
+    """The study's robot settings to read (``GET``): :class:`NotFound` (404) while the study
+    has none, as for any missing resource."""
+    row = get_settings(session=session, study_id=study_id)
+    if row is None:
+        raise NotFound(f"study {study_id} has no robot configured yet (PUT its agent_url and "
+                       "token first)")
+    return row
+
+
 def require_settings(*, session: Session, study_id: int) -> RobotSettings:
+    """The study's robot settings for an operation that needs them (check, start, e-stop
+    reset): 422 naming ``agent_url`` while the study has none (configure it first)."""
     row = get_settings(session=session, study_id=study_id)
     if row is None:
         raise Invalid("configure the study's robot (agent URL and token) first",

@@ -100,7 +100,7 @@ async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
 # --------------------------------------------------------------------------- settings
 @router.get("/studies/{study_id}/robot")
 def get_robot(study_id: DbId, session: SessionDep, _user: Reader) -> RobotSettingsPublic:
-    return svc.settings_public(svc.require_settings(session=session, study_id=study_id))
+    return svc.settings_public(svc.read_settings(session=session, study_id=study_id))
 
 
 @router.put("/studies/{study_id}/robot")
