@@ -254,7 +254,7 @@ _REGISTRY["crowdattn-rl-shield"] = PlannerSpec(
     perceptions=_PERFECT,
     build=_build_crowdattn_shield,
     stages={**_REGISTRY["crowdattn-rl"].stages, "shield": "velocity-obstacle"},
-    config={**_REGISTRY["crowdattn-rl"].config, "shield_horizon_s": 2.0,
+    config={**_REGISTRY["crowdattn-rl"].config, "shield_horizon_s": 3.0,
             "shield_margin_m": 0.1, "shield_n_speeds": 7, "shield_n_headings": 16},
 )
 

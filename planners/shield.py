@@ -55,7 +55,7 @@ class ShieldConfig:
     tie_tol_mps : candidates this close to the best distance to the command tie (m/s).
     """
 
-    horizon_s: float = 2.0
+    horizon_s: float = 3.0
     robot_radius_m: float = 0.3
     person_radius_m: float = 0.2
     margin_m: float = 0.1
