@@ -255,7 +255,8 @@ _REGISTRY["crowdattn-rl-shield"] = PlannerSpec(
     build=_build_crowdattn_shield,
     stages={**_REGISTRY["crowdattn-rl"].stages, "shield": "velocity-obstacle"},
     config={**_REGISTRY["crowdattn-rl"].config, "shield_horizon_s": 3.0,
-            "shield_margin_m": 0.1, "shield_n_speeds": 7, "shield_n_headings": 16},
+            "shield_margin_m": 0.1, "shield_robot_radius_m": 0.3, "shield_person_radius_m": 0.2,
+            "shield_n_speeds": 7, "shield_n_headings": 16, "shield_tie_tol_mps": 0.02},
 )
 
 PLANNERS: Mapping[str, PlannerSpec] = MappingProxyType(_REGISTRY)
