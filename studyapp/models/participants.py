@@ -21,8 +21,16 @@ from studyapp.models.common import (
 
 
 # --------------------------------------------------------------------------- participant
+def _age_band_schema(schema: dict[str, Any]) -> None:
+    """``age_band`` in the OpenAPI: one of :data:`AGE_BANDS` (or null), as the validator says."""
+    for option in schema.get("anyOf", [schema]):
+        if option.get("type") == "string":
+            option["enum"] = list(AGE_BANDS)
+
+
 class ParticipantBase(SQLModel):
-    age_band: str | None = Field(default=None, max_length=8)
+    age_band: str | None = Field(default=None, max_length=8,
+                                 schema_extra={"json_schema_extra": _age_band_schema})
     robot_familiarity: int | None = Field(default=None, ge=SCALE_MIN, le=SCALE_MAX)
 
     @field_validator("age_band", check_fields=False)

@@ -118,10 +118,12 @@ _BY_CID = core_select(*_RATING_COLS).where(_R.c.client_submission_id == bindpara
 _INSERT = insert(_R).returning(_R.c.id)
 
 
-def rating_context(*, session: Session, token: str, block_id: object) -> RatingContext:
-    """Check token and block: the block exists (422 ``block_id``) and belongs to a session the
-    token's participant is in (404), that session is not over and the block's trials have all
-    ended (409); returns the study version's item keys."""
+def rating_context(*, session: Session, token: str, block_id: object,
+                   block_in_path: bool = False) -> RatingContext:
+    """Check token and block: the block exists (422 ``block_id`` when a body names it, 404
+    when ``block_in_path``: a URL naming no row) and belongs to a session the token's
+    participant is in (404), that session is not over and the block's trials have all ended
+    (409); returns the study version's item keys."""
     conn = session.connection()
     digest = hash_token(token)
     is_id = isinstance(block_id, int) and not isinstance(block_id, bool)
@@ -136,6 +138,8 @@ def rating_context(*, session: Session, token: str, block_id: object) -> RatingC
         raise Invalid("must be a block id", field="block_id")
     assert isinstance(block_id, int)
     if row.protocol is None:
+        if block_in_path:
+            raise NotFound(f"block {block_id} does not exist")
         raise Invalid(f"block {block_id} does not exist", field="block_id")
     if not row.in_session:
         raise NotFound(f"block {block_id} not found for this participant")
@@ -216,7 +220,7 @@ def submit_block_ratings(
     (422 naming the missing item). Row ids are ``f"{client_submission_id}:{item}"``, so a
     resubmitted form stores nothing twice.
     """
-    ctx = rating_context(session=session, token=token, block_id=block_id)
+    ctx = rating_context(session=session, token=token, block_id=block_id, block_in_path=True)
     keys = ctx.item_keys
     unknown = sorted(set(values) - set(keys))
     if unknown:

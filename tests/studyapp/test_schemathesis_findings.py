@@ -8,9 +8,10 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
+from sqlmodel import func, select
 
 from studyapp.core.db import Database
-from studyapp.models import Experimenter, StudySession
+from studyapp.models import AGE_BANDS, MAX_ID, Experimenter, Participant, Rating, StudySession
 from tests.factories import Seeded, make_experimenter
 from tests.studyapp.schemathesis_hooks import ends_the_login
 
@@ -87,3 +88,44 @@ def test_schemathesis_run_keeps_its_own_admin(monkeypatch: pytest.MonkeyPatch) -
     assert not ends_the_login("PATCH", path, {"experimenter_id": 7}, {"active": 0})
     assert not ends_the_login("PATCH", path, {"experimenter_id": 8}, {"active": False})
     assert not ends_the_login("GET", path, {"experimenter_id": 7}, None)
+
+
+def test_age_band_choices_are_in_the_document(admin_client: TestClient, database: Database,
+                                              seeded: Seeded) -> None:
+    """``age_band`` is one of :data:`AGE_BANDS`: the document said any string up to 8, the
+    server refused "" with a 422 (a schema-valid request rejected). Now both say the same."""
+    schemas = admin_client.get("/openapi.json").json()["components"]["schemas"]
+    for model in ("ParticipantCreate", "ParticipantUpdate", "ParticipantPublic"):
+        options = schemas[model]["properties"]["age_band"]["anyOf"]
+        assert [o.get("enum") for o in options] == [list(AGE_BANDS), None], model
+    pid = seeded.participants[0].id
+    for band in AGE_BANDS:
+        r = admin_client.patch(f"/api/participants/{pid}", json={"age_band": band})
+        assert r.status_code == 200 and r.json()["age_band"] == band, r.text
+    r = admin_client.patch(f"/api/participants/{pid}", json={"age_band": ""})
+    assert _names(r, ["body", "age_band"]), r.text
+    with database.read() as s:
+        stored = s.get(Participant, pid)
+        assert stored is not None and stored.age_band == AGE_BANDS[-1]
+
+
+def test_rating_screen_of_a_block_that_does_not_exist_is_404(client: TestClient,
+                                                             database: Database,
+                                                             seeded: Seeded) -> None:
+    """The block id in the form route's path names no block: 404 (it was a 422 naming
+    ``body.block_id``, a field the body does not have); the one-item route, whose body names
+    the block, still answers 422 naming ``block_id``. Nothing is stored."""
+    token, (first, second) = seeded.tokens[0], seeded.items
+    for block in (MAX_ID - 1, max(b.id for b in seeded.blocks) + 1):
+        r = client.post(f"/api/p/{token}/blocks/{block}/ratings", json={
+            "values": {first: 5, second: 6}, "client_submission_id": "screen-000001"})
+        assert r.status_code == 404 and "does not exist" in r.json()["detail"], r.text
+        r = client.post(f"/api/p/{token}/ratings", json={
+            "block_id": block, "item": first, "value": 5, "client_submission_id": "item-00001"})
+        assert _names(r, ["body", "block_id"]), r.text
+    with database.read() as s:
+        assert s.exec(select(func.count()).select_from(Rating)).one() == 0
+    real = seeded.blocks[0].id  # a real block gets past the check: its trials are not run yet
+    r = client.post(f"/api/p/{token}/blocks/{real}/ratings", json={
+        "values": {first: 5, second: 6}, "client_submission_id": "screen-000002"})
+    assert r.status_code == 409, r.text
