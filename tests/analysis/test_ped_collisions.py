@@ -63,3 +63,24 @@ def test_the_command_reads_a_bench_folder_and_compares_a_rerun(tmp_path, capsys)
     assert "3 of 3 trials as stored" in out
     with pytest.raises(AnalysisError, match="no stored rows"):
         ped_collisions.main(["--rows", str(tmp_path / "empty")])
+
+
+def test_the_recorded_controller_changes_nothing_and_records_every_step():
+    """On the embedded synthetic scene (no data needed): the traced run of a job is the
+    benchmark's run of it (outcome, steps, MinD), with one record per step."""
+    from analysis.bench.config import BenchConfig
+    from analysis.bench.jobs import plan_jobs
+    from analysis.bench.runner import run_job
+
+    config = BenchConfig(planners=("ped-nopred",), scenes=("synthetic",), trials="generated",
+                         per_scenario=1)
+    jobs, _ = plan_jobs(config)
+    for job in jobs:
+        steps, outcome, n = ped_collisions.trace_job(job)
+        row = run_job(job)
+        assert (outcome, n) == (row["outcome"], row["steps"])
+        assert len(steps) == n and set(steps.columns) == {"free_rollouts", "all_hit",
+                                                          "towards_m"}
+        assert steps["free_rollouts"].between(0, 109).all()
+        # a step with a free rollout is never "all hit" (a first point inside marks the rollout)
+        assert not (steps["all_hit"] & (steps["free_rollouts"] > 0)).any()
