@@ -1,7 +1,7 @@
 """Servers for tests, in one place: a free port of 127.0.0.1, an ASGI app on a real uvicorn in
 a thread, polling, and real ``crowdnav`` processes (the study app and the planner agent).
 
-- :func:`free_port`, :func:`wait_for`.
+- :func:`free_port`, :func:`wait_for` (its time-out a hang guard, ``HANG_GUARD_SCALE`` x).
 - :func:`serve`: run an ASGI app under uvicorn on 127.0.0.1 (lifespan on) in a thread; yields
   its base URL; stops it on exit.
 - :func:`migrate_file`: ``crowdnav db upgrade`` on a SQLite file, as a process.
@@ -41,10 +41,19 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
+#: :func:`wait_for`'s time-out is a hang guard, never a measured bound: it polls for
+#: ``HANG_GUARD_SCALE`` times the nominal ``timeout_s`` (a passing test never waits longer for
+#: it; a test on a machine 5x slower than an idle one still passes; issue 20 §3)
+HANG_GUARD_SCALE = 5.0
+
+
 def wait_for(predicate: Callable[[], object], timeout_s: float = 30.0,
              every_s: float = 0.02) -> bool:
-    """Poll ``predicate()`` until true or ``timeout_s``; returns its last value as a bool."""
-    deadline = time.monotonic() + timeout_s
+    """Poll ``predicate()`` until true or ``HANG_GUARD_SCALE * timeout_s`` (the nominal
+    ``timeout_s`` is the time on an idle machine); returns its last value as a bool. For a
+    failure bound only (``assert wait_for(...)``): a bound on latency is measured and scaled
+    (:mod:`tests.timing`), not polled."""
+    deadline = time.monotonic() + HANG_GUARD_SCALE * timeout_s
     while time.monotonic() < deadline:
         if predicate():
             return True

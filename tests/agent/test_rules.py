@@ -27,6 +27,7 @@ from planners.agent.runner import Agent
 from planners.agent.spool import TelemetrySpool
 from planners.types import Observation, PlanResult, UnicycleAction
 from tests.agent.helpers import wait_for
+from tests.timing import load_factor, scaled_s
 
 URL = "http://127.0.0.1:9/api/robot/telemetry"  # never sent: the agent has no sender here
 
@@ -122,7 +123,7 @@ def test_collision_is_checked_before_the_goal(make_agent, person_x: float, outco
     # 0.65 m: goal.
     agent, spool = make_agent(Bystander((person_x, 4.5)))
     run_id = start(agent, Scripted(), robot_start=(8.8, 4.5, 0.0))
-    assert agent.wait(30)
+    assert agent.wait(120)
     status = agent.run_status(run_id)
     assert status["state"] == outcome and status["steps"] == 1
     kinds = [k for k, _ in events(spool, run_id)]
@@ -137,7 +138,7 @@ def test_leaving_the_field_stops_the_robot_and_ends_left_field(make_agent) -> No
     # (x < 0) first at k = 4 (x = -0.02, t = 0.4 s).
     agent, spool = make_agent()
     run_id = start(agent, Scripted(), robot_start=(0.3, 4.5, math.pi))
-    assert agent.wait(30)
+    assert agent.wait(120)
     status = agent.run_status(run_id)
     assert status["state"] == "left_field" and status["steps"] == 5
     assert status["pose"][0] == pytest.approx(-0.02, abs=1e-9)
@@ -153,7 +154,7 @@ def test_a_smaller_field_is_the_fence(make_agent) -> None:
     # --field 0,0,2,9: the robot driving +x from x = 1 leaves at x > 2: k = 13 (x = 2.04)
     agent, spool = make_agent(field=(0.0, 0.0, 2.0, 9.0))
     run_id = start(agent, Scripted(), goal=(1.9, 8.0))
-    assert agent.wait(30)
+    assert agent.wait(120)
     status = agent.run_status(run_id)
     assert status["state"] == "left_field" and status["steps"] == 14
     assert status["pose"][0] == pytest.approx(2.04, abs=1e-9)
@@ -165,7 +166,7 @@ def test_no_progress_for_stuck_after_s_ends_stuck(make_agent) -> None:
     # only. The last progress at t = 0.8 s: stuck at t = 0.8 + 2.0 = 2.8 s (k = 28).
     agent, spool = make_agent(stuck_after_s=2.0, stuck_progress_m=0.3)
     run_id = start(agent, Scripted(n_moves=10))
-    assert agent.wait(30)
+    assert agent.wait(120)
     status = agent.run_status(run_id)
     assert status["state"] == "stuck" and status["steps"] == 29
     kind, detail = events(spool, run_id)[-1]
@@ -214,14 +215,20 @@ def test_stale_sensor_data_pauses_until_the_experimenter_resumes(make_agent) -> 
 
 def test_a_paused_run_times_out_after_paused_timeout_s(make_agent) -> None:
     agent, spool = make_agent(realtime=True, heartbeat_timeout_s=0.3, paused_timeout_s=0.5)
+    factor = load_factor()
     run_id = start(agent, Scripted(v=0.2))  # no heartbeat ever comes: paused after 0.3 s
     assert wait_for(lambda: agent.status()["state"] == "paused", 10)
-    assert agent.wait(10)
+    assert agent.wait(60)
     assert agent.run_status(run_id)["state"] == "timeout"
     (k1, d1), (k2, d2) = events(spool, run_id)[-2:]
-    assert k1 == "link_lost" and d1.startswith("no heartbeat for 0.3")
+    assert k1 == "link_lost" and d1.startswith("no heartbeat for ") and d1.endswith(" s")
     assert k2 == "timeout" and d2.startswith("paused for ") and d2.endswith(" s (link lost)")
-    assert 0.5 <= float(d2.split()[2]) < 5.0
+    # each never before its time-out; after it by at most a step (0.1 s) or so: the safety
+    # thread's wake-up, the paused loop's step, scaled by the load measured here
+    factor = max(factor, load_factor())
+    lost_s, paused_s = float(d1.split()[3]), float(d2.split()[2])
+    assert 0.3 <= lost_s <= scaled_s(0.3, slack_s=0.1, factor=factor), d1
+    assert 0.5 <= paused_s <= scaled_s(0.5, slack_s=0.2, factor=factor), d2
 
 
 def test_estop_while_paused_aborts_with_no_command_after_but_zero(make_agent) -> None:
@@ -231,9 +238,10 @@ def test_estop_while_paused_aborts_with_no_command_after_but_zero(make_agent) ->
     log = agent.backend.log.snapshot()
     first_zero = next(i for i, c in enumerate(log) if c.is_zero)
     assert first_zero > 0 and all(not c.is_zero for c in log[:first_zero])
-    time.sleep(0.3)  # paused steps: zero
+    # paused steps: zero (two of them, however slow the machine)
+    assert wait_for(lambda: len(agent.backend.log.snapshot()) >= first_zero + 3, 10)
     agent.estop()
-    assert agent.wait(10)
+    assert agent.wait(60)
     assert agent.run_status(run_id)["state"] == "aborted"
     log = agent.backend.log.snapshot()
     assert all(c.is_zero for c in log[first_zero:])
@@ -252,7 +260,7 @@ def test_an_estop_reset_at_once_still_ends_the_run_aborted(make_agent) -> None:
     agent.estop()
     n_before = len(agent.backend.log.snapshot())
     agent.estop_reset()
-    assert agent.wait(10)
+    assert agent.wait(60)
     assert agent.run_status(run_id)["state"] == "aborted"
     log = agent.backend.log.snapshot()
     assert log[n_before - 1].is_zero  # the e-stop's halt
@@ -267,9 +275,9 @@ def test_heartbeat_says_whether_the_agent_knows_a_run(make_agent) -> None:
     assert agent.heartbeat("0123456789abcdef") == {"run_id": "0123456789abcdef",
                                                    "known": False, "state": None}
     first = start(agent, Scripted(), robot_start=(0.3, 4.5, math.pi))
-    assert agent.wait(30)
+    assert agent.wait(120)
     second = start(agent, Scripted(n_moves=0), time_limit_s=0.5)
-    assert agent.wait(30)
+    assert agent.wait(120)
     # the earlier run is still known (ended), with its own state
     assert agent.heartbeat(first) == {"run_id": first, "known": True, "state": "left_field"}
     assert agent.heartbeat(second) == {"run_id": second, "known": True, "state": "timeout"}

@@ -24,6 +24,7 @@ from studyapp.models.robot import LIVE_STATES, RobotRun
 from studyapp.services import robot
 from tests.factories import PASSWORD, Seeded, make_experimenter, seed_study
 from tests.servers import (
+    HANG_GUARD_SCALE,
     ManagedProcess,
     agent_process,
     app_process,
@@ -37,6 +38,12 @@ USER = "exp"
 SECRET = "e2e-secret-key-0123456789abcdef0123"
 PROTOCOL_SEED = 6
 STEP_DEADLINE_MS = 1000
+#: the agent's link-lost time-out (its default is 1 s): the app heartbeats every 0.25 s, but on
+#: a loaded machine its process can be starved past 1 s, and a run paused "link lost" mid-test
+#: waits for an experimenter who never comes (issue 20 §3); test_faults.py measures the pause
+HEARTBEAT_TIMEOUT_S = 5.0
+#: how long a process may take to answer after its start (a hang guard: imports under load)
+START_TIMEOUT_S = 300.0
 
 
 @dataclass
@@ -74,19 +81,23 @@ class Stack:
         """(Re)start the app on the same port and database (same secret: logins survive)."""
         self._app_starts += 1
         self.app = app_process(db_path=self.db_path, port=self.app_port, secret_key=SECRET,
-                               log_path=self.tmp / f"app{self._app_starts}.log").start()
+                               log_path=self.tmp / f"app{self._app_starts}.log").start(
+                                   START_TIMEOUT_S)
         return self.app
 
     def start_agent(self, *extra: str) -> ManagedProcess:
         self.agent = agent_process(token=TOKEN, port=self.agent_port,
                                    spool_path=self.tmp / "spool.sqlite",
-                                   log_path=self.tmp / "agent.log", extra=extra).start()
+                                   log_path=self.tmp / "agent.log",
+                                   extra=("--heartbeat-timeout-s", f"{HEARTBEAT_TIMEOUT_S:g}",
+                                          *extra)).start(START_TIMEOUT_S)
         return self.agent
 
     def start(self) -> Stack:
         """Both processes, the study's robot set to the agent. The agent's step deadline is
         :data:`STEP_DEADLINE_MS`: on this shared 2-core machine an edge-mpc step under load
-        was measured at 216 ms (the 100 ms rule itself is tested in ``tests/agent``)."""
+        was measured at 216 ms (the 100 ms rule itself is tested in ``tests/agent``); its
+        link-lost time-out :data:`HEARTBEAT_TIMEOUT_S`."""
         self.start_agent("--step-deadline-ms", str(STEP_DEADLINE_MS))
         self.start_app()
         with self.database.write() as s:
@@ -112,7 +123,7 @@ class Stack:
             yield c
 
     def agent_client(self) -> httpx.Client:
-        return httpx.Client(base_url=self.agent_url, timeout=10,
+        return httpx.Client(base_url=self.agent_url, timeout=30,
                             headers={"Authorization": f"Bearer {TOKEN}"})
 
     # ------------------------------------------------------------------ the database
@@ -127,22 +138,26 @@ class Stack:
             return robot.get_run(session=s, run_pk=run_pk)
 
     def wait_settled(self, run_pk: int, timeout_s: float = 90.0) -> RobotRun:
-        deadline = time.monotonic() + timeout_s
+        """The run once it is no longer live; ``timeout_s`` a hang guard on an idle machine
+        (scaled like :func:`tests.servers.wait_for`'s)."""
+        deadline = time.monotonic() + HANG_GUARD_SCALE * timeout_s
         while time.monotonic() < deadline:
             run = self.run(run_pk)
             if run.state not in LIVE_STATES:
                 return run
             time.sleep(0.1)
-        raise AssertionError(f"run {run_pk} still {run.state.value} after {timeout_s} s")
+        raise AssertionError(f"run {run_pk} still {run.state.value} after "
+                             f"{HANG_GUARD_SCALE * timeout_s:g} s")
 
     def wait_samples(self, run_pk: int, n: int, timeout_s: float = 60.0) -> int:
-        deadline = time.monotonic() + timeout_s
+        deadline = time.monotonic() + HANG_GUARD_SCALE * timeout_s
         while time.monotonic() < deadline:
             got = self.run(run_pk).n_samples
             if got >= n:
                 return got
             time.sleep(0.05)
-        raise AssertionError(f"run {run_pk}: fewer than {n} samples after {timeout_s} s")
+        raise AssertionError(f"run {run_pk}: fewer than {n} samples after "
+                             f"{HANG_GUARD_SCALE * timeout_s:g} s")
 
     def rows(self, sql: str, **params: Any) -> list[Any]:
         """Raw rows (read by column name) from the app's database."""

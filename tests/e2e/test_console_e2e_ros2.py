@@ -26,7 +26,7 @@ from crowdnav_base.processes import ManagedProcess, agent_process
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.services import sessions
 from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, require_browser
-from tests.e2e.stack import TOKEN, USER, Stack
+from tests.e2e.stack import HEARTBEAT_TIMEOUT_S, START_TIMEOUT_S, TOKEN, USER, Stack
 from tests.factories import PASSWORD
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -45,18 +45,20 @@ class Ros2Stack(Stack):
 
     def start_agent(self, *extra: str) -> ManagedProcess:
         self.robot = robot_sim_process(domain_id=self.domain,
-                                       log_path=self.tmp / "robot-sim.log").start()
+                                       log_path=self.tmp / "robot-sim.log").start(
+                                           START_TIMEOUT_S)
         agent = agent_process(token=TOKEN, port=self.agent_port,
                               spool_path=self.tmp / "spool.sqlite",
                               log_path=self.tmp / "agent.log",
-                              extra=(*extra, "--robot", "ros2", "--ros-domain-id",
+                              extra=("--heartbeat-timeout-s", f"{HEARTBEAT_TIMEOUT_S:g}",
+                                     *extra, "--robot", "ros2", "--ros-domain-id",
                                      str(self.domain)))
         # a process on this loaded machine can be starved past the 0.5 s sensor time-out, and
         # a starved loop makes less progress per wall second (the ros2 clock): lenient sensor
         # and stuck limits (both rules are tested in tests/agent)
         agent.env = {**loopback_dds_env(), "CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "2",
                      "CROWDNAV_AGENT_STUCK_AFTER_S": "60"}
-        self.agent = agent.start()
+        self.agent = agent.start(START_TIMEOUT_S)
         return self.agent
 
     def close(self) -> None:
@@ -131,7 +133,7 @@ def test_console_trial_through_the_ros2_backend_and_the_dds_robot(
     run = stack.wait_settled(run_pk, timeout_s=120)
     assert run.state.value == "goal", (run.state, run.error, run.n_samples,
                                        stack.agent.log_tail() if stack.agent else "")
-    page.wait_for_selector("#done:not([hidden])", timeout=10_000)
+    page.wait_for_selector("#done:not([hidden])")
     assert "goal" in page.inner_text("#state")
 
     # the stored log: every step once, in order, from the robot's start to the goal

@@ -61,6 +61,12 @@ class HookedBackend:
         return self._inner.reset(*args, **kwargs)
 
 
+#: the agent's link-lost time-out (default 1 s): the app here runs in the test's process, and on
+#: a loaded machine its 0.25 s heartbeats can lapse past 1 s, pausing a run a test expects
+#: running (issue 20 §3); the tests of a pause wait for it (the rule: tests/agent)
+AGENT_HEARTBEAT_TIMEOUT_S = 5.0
+
+
 class Agent:
     """The planner agent as a real process (``crowdnav agent --robot sim``) on a fixed port;
     :meth:`crash` is SIGKILL (no shutdown code runs), :meth:`restart` a crash and a fresh
@@ -80,9 +86,10 @@ class Agent:
         self.proc = agent_process(token=TOKEN, port=self.port,
                                   spool_path=self.tmp / f"spool{self.starts}.sqlite",
                                   log_path=self.tmp / f"agent{self.starts}.log",
-                                  extra=("--step-deadline-ms", "5000"))
+                                  extra=("--step-deadline-ms", "5000", "--heartbeat-timeout-s",
+                                         f"{AGENT_HEARTBEAT_TIMEOUT_S:g}"))
         self.proc.env = self.env
-        self.proc.start()
+        self.proc.start(timeout_s=300)  # a hang guard: the imports take long on a loaded machine
         return self
 
     def crash(self) -> None:
@@ -112,7 +119,8 @@ class HookedAgent(Agent):
 
     def start(self) -> HookedAgent:
         settings = AgentSettings(token=TOKEN, realtime=True, telemetry_batch_s=0.2,
-                                 step_deadline_ms=5000.0, spool_path=self.tmp / "spool.sqlite")
+                                 step_deadline_ms=5000.0, spool_path=self.tmp / "spool.sqlite",
+                                 heartbeat_timeout_s=AGENT_HEARTBEAT_TIMEOUT_S)
         app = create_agent_app(settings, lambda s: HookedBackend(make_backend(s), self))
         self._stack.enter_context(serve(app, port=self.port))
         return self
@@ -356,7 +364,8 @@ def test_app_start_up_reconciles_live_runs_and_resumes_their_heartbeats(
         assert agent.get(f"/runs/{run['run_id']}")["state"] == "paused"
         r = httpx.post(f"{agent.url}/runs/{run['run_id']}/resume", headers=AUTH)
         assert r.status_code == 200, r.text
-        time.sleep(2.5)  # > the agent's 1 s heartbeat timeout: the app's heartbeats go on
+        # > the agent's heartbeat time-out: the app's heartbeats go on
+        time.sleep(AGENT_HEARTBEAT_TIMEOUT_S + 1.0)
         assert agent.get(f"/runs/{run['run_id']}")["state"] == "running"
         assert app2.state.robot_heartbeats.running() == [run["id"]]
         api = _login(url, database)
@@ -415,8 +424,9 @@ def test_a_paused_run_that_times_out_shows_the_agents_reason(
     run = _start(api, first)  # one heartbeat, then none for 20 s: the agent pauses the run
     settled = _wait_settled(database, run["id"], timeout_s=30)
     assert settled.state is RunState.timeout, (settled.state, settled.error)
-    assert settled.error is not None and re.fullmatch(
-        r"paused for 2\.\d s \(link lost\)", settled.error), settled.error
+    # paused for the 2 s time-out, never less (more: a loaded machine's paused steps are late)
+    paused = re.fullmatch(r"paused for (\d+\.\d) s \(link lost\)", settled.error or "")
+    assert paused is not None and float(paused.group(1)) >= 2.0, settled.error
     page = api.get(f"/console/sessions/{seeded.session.id}/robot").text
     assert settled.error in page.split('id="runs"')[1]
     with database.read() as s:
