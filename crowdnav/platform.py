@@ -47,7 +47,10 @@ from crowdnav_base.signals import sigterm_as_interrupt
 #: run states of the app in which a run is still going (``studyapp.models.robot.LIVE_STATES``)
 LIVE = ("starting", "running", "paused")
 #: a trial's sim time limit (the app's ``run_request`` default) and the wall-clock margin the
-#: demo gives a run on top of it to start and settle before it gives up
+#: demo gives a run on top of it to start and settle before it gives up; a run that still
+#: stores samples is given more (a loaded machine steps slower than ``--speed``: the run's
+#: length is its steps, and a paused run ends at the agent's paused time-out): the demo gives
+#: up on a run past that deadline that stored no sample for ``SETTLE_MARGIN_S``
 TRIAL_LIMIT_S = 60.0
 SETTLE_MARGIN_S = 30.0
 
@@ -323,7 +326,9 @@ class DemoRun:
     def _run_trial(self, api: httpx.Client, trial: Mapping[str, Any],
                    block: Mapping[str, Any]) -> TrialResult:
         run = _ok(api.post(f"/api/trials/{trial['id']}/runs"))
-        deadline = time.monotonic() + TRIAL_LIMIT_S / self.config.speed + SETTLE_MARGIN_S
+        t0 = time.monotonic()
+        deadline = t0 + TRIAL_LIMIT_S / self.config.speed + SETTLE_MARGIN_S
+        seen = run.get("n_samples", 0)
         while run["state"] in LIVE:
             time.sleep(self.config.poll_s)
             assert self.agent is not None
@@ -333,11 +338,16 @@ class DemoRun:
             if self.robot is not None and not self.robot.alive():
                 raise PlatformError(f"the DDS robot-sim died during trial {trial['seq'] + 1}:"
                                     f"\n{self.robot.log_tail()}")
-            if time.monotonic() > deadline:
+            now = time.monotonic()
+            if run.get("n_samples", 0) != seen:  # progress: the run goes on, only slower
+                seen = run.get("n_samples", 0)
+                deadline = max(deadline, now + SETTLE_MARGIN_S)
+            if now > deadline:
                 raise PlatformError(
                     f"trial {trial['seq'] + 1} (run {run['run_id']}) still {run['state']} "
-                    f"after {TRIAL_LIMIT_S:g} s at {self.config.speed:g}x + "
-                    f"{SETTLE_MARGIN_S:g} s; the agent's telemetry error: "
+                    f"after {now - t0:.0f} s ({TRIAL_LIMIT_S:g} s at {self.config.speed:g}x + "
+                    f"{SETTLE_MARGIN_S:g} s, no new sample for {SETTLE_MARGIN_S:g} s, "
+                    f"{seen} samples); the agent's telemetry error: "
                     f"{self._agent_telemetry_error()}; app log: {self.config.out_dir}/logs")
             run = _ok(api.get(f"/api/runs/{run['id']}"))
         settled = _ok(api.get(f"/api/trials/{trial['id']}"))

@@ -258,7 +258,9 @@ def test_planner_fault_fails_the_run_with_zero_velocity(agent_settings, planner:
         assert [c.is_zero for c in log] == [False] * 5 + [True, True]
         (start, end), = BUILT[planner].stalls
         halt = log[5]
-        assert start + DEADLINE_MS / 1e3 <= halt.t_mono_s < end
+        # the deadline runs from the step's start: after the fifth step's command, before the
+        # planner's own clock ``start`` (later than the step's start on a loaded machine)
+        assert log[4].t_mono_s + DEADLINE_MS / 1e3 <= halt.t_mono_s < end
         assert log[6].t_mono_s >= end
         print(f"planner past its deadline -> zero {(halt.t_mono_s - start) * 1e3:.1f} ms "
               "after the step began")

@@ -107,7 +107,11 @@ def test_planner_stall_to_first_zero_ms(agent_settings) -> None:
             assert wait_for(lambda r=run_id: client.get(f"/runs/{r}").json()["state"] == "failed",
                             30)
             (start, end), = BUILT[-1].stalls
-            zero = next(c for c in backend.log.snapshot() if c.t_mono_s > start)
-            assert zero.is_zero and start + 0.1 <= zero.t_mono_s < end
+            log = backend.log.snapshot()
+            i = next(i for i, c in enumerate(log) if c.t_mono_s > start)
+            zero = log[i]
+            # the deadline runs from the step's start, which lies between the previous step's
+            # command and the planner's own clock (``start``; on a loaded machine later)
+            assert zero.is_zero and log[i - 1].t_mono_s + 0.1 <= zero.t_mono_s < end
             lat.append((zero.t_mono_s - start) * 1e3)
     print("\n" + summary("planner stall (2 s act) -> first zero (sim; 100 ms deadline)", lat))

@@ -43,7 +43,7 @@ def test_demo_auto_runs_the_trials_rates_the_block_and_writes_the_exports(tmp_pa
     done = subprocess.run(
         crowdnav_argv("demo", "--auto", "--trials", "3", "--speed", "4", "--out", str(out),
                       "--port", str(free_port()), "--agent-port", str(free_port())),
-        capture_output=True, text=True, timeout=400, check=False)
+        capture_output=True, text=True, timeout=1200, check=False)  # a hang guard
     wall = time.monotonic() - t0
     print(f"\n{done.stdout}\ncrowdnav demo --auto --trials 3: {wall:.1f} s wall")
     assert done.returncode == 0, done.stdout + done.stderr

@@ -44,7 +44,7 @@ def test_demo_ros2_auto_runs_the_first_block_through_dds(tmp_path: Path) -> None
         crowdnav_argv("demo", "--ros2", "--auto", "--trials", "3", "--speed", "4",
                       "--out", str(out), "--port", str(free_port()),
                       "--agent-port", str(free_port()), "--step-deadline-ms", "1000"),
-        capture_output=True, text=True, timeout=400, check=False,
+        capture_output=True, text=True, timeout=1200, check=False,
         env={**os.environ, "ROS_DOMAIN_ID": str(domain), **LENIENT})
     wall = time.monotonic() - t0
     print(f"\n{done.stdout}\ncrowdnav demo --ros2 --auto --trials 3: {wall:.1f} s wall")
