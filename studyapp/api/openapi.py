@@ -21,8 +21,10 @@ from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from pydantic import BaseModel
 
 from studyapp.models.common import MAX_ID
+from studyapp.models.robot import TelemetryBatchIn
 
 _UNSAFE = {"post", "put", "patch", "delete"}
 _ERROR = {"type": "object", "properties": {"detail": {}}, "required": ["detail"]}
@@ -42,6 +44,10 @@ _TEXT = {
 }
 #: operations that ask the robot's agent (its refusals come back as they are, 4xx; a failure
 #: to reach it, or its 5xx, as 502)
+#: operations that read their JSON body themselves (the telemetry route checks the token
+#: before it reads a byte): the body FastAPI cannot see, declared from its model
+_RAW_BODIES: dict[tuple[str, str], type[BaseModel]] = {
+    ("post", "/api/robot/telemetry"): TelemetryBatchIn}
 _AGENT = {("post", "/api/studies/{study_id}/robot/estop-reset"),
           ("post", "/api/trials/{trial_id}/runs"), ("post", "/api/runs/{run_pk}/interrupt"),
           ("post", "/api/runs/{run_pk}/{action}")}
@@ -78,6 +84,16 @@ def _statuses(path: str, method: str, op: dict[str, Any], schemas: dict[str, Any
     if (method, path) in _AGENT:
         codes += [502]
     return codes
+
+
+def _declare_body(op: dict[str, Any], model: type[BaseModel], schemas: dict[str, Any]) -> None:
+    """``op``'s ``requestBody``: ``model``'s JSON schema, its parts in ``components``."""
+    schema = model.model_json_schema(ref_template="#/components/schemas/{model}")
+    for name, part in schema.pop("$defs", {}).items():
+        schemas.setdefault(name, part)
+    schemas.setdefault(model.__name__, schema)
+    op["requestBody"] = {"required": True, "content": {"application/json": {
+        "schema": {"$ref": f"#/components/schemas/{model.__name__}"}}}}
 
 
 def _bound_ints(op: dict[str, Any]) -> None:
@@ -157,6 +173,8 @@ def build_openapi(app: FastAPI) -> dict[str, Any]:
         for method, op in item.items():
             if method not in _UNSAFE | {"get"}:
                 continue
+            if (method, path) in _RAW_BODIES:
+                _declare_body(op, _RAW_BODIES[method, path], components["schemas"])
             if path.startswith(_BEARER):
                 op["security"] = [{"robotBearer": []}]
             elif path.startswith(_PUBLIC):

@@ -1,6 +1,7 @@
 """``python -m tests.studyapp.schemathesis_cli [--db-url URL] [schemathesis run options]``:
 the schemathesis CLI (``--checks all``) against the app on a real uvicorn on 127.0.0.1, on a
-fresh seeded database (SQLite file, or a new PostgreSQL database on the server ``--pg URL``),
+fresh seeded database (SQLite file, or a new PostgreSQL database on the server ``--pg URL``;
+the study's robot configured with a token and an agent URL nobody listens on),
 logged in as an admin (one login opened here, sent by :mod:`tests.studyapp.schemathesis_hooks`).
 Prints the CLI's summary and the wall time; the exit status is the CLI's, or 1 when the admin's
 login no longer worked at the end (the cases after its end would have tested only 401s). Every
@@ -25,6 +26,7 @@ from studyapp.main import create_app
 from tests.factories import PASSWORD, make_experimenter, make_settings, migrated_db, seed_study
 from tests.servers import serve
 from tests.studyapp.pg import PgDatabases
+from tests.studyapp.robot_helpers import TOKEN, add_robot
 
 #: the operations whose 422s are rules the schema cannot express
 CONFIG = Path(__file__).with_name("schemathesis.toml")
@@ -43,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         app = create_app(make_settings(tmp / "unused.sqlite", db_url=url))
         with app.state.database.write() as s:
-            seed_study(s)
+            add_robot(s, seed_study(s))  # agent on a closed port: its operations answer 502
             admin = make_experimenter(s, username="stadmin")
             s.commit()
             user, admin_id = admin.username, admin.id
@@ -55,7 +57,8 @@ def main(argv: list[str] | None = None) -> int:
             env = {**os.environ, "SCHEMATHESIS_HOOKS": "tests.studyapp.schemathesis_hooks",
                    "CROWDNAV_ST_COOKIES": json.dumps(http.cookies.get_dict()),
                    "CROWDNAV_ST_CSRF": login.json()["csrf_token"],
-                   "CROWDNAV_ST_ADMIN_ID": str(admin_id), "PYTHONPATH": str(Path.cwd())}
+                   "CROWDNAV_ST_ADMIN_ID": str(admin_id), "CROWDNAV_ST_ROBOT_TOKEN": TOKEN,
+                   "PYTHONPATH": str(Path.cwd())}
             cmd = [sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG),
                    "run", f"{base}/openapi.json",
                    "--checks", "all", "--url", base, "--no-color",

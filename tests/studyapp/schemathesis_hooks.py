@@ -5,10 +5,12 @@ header, through schemathesis' auth provider (so ``ignored_auth`` can take them a
 The login is opened by :mod:`tests.studyapp.schemathesis_cli` before the CLI starts (the
 generated ``POST /api/auth/login`` cases fail logins from 127.0.0.1, and the throttle, 429,
 would refuse a later one) and handed over as ``CROWDNAV_ST_COOKIES`` (JSON) and
-``CROWDNAV_ST_CSRF``. ``CROWDNAV_ST_ADMIN_ID`` is that admin's id: the cases that would demote
-or deactivate that very account (``PATCH /api/experimenters/{id}``) are filtered out, as
-logout is left out, because they end the login every later case sends (the run would then
-test nothing but 401s). The same change on any other account is generated and checked."""
+``CROWDNAV_ST_CSRF``; the agent's telemetry gets the study's robot token
+(``CROWDNAV_ST_ROBOT_TOKEN``) as its bearer. ``CROWDNAV_ST_ADMIN_ID`` is that admin's id: the
+cases that would demote or deactivate that very account (``PATCH /api/experimenters/{id}``)
+are filtered out, as logout is left out, because they end the login every later case sends
+(the run would then test nothing but 401s). The same change on any other account is
+generated and checked."""
 
 from __future__ import annotations
 
@@ -21,11 +23,13 @@ import schemathesis
 from studyapp.models.common import Role
 
 _SELF = "/api/experimenters/{experimenter_id}"
+_TELEMETRY = "/api/robot/telemetry"
 
 
 def _login() -> dict[str, Any]:
     return {"cookies": json.loads(os.environ["CROWDNAV_ST_COOKIES"]),
-            "csrf": os.environ["CROWDNAV_ST_CSRF"]}
+            "csrf": os.environ["CROWDNAV_ST_CSRF"],
+            "robot": os.environ["CROWDNAV_ST_ROBOT_TOKEN"]}
 
 
 def ends_the_login(method: str, path: str, path_parameters: dict[str, Any] | None,
@@ -53,3 +57,5 @@ class AdminLogin:
         for name, value in data["cookies"].items():
             case.cookies[name] = value
         case.headers["X-CSRF-Token"] = data["csrf"]
+        if case.operation.path == _TELEMETRY:
+            case.headers["Authorization"] = f"Bearer {data['robot']}"

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import jsonschema_rs  # schemathesis' own validator (dev extra)
 import pytest
 from fastapi.testclient import TestClient
 from sqlmodel import func, select
@@ -13,6 +14,7 @@ from sqlmodel import func, select
 from studyapp.core.db import Database
 from studyapp.models import AGE_BANDS, MAX_ID, Experimenter, Participant, Rating, StudySession
 from tests.factories import Seeded, make_experimenter
+from tests.studyapp.robot_helpers import TOKEN, add_robot, add_run, batch
 from tests.studyapp.schemathesis_hooks import ends_the_login
 
 
@@ -129,3 +131,40 @@ def test_rating_screen_of_a_block_that_does_not_exist_is_404(client: TestClient,
     r = client.post(f"/api/p/{token}/blocks/{real}/ratings", json={
         "values": {first: 5, second: 6}, "client_submission_id": "screen-000002"})
     assert r.status_code == 409, r.text
+
+
+def _conforms(doc: dict[str, Any], schema: dict[str, Any], value: object) -> bool:
+    """Whether ``value`` is valid against ``schema`` (its ``$ref``s into ``doc``)."""
+    whole = {**schema, "components": doc["components"]}
+    return bool(jsonschema_rs.Draft202012Validator(whole).is_valid(value))
+
+
+def test_telemetry_body_and_answers_are_in_the_document(client: TestClient, database: Database,
+                                                        seeded: Seeded) -> None:
+    """The telemetry route reads its body itself (the token first), so FastAPI documented no
+    body and "any JSON" back: the document now declares the batch, the 200 ``Ack`` and the
+    409's ``expected_seq``; real batches and answers conform, a batch with a wrong field
+    does not."""
+    doc = client.get("/openapi.json").json()
+    op = doc["paths"]["/api/robot/telemetry"]["post"]
+    body = op["requestBody"]["content"]["application/json"]["schema"]
+    ok = op["responses"]["200"]["content"]["application/json"]["schema"]
+    gap = op["responses"]["409"]["content"]["application/json"]["schema"]
+    assert {"400", "401", "404", "409", "413", "422"} <= set(op["responses"])
+    with database.write() as s:
+        add_robot(s, seeded)
+        add_run(s, seeded)
+        s.commit()
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    first, skipped = batch("run-a", 0), batch("run-a", 2)
+    assert _conforms(doc, body, first) and _conforms(doc, body, skipped)
+    assert not _conforms(doc, body, {**first, "seq": -1})
+    assert not _conforms(doc, body, {**first, "samples": [{"k": 0}]})
+    r = client.post("/api/robot/telemetry", json=first, headers=auth)
+    assert r.status_code == 200 and _conforms(doc, ok, r.json()) and r.json() == {"acked_seq": 0}
+    r = client.post("/api/robot/telemetry", json=skipped, headers=auth)
+    assert r.status_code == 409 and _conforms(doc, gap, r.json())
+    assert r.json()["expected_seq"] == 1
+    assert not _conforms(doc, gap, {"detail": "x"})
+    r = client.post("/api/robot/telemetry", json=batch("no-such-run", 0), headers=auth)
+    assert r.status_code == 404

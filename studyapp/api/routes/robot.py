@@ -66,7 +66,13 @@ def _bearer(request: Request) -> str | None:
 
 
 # --------------------------------------------------------------------------- telemetry
-@router.post("/robot/telemetry", responses={409: {"description": "sequence gap"}})
+@router.post("/robot/telemetry", responses={
+    200: {"model": Ack, "description": "the batch is stored (or was already)"},
+    409: {"description": "sequence gap: send the batch expected_seq first",
+          "content": {"application/json": {"schema": {
+              "type": "object", "required": ["detail", "expected_seq"],
+              "properties": {"detail": {"type": "string"},
+                             "expected_seq": {"type": "integer"}}}}}}})
 async def post_telemetry(request: Request, database: DatabaseDep) -> Response:
     """A telemetry batch from the agent (bearer = the study's robot token). The token is
     checked before the body is read: a wrong one is 401 without reading or parsing it (a
