@@ -22,6 +22,9 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-
                  "--disable-background-networking", "--disable-component-update",
                  "--disable-sync"]
 DESKTOP = {"viewport": {"width": 1280, "height": 1000}}
+#: Playwright's default wait of a context or page (``set_default_timeout``): a hang guard, not
+#: a bound (its own default 30 s, and a 15-20 s wait, failed on a machine at load 5-10)
+HANG_GUARD_MS = 120_000
 #: where the screenshots go (docs/img/ holds the committed copies)
 SCREENS = Path(__file__).resolve().parents[1] / "out" / "screens"
 

@@ -108,14 +108,14 @@ def test_db_upgrade_and_serve_from_the_wheel(installed: tuple[Path, Path, dict])
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         base = f"http://127.0.0.1:{port}"
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 300  # a hang guard (imports on a loaded machine)
         while True:
             assert server.poll() is None, server.communicate()[0]
             try:
                 status, ctype, body = _get(f"{base}/login")
                 break
             except OSError:
-                assert time.monotonic() < deadline, "the server did not answer within 60 s"
+                assert time.monotonic() < deadline, "the server did not answer within 300 s"
                 time.sleep(0.2)
         assert status == 200 and ctype.startswith("text/html")
         page = body.decode()

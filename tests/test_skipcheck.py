@@ -74,7 +74,7 @@ def _run(suite: Path, *args: str, flag: bool = True,
     return subprocess.run(
         [sys.executable, "-m", "pytest", "-p", "tests.skipcheck", "-p", "no:cacheprovider",
          "-q", *args, str(suite)],
-        cwd=suite, env=env, capture_output=True, text=True, timeout=120, check=False,
+        cwd=suite, env=env, capture_output=True, text=True, timeout=600, check=False,  # hang guard
     )
 
 

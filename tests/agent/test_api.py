@@ -115,7 +115,9 @@ def test_the_agent_command_serves_the_api_as_a_process(tmp_path) -> None:
     port = free_port()
     proc = subprocess.Popen(
         [sys.executable, "-m", "crowdnav.cli", "agent", "--robot", "sim", "--port", str(port),
-         "--token", TOKEN, "--spool", str(tmp_path / "spool.sqlite")],
+         "--token", TOKEN, "--spool", str(tmp_path / "spool.sqlite"),
+         # a loaded machine: no link-lost pause, no failed step mid-test (rules: test_safety)
+         "--heartbeat-timeout-s", "60", "--step-deadline-ms", "5000"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     base = f"http://127.0.0.1:{port}"
     try:
@@ -133,7 +135,7 @@ def test_the_agent_command_serves_the_api_as_a_process(tmp_path) -> None:
             assert client.post(f"/runs/{run_id}/stop").json()["state"] == "stopped"
     finally:
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
+        out, _ = proc.communicate(timeout=120)  # a hang guard
     assert proc.returncode == 0
     assert f"robot sim on http://127.0.0.1:{port}" in out
     assert (tmp_path / "spool.sqlite").exists()

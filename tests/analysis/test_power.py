@@ -21,6 +21,7 @@ from analysis.stats.power import (
     power_curve,
 )
 from analysis.stats.ranks import holm, wilcoxon_paired
+from tests.timing import load_factor, scaled_s
 
 
 def _report_p(d: np.ndarray) -> float:
@@ -137,9 +138,12 @@ def test_a_whole_curve_takes_seconds() -> None:
     # 2000 studies per N; the uncached exact-conditional test takes seconds per sample at n=16
     pilot = _pilot([[-2, 1, 2, 1], [-1, -1, -1, -2], [1, 0, 2, -1], [0, 1, -2, 0],
                     [1, 4, 0, 2], [1, 2, -1, 0]])
+    factor = load_factor()
     t0 = time.perf_counter()
     res = plan_sample_size(pilot, PowerOptions(n_boot=0), np.random.default_rng(0))
     elapsed = time.perf_counter() - t0
     assert res.cache.lookups == 37 * 2000 * 4
     assert res.cache.computed < res.cache.lookups / 5  # most tests are cache hits
-    assert elapsed < 60, elapsed  # seconds unloaded; generous for a shared 2-core machine
+    # seconds unloaded: 60 s, scaled with the load measured here (tests/timing.py)
+    factor = max(factor, load_factor())
+    assert elapsed < scaled_s(0.0, slack_s=30.0, factor=factor), (elapsed, factor)

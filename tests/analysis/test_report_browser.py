@@ -14,7 +14,7 @@ import pytest
 from analysis.report.bench import BenchReportOptions, build_bench_report
 from studyapp.reports.study import build_study_report
 from tests.analysis.report_fixtures import ARTIFACTS, small_bench, study_database
-from tests.browser import CHROMIUM, require_browser
+from tests.browser import CHROMIUM, HANG_GUARD_MS, require_browser
 
 require_browser()
 
@@ -31,6 +31,7 @@ def _check_page(html_path: Path, shot: Path, *, min_tables: int, min_images: int
                                     args=["--no-sandbox", "--disable-gpu"])
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.set_default_timeout(HANG_GUARD_MS)
             page.goto(html_path.resolve().as_uri())
             shown = page.evaluate("""() => [...document.images].filter(
                 i => i.complete && i.naturalWidth > 100 && i.getBoundingClientRect().width > 100

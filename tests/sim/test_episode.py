@@ -70,8 +70,9 @@ def test_success_metrics_hand_computed():
     assert m.mpc_time_mean_s == pytest.approx(1e-3)
     assert m.grouping_time_mean_s == 0.0 and m.prediction_time_mean_s == 0.0
     # act_wall is measured around act(), not taken from the reported timings: this planner
-    # returns at once (microseconds) while it reports 47 ms per step on average
-    assert 0.0 < m.act_wall_mean_s < 5e-3 < m.planner_time_mean_s
+    # returns at once (microseconds) while it reports 47 ms per step on average (half of that
+    # as the bound: a wall time, which a loaded machine stretches, never to 23 ms a call)
+    assert 0.0 < m.act_wall_mean_s < 0.5 * m.planner_time_mean_s
     row = m.as_row()
     assert row["trial_id"] == 3 and row["task"] == "cross"
     assert set(row) == {f.name for f in TrialMetrics.__dataclass_fields__.values()}

@@ -14,7 +14,7 @@ from sqlmodel import select
 from studyapp.core.db import Database
 from studyapp.models import Experimenter
 from studyapp.models.robot import RobotRun
-from tests.browser import DESKTOP, chromium, require_browser
+from tests.browser import DESKTOP, HANG_GUARD_MS, chromium, require_browser
 from tests.factories import PASSWORD, Seeded
 from tests.studyapp.test_bag_import_export import data_file, robot_bag
 
@@ -34,7 +34,7 @@ def test_attach_bag_in_the_browser(live_server: str, database: Database, seeded:
     assert bag.stat().st_size > 64 * 1024
     sid = seeded.session.id
     ctx = browser.new_context(**DESKTOP)
-    ctx.set_default_timeout(15_000)
+    ctx.set_default_timeout(HANG_GUARD_MS)
     page = ctx.new_page()
     page.goto(f"{live_server}/login")
     page.fill("#username", admin.username)

@@ -16,7 +16,7 @@ from studyapp.core.db import Database
 from studyapp.schedule import SCENARIO_POSITIONS
 from studyapp.services import sessions
 from studyapp.web import blinding
-from tests.browser import chromium, require_browser
+from tests.browser import HANG_GUARD_MS, chromium, require_browser
 from tests.factories import PASSWORD, Seeded, make_experimenter
 from tests.studyapp.robot_helpers import TOKEN, add_robot, add_run, sample
 
@@ -158,6 +158,7 @@ def test_blinded_replay_in_chromium_shows_no_planner(live_server: str, console: 
     pk, code = ended_run["pk"], ended_run["code"]
     with chromium() as browser:
         ctx = browser.new_context()
+        ctx.set_default_timeout(HANG_GUARD_MS)
         ctx.add_cookies([{"name": c.name, "value": c.value or "", "url": live_server}
                          for c in console.cookies.jar])
         page = ctx.new_page()

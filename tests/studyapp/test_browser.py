@@ -25,7 +25,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from tests.browser import chromium, require_browser
+from tests.browser import HANG_GUARD_MS, chromium, require_browser
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "browser"
 PHONE = {"viewport": {"width": 390, "height": 844}, "device_scale_factor": 2,
@@ -74,7 +74,7 @@ def test_paper_study_in_the_browser(served, browser):
 
     base = served
     desk = browser.new_context(**DESKTOP)
-    desk.set_default_timeout(15_000)
+    desk.set_default_timeout(HANG_GUARD_MS)
     page = desk.new_page()
 
     # ---- login (redirected there from the console)
@@ -149,7 +149,7 @@ def test_paper_study_in_the_browser(served, browser):
     phones = []
     for i, link in enumerate(links):
         ctx = browser.new_context(**PHONE)
-        ctx.set_default_timeout(15_000)
+        ctx.set_default_timeout(HANG_GUARD_MS)
         p = ctx.new_page()
         p.goto(link)
         phones.append((ctx, p))

@@ -16,7 +16,7 @@ from studyapp.core.middleware import csp, inline_styles
 from studyapp.main import create_app
 from studyapp.models import Role
 from tests.analysis.report_fixtures import study_database
-from tests.browser import DESKTOP, chromium, require_browser
+from tests.browser import DESKTOP, HANG_GUARD_MS, chromium, require_browser
 from tests.factories import PASSWORD, make_experimenter, make_settings
 from tests.servers import serve
 
@@ -54,6 +54,7 @@ def test_report_pages_are_styled_in_chromium(served: tuple[str, int]) -> None:
     base, study_id = served
     with chromium() as browser:
         context = browser.new_context(**DESKTOP)
+        context.set_default_timeout(HANG_GUARD_MS)
         page = context.new_page()
         violations: list[str] = []
         page.on("console", lambda m: violations.append(m.text)

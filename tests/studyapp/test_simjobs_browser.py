@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.browser import DESKTOP, chromium, require_browser
+from tests.browser import DESKTOP, HANG_GUARD_MS, chromium, require_browser
 
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts" / "browser"
 
@@ -39,6 +39,7 @@ def test_start_a_job_and_watch_it_finish(live_server: str, database, browser) ->
         sid = make_study(s, protocol=paper_protocol(seed=4).model_copy(
             update={"conditions": ["straight", "ped-linear"]})).id
     page = browser.new_page(**DESKTOP)
+    page.set_default_timeout(HANG_GUARD_MS)
     page.goto(f"{live_server}/console/studies/{sid}")
     page.fill("#username", "exp")
     page.fill("#password", PASSWORD)
@@ -49,12 +50,12 @@ def test_start_a_job_and_watch_it_finish(live_server: str, database, browser) ->
     page.select_option("#simjob_bench_source", "synthetic")
     page.click("#simjob-start")
     page.wait_for_url(f"**/console/studies/{sid}?simjob=*")
-    page.locator("#simjob-live").wait_for(timeout=10_000)
+    page.locator("#simjob-live").wait_for()
     url_before = page.url
     ARTIFACTS.mkdir(parents=True, exist_ok=True)
     page.locator("#simjobs").screenshot(path=str(ARTIFACTS / "simjob-running.png"))
     # the panel refreshes in place: the summary appears without a reload
-    page.locator("#simjobs table.simjob-summary").wait_for(timeout=120_000)
+    page.locator("#simjobs table.simjob-summary").wait_for()
     assert page.url == url_before
     assert page.locator("#simjob-live").count() == 0
     rows = page.locator("#simjobs table.simjob-summary tbody tr")

@@ -35,6 +35,7 @@ from planners.registry import get_spec, make_planner
 from planners.stages import NestedDbscan, PipelineStages
 from planners.types import HolonomicAction, Observation
 from tests.factories import lidar_scan
+from tests.timing import load_factor, scaled_s
 
 from .walkers import walking_groups
 
@@ -62,12 +63,14 @@ def test_committed_checkpoint_loads_and_plans_a_step_in_seconds(scene):
     assert meta["train"]["heldout"] == scene
     assert all(f"train_{s}" in meta["counts"] for s in SCENES if s != scene)
     assert f"train_{scene}" not in meta["counts"]  # never trained on its held-out scene
+    factor = load_factor()
     t0 = time.perf_counter()
     planner = make_planner("group-conv")
     planner.reset(scene=scene, goal_m=np.array([8.0, 0.0]), dt_s=0.1)
     for step in range(3):
         result = planner.act(_obs(step, scene))
-    assert time.perf_counter() - t0 < 30.0
+    # seconds on an idle machine; the bound scales with the load measured here (tests/timing.py)
+    assert time.perf_counter() - t0 < scaled_s(0.0, slack_s=15.0, factor=max(factor, load_factor()))
     a = result.action
     assert isinstance(a, HolonomicAction)
     assert np.hypot(a.vx_mps, a.vy_mps) <= 1.75 + 1e-9
