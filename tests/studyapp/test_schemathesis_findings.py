@@ -118,7 +118,7 @@ def test_rating_screen_of_a_block_that_does_not_exist_is_404(client: TestClient,
     ``body.block_id``, a field the body does not have); the one-item route, whose body names
     the block, still answers 422 naming ``block_id``. Nothing is stored."""
     token, (first, second) = seeded.tokens[0], seeded.items
-    for block in (MAX_ID - 1, max(b.id for b in seeded.blocks) + 1):
+    for block in (MAX_ID - 1, max(b.id or 0 for b in seeded.blocks) + 1):
         r = client.post(f"/api/p/{token}/blocks/{block}/ratings", json={
             "values": {first: 5, second: 6}, "client_submission_id": "screen-000001"})
         assert r.status_code == 404 and "does not exist" in r.json()["detail"], r.text
