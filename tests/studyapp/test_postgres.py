@@ -75,8 +75,9 @@ def test_write_sessions_take_turns_across_connections(pg_databases):
             s.commit()
             spans.append((name, t0, time.monotonic()))
 
-    # the first holds 3 s: the hasty writer's 200 ms try falls inside it on a loaded machine too
-    first = threading.Thread(target=hold, args=(patient, "first", 3.0))
+    # the first holds 2 s: the hasty writer's 200 ms try falls inside it on a loaded machine
+    # too, the patient one's 5 s busy time-out outlasts it
+    first = threading.Thread(target=hold, args=(patient, "first", 2.0))
     first.start()
     inside.wait(10)
     with pytest.raises(DatabaseBusy, match="within 200 ms"), hasty.write() as s:
