@@ -14,7 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import httpx
 
@@ -44,6 +44,22 @@ STEP_DEADLINE_MS = 1000
 HEARTBEAT_TIMEOUT_S = 5.0
 #: how long a process may take to answer after its start (a hang guard: imports under load)
 START_TIMEOUT_S = 300.0
+
+
+class ConsolePage(Protocol):
+    """What the console helpers use of a Playwright page (``playwright.sync_api.Page``; this
+    module is imported by tests without a browser too, so it does not import Playwright)."""
+
+    @property
+    def url(self) -> str: ...
+
+    def goto(self, url: str) -> object: ...
+
+    def fill(self, selector: str, value: str) -> None: ...
+
+    def click(self, selector: str) -> None: ...
+
+    def wait_for_url(self, url: str) -> None: ...
 
 
 @dataclass
@@ -125,6 +141,22 @@ class Stack:
     def agent_client(self) -> httpx.Client:
         return httpx.Client(base_url=self.agent_url, timeout=30,
                             headers={"Authorization": f"Bearer {TOKEN}"})
+
+    # ------------------------------------------------------------------ the console (Chromium)
+    def console_login(self, page: ConsolePage) -> None:
+        """Sign the browser ``page`` in to the console as ``exp`` (its login form)."""
+        page.goto(f"{self.app_url}/console")
+        page.fill("#username", USER)
+        page.fill("#password", PASSWORD)
+        page.click("button[type=submit]")
+        page.wait_for_url(f"{self.app_url}/console")
+
+    def start_from_console(self, page: ConsolePage, button: str) -> int:
+        """Click the console ``button`` that sends a trial to the robot, wait for the live view
+        it opens (``/console/runs/<pk>/live``, a query string allowed) and return the run's pk."""
+        page.click(button)
+        page.wait_for_url(f"{self.app_url}/console/runs/*/live*")
+        return int(page.url.split("?")[0].split("/")[-2])
 
     # ------------------------------------------------------------------ the database
     def first_trial_id(self) -> int:

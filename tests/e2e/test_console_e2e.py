@@ -24,8 +24,7 @@ from rosbags.highlevel import AnyReader
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.services import sessions
 from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, SCREENS, require_browser
-from tests.e2e.stack import TOKEN, USER, Stack
-from tests.factories import PASSWORD
+from tests.e2e.stack import TOKEN, Stack
 
 pytestmark = pytest.mark.browser
 require_browser()
@@ -68,11 +67,7 @@ def test_console_runs_a_trial_to_the_goal_end_to_end(stack: Stack, page: pw.Page
     t_start = time.monotonic()
     base, study_id = stack.app_url, stack.seeded.study.id
     # the test set the robot beforehand (Stack.start); the experimenter sets it again here
-    page.goto(f"{base}/console")
-    page.fill("#username", USER)
-    page.fill("#password", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url(f"{base}/console")
+    stack.console_login(page)
 
     page.goto(f"{base}/console/studies/{study_id}/robot")
     page.fill("#agent_url", stack.agent_url)
@@ -87,9 +82,7 @@ def test_console_runs_a_trial_to_the_goal_end_to_end(stack: Stack, page: pw.Page
 
     page.goto(f"{base}/console/sessions/{stack.seeded.session.id}/robot")
     trial_id = stack.first_trial_id()
-    page.click("#next-trial button[type=submit]")
-    page.wait_for_url(f"{base}/console/runs/*/live")
-    run_pk = int(page.url.split("/")[-2])
+    run_pk = stack.start_from_console(page, "#next-trial button[type=submit]")
     assert page.is_visible("#estop") and page.is_visible("#stop")
 
     # the live view moves: the clock and the sample count advance over the stream

@@ -26,8 +26,7 @@ from crowdnav_base.processes import ManagedProcess, agent_process
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.services import sessions
 from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, require_browser
-from tests.e2e.stack import HEARTBEAT_TIMEOUT_S, START_TIMEOUT_S, TOKEN, USER, Stack
-from tests.factories import PASSWORD
+from tests.e2e.stack import HEARTBEAT_TIMEOUT_S, START_TIMEOUT_S, TOKEN, Stack
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 require_browser()
@@ -113,11 +112,7 @@ def test_console_trial_through_the_ros2_backend_and_the_dds_robot(
         ros2_stack: Ros2Stack, page: pw.Page, tmp_path: Path) -> None:
     stack = ros2_stack
     base = stack.app_url
-    page.goto(f"{base}/console")
-    page.fill("#username", USER)
-    page.fill("#password", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url(f"{base}/console")
+    stack.console_login(page)
     page.goto(f"{base}/console/studies/{stack.seeded.study.id}/robot")
     page.click("text=Test connection")
     page.wait_for_selector("#connection-check .badge.ok")
@@ -125,9 +120,7 @@ def test_console_trial_through_the_ros2_backend_and_the_dds_robot(
 
     page.goto(f"{base}/console/sessions/{stack.seeded.session.id}/robot")
     trial_id = stack.first_trial_id()
-    page.click("#next-trial button[type=submit]")
-    page.wait_for_url(f"{base}/console/runs/*/live")
-    run_pk = int(page.url.split("/")[-2])
+    run_pk = stack.start_from_console(page, "#next-trial button[type=submit]")
     page.wait_for_function(
         "() => /samples/.test(document.getElementById('clock').textContent)")
     run = stack.wait_settled(run_pk, timeout_s=120)

@@ -41,8 +41,8 @@ from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.models.robot import RunState
 from studyapp.services import sessions
 from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, require_browser
-from tests.e2e.stack import HEARTBEAT_TIMEOUT_S, USER, Stack
-from tests.factories import PASSWORD, csrf_of
+from tests.e2e.stack import HEARTBEAT_TIMEOUT_S, Stack
+from tests.factories import csrf_of
 from tests.servers import free_port, wait_for
 from tests.timing import load_factor, scaled_s
 
@@ -247,16 +247,11 @@ def test_robot_page_reset_estop_mark_interrupted_and_rerun_in_chromium(
     page: Any = browser_page
     base, sid = stack.app_url, stack.seeded.session.id
     trial_id = stack.first_trial_id()
-    page.goto(f"{base}/console")
-    page.fill("#username", USER)
-    page.fill("#password", PASSWORD)
-    page.click("button[type=submit]")
-    page.wait_for_url(f"{base}/console")
+    stack.console_login(page)
     # the run sheet's Start goes through the robot: the live view opens
     page.goto(f"{base}/console/sessions/{sid}")
-    page.click("#next-trial button:has-text('Start trial 1 on the robot')")
-    page.wait_for_url(f"{base}/console/runs/*/live*")
-    first_pk = int(page.url.split("/")[-2])
+    first_pk = stack.start_from_console(
+        page, "#next-trial button:has-text('Start trial 1 on the robot')")
     assert stack.run(first_pk).trial_id == trial_id
     with stack.api() as api:  # the run e-stopped: the e-stop stays latched on the agent
         assert api.post(f"/api/runs/{first_pk}/estop").status_code == 200
@@ -271,9 +266,7 @@ def test_robot_page_reset_estop_mark_interrupted_and_rerun_in_chromium(
     assert not page.is_visible("#estop-latched")
     assert "online" in page.inner_text("#robot-state")
     # the e-stopped (aborted) trial comes back in the trial list: re-run it
-    page.click("#robot-trial-1 button:has-text('Re-run trial 1')")
-    page.wait_for_url(f"{base}/console/runs/*/live")
-    run_pk = int(page.url.split("/")[-2])
+    run_pk = stack.start_from_console(page, "#robot-trial-1 button:has-text('Re-run trial 1')")
     page.goto(robot_page)
     page.click("#interrupt-run summary")
     page.check("#interrupt-run-form input[name=confirm]")
