@@ -140,10 +140,19 @@ class RobotEvent(SQLModel, table=True):
 
 
 # --------------------------------------------------------------------------- API models
+#: a bearer token as an HTTP header can carry it: printable ASCII (a non-ASCII token was
+#: stored, then every request to the agent failed with a 500 building its header)
+TOKEN_PATTERN = r"^[\x20-\x7e]*$"
+
+
 class RobotSettingsUpdate(SQLModel):
     agent_url: str = Field(min_length=1, max_length=500)
     token: str | None = Field(default=None, max_length=200,
-                              description="leave out to keep the stored token")
+                              # declared only: set_settings checks it (422 naming token,
+                              # also for the console's form)
+                              schema_extra={"json_schema_extra": {"pattern": TOKEN_PATTERN}},
+                              description="leave out to keep the stored token; printable "
+                              "ASCII (it is sent as an HTTP header)")
 
 
 class RobotSettingsPublic(SQLModel):

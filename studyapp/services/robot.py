@@ -20,6 +20,7 @@
 from __future__ import annotations
 
 import contextlib
+import re
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -35,6 +36,7 @@ from studyapp.models import Block, Trial, TrialOutcome, TrialStatus, TrialUpdate
 from studyapp.models.robot import (
     LIVE_STATES,
     TERMINAL_EVENTS,
+    TOKEN_PATTERN,
     RobotRun,
     RobotSettings,
     RobotSettingsPublic,
@@ -109,8 +111,14 @@ def set_settings(*, session: Session, study_id: int, data: RobotSettingsUpdate,
     url = data.agent_url.strip().rstrip("/")
     if not url.startswith(("http://", "https://")):
         raise Invalid("must start with http:// or https://", field="agent_url")
+    try:  # a URL the agent client cannot build (bad port, host, control character) is a 422
+        httpx.URL(url)
+    except httpx.InvalidURL as exc:
+        raise Invalid(f"not a usable URL: {exc}", field="agent_url") from exc
     study = get_study(session=session, study_id=study_id)
     row = session.exec(select(RobotSettings).where(RobotSettings.study_key == study.key)).first()
+    if data.token is not None and not re.fullmatch(TOKEN_PATTERN, data.token):
+        raise Invalid("printable ASCII only (the token is sent as an HTTP header)", field="token")
     token = (data.token or "").strip()
     if row is None and not token:
         raise Invalid("the robot's bearer token is required", field="token")

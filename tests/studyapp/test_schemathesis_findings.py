@@ -13,6 +13,7 @@ from sqlmodel import func, select
 
 from studyapp.core.db import Database
 from studyapp.models import AGE_BANDS, MAX_ID, Experimenter, Participant, Rating, StudySession
+from studyapp.models.robot import TOKEN_PATTERN, RobotSettings
 from tests.factories import Seeded, make_experimenter
 from tests.studyapp.robot_helpers import TOKEN, add_robot, add_run, batch
 from tests.studyapp.schemathesis_hooks import ends_the_login
@@ -168,3 +169,30 @@ def test_telemetry_body_and_answers_are_in_the_document(client: TestClient, data
     assert not _conforms(doc, gap, {"detail": "x"})
     r = client.post("/api/robot/telemetry", json=batch("no-such-run", 0), headers=auth)
     assert r.status_code == 404
+
+
+@pytest.mark.parametrize("change", [{"token": "tok-\U000b3950"}, {"token": "a\nb"},
+                                    {"agent_url": "http://\U000b3950"},
+                                    {"agent_url": "http://[::1"},
+                                    {"agent_url": "http://127.0.0.1:port"}])
+def test_robot_settings_the_agent_client_cannot_send_are_422(
+        admin_client: TestClient, database: Database, seeded: Seeded,
+        change: dict[str, str]) -> None:
+    """Found on PostgreSQL: a non-ASCII robot token (or a URL httpx cannot build) was stored,
+    then "Test connection" (and every request to the agent) was a 500 building the request.
+    Now PUT refuses it (422 naming the field), the stored settings stay, the check runs."""
+    with database.write() as s:
+        add_robot(s, seeded)
+        s.commit()
+    study = seeded.study.id
+    body = {"agent_url": "http://127.0.0.1:9", **change}
+    r = admin_client.put(f"/api/studies/{study}/robot", json=body)
+    field = next(iter(change))
+    assert _names(r, ["body", field]), r.text
+    with database.read() as s:
+        row = s.exec(select(RobotSettings)).one()
+        assert (row.token, row.agent_url) == (TOKEN, "http://127.0.0.1:9")
+    r = admin_client.post(f"/api/studies/{study}/robot/check")
+    assert r.status_code == 200 and r.json()["ok"] is False, r.text
+    schema = admin_client.get("/openapi.json").json()["components"]["schemas"]
+    assert schema["RobotSettingsUpdate"]["properties"]["token"]["pattern"] == TOKEN_PATTERN
