@@ -31,9 +31,9 @@ def spool_a_run(settings, url: str, *, time_limit_s: float = 3.0) -> tuple[str, 
         planner="ped-linear", scenario="flow", seed=2, time_limit_s=time_limit_s,
         telemetry_url=url))
     assert agent.wait(timeout_s=120)
-    time.sleep(0.5)  # the sender tries (and fails) meanwhile
+    # the sender tries (and fails) meanwhile
+    assert wait_for(lambda: "ConnectError" in (sender.last_error or ""), 10)
     n = agent.run_status(run_id)["steps"]
-    assert "ConnectError" in (sender.last_error or "")
     sender.stop()
     spool.close()
     return run_id, n
@@ -149,6 +149,7 @@ def test_an_orphan_run_is_parked_and_never_blocks_the_next_run(agent_settings, t
         put_run(spool, "next", 6, f"{base}{PATH}")
         sender = TelemetrySender(spool, TOKEN, retry_max_s=0.2, park_retry_s=1.0)
         agent = Agent(agent_settings(), SimBackend(), spool, sender)
+        t_started = time.monotonic()
         sender.start()
         assert wait_for(lambda: spool.pending("next") == [], 10)
         assert [b["seq"] for b in receiver.batches["next"]] == list(range(6))
@@ -159,7 +160,10 @@ def test_an_orphan_run_is_parked_and_never_blocks_the_next_run(agent_settings, t
         assert "orphan" in status["telemetry_error"] and "404" in status["telemetry_error"]
         time.sleep(1.5)  # one retry a second at most, each of the lowest seq only
         orphan_posts = [(s, c) for r, s, c in receiver.posts if r == "orphan"]
-        assert 1 <= len(orphan_posts) <= 3 and set(orphan_posts) == {(0, 404)}
+        # the first try, then at most one per park_retry_s of the time the sender ran (read
+        # after the posts: a loaded machine stretches it, the bound with it)
+        ran_s = time.monotonic() - t_started
+        assert 1 <= len(orphan_posts) <= 1 + ran_s / 1.0 and set(orphan_posts) == {(0, 404)}
         receiver.unknown.clear()  # the app learns the run (e.g. it was reconciled)
         assert wait_for(lambda: spool.count() == 0, 10)
         assert agent.status()["telemetry_parked"] == []
