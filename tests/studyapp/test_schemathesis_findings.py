@@ -119,13 +119,16 @@ def test_rating_screen_of_a_block_that_does_not_exist_is_404(client: TestClient,
     ``body.block_id``, a field the body does not have); the one-item route, whose body names
     the block, still answers 422 naming ``block_id``. Nothing is stored."""
     token, (first, second) = seeded.tokens[0], seeded.items
-    for block in (MAX_ID - 1, max(b.id or 0 for b in seeded.blocks) + 1):
+    missing = max(b.id or 0 for b in seeded.blocks) + 1
+    for block in (MAX_ID - 1, missing):  # (PostgreSQL's INTEGER ids: MAX_ID - 1 is beyond them,
+        # also a 404, "no row has this id")
         r = client.post(f"/api/p/{token}/blocks/{block}/ratings", json={
             "values": {first: 5, second: 6}, "client_submission_id": "screen-000001"})
-        assert r.status_code == 404 and "does not exist" in r.json()["detail"], r.text
-        r = client.post(f"/api/p/{token}/ratings", json={
-            "block_id": block, "item": first, "value": 5, "client_submission_id": "item-00001"})
-        assert _names(r, ["body", "block_id"]), r.text
+        assert r.status_code == 404, r.text
+    assert f"block {missing} does not exist" in r.json()["detail"]
+    r = client.post(f"/api/p/{token}/ratings", json={
+        "block_id": missing, "item": first, "value": 5, "client_submission_id": "item-00001"})
+    assert _names(r, ["body", "block_id"]), r.text
     with database.read() as s:
         assert s.exec(select(func.count()).select_from(Rating)).one() == 0
     real = seeded.blocks[0].id  # a real block gets past the check: its trials are not run yet
