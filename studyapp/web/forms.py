@@ -21,6 +21,7 @@ from studyapp.models import (
     is_db_id,
     paper_protocol,
 )
+from studyapp.models.robot import RobotSettingsUpdate
 from studyapp.web.pages import StudyFormValues
 
 E = TypeVar("E", bound=StrEnum)
@@ -160,6 +161,18 @@ def parse_study_update(form: FormData, *, current: StudyProtocol) -> StudyUpdate
             protocol=protocol,
             reason=reason,
         )
+    except ValidationError as exc:
+        errors: dict[str, str] = {}
+        _pydantic_errors(exc, errors)
+        raise FormError(errors) from exc
+
+
+def parse_robot_settings(form: FormData) -> RobotSettingsUpdate:
+    """The robot settings form: an empty token keeps the stored one; a field the model refuses
+    (an address or token too long) is a :class:`FormError` naming it (the page shows it, 422)."""
+    try:
+        return RobotSettingsUpdate(agent_url=text(form, "agent_url") or "-",
+                                   token=text(form, "token") or None)
     except ValidationError as exc:
         errors: dict[str, str] = {}
         _pydantic_errors(exc, errors)

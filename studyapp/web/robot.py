@@ -19,9 +19,9 @@ from sqlmodel import Session
 
 from studyapp.api.routes.robot import link_of, telemetry_url
 from studyapp.core.security import csrf_token
-from studyapp.errors import StudyAppError
+from studyapp.errors import FormError, StudyAppError
 from studyapp.models import DbId, TrialOutcome, TrialStatus
-from studyapp.models.robot import LIVE_STATES, RobotRun, RobotSettings, RobotSettingsUpdate
+from studyapp.models.robot import LIVE_STATES, RobotRun, RobotSettings
 from studyapp.models.sessions import SessionDetail
 from studyapp.services import robot as svc
 from studyapp.services import robot_link, telemetry
@@ -30,7 +30,7 @@ from studyapp.services.agent_client import check_connection
 from studyapp.services.studies import get_study
 from studyapp.web import blinding
 from studyapp.web.deps import CheckedForm, CurrentUser, CurrentWriter, DatabaseDep, actor
-from studyapp.web.forms import text
+from studyapp.web.forms import parse_robot_settings, text
 from studyapp.web.pages import ConsoleContext
 from studyapp.web.render import render
 
@@ -198,10 +198,12 @@ def robot_settings(request: Request, study_id: DbId, user: CurrentUser,
 def robot_settings_save(request: Request, study_id: DbId, user: CurrentWriter,
                         database: DatabaseDep, form: CheckedForm) -> Response:
     try:
-        data = RobotSettingsUpdate(agent_url=text(form, "agent_url") or "-",
-                                   token=text(form, "token") or None)
+        data = parse_robot_settings(form)
         with database.write() as s:
             svc.set_settings(session=s, study_id=study_id, data=data, actor=actor(user))
+    except FormError as exc:
+        page = _settings_page(request, user.username, database, study_id, errors=exc.errors)
+        return render(request, page, status_code=exc.status_code)
     except StudyAppError as exc:
         field_name = getattr(exc, "field", "agent_url")
         page = _settings_page(request, user.username, database, study_id,

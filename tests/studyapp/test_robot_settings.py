@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from fastapi.testclient import TestClient
 
-from tests.factories import Seeded
+from tests.factories import Console, Seeded
 
 TOKEN = "s3cret-robot-token"
 
@@ -37,3 +37,21 @@ def test_operations_that_need_the_robot_keep_their_422_then_the_robot_reads_back
     body = r.json()
     assert body["agent_url"] == "http://127.0.0.1:8100" and body["has_token"] is True
     assert TOKEN not in r.text
+
+
+def test_console_robot_form_with_an_address_too_long_is_a_422_page_and_keeps_the_stored_one(
+        console: Console) -> None:
+    study_url = console.create_paper_study()
+    robot_url = f"{study_url}/robot"
+    ok = console.post(robot_url, {"agent_url": "http://127.0.0.1:8100/", "token": TOKEN})
+    assert ok.status_code == 303, ok.text
+    long_url = "http://127.0.0.1:8100/" + "a" * 500  # the model's max_length is 500
+    r = console.post(robot_url, {"agent_url": long_url, "token": TOKEN})
+    assert r.status_code == 422, r.text[:500]
+    assert "500 characters" in r.text  # pydantic's message, shown beside the field
+    page = console.get(robot_url).text
+    assert 'value="http://127.0.0.1:8100"' in page and long_url not in page
+    too_long_token = console.post(robot_url, {"agent_url": "http://127.0.0.1:8101",
+                                              "token": "t" * 201})
+    assert too_long_token.status_code == 422
+    assert 'value="http://127.0.0.1:8100"' in console.get(robot_url).text
