@@ -46,7 +46,10 @@ from planners.ros2.convert import odom_msg, points_to_scan, to_base
 from planners.ros2.node import RELIABLE, SENSOR_DATA, Ros2Node
 from planners.types import UnicycleAction
 
-__all__ = ["TRIAL_READY_TOPIC", "TRIAL_TOPIC", "RobotSim", "RobotSimConfig"]
+__all__ = ["MAX_CATCH_UP_S", "TRIAL_READY_TOPIC", "TRIAL_TOPIC", "RobotSim", "RobotSimConfig"]
+
+#: How far (wall seconds) the tick loop catches up after this process was starved.
+MAX_CATCH_UP_S = 2.0
 
 @dataclass(frozen=True)
 class RobotSimConfig:
@@ -210,15 +213,19 @@ class RobotSim:
                 "pose": [round(float(v), 4) for v in self.sim.pose]}
 
     def run(self, stop: threading.Event, on_tick: Callable[[], None] | None = None) -> None:
-        """Tick every ``1 / (rate_hz * speed)`` wall seconds until ``stop`` is set."""
+        """Tick every ``1 / (rate_hz * speed)`` wall seconds until ``stop`` is set. Like a real
+        base, the robot moves in wall time: ticks this process missed (it was starved by a
+        loaded machine) are caught up at once, each driving the latest Twist if it is still
+        fresh, up to :data:`MAX_CATCH_UP_S` behind (beyond that the missed time is dropped)."""
         period = self.config.dt_s / self.config.speed
         next_t = time.monotonic()
         while not stop.is_set():
             self.tick()
             if on_tick is not None:
                 on_tick()
-            next_t = max(next_t + period, time.monotonic())
-            stop.wait(max(0.0, next_t - time.monotonic()))
+            now = time.monotonic()
+            next_t = max(next_t + period, now - MAX_CATCH_UP_S)
+            stop.wait(max(0.0, next_t - now))
 
     def close(self) -> None:
         self.node.close()

@@ -24,6 +24,7 @@ from typing import Any
 import httpx
 import numpy as np
 import pytest
+from cyclonedds.qos import Policy, Qos
 
 from crowdnav_base.processes import ManagedProcess, crowdnav_argv
 from planners.agent.backends.base import RunSetup
@@ -42,6 +43,8 @@ SPEED = 2.0
 #: the stuck rule its own in test_safety.py)
 LENIENT = {"CROWDNAV_AGENT_SENSOR_TIMEOUT_S": "2", "CROWDNAV_AGENT_STUCK_AFTER_S": "60"}
 pytestmark = pytest.mark.slow
+#: the test's own /cmd_vel reader: the default profile with a history deep enough for a run
+WIRE_QOS = Qos(Policy.History.KeepLast(10000), base=RELIABLE)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -113,7 +116,9 @@ class Wire:
 def wire(domain: int) -> Iterator[Wire]:
     node = Ros2Node(domain)
     w = Wire(node)
-    node.subscribe("/cmd_vel", msgs.Twist, RELIABLE, on_message=w.on_twist)
+    # a deep reader history: this process may be starved for seconds on a loaded machine, and
+    # keep-last 10 (the default profile) would then overwrite Twists before they are read
+    node.subscribe("/cmd_vel", msgs.Twist, WIRE_QOS, on_message=w.on_twist)
     yield w
     node.close()
 
@@ -191,7 +196,6 @@ def test_edge_mpc_drives_the_dds_robot_to_the_goal(
     # the scan reached the planner as odom-frame points (the people of the field)
     assert any(s["people"] for s in samples)
     # what went on the wire: the commands of the run, ending with a zero Twist
-    twists = wire.since(t0)
     assert wait_for(lambda: len(wire.since(t0)) >= len(samples), 10)
     twists = wire.since(t0)
     assert sum(1 for _, v, _ in twists if v > 0.05) >= len(moving) * 0.9

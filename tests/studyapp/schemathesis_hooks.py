@@ -20,9 +20,8 @@ from typing import Any
 
 import schemathesis
 
-from studyapp.models.common import Role
+from tests.studyapp.schemathesis_rules import ends_the_login
 
-_SELF = "/api/experimenters/{experimenter_id}"
 _TELEMETRY = "/api/robot/telemetry"
 
 
@@ -30,17 +29,6 @@ def _login() -> dict[str, Any]:
     return {"cookies": json.loads(os.environ["CROWDNAV_ST_COOKIES"]),
             "csrf": os.environ["CROWDNAV_ST_CSRF"],
             "robot": os.environ["CROWDNAV_ST_ROBOT_TOKEN"]}
-
-
-def ends_the_login(method: str, path: str, path_parameters: dict[str, Any] | None,
-                   body: object) -> bool:
-    """Whether a case demotes or deactivates the run's own admin account."""
-    if method.upper() != "PATCH" or path != _SELF or not isinstance(body, dict):
-        return False
-    if (path_parameters or {}).get("experimenter_id") != int(os.environ["CROWDNAV_ST_ADMIN_ID"]):
-        return False
-    demotes = body.get("role") in {r.value for r in Role} - {Role.admin.value}
-    return demotes or body.get("active") is False
 
 
 @schemathesis.hook

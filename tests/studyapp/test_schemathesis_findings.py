@@ -16,7 +16,7 @@ from studyapp.models import AGE_BANDS, MAX_ID, Experimenter, Participant, Rating
 from studyapp.models.robot import TOKEN_PATTERN, RobotSettings
 from tests.factories import Seeded, make_experimenter
 from tests.studyapp.robot_helpers import TOKEN, add_robot, add_run, batch
-from tests.studyapp.schemathesis_hooks import ends_the_login
+from tests.studyapp.schemathesis_rules import ends_the_login
 
 
 def _names(r: Any, loc: list[object]) -> bool:

@@ -130,22 +130,24 @@ def test_clean_shutdown_requeues_and_the_next_start_resumes(tmp_path: Path) -> N
         make_experimenter(s)
         sid = make_study(s, protocol=protocol).id
     with serve(first) as url, _client(url) as c:
-        posted = c.post(f"/api/studies/{sid}/simjobs", json=JOB)
+        # three times the other tests' job: the stop must come while it still has runs left,
+        # also when this process is starved for seconds between two polls (a loaded machine)
+        posted = c.post(f"/api/studies/{sid}/simjobs", json=JOB | {"seeds": 6})
         assert posted.status_code == 201, posted.text
         job = posted.json()["id"]
-        assert wait_for(lambda: _row(database, job).done >= 2, timeout_s=60, every_s=0.3)
+        assert wait_for(lambda: _row(database, job).done >= 2, timeout_s=60, every_s=0.1)
         pid = _row(database, job).pid
     # the server stopped cleanly: its worker stopped, the job waits for the next start
     assert pid is not None and not svc.pid_alive(pid)
     stopped = _row(database, job)
     assert stopped.status.value == "queued" and "resumes" in stopped.message
-    assert 2 <= stopped.done < stopped.total == field_runs(protocol) + 2 == 12 + 2
+    assert 2 <= stopped.done < stopped.total == field_runs(protocol, seeds=6) + 2 == 36 + 2
     second = create_app(settings)
     with serve(second) as url, _client(url) as c:
         assert wait_for(lambda: c.get(f"/api/studies/{sid}/simjobs/{job}").json()["status"]
                         == "done", timeout_s=90, every_s=0.3)
         done = c.get(f"/api/studies/{sid}/simjobs/{job}").json()
-    assert done["done"] == done["total"] == 14 and done["attempts"] == 2
+    assert done["done"] == done["total"] == 38 and done["attempts"] == 2
 
 
 def test_recover_replaces_a_silent_worker_and_fails_a_job_lost_too_often(
