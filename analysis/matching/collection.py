@@ -5,6 +5,7 @@ report's field-vs-simulation table."""
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -64,8 +65,13 @@ def study_names(config: MatchingConfig) -> dict[str, str]:
 
 def write_matching_summary(field_df: pd.DataFrame, bench_df: pd.DataFrame, out: Path,
                            aliases: Mapping[str, str] | None = None) -> pd.DataFrame:
+    """Write ``out/summary.csv`` whole or not at all (a temporary file renamed over it): the app
+    reads it while the job's worker is still running, and a half-written file is no summary."""
     summary = summary_frame(field_df, bench_df, aliases)
-    summary.to_csv(out / SUMMARY_FILE, index=False)
+    path = out / SUMMARY_FILE
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    summary.to_csv(tmp, index=False)
+    os.replace(tmp, path)
     return summary
 
 

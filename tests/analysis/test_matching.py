@@ -21,6 +21,8 @@ from analysis.matching import (
     load_summary,
     summary_frame,
 )
+from analysis.matching.collection import write_matching_summary
+from analysis.matching.config import SUMMARY_FILE
 from tests.analysis.report_fixtures import Cells
 
 
@@ -134,6 +136,31 @@ def test_summary_by_hand() -> None:
     assert b["n"] == 2 and b["SR"] == 0.5 and b["collisions"] == 1
     assert b["MinD_m"] == pytest.approx(0.3) and b["PL_m"] == pytest.approx(6.5)
     assert b["duration_s"] == pytest.approx(5.0) and b["step_ms"] == pytest.approx(3.0)
+
+
+def test_summary_file_is_written_whole_or_not_at_all(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """The app reads ``summary.csv`` while the worker runs: a write that fails half-way (here
+    to_csv raising after some bytes) leaves the previous summary as it was, no partial file."""
+    field = pd.DataFrame([_field_run("a", "cross", "goal", 0.6, 8.0, 10.0, 2.0)])
+    bench = pd.DataFrame({
+        "planner": ["a"], "task": ["flow"], "success": [True], "collision": [False],
+        "timeout": [False], "min_ped_dist_all_m": [0.5], "path_length_m": [10.0],
+        "nav_time_s": [8.0], "planner_time_mean_s": [0.002]})
+    first = write_matching_summary(field, bench, tmp_path)
+    before = (tmp_path / SUMMARY_FILE).read_bytes()
+    real_to_csv = pd.DataFrame.to_csv
+
+    def half_then_fail(self: pd.DataFrame, path: object, **kw: object) -> None:
+        real_to_csv(self.head(0), path, **kw)  # the header only, then the disk fills up
+        raise OSError("no space left on device")
+
+    monkeypatch.setattr(pd.DataFrame, "to_csv", half_then_fail)
+    with pytest.raises(OSError):
+        write_matching_summary(field, bench, tmp_path)
+    monkeypatch.undo()
+    assert (tmp_path / SUMMARY_FILE).read_bytes() == before
+    assert len(load_summary(tmp_path)) == len(first) == 2
 
 
 def test_field_vs_simulation_by_hand() -> None:
