@@ -218,8 +218,11 @@ def test_console_section_start_409_and_observer(console: Console, anon: TestClie
         pid = _pid(database, job.id or 0)
         c = console.post(f"/console/studies/{sid}/simjobs/{job.id}/cancel")
         assert c.status_code == 303
-        assert wait_for(lambda: "cancelled" in console.get(
+        cancelled = wait_for(lambda: "cancelled" in console.get(
             f"/console/studies/{sid}/simjobs/panel").text, timeout_s=30, every_s=0.3)
+        with database.read() as s:  # what the job says when it did not end cancelled
+            row = s.get(SimJob, job.id)
+        assert cancelled, (row, svc.pid_alive(pid))
         assert wait_for(lambda: not svc.pid_alive(pid), timeout_s=10)  # the worker ended
     finally:
         stop_worker({"id": job.id}, database)
