@@ -14,7 +14,7 @@ import threading
 from contextlib import suppress
 from typing import TYPE_CHECKING, Any
 
-from crowdnav_base.signals import sigterm_as_interrupt
+from crowdnav_base.signals import Terminated, sigterm_as_interrupt
 from studyapp.errors import NotFound
 from studyapp.models import utcnow
 from studyapp.models.simjobs import LIVE_JOB_STATES, SimJob, SimJobStatus
@@ -108,10 +108,22 @@ def _take(database: Database, job_id: int) -> MatchingConfig | int:
     return config
 
 
-def _run(database: Database, job_id: int,
-         config: MatchingConfig) -> tuple[SimJobStatus, str, str]:
+def ended_by(exc: BaseException, *, terminated: bool) -> tuple[SimJobStatus, str, str]:
+    """How a run that raised ``exc`` ended: ``queued`` (stopped; :func:`_settle` makes it
+    ``cancelled`` or ``queued``) for the interrupt of a SIGTERM, and for any error raised
+    after a SIGTERM came (``terminated``): clean-up cut short between two steps fails with its
+    own error (e.g. ``cannot join thread before it is started``), and that is the stop, not a
+    failure of the job. Otherwise ``failed`` with the error."""
+    if isinstance(exc, KeyboardInterrupt) or terminated:
+        return SimJobStatus.queued, "", ""
+    error = f"{type(exc).__name__}: {exc}"
+    return SimJobStatus.failed, "failed: " + error, error
+
+
+def _run(database: Database, job_id: int, config: MatchingConfig,
+         term: Terminated) -> tuple[SimJobStatus, str, str]:
     """Run the job with its progress thread: (status, message, error); ``queued`` when a
-    SIGTERM (KeyboardInterrupt) stopped it."""
+    SIGTERM stopped it (see :func:`ended_by`)."""
     from analysis.matching import run_matching
 
     beat: _Beat | None = None
@@ -125,11 +137,11 @@ def _run(database: Database, job_id: int,
 
         result = run_matching(config, on_phase=on_phase,
                               log=lambda m: print(f"simjob {job_id}: {m}", flush=True))
-    except KeyboardInterrupt:
-        return SimJobStatus.queued, "", ""  # cancelled or stopped with the app: see _settle
-    except Exception as exc:  # recorded as the job's failure
-        error = f"{type(exc).__name__}: {exc}"
-        return SimJobStatus.failed, "failed: " + error, error
+    except (KeyboardInterrupt, Exception) as exc:  # cancelled, stopped with the app, failed
+        if term.received and not isinstance(exc, KeyboardInterrupt):
+            print(f"simjob {job_id}: stopping on SIGTERM raised {type(exc).__name__}: {exc}",
+                  file=sys.stderr, flush=True)
+        return ended_by(exc, terminated=term.received)
     finally:
         if beat is not None:
             beat.stop_event.set()
@@ -181,11 +193,11 @@ def run_worker(*, database: Database, job_id: int) -> int:
     once it has, further SIGTERMs are ignored until the end is recorded."""
     config: MatchingConfig | int = 0
     ended: tuple[SimJobStatus, str, str] = (SimJobStatus.queued, "", "")
-    with sigterm_as_interrupt():  # SIGTERM: KeyboardInterrupt in this (main) thread
+    with sigterm_as_interrupt() as term:  # SIGTERM: KeyboardInterrupt in this (main) thread
         try:
             config = _take(database, job_id)
             if not isinstance(config, int):
-                ended = _run(database, job_id, config)
+                ended = _run(database, job_id, config, term)
         except KeyboardInterrupt:
             pass  # before the run began: settled below if this process had taken the job
     if isinstance(config, int):

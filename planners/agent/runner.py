@@ -227,7 +227,7 @@ class Agent:
                 raise RunConflictError(f"run {run_id} already ended ({run.state.value})")
             run.stop_requested = True
             thread = self._thread
-        if thread is not None:
+        if thread is not None and thread.ident is not None:  # (started: see wait)
             thread.join(timeout=wait_s)
         return self.run_status(run_id)
 
@@ -324,10 +324,10 @@ class Agent:
     def wait(self, timeout_s: float | None = None) -> bool:
         """Wait for the current run's loop (and its safety thread) to end; True when they have."""
         thread, watchdog = self._thread, self._watchdog
-        if thread is None:
-            return True
+        if thread is None or thread.ident is None:  # none, or made but never started (an
+            return True  # interrupt between the two steps of start_run): nothing runs
         thread.join(timeout=timeout_s)
-        if watchdog is not None:
+        if watchdog is not None and watchdog.ident is not None:
             watchdog.join(timeout=1.0)
         return not thread.is_alive()
 

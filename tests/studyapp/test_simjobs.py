@@ -157,7 +157,8 @@ def test_cancel_stops_the_worker_and_keeps_partial_results(
         assert c.status_code == 200, c.text
         assert c.json()["cancel_requested"] is True
         ended = wait_status(admin_client, study_id, job["id"], {"cancelled", "failed"}, 30)
-        assert ended["status"] == "cancelled", ended
+        assert ended["status"] == "cancelled", f"{ended['status']}: {ended['message']} / " \
+            f"{ended.get('error')}"
         assert wait_for(lambda: not svc.pid_alive(pid), timeout_s=10)
         assert 2 <= ended["done"] < ended["total"] == field_runs(10) + 4
         field = pd.read_parquet(out / FIELD_DIR / "trials.parquet")  # partial, summarised
