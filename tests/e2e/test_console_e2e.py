@@ -23,7 +23,7 @@ from rosbags.highlevel import AnyReader
 
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.services import sessions
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, SCREENS, require_browser
+from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, HANG_GUARD_MS, SCREENS, require_browser
 from tests.e2e.stack import TOKEN, Stack
 
 pytestmark = pytest.mark.browser
@@ -40,7 +40,7 @@ def page() -> Iterator[pw.Page]:
         try:
             context = browser.new_context(**DESKTOP)  # type: ignore[arg-type]
             # a hang guard, not a bound: at load 5-10 a 20 s navigation wait failed once
-            context.set_default_timeout(120_000)
+            context.set_default_timeout(HANG_GUARD_MS)
             yield context.new_page()
         finally:
             browser.close()

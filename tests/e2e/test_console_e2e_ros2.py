@@ -25,7 +25,7 @@ from crowdnav.platform import loopback_dds_env, robot_sim_process
 from crowdnav_base.processes import ManagedProcess, agent_process
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.services import sessions
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, require_browser
+from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, HANG_GUARD_MS, require_browser
 from tests.e2e.stack import HEARTBEAT_TIMEOUT_S, START_TIMEOUT_S, TOKEN, Stack
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -84,7 +84,7 @@ def page() -> Iterator[pw.Page]:
         try:
             context = browser.new_context(**DESKTOP)  # type: ignore[arg-type]
             # a hang guard, not a bound (a loaded machine: see test_console_e2e.py)
-            context.set_default_timeout(120_000)
+            context.set_default_timeout(HANG_GUARD_MS)
             yield context.new_page()
         finally:
             browser.close()

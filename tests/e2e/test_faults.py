@@ -40,7 +40,7 @@ from crowdnav_base.processes import crowdnav_argv
 from studyapp.models import TrialOutcome, TrialStatus
 from studyapp.models.robot import RunState
 from studyapp.services import sessions
-from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, require_browser
+from tests.browser import CHROMIUM, CHROMIUM_ARGS, DESKTOP, HANG_GUARD_MS, require_browser
 from tests.e2e.stack import HEARTBEAT_TIMEOUT_S, Stack
 from tests.factories import csrf_of
 from tests.servers import free_port, wait_for
@@ -235,7 +235,7 @@ def browser_page() -> Iterator[object]:
         try:
             context = browser.new_context(**DESKTOP)  # type: ignore[arg-type]
             # a hang guard, not a bound (a loaded machine: see test_console_e2e.py)
-            context.set_default_timeout(120_000)
+            context.set_default_timeout(HANG_GUARD_MS)
             yield context.new_page()
         finally:
             browser.close()
