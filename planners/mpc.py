@@ -17,7 +17,15 @@ robot on the rollout's first point.
 
 *Unicycle* (the real robot: 0.8 m/s, 45 deg/s): 9 forward speeds ``linspace(0, v_max, 10)[1:]``
 x 9 yaw rates ``linspace(-omega_max, omega_max, 9)`` held over the horizon (exact arcs from the
-current heading) + stop = 82 rollouts; the command is ``(v, omega)``.
+current heading) + stop = 82 rollouts; the command is ``(v, omega)``. With ``turn_in_place``
+(our default; ``False`` is the paper's fan) 8 more: each non-zero yaw rate at speed 0, so 90.
+The paper's fan has no way to turn without driving: with the goal behind the robot every
+forward arc ends farther from it than standing still does, so the robot stops and never moves
+again (a field run ends ``stuck``). A turn in place keeps the robot's position, so it costs
+exactly what stopping costs; among the cheapest rollouts of a unicycle fan the one whose heading
+at the horizon's end points nearest the goal is taken (:meth:`UnicycleFan.pick`), which is
+stopping whenever the robot already faces the goal: every choice that is not such a tie is the
+paper's.
 
 Cost (REFERENCE §1.6, paper eq. 1-4)
 ------------------------------------
@@ -27,7 +35,8 @@ after ``k`` steps, ``D_k`` the signed distance (negative inside) from
 ``p_k`` to the nearest shape predicted for step ``k``, and ``p_last_free`` the last rollout
 point before the first point that is inside a shape; when the first point is already inside,
 ``p_last_free`` is the robot's current position (so that entering a space buys no progress).
-With no shapes the collision term is 0. Ties go to the lowest rollout index.
+With no shapes the collision term is 0. Ties go to the lowest rollout index (the unicycle
+fan: to the heading nearest the goal, above).
 
 Pedestrian rule (the paper's ped-* and lidar-* baselines, REFERENCE §1.7): given the centre
 of every shape (``centres_m``), ``D_k`` is the distance from ``p_k`` to the nearest centre and
@@ -83,6 +92,8 @@ class MpcConfig:
         robot's next position keeps from the forecast people (0.6 m: the 0.5 m collision
         distance and a margin); 0 turns it off.
     n_linear, n_angular : unicycle speed and yaw-rate samples (9 x 9).
+    turn_in_place : unicycle: also each non-zero yaw rate at speed 0 (90 rollouts); ``False``
+        is the paper's fan (82), which cannot turn round to a goal behind it.
     """
 
     kinematics: Kinematics = "holonomic"
@@ -99,6 +110,7 @@ class MpcConfig:
     clearance_m: float = 0.6
     n_linear: int = 9
     n_angular: int = 9
+    turn_in_place: bool = True
 
     def __post_init__(self) -> None:
         if self.kinematics not in ("holonomic", "unicycle"):
@@ -200,15 +212,19 @@ def unicycle_fan(
     *,
     n_linear: int = 9,
     n_angular: int = 9,
+    turn_in_place: bool = False,
 ) -> Rollouts:
-    """The differential-drive fan: speeds x yaw rates held over the horizon, + stop.
+    """The differential-drive fan: speeds x yaw rates held over the horizon, (turns in place,)
+    stop.
 
-    Order: speed-major, then yaw rate; stop last.
+    Order: speed-major, then yaw rate; with ``turn_in_place`` the non-zero yaw rates at speed
+    0 (ascending); stop last.
 
     Returns
     -------
-    :class:`Rollouts` with ``offsets_m`` (9 * 9 + 1 = 82, K, 2) from heading ``heading_rad``
-    (counter-clockwise from +x) and ``commands`` (82, 2) = ``(v_mps, omega_radps)``.
+    :class:`Rollouts` with ``offsets_m`` (R, K, 2) from heading ``heading_rad`` (counter-
+    clockwise from +x) and ``commands`` (R, 2) = ``(v_mps, omega_radps)``; R = 9 * 9 + 1 = 82
+    (the paper's), 90 with ``turn_in_place`` (a turn in place stays at the start: zero offsets).
     """
     v = np.linspace(0.0, v_max_mps, n_linear + 1)[1:]
     om = np.linspace(-omega_max_radps, omega_max_radps, n_angular)
@@ -216,8 +232,10 @@ def unicycle_fan(
     times = dt_s * np.arange(1, horizon + 1, dtype=float)
     head = np.full(vv.size, float(heading_rad))
     moving = _arc_offsets(vv.ravel(), head, ww.ravel(), times)
-    offsets = np.concatenate([moving, np.zeros((1, horizon, 2))])
-    commands = np.concatenate([np.stack([vv.ravel(), ww.ravel()], axis=1), np.zeros((1, 2))])
+    turns = om[np.abs(om) > 1e-12] if turn_in_place else np.zeros(0)
+    offsets = np.concatenate([moving, np.zeros((turns.size + 1, horizon, 2))])
+    commands = np.concatenate([np.stack([vv.ravel(), ww.ravel()], axis=1),
+                               np.stack([np.zeros_like(turns), turns], axis=1), np.zeros((1, 2))])
     return Rollouts(offsets, commands)
 
 
@@ -400,7 +418,8 @@ class RobotState:
 class RolloutFan(Protocol):
     """A rollout fan with its kinematics resolved: ``rollouts`` (relative to the robot),
     ``world(robot) -> (R, K, 2)`` positions from the robot's pose (m), ``action(index)`` the
-    command that starts rollout ``index``."""
+    command that starts rollout ``index``, ``pick(costs, robot, goal)`` the index of the
+    rollout to take (:func:`cheapest`, or the unicycle's tie rule)."""
 
     @property
     def rollouts(self) -> Rollouts: ...
@@ -408,6 +427,13 @@ class RolloutFan(Protocol):
     def world(self, robot: RobotState) -> np.ndarray: ...
 
     def action(self, index: int) -> Action: ...
+
+    def pick(self, costs: np.ndarray, robot: RobotState, goal: np.ndarray) -> int: ...
+
+
+def cheapest(costs: np.ndarray) -> int:
+    """The index of the least cost (R,); ties to the lowest index."""
+    return int(np.argmin(costs))
 
 
 @dataclass(frozen=True, eq=False)
@@ -428,6 +454,9 @@ class HolonomicFan:
         vx, vy = self.rollouts.commands[index]
         return HolonomicAction(vx, vy)
 
+    def pick(self, costs: np.ndarray, robot: RobotState, goal: np.ndarray) -> int:
+        return cheapest(costs)
+
 
 @dataclass(frozen=True, eq=False)
 class UnicycleFan:
@@ -436,10 +465,31 @@ class UnicycleFan:
 
     rollouts: Rollouts
 
+    horizon_s: float = 0.8
+
     @classmethod
     def from_config(cls, c: MpcConfig) -> UnicycleFan:
         return cls(unicycle_fan(c.v_max_mps, c.omega_max_radps, c.horizon, c.dt_s, 0.0,
-                                n_linear=c.n_linear, n_angular=c.n_angular))
+                                n_linear=c.n_linear, n_angular=c.n_angular,
+                                turn_in_place=c.turn_in_place), c.horizon * c.dt_s)
+
+    def pick(self, costs: np.ndarray, robot: RobotState, goal: np.ndarray) -> int:
+        """The cheapest rollout; among equally cheap ones (stopping and turning in place
+        cost the same) the one whose heading after ``horizon_s`` points nearest the goal, then
+        the lowest index.
+
+        costs : (R,); goal : (2,) m. Returns an index into the fan."""
+        first = cheapest(costs)
+        best = float(costs[first])
+        if not math.isfinite(best):
+            return first
+        tied = np.flatnonzero(costs <= best + 1e-12 * max(1.0, abs(best)))
+        if tied.size == 1:
+            return first
+        to_goal = math.atan2(goal[1] - robot.pos_m[1], goal[0] - robot.pos_m[0])
+        heading = robot.heading_rad + self.rollouts.commands[tied, 1] * self.horizon_s
+        error = np.abs(np.angle(np.exp(1j * (to_goal - heading))))
+        return int(tied[int(np.argmin(error))])
 
     def world(self, robot: RobotState) -> np.ndarray:
         off = self.rollouts.offsets_m
@@ -549,6 +599,6 @@ class SamplingMpc:
             gap = np.min(np.linalg.norm(pts[:, None, 0] - people_m[0][None], axis=-1), axis=1)
             safe = gap >= self.config.clearance_m
             costs = np.where(safe, costs, np.inf) if safe.any() else -gap
-        best = int(np.argmin(costs))
+        best = self.fan.pick(costs, robot_state, np.asarray(goal, float))
         self.last_costs_, self.last_index_ = costs, best
         return self.fan.action(best)

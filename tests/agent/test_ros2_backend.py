@@ -173,7 +173,9 @@ def test_edge_mpc_drives_the_dds_robot_to_the_goal(
     run_id = start(agent, url)
     status = wait_ended(agent, run_id)
     path = [(s["t_s"], *s["pose"], *s["cmd"]) for s in rec.samples(run_id)[::10]]
-    assert status["state"] == "goal", (status, rec.events(run_id), path, robot.log_tail())
+    assert status["state"] == "goal", (  # a string: pytest shortens a long tuple's repr
+        f"{status}\nevents {rec.events(run_id)}\npath (t, x, y, yaw, v, w) {path}\n"
+        f"robot log: {robot.log_tail()}")
     assert wait_for(lambda: any(e["kind"] == "goal" for e in rec.events(run_id)), 30)
     samples = rec.samples(run_id)
     assert len(samples) == status["steps"] >= 20

@@ -19,7 +19,7 @@ from planners.mpc import (
     unicycle_fan,
     unicycle_rollouts,
 )
-from planners.types import HolonomicAction
+from planners.types import HolonomicAction, UnicycleAction
 
 
 def _square(center, half):
@@ -250,3 +250,80 @@ def test_first_step_safety_filter_keeps_clear_of_people():
     off = SamplingMpc(MpcConfig(clearance_m=0.0))
     off.command(robot, free, goal, None, person)
     assert np.allclose(off.rollouts_world(robot)[off.last_index_, 0], first)
+
+
+def test_unicycle_fan_turns_in_place_as_an_option():
+    paper, ours = unicycle_fan(), unicycle_fan(turn_in_place=True)
+    assert paper.offsets_m.shape == (82, 8, 2) and ours.offsets_m.shape == (90, 8, 2)
+    np.testing.assert_array_equal(ours.offsets_m[:81], paper.offsets_m[:81])  # same arcs
+    w = math.pi / 4 * np.array([-1.0, -0.75, -0.5, -0.25, 0.25, 0.5, 0.75, 1.0])
+    np.testing.assert_allclose(ours.commands[81:89], np.stack([np.zeros(8), w], axis=1))
+    np.testing.assert_array_equal(ours.offsets_m[81:], 0.0)  # a turn in place stays put
+    np.testing.assert_array_equal(ours.commands[-1], [0.0, 0.0])
+    assert SamplingMpc(MpcConfig(kinematics="unicycle")).n_rollouts == 90
+    assert SamplingMpc(MpcConfig(kinematics="unicycle", turn_in_place=False)).n_rollouts == 82
+
+
+# The pose the DDS robot froze at in a loaded CI run (tests/agent/test_ros2_backend.py): facing
+# away from the goal, every forward arc of 0.8 s ends farther from it than standing still.
+FROZEN = RobotState(np.array([5.4834, 0.9614]), heading_rad=-1.1977)
+FIELD_GOAL = np.array([9.0, 4.5])
+NO_SHAPES = np.zeros((8, 0, 4, 2))
+
+
+def test_paper_unicycle_fan_stops_for_good_with_the_goal_behind():
+    mpc = SamplingMpc(MpcConfig(kinematics="unicycle", v_max_mps=0.8, turn_in_place=False))
+    assert mpc.command(FROZEN, NO_SHAPES, FIELD_GOAL) == UnicycleAction(0.0, 0.0)
+
+
+@pytest.mark.parametrize(("heading", "omega"), [
+    (-1.1977, math.pi / 4),  # goal at +0.79 rad: left (counter-clockwise) is shorter
+    (math.pi, -math.pi / 4),  # goal at +0.79 rad from heading pi: right is shorter
+])
+def test_turn_in_place_towards_the_goal_breaks_the_tie(heading: float, omega: float):
+    mpc = SamplingMpc(MpcConfig(kinematics="unicycle", v_max_mps=0.8))
+    robot = RobotState(FROZEN.pos_m, heading_rad=heading)
+    a = mpc.command(robot, NO_SHAPES, FIELD_GOAL)
+    assert a == UnicycleAction(0.0, omega)
+    # stopping and every turn in place cost the same: the tie rule chose, not the cost
+    costs, best = mpc.last_costs_, mpc.last_index_
+    assert costs is not None and best is not None
+    assert costs[best] == costs[-1] == costs.min()
+
+
+def test_facing_the_goal_a_tie_still_stops():
+    # a wall across the way 0.3 m ahead: every forward arc costs more than standing still;
+    # stopping and the turns in place tie, and facing the goal stopping has the least heading
+    # error, so the paper's choice is kept
+    wall = np.array([[0.3, -3.0], [3.0, -3.0], [3.0, 3.0], [0.3, 3.0]])
+    shapes = np.repeat(wall[None, None], 8, axis=0)  # (K, 1, 4, 2)
+    mpc = SamplingMpc(MpcConfig(kinematics="unicycle", v_max_mps=0.8))
+    a = mpc.command(RobotState(np.zeros(2), heading_rad=0.0), shapes, np.array([5.0, 0.0]))
+    costs = mpc.last_costs_
+    assert costs is not None
+    assert a == UnicycleAction(0.0, 0.0) and mpc.last_index_ == 89
+    np.testing.assert_array_equal(costs[81:89], costs[-1])  # the turns tie with stopping
+
+
+def test_unicycle_turns_round_and_reaches_a_goal_behind_it():
+    def drive(turn_in_place: bool) -> tuple[float, int]:
+        mpc = SamplingMpc(MpcConfig(kinematics="unicycle", v_max_mps=0.8,
+                                    turn_in_place=turn_in_place))
+        pos, heading, goal = np.zeros(2), math.pi, np.array([4.0, 0.5])  # goal behind
+        for k in range(200):
+            if np.linalg.norm(goal - pos) <= 0.3:
+                return float(np.linalg.norm(goal - pos)), k
+            a = mpc.command(RobotState(pos, heading_rad=heading), NO_SHAPES, goal)
+            assert isinstance(a, UnicycleAction)
+            th = heading + a.omega_radps * 0.1  # the exact arc of (v, omega) over 0.1 s
+            if abs(a.omega_radps) > 1e-12:
+                step = a.v_mps / a.omega_radps * np.array(
+                    [math.sin(th) - math.sin(heading), math.cos(heading) - math.cos(th)])
+            else:
+                step = a.v_mps * 0.1 * np.array([math.cos(heading), math.sin(heading)])
+            pos, heading = pos + step, th
+        return float(np.linalg.norm(goal - pos)), 200
+
+    left_m, steps = drive(turn_in_place=True)
+    assert left_m <= 0.3 and steps < 120, (left_m, steps)  # ~4 s turning, ~5 s driving
+    assert drive(turn_in_place=False) == (pytest.approx(math.hypot(4.0, 0.5)), 200)  # frozen
