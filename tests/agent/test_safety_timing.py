@@ -92,7 +92,9 @@ def test_estop_to_first_zero_ms(agent_settings) -> None:
             lat.append((stop.t_mono_s - t_sent) * 1e3)
             assert wait_for(lambda r=run_id: client.get(f"/runs/{r}").json()["state"] == "aborted",
                             10)
-            assert all(c.is_zero for c in backend.log.snapshot() if c.t_mono_s > t_sent)
+            # nothing but zero from the stop on (a step in flight before the handler may have
+            # sent one non-zero command after t_sent: that one is before the stop)
+            assert all(c.is_zero for c in backend.log.snapshot() if c.t_mono_s >= stop.t_mono_s)
             client.post("/estop/reset")
     print("\n" + summary("e-stop request -> first zero (sim)", lat))
 
