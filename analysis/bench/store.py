@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import os
+import functools
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -12,6 +12,8 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
+
+from crowdnav_base.files import write_atomically
 
 TRIALS_FILE = "trials.parquet"
 ROWS_DIR = "rows"
@@ -72,9 +74,8 @@ def pack(out: str | Path, dest: str | Path) -> list[Path]:
             table = pa.concat_tables([pq.read_table(path), pa.Table.from_pandas(
                 part, preserve_index=False)], promote_options="permissive")
             part = table.to_pandas()
-        tmp = path.with_name(f".{path.name}.tmp")
-        part.drop_duplicates("job_key").sort_values("job_key").to_parquet(tmp, index=False)
-        os.replace(tmp, path)
+        packed_df = part.drop_duplicates("job_key").sort_values("job_key")
+        write_atomically(path, functools.partial(packed_df.to_parquet, index=False))
         written.append(path)
     return written
 
@@ -97,10 +98,8 @@ def write_part(out: str | Path, row: Mapping[str, Any]) -> Path:
     """Store one finished job atomically (temporary file, then rename)."""
     path = part_path(out, str(row["job_key"]))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")
-    pq.write_table(pa.Table.from_pylist([dict(row)]), tmp)
-    os.replace(tmp, path)
-    return path
+    return write_atomically(path, lambda tmp: pq.write_table(pa.Table.from_pylist([dict(row)]),
+                                                             tmp))
 
 
 def consolidate(
@@ -135,9 +134,7 @@ def consolidate(
         df = df.drop_duplicates("job_key").reset_index(drop=True)
     else:
         df = pd.DataFrame()
-    tmp = path.with_name(f".{path.name}.tmp")
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    write_atomically(path, lambda tmp: df.to_parquet(tmp, index=False))
     return df
 
 

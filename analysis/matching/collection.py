@@ -5,7 +5,6 @@ report's field-vs-simulation table."""
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -13,6 +12,7 @@ from typing import Any
 import pandas as pd
 
 from analysis.matching.config import PARTS, SUMMARY_COLUMNS, SUMMARY_FILE, MatchingConfig
+from crowdnav_base.files import write_atomically
 
 
 # --------------------------------------------------------------------------- summary
@@ -68,10 +68,7 @@ def write_matching_summary(field_df: pd.DataFrame, bench_df: pd.DataFrame, out: 
     """Write ``out/summary.csv`` whole or not at all (a temporary file renamed over it): the app
     reads it while the job's worker is still running, and a half-written file is no summary."""
     summary = summary_frame(field_df, bench_df, aliases)
-    path = out / SUMMARY_FILE
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    summary.to_csv(tmp, index=False)
-    os.replace(tmp, path)
+    write_atomically(out / SUMMARY_FILE, lambda tmp: summary.to_csv(tmp, index=False))
     return summary
 
 
