@@ -24,6 +24,10 @@ For a study's planners (its conditions) :func:`run_matching` runs two parts into
   built-in synthetic scene with generated trials stands in, and :attr:`MatchingConfig.synthetic`
   says so.
 
+With :attr:`MatchingConfig.camera` the sim robot also has the simulated camera tracker
+(:data:`planners.camera.FIELD_CAMERA`), and planners on tracked people (crowdattn-rl) run on
+its people, as on the field robot (``crowdnav field-eval --camera``).
+
 Both parts skip what is already stored, so a rerun into the same folder resumes.
 ``DIR/summary.csv`` (:func:`summary_frame`) has one row per part x planner x scenario:
 ``n``, ``SR`` (share reaching the goal), ``collisions``, ``timeouts`` (counts), ``MinD_m``,
@@ -42,7 +46,7 @@ runs both parts (:func:`run_matching`, :func:`collect`) and re-exports the publi
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,6 +57,8 @@ from analysis.bench.jobs import Job, plan_jobs
 from analysis.bench.store import consolidate, done_keys, write_part
 from analysis.matching.collection import (
     COMPARISON_COLUMNS,
+    FIELD_DRIVE_BARS,
+    field_drive_table,
     field_vs_simulation,
     load_summary,
     study_names,
@@ -139,11 +145,13 @@ def run_matching(
     *,
     on_phase: Callable[[str], None] = lambda _phase: None,
     log: Callable[[str], None] = lambda _msg: None,
+    progress: bool = False,
 ) -> MatchingResult:
     """Run (or resume) both parts of ``config`` and write ``DIR/summary.csv``.
 
     ``on_phase`` is called with ``field`` and ``bench`` as each part starts; ``log`` gets
-    one-line notes. Progress is what :func:`progress_counts` reads from the folder.
+    one-line notes. Progress is what :func:`progress_counts` reads from the folder;
+    ``progress`` also shows a bar over the field runs (a console command's).
     """
     from analysis.bench.runner import run_bench
     from analysis.summary import write_summary
@@ -156,7 +164,12 @@ def run_matching(
     stored = done_keys(field_dir)
     on_phase("field")
     n_run = n_skipped = 0
-    for unit in units:
+    todo: Iterable[FieldUnit] = units
+    if progress:
+        from tqdm import tqdm
+
+        todo = tqdm(units, desc="field runs", unit="run")
+    for unit in todo:
         if unit.key in stored:
             n_skipped += 1
             continue
@@ -193,9 +206,11 @@ def collect(config: MatchingConfig) -> pd.DataFrame:
 
 
 __all__ = [
-    "BENCH_DIR", "COMPARISON_COLUMNS", "FIELD_DIR", "PARTS", "SUMMARY_COLUMNS", "SUMMARY_FILE",
+    "BENCH_DIR", "COMPARISON_COLUMNS", "FIELD_DIR", "FIELD_DRIVE_BARS", "PARTS",
+    "SUMMARY_COLUMNS", "SUMMARY_FILE",
     "BenchSource", "FieldRun", "FieldUnit", "MatchingConfig", "MatchingError",
-    "MatchingResult", "bench_config", "collect", "field_units", "field_vs_simulation",
+    "MatchingResult", "bench_config", "collect", "field_drive_table", "field_units",
+    "field_vs_simulation",
     "load_summary", "progress_counts", "run_field_unit", "run_matching", "study_names",
     "summary_frame", "write_matching_summary",
 ]

@@ -55,6 +55,37 @@ def summary_frame(field_df: pd.DataFrame, bench_df: pd.DataFrame,
     return pd.DataFrame(rows, columns=list(SUMMARY_COLUMNS))
 
 
+FIELD_DRIVE_BARS = {"min_dist_m": 0.5, "step_ms": 10.0}
+"""Issue 23's field-drive bars: every run at the goal, MinD to the true people >= 0.5 m, the
+planner's step (each run's 95th percentile) <= 10 ms."""
+
+
+def field_drive_table(field_df: pd.DataFrame) -> pd.DataFrame:
+    """One row per planner x scenario of :class:`FieldRun` rows: ``runs``, ``at_goal``,
+    ``collisions``, ``timeouts``, ``min_dist_m`` (the smallest MinD to the true people over the
+    runs), ``median_min_dist_m``, ``median_step_ms`` (median of the runs' mean step),
+    ``max_step_p95_ms`` (the largest per-run 95th percentile), ``duration_s`` (median) and
+    ``passes`` (:data:`FIELD_DRIVE_BARS`)."""
+    rows = []
+    for (planner, scenario), g in field_df.groupby(["planner", "scenario"], sort=False):
+        mind = g["min_dist_true_people_m"].astype(float)
+        p95 = float(g["step_ms_p95"].astype(float).max())
+        at_goal = int(g["success"].astype(bool).sum())
+        rows.append({
+            "planner": planner, "scenario": scenario, "runs": len(g), "at_goal": at_goal,
+            "collisions": int(g["collision"].astype(bool).sum()),
+            "timeouts": int(g["timeout"].astype(bool).sum()),
+            "min_dist_m": float(mind.min()), "median_min_dist_m": float(mind.median()),
+            "median_step_ms": float(g["step_ms_mean"].astype(float).median()),
+            "max_step_p95_ms": p95,
+            "duration_s": float(g["duration_s"].astype(float).median()),
+            "passes": bool(at_goal == len(g)
+                           and float(mind.min()) >= FIELD_DRIVE_BARS["min_dist_m"]
+                           and p95 <= FIELD_DRIVE_BARS["step_ms"]),
+        })
+    return pd.DataFrame(rows)
+
+
 def study_names(config: MatchingConfig) -> dict[str, str]:
     """Registered planner -> the study's name for it (the same name: every study planner is
     registered and runs by its name)."""

@@ -24,7 +24,7 @@ _LOCAL_URL = "http://127.0.0.1/simulated"  # batches stay in the local spool (no
 class FieldUnit:
     """One simulated field run: planner, scenario, assignment of the groups (``rotation``: its
     index in :meth:`MatchingConfig.scenario_assignments`, ``positions``: the assignment), seed
-    index."""
+    index; ``camera``: the sim robot's camera tracker is on (:attr:`MatchingConfig.camera`)."""
 
     planner: str
     scenario: str
@@ -32,10 +32,14 @@ class FieldUnit:
     seed_index: int
     seed: int
     positions: tuple[int, ...]
+    camera: bool = False
 
     @property
     def key(self) -> str:
-        text = json.dumps([self.planner, self.scenario, list(self.positions), self.seed])
+        parts: list[Any] = [self.planner, self.scenario, list(self.positions), self.seed]
+        if self.camera:  # runs without the camera keep the keys they always had
+            parts.append("camera")
+        text = json.dumps(parts)
         return "field-" + hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
@@ -85,7 +89,8 @@ def field_units(config: MatchingConfig) -> list[FieldUnit]:
             for r, positions in enumerate(config.scenario_assignments(scenario)):
                 for s in range(config.seeds):
                     seed = job_seed(config.base_seed, f"field-{scenario}", r * 1000 + s)
-                    units.append(FieldUnit(planner, scenario, r, s, seed, positions))
+                    units.append(FieldUnit(planner, scenario, r, s, seed, positions,
+                                           camera=config.camera))
     return units
 
 
@@ -97,7 +102,7 @@ def run_field_unit(unit: FieldUnit, *, spool_path: Path, time_limit_s: float) ->
     """Run one simulated field run through the agent's own code and summarise it."""
     from analysis.path_metrics import path_metrics
     from planners.agent.app import RunRequest, start_run_from_request
-    from planners.agent.backends.sim import SimBackend
+    from planners.agent.backends.sim import SimBackend, SimRobotConfig
     from planners.agent.runner import Agent
     from planners.agent.settings import AgentSettings
     from planners.agent.spool import TelemetrySpool
@@ -109,7 +114,10 @@ def run_field_unit(unit: FieldUnit, *, spool_path: Path, time_limit_s: float) ->
         token="simulation", spool_path=spool_path, realtime=False, heartbeat_timeout_s=1e9,
         step_deadline_ms=1e9, telemetry_batch_s=1e6))
     spool = TelemetrySpool(spool_path)
-    agent = Agent(settings, SimBackend(), spool=spool)
+    from planners.camera import FIELD_CAMERA
+
+    backend = SimBackend(SimRobotConfig(camera=FIELD_CAMERA if unit.camera else None))
+    agent = Agent(settings, backend, spool=spool)
     try:
         run_id = start_run_from_request(agent, RunRequest(
             planner=unit.planner, scenario=unit.scenario,  # type: ignore[arg-type]

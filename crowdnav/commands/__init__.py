@@ -25,6 +25,8 @@ COMMANDS: dict[str, str] = {
     "agent": "the onboard planner agent (crowdnav agent --robot sim --port 8100)",
     "robot-sim": "the sim field as a ROS 2 robot on DDS (robot-sim --ros2; tests, rehearsals)",
     "report": "HTML reports: report bench DIR, report study|power|prereg --db URL --study ID",
+    "field-eval": "benchmark: planners in the agent's sim field, Cross and Flow x 6 orders "
+                  "(--camera: people from the simulated camera tracker)",
     "simjob": "the study app's matching-simulation worker (simjob run JOB_ID)",
     "bag": "ROS 2 bags of robot runs (bag export --run PK --distro humble|jazzy)",
 }

@@ -23,6 +23,7 @@ _FLAGS: dict[str, str] = {
     "goal_radius_m": "goal_radius_m", "speed": "speed", "foxglove_port": "foxglove_port",
     "scan_topic": "scan_topic", "odom_topic": "odom_topic", "cmd_topic": "cmd_topic",
     "people_topic": "people_topic", "ros_domain_id": "ros_domain_id", "field": "field",
+    "sim_camera": "sim_camera",
 }
 
 
@@ -58,6 +59,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="real-time factor of the control loop (1; e.g. 4 for sim rehearsals)")
     parser.add_argument("--foxglove-port", type=int,
                         help="serve the live trial to Foxglove on ws://HOST:PORT (0: off)")
+    parser.add_argument("--sim-camera", action="store_true", default=None,
+                        help="--robot sim: people also from a simulated camera tracker (90 deg "
+                        "field of view, noise, dropouts, id switches; planners.camera."
+                        "FIELD_CAMERA), which planners on tracked people (crowdattn-rl) run on")
     ros = parser.add_argument_group("ROS 2 robot (--robot ros2; DDS network: $CYCLONEDDS_URI)")
     ros.add_argument("--scan-topic", help="sensor_msgs/msg/LaserScan in the base frame (/scan)")
     ros.add_argument("--odom-topic", help="nav_msgs/msg/Odometry (/odom)")

@@ -56,6 +56,9 @@ class AgentSettings(BaseSettings):
         and the geofence stops a robot that leaves it (run ``left_field``).
     scan_topic, odom_topic, cmd_topic, people_topic : the ROS 2 topics of the ``ros2``
         backend (``people_topic`` None: people are tracked from the scan).
+    sim_camera : the ``sim`` robot also has a simulated camera tracker
+        (:data:`planners.camera.FIELD_CAMERA`, ``--sim-camera``): planners on tracked people
+        (crowdattn-rl) get its people, as on the field robot, instead of the scan clusters'.
     ros_domain_id : the ROS 2 domain (default ``ROS_DOMAIN_ID``, else 0).
     sensor_timeout_s : ``/scan`` or ``/odom`` older than this pauses a run with the reason.
     stuck_after_s : a run that gets no closer to its goal (by ``stuck_progress_m``) for this
@@ -94,6 +97,7 @@ class AgentSettings(BaseSettings):
     odom_topic: str = "/odom"
     cmd_topic: str = "/cmd_vel"
     people_topic: str | None = None
+    sim_camera: bool = False
     ros_domain_id: int = Field(default_factory=lambda: int(os.environ.get("ROS_DOMAIN_ID") or 0),
                                ge=0, le=232)
     sensor_timeout_s: float = Field(0.5, gt=0)

@@ -18,6 +18,7 @@ from typing import Any
 
 import torch
 
+from planners.camera import CameraConfig
 from planners.errors import DataFileError
 from planners.rl.crowds import CrowdMixConfig
 from planners.rl.env import TrainEnvConfig
@@ -41,12 +42,13 @@ def env_config_from_dict(d: dict[str, Any]) -> TrainEnvConfig:
         return {k: tuple(v) if isinstance(v, list) else v for k, v in x.items()}
 
     rest = {k: v for k, v in d.items()
-            if k not in ("scenario", "features", "reward", "orca", "mix")}
-    mix = d.get("mix")
+            if k not in ("scenario", "features", "reward", "orca", "mix", "tracker")}
+    mix, tracker = d.get("mix"), d.get("tracker")
     return TrainEnvConfig(
         scenario=ScenarioConfig(**tup(d["scenario"])), features=FeatureConfig(**d["features"]),
         reward=RewardConfig(**d["reward"]), orca=OrcaConfig(**d["orca"]),
-        mix=None if mix is None else CrowdMixConfig(**tup(mix)), **rest,
+        mix=None if mix is None else CrowdMixConfig(**tup(mix)),
+        tracker=None if tracker is None else CameraConfig(**tracker), **rest,
     )
 
 

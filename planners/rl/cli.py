@@ -58,6 +58,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--curriculum-steps", type=int, default=None,
                    help="with --margin-mix: steps over which the crowd density rises to full "
                    "(4000000)")
+    p.add_argument("--field", action="store_true",
+                   help="a new run (with --init-from: from that checkpoint's environment) for "
+                   "the field robot: differential drive 0.8 m/s, 45 deg/s, people seen through "
+                   "the camera tracker (planners.camera.FIELD_CAMERA; the --camera-* flags "
+                   "change it)")
+    p.add_argument("--camera-fov-deg", type=float, default=None,
+                   help="with --field: the camera's field of view (90)")
+    p.add_argument("--camera-noise-m", type=float, default=None,
+                   help="with --field: position noise, standard deviation per axis (0.05)")
+    p.add_argument("--camera-dropout", type=float, default=None,
+                   help="with --field: chance to miss a person in view in one frame (0.1)")
+    p.add_argument("--camera-id-switch", type=float, default=None,
+                   help="with --field: chance per frame that a track restarts (0.02)")
     p.add_argument("--init-from", default=None,
                    help="a new run starting from this checkpoint's weights (fresh optimizer "
                    "and counters)")
@@ -86,8 +99,9 @@ def _format(m: dict[str, float]) -> str:
 def run(args: argparse.Namespace) -> int:
     import torch
 
+    from planners.camera import FIELD_CAMERA
     from planners.rl.checkpoint import load_policy
-    from planners.rl.env import margin_mix_config
+    from planners.rl.env import field_drive_config, margin_mix_config
     from planners.rl.train import TrainConfig, crowd_config, evaluate, train, with_settings
 
     torch.set_num_threads(args.threads)
@@ -118,6 +132,17 @@ def run(args: argparse.Namespace) -> int:
     elif args.margin_mix or args.curriculum_steps is not None:
         raise ConfigError("--margin-mix / --curriculum-steps set up a new run; --resume keeps "
                           "the stored environment")
+    camera_flags = {"fov_deg": args.camera_fov_deg, "noise_m": args.camera_noise_m,
+                    "p_dropout": args.camera_dropout, "p_id_switch": args.camera_id_switch}
+    if args.field and not args.resume:
+        base = (load_policy(args.init_from)[1] if args.init_from is not None
+                else config.env)
+        camera = replace(FIELD_CAMERA, **{k: v for k, v in camera_flags.items()
+                                          if v is not None})
+        config = replace(config, env=field_drive_config(base, camera))
+    elif args.field or any(v is not None for v in camera_flags.values()):
+        raise ConfigError("--field / --camera-* set up a new run; --resume keeps the stored "
+                          "environment")
     if args.init_from is not None and args.resume:
         raise ConfigError("--init-from starts a new run; it does not go with --resume")
     if args.steps < 1:

@@ -27,8 +27,15 @@ above): each episode draws a kind, ``replay`` (recorded people replaying a train
 recording, never yielding), ``blind`` (dense ORCA blind to the robot) or ``visible``, and
 ``env.density`` (the curriculum, set by the trainer; 1 by default) scales the crowds.
 
+Tracker (``config.tracker``, a :class:`~planners.camera.CameraConfig`; None, the default: the
+policy sees the true people): the policy sees people as a camera tracker reports them
+(:func:`planners.camera.tracked_view`: field of view along the heading, range, position and
+velocity noise, dropouts, restarted tracks), while collisions, rewards and ORCA use the true
+people.
+
 Seeding: episode ``c`` of robot ``i`` draws its scenario from
-``np.random.default_rng([seed, stream, i, c])``; nothing else is random. Training uses
+``np.random.default_rng([seed, stream, i, c])`` and its tracker noise from
+``np.random.default_rng([seed, stream, i, c, 1])``; nothing else is random. Training uses
 ``stream=0`` and evaluation ``stream=1``, so the held-out episodes never occur in training.
 """
 
@@ -39,6 +46,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from planners.camera import FIELD_CAMERA, CameraConfig, tracked_view
 from planners.errors import ConfigError
 from planners.rl.crowds import CROWD_KINDS, CrowdMixConfig, ReplayCrowd, replay_bank, sample_replay
 from planners.rl.features import (
@@ -76,6 +84,8 @@ class TrainEnvConfig:
     omega_max_radps : differential-drive yaw-rate limit (45 deg/s, the paper's robot).
     time_limit_factor, min_time_limit_s : episode time limit (module docstring).
     mix : the crowd mix and curriculum (:mod:`planners.rl.crowds`); None: the original crowds.
+    tracker : the people as a camera tracker reports them to the policy (module docstring);
+        None: the true people.
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -87,6 +97,7 @@ class TrainEnvConfig:
     time_limit_factor: float = 3.0
     min_time_limit_s: float = 10.0
     mix: CrowdMixConfig | None = None
+    tracker: CameraConfig | None = None
 
     def __post_init__(self) -> None:
         if not (self.dt_s > 0 and self.omega_max_radps > 0 and self.time_limit_factor > 0):
@@ -109,6 +120,17 @@ def margin_mix_config(base: TrainEnvConfig | None = None) -> TrainEnvConfig:
                      discomfort_replaces_progress=True, predicted_dist_m=0.6,
                      predicted_weight=0.2)
     return replace(base, reward=reward, time_limit_factor=6.0, mix=CrowdMixConfig())
+
+
+def field_drive_config(base: TrainEnvConfig | None = None,
+                       camera: CameraConfig = FIELD_CAMERA) -> TrainEnvConfig:
+    """The field robot's training environment (issue 23, item 6): ``base`` (default
+    :class:`TrainEnvConfig`) with every robot a differential drive at 0.8 m/s and 45 deg/s,
+    and the people seen through ``camera`` (:data:`planners.camera.FIELD_CAMERA`: field of
+    view, detection noise, dropouts and id switches)."""
+    base = TrainEnvConfig() if base is None else base
+    scenario = replace(base.scenario, p_unicycle=1.0, v_max_mps=(0.8, 0.8))
+    return replace(base, scenario=scenario, omega_max_radps=math.radians(45.0), tracker=camera)
 
 
 @dataclass(frozen=True, eq=False)
@@ -204,6 +226,8 @@ class VecCrowdEnv:
         self.density = 1.0
         self._crowds: list[Crowd | None] = [None] * b
         self._collidable = np.zeros((b, self.config.max_people), bool)
+        self._tracker_rngs = [np.random.default_rng(0) for _ in range(b)]
+        self._truth = (np.zeros((b, 0, 2)), np.zeros((b, 0, 2)), np.zeros((b, 0), bool))
 
     # -- episodes ---------------------------------------------------------------------------
     def draw(self, i: int, episode: int) -> tuple[Scenario, Crowd, str]:
@@ -249,6 +273,8 @@ class VecCrowdEnv:
         limit_s = max(cfg.min_time_limit_s, cfg.time_limit_factor * d / sc.v_max_mps)
         self.time_limit_steps[i] = math.ceil(limit_s / cfg.dt_s)
         self._crowds[i] = crowd
+        self._tracker_rngs[i] = np.random.default_rng(
+            [self.seed, self.stream, i, int(self.episode_counters[i]), 1])
 
     def reset(self) -> PolicyInput:
         """Start every robot's current episode; returns the first observations."""
@@ -291,12 +317,34 @@ class VecCrowdEnv:
     def _trajectories(self) -> tuple[np.ndarray, np.ndarray]:
         fc = self.config.features
         pos, vel, present, self._collidable = self._people()
+        self._truth = (pos, vel, present)
         return predict_constant_velocity(pos, vel, fc.n_pred, fc.pred_dt_s), present
 
+    def tracked(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The people as the tracker reports them now (``config.tracker``; the true people
+        without one): ``pos (B, P, 2)``, ``vel (B, P, 2)``, ``seen (B, P)``. Each call draws
+        the next frame's noise."""
+        pos, vel, present = self._truth
+        cam = self.config.tracker
+        if cam is None:
+            return pos, vel, present
+        out_pos, out_vel, seen = np.empty_like(pos), np.empty_like(vel), np.empty_like(present)
+        for i in range(self.n_envs):  # one generator per episode: batch-independent noise
+            s = slice(i, i + 1)
+            out_pos[s], out_vel[s], seen[s] = tracked_view(
+                pos[s], vel[s], present[s], self.pos_m[s], self.heading_rad[s], config=cam,
+                rng=self._tracker_rngs[i])
+        return out_pos, out_vel, seen
+
     def observe(self, traj: tuple[np.ndarray, np.ndarray] | None = None) -> PolicyInput:
-        """The policy's view of the current states."""
+        """The policy's view of the current states (``traj``: the true people's trajectories
+        of this step, when the caller has them)."""
         cfg = self.config
         traj_m, present = self._trajectories() if traj is None else traj
+        if cfg.tracker is not None:
+            pos, vel, present = self.tracked()
+            fc = cfg.features
+            traj_m = predict_constant_velocity(pos, vel, fc.n_pred, fc.pred_dt_s)
         state, ex = robot_state(
             self.pos_m, self.vel_mps, self.heading_rad, self.goal_m, v_max_mps=self.v_max_mps,
             radius_m=cfg.reward.collision_dist_m, unicycle=self.unicycle,

@@ -23,6 +23,8 @@ def make_backend(settings: AgentSettings) -> RobotBackend:
 
         return Ros2Backend(settings)
     from planners.agent.backends.sim import SimBackend, SimRobotConfig
+    from planners.camera import FIELD_CAMERA
 
     return SimBackend(SimRobotConfig(v_max_mps=settings.v_max_mps,
-                                     omega_max_radps=settings.omega_max_radps))
+                                     omega_max_radps=settings.omega_max_radps,
+                                     camera=FIELD_CAMERA if settings.sim_camera else None))

@@ -12,6 +12,13 @@ start is jittered by up to ``start_jitter_m`` in x and y and its pace scaled by 
 ``1 +- pace_jitter``; the scan carries the scanner's uniform noise. The same seed gives the
 same run, sample for sample.
 
+With ``SimRobotConfig.camera`` set (the agent's ``--sim-camera``), every observation also carries
+``people_tracked``: the true people seen through that camera and tracked
+(:class:`planners.agent.tracking.CameraTracker`, noise from its own generator seeded by
+``[seed, 1]``, so the scan and the people are those of the same seed without a camera). A
+planner on tracked people (crowdattn-rl) then runs on them, as the field robot runs on its
+camera tracker; without it such a planner gets the scan clusters' centroids.
+
 The crowd is built as a two-frame :class:`planners.types.Trajectories` (frame 0 at the start,
 frame 1 at the walking goal), which is how :class:`OrcaCrowd` learns each person's start,
 goal and pace; a person leaves the simulation within ``orca.goal_tol_m`` of its goal.
@@ -32,6 +39,8 @@ from planners.agent.backends.base import (
     RunSetup,
 )
 from planners.agent.field import FIELD, FieldLayout
+from planners.agent.tracking import CameraTracker
+from planners.camera import CameraConfig
 from planners.errors import ConfigError, CrowdNavError
 from planners.sim.env import integrate_unicycle
 from planners.sim.lidar import LidarConfig, simulate_scan
@@ -53,6 +62,7 @@ class SimRobotConfig:
     orca : ORCA people (radius 0.3 m; the robot is a 0.4 m neighbour).
     start_jitter_m : uniform jitter of each person's start, per axis.
     pace_jitter : each person's pace is scaled by a uniform factor in ``1 +- pace_jitter``.
+    camera : a people detector and tracker on the robot (``people_tracked``); None: none.
     """
 
     v_max_mps: float = 0.8
@@ -66,6 +76,7 @@ class SimRobotConfig:
     )
     start_jitter_m: float = 0.15
     pace_jitter: float = 0.1
+    camera: CameraConfig | None = None
 
     def __post_init__(self) -> None:
         if not (self.v_max_mps > 0 and self.omega_max_radps > 0):
@@ -126,6 +137,7 @@ class SimBackend:
         self.log = CommandLog()
         self._crowd: OrcaCrowd | None = None
         self._rng = np.random.default_rng(0)
+        self._camera: CameraTracker | None = None
         self._dt_s = 0.1
         self.t_s = 0.0
         self.pose = np.zeros(3)
@@ -136,6 +148,8 @@ class SimBackend:
         self._rng = np.random.default_rng(setup.seed)
         self._dt_s = float(setup.dt_s)
         c = self.config
+        self._camera = (None if c.camera is None else
+                        CameraTracker(c.camera, np.random.default_rng([setup.seed, 1])))
         traj = field_crowd(
             self.layout, setup.scenario, tuple(setup.start_positions), self._rng,
             start_jitter_m=c.start_jitter_m, pace_jitter=c.pace_jitter,
@@ -160,7 +174,10 @@ class SimBackend:
             self.pose[:2], people.pos_m, radius_m=lc.radius_m, resolution_deg=lc.resolution_deg,
             noise_m=lc.noise_m, max_range_m=lc.max_range_m, rng=self._rng,
         )
-        return RobotObservation(self.t_s, self.pose.copy(), self.vel_mps.copy(), scan, people)
+        tracked = (None if self._camera is None else
+                   self._camera.update(people, t_s=self.t_s, robot_pose=self.pose))
+        return RobotObservation(self.t_s, self.pose.copy(), self.vel_mps.copy(), scan, people,
+                                people_tracked=tracked)
 
     def command(self, action: Action) -> None:
         """Drive ``action`` (``UnicycleAction``, clipped to the limits) for one period."""

@@ -91,3 +91,21 @@ def test_resume_validating_in_another_crowd(tmp_path):
     assert second["train_config"]["validate_p_invisible"] == 1.0
     assert second["best_val"] == [float(rows[1]["success"]), -float(rows[1]["collision"])]
     assert main([*common, "--steps", "768", "--resume", "--validate-p-invisible", "1.5"]) == 2
+
+
+def test_field_run_from_a_checkpoint_stores_the_field_robot_and_its_camera(tmp_path, capsys):
+    first = tmp_path / "base"
+    assert main(["train", "rl", "--envs", "2", "--out", str(first), "--no-progress",
+                 "--steps", "128"]) == 0
+    out = tmp_path / "field"
+    common = ["train", "rl", "--envs", "2", "--out", str(out), "--no-progress"]
+    assert main([*common, "--steps", "128", "--field", "--init-from", str(first / "last.pt"),
+                 "--camera-fov-deg", "70", "--camera-dropout", "0.2"]) == 0
+    env = torch.load(out / "last.pt", weights_only=True)["train_config"]["env"]
+    assert env["scenario"]["p_unicycle"] == 1.0 and tuple(env["scenario"]["v_max_mps"]) == (0.8, 0.8)
+    assert env["tracker"]["fov_deg"] == 70.0 and env["tracker"]["p_dropout"] == 0.2
+    assert env["tracker"]["noise_m"] == 0.05  # the rest: FIELD_CAMERA's
+    capsys.readouterr()
+    # the camera is part of the environment: a resumed run keeps it, a flag cannot change it
+    assert main([*common, "--steps", "256", "--resume", "--camera-fov-deg", "60"]) == 2
+    assert "--camera" in capsys.readouterr().err
