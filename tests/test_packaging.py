@@ -144,3 +144,18 @@ def test_the_wheel_ships_every_template_migration_and_static_file(
         assert files, folder
         missing = [str(f) for f in files if f"{target}/{f.as_posix()}" not in names]
         assert missing == [], f"{folder}: not in the wheel: {missing}"
+
+
+def test_the_wheel_ships_the_planners_weights_and_the_report_templates(
+        installed: tuple[Path, Path, dict]) -> None:
+    """Every committed model the planners load (``planners/checkpoints/*.pt`` with their
+    records) and the report's templates; not the training states kept to resume a training."""
+    venv, _, _ = installed
+    names = set((venv.parent / "wheel.txt").read_text().splitlines())
+    weights = sorted(p.name for p in (REPO / "planners" / "checkpoints").glob("*.pt"))
+    assert "crowdattn_rl.pt" in weights and "group_conv_eth.pt" in weights
+    missing = [w for w in weights if f"planners/checkpoints/{w}" not in names]
+    assert missing == []
+    templates = [p.name for p in (REPO / "analysis" / "report" / "templates").iterdir()]
+    assert templates and all(f"analysis/report/templates/{t}" in names for t in templates)
+    assert not any(n.startswith("planners/checkpoints/training/") for n in names)
