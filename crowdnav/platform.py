@@ -411,12 +411,18 @@ def run_demo(config: DemoConfig, out: TextIO = sys.stdout) -> int:
     def say(line: str) -> None:
         print(line, file=out, flush=True)
 
+    term = None
     try:
-        with sigterm_as_interrupt():
+        with sigterm_as_interrupt() as term:
             report = DemoRun(config, say).run()
     except KeyboardInterrupt:
         say("stopped: both processes shut down")
         return 130
+    except Exception as exc:  # an error of the clean-up after a SIGTERM is part of the stop
+        if term is not None and term.received:
+            say(f"stopped: both processes shut down (the stop interrupted: {exc})")
+            return 130
+        raise
     if report is not None and any(t.outcome is None for t in report.trials):
         say("error: a trial has no outcome")
         return 1
