@@ -47,6 +47,8 @@ class MatchingConfig:
     assignments : per field scenario (lower case), the starting-position assignments to run,
         ``a[g]`` the position of group ``g`` (the study's schedule's own, from
         :func:`studyapp.services.design.planned_assignments`); None: the cyclic rotations.
+    params : planner config overrides for every field run (the agent's run ``params``, e.g.
+        ``{"checkpoint": "out/rl/best_val.pt"}``); None: none.
     camera : the sim robot also has the simulated camera tracker
         (:data:`planners.camera.FIELD_CAMERA`): planners on tracked people run on its people,
         as on the field robot, instead of the scan clusters'.
@@ -63,6 +65,7 @@ class MatchingConfig:
     dataset_root: str | None = None
     assignments: Mapping[str, tuple[tuple[int, ...], ...]] | None = None
     camera: bool = False
+    params: Mapping[str, Any] | None = None
     field_scenarios: tuple[str, ...] = field(init=False)
 
     def __post_init__(self) -> None:

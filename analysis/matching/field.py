@@ -24,7 +24,8 @@ _LOCAL_URL = "http://127.0.0.1/simulated"  # batches stay in the local spool (no
 class FieldUnit:
     """One simulated field run: planner, scenario, assignment of the groups (``rotation``: its
     index in :meth:`MatchingConfig.scenario_assignments`, ``positions``: the assignment), seed
-    index; ``camera``: the sim robot's camera tracker is on (:attr:`MatchingConfig.camera`)."""
+    index; ``camera``: the sim robot's camera tracker is on (:attr:`MatchingConfig.camera`);
+    ``params``: the run's planner overrides, sorted by name (:attr:`MatchingConfig.params`)."""
 
     planner: str
     scenario: str
@@ -33,12 +34,15 @@ class FieldUnit:
     seed: int
     positions: tuple[int, ...]
     camera: bool = False
+    params: tuple[tuple[str, Any], ...] = ()
 
     @property
     def key(self) -> str:
         parts: list[Any] = [self.planner, self.scenario, list(self.positions), self.seed]
         if self.camera:  # runs without the camera keep the keys they always had
             parts.append("camera")
+        if self.params:
+            parts.append([list(kv) for kv in self.params])
         text = json.dumps(parts)
         return "field-" + hashlib.sha256(text.encode()).hexdigest()[:20]
 
@@ -84,13 +88,14 @@ def field_units(config: MatchingConfig) -> list[FieldUnit]:
     """Every field run of ``config``, planner by planner, one per scenario x assignment x seed
     (the seed does not depend on the planner: each sees the same people)."""
     units = []
+    params = tuple(sorted((config.params or {}).items()))
     for planner in config.planners:
         for scenario in config.field_scenarios:
             for r, positions in enumerate(config.scenario_assignments(scenario)):
                 for s in range(config.seeds):
                     seed = job_seed(config.base_seed, f"field-{scenario}", r * 1000 + s)
                     units.append(FieldUnit(planner, scenario, r, s, seed, positions,
-                                           camera=config.camera))
+                                           camera=config.camera, params=params))
     return units
 
 
@@ -122,7 +127,7 @@ def run_field_unit(unit: FieldUnit, *, spool_path: Path, time_limit_s: float) ->
         run_id = start_run_from_request(agent, RunRequest(
             planner=unit.planner, scenario=unit.scenario,  # type: ignore[arg-type]
             start_positions=list(unit.positions), seed=unit.seed, time_limit_s=time_limit_s,
-            telemetry_url=_LOCAL_URL))
+            telemetry_url=_LOCAL_URL, params=dict(unit.params)))
         agent.wait()
         status = agent.run_status(run_id)
         samples = [s for b in spool.batches(run_id) for s in json.loads(b.body)["samples"]]

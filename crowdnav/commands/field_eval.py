@@ -16,6 +16,10 @@ from __future__ import annotations
 
 import argparse
 import itertools
+import json
+from typing import Any
+
+from crowdnav.errors import CrowdNavError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -26,9 +30,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seeds", type=int, default=3, help="seeds per order (3)")
     parser.add_argument("--camera", action="store_true",
                         help="people from the simulated camera tracker (FIELD_CAMERA)")
+    parser.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
+                        help="a planner config override for every run (repeat), e.g. "
+                        "checkpoint=out/rl-field/best_val.pt; VALUE is JSON where it parses")
     parser.add_argument("--base-seed", type=int, default=0, help="seed of every run's seed (0)")
     parser.add_argument("--time-limit-s", type=float, default=60.0, help="per run (60)")
     parser.add_argument("--out", default="out/field-eval", help="folder (out/field-eval)")
+
+
+def _param(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise CrowdNavError(f"--param {text!r}: expected KEY=VALUE")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -40,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
     config = MatchingConfig(
         planners=tuple(args.planner), scenarios=scenarios, out=args.out, seeds=args.seeds,
         bench_per_scenario=0, base_seed=args.base_seed, time_limit_s=args.time_limit_s,
-        assignments=orders, camera=args.camera)
+        assignments=orders, camera=args.camera,
+        params=dict(_param(p) for p in args.param) or None)
     result = run_matching(config, progress=True)
     table = field_drive_table(result.field)
     table.to_csv(config.out_dir / "field_drive.csv", index=False)

@@ -18,6 +18,11 @@
   people_tracked``: the ros2 backend's ``--people-topic``), else the scan clusters' centroids.
   Default: ``lidar`` for a planner the registry runs on LiDAR,
   else ``tracked``.
+* crowdattn-rl runs the robot's policy: ``settings.rl_checkpoint``, else, told the
+  differential drive, the committed field-drive checkpoint
+  (``planners/checkpoints/crowdattn_rl_field.pt``: trained as a differential drive at
+  0.8 m/s, 45 deg/s on people seen through a camera tracker), else the registry's default
+  (the benchmark's ``crowdattn_rl.pt``, Table I).
 * The run's ``params`` are the planner's config overrides, except the agent's own keys
   ``ground_truth_people`` and ``record_scan`` (downsampled scan in every sample).
 """
@@ -118,6 +123,13 @@ def resolve_planner(
         overrides["v_max_mps"] = settings.v_max_mps
     if name in settings.unicycle_planners:
         overrides.update(kinematics="unicycle", omega_max_radps=settings.omega_max_radps)
+    if name == "crowdattn-rl":  # the robot's own policy (the benchmark's is the registry's)
+        from planners.rl.checkpoint import FIELD_CHECKPOINT
+
+        if settings.rl_checkpoint is not None:
+            overrides["checkpoint"] = str(settings.rl_checkpoint)
+        elif overrides.get("kinematics") == "unicycle":
+            overrides["checkpoint"] = str(FIELD_CHECKPOINT)
     overrides.update({k: v for k, v in params.items() if k not in AGENT_PARAMS})
     told = overrides.get("kinematics", spec.config.get("kinematics", "holonomic"))
     onboard = OnboardPlanner(

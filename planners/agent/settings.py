@@ -59,6 +59,10 @@ class AgentSettings(BaseSettings):
     sim_camera : the ``sim`` robot also has a simulated camera tracker
         (:data:`planners.camera.FIELD_CAMERA`, ``--sim-camera``): planners on tracked people
         (crowdattn-rl) get its people, as on the field robot, instead of the scan clusters'.
+    rl_checkpoint : the crowdattn-rl policy the robot runs (a run's ``params.checkpoint``
+        overrides it); None: the committed field-drive policy
+        (``planners/checkpoints/crowdattn_rl_field.pt``: differential drive, camera tracker;
+        issue 23 item 6).
     ros_domain_id : the ROS 2 domain (default ``ROS_DOMAIN_ID``, else 0).
     sensor_timeout_s : ``/scan`` or ``/odom`` older than this pauses a run with the reason.
     stuck_after_s : a run that gets no closer to its goal (by ``stuck_progress_m``) for this
@@ -98,6 +102,7 @@ class AgentSettings(BaseSettings):
     cmd_topic: str = "/cmd_vel"
     people_topic: str | None = None
     sim_camera: bool = False
+    rl_checkpoint: Path | None = None
     ros_domain_id: int = Field(default_factory=lambda: int(os.environ.get("ROS_DOMAIN_ID") or 0),
                                ge=0, le=232)
     sensor_timeout_s: float = Field(0.5, gt=0)

@@ -30,6 +30,9 @@ from planners.sim.orca import OrcaConfig
 
 DEFAULT_CHECKPOINT = Path(__file__).resolve().parents[1] / "checkpoints" / "crowdattn_rl.pt"
 """The committed, trained policy (package data)."""
+FIELD_CHECKPOINT = DEFAULT_CHECKPOINT.with_name("crowdattn_rl_field.pt")
+"""The committed field-drive policy (issue 23 item 6: differential drive 0.8 m/s, 45 deg/s,
+people through the camera tracker); the agent runs crowdattn-rl with it on the robot."""
 
 
 def env_config_to_dict(config: TrainEnvConfig) -> dict[str, Any]:

@@ -6,7 +6,11 @@
   (seeds disjoint from training) and prints success / collision / time-out.
 - ``crowdnav train rl --export [--checkpoint PATH]`` evaluates the checkpoint (default
   ``DIR/best.pt``) on the held-out episodes and writes the slim, committed copy
-  ``planners/checkpoints/crowdattn_rl.pt`` with its record ``crowdattn_rl.md`` and curve PNG.
+  ``planners/checkpoints/crowdattn_rl.pt`` with its record ``crowdattn_rl.md`` and curve PNG
+  (``--export-to FILE``: elsewhere, e.g. the field drive's ``crowdattn_rl_field.pt``).
+- ``--field`` (a new run; with ``--init-from`` from that checkpoint's environment): the field
+  robot's environment (:func:`planners.rl.env.field_drive_config`), people through the camera
+  tracker (``--camera-*`` change :data:`planners.camera.FIELD_CAMERA`).
 """
 
 from __future__ import annotations
@@ -85,6 +89,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval", action="store_true", help="only evaluate --checkpoint")
     p.add_argument("--export", action="store_true",
                    help="evaluate and copy the checkpoint to planners/checkpoints/")
+    p.add_argument("--export-to", default=None,
+                   help="with --export: the file to write (default planners/checkpoints/"
+                   "crowdattn_rl.pt; the field drive's: crowdattn_rl_field.pt)")
     p.add_argument("--checkpoint", default=None,
                    help="checkpoint for --eval / --export (default OUT/best.pt)")
     p.add_argument("--episodes", type=int, default=500, help="held-out episodes (500)")
@@ -118,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
               + ("" if args.eval_crowd == "default" else f"  [crowd {args.eval_crowd}]"))
         if args.export:
             _export(path, ckpt, metrics, out,
-                    p_invisible=env_config.scenario.p_robot_invisible)
+                    p_invisible=env_config.scenario.p_robot_invisible,
+                    dest=None if args.export_to is None else Path(args.export_to))
         return 0
     overrides = {k: v for k, v in (("n_envs", args.envs),) if v is not None}
     config = TrainConfig(steps=args.steps, seed=args.seed,
@@ -162,13 +170,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _export(path: Path, ckpt: dict[str, Any], metrics: dict[str, float], out: Path, *,
-            p_invisible: float) -> None:
-    """Slim copy + record + curve into ``planners/checkpoints/`` (module docstring)."""
+            p_invisible: float, dest: Path | None = None) -> None:
+    """Slim copy + record + curve into ``dest`` (default ``planners/checkpoints/
+    crowdattn_rl.pt``; module docstring)."""
     import torch
 
     from planners.rl.checkpoint import DEFAULT_CHECKPOINT, slim
 
-    dest = DEFAULT_CHECKPOINT
+    dest = DEFAULT_CHECKPOINT if dest is None else dest
 
     tc = ckpt.get("train_config", {})
     record = {

@@ -109,6 +109,35 @@ def test_crowdattn_rl_is_told_the_differential_drive(agent_settings) -> None:
     del built, rl
 
 
+def test_the_robot_runs_the_field_drive_policy_unless_told_otherwise(agent_settings) -> None:
+    from planners.rl.checkpoint import DEFAULT_CHECKPOINT, FIELD_CHECKPOINT, load_policy
+
+    _, planner = resolve_planner("crowdattn-rl", perception=None, params={},
+                                 settings=agent_settings(), robot="sim")
+    assert planner.checkpoint == FIELD_CHECKPOINT != DEFAULT_CHECKPOINT  # type: ignore[attr-defined]
+    env = load_policy(FIELD_CHECKPOINT)[1]  # trained for the field robot, on a camera tracker
+    assert env.tracker is not None and env.scenario.p_unicycle == 1.0
+    assert env.scenario.v_max_mps == (0.8, 0.8)
+    # the setting, and a run's params over it
+    _, other = resolve_planner("crowdattn-rl", perception=None, params={},
+                               settings=agent_settings(rl_checkpoint=DEFAULT_CHECKPOINT),
+                               robot="sim")
+    assert other.checkpoint == DEFAULT_CHECKPOINT  # type: ignore[attr-defined]
+    _, asked = resolve_planner("crowdattn-rl", perception=None,
+                               params={"checkpoint": str(DEFAULT_CHECKPOINT)},
+                               settings=agent_settings(), robot="sim")
+    assert asked.checkpoint == DEFAULT_CHECKPOINT  # type: ignore[attr-defined]
+    # told holonomic (crowdattn-rl out of unicycle_planners): the benchmark's policy
+    _, holo = resolve_planner("crowdattn-rl", perception=None, params={},
+                              settings=agent_settings(unicycle_planners=("edge-mpc",)),
+                              robot="sim")
+    assert holo.checkpoint == DEFAULT_CHECKPOINT  # type: ignore[attr-defined]
+    # the benchmark's registry default stays the Table I policy
+    from planners.registry import make_planner
+
+    assert make_planner("crowdattn-rl").checkpoint == DEFAULT_CHECKPOINT  # type: ignore[attr-defined]
+
+
 @pytest.mark.parametrize("scenario", ["cross", "flow"])
 def test_crowdattn_rl_commands_within_the_robots_limits(agent_settings, scenario: str) -> None:
     status, samples, events = run_offline(

@@ -71,3 +71,17 @@ def test_field_eval_unknown_planner_is_a_clear_error(tmp_path: Path,
                                                      capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["field-eval", "--planner", "warp-drive", "--out", str(tmp_path)]) != 0
     assert "warp-drive" in capsys.readouterr().err
+
+
+def test_field_eval_params_reach_the_planner_and_the_key(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "nowhere.pt"
+    assert main(["field-eval", "--planner", "crowdattn-rl", "--scenario", "flow", "--seeds", "1",
+                 "--param", f"checkpoint={missing}", "--out", str(tmp_path / "a")]) != 0
+    assert str(missing) in capsys.readouterr().err  # the planner was built with it
+    assert main(["field-eval", "--planner", "crowdattn-rl", "--param", "checkpoint",
+                 "--out", str(tmp_path / "b")]) != 0
+    assert "KEY=VALUE" in capsys.readouterr().err
+    plain = FieldUnit("crowdattn-rl", "flow", 0, 0, 3, (0, 1, 2))
+    given = FieldUnit("crowdattn-rl", "flow", 0, 0, 3, (0, 1, 2), params=(("checkpoint", "x"),))
+    assert given.key != plain.key
