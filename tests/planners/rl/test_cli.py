@@ -102,7 +102,8 @@ def test_field_run_from_a_checkpoint_stores_the_field_robot_and_its_camera(tmp_p
     assert main([*common, "--steps", "128", "--field", "--init-from", str(first / "last.pt"),
                  "--camera-fov-deg", "70", "--camera-dropout", "0.2"]) == 0
     env = torch.load(out / "last.pt", weights_only=True)["train_config"]["env"]
-    assert env["scenario"]["p_unicycle"] == 1.0 and tuple(env["scenario"]["v_max_mps"]) == (0.8, 0.8)
+    assert env["scenario"]["p_unicycle"] == 1.0
+    assert tuple(env["scenario"]["v_max_mps"]) == (0.8, 0.8)
     assert env["tracker"]["fov_deg"] == 70.0 and env["tracker"]["p_dropout"] == 0.2
     assert env["tracker"]["noise_m"] == 0.05  # the rest: FIELD_CAMERA's
     capsys.readouterr()
