@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 import numpy as np
 import pandas as pd
 
-from analysis.bench.config import BenchConfig
+from analysis.bench.config import BenchConfig, Sweep
 from analysis.bench.jobs import Job, plan_jobs
 from analysis.bench.runner import load_trajectories
 from analysis.bench.store import read_parts
@@ -175,18 +175,26 @@ def trace_job(job: Job) -> tuple[pd.DataFrame, str, int]:
     return pd.DataFrame(recorder.steps), result.metrics.outcome, result.metrics.steps
 
 
+def stored_jobs(rows: pd.DataFrame, c: Collisions,
+                sweep: Sweep = ()) -> Iterator[tuple[Job, pd.Series]]:
+    """The benchmark job of each trial of ``c`` (in ``sweep``'s setting) with its stored row
+    from ``rows`` (the first one where several settings are stored)."""
+    config = BenchConfig(planners=(c.planner,), modes=(c.mode,), perceptions=(c.perception,),
+                         trial_ids=c.trial_ids, sweep=sweep)
+    jobs, _ = plan_jobs(config)
+    stored = rows.set_index(["planner", "mode", "perception", "trial_id"])
+    for job in jobs:
+        row = stored.loc[(job.planner, job.mode, job.perception, job.trial.trial_id)]
+        yield job, row.iloc[0] if isinstance(row, pd.DataFrame) else row
+
+
 def trace(rows: pd.DataFrame, c: Collisions) -> pd.DataFrame:
     """Per colliding trial of ``c``: the traced run against its stored row and the recorded
     step before contact (``all_hit``, ``free_rollouts``, ``towards_m``) and how many steps in a
     row before contact were all hit (``all_hit_run``)."""
-    config = BenchConfig(planners=(c.planner,), modes=(c.mode,), perceptions=(c.perception,),
-                         trial_ids=c.trial_ids)
-    jobs, _ = plan_jobs(config)
-    stored = rows.set_index(["planner", "mode", "perception", "trial_id"])
     out = []
-    for job in jobs:
+    for job, row in stored_jobs(rows, c):
         steps, outcome, n = trace_job(job)
-        row = stored.loc[(job.planner, job.mode, job.perception, job.trial.trial_id)]
         last = steps.iloc[-1]
         run = int(steps["all_hit"][::-1].cumprod().sum())
         out.append({"trial_id": job.trial.trial_id, "scene": job.trial.scene,

@@ -36,10 +36,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.bench.config import BenchConfig, parse_value
-from analysis.bench.jobs import Job, plan_jobs
+from analysis.bench.config import Sweep, parse_value
+from analysis.bench.jobs import Job
 from analysis.bench.runner import load_trajectories
-from analysis.ped_collisions import collisions, load_rows
+from analysis.ped_collisions import collisions, load_rows, stored_jobs
 from planners.registry import make_planner
 from planners.sim.env import CrowdEnv, SimConfig
 from planners.sim.episode import run_episode
@@ -107,20 +107,13 @@ def trace_job(job: Job) -> tuple[dict[str, object], str, int]:
     return a, result.metrics.outcome, result.metrics.steps
 
 
-def explain(rows: pd.DataFrame, *, planner: str, mode: str,
-            sweep: tuple[tuple[str, tuple[object, ...]], ...] = ()) -> pd.DataFrame:
+def explain(rows: pd.DataFrame, *, planner: str, mode: str, sweep: Sweep = ()) -> pd.DataFrame:
     """One row per colliding trial of ``planner`` in ``mode`` (perfect perception): the
     rerun's anatomy and ``as_stored`` (same outcome and step count as the stored row)."""
     (c,) = collisions(rows[rows["planner"] == planner], mode=mode)
-    config = BenchConfig(planners=(planner,), modes=(mode,), trial_ids=c.trial_ids, sweep=sweep)
-    jobs, _ = plan_jobs(config)
-    stored = rows.set_index(["planner", "mode", "perception", "trial_id"])
     out = []
-    for job in jobs:
+    for job, row in stored_jobs(rows, c, sweep):
         a, outcome, n = trace_job(job)
-        row = stored.loc[(job.planner, job.mode, job.perception, job.trial.trial_id)]
-        if isinstance(row, pd.DataFrame):  # several settings stored: the first
-            row = row.iloc[0]
         out.append({"trial_id": job.trial.trial_id, "scene": job.trial.scene,
                     "task": job.trial.task,
                     "as_stored": outcome == row["outcome"] and n == row["steps"], **a})
