@@ -43,6 +43,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--predicted-weight", type=float, default=None,
                    help="weight of the predicted-collision penalty (0.1); with --resume it "
                    "replaces the stored value")
+    p.add_argument("--ttc-weight", type=float, default=None,
+                   help="weight of the time-to-collision penalty (0: off); with --resume it "
+                   "replaces the stored value (docs/rl.md)")
+    p.add_argument("--ttc-horizon-s", type=float, default=None,
+                   help="horizon of the time-to-collision penalty, s (0: off); with --resume it "
+                   "replaces the stored value")
     p.add_argument("--validate-every", type=int, default=None,
                    help="updates between validations on their own seed stream (0: none); "
                    "OUT/validation.csv and OUT/best_val.pt; with --resume it replaces the "
@@ -161,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
                              predicted_weight=args.predicted_weight,
                              validate_every=args.validate_every,
                              validate_episodes=args.validate_episodes,
-                             validate_p_invisible=args.validate_p_invisible)
+                             validate_p_invisible=args.validate_p_invisible,
+                             ttc_weight=args.ttc_weight, ttc_horizon_s=args.ttc_horizon_s)
 
     last = train(config, out, resume=args.resume, progress=not args.no_progress,
                  threads=args.threads, adjust=adjust, init_from=args.init_from)

@@ -395,7 +395,8 @@ class VecCrowdEnv:
         traj_m, present = self._trajectories()
         goal_after = np.hypot(*(self.goal_m - self.pos_m).T)
         r = compute_reward(goal_before, goal_after, self.pos_m, traj_m, present, config=cfg.reward,
-                           collidable=self._collidable)
+                           collidable=self._collidable, robot_vel_mps=self.vel_mps,
+                           ped_vel_mps=self._truth[1])
         self.episode_return += r.reward
         timeout = ~r.collided & ~r.reached & (self.steps >= self.time_limit_steps)
         done = r.collided | r.reached | timeout

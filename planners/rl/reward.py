@@ -32,7 +32,15 @@ Margins (issue 23; all off by default, so the committed policy's reward is uncha
   length pays nothing (the default adds the two: full-speed progress, +0.35 per step,
   outweighed the at most -0.125 penalty, and cutting close paid);
 - ``predicted_dist_m``: the distance of the predicted-collision test (None: the collision
-  distance).
+  distance);
+- time to collision (``ttc_horizon_s`` > 0 and ``ttc_weight``): with ``t*`` the smallest
+  time at which the robot and a person, both keeping their velocities after the step, come
+  closer than ``collision_dist_m``
+  (:func:`planners.geometry.velocity_obstacle.time_to_collision`; ``inf`` when never), the
+  term ``-ttc_weight * max(0, 1 - t* / ttc_horizon_s)``: 0 beyond the horizon, the whole
+  weight at contact. Unlike the predicted-collision term it sees the robot's own motion, so
+  driving at full speed into a closing gap costs before the gap is gone, and braking (or
+  stepping aside) lifts the cost at once. Needs the robot's and the people's velocities.
 
 The time-out step gets the non-terminal reward (the episode is cut, not ended).
 """
@@ -44,6 +52,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.errors import ConfigError
+from planners.geometry.velocity_obstacle import time_to_collision
 from planners.sim.env import REWARD_COLLISION, REWARD_PROGRESS, REWARD_SUCCESS
 
 
@@ -61,6 +70,8 @@ class RewardConfig:
     goal_tol_m: float = 0.5
     discomfort_replaces_progress: bool = False
     predicted_dist_m: float | None = None
+    ttc_horizon_s: float = 0.0
+    ttc_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.collision_dist_m > 0 and self.goal_tol_m > 0):
@@ -69,6 +80,8 @@ class RewardConfig:
             raise ConfigError("RewardConfig discomfort distance and weight must be >= 0")
         if self.predicted_dist_m is not None and not self.predicted_dist_m > 0:
             raise ConfigError("RewardConfig.predicted_dist_m must be > 0 (or None)")
+        if not (self.ttc_horizon_s >= 0 and self.ttc_weight >= 0):
+            raise ConfigError("RewardConfig.ttc_horizon_s and ttc_weight must be >= 0")
 
     @property
     def predicted_test_m(self) -> float:
@@ -79,7 +92,8 @@ class RewardConfig:
 @dataclass(frozen=True, eq=False)
 class StepReward:
     """One step's reward for B robots: ``reward (B,)``, ``collided (B,)``, ``reached (B,)``,
-    and the non-terminal parts ``progress``, ``discomfort``, ``predicted`` (B,) for logging."""
+    and the non-terminal parts ``progress``, ``discomfort``, ``predicted``, ``ttc`` (B,) for
+    logging."""
 
     reward: np.ndarray
     collided: np.ndarray
@@ -87,6 +101,7 @@ class StepReward:
     progress: np.ndarray
     discomfort: np.ndarray
     predicted: np.ndarray
+    ttc: np.ndarray
 
 
 def compute_reward(
@@ -98,6 +113,8 @@ def compute_reward(
     *,
     config: RewardConfig,
     collidable: np.ndarray | None = None,
+    robot_vel_mps: np.ndarray | None = None,
+    ped_vel_mps: np.ndarray | None = None,
 ) -> StepReward:
     """The reward of one step (module docstring), batched.
 
@@ -112,6 +129,8 @@ def compute_reward(
     collidable : (B, P) bool, who can cause a collision (None: everyone present); the others
         still count for the discomfort and predicted-collision terms (the benchmark's rule
         that someone who appeared less than 1 s ago cannot cause a collision).
+    robot_vel_mps : (B, 2) robot velocities after the step; ped_vel_mps : (B, P, 2) the
+        people's: needed by the time-to-collision term (``config.ttc_horizon_s`` > 0).
     """
     dist = np.hypot(*np.moveaxis(traj_m - robot_pos_m[:, None, None, :], -1, 0))  # (B, P, K+1)
     dist = np.where(present[:, :, None], dist, np.inf)
@@ -140,9 +159,18 @@ def compute_reward(
     if config.discomfort_replaces_progress:
         in_zone = clearance < config.discomfort_dist_m
         progress = np.where(in_zone, 0.0, progress)
+    ttc = np.zeros_like(d_min)
+    if config.ttc_horizon_s > 0 and config.ttc_weight > 0:
+        if robot_vel_mps is None or ped_vel_mps is None:
+            raise ConfigError("the time-to-collision term needs robot_vel_mps and ped_vel_mps")
+        rel = traj_m[:, :, 0] - robot_pos_m[:, None, :]                    # (B, P, 2)
+        w = np.asarray(robot_vel_mps, float)[:, None, :] - ped_vel_mps      # (B, P, 2)
+        t = np.where(present, time_to_collision(rel, w, config.collision_dist_m), np.inf)
+        t_min = t.min(axis=1, initial=np.inf)
+        ttc = -config.ttc_weight * np.clip(1.0 - t_min / config.ttc_horizon_s, 0.0, 1.0)
     reward = np.where(
         collided,
         config.collision_reward,
-        np.where(reached, config.success_reward, progress + discomfort + predicted),
+        np.where(reached, config.success_reward, progress + discomfort + predicted + ttc),
     )
-    return StepReward(reward, collided, reached, progress, discomfort, predicted)
+    return StepReward(reward, collided, reached, progress, discomfort, predicted, ttc)

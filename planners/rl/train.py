@@ -181,6 +181,7 @@ def with_settings(
     config: TrainConfig, *, lr: float | None = None, p_robot_invisible: float | None = None,
     predicted_weight: float | None = None, validate_every: int | None = None,
     validate_p_invisible: float | None = None, validate_episodes: int | None = None,
+    ttc_weight: float | None = None, ttc_horizon_s: float | None = None,
 ) -> TrainConfig:
     """``config`` with the given settings replaced (None keeps a value)."""
     if validate_every is not None:
@@ -196,6 +197,10 @@ def with_settings(
         env = replace(env, scenario=replace(env.scenario, p_robot_invisible=p_robot_invisible))
     if predicted_weight is not None:
         env = replace(env, reward=replace(env.reward, predicted_weight=predicted_weight))
+    if ttc_weight is not None:
+        env = replace(env, reward=replace(env.reward, ttc_weight=ttc_weight))
+    if ttc_horizon_s is not None:
+        env = replace(env, reward=replace(env.reward, ttc_horizon_s=ttc_horizon_s))
     return replace(config, env=env)
 
 

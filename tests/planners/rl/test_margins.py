@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -90,3 +91,52 @@ def test_people_who_just_appeared_cannot_cause_a_collision() -> None:
     assert not young.collided[0]
     # still inside the discomfort zone: clearance 0.3 - 0.6 = -0.3 -> -0.5 x (0.35 + 0.3)
     assert young.reward[0] == pytest.approx(-0.5 * 0.65 + young.predicted[0])
+
+
+def _ttc_reward(robot_vel, ped, ped_vel, *, horizon=1.0, weight=0.5):
+    cfg = RewardConfig(collision_dist_m=0.6, ttc_horizon_s=horizon, ttc_weight=weight,
+                       predicted_weight=0.0, discomfort_dist_m=0.0)
+    peds = np.asarray([ped], float).reshape(1, 1, 2)
+    vels = np.asarray([ped_vel], float).reshape(1, 1, 2)
+    traj = predict_constant_velocity(peds, vels, 5, 0.25)
+    return compute_reward(np.array([5.0]), np.array([5.0]), np.zeros((1, 2)), traj,
+                          np.ones((1, 1), bool), config=cfg,
+                          robot_vel_mps=np.asarray([robot_vel], float), ped_vel_mps=vels)
+
+
+def test_time_to_collision_penalty_by_hand() -> None:
+    # head-on: gap 2.0 m centre to centre, closing at 1.75 + 1.0 m/s; contact at 0.6 m:
+    # t* = (2.0 - 0.6) / 2.75 = 0.509 s -> -0.5 x (1 - 0.509 / 1.0)
+    r = _ttc_reward((1.75, 0.0), (2.0, 0.0), (-1.0, 0.0))
+    assert r.ttc[0] == pytest.approx(-0.5 * (1 - 1.4 / 2.75))
+    assert r.reward[0] == pytest.approx(r.ttc[0])  # no progress, no other term
+    # braking to 0.2 m/s: t* = 1.4 / 1.2 = 1.167 s, beyond the 1 s horizon: no penalty
+    assert _ttc_reward((0.2, 0.0), (2.0, 0.0), (-1.0, 0.0)).ttc[0] == 0.0
+    # a person walking away faster than the robot follows: never closer, no penalty
+    assert _ttc_reward((1.0, 0.0), (1.0, 0.0), (1.5, 0.0)).ttc[0] == 0.0
+    # passing 0.7 m to the side (more than 0.6 m): never a contact
+    assert _ttc_reward((1.75, 0.0), (2.0, 0.7), (0.0, 0.0)).ttc[0] == 0.0
+    # off by default, and it needs the velocities when on
+    off = _reward(RewardConfig(), 5.0, 5.0, (0.0, 0.0), [(2.0, 0.0)], [(-1.0, 0.0)])
+    assert off.ttc[0] == 0.0
+    with pytest.raises(ValueError, match="velocities|robot_vel_mps"):
+        _reward(RewardConfig(ttc_horizon_s=1.0, ttc_weight=0.5), 5.0, 5.0, (0.0, 0.0),
+                [(2.0, 0.0)])
+
+
+def test_the_training_env_passes_the_velocities_to_the_ttc_term() -> None:
+    base = margin_mix_config()
+    on = VecCrowdEnv(replace(base, reward=replace(base.reward, ttc_horizon_s=1.0,
+                                                  ttc_weight=0.5)), 4, seed=3)
+    off = VecCrowdEnv(base, 4, seed=3)
+    on.reset()
+    off.reset()
+    full = np.tile([1.0, 0.0], (4, 1))
+    diffs = []
+    for _ in range(40):
+        _, r_on, d_on, _ = on.step(full)
+        _, r_off, d_off, _ = off.step(full)
+        assert np.array_equal(d_on, d_off)  # the same episodes: the term changes no motion
+        diffs.append(r_on - r_off)
+    diffs = np.concatenate(diffs)
+    assert (diffs <= 1e-12).all() and (diffs < -1e-6).any()
