@@ -42,9 +42,9 @@ from analysis.summary import format_summary, summary_table
 from planners.mpc import Centres, EggCentres, RobotState, SamplingMpc, proximity_distances
 from planners.registry import get_spec
 from planners.sim.env import CrowdEnv, SimConfig
-from planners.sim.episode import run_episode
+from planners.sim.episode import EpisodeResult, run_episode
 from planners.stages import ControllerFactory, StageContext
-from planners.types import Action
+from planners.types import Action, Planner
 
 PLANNERS: tuple[str, ...] = (
     "ped-nopred", "ped-linear", "ped-sgan",
@@ -156,6 +156,17 @@ class RecordingController:
         return _Recorder(controller, self.steps)
 
 
+def job_episode(job: Job, planner: Planner, *,
+                record: bool = False) -> tuple[EpisodeResult, CrowdEnv]:
+    """``planner`` on ``job``'s trial, in its simulator setting and seed (as the benchmark
+    runs it): the result and the simulator; ``record`` keeps the robot's and the people's
+    positions."""
+    tracks = load_trajectories(job.trial.scene, job.dataset_root, job.base_seed)
+    env = CrowdEnv(tracks, SimConfig(mode=job.mode, perception=job.perception,  # type: ignore[arg-type]
+                                     kinematics=planner.kinematics))
+    return run_episode(env, planner, job.trial, seed=job.seed, record=record), env
+
+
 def trace_job(job: Job) -> tuple[pd.DataFrame, str, int]:
     """Rerun ``job`` with its controller recorded: (one row per step, outcome, steps)."""
     spec = get_spec(job.planner).with_overrides(**dict(job.overrides))
@@ -165,10 +176,7 @@ def trace_job(job: Job) -> tuple[pd.DataFrame, str, int]:
     spec = dataclasses.replace(spec, pipeline=dataclasses.replace(spec.pipeline,
                                                                   controller=recorder))
     planner = spec.build(spec)
-    tracks = load_trajectories(job.trial.scene, job.dataset_root, job.base_seed)
-    env = CrowdEnv(tracks, SimConfig(mode=job.mode, perception=job.perception,  # type: ignore[arg-type]
-                                     kinematics=planner.kinematics))
-    result = run_episode(env, planner, job.trial, seed=job.seed)
+    result, _ = job_episode(job, planner)
     if len(recorder.steps) != result.metrics.steps:
         raise AnalysisError(f"{job.describe()}: {len(recorder.steps)} commands recorded in "
                             f"{result.metrics.steps} steps")

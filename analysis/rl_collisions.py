@@ -36,13 +36,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from analysis.bench.config import Sweep, parse_value
+from analysis.bench.config import Sweep, parse_sweep
 from analysis.bench.jobs import Job
-from analysis.bench.runner import load_trajectories
-from analysis.ped_collisions import collisions, load_rows, stored_jobs
+from analysis.ped_collisions import collisions, job_episode, load_rows, stored_jobs
 from planners.registry import make_planner
-from planners.sim.env import CrowdEnv, SimConfig
-from planners.sim.episode import run_episode
 
 SQUEEZE_M = 1.0
 DROVE_IN_MPS = 0.2
@@ -96,10 +93,7 @@ def anatomy(robot_xy: np.ndarray, ped_step: np.ndarray, ped_id: np.ndarray,
 def trace_job(job: Job) -> tuple[dict[str, object], str, int]:
     """Rerun ``job`` recorded: (its contact anatomy, outcome, steps)."""
     planner = make_planner(job.planner, **dict(job.overrides))
-    tracks = load_trajectories(job.trial.scene, job.dataset_root, job.base_seed)
-    env = CrowdEnv(tracks, SimConfig(mode=job.mode, perception=job.perception,  # type: ignore[arg-type]
-                                     kinematics=planner.kinematics))
-    result = run_episode(env, planner, job.trial, seed=job.seed, record=True)
+    result, env = job_episode(job, planner, record=True)
     assert result.robot_xy is not None and result.ped_step is not None
     assert result.ped_id is not None and result.ped_xy is not None
     a = anatomy(result.robot_xy, result.ped_step, result.ped_id, result.ped_xy,
@@ -142,7 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    help="the setting the rows were run with (e.g. checkpoint=PATH)")
     p.add_argument("--csv", default=None, help="write the table here")
     args = p.parse_args(argv)
-    sweep = tuple((k, (parse_value(v),)) for k, _, v in (s.partition("=") for s in args.sweep))
+    sweep = tuple(parse_sweep(s) for s in args.sweep)
     rows = load_rows(args.rows, [args.planner])
     t = explain(rows, planner=args.planner, mode=args.mode, sweep=sweep)
     with pd.option_context("display.width", 200, "display.max_rows", 500):

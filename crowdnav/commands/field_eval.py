@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 from typing import Any
 
 from crowdnav.errors import CrowdNavError
@@ -39,13 +38,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _param(text: str) -> tuple[str, Any]:
+    from analysis.bench.config import parse_value  # the benchmark's --sweep value rule
+
     key, sep, value = text.partition("=")
     if not sep or not key:
         raise CrowdNavError(f"--param {text!r}: expected KEY=VALUE")
-    try:
-        return key, json.loads(value)
-    except json.JSONDecodeError:
-        return key, value
+    return key, parse_value(value)
 
 
 def run(args: argparse.Namespace) -> int:
