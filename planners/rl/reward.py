@@ -31,6 +31,14 @@ Margins (issue 23; all off by default, so the committed policy's reward is uncha
   discomfort penalty *instead of* the progress term, so driving on past someone at arm's
   length pays nothing (the default adds the two: full-speed progress, +0.35 per step,
   outweighed the at most -0.125 penalty, and cutting close paid);
+- ``zone_keeps_regress`` (with ``discomfort_replaces_progress``): in the zone only the
+  progress *gained* is dropped; a step away from the goal still costs its
+  ``progress_weight * (d_goal_after - d_goal_before)``. Without it the replaced term is not
+  potential-based: backing away inside someone's zone was free and the same metres, won
+  back outside it, paid again, so a loop that passes through the zone earned reward (the
+  third margin phase's policy drove 1.55 x the straight line, median, and timed out
+  waiting). With it the progress paid over an episode never exceeds ``progress_weight`` x
+  the start-goal distance;
 - ``predicted_dist_m``: the distance of the predicted-collision test (None: the collision
   distance);
 - time to collision (``ttc_horizon_s`` > 0 and ``ttc_weight``): with ``t*`` the smallest
@@ -69,6 +77,7 @@ class RewardConfig:
     collision_dist_m: float = 0.5
     goal_tol_m: float = 0.5
     discomfort_replaces_progress: bool = False
+    zone_keeps_regress: bool = False
     predicted_dist_m: float | None = None
     ttc_horizon_s: float = 0.0
     ttc_weight: float = 0.0
@@ -158,7 +167,8 @@ def compute_reward(
         predicted = np.zeros_like(d_min)
     if config.discomfort_replaces_progress:
         in_zone = clearance < config.discomfort_dist_m
-        progress = np.where(in_zone, 0.0, progress)
+        kept = np.minimum(progress, 0.0) if config.zone_keeps_regress else 0.0
+        progress = np.where(in_zone, kept, progress)
     ttc = np.zeros_like(d_min)
     if config.ttc_horizon_s > 0 and config.ttc_weight > 0:
         if robot_vel_mps is None or ped_vel_mps is None:

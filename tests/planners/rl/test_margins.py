@@ -140,3 +140,28 @@ def test_the_training_env_passes_the_velocities_to_the_ttc_term() -> None:
         diffs.append(r_on - r_off)
     diffs = np.concatenate(diffs)
     assert (diffs <= 1e-12).all() and (diffs < -1e-6).any()
+
+
+def test_a_step_away_from_the_goal_in_the_zone_still_costs() -> None:
+    # 0.8 m from a standing person (clearance 0.2 m, discomfort -0.075), backing 0.17 m away
+    # from the goal: the margin preset charges the progress lost, 2 x -0.17
+    assert MARGIN.zone_keeps_regress
+    r = _reward(MARGIN, 4.83, 5.0, (0.0, 0.0), [(0.0, 0.8)])
+    assert r.progress[0] == pytest.approx(-0.34)
+    assert r.reward[0] == pytest.approx(-0.34 - 0.075)
+    # the gained progress is still replaced
+    assert _reward(MARGIN, 5.0, 4.83, (0.0, 0.0), [(0.0, 0.8)]).progress[0] == 0.0
+    # without the flag (the margin runs before it): backing away in the zone was free
+    old = replace(MARGIN, zone_keeps_regress=False)
+    assert _reward(old, 4.83, 5.0, (0.0, 0.0), [(0.0, 0.8)]).reward[0] == pytest.approx(-0.075)
+
+
+def test_a_loop_through_the_zone_earns_no_progress() -> None:
+    # back 1 m from the goal beside a person, then the same metre forward in the open: the
+    # progress paid sums to 0 with the flag and to +2 (a reward for looping) without it
+    near, far = [(0.0, 0.8)], [(0.0, 5.0)]
+    steps = [(5.0 + 0.1 * i, 5.1 + 0.1 * i, near) for i in range(10)]
+    steps += [(6.0 - 0.1 * i, 5.9 - 0.1 * i, far) for i in range(10)]
+    for cfg, total in ((MARGIN, 0.0), (replace(MARGIN, zone_keeps_regress=False), 2.0)):
+        paid = sum(_reward(cfg, b, a, (0.0, 0.0), p).progress[0] for b, a, p in steps)
+        assert paid == pytest.approx(total)
