@@ -38,7 +38,7 @@ import numpy as np
 from planners.agent.backends.base import People, RobotObservation
 from planners.agent.settings import AgentSettings
 from planners.agent.tracking import TrackedScan
-from planners.errors import ConfigError, RequestFieldError, UnknownPlannerError
+from planners.errors import ConfigError, DataFileError, RequestFieldError, UnknownPlannerError
 from planners.registry import get_spec, make_planner
 from planners.types import Observation, Planner
 
@@ -139,7 +139,7 @@ def resolve_planner(
     )
     try:
         planner = onboard.build()
-    except (ConfigError, TypeError, ValueError) as exc:
+    except (ConfigError, DataFileError, TypeError, ValueError) as exc:
         raise RequestFieldError("params", f"planner {name!r}: {exc}") from None
     return onboard, planner
 

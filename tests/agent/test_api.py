@@ -63,6 +63,10 @@ def test_bad_run_requests_name_the_field_and_start_nothing(agent) -> None:
         client.post("/runs", json={**RUN, "perception": "lidar"}))
     assert ["body", "params"] in _loc(
         client.post("/runs", json={**RUN, "params": {"horizon": 0}}))
+    # a policy file that is not there: 422 naming params and the file, not a 500
+    r = client.post("/runs", json={**RUN, "planner": "crowdattn-rl",
+                                   "params": {"checkpoint": "/nonexistent/policy.pt"}})
+    assert ["body", "params"] in _loc(r) and "/nonexistent/policy.pt" in r.text
     assert client.get("/status").json()["run"] is None
     assert app.state.agent.backend.log.snapshot() == []  # never commanded
 
