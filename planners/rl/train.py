@@ -341,6 +341,9 @@ def train(
             # validation in another crowd: its scores do not compare with the stored best
             state["best_val"] = None
         _upgrade_validation_csv(out / "validation.csv", validated_at)
+        if not csv_path.is_file():  # a checkpoint copied without its curve: a new curve
+            with csv_path.open("w", newline="") as f:
+                csv.writer(f).writerow(CURVE_FIELDS)
         for path in (csv_path, out / "kinds.csv"):  # drop rows written after the checkpoint
             if not path.is_file():
                 continue

@@ -40,6 +40,22 @@ def test_train_resume_and_evaluate(tmp_path, capsys):
     assert "success" in printed and "(4 held-out episodes)" in printed
 
 
+def test_resume_from_a_checkpoint_copied_without_its_curve(tmp_path):
+    """A training state copied alone into a new folder (planners/checkpoints/training/README.md)
+    resumes with a new curve: a header, then the rows after the checkpoint, and its plot."""
+    import shutil
+
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = ["train", "rl", "--envs", "4", "--no-progress"]
+    assert main([*common, "--out", str(a), "--steps", "256", "--seed", "3"]) == 0
+    b.mkdir()
+    shutil.copy(a / "last.pt", b / "last.pt")
+    assert main([*common, "--out", str(b), "--steps", "512", "--resume"]) == 0
+    rows = list(csv.DictReader((b / "curve.csv").open()))
+    assert [(r["update"], r["env_steps"]) for r in rows] == [("2", "512")]
+    assert (b / "curve.png").stat().st_size > 1000
+
+
 def test_resume_without_a_checkpoint_names_the_file(tmp_path, capsys):
     assert main(["train", "rl", "--resume", "--out", str(tmp_path), "--no-progress"]) == 2
     assert str(tmp_path / "last.pt") in capsys.readouterr().err
