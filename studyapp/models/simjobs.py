@@ -30,11 +30,16 @@ LIVE_JOB_STATES = frozenset({SimJobStatus.queued, SimJobStatus.running})
 class SimJobCreate(SQLModel):
     """The start form: seeds per planner x scenario x starting-position rotation, benchmark
     trials per scene x task (0: field simulation only), the benchmark's scenes (``auto``:
-    ETH/UCY when the data is present, else the synthetic scene; ``synthetic``: always it)."""
+    ETH/UCY when the data is present, else the synthetic scene; ``synthetic``: always it), and
+    ``camera``: the sim field robot also has the simulated camera tracker
+    (:data:`planners.camera.FIELD_CAMERA`), so planners on tracked people (crowdattn-rl) see
+    people as the field robot's camera gives them (:attr:`analysis.matching.MatchingConfig.
+    camera`)."""
 
     seeds: int = Field(default=5, ge=1, le=50)
     bench_trials: int = Field(default=1, ge=0, le=50)
     bench_source: Literal["auto", "synthetic"] = "auto"
+    camera: bool = False
 
 
 class SimJob(SQLModel, table=True):
@@ -52,6 +57,7 @@ class SimJob(SQLModel, table=True):
     seeds: int = 5
     bench_trials: int = 1
     bench_source: str = Field(default="auto", max_length=16)
+    camera: bool = False
     synthetic: bool = False
     out_dir: str = Field(default="", max_length=1000)
     pid: int | None = None
@@ -93,6 +99,7 @@ class SimJobPublic(SQLModel):
     seeds: int
     bench_trials: int
     bench_source: str
+    camera: bool
     synthetic: bool
     attempts: int
     cancel_requested: bool

@@ -90,6 +90,7 @@ def matching_config(job: SimJob, study: Study) -> MatchingConfig:
                           out=job.out_dir, seeds=job.seeds, bench_per_scenario=job.bench_trials,
                           base_seed=proto.seed,
                           bench_source=cast(BenchSource, job.bench_source),
+                          camera=job.camera,
                           assignments=assignments)
 
 
@@ -219,6 +220,7 @@ def start_job(*, session: Session, study_id: int, data: SimJobCreate, actor: str
                        "one job at a time per study: wait for it or cancel it")
     job = SimJob(study_id=study.id or 0, study_key=study.key, seeds=data.seeds,
                  bench_trials=data.bench_trials, bench_source=data.bench_source,
+                 camera=data.camera,
                  created_by=actor, created_at=utcnow(), message="waiting for its worker")
     session.add(job)
     session.flush()

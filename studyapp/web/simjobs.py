@@ -92,6 +92,7 @@ def simjob_start(*, request: Request, study_id: DbId, user: CurrentWriter, datab
                  form: CheckedForm) -> Response:
     raw: dict[str, Any] = {k: form.get(k) for k in ("seeds", "bench_trials", "bench_source")
                            if form.get(k) not in (None, "")}
+    raw["camera"] = form.get("camera") is not None  # a checkbox: sent only when ticked
     try:
         data = SimJobCreate.model_validate(raw)
     except ValidationError as exc:

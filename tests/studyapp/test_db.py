@@ -147,6 +147,35 @@ def test_downgrade_one_step_and_upgrade_keeps_data(tmp_path: Path) -> None:
     db.dispose()
 
 
+def test_simjob_camera_migration_keeps_the_stored_jobs(tmp_path: Path) -> None:
+    """0010 adds ``sim_job.camera``: a job stored before it reads false (it ran without the
+    camera); the downgrade drops the column and keeps the job."""
+    url = sqlite_url(tmp_path / "j.sqlite")
+    migrate.upgrade(url, "0009_sample_cmd_nullable")
+    db = Database(make_engine(url))
+    with db.write() as s:
+        study_id = make_study(s).id
+        s.execute(text(
+            "INSERT INTO sim_job (study_id, study_key, status, phase, done, total, seeds, "
+            "bench_trials, bench_source, synthetic, out_dir, attempts, cancel_requested, "
+            "message, error, created_by, created_at) VALUES (:sid, 'k', 'done', '', 4, 4, 1, 1, "
+            "'synthetic', 1, '/tmp/x', 1, 0, '', '', 'a', '2026-12-24 10:00:00')"),
+            {"sid": study_id})
+        s.commit()
+    db.dispose()
+    migrate.upgrade(url)
+    engine = make_engine(url)
+    with engine.connect() as conn:
+        assert conn.exec_driver_sql("SELECT camera, seeds FROM sim_job").all() == [(0, 1)]
+    engine.dispose()
+    migrate.downgrade(url, "0009_sample_cmd_nullable")
+    engine = make_engine(url)
+    assert "camera" not in {c["name"] for c in inspect(engine).get_columns("sim_job")}
+    with engine.connect() as conn:
+        assert conn.exec_driver_sql("SELECT seeds, done FROM sim_job").all() == [(1, 4)]
+    engine.dispose()
+
+
 def test_create_app_refuses_unmigrated_database(tmp_path: Path) -> None:
     path = tmp_path / "empty.sqlite"
     with pytest.raises(DatabaseNotMigrated) as err:

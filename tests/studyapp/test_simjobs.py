@@ -110,7 +110,7 @@ def test_job_end_to_end_summary_equals_rows(admin_client: TestClient, study_id: 
     assert r.status_code == 201, r.text
     job = r.json()
     try:
-        assert job["synthetic"] is True
+        assert job["synthetic"] is True and job["camera"] is False  # the default
         second = admin_client.post(f"/api/studies/{study_id}/simjobs", json=SMALL)
         assert second.status_code == 409, second.text
         assert "one job at a time" in second.json()["detail"]
@@ -202,11 +202,15 @@ def test_console_section_start_409_and_observer(console: Console, anon: TestClie
     assert page.status_code == 200, page.text
     assert 'id="simjobs"' in page.text and 'id="simjob-form"' in page.text
     assert 'id="simjobs-none"' in page.text
+    assert 'id="simjob_camera"' in page.text
     r = console.post(f"/console/studies/{sid}/simjobs", {**{k: str(v) for k, v in SMALL.items()},
-                                                         "seeds": "3"})
+                                                         "seeds": "3", "camera": "on"})
     assert r.status_code == 303, r.text
     with database.read() as s:
         job = svc.list_jobs(session=s, study_id=sid)[0]
+        # the ticked box reaches the job and the simulation it runs
+        assert job.camera is True
+        assert svc.matching_config(job, studies.get_study(session=s, study_id=sid)).camera
     try:
         second = console.post(f"/console/studies/{sid}/simjobs",
                               {k: str(v) for k, v in SMALL.items()})
@@ -215,6 +219,7 @@ def test_console_section_start_409_and_observer(console: Console, anon: TestClie
         panel = console.get(f"/console/studies/{sid}/simjobs/panel")
         assert panel.status_code == 200
         assert f'id="simjob-{job.id}"' in panel.text and 'id="simjob-cancel"' in panel.text
+        assert "camera tracker" in panel.text
         assert wait_for(lambda: svc.pid_alive(_pid(database, job.id or 0)), timeout_s=30)
         pid = _pid(database, job.id or 0)
         c = console.post(f"/console/studies/{sid}/simjobs/{job.id}/cancel")
