@@ -111,7 +111,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def _format(m: dict[str, float]) -> str:
     return (f"success {m['success']:.3f}  collision {m['collision']:.3f}  "
             f"time-out {m['timeout']:.3f}  mean return {m['mean_return']:.2f}  "
-            f"mean steps {m['mean_steps']:.0f}  ({m['episodes']:.0f} held-out episodes)")
+            f"mean steps {m['mean_steps']:.0f}  path / straight line {m['path_ratio']:.2f} "
+            f"(median, successes)  ({m['episodes']:.0f} held-out episodes)")
 
 
 def run(args: argparse.Namespace) -> int:

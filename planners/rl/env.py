@@ -146,8 +146,9 @@ class PolicyInput:
 
 @dataclass(frozen=True)
 class EpisodeRecord:
-    """One finished episode: robot index, its episode counter, outcome, return, length and
-    crowd kind (``default`` without a mix, else one of :data:`~planners.rl.crowds.CROWD_KINDS`)."""
+    """One finished episode: robot index, its episode counter, outcome, return, length (steps),
+    crowd kind (``default`` without a mix, else one of :data:`~planners.rl.crowds.CROWD_KINDS`),
+    the robot's path length and its start-goal distance (m)."""
 
     env_index: int
     episode: int
@@ -155,6 +156,8 @@ class EpisodeRecord:
     episode_return: float
     steps: int
     crowd: str = "default"
+    path_m: float = math.nan
+    straight_m: float = math.nan
 
 
 Crowd = OrcaCrowd | ReplayCrowd
@@ -223,6 +226,8 @@ class VecCrowdEnv:
         self.steps = np.zeros(b, np.int64)
         self.time_limit_steps = np.ones(b, np.int64)
         self.episode_return = np.zeros(b)
+        self.path_m = np.zeros(b)
+        self.straight_m = np.zeros(b)
         self.kind = ["default"] * b
         self.density = 1.0
         self._crowds: list[Crowd | None] = [None] * b
@@ -271,6 +276,8 @@ class VecCrowdEnv:
         self.steps[i] = 0
         self.episode_return[i] = 0.0
         d = float(np.hypot(*(sc.goal_m - sc.start_m)))
+        self.path_m[i] = 0.0
+        self.straight_m[i] = d
         limit_s = max(cfg.min_time_limit_s, cfg.time_limit_factor * d / sc.v_max_mps)
         self.time_limit_steps[i] = math.ceil(limit_s / cfg.dt_s)
         self._crowds[i] = crowd
@@ -393,6 +400,7 @@ class VecCrowdEnv:
             else:
                 crowd.step(None, None)
         self.steps += 1
+        self.path_m += np.hypot(*(self.pos_m - old_pos).T)
         traj_m, present = self._trajectories()
         goal_after = np.hypot(*(self.goal_m - self.pos_m).T)
         r = compute_reward(goal_before, goal_after, self.pos_m, traj_m, present, config=cfg.reward,
@@ -410,6 +418,7 @@ class VecCrowdEnv:
             finished.append(EpisodeRecord(
                 int(i), int(self.episode_counters[i]), outcome,
                 float(self.episode_return[i]), int(self.steps[i]), self.kind[i],
+                float(self.path_m[i]), float(self.straight_m[i]),
             ))
             self.episode_counters[i] += 1
             self._start(i)

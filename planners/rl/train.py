@@ -33,6 +33,7 @@ a run can be stopped and resumed at any point.
 from __future__ import annotations
 
 import csv
+import math
 import signal
 import threading
 import time
@@ -61,7 +62,7 @@ from planners.rl.ppo import Batch, PPOConfig, compute_gae, gaussian_log_prob, pp
 from planners.types import Outcome
 
 VALIDATION_FIELDS = ("update", "env_steps", "wall_s", "success", "collision", "timeout",
-                     "mean_return", "episodes", "p_invisible")
+                     "mean_return", "episodes", "p_invisible", "path_ratio")
 CURVE_FIELDS = (
     "update", "env_steps", "wall_s", "episodes", "success", "collision", "timeout",
     "mean_return", "window_success", "policy_loss", "value_loss", "entropy", "clip_frac",
@@ -173,6 +174,9 @@ def evaluate(
            for o in (Outcome.SUCCESS, Outcome.COLLISION, Outcome.TIMEOUT)}
     out["mean_return"] = float(np.mean([r.episode_return for r in records]))
     out["mean_steps"] = float(np.mean([r.steps for r in records]))
+    ratios = [r.path_m / r.straight_m for r in records
+              if r.outcome is Outcome.SUCCESS and r.straight_m > 0]
+    out["path_ratio"] = float(np.median(ratios)) if ratios else math.nan
     out["episodes"] = float(len(records))
     return out
 
@@ -269,29 +273,32 @@ def plot_curve(csv_path: Path, png_path: Path) -> None:
 def _append_validation(path: Path, state: dict[str, Any], wall_s: float,
                        metrics: dict[str, float], last: str) -> None:
     """Append one validation row (``VALIDATION_FIELDS``) to ``path``, the header first when the
-    file is new; ``last`` is the row's final column."""
+    file is new; ``last`` is its ``p_invisible`` column."""
     new = not path.is_file()
     with path.open("a", newline="") as f:
         w = csv.writer(f)
         if new:
             w.writerow(VALIDATION_FIELDS)
         w.writerow([state["update"], state["env_steps"], round(wall_s, 1)]
-                   + [f"{metrics[k]:.4g}" for k in VALIDATION_FIELDS[3:-1]] + [last])
+                   + [f"{metrics[k]:.4g}" for k in VALIDATION_FIELDS[3:8]] + [last]
+                   + [f"{metrics['path_ratio']:.4g}"])
 
 
 def _upgrade_validation_csv(path: Path, p_invisible: float) -> None:
-    """Give a ``validation.csv`` written before the ``p_invisible`` column that column (the
-    share of blind crowds it was validated in), so rows of a resumed run line up."""
+    """Give a ``validation.csv`` written before its last columns those columns, so rows of a
+    resumed run line up: ``p_invisible`` the share of blind crowds it was validated in,
+    ``path_ratio`` empty (not measured then)."""
     if not path.is_file():
         return
     rows = list(csv.reader(path.open()))
     if not rows or tuple(rows[0]) == VALIDATION_FIELDS:
         return
-    if tuple(rows[0]) != VALIDATION_FIELDS[:-1]:
+    fill = {VALIDATION_FIELDS[:-2]: [f"{p_invisible:g}", ""], VALIDATION_FIELDS[:-1]: [""]}
+    added = fill.get(tuple(rows[0]))
+    if added is None:
         raise ConfigError(f"{path}: unexpected columns {rows[0]}")
     with path.open("w", newline="") as f:
-        csv.writer(f).writerows([list(VALIDATION_FIELDS)]
-                                + [r + [f"{p_invisible:g}"] for r in rows[1:]])
+        csv.writer(f).writerows([list(VALIDATION_FIELDS)] + [r + added for r in rows[1:]])
 
 
 def train(
@@ -341,6 +348,7 @@ def train(
             # validation in another crowd: its scores do not compare with the stored best
             state["best_val"] = None
         _upgrade_validation_csv(out / "validation.csv", validated_at)
+        _upgrade_validation_csv(out / "validation_blind.csv", 1.0)
         if not csv_path.is_file():  # a checkpoint copied without its curve: a new curve
             with csv_path.open("w", newline="") as f:
                 csv.writer(f).writerow(CURVE_FIELDS)
@@ -411,7 +419,8 @@ def train(
         save(out / f"val_{state['update']}.pt")  # every validated policy, to choose from later
         if bar is None:
             print(f"validation at update {state['update']}: success {m['success']:.3f} "
-                  f"collision {m['collision']:.3f} time-out {m['timeout']:.3f}", flush=True)
+                  f"collision {m['collision']:.3f} time-out {m['timeout']:.3f} "
+                  f"path / straight line {m['path_ratio']:.2f}", flush=True)
         score = (m["success"], -m["collision"])
         if state["best_val"] is None or score > tuple(state["best_val"]):
             state["best_val"] = list(score)

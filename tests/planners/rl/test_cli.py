@@ -95,15 +95,17 @@ def test_resume_validating_in_another_crowd(tmp_path):
     assert main([*common, "--steps", "256", "--seed", "2"]) == 0
     path = out / "validation.csv"
     rows = list(csv.reader(path.open()))
-    assert rows[0][-1] == "p_invisible" and rows[1][-1] == "0.3"
-    with path.open("w", newline="") as f:  # as written before the column existed
-        csv.writer(f).writerows([r[:-1] for r in rows])
+    assert rows[0][-2:] == ["p_invisible", "path_ratio"] and rows[1][-2] == "0.3"
+    with path.open("w", newline="") as f:  # as written before the two columns existed
+        csv.writer(f).writerows([r[:-2] for r in rows])
     first = torch.load(out / "last.pt", weights_only=True)
     assert first["best_val"] is not None
     (out / "best_val.pt").unlink()
     assert main([*common, "--steps", "512", "--resume", "--validate-p-invisible", "1"]) == 0
     rows = list(csv.DictReader(path.open()))
     assert [(r["update"], r["p_invisible"]) for r in rows] == [("1", "0.3"), ("2", "1")]
+    ratio = rows[1]["path_ratio"]  # measured now (nan: no success), not back then
+    assert rows[0]["path_ratio"] == "" and (ratio == "nan" or float(ratio) >= 1.0)
     # the first validation in the new crowd is the best so far, whatever it scored
     assert torch.load(out / "best_val.pt", weights_only=True)["update"] == 2
     second = torch.load(out / "last.pt", weights_only=True)
@@ -129,3 +131,25 @@ def test_field_run_from_a_checkpoint_stores_the_field_robot_and_its_camera(tmp_p
     # the camera is part of the environment: a resumed run keeps it, a flag cannot change it
     assert main([*common, "--steps", "256", "--resume", "--camera-fov-deg", "60"]) == 2
     assert "--camera" in capsys.readouterr().err
+
+
+def test_validation_rows_of_a_run_started_before_path_ratio_line_up(tmp_path):
+    """A run written with ``p_invisible`` but before ``path_ratio`` (the issue-23 phases
+    resumed) gets an empty ``path_ratio``; an unknown header is refused naming the file."""
+    import pytest
+
+    from planners.errors import ConfigError
+    from planners.rl.train import VALIDATION_FIELDS, _upgrade_validation_csv
+
+    path = tmp_path / "validation.csv"
+    with path.open("w", newline="") as f:
+        csv.writer(f).writerows([VALIDATION_FIELDS[:-1],
+                                 ["25", "51200", "90.4", "0.74", "0.255", "0.005", "10.98",
+                                  "200", "1"]])
+    _upgrade_validation_csv(path, 0.3)
+    rows = list(csv.DictReader(path.open()))
+    assert list(rows[0]) == list(VALIDATION_FIELDS)
+    assert (rows[0]["p_invisible"], rows[0]["path_ratio"], rows[0]["success"]) == ("1", "", "0.74")
+    path.write_text("update,success\n1,0.5\n")
+    with pytest.raises(ConfigError, match="validation.csv"):
+        _upgrade_validation_csv(path, 0.3)

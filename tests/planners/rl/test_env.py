@@ -100,6 +100,24 @@ def test_time_out_ends_and_restarts_the_episode():
     assert (env.steps == 0).all()
 
 
+def test_an_episode_records_its_path_and_straight_line():
+    # 2 steps sideways, 2 back, 1 standing, then the time-out: a path of 4 x v_max x dt, and
+    # the start-goal distance as the straight line (validation's path_ratio)
+    cfg = TrainEnvConfig(scenario=replace(ScenarioConfig(), p_robot_invisible=0.0,
+                                          p_unicycle=0.0),
+                         time_limit_factor=0.01, min_time_limit_s=0.5)
+    env = VecCrowdEnv(cfg, 3, seed=3)
+    env.reset()
+    straight = np.hypot(*(env.goal_m - env.pos_m).T)
+    v = env.v_max_mps.copy()
+    for a in ([0.0, 1.0], [0.0, 1.0], [0.0, -1.0], [0.0, -1.0], [0.0, 0.0]):
+        _, _, _, finished = env.step(np.tile(a, (3, 1)))
+    assert [f.outcome for f in finished] == [Outcome.TIMEOUT] * 3
+    np.testing.assert_allclose([f.path_m for f in finished], 4 * v * cfg.dt_s, rtol=1e-12)
+    np.testing.assert_allclose([f.straight_m for f in finished], straight, rtol=1e-12)
+    assert (env.path_m == 0).all()  # the next episodes start at 0
+
+
 def test_bad_config_is_rejected():
     with pytest.raises(ConfigError, match="n_people"):
         ScenarioConfig(n_people=(5, 2))
