@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from fastapi.testclient import TestClient
-from httpx import Response
+from httpx2 import Response  # what TestClient returns (pyproject: httpx2 for starlette)
 from sqlmodel import Session
 
 from studyapp.core import migrate
