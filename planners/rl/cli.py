@@ -49,11 +49,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ttc-horizon-s", type=float, default=None,
                    help="horizon of the time-to-collision penalty, s (0: off); with --resume it "
                    "replaces the stored value")
+    p.add_argument("--near-speed-weight", type=float, default=None,
+                   help="weight of the speed-near-people penalty, per m/s (0: off); with "
+                   "--resume it replaces the stored value (reward.py)")
     p.add_argument("--zone-regress", action="store_true", default=None,
                    help="in the discomfort zone that replaces progress, a step away from the "
-                   "goal still costs its progress (RewardConfig.zone_keeps_regress; new "
-                   "--margin-mix runs have it); with --resume it turns it on for the stored "
-                   "run")
+                   "goal still costs its progress (RewardConfig.zone_keeps_regress); with "
+                   "--resume it turns it on for the stored run")
     p.add_argument("--validate-every", type=int, default=None,
                    help="updates between validations on their own seed stream (0: none); "
                    "OUT/validation.csv and OUT/best_val.pt; with --resume it replaces the "
@@ -175,7 +177,8 @@ def run(args: argparse.Namespace) -> int:
                              validate_episodes=args.validate_episodes,
                              validate_p_invisible=args.validate_p_invisible,
                              ttc_weight=args.ttc_weight, ttc_horizon_s=args.ttc_horizon_s,
-                             zone_keeps_regress=args.zone_regress)
+                             zone_keeps_regress=args.zone_regress,
+                             near_speed_weight=args.near_speed_weight)
 
     last = train(config, out, resume=args.resume, progress=not args.no_progress,
                  threads=args.threads, adjust=adjust, init_from=args.init_from)

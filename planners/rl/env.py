@@ -113,13 +113,14 @@ class TrainEnvConfig:
 def margin_mix_config(base: TrainEnvConfig | None = None) -> TrainEnvConfig:
     """The issue-23 training environment: ``base`` (default :class:`TrainEnvConfig`) with the
     crowd mix and curriculum (:class:`~planners.rl.crowds.CrowdMixConfig`), training collision
-    at 0.6 m, a discomfort zone to 0.95 m that replaces the progress gained (a step away from
-    the goal still costs; ``RewardConfig.zone_keeps_regress``), the predicted-collision test
-    at 0.6 m, predicted-collision weight 0.2 and a 6 x time limit."""
+    at 0.6 m, a discomfort zone to 0.95 m that replaces the progress reward, the
+    predicted-collision test at 0.6 m, predicted-collision weight 0.2 and a 6 x time limit
+    (the run behind the measured margin states; ``--zone-regress`` and the TTC and
+    speed-near-people terms are options on top)."""
     base = TrainEnvConfig() if base is None else base
     reward = replace(base.reward, collision_dist_m=0.6, discomfort_dist_m=0.35,
-                     discomfort_replaces_progress=True, zone_keeps_regress=True,
-                     predicted_dist_m=0.6, predicted_weight=0.2)
+                     discomfort_replaces_progress=True, predicted_dist_m=0.6,
+                     predicted_weight=0.2)
     return replace(base, reward=reward, time_limit_factor=6.0, mix=CrowdMixConfig())
 
 

@@ -50,6 +50,12 @@ Margins (issue 23; all off by default, so the committed policy's reward is uncha
   driving at full speed into a closing gap costs before the gap is gone, and braking (or
   stepping aside) lifts the cost at once. Needs the robot's and the people's velocities.
 
+- speed near people (``near_speed_weight`` > 0): ``-near_speed_weight * |v_robot| *
+  max(0, 1 - c / discomfort_dist_m)``, the robot's speed (m/s) after the step weighted from 0
+  at the discomfort zone's edge to 1 at the collision distance. Braking lifts it; so does
+  leaving the zone, but only slowly at speed, so where the time-to-collision term makes
+  fleeing pay, this one makes it cost. Needs the robot's velocity.
+
 The time-out step gets the non-terminal reward (the episode is cut, not ended).
 """
 
@@ -81,6 +87,7 @@ class RewardConfig:
     predicted_dist_m: float | None = None
     ttc_horizon_s: float = 0.0
     ttc_weight: float = 0.0
+    near_speed_weight: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.collision_dist_m > 0 and self.goal_tol_m > 0):
@@ -91,6 +98,8 @@ class RewardConfig:
             raise ConfigError("RewardConfig.predicted_dist_m must be > 0 (or None)")
         if not (self.ttc_horizon_s >= 0 and self.ttc_weight >= 0):
             raise ConfigError("RewardConfig.ttc_horizon_s and ttc_weight must be >= 0")
+        if not self.near_speed_weight >= 0:
+            raise ConfigError("RewardConfig.near_speed_weight must be >= 0")
 
     @property
     def predicted_test_m(self) -> float:
@@ -101,8 +110,8 @@ class RewardConfig:
 @dataclass(frozen=True, eq=False)
 class StepReward:
     """One step's reward for B robots: ``reward (B,)``, ``collided (B,)``, ``reached (B,)``,
-    and the non-terminal parts ``progress``, ``discomfort``, ``predicted``, ``ttc`` (B,) for
-    logging."""
+    and the non-terminal parts ``progress``, ``discomfort``, ``predicted``, ``ttc``,
+    ``near_speed`` (B,) for logging."""
 
     reward: np.ndarray
     collided: np.ndarray
@@ -111,6 +120,7 @@ class StepReward:
     discomfort: np.ndarray
     predicted: np.ndarray
     ttc: np.ndarray
+    near_speed: np.ndarray
 
 
 def compute_reward(
@@ -178,9 +188,18 @@ def compute_reward(
         t = np.where(present, time_to_collision(rel, w, config.collision_dist_m), np.inf)
         t_min = t.min(axis=1, initial=np.inf)
         ttc = -config.ttc_weight * np.clip(1.0 - t_min / config.ttc_horizon_s, 0.0, 1.0)
+    near_speed = np.zeros_like(d_min)
+    if config.near_speed_weight > 0 and config.discomfort_dist_m > 0:
+        if robot_vel_mps is None:
+            raise ConfigError("the speed-near-people term needs robot_vel_mps")
+        speed = np.hypot(*np.asarray(robot_vel_mps, float).T)
+        closeness = np.clip(1.0 - clearance / config.discomfort_dist_m, 0.0, 1.0)
+        near_speed = -config.near_speed_weight * speed * closeness
     reward = np.where(
         collided,
         config.collision_reward,
-        np.where(reached, config.success_reward, progress + discomfort + predicted + ttc),
+        np.where(reached, config.success_reward,
+                 progress + discomfort + predicted + ttc + near_speed),
     )
-    return StepReward(reward, collided, reached, progress, discomfort, predicted, ttc)
+    return StepReward(reward, collided, reached, progress, discomfort, predicted, ttc,
+                      near_speed)

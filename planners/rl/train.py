@@ -186,7 +186,7 @@ def with_settings(
     predicted_weight: float | None = None, validate_every: int | None = None,
     validate_p_invisible: float | None = None, validate_episodes: int | None = None,
     ttc_weight: float | None = None, ttc_horizon_s: float | None = None,
-    zone_keeps_regress: bool | None = None,
+    zone_keeps_regress: bool | None = None, near_speed_weight: float | None = None,
 ) -> TrainConfig:
     """``config`` with the given settings replaced (None keeps a value)."""
     if validate_every is not None:
@@ -206,6 +206,8 @@ def with_settings(
         env = replace(env, reward=replace(env.reward, ttc_weight=ttc_weight))
     if ttc_horizon_s is not None:
         env = replace(env, reward=replace(env.reward, ttc_horizon_s=ttc_horizon_s))
+    if near_speed_weight is not None:
+        env = replace(env, reward=replace(env.reward, near_speed_weight=near_speed_weight))
     if zone_keeps_regress is not None:
         env = replace(env, reward=replace(env.reward, zone_keeps_regress=zone_keeps_regress))
     return replace(config, env=env)

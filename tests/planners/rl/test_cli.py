@@ -18,7 +18,7 @@ def test_train_resume_and_evaluate(tmp_path, capsys):
     with (out / "curve.csv").open("a") as f:  # a row written after the checkpoint (a crash)
         f.write("2,512,9.9,1,1,0,0,1,1,0,0,0,0\n")
     assert main([*common, "--steps", "512", "--resume", "--p-invisible", "0.6",
-                 "--zone-regress"]) == 0
+                 "--zone-regress", "--near-speed-weight", "0.2"]) == 0
     second = torch.load(out / "last.pt", weights_only=True)
     assert second["env_steps"] == 512 and second["update"] == 2
     assert second["train_config"]["seed"] == 3  # the stored config is reused ...
@@ -26,6 +26,8 @@ def test_train_resume_and_evaluate(tmp_path, capsys):
     assert second["train_config"]["env"]["scenario"]["p_robot_invisible"] == 0.6  # ... or set
     assert not first["env_config"]["reward"]["zone_keeps_regress"]
     assert second["env_config"]["reward"]["zone_keeps_regress"]
+    assert (first["env_config"]["reward"]["near_speed_weight"],
+            second["env_config"]["reward"]["near_speed_weight"]) == (0.0, 0.2)
     # episode counters go on from the checkpoint (no held-over seed is replayed)
     assert all(b >= a for a, b in zip(first["episode_counters"], second["episode_counters"],
                                       strict=True))

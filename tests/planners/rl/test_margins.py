@@ -8,6 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from planners.errors import ConfigError
 from planners.rl.env import TrainEnvConfig, VecCrowdEnv, margin_mix_config
 from planners.rl.features import predict_constant_velocity
 from planners.rl.reward import RewardConfig, compute_reward
@@ -144,16 +145,16 @@ def test_the_training_env_passes_the_velocities_to_the_ttc_term() -> None:
 
 def test_a_step_away_from_the_goal_in_the_zone_still_costs() -> None:
     # 0.8 m from a standing person (clearance 0.2 m, discomfort -0.075), backing 0.17 m away
-    # from the goal: the margin preset charges the progress lost, 2 x -0.17
-    assert MARGIN.zone_keeps_regress
-    r = _reward(MARGIN, 4.83, 5.0, (0.0, 0.0), [(0.0, 0.8)])
+    # from the goal: with the flag the progress lost is charged, 2 x -0.17
+    assert not MARGIN.zone_keeps_regress  # the preset: the run behind the measured states
+    keep = replace(MARGIN, zone_keeps_regress=True)
+    r = _reward(keep, 4.83, 5.0, (0.0, 0.0), [(0.0, 0.8)])
     assert r.progress[0] == pytest.approx(-0.34)
     assert r.reward[0] == pytest.approx(-0.34 - 0.075)
     # the gained progress is still replaced
-    assert _reward(MARGIN, 5.0, 4.83, (0.0, 0.0), [(0.0, 0.8)]).progress[0] == 0.0
-    # without the flag (the margin runs before it): backing away in the zone was free
-    old = replace(MARGIN, zone_keeps_regress=False)
-    assert _reward(old, 4.83, 5.0, (0.0, 0.0), [(0.0, 0.8)]).reward[0] == pytest.approx(-0.075)
+    assert _reward(keep, 5.0, 4.83, (0.0, 0.0), [(0.0, 0.8)]).progress[0] == 0.0
+    # without the flag: backing away in the zone is free
+    assert _reward(MARGIN, 4.83, 5.0, (0.0, 0.0), [(0.0, 0.8)]).reward[0] == pytest.approx(-0.075)
 
 
 def test_a_loop_through_the_zone_earns_no_progress() -> None:
@@ -162,6 +163,34 @@ def test_a_loop_through_the_zone_earns_no_progress() -> None:
     near, far = [(0.0, 0.8)], [(0.0, 5.0)]
     steps = [(5.0 + 0.1 * i, 5.1 + 0.1 * i, near) for i in range(10)]
     steps += [(6.0 - 0.1 * i, 5.9 - 0.1 * i, far) for i in range(10)]
-    for cfg, total in ((MARGIN, 0.0), (replace(MARGIN, zone_keeps_regress=False), 2.0)):
+    for cfg, total in ((replace(MARGIN, zone_keeps_regress=True), 0.0), (MARGIN, 2.0)):
         paid = sum(_reward(cfg, b, a, (0.0, 0.0), p).progress[0] for b, a, p in steps)
         assert paid == pytest.approx(total)
+
+
+def _speed_reward(robot_vel, ped, *, weight=0.2):
+    cfg = replace(MARGIN, near_speed_weight=weight)
+    peds = np.asarray([ped], float).reshape(1, 1, 2)
+    traj = predict_constant_velocity(peds, np.zeros_like(peds), 5, 0.25)
+    return compute_reward(np.array([5.0]), np.array([5.0]), np.zeros((1, 2)), traj,
+                          np.ones((1, 1), bool), config=cfg,
+                          robot_vel_mps=np.array([robot_vel], float))
+
+
+def test_speed_near_people_costs_in_the_zone_only() -> None:
+    # 0.8 m from a standing person: clearance 0.2 m of the 0.35 m zone, closeness 1 - 0.2/0.35;
+    # at 1.75 m/s: -0.2 x 1.75 x (3/7) = -0.15
+    r = _speed_reward((1.75, 0.0), (0.0, 0.8))
+    assert r.near_speed[0] == pytest.approx(-0.2 * 1.75 * (1 - 0.2 / 0.35))
+    assert r.reward[0] == pytest.approx(r.near_speed[0] + r.discomfort[0])  # nothing else
+    # braking to 0.5 m/s lifts it in proportion; standing costs nothing; any direction counts
+    assert _speed_reward((0.0, 0.5), (0.0, 0.8)).near_speed[0] == pytest.approx(
+        r.near_speed[0] * 0.5 / 1.75)
+    assert _speed_reward((0.0, 0.0), (0.0, 0.8)).near_speed[0] == 0.0
+    # outside the zone (0.96 m): nothing; off by default
+    assert _speed_reward((1.75, 0.0), (0.0, 0.96)).near_speed[0] == 0.0
+    assert _reward(MARGIN, 5.0, 5.0, (0.0, 0.0), [(0.0, 0.8)]).near_speed[0] == 0.0
+    with pytest.raises(ConfigError, match="near_speed_weight"):
+        RewardConfig(near_speed_weight=-1.0)
+    with pytest.raises(ConfigError, match="robot_vel_mps"):
+        _reward(replace(MARGIN, near_speed_weight=0.2), 5.0, 5.0, (0.0, 0.0), [(0.0, 0.8)])
