@@ -35,10 +35,10 @@ Margins (issue 23; all off by default, so the committed policy's reward is uncha
   progress *gained* is dropped; a step away from the goal still costs its
   ``progress_weight * (d_goal_after - d_goal_before)``. Without it the replaced term is not
   potential-based: backing away inside someone's zone was free and the same metres, won
-  back outside it, paid again, so a loop that passes through the zone earned reward (the
-  third margin phase's policy drove 1.55 x the straight line, median, and timed out
-  waiting). With it the progress paid over an episode never exceeds ``progress_weight`` x
-  the start-goal distance;
+  back outside it, paid again, so a loop that passes through the zone earned reward. With
+  it the progress paid over an episode never exceeds ``progress_weight`` x the start-goal
+  distance. (Off in the measured runs; turned on in later phases it did not raise
+  validation success: docs/rl.md, "Fifth session".)
 - ``predicted_dist_m``: the distance of the predicted-collision test (None: the collision
   distance);
 - time to collision (``ttc_horizon_s`` > 0 and ``ttc_weight``): with ``t*`` the smallest
@@ -49,7 +49,6 @@ Margins (issue 23; all off by default, so the committed policy's reward is uncha
   weight at contact. Unlike the predicted-collision term it sees the robot's own motion, so
   driving at full speed into a closing gap costs before the gap is gone, and braking (or
   stepping aside) lifts the cost at once. Needs the robot's and the people's velocities.
-
 - speed near people (``near_speed_weight`` > 0): ``-near_speed_weight * |v_robot| *
   max(0, 1 - c / discomfort_dist_m)``, the robot's speed (m/s) after the step weighted from 0
   at the discomfort zone's edge to 1 at the collision distance. Braking lifts it; so does
