@@ -6,7 +6,7 @@ Example::
         u425=out/rl23c-425-bench --figure docs/img/rl_front.png --csv out/rl_front.csv
 
 Each ``LABEL=DIR`` is a ``crowdnav bench`` folder holding crowdattn-rl rows of one policy
-(``--sweep checkpoint=PATH``; ``DIR/trials.parquet``, else ``DIR/rows/*.parquet``). Per
+(``--sweep checkpoint=PATH``; its stored rows, :func:`analysis.bench.store.read_parts`). Per
 folder, in ``--mode`` (offline) and perfect perception, one row
 (:func:`front_table`): SR, MinD and PL in the paper's layout (the mean of the scene x task
 means, :func:`analysis.summary.summary_table`), collisions, time-outs, each scene's SR (the
@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from analysis.bench.store import read_parts
 from analysis.summary import summary_table
 
 #: The issue-23 bars of the pure policy offline (the online and step-time bars are not here).
@@ -32,18 +33,12 @@ BARS: dict[str, float] = {"SR": 0.97, "SR_univ": 0.93, "MinD_m": 0.80, "PL_m": 1
 
 
 def load_trials(folder: str | Path, planner: str = "crowdattn-rl") -> pd.DataFrame:
-    """The rows of ``planner`` in a bench folder: its stored parts ``rows/*.parquet`` (every
-    mode run into it; also the per-planner files of ``results/tables732``), else
-    ``trials.parquet`` (the last command's). ValueError when the folder holds several
+    """The rows of ``planner`` in a bench folder: its stored rows (every mode run into it; also
+    the per-planner files of ``results/tables732``). ValueError when the folder holds several
     settings (sweeps) of the planner: one policy per folder."""
-    folder = Path(folder)
-    parts = sorted((folder / "rows").glob("*.parquet"))
-    if parts:
-        df = pd.concat([pd.read_parquet(p) for p in parts], ignore_index=True)
-    elif (folder / "trials.parquet").is_file():
-        df = pd.read_parquet(folder / "trials.parquet")
-    else:
-        raise FileNotFoundError(f"{folder}: no rows/*.parquet and no trials.parquet")
+    df = read_parts(folder)
+    if df.empty:
+        raise FileNotFoundError(f"{folder}: no rows/*.parquet stored")
     df = df[df["planner"] == planner]
     if df.empty:
         raise ValueError(f"{folder}: no rows of {planner}")

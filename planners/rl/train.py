@@ -282,8 +282,8 @@ def _append_validation(path: Path, state: dict[str, Any], wall_s: float,
         if new:
             w.writerow(VALIDATION_FIELDS)
         w.writerow([state["update"], state["env_steps"], round(wall_s, 1)]
-                   + [f"{metrics[k]:.4g}" for k in VALIDATION_FIELDS[3:8]] + [last]
-                   + [f"{metrics['path_ratio']:.4g}"])
+                   + [last if k == "p_invisible" else f"{metrics[k]:.4g}"
+                      for k in VALIDATION_FIELDS[3:]])
 
 
 def _upgrade_validation_csv(path: Path, p_invisible: float) -> None:

@@ -27,7 +27,7 @@ def _trials() -> pd.DataFrame:
         # eth cross: 1 of 1; eth flow: 0 of 1 (time-out) -> SR_eth = 0.5
         _row("eth", "cross", "success", 10.0), _row("eth", "flow", "timeout", 30.0),
     ]
-    return pd.DataFrame([{**r, "trial_id": i} for i, r in enumerate(rows)])
+    return pd.DataFrame([{**r, "trial_id": i, "job_key": f"a{i}"} for i, r in enumerate(rows)])
 
 
 def test_the_layout_the_scenes_and_the_bars_by_hand() -> None:
@@ -49,7 +49,8 @@ def test_a_folder_holds_one_policy_and_the_command_writes_the_table(tmp_path, ca
     one, two = tmp_path / "one", tmp_path / "two"
     (one / "rows").mkdir(parents=True)
     _trials().to_parquet(one / "rows" / "part.parquet")
-    mixed = pd.concat([_trials(), _trials().assign(sweep='{"checkpoint": "b.pt"}')])
+    other = _trials().assign(sweep='{"checkpoint": "b.pt"}')
+    mixed = pd.concat([_trials(), other.assign(job_key="b" + other["job_key"])])
     (two / "rows").mkdir(parents=True)
     mixed.to_parquet(two / "rows" / "part.parquet")
     assert len(load_trials(one)) == 6
